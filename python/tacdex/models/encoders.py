@@ -1,0 +1,153 @@
+"""Tactile encoders behind one interface: a batch of featurised frames in, (B, D) out.
+
+Every encoder is a :class:`TactileEncoder`: ``forward(tac)`` takes a dict of the
+``tacdex_core`` featurize keys batched as float32 tensors (``canonical`` (B,120,12),
+``raw9`` (B,120,9), ``taxel_xyz`` (B,120,3), ``flat_force`` (B,360), ``tactile_image``
+(B,3,H,W), ...), reads only the keys in ``input_keys``, and returns (B, out_dim).
+"""
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import torch
+import torch.nn as nn
+
+from .gat import NUM_TAXELS, GATEncoder
+
+
+class TactileEncoder(nn.Module):
+    """Base class: ``input_keys`` (featurize keys read), ``out_dim`` (feature size)."""
+
+    input_keys: tuple[str, ...] = ()
+    out_dim: int = 0
+    name: str = ""
+
+    def _check(self, tac: dict) -> None:
+        missing = [k for k in self.input_keys if k not in tac]
+        if missing:
+            raise KeyError(f"{type(self).__name__} needs tactile keys {list(self.input_keys)}; missing {missing}")
+
+
+# ----------------------------------------------------------------------------- GAT family
+
+GAT_FEATURES = {
+    # name: (input keys, node feature dim)
+    "canonical": (("canonical",), 12),
+    "raw9": (("raw9",), 9),
+    "no_cr": (("canonical", "taxel_xyz"), 12),
+}
+
+
+def gat_node_features(tac: dict, feature: str) -> torch.Tensor:
+    """The GAT input for one of the feature layouts:
+
+    * ``canonical``: the 12-D canonical representation as is;
+    * ``raw9``: [taxel xyz (palm) | euler / pi | raw / 50];
+    * ``no_cr``: the 12-D layout with the taxels' raw positions (palm frame, metres) in
+      place of the canonical taxel coordinates (columns 6:9)."""
+    if feature == "canonical":
+        return tac["canonical"]
+    if feature == "raw9":
+        return tac["raw9"]
+    if feature == "no_cr":
+        c = tac["canonical"]
+        return torch.cat([c[..., :6], tac["taxel_xyz"].to(c.dtype), c[..., 9:]], dim=-1)
+    raise ValueError(f"unknown GAT feature layout {feature!r}; choose from {sorted(GAT_FEATURES)}")
+
+
+class GATTactileEncoder(TactileEncoder):
+    """GAT node embeddings (B, 120, 128), flattened and projected to ``proj_dim`` by one
+    Linear (as adaptac-dex does). ``proj_dim=0`` returns the flattened embeddings."""
+
+    def __init__(self, feature: str = "canonical", proj_dim: int = 512, num_layers: int = 3, heads: int = 4,
+                 channels: int = 32, edge_index: Optional[torch.Tensor] = None, backend: str = "dense",
+                 num_nodes: int = NUM_TAXELS, name: str = ""):
+        super().__init__()
+        if feature not in GAT_FEATURES:
+            raise ValueError(f"unknown GAT feature layout {feature!r}; choose from {sorted(GAT_FEATURES)}")
+        keys, in_dim = GAT_FEATURES[feature]
+        self.feature, self.input_keys, self.name = feature, keys, name or feature
+        self.gat = GATEncoder(in_dim=in_dim, num_layers=num_layers, heads=heads, channels=channels,
+                              edge_index=edge_index, num_nodes=num_nodes, backend=backend)
+        flat = num_nodes * self.gat.out_dim
+        self.proj = nn.Linear(flat, proj_dim) if proj_dim else nn.Identity()
+        self.out_dim = proj_dim or flat
+        self.node_dim = self.gat.out_dim
+
+    def node_embeddings(self, tac: dict) -> torch.Tensor:
+        self._check(tac)
+        return self.gat(gat_node_features(tac, self.feature))
+
+    def forward(self, tac: dict) -> torch.Tensor:
+        z = self.node_embeddings(tac)
+        return self.proj(z.flatten(1))
+
+
+# ----------------------------------------------------------------------------- HATO
+
+class HATOEncoder(TactileEncoder):
+    """HATO's tactile branch: the flattened forces (raw / 50), optionally normalised by
+    dataset statistics (``set_normalizer``), through an MLP [256, 64] with ELU."""
+
+    input_keys = ("flat_force",)
+
+    def __init__(self, in_dim: int = 3 * NUM_TAXELS, hidden: Sequence[int] = (256, 64), final_activation: bool = True):
+        super().__init__()
+        self.name = "hato"
+        layers: list[nn.Module] = []
+        d = in_dim
+        for i, h in enumerate(hidden):
+            layers.append(nn.Linear(d, h))
+            if i < len(hidden) - 1 or final_activation:
+                layers.append(nn.ELU())
+            d = h
+        self.mlp = nn.Sequential(*layers)
+        self.out_dim = d
+        self.register_buffer("mean", torch.zeros(in_dim))
+        self.register_buffer("std", torch.ones(in_dim))
+
+    @torch.no_grad()
+    def set_normalizer(self, mean: torch.Tensor, std: torch.Tensor, eps: float = 1e-6) -> None:
+        self.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
+        self.std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(eps))
+
+    def forward(self, tac: dict) -> torch.Tensor:
+        self._check(tac)
+        x = tac["flat_force"]
+        return self.mlp((x.flatten(1) - self.mean) / self.std)
+
+
+# ----------------------------------------------------------------------------- T-DEX
+
+class TDexEncoder(TactileEncoder):
+    """T-DEX's tactile branch: the whole-hand tactile image (B, 3, H, W) through a small CNN
+    (any H, W: global average pooling), then a Linear to ``out_dim``. Pretrain it with BYOL
+    (:mod:`tacdex.pretrain.byol`). ``weights_path`` loads a state dict for this CNN from a
+    local file (e.g. converted ImageNet weights); nothing is downloaded."""
+
+    input_keys = ("tactile_image",)
+
+    def __init__(self, in_channels: int = 3, channels: Sequence[int] = (32, 64, 128), out_dim: int = 128,
+                 weights_path: Optional[str] = None):
+        super().__init__()
+        self.name = "tdex"
+        layers: list[nn.Module] = []
+        c = in_channels
+        for i, ch in enumerate(channels):
+            layers += [nn.Conv2d(c, ch, 3, stride=1 if i == 0 else 2, padding=1), nn.BatchNorm2d(ch), nn.ReLU(inplace=True)]
+            c = ch
+        self.backbone = nn.Sequential(*layers, nn.AdaptiveAvgPool2d(1), nn.Flatten())
+        self.fc = nn.Linear(c, out_dim)
+        self.out_dim = out_dim
+        if weights_path:
+            sd = torch.load(weights_path, map_location="cpu", weights_only=True)
+            sd = sd.get("state_dict", sd)
+            try:
+                self.load_state_dict(sd, strict=True)
+            except RuntimeError as err:
+                raise ValueError(f"{weights_path}: not a state dict for this T-DEX CNN ({err})") from None
+
+    def forward(self, tac: dict) -> torch.Tensor:
+        self._check(tac)
+        x = tac["tactile_image"]
+        return self.fc(self.backbone(x))

@@ -1,0 +1,108 @@
+"""The one tactile-encoder interface: build_tactile_encoder for every name, shapes,
+input keys, gradients, load_pretrained, and one-frame inference time."""
+from __future__ import annotations
+
+import time
+
+import pytest
+import torch
+
+from tacdex.models import ENCODER_NAMES, build_tactile_encoder, load_pretrained, save_official
+from tacdex.pretrain.synthetic import grid_edge_index
+
+torch.set_num_threads(2)
+EI = torch.from_numpy(grid_edge_index())
+
+
+def fake_tac(b: int = 4) -> dict:
+    g = torch.Generator().manual_seed(0)
+    return {
+        "canonical": torch.randn(b, 120, 12, generator=g),
+        "raw9": torch.randn(b, 120, 9, generator=g),
+        "taxel_xyz": torch.randn(b, 120, 3, generator=g) * 0.05,
+        "flat_force": torch.randn(b, 360, generator=g),
+        "tactile_image": torch.randn(b, 3, 12, 20, generator=g),
+        "net_force": torch.randn(b, 3, generator=g),
+    }
+
+
+def build(name, **kw):
+    if name in ("ours", "gnn", "no_cr"):
+        kw.setdefault("edge_index", EI)
+    return build_tactile_encoder(name, **kw)
+
+
+@pytest.mark.parametrize("name,out_dim,keys", [
+    ("ours", 512, ("canonical",)), ("gnn", 512, ("raw9",)), ("no_cr", 512, ("canonical", "taxel_xyz")),
+    ("hato", 64, ("flat_force",)), ("tdex", 128, ("tactile_image",)),
+])
+def test_shapes_keys_and_gradients(name, out_dim, keys):
+    enc = build(name)
+    assert enc.out_dim == out_dim and tuple(enc.input_keys) == keys
+    tac = fake_tac()
+    y = enc(tac)
+    assert y.shape == (4, out_dim) and y.dtype == torch.float32 and torch.isfinite(y).all()
+    y.square().mean().backward()
+    for pname, p in enc.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, f"{name}: no gradient for {pname}"
+    with pytest.raises(KeyError, match=keys[-1]):
+        enc({k: v for k, v in tac.items() if k != keys[-1]})
+
+
+def test_names_are_exactly_the_contract():
+    assert set(ENCODER_NAMES) == {"ours", "gnn", "hato", "tdex", "no_cr"}
+    with pytest.raises(ValueError, match="choose from"):
+        build_tactile_encoder("resnet")
+
+
+def test_gat_node_embeddings_and_no_cr_uses_raw_positions():
+    tac = fake_tac(2)
+    ours, no_cr = build("ours"), build("no_cr")
+    no_cr.load_state_dict(ours.state_dict())
+    assert ours.node_embeddings(tac).shape == (2, 120, 128)
+    # same weights: identical when the raw positions equal the canonical columns, different otherwise
+    same = dict(tac, taxel_xyz=tac["canonical"][..., 6:9].clone())
+    torch.testing.assert_close(ours(same), no_cr(same))
+    assert not torch.allclose(ours(tac), no_cr(tac))
+
+
+def test_hato_normalizer():
+    enc = build("hato")
+    tac = fake_tac()
+    mean, std = tac["flat_force"].mean(0), tac["flat_force"].std(0)
+    ref = enc.mlp((tac["flat_force"] - mean) / std)
+    enc.set_normalizer(mean, std)
+    torch.testing.assert_close(enc(tac), ref)
+
+
+def test_load_pretrained_from_official_layout_and_feature_check(tmp_path):
+    src = build("ours")
+    save_official(src.gat, tmp_path / "official.pt")
+    dst = build("ours")
+    load_pretrained(dst, tmp_path / "official.pt")
+    tac = fake_tac(2)
+    torch.testing.assert_close(dst.node_embeddings(tac), src.node_embeddings(tac))
+    torch.save({"encoder": src.gat.state_dict(), "feature": "canonical"}, tmp_path / "ckpt.pt")
+    dst2 = build_tactile_encoder("ours", edge_index=EI, pretrained=str(tmp_path / "ckpt.pt"))
+    torch.testing.assert_close(dst2.node_embeddings(tac), src.node_embeddings(tac))
+    with pytest.raises(ValueError, match="pretrained on 'canonical'"):
+        load_pretrained(build("gnn"), tmp_path / "ckpt.pt")
+    with pytest.raises(ValueError, match="does not fit"):
+        torch.save({"encoder": build("gnn").gat.state_dict()}, tmp_path / "gnn.pt")
+        load_pretrained(build("ours"), tmp_path / "gnn.pt")
+
+
+def test_one_frame_inference_time():
+    """<= 2 ms per frame is the target (benches/pretrain.py measures it); the test bound is
+    loose because the machine is shared."""
+    enc = build("ours").eval()
+    tac = {k: v[:1] for k, v in fake_tac(1).items()}
+    with torch.inference_mode():
+        for _ in range(20):
+            enc(tac)
+        times = []
+        for _ in range(50):
+            t = time.perf_counter()
+            enc(tac)
+            times.append(time.perf_counter() - t)
+    assert sorted(times)[len(times) // 2] < 0.010

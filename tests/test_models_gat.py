@@ -1,0 +1,141 @@
+"""The GAT encoder: the dense fast path equals PyG's GATConv path, gradients, the
+official checkpoint golden and the official layout round trip."""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from tacdex.models import GATEncoder, load_official_encoder, ours_to_official, save_official
+from tacdex.models.gat import BlockGraph, batch_edge_index
+from tacdex.pretrain.synthetic import grid_edge_index
+
+torch.set_num_threads(2)
+REF = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "reference"
+needs_ref = pytest.mark.skipif(not (REF / "official_encoder_golden.npz").exists(),
+                               reason=f"reference files not found at {REF} (../shared is absent)")
+
+
+def _core_hand():
+    try:
+        import tacdex_core
+        return tacdex_core.load_hand()
+    except Exception:  # noqa: BLE001 - extension not built
+        return None
+
+
+def test_block_graph_finds_sensor_blocks():
+    g = BlockGraph(torch.from_numpy(grid_edge_index()), 120)
+    assert (g.groups, g.block) == (8, 15)
+    assert g.all_have_in
+    # one edge across sensors forces a single block
+    ei = torch.cat([torch.from_numpy(grid_edge_index()), torch.tensor([[3], [100]])], 1)
+    g2 = BlockGraph(ei, 120)
+    assert (g2.groups, g2.block) == (1, 120)
+
+
+@pytest.mark.parametrize("graph", ["grid", "odd"])
+def test_dense_equals_pyg_forward_and_grad(graph):
+    torch.manual_seed(0)
+    ei = torch.from_numpy(grid_edge_index())
+    if graph == "odd":
+        # duplicate edges, a cross-sensor edge, and a node (7) with no incoming edge at all
+        keep = ei[1] != 7
+        ei = torch.cat([ei[:, keep], torch.tensor([[1, 1, 20], [2, 2, 100]])], 1)
+    enc = GATEncoder(in_dim=12, edge_index=ei)
+    x = torch.randn(5, 120, 12)
+    y_dense = enc(x, backend="dense")
+    y_pyg = enc(x, backend="pyg")
+    assert y_dense.shape == (5, 120, 128)
+    torch.testing.assert_close(y_dense, y_pyg, atol=2e-5, rtol=1e-4)
+    w = torch.randn_like(y_dense)
+    g_dense = torch.autograd.grad((y_dense * w).sum(), list(enc.parameters()))
+    g_pyg = torch.autograd.grad((y_pyg * w).sum(), list(enc.parameters()))
+    for a, b in zip(g_dense, g_pyg):
+        torch.testing.assert_close(a, b, atol=1e-4, rtol=1e-3)
+
+
+def test_general_pyg_batch_path_matches():
+    from torch_geometric.data import Batch, Data
+    torch.manual_seed(1)
+    ei = torch.from_numpy(grid_edge_index())
+    enc = GATEncoder(in_dim=9, edge_index=ei)
+    x = torch.randn(3, 120, 9)
+    batch = Batch.from_data_list([Data(x=x[i], edge_index=ei) for i in range(3)])
+    y = enc.forward_graph(batch.x, batch.edge_index).view(3, 120, -1)
+    torch.testing.assert_close(y, enc(x), atol=2e-5, rtol=1e-4)
+    assert torch.equal(batch.edge_index, batch_edge_index(ei, 3, 120))
+
+
+def test_gradients_reach_every_parameter():
+    enc = GATEncoder(in_dim=12, edge_index=torch.from_numpy(grid_edge_index()))
+    enc(torch.randn(2, 120, 12)).square().sum().backward()
+    for name, p in enc.named_parameters():
+        assert p.grad is not None and p.grad.abs().sum() > 0, name
+
+
+def test_bad_input_shape_names_the_fix():
+    enc = GATEncoder(in_dim=12, edge_index=torch.from_numpy(grid_edge_index()))
+    with pytest.raises(ValueError, match=r"\(B, 120, 12\)"):
+        enc(torch.randn(2, 119, 12))
+
+
+@needs_ref
+@pytest.mark.parametrize("backend", ["dense", "pyg"])
+def test_official_checkpoint_golden(backend):
+    g = np.load(REF / "official_encoder_golden.npz")
+    enc = load_official_encoder(REF / "3dtacdex_encoder.pt", edge_index=torch.from_numpy(g["edge_index_frame0"]),
+                                backend=backend)
+    with torch.no_grad():
+        out = enc(torch.from_numpy(g["feature12"]))
+    assert out.shape == (8, 120, 128) and out.dtype == torch.float32
+    assert np.abs(out.numpy() - g["embedding"]).max() < 1e-5
+
+
+@needs_ref
+def test_official_checkpoint_with_the_hands_own_graph():
+    hand = _core_hand()
+    if hand is None:
+        pytest.skip("tacdex_core is not built")
+    g = np.load(REF / "official_encoder_golden.npz")
+    ours = {tuple(e) for e in np.asarray(hand.edge_index(kind="four", self_loops=True)).T.tolist()}
+    theirs = {tuple(e) for e in g["edge_index_frame0"].T.tolist()}
+    assert ours == theirs
+    enc = load_official_encoder(REF / "3dtacdex_encoder.pt")  # graph from tacdex_core
+    with torch.no_grad():
+        out = enc(torch.from_numpy(g["feature12"]))
+    assert np.abs(out.numpy() - g["embedding"]).max() < 1e-5
+
+
+@needs_ref
+def test_official_layout_round_trip(tmp_path):
+    official = torch.load(REF / "3dtacdex_encoder.pt", map_location="cpu", weights_only=True)
+    g = np.load(REF / "official_encoder_golden.npz")
+    ei = torch.from_numpy(g["edge_index_frame0"])
+    enc = load_official_encoder(REF / "3dtacdex_encoder.pt", edge_index=ei)
+    sd = ours_to_official(enc)
+    assert set(sd) == set(official)
+    for k in official:
+        assert sd[k].shape == official[k].shape, k
+        if k != "activation.weight":
+            assert torch.equal(sd[k], official[k]), k
+    save_official(enc, tmp_path / "enc.pt")
+    again = load_official_encoder(tmp_path / "enc.pt", edge_index=ei)
+    x = torch.from_numpy(g["feature12"])
+    with torch.no_grad():
+        assert torch.equal(again(x), enc(x))
+
+
+def test_our_encoder_saves_in_official_layout(tmp_path):
+    ei = torch.from_numpy(grid_edge_index())
+    enc = GATEncoder(in_dim=12, edge_index=ei)
+    save_official(enc, tmp_path / "e.pt")
+    sd = torch.load(tmp_path / "e.pt", weights_only=True)
+    assert torch.equal(sd["gat_layers.1.lin_src.weight"], sd["gat_layers.1.lin_dst.weight"])
+    assert sd["gat_layers.0.lin_src.weight"].shape == (128, 12) and sd["gat_layers.2.att_dst"].shape == (1, 4, 32)
+    back = load_official_encoder(tmp_path / "e.pt", edge_index=ei)
+    x = torch.randn(2, 120, 12)
+    with torch.no_grad():
+        assert torch.equal(back(x), enc(x))
