@@ -1,0 +1,137 @@
+//! Reading numpy inputs without needless copies, and handing Rust buffers to numpy
+//! without any.
+use numpy::{Element, IntoPyArray, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::prelude::*;
+
+use crate::errors::value_error;
+
+/// A contiguous view of an input array, or an owned copy when the input was strided
+/// or of another dtype.
+pub struct Input<T> {
+    pub data: Vec<T>,
+    pub shape: Vec<usize>,
+}
+
+/// Floats as f64, converting any numeric dtype once.
+pub fn f64_input(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Input<f64>> {
+    let array: PyArrayLikeDyn<'_, f64, numpy::AllowTypeChange> = obj
+        .extract()
+        .map_err(|_| value_error(format!("{what} must be a numeric array, got {}", type_name(obj))))?;
+    let shape = array.shape().to_vec();
+    let data = match array.as_slice() {
+        Ok(slice) => slice.to_vec(),
+        Err(_) => array.as_array().iter().copied().collect(),
+    };
+    Ok(Input { data, shape })
+}
+
+/// Raw force counts of any integer or float dtype, read in place when contiguous.
+pub enum Forces<'py> {
+    F32(numpy::PyReadonlyArrayDyn<'py, f32>),
+    F64(numpy::PyReadonlyArrayDyn<'py, f64>),
+    I16(numpy::PyReadonlyArrayDyn<'py, i16>),
+    I32(numpy::PyReadonlyArrayDyn<'py, i32>),
+    I64(numpy::PyReadonlyArrayDyn<'py, i64>),
+    U8(numpy::PyReadonlyArrayDyn<'py, u8>),
+    I8(numpy::PyReadonlyArrayDyn<'py, i8>),
+}
+
+fn contiguous<'py, T: Element>(obj: &Bound<'py, PyAny>) -> Option<numpy::PyReadonlyArrayDyn<'py, T>> {
+    let array = obj.downcast::<PyArrayDyn<T>>().ok()?;
+    if array.is_contiguous() {
+        array.try_readonly().ok()
+    } else {
+        None
+    }
+}
+
+impl<'py> Forces<'py> {
+    pub fn extract(obj: &Bound<'py, PyAny>) -> PyResult<Forces<'py>> {
+        if let Some(a) = contiguous::<f32>(obj) {
+            return Ok(Forces::F32(a));
+        }
+        if let Some(a) = contiguous::<i16>(obj) {
+            return Ok(Forces::I16(a));
+        }
+        if let Some(a) = contiguous::<i32>(obj) {
+            return Ok(Forces::I32(a));
+        }
+        if let Some(a) = contiguous::<i64>(obj) {
+            return Ok(Forces::I64(a));
+        }
+        if let Some(a) = contiguous::<u8>(obj) {
+            return Ok(Forces::U8(a));
+        }
+        if let Some(a) = contiguous::<i8>(obj) {
+            return Ok(Forces::I8(a));
+        }
+        // Anything else (f64, lists, strided views, other dtypes) becomes contiguous f64.
+        let array = obj
+            .extract::<PyArrayLikeDyn<'py, f64, numpy::AllowTypeChange>>()
+            .map_err(|_| value_error(format!("raw_force must be a numeric array, got {}", type_name(obj))))?;
+        if array.is_contiguous() {
+            return Ok(Forces::F64((*array).clone()));
+        }
+        let owned = array.as_array().as_standard_layout().into_owned();
+        Ok(Forces::F64(owned.into_pyarray(obj.py()).readonly()))
+    }
+
+    pub fn shape(&self) -> Vec<usize> {
+        match self {
+            Forces::F32(a) => a.shape().to_vec(),
+            Forces::F64(a) => a.shape().to_vec(),
+            Forces::I16(a) => a.shape().to_vec(),
+            Forces::I32(a) => a.shape().to_vec(),
+            Forces::I64(a) => a.shape().to_vec(),
+            Forces::U8(a) => a.shape().to_vec(),
+            Forces::I8(a) => a.shape().to_vec(),
+        }
+    }
+}
+
+/// Dispatch a generic closure over the dtype of a `Forces`, with the GIL released.
+#[macro_export]
+macro_rules! with_forces {
+    ($py:expr, $forces:expr, |$slice:ident| $body:expr) => {
+        match &$forces {
+            $crate::arrays::Forces::F32(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::F64(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::I16(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::I32(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::I64(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::U8(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+            $crate::arrays::Forces::I8(a) => {
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                $py.allow_threads(|| $body)
+            }
+        }
+    };
+}
+
+/// Move a Rust buffer into a numpy array of the given shape (no copy).
+pub fn to_numpy<'py, T: Element>(py: Python<'py>, data: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    let flat = data.into_pyarray(py);
+    Ok(flat.reshape(shape)?.into_any())
+}
+
+pub fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}

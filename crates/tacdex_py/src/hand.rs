@@ -1,0 +1,296 @@
+//! `tacdex_core.Hand`: a sensorised hand and its batched tactile features.
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use tactile_core::{
+    FeatureOptions, FeatureSet, GraphOptions, Hand, Neighbourhood, PoseSource, RotationRepr, FEATURE_KEYS,
+};
+
+use crate::arrays::{f64_input, to_numpy, Forces};
+use crate::errors::{to_py, value_error};
+use crate::with_forces;
+
+#[pyclass(name = "Hand", module = "tacdex_core", frozen)]
+pub struct PyHand {
+    inner: Arc<Hand>,
+}
+
+/// Frames in a call and whether the caller passed a single frame (no batch axis).
+struct Batch {
+    frames: usize,
+    single: bool,
+}
+
+impl PyHand {
+    fn force_batch(&self, shape: &[usize]) -> PyResult<Batch> {
+        let t = self.inner.num_taxels();
+        match shape {
+            [a, 3] if *a == t => Ok(Batch { frames: 1, single: true }),
+            [n, a, 3] if *a == t => Ok(Batch { frames: *n, single: false }),
+            other => Err(value_error(format!("raw_force must have shape (N, {t}, 3) or ({t}, 3), got {other:?}"))),
+        }
+    }
+
+    fn shaped(&self, batch: &Batch, per_frame: &[usize]) -> Vec<usize> {
+        let mut shape = if batch.single { Vec::new() } else { vec![batch.frames] };
+        shape.extend_from_slice(per_frame);
+        shape
+    }
+}
+
+#[pymethods]
+impl PyHand {
+    /// Load a hand description (TOML); `urdf` replaces the URDF the description names.
+    #[staticmethod]
+    #[pyo3(signature = (path, urdf=None))]
+    fn from_description(py: Python<'_>, path: PathBuf, urdf: Option<PathBuf>) -> PyResult<Self> {
+        let hand = py
+            .allow_threads(|| Hand::from_description_path(&path, urdf.as_deref()))
+            .map_err(to_py)?;
+        Ok(PyHand { inner: Arc::new(hand) })
+    }
+
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    #[getter]
+    fn base_link(&self) -> String {
+        self.inner.base_link.clone()
+    }
+
+    /// URDF joint names in the driver's order: the columns of `joints`.
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.joint_names().to_vec()
+    }
+
+    /// (lower, upper) of each joint, driver order.
+    #[getter]
+    fn joint_limits(&self) -> Vec<(f64, f64)> {
+        self.inner.joint_limits()
+    }
+
+    #[getter]
+    fn sensor_names(&self) -> Vec<String> {
+        self.inner.sensor_names().into_iter().map(String::from).collect()
+    }
+
+    /// Link each sensor is mounted on.
+    #[getter]
+    fn sensor_links(&self) -> Vec<String> {
+        self.inner.sensors().iter().map(|s| s.link.clone()).collect()
+    }
+
+    /// Sensor type name of each sensor.
+    #[getter]
+    fn sensor_types(&self) -> Vec<String> {
+        self.inner.sensors().iter().map(|s| self.inner.layouts()[s.layout].name.clone()).collect()
+    }
+
+    /// (first taxel, taxel count) of each sensor in the (T, 3) force layout.
+    #[getter]
+    fn sensor_taxels(&self) -> Vec<(usize, usize)> {
+        self.inner.sensors().iter().map(|s| (s.first_taxel, s.num_taxels)).collect()
+    }
+
+    /// Sensor origin offsets in their link frames, (S, 4, 4).
+    #[getter]
+    fn sensor_offsets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let mut data = vec![0.0f32; self.inner.sensors().len() * 16];
+        for (s, sensor) in self.inner.sensors().iter().enumerate() {
+            sensor.offset.write_row_major(&mut data[s * 16..s * 16 + 16]);
+        }
+        to_numpy(py, data, &[self.inner.sensors().len(), 4, 4])
+    }
+
+    #[getter]
+    fn num_taxels(&self) -> usize {
+        self.inner.num_taxels()
+    }
+
+    #[getter]
+    fn num_sensors(&self) -> usize {
+        self.inner.sensors().len()
+    }
+
+    #[getter]
+    fn num_joints(&self) -> usize {
+        self.inner.num_joints()
+    }
+
+    /// (H, W) of `tactile_image`.
+    #[getter]
+    fn image_shape(&self) -> (usize, usize) {
+        let [h, w] = self.inner.image_shape();
+        (h, w)
+    }
+
+    /// Force scale per taxel: features carry raw / divisor.
+    #[getter]
+    fn force_divisor(&self) -> Vec<f64> {
+        self.inner.sensors().iter().map(|s| self.inner.layouts()[s.layout].force_divisor).collect()
+    }
+
+    /// Newtons per raw count of each sensor (None where the description does not say).
+    #[getter]
+    fn newtons_per_count(&self) -> Vec<Option<f64>> {
+        self.inner.sensors().iter().map(|s| self.inner.layouts()[s.layout].newtons_per_count).collect()
+    }
+
+    /// Taxel positions in their sensor frames (T, 3), metres.
+    #[getter]
+    fn taxel_offsets<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.per_taxel(py, |layout, k| layout.taxels[k])
+    }
+
+    /// Canonical taxel coordinates (T, 3): each sensor centred, diagonal 2.
+    #[getter]
+    fn canonical_taxels<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        self.per_taxel(py, |layout, k| layout.canonical[k])
+    }
+
+    /// Tactile features of a batch. joints (N, J) in driver order, raw_force (N, T, 3)
+    /// raw counts of any numeric dtype (single frames: (J,) and (T, 3)). Returns a dict
+    /// of float32 arrays: sensor_pose (N,S,4,4), taxel_xyz (N,T,3), canonical (N,T,12),
+    /// raw9 (N,T,9), flat_force (N,3T), net_force (N,3), sensor_net_force (N,S,3),
+    /// net_torque (N,3). `rotation` ("euler", "quat", "rot6d") and `pose` ("sensor",
+    /// "taxel") select options beyond the paper; `base_rotation` (N,3,3) expresses every
+    /// output in a rotated base frame; `keys` limits the outputs computed.
+    #[pyo3(signature = (joints, raw_force, *, rotation="euler", pose="sensor", base_rotation=None, keys=None))]
+    fn featurize<'py>(
+        &self,
+        py: Python<'py>,
+        joints: &Bound<'py, PyAny>,
+        raw_force: &Bound<'py, PyAny>,
+        rotation: &str,
+        pose: &str,
+        base_rotation: Option<&Bound<'py, PyAny>>,
+        keys: Option<Vec<String>>,
+    ) -> PyResult<Bound<'py, PyDict>> {
+        let options = FeatureOptions {
+            rotation: RotationRepr::parse(rotation).map_err(to_py)?,
+            pose: PoseSource::parse(pose).map_err(to_py)?,
+        };
+        let set = match &keys {
+            Some(keys) => FeatureSet::from_keys(keys.iter().map(String::as_str)).map_err(to_py)?,
+            None => FeatureSet::default(),
+        };
+        let joints = f64_input(joints, "joints")?;
+        let forces = Forces::extract(raw_force)?;
+        let batch = self.force_batch(&forces.shape())?;
+        let j = self.inner.num_joints();
+        let expected_joints: Vec<usize> = if batch.single { vec![j] } else { vec![batch.frames, j] };
+        if joints.shape != expected_joints {
+            return Err(value_error(format!(
+                "joints must have shape {expected_joints:?} to match raw_force {:?}, got {:?}",
+                forces.shape(),
+                joints.shape
+            )));
+        }
+        let rotation_input = match base_rotation {
+            Some(obj) => {
+                let r = f64_input(obj, "base_rotation")?;
+                let expected: Vec<usize> = if batch.single { vec![3, 3] } else { vec![batch.frames, 3, 3] };
+                if r.shape != expected {
+                    return Err(value_error(format!("base_rotation must have shape {expected:?}, got {:?}", r.shape)));
+                }
+                Some(r.data)
+            }
+            None => None,
+        };
+        let hand = &self.inner;
+        let frames = batch.frames;
+        let features = with_forces!(py, forces, |slice| hand.featurize(
+            &joints.data,
+            slice,
+            rotation_input.as_deref(),
+            frames,
+            &options,
+            set
+        ))
+        .map_err(to_py)?;
+        let s = hand.sensors().len();
+        let t = hand.num_taxels();
+        let shapes: [Vec<usize>; 8] = [
+            vec![s, 4, 4],
+            vec![t, 3],
+            vec![t, options.canonical_dim()],
+            vec![t, options.raw_dim()],
+            vec![3 * t],
+            vec![3],
+            vec![s, 3],
+            vec![3],
+        ];
+        let out = PyDict::new(py);
+        for ((key, data), shape) in FEATURE_KEYS.iter().zip(features.into_arrays()).zip(&shapes) {
+            if set.0[FEATURE_KEYS.iter().position(|k| k == key).expect("known key")] {
+                out.set_item(*key, to_numpy(py, data, &self.shaped(&batch, shape))?)?;
+            }
+        }
+        Ok(out)
+    }
+
+    /// Whole-hand tactile image for T-DEX: raw_force (N, T, 3) -> (N, 3, H, W) float32,
+    /// each sensor's grid a block of pixels, channels = force axes (raw / divisor).
+    fn tactile_image<'py>(&self, py: Python<'py>, raw_force: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let forces = Forces::extract(raw_force)?;
+        let batch = self.force_batch(&forces.shape())?;
+        let hand = &self.inner;
+        let frames = batch.frames;
+        let image = with_forces!(py, forces, |slice| hand.tactile_image(slice, frames)).map_err(to_py)?;
+        let [h, w] = hand.image_shape();
+        to_numpy(py, image, &self.shaped(&batch, &[3, h, w]))
+    }
+
+    /// Taxel graph as a PyG edge_index (2, E * batch) int64, graph g's nodes offset by
+    /// g * num_taxels. kind "four" (published) or "eight"; `tip_pulp` and
+    /// `thumb_fingers` add inter-sensor edges.
+    #[pyo3(signature = (kind="four", self_loops=true, batch=1, tip_pulp=false, thumb_fingers=false))]
+    fn edge_index<'py>(
+        &self,
+        py: Python<'py>,
+        kind: &str,
+        self_loops: bool,
+        batch: usize,
+        tip_pulp: bool,
+        thumb_fingers: bool,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let options = GraphOptions { kind: Neighbourhood::parse(kind).map_err(to_py)?, self_loops, tip_pulp, thumb_fingers };
+        let hand = &self.inner;
+        let data = py.allow_threads(|| hand.edge_index(&options, batch)).map_err(to_py)?;
+        let e = data.len() / 2;
+        to_numpy(py, data, &[2, e])
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Hand(name={:?}, base={:?}, joints={}, sensors={}, taxels={})",
+            self.inner.name,
+            self.inner.base_link,
+            self.inner.num_joints(),
+            self.inner.sensors().len(),
+            self.inner.num_taxels()
+        )
+    }
+}
+
+impl PyHand {
+    fn per_taxel<'py>(
+        &self,
+        py: Python<'py>,
+        value: impl Fn(&tactile_core::TaxelLayout, usize) -> nalgebra::Vector3<f64>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let mut data = Vec::with_capacity(self.inner.num_taxels() * 3);
+        for sensor in self.inner.sensors() {
+            let layout = &self.inner.layouts()[sensor.layout];
+            for k in 0..sensor.num_taxels {
+                data.extend(value(layout, k).iter().map(|v| *v as f32));
+            }
+        }
+        to_numpy(py, data, &[self.inner.num_taxels(), 3])
+    }
+}

@@ -1,0 +1,121 @@
+//! `tacdex_core.Robot`: a URDF's kinematic tree and batched forward kinematics.
+use std::sync::Arc;
+
+use pyo3::prelude::*;
+use tactile_core::{Pose, Robot};
+
+use crate::arrays::{f64_input, to_numpy};
+use crate::errors::{to_py, value_error};
+
+#[pyclass(name = "Robot", module = "tacdex_core", frozen)]
+pub struct PyRobot {
+    inner: Arc<Robot>,
+}
+
+#[pymethods]
+impl PyRobot {
+    /// Load a URDF file. Meshes are never opened, so missing meshes and `package://`
+    /// paths are fine.
+    #[staticmethod]
+    fn from_urdf(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Self> {
+        let robot = py.allow_threads(|| Robot::from_urdf_path(&path)).map_err(to_py)?;
+        Ok(PyRobot { inner: Arc::new(robot) })
+    }
+
+    /// Parse URDF text.
+    #[staticmethod]
+    fn from_urdf_string(text: &str) -> PyResult<Self> {
+        Ok(PyRobot { inner: Arc::new(Robot::from_urdf_str(text).map_err(to_py)?) })
+    }
+
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+
+    /// Actuated joints in URDF order (mimic joints follow their leader and are not listed).
+    #[getter]
+    fn joint_names(&self) -> Vec<String> {
+        self.inner.joint_names().into_iter().map(String::from).collect()
+    }
+
+    #[getter]
+    fn link_names(&self) -> Vec<String> {
+        self.inner.link_names().to_vec()
+    }
+
+    #[getter]
+    fn root_link(&self) -> String {
+        self.inner.root_link().to_string()
+    }
+
+    #[getter]
+    fn num_dof(&self) -> usize {
+        self.inner.num_dof()
+    }
+
+    /// (lower, upper) per actuated joint; continuous joints are unbounded.
+    #[getter]
+    fn joint_limits(&self) -> Vec<(f64, f64)> {
+        self.inner.joint_limits()
+    }
+
+    /// Poses of every link (in `link_names` order) relative to `base` (the root link by
+    /// default): q (N, ndof) -> (N, L, 4, 4) float64, or (ndof,) -> (L, 4, 4).
+    #[pyo3(signature = (q, base=None))]
+    fn link_poses<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        base: Option<&str>,
+    ) -> PyResult<Bound<'py, PyAny>> {
+        let input = f64_input(q, "q")?;
+        let dof = self.inner.num_dof();
+        let (frames, single) = match input.shape.as_slice() {
+            [d] if *d == dof => (1, true),
+            [n, d] if *d == dof => (*n, false),
+            other => {
+                return Err(value_error(format!("q must have shape (N, {dof}) or ({dof},), got {other:?}")))
+            }
+        };
+        if let Some(i) = input.data.iter().position(|v| !v.is_finite()) {
+            return Err(value_error(format!("q contains a non-finite value (NaN or inf) at index {i}")));
+        }
+        let base = match base {
+            Some(name) => self.inner.link_id(name).map_err(to_py)?,
+            None => self.inner.link_id(self.inner.root_link()).map_err(to_py)?,
+        };
+        let robot = self.inner.clone();
+        let links = robot.link_names().len();
+        let data = py.allow_threads(move || {
+            let program = robot.program(base, None);
+            let slots: Vec<usize> = (0..links).map(|l| program.slot(l).expect("all links reached")).collect();
+            let mut poses = vec![Pose::IDENTITY; program.num_slots()];
+            let mut out = vec![0.0f64; frames * links * 16];
+            for (f, frame) in out.chunks_mut(links * 16).enumerate() {
+                program.run(&input.data[f * dof..(f + 1) * dof], &mut poses);
+                for (l, &slot) in slots.iter().enumerate() {
+                    let m = poses[slot].to_matrix();
+                    for r in 0..4 {
+                        for c in 0..4 {
+                            frame[l * 16 + r * 4 + c] = m[(r, c)];
+                        }
+                    }
+                }
+            }
+            out
+        });
+        let shape: Vec<usize> = if single { vec![links, 4, 4] } else { vec![frames, links, 4, 4] };
+        to_numpy(py, data, &shape)
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Robot(name={:?}, links={}, dof={}, root={:?})",
+            self.inner.name,
+            self.inner.link_names().len(),
+            self.inner.num_dof(),
+            self.inner.root_link()
+        )
+    }
+}

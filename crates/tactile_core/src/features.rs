@@ -1,0 +1,439 @@
+//! Batched tactile features: sensor poses, taxel positions, the canonical 12-D and raw 9-D
+//! representations, flat forces, net force and torque.
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use rayon::prelude::*;
+
+use crate::error::{Result, TactileError};
+use crate::hand::Hand;
+use crate::pose::Pose;
+
+/// How a sensor's orientation enters the features.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum RotationRepr {
+    /// Extrinsic x-y-z Euler angles divided by pi (published).
+    #[default]
+    Euler,
+    /// Unit quaternion (w, x, y, z) with w >= 0: no wrap-around jump.
+    Quaternion,
+    /// The first two columns of R (continuous, Zhou et al. 2019).
+    Rot6d,
+}
+
+impl RotationRepr {
+    pub fn dim(self) -> usize {
+        match self {
+            RotationRepr::Euler => 3,
+            RotationRepr::Quaternion => 4,
+            RotationRepr::Rot6d => 6,
+        }
+    }
+
+    pub fn parse(name: &str) -> Result<RotationRepr> {
+        match name {
+            "euler" => Ok(RotationRepr::Euler),
+            "quat" | "quaternion" => Ok(RotationRepr::Quaternion),
+            "rot6d" | "6d" => Ok(RotationRepr::Rot6d),
+            _ => Err(TactileError::InvalidArgument(format!(
+                "unknown rotation representation '{name}' (use 'euler', 'quat' or 'rot6d')"
+            ))),
+        }
+    }
+}
+
+/// Which position the pose part of the canonical features carries.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum PoseSource {
+    /// The sensor origin, shared by its taxels (published).
+    #[default]
+    Sensor,
+    /// Each taxel's own position.
+    Taxel,
+}
+
+impl PoseSource {
+    pub fn parse(name: &str) -> Result<PoseSource> {
+        match name {
+            "sensor" => Ok(PoseSource::Sensor),
+            "taxel" => Ok(PoseSource::Taxel),
+            _ => Err(TactileError::InvalidArgument(format!("unknown pose source '{name}' (use 'sensor' or 'taxel')"))),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct FeatureOptions {
+    pub rotation: RotationRepr,
+    pub pose: PoseSource,
+}
+
+impl FeatureOptions {
+    pub fn canonical_dim(&self) -> usize {
+        3 + self.rotation.dim() + 3 + 3
+    }
+
+    pub fn raw_dim(&self) -> usize {
+        3 + self.rotation.dim() + 3
+    }
+}
+
+/// Output keys, in the order `Features` lists them.
+pub const FEATURE_KEYS: [&str; 8] =
+    ["sensor_pose", "taxel_xyz", "canonical", "raw9", "flat_force", "net_force", "sensor_net_force", "net_torque"];
+
+/// Which outputs to compute (all by default).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FeatureSet(pub [bool; 8]);
+
+impl Default for FeatureSet {
+    fn default() -> Self {
+        FeatureSet([true; 8])
+    }
+}
+
+impl FeatureSet {
+    pub fn from_keys<'a>(keys: impl IntoIterator<Item = &'a str>) -> Result<FeatureSet> {
+        let mut set = [false; 8];
+        for key in keys {
+            let i = FEATURE_KEYS.iter().position(|k| *k == key).ok_or_else(|| {
+                TactileError::InvalidArgument(format!("unknown feature key '{key}' (known: {})", FEATURE_KEYS.join(", ")))
+            })?;
+            set[i] = true;
+        }
+        Ok(FeatureSet(set))
+    }
+}
+
+/// Feature arrays for N frames, row-major, f32. Keys not requested are empty.
+#[derive(Debug, Clone, Default)]
+pub struct Features {
+    pub frames: usize,
+    pub sensor_pose: Vec<f32>,
+    pub taxel_xyz: Vec<f32>,
+    pub canonical: Vec<f32>,
+    pub raw9: Vec<f32>,
+    pub flat_force: Vec<f32>,
+    pub net_force: Vec<f32>,
+    pub sensor_net_force: Vec<f32>,
+    pub net_torque: Vec<f32>,
+}
+
+impl Features {
+    /// The arrays in `FEATURE_KEYS` order, moved out.
+    pub fn into_arrays(self) -> [Vec<f32>; 8] {
+        [
+            self.sensor_pose,
+            self.taxel_xyz,
+            self.canonical,
+            self.raw9,
+            self.flat_force,
+            self.net_force,
+            self.sensor_net_force,
+            self.net_torque,
+        ]
+    }
+}
+
+/// Raw force counts arrive as whatever integer or float type the caller holds;
+/// reading them in place avoids a conversion pass over the largest input.
+pub trait ForceSample: Copy + Send + Sync {
+    fn to_f64(self) -> f64;
+}
+
+macro_rules! force_sample {
+    ($($t:ty),*) => { $(impl ForceSample for $t { #[inline] fn to_f64(self) -> f64 { self as f64 } })* };
+}
+force_sample!(f64, f32, i8, i16, i32, i64, u8, u16, u32);
+
+/// Frames per parallel work item: big enough to amortise scheduling, small enough to
+/// balance two cores on modest batches.
+const BLOCK: usize = 64;
+
+struct BlockOut<'a> {
+    start: usize,
+    len: usize,
+    outs: [&'a mut [f32]; 8],
+}
+
+struct Scratch {
+    q: Vec<f64>,
+    poses: Vec<Pose>,
+}
+
+impl Hand {
+    /// Per-frame widths of each output (in `FEATURE_KEYS` order).
+    pub fn feature_widths(&self, options: &FeatureOptions) -> [usize; 8] {
+        let s = self.sensors.len();
+        let t = self.num_taxels();
+        [s * 16, t * 3, t * options.canonical_dim(), t * options.raw_dim(), t * 3, 3, s * 3, 3]
+    }
+
+    /// Features of `frames` frames. `joints` is (frames, J) in driver order, `forces`
+    /// (frames, T, 3) raw counts, `base_rotation` an optional (frames, 3, 3) rotation
+    /// applied to the base frame (features are then expressed in the rotated frame).
+    pub fn featurize<F: ForceSample>(
+        &self,
+        joints: &[f64],
+        forces: &[F],
+        base_rotation: Option<&[f64]>,
+        frames: usize,
+        options: &FeatureOptions,
+        keys: FeatureSet,
+    ) -> Result<Features> {
+        let j = self.num_joints();
+        let t = self.num_taxels();
+        expect_len("joints", joints.len(), frames * j, &format!("({frames}, {j})"))?;
+        expect_len("raw_force", forces.len(), frames * t * 3, &format!("({frames}, {t}, 3)"))?;
+        if let Some(index) = joints.iter().position(|v| !v.is_finite()) {
+            return Err(TactileError::NonFiniteInput { what: "joints".into(), index });
+        }
+        if let Some(index) = forces.iter().position(|v| !v.to_f64().is_finite()) {
+            return Err(TactileError::NonFiniteInput { what: "raw_force".into(), index });
+        }
+        if let Some(rot) = base_rotation {
+            expect_len("base_rotation", rot.len(), frames * 9, &format!("({frames}, 3, 3)"))?;
+            check_rotations(rot)?;
+        }
+
+        let widths = self.feature_widths(options);
+        let mut buffers: [Vec<f32>; 8] =
+            std::array::from_fn(|k| if keys.0[k] { vec![0.0f32; frames * widths[k]] } else { Vec::new() });
+        {
+            let nblocks = frames.div_ceil(BLOCK);
+            let mut blocks: Vec<BlockOut> = (0..nblocks)
+                .map(|b| BlockOut {
+                    start: b * BLOCK,
+                    len: BLOCK.min(frames - b * BLOCK),
+                    outs: Default::default(),
+                })
+                .collect();
+            for (k, buffer) in buffers.iter_mut().enumerate() {
+                if keys.0[k] {
+                    for (block, chunk) in blocks.iter_mut().zip(buffer.chunks_mut(BLOCK * widths[k])) {
+                        block.outs[k] = chunk;
+                    }
+                }
+            }
+            let init = || Scratch {
+                q: vec![0.0; self.robot.num_dof()],
+                poses: vec![Pose::IDENTITY; self.program.num_slots()],
+            };
+            let run = |scratch: &mut Scratch, mut block: BlockOut| {
+                for i in 0..block.len {
+                    let f = block.start + i;
+                    let rot = base_rotation.map(|r| Matrix3::from_row_slice(&r[f * 9..f * 9 + 9]));
+                    let mut outs: [&mut [f32]; 8] = Default::default();
+                    for (k, out) in block.outs.iter_mut().enumerate() {
+                        if keys.0[k] {
+                            outs[k] = &mut out[i * widths[k]..(i + 1) * widths[k]];
+                        }
+                    }
+                    self.frame(
+                        &joints[f * j..(f + 1) * j],
+                        &forces[f * t * 3..(f + 1) * t * 3],
+                        rot.as_ref(),
+                        options,
+                        scratch,
+                        outs,
+                    );
+                }
+            };
+            if frames >= 2 * BLOCK {
+                blocks.into_par_iter().for_each_init(init, run);
+            } else {
+                let mut scratch = init();
+                blocks.into_iter().for_each(|b| run(&mut scratch, b));
+            }
+        }
+        let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = buffers;
+        Ok(Features {
+            frames,
+            sensor_pose,
+            taxel_xyz,
+            canonical,
+            raw9,
+            flat_force,
+            net_force,
+            sensor_net_force,
+            net_torque,
+        })
+    }
+
+    #[inline]
+    fn frame<F: ForceSample>(
+        &self,
+        joints: &[f64],
+        forces: &[F],
+        base_rotation: Option<&Matrix3<f64>>,
+        options: &FeatureOptions,
+        scratch: &mut Scratch,
+        outs: [&mut [f32]; 8],
+    ) {
+        let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = outs;
+        self.expand_joints(joints, &mut scratch.q);
+        self.program.run(&scratch.q, &mut scratch.poses);
+        let cdim = options.canonical_dim();
+        let rdim = options.raw_dim();
+        let rot_dim = options.rotation.dim();
+        let mut total_force = Vector3::zeros();
+        let mut total_torque = Vector3::zeros();
+        for (s, sensor) in self.sensors.iter().enumerate() {
+            let layout = &self.layouts[sensor.layout];
+            let mut link = scratch.poses[sensor.slot];
+            if let Some(r) = base_rotation {
+                link = Pose { rot: r * link.rot, trans: r * link.trans };
+            }
+            let pose = link.compose(&sensor.offset);
+            if !sensor_pose.is_empty() {
+                pose.write_row_major(&mut sensor_pose[s * 16..s * 16 + 16]);
+            }
+            let mut rot_features = [0.0f32; 6];
+            write_rotation(&pose.rot, options.rotation, &mut rot_features);
+            let force_to_base = link.rot * layout.force_axes;
+            let inv_divisor = 1.0 / layout.force_divisor;
+            let mut sensor_force = Vector3::zeros();
+            for k in 0..sensor.num_taxels {
+                let taxel = sensor.first_taxel + k;
+                let raw = &forces[taxel * 3..taxel * 3 + 3];
+                let f = Vector3::new(raw[0].to_f64(), raw[1].to_f64(), raw[2].to_f64()) * inv_divisor;
+                let p = pose.apply(&layout.taxels[k]);
+                let f_base = force_to_base * f;
+                sensor_force += f_base;
+                total_torque += p.cross(&f_base);
+                if !taxel_xyz.is_empty() {
+                    write3(&mut taxel_xyz[taxel * 3..], &p);
+                }
+                if !canonical.is_empty() {
+                    let row = &mut canonical[taxel * cdim..(taxel + 1) * cdim];
+                    let position = match options.pose {
+                        crate::features::PoseSource::Sensor => pose.trans,
+                        crate::features::PoseSource::Taxel => p,
+                    };
+                    write3(row, &position);
+                    row[3..3 + rot_dim].copy_from_slice(&rot_features[..rot_dim]);
+                    write3(&mut row[3 + rot_dim..], &layout.canonical[k]);
+                    write3(&mut row[6 + rot_dim..], &f);
+                }
+                if !raw9.is_empty() {
+                    let row = &mut raw9[taxel * rdim..(taxel + 1) * rdim];
+                    write3(row, &p);
+                    row[3..3 + rot_dim].copy_from_slice(&rot_features[..rot_dim]);
+                    write3(&mut row[3 + rot_dim..], &f);
+                }
+                if !flat_force.is_empty() {
+                    write3(&mut flat_force[taxel * 3..], &f);
+                }
+            }
+            if !sensor_net_force.is_empty() {
+                write3(&mut sensor_net_force[s * 3..], &sensor_force);
+            }
+            total_force += sensor_force;
+        }
+        if !net_force.is_empty() {
+            write3(net_force, &total_force);
+        }
+        if !net_torque.is_empty() {
+            write3(net_torque, &total_torque);
+        }
+    }
+
+    /// Whole-hand tactile image (frames, 3, H, W): each sensor's grid is a block of
+    /// pixels, channels are the force axes (raw / divisor), pixels without a taxel are 0.
+    pub fn tactile_image<F: ForceSample>(&self, forces: &[F], frames: usize) -> Result<Vec<f32>> {
+        let t = self.num_taxels();
+        expect_len("raw_force", forces.len(), frames * t * 3, &format!("({frames}, {t}, 3)"))?;
+        if let Some(index) = forces.iter().position(|v| !v.to_f64().is_finite()) {
+            return Err(TactileError::NonFiniteInput { what: "raw_force".into(), index });
+        }
+        let mut pixel_of = Vec::with_capacity(t);
+        for sensor in &self.sensors {
+            let layout = &self.layouts[sensor.layout];
+            let grid = layout.grid.as_ref().ok_or_else(|| {
+                TactileError::InvalidArgument(format!(
+                    "sensor type '{}' has no grid cells, so it has no place in the tactile image",
+                    layout.name
+                ))
+            })?;
+            for (k, cell) in grid.iter().enumerate().take(sensor.num_taxels) {
+                let row = sensor.image_block[0] * self.block_shape[0] + cell[0];
+                let col = sensor.image_block[1] * self.block_shape[1] + cell[1];
+                pixel_of.push((row * self.image_shape[1] + col, 1.0 / layout.force_divisor, k));
+            }
+        }
+        let plane = self.image_shape[0] * self.image_shape[1];
+        let mut image = vec![0.0f32; frames * 3 * plane];
+        image.par_chunks_mut(3 * plane).enumerate().for_each(|(f, out)| {
+            for (taxel, &(pixel, inv_divisor, _)) in pixel_of.iter().enumerate() {
+                for axis in 0..3 {
+                    out[axis * plane + pixel] = (forces[(f * t + taxel) * 3 + axis].to_f64() * inv_divisor) as f32;
+                }
+            }
+        });
+        Ok(image)
+    }
+}
+
+#[inline]
+fn write3(out: &mut [f32], v: &Vector3<f64>) {
+    out[0] = v.x as f32;
+    out[1] = v.y as f32;
+    out[2] = v.z as f32;
+}
+
+/// Extrinsic x-y-z Euler angles (R = Rz(c) Ry(b) Rx(a)), as scipy's `as_euler('xyz')`.
+pub fn euler_xyz(r: &Matrix3<f64>) -> [f64; 3] {
+    let b = (-r[(2, 0)]).atan2((r[(0, 0)] * r[(0, 0)] + r[(1, 0)] * r[(1, 0)]).sqrt());
+    if (r[(2, 0)].abs() - 1.0).abs() < 1e-12 {
+        // Gimbal lock: only a + c (or a - c) is defined; put it all in a, as scipy does with c = 0.
+        let a = (-r[(1, 2)]).atan2(r[(1, 1)]);
+        return [a, b, 0.0];
+    }
+    [r[(2, 1)].atan2(r[(2, 2)]), b, r[(1, 0)].atan2(r[(0, 0)])]
+}
+
+fn write_rotation(r: &Matrix3<f64>, repr: RotationRepr, out: &mut [f32; 6]) {
+    match repr {
+        RotationRepr::Euler => {
+            let e = euler_xyz(r);
+            for i in 0..3 {
+                out[i] = (e[i] / std::f64::consts::PI) as f32;
+            }
+        }
+        RotationRepr::Quaternion => {
+            let q = UnitQuaternion::from_matrix(r);
+            let sign = if q.w < 0.0 { -1.0 } else { 1.0 };
+            for (o, v) in out.iter_mut().zip([q.w, q.i, q.j, q.k]) {
+                *o = (sign * v) as f32;
+            }
+        }
+        RotationRepr::Rot6d => {
+            for (i, o) in out.iter_mut().enumerate() {
+                *o = r[(i % 3, i / 3)] as f32;
+            }
+        }
+    }
+}
+
+fn expect_len(what: &str, got: usize, expected: usize, shape: &str) -> Result<()> {
+    if got != expected {
+        return Err(TactileError::Shape {
+            what: what.to_string(),
+            expected: format!("{expected} values {shape}"),
+            got: got.to_string(),
+        });
+    }
+    Ok(())
+}
+
+fn check_rotations(rot: &[f64]) -> Result<()> {
+    for (f, chunk) in rot.chunks_exact(9).enumerate() {
+        let m = Matrix3::from_row_slice(chunk);
+        let err = (m.transpose() * m - Matrix3::identity()).abs().max();
+        if !err.is_finite() || err > 1e-6 || m.determinant() < 0.0 {
+            return Err(TactileError::InvalidArgument(format!(
+                "base_rotation[{f}] is not a rotation matrix (|R^T R - I| = {err:.3e}, det = {:.3})",
+                m.determinant()
+            )));
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,44 @@
+"""The `tacdex` command line. Each area adds its own subcommands from its `cli` module,
+so areas never edit one shared file: a module listed here provides
+`add_commands(subparsers)`, and each subcommand sets `func` to a callable taking the args."""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+# Modules that contribute subcommands; missing ones (areas not installed yet) are skipped.
+COMMAND_MODULES = (
+    "tacdex.demo",
+    "tacdex.pretrain.cli",
+    "tacdex.policy.cli",
+    "tacdex.sim.cli",
+    "tacdex.bench.cli",
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tacdex", description="3D tactile representation, pretraining and policies")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as err:
+            if err.name and (name == err.name or name.startswith(err.name + ".")):
+                continue
+            raise
+        module.add_commands(subparsers)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return int(args.func(args) or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
