@@ -1,0 +1,256 @@
+"""The MuJoCo scene: the project's LEAP + PaXini description compiled by MuJoCo, plus the
+sim-only parts (floating wrist, servos, tactile pads, taxel sites, table, lights, camera).
+
+Nothing here changes the kinematics: the URDF is loaded as is (joint origins, axes and
+limits), and pads/sites are placed at the hand description's published sensor poses. All
+sim-only choices live in `SimConfig` so they are named, saved with play data and
+overridable.
+"""
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+import tacdex
+
+#: Prefix of the names the scene builder gives to the sim-only elements it adds.
+PAD_PREFIX = "pad_"
+TAXEL_PREFIX = "taxel_"
+SENSOR_SITE_PREFIX = "sensor_"
+WRIST_MOCAP = "wrist_target"
+WRIST_WELD = "wrist_weld"
+DEFAULT_CAMERA = "diagonal"
+
+
+@dataclass
+class SimConfig:
+    """Physical and rendering settings of the simulated hand (SI units)."""
+
+    hand: str = "leap_paxini"
+    timestep: float = 0.002
+    integrator: str = "implicitfast"
+    cone: str = "elliptic"
+    impratio: float = 10.0
+    multiccd: bool = True
+    # Servos (Dynamixel XC330 in current-based position mode on the LEAP hand): a stiff
+    # position loop, torque limited to the URDF effort limit.
+    kp: float = 3.0  # N m / rad
+    joint_damping: float = 0.1  # N m s / rad
+    armature: float = 0.001  # kg m^2 (reflected rotor inertia)
+    frictionloss: float = 0.005  # N m
+    # Wrist: a mocap target welded to the palm (the arm's end-effector control).
+    wrist_solref: tuple[float, float] = (0.01, 1.0)
+    gravity_compensation: bool = True  # the arm and servos hold the hand's own weight
+    # Pads: PaXini elastomer, modelled as a convex shell through the taxel table.
+    pad_friction: float = 1.0
+    pad_solref: tuple[float, float] = (0.008, 1.0)
+    pad_solimp: tuple[float, float, float] = (0.9, 0.97, 0.002)
+    pad_margin_m: float = 0.0022  # how far the pad reaches past its outermost taxels
+    pad_depth_m: float = 0.006  # pad thickness behind the taxel surface (into the link)
+    # Camera: the paper's diagonal view of the workspace.
+    width: int = 96
+    height: int = 96
+    camera_pos: tuple[float, float, float] = (0.42, -0.38, 0.40)
+    camera_lookat: tuple[float, float, float] = (0.0, 0.0, 0.05)
+    camera_fovy: float = 45.0
+    table_height: float = 0.0  # world z of the table top
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclass
+class SensorLayout:
+    """The hand description's sensors in a form the simulator uses (all float64, metres)."""
+
+    names: list[str]
+    links: list[str]
+    types: list[str]
+    origins: np.ndarray  # (S,3) sensor origin in the link frame (the sensor frame has the link's orientation)
+    taxels: np.ndarray  # (S,15,3) taxel positions in the sensor frame
+    force_axes: np.ndarray  # (S,3,3) sensor axes -> link axes
+    newtons_per_count: np.ndarray  # (S,)
+    joint_names: list[str]  # URDF joint names in driver order
+    joint_limits: np.ndarray  # (16,2) driver order
+    urdf: Path
+    base_link: str
+
+    @property
+    def num_taxels(self) -> int:
+        return int(self.taxels.shape[0] * self.taxels.shape[1])
+
+
+def load_layout(hand: str | Path = "leap_paxini") -> SensorLayout:
+    """Sensors and joints from the hand description, through `tacdex_core` (the same numbers
+    featurize uses) plus the force-axis tables from the TOML."""
+    path = tacdex.hand_description_path(hand)
+    h = tacdex.load_hand(path)
+    with open(path, "rb") as f:
+        desc = tomllib.load(f)
+    offsets = np.asarray(h.sensor_offsets, dtype=np.float64)
+    taxel_offsets = np.asarray(h.taxel_offsets, dtype=np.float64)
+    counts = {c for _, c in h.sensor_taxels}
+    if counts != {15}:
+        raise ValueError(f"the simulator expects 15 taxels per sensor, {path} has {sorted(counts)}")
+    taxels = np.stack([taxel_offsets[a : a + n] for a, n in h.sensor_taxels])
+    if not np.allclose(offsets[:, :3, :3], np.eye(3)):
+        raise ValueError("the simulator expects sensor frames with their link's orientation")
+    axes = np.stack([np.asarray(desc["sensor_types"][t]["force_axes"], dtype=np.float64) for t in h.sensor_types])
+    urdf = path.parent / desc["urdf"]
+    return SensorLayout(
+        names=list(h.sensor_names),
+        links=list(h.sensor_links),
+        types=list(h.sensor_types),
+        origins=offsets[:, :3, 3].copy(),
+        taxels=taxels,
+        force_axes=axes,
+        newtons_per_count=np.asarray(h.newtons_per_count, dtype=np.float64),
+        joint_names=list(h.joint_names),
+        joint_limits=np.asarray(h.joint_limits, dtype=np.float64),
+        urdf=urdf,
+        base_link=h.base_link,
+    )
+
+
+def pad_vertices(taxels: np.ndarray, margin: float, depth: float) -> np.ndarray:
+    """Vertices (sensor frame) of a convex pad whose outer (-x) surface passes through the
+    taxels and reaches `margin` past the outermost ones; `depth` of backing towards +x.
+
+    The sensor's outward normal is -x (taxels sit at x ~ -3 mm): the backing goes to +x,
+    into the link."""
+    pts = [taxels]
+    for d in ((0, margin, 0), (0, -margin, 0), (0, 0, margin), (0, 0, -margin)):
+        pts.append(taxels + np.asarray(d))
+    outer = np.concatenate(pts)
+    back = outer.copy()
+    back[:, 0] = taxels[:, 0].max() + depth
+    return np.concatenate([outer, back])
+
+
+def _look_at(pos, target) -> tuple[list[float], list[float]]:
+    """Camera xyaxes looking from pos at target with world z up."""
+    pos = np.asarray(pos, float)
+    fwd = np.asarray(target, float) - pos
+    fwd /= np.linalg.norm(fwd)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    up = np.cross(right, fwd)
+    return right.tolist(), up.tolist()
+
+
+SceneHook = Callable[[mujoco.MjSpec], None]
+
+
+def build_spec(config: SimConfig | None = None, layout: SensorLayout | None = None, *, scene: SceneHook | None = None) -> mujoco.MjSpec:
+    """The scene as an editable `mujoco.MjSpec`: hand, pads, taxel sites, wrist, servos,
+    table, lights and camera. `scene(spec)` may add objects (tasks add theirs this way)
+    before the caller compiles it."""
+    cfg = config or SimConfig()
+    lay = layout or load_layout(cfg.hand)
+    spec = mujoco.MjSpec.from_file(str(lay.urdf))
+    spec.modelname = "tacdex_" + Path(lay.urdf).stem
+    spec.option.timestep = cfg.timestep
+    spec.option.integrator = {
+        "euler": mujoco.mjtIntegrator.mjINT_EULER,
+        "implicitfast": mujoco.mjtIntegrator.mjINT_IMPLICITFAST,
+        "implicit": mujoco.mjtIntegrator.mjINT_IMPLICIT,
+        "rk4": mujoco.mjtIntegrator.mjINT_RK4,
+    }[cfg.integrator]
+    spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC if cfg.cone == "elliptic" else mujoco.mjtCone.mjCONE_PYRAMIDAL
+    spec.option.impratio = cfg.impratio
+    if cfg.multiccd:
+        spec.option.enableflags |= int(mujoco.mjtEnableBit.mjENBL_MULTICCD)
+    spec.visual.global_.offwidth = max(640, cfg.width)
+    spec.visual.global_.offheight = max(480, cfg.height)
+    spec.visual.quality.shadowsize = 1024
+
+    hand_bodies = [b for b in spec.bodies if b.name != "world"]
+    palm = spec.body(lay.base_link)
+    palm.add_freejoint(name="wrist")
+    for b in hand_bodies:
+        if cfg.gravity_compensation:
+            b.gravcomp = 1.0
+    hand_rgba = [0.15, 0.15, 0.17, 1.0]
+    for g in spec.geoms:
+        g.rgba = hand_rgba
+        g.friction = [0.6, 0.01, 0.0002]
+
+    # Servos, in driver order (the actuator vector is the driver's joint vector).
+    for j in spec.joints:
+        if j.type == mujoco.mjtJoint.mjJNT_HINGE:
+            j.damping = cfg.joint_damping
+            j.armature = cfg.armature
+            j.frictionloss = cfg.frictionloss
+    for name, (lo, hi) in zip(lay.joint_names, lay.joint_limits):
+        joint = spec.joint(name)
+        effort = 0.95
+        a = spec.add_actuator(name=f"servo_{name}", target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        a.set_to_position(kp=cfg.kp)
+        a.ctrllimited = True
+        a.ctrlrange = [lo, hi]
+        a.forcelimited = True
+        a.forcerange = [-effort, effort]
+        assert joint is not None
+
+    # Pads and taxel sites at the published sensor poses.
+    meshes = {}
+    for t in sorted(set(lay.types)):
+        k = lay.types.index(t)
+        verts = pad_vertices(lay.taxels[k], cfg.pad_margin_m, cfg.pad_depth_m)
+        meshes[t] = spec.add_mesh(name=f"pad_mesh_{t}", uservert=verts.reshape(-1).tolist())
+    pad_rgba = [0.85, 0.85, 0.8, 1.0]
+    for s, (name, link, t) in enumerate(zip(lay.names, lay.links, lay.types)):
+        body = spec.body(link)
+        o = lay.origins[s]
+        g = body.add_geom(
+            name=PAD_PREFIX + name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"pad_mesh_{t}", pos=o.tolist(), rgba=pad_rgba
+        )
+        g.friction = [cfg.pad_friction, 0.005, 0.0001]
+        g.solref = list(cfg.pad_solref)
+        g.solimp = list(cfg.pad_solimp) + [0.5, 2.0]
+        g.priority = 1  # the pad's friction and softness win against objects
+        body.add_site(name=SENSOR_SITE_PREFIX + name, pos=o.tolist(), size=[0.001, 0, 0], group=4)
+        for i, p in enumerate(lay.taxels[s]):
+            body.add_site(name=f"{TAXEL_PREFIX}{name}_{i:02d}", pos=(o + p).tolist(), size=[0.0006, 0, 0], rgba=[0.9, 0.2, 0.1, 1], group=3)
+
+    # Don't let a finger's base collide with the palm it is mounted on (as in most LEAP
+    # models): the description's boxes are coarse and overlap there at rest.
+    for child in ("mcp_joint", "mcp_joint_2", "mcp_joint_3", "pip", "pip_2", "pip_3", "pip_4", "thumb_pip", "thumb_dip"):
+        if spec.body(child) is not None:
+            spec.add_exclude(bodyname1=lay.base_link, bodyname2=child)
+
+    # Wrist: a mocap target welded to the palm.
+    world = spec.worldbody
+    target = world.add_body(name=WRIST_MOCAP, mocap=True, pos=[0, 0, 0.2])
+    eq = spec.add_equality(
+        name=WRIST_WELD, type=mujoco.mjtEq.mjEQ_WELD, name1=WRIST_MOCAP, name2=lay.base_link, objtype=mujoco.mjtObj.mjOBJ_BODY
+    )
+    eq.data = np.array([0, 0, 0, 0, 0, 0, 1, 0, 0, 0, 1] + [0] * (len(eq.data) - 11), dtype=float)
+    eq.solref = list(cfg.wrist_solref)
+
+    # Table, floor, lights, camera.
+    spec.add_texture(name="grid", type=mujoco.mjtTexture.mjTEXTURE_2D, builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER,
+                     rgb1=[0.55, 0.45, 0.35], rgb2=[0.5, 0.4, 0.3], width=256, height=256)
+    spec.add_material(name="table_mat", textures=["", "grid"], texrepeat=[6, 6])
+    zt = cfg.table_height
+    table = world.add_geom(name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.35, 0.35, 0.02], pos=[0, 0, zt - 0.02], material="table_mat")
+    table.friction = [0.8, 0.005, 0.0001]
+    world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[2, 2, 0.1], pos=[0, 0, zt - 0.75], rgba=[0.3, 0.3, 0.32, 1])
+    world.add_light(name="key", pos=[0.3, -0.3, 1.2], dir=[-0.25, 0.25, -1], diffuse=[0.7, 0.7, 0.7], castshadow=True)
+    world.add_light(name="fill", pos=[-0.5, 0.5, 1.0], dir=[0.5, -0.5, -1], diffuse=[0.3, 0.3, 0.3], castshadow=False)
+    spec.visual.headlight.ambient = [0.35, 0.35, 0.35]
+    cam_pos = np.asarray(cfg.camera_pos, float) + [0, 0, zt]
+    right, up = _look_at(cam_pos, np.asarray(cfg.camera_lookat, float) + [0, 0, zt])
+    cam = world.add_camera(name=DEFAULT_CAMERA, pos=cam_pos.tolist(), fovy=cfg.camera_fovy)
+    cam.alt.type = mujoco.mjtOrientation.mjORIENTATION_XYAXES
+    cam.alt.xyaxes = right + up
+
+    if scene is not None:
+        scene(spec)
+    return spec
