@@ -20,8 +20,8 @@ needs_ref = pytest.mark.skipif(not (REF / "official_encoder_golden.npz").exists(
 
 def _core_hand():
     try:
-        import tacdex_core
-        return tacdex_core.load_hand()
+        import tacdex
+        return tacdex.load_hand()
     except Exception:  # noqa: BLE001 - extension not built
         return None
 

@@ -35,13 +35,13 @@ def hand_edge_index(kind: str = "four", self_loops: bool = True, hand=None) -> t
     row 1 target, PyG convention)."""
     if hand is None:
         try:
-            import tacdex_core
+            import tacdex
+            hand = tacdex.load_hand()
         except ImportError as err:  # pragma: no cover - depends on the build
             raise ImportError(
                 "the hand graph comes from the Rust extension tacdex_core; build it with "
                 "`maturin develop --release` or pass edge_index= explicitly"
             ) from err
-        hand = tacdex_core.load_hand()
     ei = hand.edge_index(kind=kind, self_loops=self_loops)
     return torch.as_tensor(ei, dtype=torch.long)
 
@@ -121,22 +121,31 @@ class GATLayer(nn.Module):
         out = self.conv(x, edge_index)
         return self.activation(out) if self.activation is not None else out
 
-    def forward_dense(self, x: torch.Tensor, graph: BlockGraph, bias: torch.Tensor,
-                      has_in: Optional[torch.Tensor]) -> torch.Tensor:
-        """x (B, N, F) -> (B, N, H*C). ``bias`` (G, S, S) on x's device."""
-        B, N, _ = x.shape
-        G, S, H, C = graph.groups, graph.block, self.heads, self.channels
-        h = F.linear(x, self.conv.lin.weight).view(B, G, S, H, C)
-        a_src = (h * self.conv.att_src.view(1, 1, 1, H, C)).sum(-1)  # (B, G, S, H)
-        a_dst = (h * self.conv.att_dst.view(1, 1, 1, H, C)).sum(-1)
-        # logits[b, g, h, i, j] for the edge j -> i
-        logits = a_dst.permute(0, 1, 3, 2).unsqueeze(-1) + a_src.permute(0, 1, 3, 2).unsqueeze(-2)
-        logits = F.leaky_relu(logits, self.negative_slope) + bias.unsqueeze(1)
+    def forward_dense(self, x: torch.Tensor, bias: torch.Tensor, has_in: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Dense attention inside fixed blocks of S nodes: x (*, S, F) -> (*, S, H*C).
+
+        ``bias`` (*, S, S) (broadcastable) is the additive logit mask of the block (log edge
+        multiplicity for j -> i, -inf for no edge); ``has_in`` (*, S) marks nodes with at
+        least one incoming edge (None: all have)."""
+        S, H, C = x.shape[-2], self.heads, self.channels
+        lead = x.shape[:-2]
+        w = self.conv.lin.weight  # (H*C, F)
+        # the attention scores are linear in x: fold att_src / att_dst into the linear map
+        # so one matmul yields the messages and both scores (a_src = (att_src^T W_h) x)
+        w3 = w.view(H, C, -1)
+        w_src = torch.einsum("hc,hcf->hf", self.conv.att_src.view(H, C), w3)
+        w_dst = torch.einsum("hc,hcf->hf", self.conv.att_dst.view(H, C), w3)
+        y = F.linear(x, torch.cat([w, w_src, w_dst], 0))  # (*, S, H*C + 2H)
+        h = y[..., : H * C].view(*lead, S, H, C)
+        a_src = y[..., H * C: H * C + H].transpose(-1, -2)  # (*, H, S)
+        a_dst = y[..., H * C + H:].transpose(-1, -2)
+        # logits[..., h, i, j] for the edge j -> i
+        logits = F.leaky_relu(a_dst.unsqueeze(-1) + a_src.unsqueeze(-2), self.negative_slope) + bias.unsqueeze(-3)
         alpha = torch.softmax(logits, dim=-1)
         if has_in is not None:
-            alpha = alpha * has_in.view(1, G, 1, S, 1).to(alpha.dtype)
-        out = torch.matmul(alpha, h.permute(0, 1, 3, 2, 4))  # (B, G, H, S, C)
-        out = out.permute(0, 1, 3, 2, 4).reshape(B, N, H * C) + self.conv.bias
+            alpha = alpha * has_in.unsqueeze(-2).unsqueeze(-1).to(alpha.dtype)
+        out = torch.matmul(alpha, h.transpose(-2, -3))  # (*, H, S, C)
+        out = out.transpose(-2, -3).reshape(*lead, S, H * C) + self.conv.bias
         return self.activation(out) if self.activation is not None else out
 
 
@@ -201,10 +210,24 @@ class GATEncoder(nn.Module):
             for layer in self.gat_layers:
                 h = layer.forward_pyg(h, ei)
             return h.view(B, self.num_nodes, -1)
+        B = x.shape[0]
+        G, S = self.graph.groups, self.graph.block
         has_in = None if self.graph.all_have_in else self.attn_has_in
-        h = x
+        h = x.reshape(B, G, S, self.in_dim)
         for layer in self.gat_layers:
-            h = layer.forward_dense(h, self.graph, self.attn_bias, has_in)
+            h = layer.forward_dense(h, self.attn_bias, has_in)
+        return h.reshape(B, self.num_nodes, -1)
+
+    def forward_blocks(self, xb: torch.Tensor, block_ids: torch.Tensor) -> torch.Tensor:
+        """Dense path on selected node blocks only: ``xb`` (K, S, F) holds K blocks (of
+        possibly different graphs), ``block_ids`` (K,) says which block of the hand each
+        one is (0..G-1). Blocks never exchange messages, so this equals running the full
+        graph and reading those blocks. Returns (K, S, out_dim)."""
+        bias = self.attn_bias[block_ids]
+        has_in = None if self.graph.all_have_in else self.attn_has_in[block_ids]
+        h = xb
+        for layer in self.gat_layers:
+            h = layer.forward_dense(h, bias, has_in)
         return h
 
     def forward_graph(self, x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
