@@ -53,6 +53,7 @@ class SimConfig:
     pad_solimp: tuple[float, float, float] = (0.9, 0.97, 0.002)
     pad_margin_m: float = 0.0022  # how far the pad reaches past its outermost taxels
     pad_depth_m: float = 0.006  # pad thickness behind the taxel surface (into the link)
+    tip_box_trim_m: float = 0.005  # shorten fingertip collision boxes distally by this
     # Camera: the paper's diagonal view of the workspace.
     width: int = 96
     height: int = 96
@@ -197,6 +198,14 @@ def build_spec(config: SimConfig | None = None, layout: SensorLayout | None = No
         a.forcelimited = True
         a.forcerange = [-effort, effort]
         assert joint is not None
+
+    # The description's fingertip boxes reach past the tip pads' wrap-around end: shorten
+    # them distally (-y in these links) so the pad is what touches first.
+    for link in {l for l, t in zip(lay.links, lay.types) if t.endswith("tip")}:
+        for g in spec.body(link).geoms:
+            if g.type == mujoco.mjtGeom.mjGEOM_BOX:
+                g.size = [g.size[0], g.size[1] - cfg.tip_box_trim_m / 2, g.size[2]]
+                g.pos = [g.pos[0], g.pos[1] + cfg.tip_box_trim_m / 2, g.pos[2]]
 
     # Pads and taxel sites at the published sensor poses.
     meshes = {}

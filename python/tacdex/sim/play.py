@@ -37,7 +37,7 @@ class PlayConfig:
     primitives: tuple[str, ...] = PRIMITIVES
     shapes: tuple[str, ...] = SHAPES
     camera: bool = False  # also log /camera/<name> images
-    hover_m: float = 0.07  # approach height above the working pose
+    hover_m: float = 0.04  # approach height above the working pose
     speed: tuple[float, float] = (0.7, 1.4)  # random time scale of every primitive
     sim: SimConfig = field(default_factory=SimConfig)
     taxels: TaxelConfig = field(default_factory=TaxelConfig)
@@ -134,9 +134,10 @@ class PlayMotions:
     def _place_taxel(self, quat, q, sensors: list[int], target: np.ndarray, press: float) -> np.ndarray:
         """Wrist position that puts the lowest taxel of `sensors` `press` metres below
         target's height, and their mean above target in x,y."""
-        xyz = self.sim.fk_taxels(np.zeros(3), quat, q).reshape(-1, 15, 3)[sensors].reshape(-1, 3)
-        low = xyz[np.argmin(xyz[:, 2])]
-        mean = xyz.mean(axis=0)
+        xyz = self.sim.fk_taxels(np.zeros(3), quat, q).reshape(-1, 15, 3)[sensors]
+        lowest = xyz[np.arange(len(sensors)), np.argmin(xyz[:, :, 2], axis=1)]  # each pad's lowest taxel
+        low = lowest[np.argmin(lowest[:, 2])]
+        mean = lowest.mean(axis=0)
         return np.array([target[0] - mean[0], target[1] - mean[1], target[2] - press - low[2]])
 
     def grasp(self, squeeze: bool = False) -> list[Keyframe]:
@@ -189,9 +190,9 @@ class PlayMotions:
         q = v({"0": f, "4": f, "8": f, "2": 0.2 if tips else 0.0, "6": 0.2 if tips else 0.0, "10": 0.2 if tips else 0.0,
                "3": 0.3 if tips else 0.0, "7": 0.3 if tips else 0.0, "11": 0.3 if tips else 0.0, "12": 0.0, "13": 0.0})
         names = self.sim.sensor_names
-        fingers = [s for s in ("index", "middle", "ring") if rng.random() < 0.7] or ["middle"]
+        fingers = [s for s in ("index", "middle", "ring") if rng.random() < 0.5] or [str(rng.choice(["index", "middle", "ring"]))]
         sensors = [names.index(f"{s}_{'tip' if tips else 'pulp'}") for s in fingers]
-        wrist = self._place_taxel(quat, q, sensors, top, press=rng.uniform(0.001, 0.004))
+        wrist = self._place_taxel(quat, q, sensors, top, press=rng.uniform(0.004, 0.009))
         hover = wrist + [0, 0, self.cfg.hover_m]
         ks = [Keyframe(self._t(0.8), hover, quat, q), Keyframe(self._t(0.7), wrist, quat, q)]
         direction = rng.normal(size=2)
@@ -225,7 +226,7 @@ class PlayMotions:
         ks = []
         for _ in range(int(rng.integers(2, 4))):
             target = top + np.r_[rng.uniform(-0.6, 0.6, 2) * self.obj.size[0], 0.0]
-            wrist = self._place_taxel(quat, q, sensors, target, press=rng.uniform(0.002, 0.006))
+            wrist = self._place_taxel(quat, q, sensors, target, press=rng.uniform(0.004, 0.01))
             up = wrist + [0, 0, 0.03]
             ks += [Keyframe(self._t(0.6), up, quat, q), Keyframe(self._t(0.35), wrist, quat, q), Keyframe(self._t(0.25), wrist, quat, q),
                    Keyframe(self._t(0.35), up, quat, q)]
