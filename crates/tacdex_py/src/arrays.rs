@@ -5,8 +5,7 @@ use pyo3::prelude::*;
 
 use crate::errors::value_error;
 
-/// A contiguous view of an input array, or an owned copy when the input was strided
-/// or of another dtype.
+/// A small input (joints, rotations) copied into row-major f64.
 pub struct Input<T> {
     pub data: Vec<T>,
     pub shape: Vec<usize>,
@@ -18,9 +17,12 @@ pub fn f64_input(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Input<f64>> {
         .extract()
         .map_err(|_| value_error(format!("{what} must be a numeric array, got {}", type_name(obj))))?;
     let shape = array.shape().to_vec();
-    let data = match array.as_slice() {
-        Ok(slice) => slice.to_vec(),
-        Err(_) => array.as_array().iter().copied().collect(),
+    // `as_slice` also accepts Fortran order, which would scramble rows: only C order is
+    // read in place; `iter` walks logical (C) order for everything else.
+    let data = if array.is_c_contiguous() {
+        array.as_slice().map_err(|_| value_error(format!("{what} is not readable")))?.to_vec()
+    } else {
+        array.as_array().iter().copied().collect()
     };
     Ok(Input { data, shape })
 }
@@ -38,7 +40,7 @@ pub enum Forces<'py> {
 
 fn contiguous<'py, T: Element>(obj: &Bound<'py, PyAny>) -> Option<numpy::PyReadonlyArrayDyn<'py, T>> {
     let array = obj.downcast::<PyArrayDyn<T>>().ok()?;
-    if array.is_contiguous() {
+    if array.is_c_contiguous() {
         array.try_readonly().ok()
     } else {
         None
@@ -69,7 +71,7 @@ impl<'py> Forces<'py> {
         let array = obj
             .extract::<PyArrayLikeDyn<'py, f64, numpy::AllowTypeChange>>()
             .map_err(|_| value_error(format!("raw_force must be a numeric array, got {}", type_name(obj))))?;
-        if array.is_contiguous() {
+        if array.is_c_contiguous() {
             return Ok(Forces::F64((*array).clone()));
         }
         let owned = array.as_array().as_standard_layout().into_owned();
@@ -95,31 +97,31 @@ macro_rules! with_forces {
     ($py:expr, $forces:expr, |$slice:ident| $body:expr) => {
         match &$forces {
             $crate::arrays::Forces::F32(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::F64(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::I16(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::I32(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::I64(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::U8(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
             $crate::arrays::Forces::I8(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force must be contiguous"))?;
+                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
             }
         }
