@@ -1,0 +1,166 @@
+"""Typed pretraining configuration. Defaults reproduce the published 3DTacDex settings;
+every deviation is a named option, off by default."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+
+@dataclass
+class ModelConfig:
+    feature: str = "canonical"        # node features: "canonical" (12-D), "raw9", "no_cr"
+    num_layers: int = 3
+    heads: int = 4
+    channels: int = 32                # per head; 4 x 32 = 128 concatenated
+    decoder_heads: int = 1            # the decoder: one GAT layer to the input dimension
+    backend: str = "dense"            # "dense" (fixed-topology fast path) | "pyg" (GATConv message passing)
+
+
+@dataclass
+class ObjectiveConfig:
+    objective: str = "lf+nf"          # "lf+nf" (published) | "lf" (local force only) | "nf" (net force only)
+    lf_weight: float = 1.0
+    nf_weight: float = 1.0
+    mask_rate: float = 0.01           # of all nodes in a batch
+    mask_mode: str = "value"          # "value": force columns set to mask_value (published) | "token": learnable token
+    mask_value: float = -1.0
+    remask: bool = False              # GraphMAE re-mask: zero the masked nodes' codes before the decoder
+    replace_rate: float = 0.0         # GraphMAE: fraction of masked nodes given another node's forces instead
+    fast_reencode: bool = True        # re-encode only the sensor blocks the substitution changed (exact)
+
+
+@dataclass
+class AugmentConfig:
+    rotation: bool = True             # one random base rotation per training sample
+    rotation_dist: str = "euler"      # "euler": xyz Euler angles uniform in [0, 2pi) (published) | "haar": uniform on SO(3)
+
+
+@dataclass
+class OptimConfig:
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    batch_size: int = 512
+    steps: int = 20000                # optimisation steps in total
+    lr_schedule: str = "cosine"       # "cosine" (to lr_min over `steps`) | "constant"
+    lr_min: float = 0.0
+    precision: str = "fp32"           # "fp32" | "bf16" (CPU autocast; an option, not the published setting)
+
+
+@dataclass
+class DataConfig:
+    val_fraction: float = 0.1         # of episodes, held out for evaluation
+    split_seed: int = 0
+    cache_dir: Optional[str] = None   # default: <data>/.tacdex_cache (or <out>/cache if not writable)
+
+
+@dataclass
+class RunConfig:
+    eval_every: int = 500
+    log_every: int = 20
+    save_every: int = 500
+    eval_batches: int = 0             # 0 = the whole validation split
+    seed: int = 0
+    num_threads: int = 0              # 0: leave torch's default
+    progress: bool = True
+
+
+@dataclass
+class PretrainConfig:
+    model: ModelConfig = field(default_factory=ModelConfig)
+    objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    optim: OptimConfig = field(default_factory=OptimConfig)
+    data: DataConfig = field(default_factory=DataConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+    def to_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PretrainConfig":
+        cfg = cls()
+        for section, values in (d or {}).items():
+            if not hasattr(cfg, section):
+                raise ValueError(f"unknown config section {section!r}; sections: {[f.name for f in dataclasses.fields(cls)]}")
+            sub = getattr(cfg, section)
+            for k, v in values.items():
+                _set(sub, section, k, v)
+        cfg.validate()
+        return cfg
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> "PretrainConfig":
+        with open(path) as f:
+            return cls.from_dict(json.load(f))
+
+    def save(self, path: str | os.PathLike) -> None:
+        write_json_atomic(path, self.to_dict())
+
+    def override(self, items: list[str]) -> "PretrainConfig":
+        """Apply ``section.key=value`` overrides (value parsed as JSON, else a string)."""
+        for item in items or []:
+            if "=" not in item or "." not in item.split("=", 1)[0]:
+                raise ValueError(f"override {item!r} must look like section.key=value, e.g. optim.lr=3e-4")
+            key, raw = item.split("=", 1)
+            section, name = key.split(".", 1)
+            if not hasattr(self, section):
+                raise ValueError(f"override {item!r}: unknown section {section!r}")
+            try:
+                value: Any = json.loads(raw)
+            except json.JSONDecodeError:
+                value = raw
+            _set(getattr(self, section), section, name, value)
+        self.validate()
+        return self
+
+    def validate(self) -> None:
+        o, m = self.objective, self.model
+        if o.objective not in ("lf+nf", "lf", "nf"):
+            raise ValueError(f"objective.objective must be 'lf+nf', 'lf' or 'nf', got {o.objective!r}")
+        if o.mask_mode not in ("value", "token"):
+            raise ValueError(f"objective.mask_mode must be 'value' or 'token', got {o.mask_mode!r}")
+        if not 0.0 <= o.mask_rate < 1.0:
+            raise ValueError(f"objective.mask_rate must be in [0, 1), got {o.mask_rate}")
+        if o.objective != "nf" and o.mask_rate <= 0:
+            raise ValueError("local-force prediction needs objective.mask_rate > 0")
+        if m.feature not in ("canonical", "raw9", "no_cr"):
+            raise ValueError(f"model.feature must be 'canonical', 'raw9' or 'no_cr', got {m.feature!r}")
+        if m.backend not in ("dense", "pyg"):
+            raise ValueError(f"model.backend must be 'dense' or 'pyg', got {m.backend!r}")
+        if self.augment.rotation_dist not in ("euler", "haar"):
+            raise ValueError(f"augment.rotation_dist must be 'euler' or 'haar', got {self.augment.rotation_dist!r}")
+        if self.optim.precision not in ("fp32", "bf16"):
+            raise ValueError(f"optim.precision must be 'fp32' or 'bf16', got {self.optim.precision!r}")
+        if self.optim.lr_schedule not in ("cosine", "constant"):
+            raise ValueError(f"optim.lr_schedule must be 'cosine' or 'constant', got {self.optim.lr_schedule!r}")
+        if self.optim.batch_size < 1 or self.optim.steps < 1:
+            raise ValueError("optim.batch_size and optim.steps must be >= 1")
+
+
+def _set(obj, section: str, key: str, value: Any) -> None:
+    fields = {f.name: f for f in dataclasses.fields(obj)}
+    if key not in fields:
+        raise ValueError(f"unknown option {section}.{key}; {section} has {sorted(fields)}")
+    cur = getattr(obj, key)
+    if isinstance(cur, bool) and not isinstance(value, bool):
+        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
+            value = value.lower() in ("true", "1")
+        else:
+            raise ValueError(f"{section}.{key} must be true/false, got {value!r}")
+    elif isinstance(cur, float) and isinstance(value, int) and not isinstance(value, bool):
+        value = float(value)
+    elif isinstance(cur, int) and not isinstance(cur, bool) and isinstance(value, float) and value.is_integer():
+        value = int(value)
+    setattr(obj, key, value)
+
+
+def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+    path = os.fspath(path)
+    tmp = f"{path}.tmp{os.getpid()}"
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2, sort_keys=False)
+        f.write("\n")
+    os.replace(tmp, path)
