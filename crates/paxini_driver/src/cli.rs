@@ -1,0 +1,168 @@
+//! The `tacdex-log` command line (clap). [`main_with_args`] is shared by the binary and by
+//! the Python entry point (`tacdex_core._native.log_main`), so both run the same code.
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use clap::{Parser, Subcommand};
+
+use crate::emulator::{self, EmulatorConfig, Faults};
+use crate::error::{DriverError, Result};
+use crate::hand::{HandWiring, Profile};
+use crate::mcapfile;
+use crate::record::{self, RecordConfig};
+use crate::recorder::RecorderOptions;
+
+#[derive(Parser, Debug)]
+#[command(name = "tacdex-log", version, about = "Record PaXini tactile sensors to MCAP, emulate them on a pty, inspect and recover logs")]
+struct Cli {
+    #[command(subcommand)]
+    cmd: Cmd,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Record one or more sensor ports to an MCAP file; prints a JSON summary at the end.
+    Record {
+        /// Hand description (TOML): sensor names and the optional [driver] table.
+        #[arg(long)]
+        hand: PathBuf,
+        /// Serial port (repeat for several; order = [driver] ports order).
+        #[arg(long = "port", required = true)]
+        ports: Vec<String>,
+        #[arg(long)]
+        out: PathBuf,
+        /// Stop after this many seconds (default: until SIGINT/SIGTERM).
+        #[arg(long)]
+        duration: Option<f64>,
+        /// Close a chunk (and flush it to the OS) at least this often.
+        #[arg(long, default_value_t = 500)]
+        chunk_ms: u64,
+        /// Start a new file after this many MB.
+        #[arg(long)]
+        split_mb: Option<f64>,
+        /// Start a new file after this many seconds.
+        #[arg(long)]
+        split_s: Option<f64>,
+        /// Episode metadata, key=value (repeatable).
+        #[arg(long = "meta")]
+        meta: Vec<String>,
+        /// GEN3: requests per second per port.
+        #[arg(long, default_value_t = 100.0)]
+        poll_hz: f64,
+    },
+    /// Emulate a sensor on a pseudo-terminal linked at PATH; prints a JSON summary.
+    Emulate {
+        #[arg(long, default_value = "gen2")]
+        profile: String,
+        #[arg(long)]
+        link: PathBuf,
+        #[arg(long, default_value_t = 30.0)]
+        rate: f64,
+        #[arg(long)]
+        frames: u64,
+        /// Comma-separated kind=probability: garbage, flip, truncate, status, pause, disconnect.
+        #[arg(long, default_value = "")]
+        faults: String,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Also disconnect after this frame (repeatable; deterministic tests).
+        #[arg(long = "disconnect-at")]
+        disconnect_at: Vec<u64>,
+        /// Seconds to wait for a reader.
+        #[arg(long, default_value_t = 30.0)]
+        reader_timeout: f64,
+        /// Write "frame mono_ns" per frame (time its last byte was written).
+        #[arg(long)]
+        timing: Option<PathBuf>,
+        /// GEN3: taxels per module.
+        #[arg(long, default_value_t = 15)]
+        taxels: u16,
+    },
+    /// Channels, counts, duration, rates and gaps of an MCAP file (JSON).
+    Info { file: PathBuf },
+    /// Rebuild a valid, indexed MCAP file from a truncated one.
+    Recover { input: PathBuf, output: PathBuf },
+}
+
+fn run(cli: Cli) -> Result<String> {
+    let mut log = |s: &str| eprintln!("{s}");
+    let json = |v: &dyn erased::Ser| v.to_json();
+    match cli.cmd {
+        Cmd::Record { hand, ports, out, duration, chunk_ms, split_mb, split_s, meta, poll_hz } => {
+            let hand = HandWiring::from_path(&hand)?;
+            let mut metadata = BTreeMap::new();
+            for kv in meta {
+                let (k, v) = kv.split_once('=').ok_or_else(|| DriverError::Config(format!("--meta '{kv}': expected key=value")))?;
+                metadata.insert(k.to_string(), v.to_string());
+            }
+            let cfg = RecordConfig {
+                hand,
+                ports,
+                out,
+                duration,
+                recorder: RecorderOptions {
+                    chunk_ms: chunk_ms.max(1),
+                    split_bytes: split_mb.map(|m| (m * 1e6) as u64),
+                    split_seconds: split_s,
+                    ..Default::default()
+                },
+                metadata,
+                gen3_poll_hz: poll_hz,
+            };
+            let s = record::record(&cfg, &mut log)?;
+            Ok(json(&s))
+        }
+        Cmd::Emulate { profile, link, rate, frames, faults, seed, disconnect_at, reader_timeout, timing, taxels } => {
+            let cfg = EmulatorConfig {
+                profile: Profile::parse(&profile)?,
+                link,
+                rate_hz: rate,
+                frames,
+                faults: Faults::parse(&faults)?,
+                seed,
+                disconnect_at,
+                reader_timeout: Duration::from_secs_f64(reader_timeout.max(0.0)),
+                timing,
+                gen3_taxels: taxels,
+            };
+            let s = emulator::run(&cfg, &mut log)?;
+            Ok(json(&s))
+        }
+        Cmd::Info { file } => Ok(json(&mcapfile::info(&file)?)),
+        Cmd::Recover { input, output } => Ok(json(&mcapfile::recover(&input, &output)?)),
+    }
+}
+
+mod erased {
+    pub trait Ser {
+        fn to_json(&self) -> String;
+    }
+    impl<T: serde::Serialize> Ser for T {
+        fn to_json(&self) -> String {
+            serde_json::to_string_pretty(self).unwrap_or_else(|e| format!("{{\"error\": \"{e}\"}}"))
+        }
+    }
+}
+
+/// Run the CLI on `args` (args[0] is the program name). Prints the JSON result on stdout,
+/// errors on stderr; returns the exit code.
+pub fn main_with_args(args: Vec<String>) -> i32 {
+    let cli = match Cli::try_parse_from(args) {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { 2 } else { 0 };
+        }
+    };
+    match run(cli) {
+        Ok(out) => {
+            println!("{out}");
+            0
+        }
+        Err(e) => {
+            eprintln!("tacdex-log: error: {e}");
+            1
+        }
+    }
+}
