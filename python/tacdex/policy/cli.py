@@ -1,0 +1,68 @@
+"""`tacdex train`: train a policy method on demonstrations.
+
+    tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours train.num_steps=5000
+    torchrun --nproc_per_node 2 -m tacdex.cli train --data demos/ --method dp --out runs/dp
+"""
+from __future__ import annotations
+
+import argparse
+import json
+
+
+def add_commands(subparsers) -> None:
+    from .methods import METHODS
+
+    p = subparsers.add_parser(
+        "train",
+        help="train a visuo-tactile diffusion policy",
+        description="Train a diffusion policy (methods: " + ", ".join(METHODS) + ") on demonstrations. "
+        "Overrides are section.field=value, e.g. train.num_steps=5000 unet.down_dims=[256,512,1024].",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="\n".join(f"  {k:12s} {v[3]}" for k, v in METHODS.items()),
+    )
+    p.add_argument("--data", required=True, help="replay buffer (zarr directory) or a directory of MCAP episodes")
+    p.add_argument("--method", required=True, choices=list(METHODS), help="the method configuration")
+    p.add_argument("--pretrained", default=None, help="tactile encoder checkpoint from `tacdex pretrain`")
+    p.add_argument("--out", required=True, help="output directory (checkpoints, policy.pt, loss curve)")
+    p.add_argument("--config", default=None, help="a config.json to start from (e.g. of an earlier run)")
+    p.add_argument("--resume", action="store_true", help="continue from OUT/latest.pt")
+    p.add_argument("--val-ratio", type=float, default=0.0, help="fraction of episodes held out for validation")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    p.add_argument("overrides", nargs="*", help="section.field=value")
+    p.set_defaults(func=run_train)
+
+
+def resolve_config(args):
+    from .config import PolicyConfig, apply_overrides
+    from .methods import method_config
+
+    if args.config:
+        with open(args.config) as f:
+            base = PolicyConfig.from_dict(json.load(f))
+        if base.method != args.method:
+            raise SystemExit(f"--config is for method {base.method!r}, not --method {args.method!r}")
+        if args.pretrained:
+            base.tactile.pretrained = args.pretrained
+        return apply_overrides(base, args.overrides)
+    return method_config(args.method, args.overrides, pretrained=args.pretrained)
+
+
+def run_train(args) -> int:
+    from .train import train
+
+    try:
+        cfg = resolve_config(args)
+    except ValueError as err:
+        raise SystemExit(f"tacdex train: {err}")
+    if args.print_config:
+        print(cfg.to_json())
+        return 0
+    try:
+        result = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress, val_ratio=args.val_ratio)
+    except (ValueError, FileNotFoundError, KeyError) as err:
+        raise SystemExit(f"tacdex train: {err}")
+    hist = result["history"]
+    print(f"trained {cfg.method} to step {result['step']}; last loss {hist[-1][1] if hist else float('nan'):.4f}; "
+          f"policy in {result['out']}/policy.pt")
+    return 0

@@ -1,0 +1,204 @@
+"""Typed configuration of the visuo-tactile diffusion policy.
+
+Every artifact (checkpoint, policy file) stores the full `PolicyConfig` as a plain dict, and
+every field can be overridden from the command line as `section.field=value`
+(e.g. `unet.down_dims=[256,512,1024] train.batch_size=32`).
+
+Defaults follow diffusion_policy's published settings where the issue names them (DDPM 100
+steps, squaredcos_cap_v2, epsilon prediction, DDIM 16 steps at inference, horizon 16, 2
+observation steps, 8 action steps, EMA power 0.75, AdamW lr 1e-4 with cosine decay and
+warm-up). The U-Net widths are smaller than diffusion_policy's (256, 512, 1024) by default so
+that `act` fits the 5 Hz control budget on a 2-core CPU; `benches/policy.py` prints both.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+from dataclasses import dataclass, field
+from typing import Any, Optional
+
+PROPRIO_DIM = 23  # arm position 3 + quaternion 4 + 16 hand joints
+ACTION_DIM = 23  # target arm pose 3 + 4, 16 hand joint targets
+
+
+@dataclass
+class DiffusionConfig:
+    horizon: int = 16
+    n_obs_steps: int = 2
+    n_action_steps: int = 8
+    num_train_timesteps: int = 100
+    beta_schedule: str = "squaredcos_cap_v2"
+    prediction_type: str = "epsilon"
+    clip_sample: bool = True
+    num_inference_steps: int = 16
+
+
+@dataclass
+class UnetConfig:
+    down_dims: tuple = (64, 128, 256)
+    kernel_size: int = 5
+    n_groups: int = 8
+    diffusion_step_embed_dim: int = 128
+    cond_predict_scale: bool = True  # FiLM scale and bias (False: bias only)
+
+
+@dataclass
+class VisionConfig:
+    backbone: str = "resnet"  # "resnet" (small GroupNorm ResNet, from scratch), "dinov2", "none"
+    image_size: tuple = (96, 96)  # (H, W) of the camera images in the data
+    crop_size: tuple = (84, 84)  # random crop in training, centre crop at inference
+    random_crop: bool = True
+    widths: tuple = (32, 64, 128, 256)  # resnet stage widths
+    blocks_per_stage: int = 1
+    feature_dim: int = 128
+    dinov2_path: Optional[str] = None  # local directory with a transformers Dinov2Model
+    dinov2_finetune: bool = False
+
+
+@dataclass
+class TactileConfig:
+    encoder: Optional[str] = "ours"  # a name of tacdex.models.build_tactile_encoder, or None
+    encoder_cfg: dict = field(default_factory=dict)  # passed to build_tactile_encoder
+    pretrained: Optional[str] = None  # encoder checkpoint from `tacdex pretrain`
+    require_pretrained: bool = False  # the method is defined with a pretrained encoder
+    pretraining_variant: Optional[str] = None  # "lf+nf", "lf", "nf": which pretraining it expects
+    freeze: bool = False
+    lr: Optional[float] = None  # None: 1e-5 with a pretrained encoder (adaptac-dex), else train.lr
+
+
+@dataclass
+class TrainConfig:
+    batch_size: int = 64
+    num_steps: int = 2000
+    lr: float = 1e-4
+    betas: tuple = (0.95, 0.999)
+    eps: float = 1e-8
+    weight_decay: float = 1e-6
+    lr_scheduler: str = "cosine"
+    lr_warmup_steps: int = 500
+    ema: bool = True
+    ema_power: float = 0.75
+    ema_inv_gamma: float = 1.0
+    ema_max_decay: float = 0.9999
+    ema_update_after_step: int = 0
+    grad_clip: Optional[float] = None
+    seed: int = 42
+    num_workers: int = 0
+    checkpoint_every: int = 500
+    log_every: int = 10
+    threads: int = 2
+
+
+@dataclass
+class PolicyConfig:
+    method: str = "ours"
+    diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
+    unet: UnetConfig = field(default_factory=UnetConfig)
+    vision: VisionConfig = field(default_factory=VisionConfig)
+    tactile: TactileConfig = field(default_factory=TactileConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+    proprio_dim: int = PROPRIO_DIM
+    action_dim: int = ACTION_DIM
+    use_proprio: bool = True
+
+    # -- serialisation -------------------------------------------------------------------
+    def to_dict(self) -> dict:
+        return _to_plain(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "PolicyConfig":
+        return _from_dict(cls, d)
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=True)
+
+    def replace(self, **kw) -> "PolicyConfig":
+        return dataclasses.replace(self, **kw)
+
+    def validate(self) -> None:
+        d = self.diffusion
+        if d.n_obs_steps < 1 or d.n_action_steps < 1:
+            raise ValueError("diffusion.n_obs_steps and diffusion.n_action_steps must be >= 1")
+        if d.n_obs_steps - 1 + d.n_action_steps > d.horizon:
+            raise ValueError(
+                f"diffusion.horizon={d.horizon} is too short for n_obs_steps={d.n_obs_steps} "
+                f"and n_action_steps={d.n_action_steps}: need horizon >= n_obs_steps - 1 + n_action_steps"
+            )
+        n_down = len(self.unet.down_dims) - 1
+        if d.horizon % (2 ** n_down) != 0:
+            raise ValueError(
+                f"diffusion.horizon={d.horizon} must be divisible by 2**{n_down} "
+                f"(len(unet.down_dims)-1 downsamplings)"
+            )
+        for w in self.unet.down_dims:
+            if w % self.unet.n_groups:
+                raise ValueError(f"unet.down_dims entry {w} is not divisible by unet.n_groups={self.unet.n_groups}")
+        v = self.vision
+        if v.backbone not in ("resnet", "dinov2", "none"):
+            raise ValueError(f"vision.backbone must be 'resnet', 'dinov2' or 'none', got {v.backbone!r}")
+        if v.crop_size[0] > v.image_size[0] or v.crop_size[1] > v.image_size[1]:
+            raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
+        if v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio:
+            raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
+
+
+def _to_plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _to_plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_to_plain(v) for v in x]
+    return x
+
+
+def _from_dict(cls, d: dict):
+    kwargs = {}
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for k, v in d.items():
+        if k not in fields:
+            raise ValueError(f"unknown config field {cls.__name__}.{k}")
+        f = fields[k]
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default  # type: ignore
+        if dataclasses.is_dataclass(default):
+            kwargs[k] = _from_dict(type(default), v)
+        elif isinstance(default, tuple) and isinstance(v, (list, tuple)):
+            kwargs[k] = tuple(v)
+        else:
+            kwargs[k] = v
+    return cls(**kwargs)
+
+
+def _parse_value(text: str) -> Any:
+    low = text.strip().lower()
+    if low in ("none", "null"):
+        return None
+    if low == "true":
+        return True
+    if low == "false":
+        return False
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def apply_overrides(cfg: PolicyConfig, overrides: list[str]) -> PolicyConfig:
+    """Apply `section.field=value` (or top-level `field=value`) overrides; returns a new config."""
+    d = cfg.to_dict()
+    for item in overrides:
+        if "=" not in item:
+            raise ValueError(f"override {item!r} is not of the form key=value (e.g. train.batch_size=32)")
+        key, _, value = item.partition("=")
+        parts = key.strip().split(".")
+        node = d
+        for p in parts[:-1]:
+            if p not in node or not isinstance(node[p], dict):
+                raise ValueError(f"unknown config section {p!r} in override {item!r}")
+            node = node[p]
+        leaf = parts[-1]
+        if leaf not in node and not (len(parts) >= 2 and parts[-2] == "encoder_cfg"):
+            raise ValueError(f"unknown config field {key!r} in override {item!r}")
+        node[leaf] = _parse_value(value)
+    new = PolicyConfig.from_dict(d)
+    new.validate()
+    return new

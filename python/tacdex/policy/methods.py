@@ -1,0 +1,104 @@
+"""The methods of the paper's tables as named policy configurations.
+
+| name          | tactile encoder (tacdex.models)   | pretraining of the encoder            |
+| ------------- | --------------------------------- | ------------------------------------- |
+| `ours`        | GAT on the canonical 12-D layout  | masked local force + net force        |
+| `dp`          | none (vision + proprioception)    | -                                     |
+| `hato`        | MLP on flattened forces           | none                                  |
+| `tdex`        | CNN on the tactile image          | BYOL (optional checkpoint)            |
+| `gnn`         | GAT on the raw 9-D layout         | none                                  |
+| `ours-no-cr`  | GAT, raw taxel positions in 12-D  | masked local force + net force        |
+| `ours-no-pre` | GAT on the canonical layout       | none (trained with the policy)        |
+| `ours-no-nf`  | GAT on the canonical layout       | local force only                      |
+| `ours-no-lf`  | GAT on the canonical layout       | net force only                        |
+
+Methods whose encoder is defined by its pretraining (`ours`, `ours-no-cr`, `ours-no-nf`,
+`ours-no-lf`) need `--pretrained ENC.pt` (a checkpoint of `tacdex pretrain` run with the
+matching losses); `tactile.require_pretrained=false` lifts that for smoke tests.
+
+The evaluation-time ablations `spatial` and `force` are not trained: they are options of
+`Policy.load(path, ablation=...)` applied to an `ours` policy (see obs_encoder.py).
+"""
+from __future__ import annotations
+
+import copy
+from typing import Optional
+
+from torch import nn
+
+from .config import PolicyConfig, TactileConfig, apply_overrides
+from .obs_encoder import EVAL_ABLATIONS  # noqa: F401  (re-exported)
+
+# name -> (encoder name, require_pretrained, pretraining variant, description)
+METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
+    "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
+    "dp": (None, False, None, "diffusion policy without tactile input"),
+    "hato": ("hato", False, None, "HATO: MLP on flattened normalised forces"),
+    "tdex": ("tdex", False, "byol", "T-DEX: CNN on the tactile image (BYOL checkpoint optional)"),
+    "gnn": ("gnn", False, None, "GAT on the raw 9-D representation, no pretraining"),
+    "ours-no-cr": ("no_cr", True, "lf+nf", "ours without the canonical representation"),
+    "ours-no-pre": ("ours", False, None, "ours without pretraining (encoder trained with the policy)"),
+    "ours-no-nf": ("ours", True, "lf", "ours pretrained without the net-force loss"),
+    "ours-no-lf": ("ours", True, "nf", "ours pretrained without the local-force loss"),
+}
+
+
+def method_names() -> list[str]:
+    return list(METHODS)
+
+
+def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: Optional[str] = None) -> PolicyConfig:
+    if name not in METHODS:
+        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)} "
+                         f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of Policy.load)")
+    enc, req, variant, _ = METHODS[name]
+    cfg = PolicyConfig(method=name, tactile=TactileConfig(encoder=enc, require_pretrained=req, pretraining_variant=variant))
+    if pretrained is not None:
+        if enc is None:
+            raise ValueError(f"method {name!r} has no tactile encoder: --pretrained does not apply")
+        if name in ("ours-no-pre", "gnn", "hato"):
+            raise ValueError(f"method {name!r} is defined without pretraining: drop --pretrained")
+        cfg.tactile.pretrained = str(pretrained)
+    cfg = apply_overrides(cfg, overrides or [])
+    cfg.validate()
+    return cfg
+
+
+def build_tactile_encoder(cfg: PolicyConfig) -> Optional[nn.Module]:
+    t = cfg.tactile
+    if t.encoder is None:
+        return None
+    from tacdex import models
+
+    enc = models.build_tactile_encoder(t.encoder, **copy.deepcopy(t.encoder_cfg))
+    for attr in ("out_dim", "input_keys"):
+        if not hasattr(enc, attr):
+            raise TypeError(f"tactile encoder {t.encoder!r} lacks .{attr}")
+    return enc
+
+
+def load_pretrained_encoder(enc: nn.Module, cfg: PolicyConfig) -> None:
+    t = cfg.tactile
+    if t.pretrained:
+        from tacdex import models
+
+        models.load_pretrained(enc, t.pretrained)
+    elif t.require_pretrained:
+        raise ValueError(
+            f"method {cfg.method!r} uses a pretrained tactile encoder ({t.pretraining_variant} pretraining): "
+            f"pass --pretrained ENC.pt from `tacdex pretrain` (or tactile.require_pretrained=false to train it from scratch)"
+        )
+
+
+def build_model(cfg: PolicyConfig, load_pretrained: bool = True):
+    """The `DiffusionPolicyModel` of a configuration (the pretrained encoder loaded when
+    `load_pretrained`; a checkpoint being restored passes False)."""
+    from .model import DiffusionPolicyModel
+
+    enc = build_tactile_encoder(cfg)
+    if enc is not None and load_pretrained:
+        load_pretrained_encoder(enc, cfg)
+    if enc is not None and cfg.tactile.freeze:
+        for p in enc.parameters():
+            p.requires_grad_(False)
+    return DiffusionPolicyModel(cfg, enc)

@@ -1,0 +1,101 @@
+"""The diffusion policy network: observation encoder + conditional U-Net + normaliser, with
+diffusers' DDPM scheduler for training and DDIM for inference."""
+from __future__ import annotations
+
+from typing import Mapping, Optional
+
+import torch
+from torch import nn
+import torch.nn.functional as F
+from diffusers import DDIMScheduler, DDPMScheduler
+
+from .config import PolicyConfig
+from .normalizer import Normalizer
+from .obs_encoder import ObsEncoder
+from .unet import ConditionalUnet1D
+
+
+class DiffusionPolicyModel(nn.Module):
+    def __init__(self, cfg: PolicyConfig, tactile_encoder: Optional[nn.Module] = None):
+        super().__init__()
+        cfg.validate()
+        self.cfg = cfg
+        d = cfg.diffusion
+        self.normalizer = Normalizer({"action": cfg.action_dim, "proprio": cfg.proprio_dim})
+        self.obs_encoder = ObsEncoder(cfg, tactile_encoder)
+        self.unet = ConditionalUnet1D(
+            cfg.action_dim,
+            global_cond_dim=self.obs_encoder.feature_dim * d.n_obs_steps,
+            down_dims=tuple(cfg.unet.down_dims),
+            kernel_size=cfg.unet.kernel_size,
+            n_groups=cfg.unet.n_groups,
+            diffusion_step_embed_dim=cfg.unet.diffusion_step_embed_dim,
+            cond_predict_scale=cfg.unet.cond_predict_scale,
+        )
+        self.noise_scheduler = DDPMScheduler(
+            num_train_timesteps=d.num_train_timesteps,
+            beta_schedule=d.beta_schedule,
+            clip_sample=d.clip_sample,
+            prediction_type=d.prediction_type,
+        )
+        self.inference_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
+
+    # -- observations ---------------------------------------------------------------------
+    def frame_features(self, image, tactile, proprio) -> torch.Tensor:
+        """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,23)
+        un-normalised. Returns (N, F)."""
+        proprio_n = self.normalizer.normalize("proprio", proprio) if self.obs_encoder.use_proprio else None
+        return self.obs_encoder(image, tactile, proprio_n)
+
+    def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
+        """obs: image (B,To,3,H,W), proprio (B,To,23), tactile {k: (B,To,...)} -> (B, To*F)."""
+        proprio = obs["proprio"]
+        B, To = proprio.shape[:2]
+        flat = lambda x: None if x is None else x.reshape(B * To, *x.shape[2:])  # noqa: E731
+        image = flat(obs.get("image"))
+        tac = obs.get("tactile")
+        tac = None if tac is None else {k: flat(v) for k, v in tac.items()}
+        f = self.frame_features(image, tac, flat(proprio))
+        return f.reshape(B, To * f.shape[-1])
+
+    # -- training -------------------------------------------------------------------------
+    def compute_loss(self, batch: Mapping[str, object]) -> torch.Tensor:
+        cond = self.global_cond(batch["obs"])
+        action = self.normalizer.normalize("action", batch["action"])
+        noise = torch.randn_like(action)
+        B = action.shape[0]
+        t = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (B,), device=action.device)
+        noisy = self.noise_scheduler.add_noise(action, noise, t)
+        pred = self.unet(noisy, t, cond)
+        if self.cfg.diffusion.prediction_type == "epsilon":
+            target = noise
+        elif self.cfg.diffusion.prediction_type == "sample":
+            target = action
+        else:
+            raise ValueError(f"unsupported prediction_type {self.cfg.diffusion.prediction_type!r}")
+        return F.mse_loss(pred, target)
+
+    def forward(self, batch):  # DistributedDataParallel calls forward: the training loss
+        return self.compute_loss(batch)
+
+    # -- inference ------------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None, num_inference_steps: Optional[int] = None) -> torch.Tensor:
+        """DDIM from Gaussian noise drawn with `generator`; returns un-normalised (B, horizon, A)."""
+        B = cond.shape[0]
+        d = self.cfg.diffusion
+        x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
+        sched = self.inference_scheduler
+        sched.set_timesteps(num_inference_steps or d.num_inference_steps, device=cond.device)
+        for t in sched.timesteps:
+            eps = self.unet(x, t, cond)
+            x = sched.step(eps, t, x, generator=generator).prev_sample
+        return self.normalizer.unnormalize("action", x)
+
+    @torch.no_grad()
+    def predict_action(self, obs, generator=None, num_inference_steps=None) -> dict:
+        cond = self.global_cond(obs)
+        pred = self.sample(cond, generator, num_inference_steps)
+        d = self.cfg.diffusion
+        start = d.n_obs_steps - 1
+        return {"action_pred": pred, "action": pred[:, start : start + d.n_action_steps]}

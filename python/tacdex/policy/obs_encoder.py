@@ -1,0 +1,129 @@
+"""Observation encoder: image -> vision backbone, tactile -> tactile encoder, proprioception ->
+normalised 23-D vector; per-frame features concatenated, then the observation history
+flattened into the U-Net's global condition.
+
+Tactile features are made by the Rust core (`tacdex.load_hand().featurize`), the same call in
+training and at inference, from raw joints and raw force counts. The evaluation-time ablations
+act on that path:
+
+- ``force``: raw forces are zeroed before featurisation;
+- ``spatial``: the sensor poses are frozen at the first step of the episode: every
+  pose-dependent part of the featurised dict (the first 6 columns of ``canonical`` and
+  ``raw9``, ``sensor_pose``, ``taxel_xyz``) is replaced by its value at step 0 while the force
+  columns keep changing.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+import torch
+from torch import nn
+
+from .vision import build_vision
+
+EVAL_ABLATIONS = ("spatial", "force")
+
+# featurised keys and the slices of their last axis that depend on the sensor poses
+POSE_DEPENDENT = {
+    "canonical": slice(0, 6),  # sensor origin xyz (3) | sensor euler / pi (3)
+    "raw9": slice(0, 6),  # taxel xyz in the palm frame (3) | euler / pi (3)
+    "sensor_pose": slice(None),
+    "taxel_xyz": slice(None),
+}
+
+
+def freeze_pose(feats: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The `spatial` ablation: pose-dependent parts of `feats` (N, ...) replaced by `ref` (1, ...)."""
+    out = dict(feats)
+    for k, sl in POSE_DEPENDENT.items():
+        if k in out and k in ref:
+            a = np.array(out[k], copy=True)
+            a[..., sl] = np.broadcast_to(ref[k][..., sl], a[..., sl].shape)
+            out[k] = a
+    return out
+
+
+def default_hand():
+    """The shipped hand (`tacdex.load_hand()`, else `tacdex_core.load_hand()`)."""
+    import tacdex
+
+    if hasattr(tacdex, "load_hand"):
+        return tacdex.load_hand()
+    try:
+        import tacdex_core
+    except ImportError as err:
+        raise ImportError("tactile features need the Rust extension tacdex_core: build it with "
+                          "`.venv/bin/maturin develop --release`") from err
+    return tacdex_core.load_hand()
+
+
+class TactileFeaturizer:
+    """Joints (N,16) + raw forces (N,120,3) -> the featurised arrays a tactile encoder reads.
+
+    `hand` is a `tacdex_core` hand (default `tacdex.load_hand()`), loaded lazily so that
+    policies without tactile input never need the core."""
+
+    def __init__(self, keys: Sequence[str], hand=None):
+        self.keys = tuple(keys)
+        self._hand = hand
+
+    @property
+    def hand(self):
+        if self._hand is None:
+            self._hand = default_hand()
+        return self._hand
+
+    def __getstate__(self):  # DataLoader workers / pickling: reload the hand there
+        return {"keys": self.keys, "_hand": None}
+
+    def __call__(self, joints: np.ndarray, raw_force: np.ndarray) -> dict[str, np.ndarray]:
+        joints = np.ascontiguousarray(joints, dtype=np.float64)
+        raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
+        out: dict[str, np.ndarray] = {}
+        need_feat = [k for k in self.keys if k != "tactile_image"]
+        if need_feat:
+            feats = self.hand.featurize(joints, raw_force)
+            for k in need_feat:
+                if k not in feats:
+                    raise KeyError(f"tactile encoder input {k!r} is not among hand.featurize outputs {sorted(feats)}")
+                out[k] = feats[k]
+            for k in POSE_DEPENDENT:  # kept for the spatial ablation
+                if k in feats and k not in out:
+                    out[k] = feats[k]
+        if "tactile_image" in self.keys:
+            out["tactile_image"] = self.hand.tactile_image(raw_force)
+        return out
+
+
+class ObsEncoder(nn.Module):
+    """Per-frame features: [vision | tactile | normalised proprio]."""
+
+    def __init__(self, cfg, tactile_encoder: Optional[nn.Module] = None):
+        super().__init__()
+        self.vision = build_vision(cfg.vision)
+        self.tactile = tactile_encoder
+        self.use_proprio = cfg.use_proprio
+        self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
+        self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
+        self.feature_dim = (
+            (self.vision.out_dim if self.vision is not None else 0)
+            + (int(tactile_encoder.out_dim) if tactile_encoder is not None else 0)
+            + self.proprio_dim
+        )
+
+    def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor]) -> torch.Tensor:
+        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)}, proprio_n (N,23)
+        already normalised. Returns (N, feature_dim)."""
+        parts = []
+        if self.vision is not None:
+            if image is None:
+                raise ValueError("this policy has a vision backbone: the observation needs an 'image'")
+            parts.append(self.vision(image))
+        if self.tactile is not None:
+            if tactile is None:
+                raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
+            parts.append(self.tactile({k: tactile[k] for k in self.tactile_keys}))
+        if self.use_proprio:
+            parts.append(proprio_n)
+        return torch.cat(parts, dim=-1)

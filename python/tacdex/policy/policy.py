@@ -1,0 +1,143 @@
+"""`Policy`: the trained diffusion policy at control rate.
+
+    policy = Policy.load("runs/ours/policy.pt")            # or ablation="spatial" / "force"
+    policy.reset()
+    while running:
+        action = policy.act({"image": img, "joints": q, "raw_force": f, "arm_pose": pose})
+
+`act` keeps the last `n_obs_steps` observations (the first one repeated at the start of an
+episode) and the current action chunk; it runs the DDIM sampler only when the chunk is used
+up (every `n_action_steps` calls), otherwise it returns the next action of the chunk.
+Sampling noise comes from a generator seeded at `reset(seed)`, so a policy and its reloaded
+checkpoint give identical actions for the same seed.
+"""
+from __future__ import annotations
+
+import collections
+import os
+from typing import Mapping, Optional
+
+import numpy as np
+import torch
+
+from .config import PolicyConfig
+from .obs_encoder import EVAL_ABLATIONS, TactileFeaturizer, freeze_pose
+
+
+class Policy:
+    def __init__(self, model, ablation: Optional[str] = None, device: str | torch.device = "cpu", seed: int = 0,
+                 num_inference_steps: Optional[int] = None, hand=None, normalize_quat: bool = True):
+        if ablation is not None and ablation not in EVAL_ABLATIONS:
+            raise ValueError(f"unknown evaluation-time ablation {ablation!r}; choose from {EVAL_ABLATIONS} or None")
+        self.model = model.to(device).eval()
+        self.cfg: PolicyConfig = model.cfg
+        if ablation is not None and model.obs_encoder.tactile is None:
+            raise ValueError(f"ablation {ablation!r} needs a policy with tactile input (method {self.cfg.method!r} has none)")
+        self.ablation = ablation
+        self.device = torch.device(device)
+        self.seed = seed
+        self.num_inference_steps = num_inference_steps or self.cfg.diffusion.num_inference_steps
+        self.normalize_quat = normalize_quat
+        enc = model.obs_encoder
+        self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
+        self.use_image = enc.vision is not None
+        self.reset(seed)
+
+    # -- loading --------------------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu", ablation: Optional[str] = None,
+             seed: int = 0, num_inference_steps: Optional[int] = None, hand=None, **kw) -> "Policy":
+        """From a `policy.pt` (EMA weights) or a training checkpoint `latest.pt` (its EMA
+        weights when present), or a directory holding `policy.pt`."""
+        from .methods import build_model
+        from .train import CHECKPOINT_FORMAT, POLICY_FORMAT
+
+        p = os.fspath(path)
+        if os.path.isdir(p):
+            p = os.path.join(p, "policy.pt")
+        if not os.path.exists(p):
+            raise FileNotFoundError(f"no policy file {p}")
+        ck = torch.load(p, map_location="cpu", weights_only=False)
+        fmt = ck.get("format") if isinstance(ck, dict) else None
+        if fmt == POLICY_FORMAT:
+            state = ck["state_dict"]
+        elif fmt == CHECKPOINT_FORMAT:
+            state = ck["ema"] if ck.get("ema") is not None else ck["model"]
+        else:
+            raise ValueError(f"{p} is not a tacdex policy (format {fmt!r})")
+        cfg = PolicyConfig.from_dict(ck["config"])
+        model = build_model(cfg, load_pretrained=False)
+        model.load_state_dict(state)
+        return cls(model, ablation=ablation, device=device, seed=seed, num_inference_steps=num_inference_steps, hand=hand, **kw)
+
+    # -- episode state --------------------------------------------------------------------
+    def reset(self, seed: Optional[int] = None) -> None:
+        """Start an episode: clears the observation history and the action chunk, reseeds the
+        sampling noise, and forgets the spatial ablation's reference frame."""
+        if seed is not None:
+            self.seed = seed
+        self.generator = torch.Generator(device=self.device).manual_seed(int(self.seed))
+        self.history: collections.deque = collections.deque(maxlen=self.cfg.diffusion.n_obs_steps)
+        self.actions: collections.deque = collections.deque()
+        self._pose_ref = None
+        self.n_inferences = 0
+
+    # -- observation -> per-frame tensors -------------------------------------------------
+    def _frame(self, obs: Mapping[str, np.ndarray]) -> dict:
+        for k in ("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if self.featurizer else ()):
+            if k not in obs:
+                raise KeyError(f"observation lacks {k!r} (needs image, joints, raw_force, arm_pose)")
+        joints = np.asarray(obs["joints"], dtype=np.float32).reshape(16)
+        arm = np.asarray(obs["arm_pose"], dtype=np.float32).reshape(7)
+        frame = {"proprio": torch.from_numpy(np.concatenate([arm, joints]))}
+        if self.use_image:
+            img = np.asarray(obs["image"])
+            if img.ndim != 3:
+                raise ValueError(f"image must be (H, W, 3) uint8, got shape {img.shape}")
+            if img.shape[0] == 3 and img.shape[-1] != 3:
+                img = img.transpose(1, 2, 0)
+            frame["image"] = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
+        if self.featurizer is not None:
+            raw = np.asarray(obs["raw_force"], dtype=np.float32).reshape(1, 120, 3)
+            if self.ablation == "force":
+                raw = np.zeros_like(raw)
+            feats = self.featurizer(joints[None], raw)
+            if self.ablation == "spatial":
+                if self._pose_ref is None:
+                    self._pose_ref = {k: np.array(v, copy=True) for k, v in feats.items()}
+                feats = freeze_pose(feats, self._pose_ref)
+            frame["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(feats[k])).float()[0] for k in self.featurizer.keys}
+        return frame
+
+    def _obs_batch(self) -> dict:
+        frames = list(self.history)
+        obs = {"proprio": torch.stack([f["proprio"] for f in frames])[None].to(self.device)}
+        if self.use_image:
+            obs["image"] = torch.stack([f["image"] for f in frames])[None].to(self.device)
+        if self.featurizer is not None:
+            obs["tactile"] = {k: torch.stack([f["tactile"][k] for f in frames])[None].to(self.device) for k in self.featurizer.keys}
+        return obs
+
+    # -- acting ---------------------------------------------------------------------------
+    @torch.no_grad()
+    def predict_chunk(self) -> np.ndarray:
+        """Sample a new action chunk (n_action_steps, 23) from the current history."""
+        out = self.model.predict_action(self._obs_batch(), generator=self.generator, num_inference_steps=self.num_inference_steps)
+        self.n_inferences += 1
+        a = out["action"][0].cpu().numpy().astype(np.float64)
+        if self.normalize_quat:
+            q = a[:, 3:7]
+            a[:, 3:7] = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-9)
+        return a
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> np.ndarray:
+        """One control step: returns the 23-D action [arm pos 3 | quat 4 | 16 hand joints]."""
+        frame = self._frame(obs)
+        if not self.history:
+            for _ in range(self.cfg.diffusion.n_obs_steps):
+                self.history.append(frame)
+        else:
+            self.history.append(frame)
+        if not self.actions:
+            self.actions.extend(self.predict_chunk())
+        return self.actions.popleft()

@@ -1,0 +1,273 @@
+"""Demonstrations in a zarr replay buffer (diffusion_policy's layout: ``data/<key>`` arrays of
+all steps concatenated, ``meta/episode_ends`` the exclusive end index of each episode), and
+fixed-length sequence sampling with edge padding.
+
+Keys the policy reads (per step): ``image`` (H,W,3) uint8, ``joints`` (16,) hand joints in
+driver order, ``raw_force`` (120,3) raw sensor counts, ``arm_pose`` (7,) arm position +
+quaternion (w, x, y, z as given by the source), ``action`` (23,) target arm pose (3+4) then 16
+hand joint targets. Any source (simulator arrays, MCAP logs via `tacdex.io.read_episode`)
+goes in through `ReplayBuffer.add_episode`.
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Iterable, Mapping, Optional, Sequence
+
+import numpy as np
+import torch
+import zarr
+
+POLICY_KEYS = ("image", "joints", "raw_force", "arm_pose", "action")
+OBS_KEYS = ("image", "joints", "raw_force", "arm_pose")
+
+
+class ReplayBuffer:
+    def __init__(self, root: zarr.Group):
+        self.root = root
+        if root.read_only:
+            self.data, self.meta = root["data"], root["meta"]
+            return
+        self.data = root.require_group("data")
+        self.meta = root.require_group("meta")
+        if "episode_ends" not in self.meta:
+            self.meta.zeros("episode_ends", shape=(0,), dtype=np.int64, chunks=(1024,), overwrite=False)
+
+    # -- construction ---------------------------------------------------------------------
+    @classmethod
+    def create(cls, path: Optional[str | os.PathLike] = None) -> "ReplayBuffer":
+        """A new empty buffer on disk at `path` (a zarr directory, must not exist) or in memory."""
+        if path is None:
+            return cls(zarr.group(store=zarr.MemoryStore()))
+        p = Path(path)
+        if p.exists():
+            raise FileExistsError(f"replay buffer {p} already exists; open it with ReplayBuffer.open()")
+        return cls(zarr.group(store=zarr.DirectoryStore(str(p))))
+
+    @classmethod
+    def open(cls, path: str | os.PathLike, mode: str = "r") -> "ReplayBuffer":
+        p = Path(path)
+        if not (p / "meta").exists() or not (p / "data").exists():
+            raise FileNotFoundError(f"{p} is not a replay buffer (expected data/ and meta/episode_ends in a zarr directory)")
+        return cls(zarr.open_group(str(p), mode=mode))
+
+    @classmethod
+    def from_episodes(cls, episodes: Iterable[Mapping[str, np.ndarray]], path=None) -> "ReplayBuffer":
+        rb = cls.create(path)
+        for ep in episodes:
+            rb.add_episode(ep)
+        return rb
+
+    def copy_to_memory(self) -> "ReplayBuffer":
+        store = zarr.MemoryStore()
+        zarr.copy_store(self.root.store, store)
+        return ReplayBuffer(zarr.group(store=store))
+
+    # -- properties -----------------------------------------------------------------------
+    @property
+    def episode_ends(self) -> np.ndarray:
+        return self.meta["episode_ends"][:]
+
+    @property
+    def n_episodes(self) -> int:
+        return int(self.meta["episode_ends"].shape[0])
+
+    @property
+    def n_steps(self) -> int:
+        e = self.meta["episode_ends"]
+        return int(e[-1]) if e.shape[0] else 0
+
+    @property
+    def episode_lengths(self) -> np.ndarray:
+        return np.diff(np.concatenate([[0], self.episode_ends]))
+
+    def keys(self) -> list[str]:
+        return sorted(self.data.array_keys())
+
+    def __getitem__(self, key: str):
+        return self.data[key]
+
+    def episode_slice(self, i: int) -> slice:
+        ends = self.episode_ends
+        if not -len(ends) <= i < len(ends):
+            raise IndexError(f"episode {i} out of range ({len(ends)} episodes)")
+        i %= len(ends)
+        return slice(int(ends[i - 1]) if i > 0 else 0, int(ends[i]))
+
+    def get_episode(self, i: int) -> dict[str, np.ndarray]:
+        sl = self.episode_slice(i)
+        return {k: self.data[k][sl] for k in self.keys()}
+
+    # -- writing --------------------------------------------------------------------------
+    def add_episode(self, episode: Mapping[str, np.ndarray], chunk_len: int = 256) -> None:
+        ep = {k: np.asarray(v) for k, v in episode.items()}
+        if not ep:
+            raise ValueError("episode has no arrays")
+        lengths = {k: v.shape[0] if v.ndim else None for k, v in ep.items()}
+        n = next(iter(lengths.values()))
+        if any(v is None for v in lengths.values()) or len(set(lengths.values())) != 1:
+            raise ValueError(f"episode arrays must share their first (time) dimension, got lengths {lengths}")
+        if n == 0:
+            raise ValueError("episode is empty (0 steps)")
+        have = set(self.data.array_keys())
+        if have and have != set(ep):
+            raise ValueError(f"episode keys {sorted(ep)} differ from the buffer's {sorted(have)}")
+        for k, v in ep.items():
+            if not np.issubdtype(v.dtype, np.number) and v.dtype != np.bool_:
+                raise ValueError(f"episode array {k!r} has non-numeric dtype {v.dtype}")
+            if v.dtype.kind == "f" and not np.isfinite(v).all():
+                raise ValueError(f"episode array {k!r} contains NaN or inf")
+            if k not in have:
+                self.data.zeros(k, shape=(0, *v.shape[1:]), dtype=v.dtype, chunks=(chunk_len, *v.shape[1:]))
+            arr = self.data[k]
+            if arr.shape[1:] != v.shape[1:]:
+                raise ValueError(f"episode array {k!r} has step shape {v.shape[1:]}, buffer has {arr.shape[1:]}")
+            arr.append(v.astype(arr.dtype, copy=False))
+        self.meta["episode_ends"].append(np.array([self.n_steps + n], dtype=np.int64))
+
+
+# -- sources ------------------------------------------------------------------------------
+def episode_from_log(ep: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Map the arrays of `tacdex.io.read_episode` (or the simulator) to the buffer's keys."""
+    def pick(*names):
+        for n in names:
+            if n in ep and ep[n] is not None:
+                return np.asarray(ep[n])
+        return None
+
+    joints = pick("joints", "hand_joints")
+    raw = pick("raw_force", "raw_forces", "forces")
+    images = pick("image", "images")
+    actions = pick("action", "actions")
+    arm = pick("arm_pose", "wrist_pose", "ee_pose")
+    missing = [n for n, v in (("joints", joints), ("raw_force", raw), ("images", images), ("actions", actions)) if v is None]
+    if missing:
+        raise ValueError(f"episode lacks {missing} (has {sorted(ep)})")
+    if images.ndim == 5:  # (N, cams, H, W, 3): the first camera
+        images = images[:, 0]
+    if images.ndim == 4 and images.shape[1] == 3 and images.shape[-1] != 3:  # CHW -> HWC
+        images = images.transpose(0, 2, 3, 1)
+    n = joints.shape[0]
+    if arm is None:
+        if actions.shape[-1] != 23:
+            raise ValueError(f"episode has no arm pose and actions of width {actions.shape[-1]} (expected 23)")
+        # no measured arm pose: the commanded one (first 7 action columns) of the previous step
+        arm = np.concatenate([actions[:1, :7], actions[:-1, :7]], axis=0)
+    return {
+        "image": images.astype(np.uint8),
+        "joints": joints.astype(np.float32),
+        "raw_force": raw.astype(np.float32).reshape(n, 120, 3),
+        "arm_pose": arm.astype(np.float32).reshape(n, 7),
+        "action": actions.astype(np.float32).reshape(n, 23),
+    }
+
+
+def load_mcap_dir(directory: str | os.PathLike, out: Optional[str | os.PathLike] = None, progress: bool = True) -> ReplayBuffer:
+    """Every `*.mcap` under `directory` (sorted) read with `tacdex.io.read_episode`, in a buffer
+    (in memory, or a zarr directory at `out`)."""
+    from tqdm.auto import tqdm
+
+    from tacdex.io import read_episode
+
+    files = sorted(Path(directory).rglob("*.mcap"))
+    if not files:
+        raise FileNotFoundError(f"no .mcap episodes under {directory}")
+    rb = ReplayBuffer.create(out)
+    for f in tqdm(files, desc="episodes", disable=not progress):
+        ep = read_episode(str(f))
+        if not isinstance(ep, Mapping):
+            ep = {k: getattr(ep, k) for k in dir(ep) if not k.startswith("_") and isinstance(getattr(ep, k), np.ndarray)}
+        rb.add_episode(episode_from_log(ep))
+    return rb
+
+
+def open_data(path: str | os.PathLike, progress: bool = True) -> ReplayBuffer:
+    """A replay buffer from a zarr directory (`*.zarr` or one with meta/episode_ends) or a
+    directory (or single file) of MCAP episodes; returned in memory."""
+    p = Path(path)
+    if p.is_dir() and (p / "meta").exists() and (p / "data").exists():
+        return ReplayBuffer.open(p).copy_to_memory()
+    if p.is_file() and p.suffix == ".mcap":
+        from tacdex.io import read_episode
+
+        return ReplayBuffer.from_episodes([episode_from_log(read_episode(str(p)))])
+    if p.is_dir():
+        return load_mcap_dir(p, progress=progress)
+    raise FileNotFoundError(f"--data {p}: not a replay buffer (zarr), an .mcap file or a directory of them")
+
+
+# -- sampling -----------------------------------------------------------------------------
+def sequence_indices(episode_ends: np.ndarray, horizon: int, pad_before: int, pad_after: int, episode_mask: Optional[np.ndarray] = None) -> np.ndarray:
+    """Rows (buffer_start, buffer_end, sample_start, sample_end): the buffer range copied into
+    positions [sample_start, sample_end) of a length-`horizon` window; the rest is edge padding.
+    A window starts from `pad_before` steps before an episode to `pad_after` steps past the
+    last full window, so every step is seen as the current observation."""
+    rows = []
+    start = 0
+    for i, end in enumerate(np.asarray(episode_ends)):
+        end = int(end)
+        if episode_mask is None or episode_mask[i]:
+            length = end - start
+            for s in range(-pad_before, length - horizon + pad_after + 1):
+                b0, b1 = max(s, 0) + start, min(s + horizon, length) + start
+                rows.append((b0, b1, b0 - (s + start), b1 - (s + start)))
+        start = end
+    return np.asarray(rows, dtype=np.int64).reshape(-1, 4)
+
+
+def window_index(row, length: int) -> np.ndarray:
+    """Buffer indices of the first `length` positions of a window row, edges repeated."""
+    b0, b1, s0, _ = (int(v) for v in row)
+    return np.clip(b0 - s0 + np.arange(length), b0, b1 - 1)
+
+
+def split_episodes(n_episodes: int, val_ratio: float, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean train / validation masks over episodes (at least one training episode)."""
+    rng = np.random.default_rng(seed)
+    n_val = int(round(n_episodes * val_ratio))
+    n_val = min(n_val, n_episodes - 1)
+    val = np.zeros(n_episodes, dtype=bool)
+    if n_val > 0:
+        val[rng.choice(n_episodes, n_val, replace=False)] = True
+    return ~val, val
+
+
+class PolicyDataset(torch.utils.data.Dataset):
+    """Windows of `horizon` steps: the first `n_obs_steps` observations and all actions.
+
+    Items: image (To,3,H,W) uint8, joints (To,16), raw_force (To,120,3), proprio (To,23) =
+    [arm_pose | joints], action (horizon,23)."""
+
+    def __init__(self, buffer: ReplayBuffer, horizon: int, n_obs_steps: int, n_action_steps: int,
+                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True):
+        self.horizon, self.n_obs = horizon, n_obs_steps
+        missing = [k for k in POLICY_KEYS if k not in buffer.keys() and (use_image or k != "image")]
+        if missing:
+            raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
+        keys = [k for k in POLICY_KEYS if k in buffer.keys() and (use_image or k != "image")]
+        self.arrays = {k: buffer[k][:] for k in keys}  # numpy in memory
+        self.indices = sequence_indices(buffer.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
+        if len(self.indices) == 0:
+            raise ValueError(f"no training windows: episodes too short for horizon {horizon} or none selected")
+
+    def __len__(self) -> int:
+        return len(self.indices)
+
+    def __getitem__(self, i: int) -> dict[str, torch.Tensor]:
+        row = self.indices[i]
+        act_idx = window_index(row, self.horizon)
+        obs_idx = act_idx[: self.n_obs]
+        out = {k: torch.from_numpy(np.ascontiguousarray(arr[act_idx if k == "action" else obs_idx]))
+               for k, arr in self.arrays.items()}
+        if "image" in out:
+            out["image"] = out["image"].permute(0, 3, 1, 2).contiguous()
+        out["action"] = out["action"].float()
+        out["joints"] = out["joints"].float()
+        out["raw_force"] = out["raw_force"].float()
+        out["proprio"] = torch.cat([out.pop("arm_pose").float(), out["joints"]], dim=-1)
+        return out
+
+    def normalizer_data(self) -> dict[str, np.ndarray]:
+        a = self.arrays
+        return {"action": a["action"].astype(np.float32),
+                "proprio": np.concatenate([a["arm_pose"], a["joints"]], axis=-1).astype(np.float32)}

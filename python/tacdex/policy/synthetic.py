@@ -1,0 +1,55 @@
+"""Tiny synthetic demonstration sets for tests and benchmarks (no simulator needed).
+
+Each episode moves the arm and the hand smoothly from a start to a goal drawn per episode;
+the image shows a coloured square whose position encodes the goal, raw forces rise when the
+hand "closes" (so the tactile input carries information), and the action at step t is the
+state at step t+1 (position control)."""
+from __future__ import annotations
+
+import numpy as np
+
+
+def synthetic_episode(rng: np.random.Generator, length: int = 32, image_size: tuple = (96, 96)) -> dict[str, np.ndarray]:
+    H, W = image_size
+    s = np.linspace(0.0, 1.0, length + 1)[:, None]
+    smooth = 3 * s**2 - 2 * s**3
+    arm0, arm1 = rng.uniform(-0.2, 0.2, 3), rng.uniform(-0.2, 0.2, 3)
+    arm = arm0 + (arm1 - arm0) * smooth  # (L+1, 3)
+    yaw = rng.uniform(-0.5, 0.5) * smooth[:, 0]
+    quat = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=1)
+    q0, q1 = rng.uniform(0.0, 0.3, 16), rng.uniform(0.6, 1.2, 16)
+    joints = q0 + (q1 - q0) * smooth  # (L+1, 16)
+    state = np.concatenate([arm, quat, joints], axis=1).astype(np.float32)
+
+    closure = np.clip((smooth[:, 0] - 0.4) / 0.6, 0.0, 1.0)
+    pattern = rng.uniform(0.5, 1.0, (120, 3)) * np.array([20.0, 20.0, 120.0])
+    raw = (closure[:, None, None] * pattern[None]).round()[:length]
+    raw[..., :2] *= np.sign(rng.standard_normal((1, 120, 2)))
+
+    img = np.zeros((length, H, W, 3), dtype=np.uint8)
+    img[..., 2] = 40
+    cy, cx = int((arm1[0] + 0.2) / 0.4 * (H - 17)) + 8, int((arm1[1] + 0.2) / 0.4 * (W - 17)) + 8
+    colour = (rng.uniform(100, 255, 3)).astype(np.uint8)
+    for t in range(length):
+        img[t, cy - 6 : cy + 6, cx - 6 : cx + 6] = colour
+        # the hand: a grey bar whose height follows the closure
+        h = int(closure[t] * (H // 3))
+        img[t, H - h :, : W // 4] = 128
+    return {
+        "image": img,
+        "joints": state[:length, 7:].copy(),
+        "raw_force": raw.astype(np.float32),
+        "arm_pose": state[:length, :7].copy(),
+        "action": state[1:, :].copy(),
+    }
+
+
+def synthetic_episodes(n: int = 4, length: int = 32, image_size: tuple = (96, 96), seed: int = 0) -> list[dict]:
+    rng = np.random.default_rng(seed)
+    return [synthetic_episode(rng, length, image_size) for _ in range(n)]
+
+
+def synthetic_buffer(n: int = 4, length: int = 32, image_size: tuple = (96, 96), seed: int = 0, path=None):
+    from .replay_buffer import ReplayBuffer
+
+    return ReplayBuffer.from_episodes(synthetic_episodes(n, length, image_size, seed), path)

@@ -1,0 +1,359 @@
+"""Training of the diffusion policy: deterministic epoch sampling (so a resumed run continues
+exactly where it stopped), AdamW with cosine decay and warm-up, EMA of the weights, atomic
+checkpoints, a loss-curve PNG, tqdm progress, and data-parallel training under `torchrun`
+(gloo on CPU, nccl on GPU).
+
+Files written to the output directory:
+  config.json      the full PolicyConfig
+  latest.pt        everything needed to resume (model, EMA, optimiser, schedule, RNG, losses)
+  policy.pt        the policy for inference (EMA weights, normaliser, config): Policy.load()
+  loss_curve.png   training (and validation) loss
+  metrics.json     step, losses, timings
+"""
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Callable, Mapping, Optional
+
+import numpy as np
+import torch
+import torch.distributed as dist
+from torch import nn
+
+from .config import PolicyConfig
+from .methods import build_model
+from .obs_encoder import TactileFeaturizer
+from .replay_buffer import PolicyDataset, ReplayBuffer, open_data, split_episodes
+
+CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
+POLICY_FORMAT = "tacdex.policy/1"
+
+
+# -- small utilities -----------------------------------------------------------------------
+def atomic_save(obj, path: str | os.PathLike) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    with open(tmp, "wb") as f:
+        torch.save(obj, f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def atomic_write_text(text: str, path: str | os.PathLike) -> None:
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def plot_losses(history: list, val_history: list, path: str | os.PathLike, title: str = "") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    if history:
+        s, l = zip(*history)
+        ax.plot(s, l, label="train")
+    if val_history:
+        s, l = zip(*val_history)
+        ax.plot(s, l, "o-", label="validation (EMA)")
+    ax.set_xlabel("step")
+    ax.set_ylabel("diffusion loss (MSE)")
+    ax.set_yscale("log")
+    ax.set_title(title)
+    ax.grid(True, alpha=0.3)
+    ax.legend()
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
+    fig.savefig(tmp, dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+class EMA:
+    """Exponential moving average of a model's parameters and buffers with the warm-up
+    schedule decay = 1 - (1 + step / inv_gamma) ** -power (power 0.75 as published)."""
+
+    def __init__(self, model: nn.Module, power: float = 0.75, inv_gamma: float = 1.0, max_decay: float = 0.9999, update_after_step: int = 0):
+        self.model = copy.deepcopy(model).eval()
+        for p in self.model.parameters():
+            p.requires_grad_(False)
+        self.power, self.inv_gamma, self.max_decay, self.after = power, inv_gamma, max_decay, update_after_step
+        self.step = 0
+
+    def decay(self, step: int) -> float:
+        s = max(0, step - self.after - 1)
+        if s <= 0:
+            return 0.0
+        return float(min(self.max_decay, max(0.0, 1 - (1 + s / self.inv_gamma) ** -self.power)))
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        d = self.decay(self.step)
+        src = model.state_dict()
+        for k, v in self.model.state_dict().items():
+            s = src[k]
+            if v.dtype.is_floating_point:
+                v.mul_(d).add_(s.detach(), alpha=1 - d)
+            else:
+                v.copy_(s)
+        self.step += 1
+
+
+def _dist_info() -> tuple[int, int, bool]:
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size(), True
+    return 0, 1, False
+
+
+def setup_distributed() -> tuple[int, int, int]:
+    """Initialise the process group under torchrun (WORLD_SIZE > 1); returns (rank, world, local_rank)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not dist.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        dist.init_process_group(backend=backend)
+    rank, world, _ = _dist_info()
+    return rank, world, int(os.environ.get("LOCAL_RANK", "0"))
+
+
+def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int) -> list[list[int]]:
+    """The batches of one epoch for one rank: a permutation drawn from (seed, epoch), split
+    evenly over ranks (the remainder dropped so every rank runs the same number of steps)."""
+    g = np.random.default_rng([seed, epoch])
+    perm = g.permutation(n)
+    per_rank = n // world
+    shard = perm[rank * per_rank : (rank + 1) * per_rank]
+    bs = min(batch_size, per_rank)
+    nb = per_rank // bs
+    return [shard[i * bs : (i + 1) * bs].tolist() for i in range(nb)]
+
+
+# -- batches -------------------------------------------------------------------------------
+def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], device: torch.device) -> dict:
+    """DataLoader output -> the model's batch {obs: {image, proprio, tactile}, action}."""
+    obs: dict = {"proprio": raw["proprio"].to(device)}
+    if "image" in raw:
+        obs["image"] = raw["image"].to(device)
+    if featurizer is not None:
+        B, To = raw["joints"].shape[:2]
+        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, 120, 3).numpy())
+        obs["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]).to(device)
+                          for k, v in feats.items() if k in featurizer.keys}
+    return {"obs": obs, "action": raw["action"].to(device)}
+
+
+def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames: int = 4096, seed: int = 0) -> None:
+    """Encoders with dataset statistics (HATO's `set_normalizer(mean, std)` over flat_force)."""
+    enc = model.obs_encoder.tactile
+    if enc is None or not hasattr(enc, "set_normalizer"):
+        return
+    keys = getattr(enc, "input_keys", ())
+    if len(keys) != 1:
+        return
+    a = dataset.arrays
+    n = a["joints"].shape[0]
+    idx = np.sort(np.random.default_rng(seed).choice(n, min(n, max_frames), replace=False))
+    f = featurizer(a["joints"][idx], a["raw_force"][idx])[keys[0]].reshape(len(idx), -1)
+    enc.set_normalizer(torch.from_numpy(f.mean(0)), torch.from_numpy(f.std(0)))
+
+
+def param_groups(model, cfg: PolicyConfig) -> list[dict]:
+    enc = model.obs_encoder.tactile
+    lr = cfg.train.lr
+    t_lr = cfg.tactile.lr if cfg.tactile.lr is not None else (1e-5 if cfg.tactile.pretrained else lr)
+    enc_ids = {id(p) for p in enc.parameters()} if enc is not None else set()
+    rest = [p for p in model.parameters() if p.requires_grad and id(p) not in enc_ids]
+    groups = [{"params": rest, "lr": lr, "name": "policy"}]
+    enc_params = [p for p in enc.parameters() if p.requires_grad] if enc is not None else []
+    if enc_params:
+        groups.append({"params": enc_params, "lr": t_lr, "name": "tactile"})
+    return groups
+
+
+def make_lr_scheduler(opt, cfg: PolicyConfig):
+    from diffusers.optimization import get_scheduler
+
+    return get_scheduler(cfg.train.lr_scheduler, optimizer=opt, num_warmup_steps=cfg.train.lr_warmup_steps,
+                         num_training_steps=cfg.train.num_steps)
+
+
+def policy_payload(model: nn.Module, cfg: PolicyConfig, step: int) -> dict:
+    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "state_dict": model.state_dict(), "step": step}
+
+
+# -- the training run ------------------------------------------------------------------------
+def train(
+    cfg: PolicyConfig,
+    data,
+    out_dir: str | os.PathLike,
+    resume: bool = False,
+    progress: bool = True,
+    hand=None,
+    val_ratio: float = 0.0,
+    max_steps: Optional[int] = None,
+) -> dict:
+    """Train `cfg` on `data` (a path for `open_data`, or a ReplayBuffer) into `out_dir`.
+
+    `max_steps` stops early (e.g. to simulate a kill) without changing the schedule, which
+    always spans `cfg.train.num_steps`. Returns a summary dict."""
+    from tqdm.auto import tqdm
+
+    rank, world, local_rank = setup_distributed()
+    is_main = rank == 0
+    tc = cfg.train
+    torch.set_num_threads(max(1, tc.threads))
+    device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    out = Path(out_dir)
+    if is_main:
+        out.mkdir(parents=True, exist_ok=True)
+    latest = out / "latest.pt"
+    ckpt = None
+    if resume:
+        if not latest.exists():
+            raise FileNotFoundError(f"--resume: no checkpoint {latest}")
+        ckpt = torch.load(latest, map_location="cpu", weights_only=False)
+        if ckpt.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"{latest} is not a tacdex policy training checkpoint")
+        saved = PolicyConfig.from_dict(ckpt["config"])
+        if saved.to_dict() != cfg.to_dict():
+            diff = sorted(k for k in cfg.to_dict() if cfg.to_dict()[k] != saved.to_dict().get(k))
+            raise ValueError(f"--resume: the config differs from the checkpoint's in {diff}; resume with the same settings")
+
+    torch.manual_seed(tc.seed + rank)
+    np.random.seed(tc.seed + rank)
+
+    buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main)
+    train_mask, val_mask = split_episodes(buffer.n_episodes, val_ratio, tc.seed)
+    d = cfg.diffusion
+    use_image = cfg.vision.backbone != "none"
+    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image)
+    val_ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image) if val_mask.any() else None
+
+    model = build_model(cfg, load_pretrained=ckpt is None)
+    featurizer = TactileFeaturizer(model.obs_encoder.tactile_keys, hand) if model.obs_encoder.tactile is not None else None
+    if ckpt is None:
+        model.normalizer.fit(ds.normalizer_data())
+        if featurizer is not None and not cfg.tactile.pretrained:
+            fit_encoder_normalizer(model, ds, featurizer, seed=tc.seed)
+    model.to(device)
+    opt = torch.optim.AdamW(param_groups(model, cfg), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay)
+    sched = make_lr_scheduler(opt, cfg)
+    ema = EMA(model, tc.ema_power, tc.ema_inv_gamma, tc.ema_max_decay, tc.ema_update_after_step) if tc.ema else None
+    step, history, val_history, elapsed = 0, [], [], 0.0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        opt.load_state_dict(ckpt["optimizer"])
+        sched.load_state_dict(ckpt["lr_scheduler"])
+        if ema is not None:
+            ema.model.load_state_dict(ckpt["ema"])
+            ema.step = ckpt["ema_step"]
+        step, history, val_history = ckpt["step"], ckpt["history"], ckpt.get("val_history", [])
+        elapsed = ckpt.get("elapsed_s", 0.0)
+        rng = ckpt["rng"][rank] if rank < len(ckpt["rng"]) else ckpt["rng"][0]
+        torch.set_rng_state(rng["torch"])
+        np.random.set_state(rng["numpy"])
+    if is_main:
+        atomic_write_text(cfg.to_json(), out / "config.json")
+
+    ddp_model = model
+    if world > 1:
+        ddp_model = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
+
+    n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world))
+    if n_per_epoch == 0:
+        raise ValueError(f"data set of {len(ds)} windows is too small for {world} processes")
+    stop = min(tc.num_steps, max_steps) if max_steps is not None else tc.num_steps
+
+    def save_all(final: bool = False) -> None:
+        if world > 1:  # every rank takes part in gathering the RNG states
+            rng = {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}
+            gathered = [None] * world
+            dist.all_gather_object(gathered, rng)
+            if is_main:
+                _save_with_rng(gathered, final)
+            dist.barrier()
+        else:
+            _save_with_rng([{"torch": torch.get_rng_state(), "numpy": np.random.get_state()}], final)
+
+    def _save_with_rng(rng_all, final):
+        state = {
+            "format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "step": step,
+            "model": model.state_dict(), "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
+            "ema": ema.model.state_dict() if ema is not None else None, "ema_step": ema.step if ema is not None else 0,
+            "history": history, "val_history": val_history, "rng": rng_all, "elapsed_s": elapsed,
+        }
+        atomic_save(state, latest)
+        atomic_save(policy_payload(ema.model if ema is not None else model, cfg, step), out / "policy.pt")
+        plot_losses(history, val_history, out / "loss_curve.png", f"{cfg.method}: step {step}")
+        atomic_write_text(json.dumps({
+            "method": cfg.method, "step": step, "num_steps": tc.num_steps, "world_size": world,
+            "train_loss_last": history[-1][1] if history else None,
+            "val_loss_last": val_history[-1][1] if val_history else None,
+            "train_time_s": elapsed, "final": final,
+        }, indent=2), out / "metrics.json")
+
+    @torch.no_grad()
+    def validate() -> Optional[float]:
+        if val_ds is None:
+            return None
+        m = ema.model if ema is not None else model
+        m.eval()
+        g = torch.get_rng_state()
+        torch.manual_seed(0)
+        losses = []
+        for i in range(0, min(len(val_ds), 8 * tc.batch_size), tc.batch_size):
+            items = [val_ds[j] for j in range(i, min(i + tc.batch_size, len(val_ds)))]
+            raw = torch.utils.data.default_collate(items)
+            losses.append(float(m.compute_loss(make_batch(raw, featurizer, device))))
+        torch.set_rng_state(g)
+        m.train()
+        return float(np.mean(losses))
+
+    bar = tqdm(total=stop, initial=step, desc=f"train {cfg.method}", disable=not (progress and is_main), dynamic_ncols=True)
+    model.train()
+    running, n_running = 0.0, 0
+    while step < stop:
+        epoch, pos = divmod(step, n_per_epoch)
+        batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world)[pos:]
+        loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)
+        for raw in loader:
+            t0 = time.perf_counter()
+            batch = make_batch(raw, featurizer, device)
+            loss = ddp_model(batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if tc.grad_clip:
+                nn.utils.clip_grad_norm_(model.parameters(), tc.grad_clip)
+            opt.step()
+            sched.step()
+            if ema is not None:
+                ema.update(model)
+            step += 1
+            elapsed += time.perf_counter() - t0
+            running += float(loss.detach())
+            n_running += 1
+            if step % tc.log_every == 0 or step == stop:
+                history.append((step, running / n_running))
+                running, n_running = 0.0, 0
+            bar.update(1)
+            bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+            if step % tc.checkpoint_every == 0 or step == stop:
+                v = validate()
+                if v is not None:
+                    val_history.append((step, v))
+                save_all(final=step == tc.num_steps)
+            if step >= stop:
+                break
+    bar.close()
+    if world > 1:
+        dist.barrier()
+    return {"step": step, "history": history, "val_history": val_history, "out": str(out), "train_time_s": elapsed,
+            "model": ema.model if ema is not None else model}

@@ -1,0 +1,202 @@
+"""Policy building blocks: U-Net, normaliser, replay buffer and sampling, config, vision."""
+import numpy as np
+import pytest
+import torch
+
+from tacdex.policy.config import PolicyConfig, apply_overrides
+from tacdex.policy.normalizer import Normalizer, RangeNormalizer
+from tacdex.policy.obs_encoder import freeze_pose
+from tacdex.policy.replay_buffer import PolicyDataset, ReplayBuffer, sequence_indices, window_index
+from tacdex.policy.synthetic import synthetic_episodes
+from tacdex.policy.unet import ConditionalUnet1D
+from tacdex.policy.vision import Crop, build_vision
+
+torch.set_num_threads(2)
+
+
+@pytest.mark.parametrize("down_dims,horizon", [((32, 64), 16), ((32, 64, 128), 16), ((16, 32, 64, 128), 8)])
+def test_unet_shapes_and_conditioning(down_dims, horizon):
+    torch.manual_seed(0)
+    net = ConditionalUnet1D(23, global_cond_dim=40, down_dims=down_dims, n_groups=8, diffusion_step_embed_dim=32)
+    x = torch.randn(3, horizon, 23)
+    c = torch.randn(3, 40)
+    y = net(x, torch.tensor([0, 5, 99]), c)
+    assert y.shape == x.shape
+    # the condition and the step both change the output (FiLM is wired in)
+    assert not torch.allclose(y, net(x, torch.tensor([0, 5, 99]), c + 1.0), atol=1e-4)
+    assert not torch.allclose(y, net(x, torch.tensor([50, 50, 50]), c), atol=1e-4)
+    # scalar timestep broadcasts
+    assert net(x, 7, c).shape == x.shape
+    # samples in a batch are independent (GroupNorm, no batch statistics)
+    y0 = net(x[:1], torch.tensor([0]), c[:1])
+    assert torch.allclose(y0, y[:1], atol=1e-5)
+
+
+def test_unet_gradients_reach_every_parameter():
+    net = ConditionalUnet1D(23, 10, down_dims=(16, 32, 64), n_groups=8, diffusion_step_embed_dim=16)
+    net(torch.randn(2, 16, 23), torch.tensor([1, 2]), torch.randn(2, 10)).square().mean().backward()
+    missing = [n for n, p in net.named_parameters() if p.grad is None or not torch.any(p.grad != 0)]
+    assert not missing
+
+
+def test_normalizer_round_trip_and_range():
+    rng = np.random.default_rng(0)
+    x = rng.normal(3.0, 5.0, (500, 23)).astype(np.float32)
+    x[:, 4] = 0.7  # a constant dimension
+    n = RangeNormalizer(23).fit(x)
+    t = torch.from_numpy(x)
+    y = n.normalize(t)
+    assert y.min() >= -1 - 1e-5 and y.max() <= 1 + 1e-5
+    cols = [i for i in range(23) if i != 4]
+    assert torch.allclose(y[:, cols].min(0).values, torch.full((22,), -1.0), atol=1e-5)
+    assert torch.allclose(y[:, cols].max(0).values, torch.full((22,), 1.0), atol=1e-5)
+    assert torch.allclose(y[:, 4], torch.zeros(500))
+    assert torch.allclose(n.unnormalize(y), t, atol=1e-4)
+    # saved with the checkpoint: state dict round trip
+    m = Normalizer({"action": 23, "proprio": 23})
+    m.fit({"action": x, "proprio": x * 2})
+    m2 = Normalizer({"action": 23, "proprio": 23})
+    m2.load_state_dict(m.state_dict())
+    assert torch.equal(m2.normalize("proprio", t), m.normalize("proprio", t))
+
+
+def test_normalizer_errors():
+    n = RangeNormalizer(3)
+    with pytest.raises(RuntimeError, match="before fit"):
+        n.normalize(torch.zeros(2, 3))
+    with pytest.raises(ValueError, match="NaN"):
+        n.fit(np.array([[0.0, np.nan, 1.0]]))
+    n.fit(np.eye(3))
+    with pytest.raises(ValueError, match="last dimension 3"):
+        n.normalize(torch.zeros(2, 4))
+
+
+def test_replay_buffer_layout_and_disk_round_trip(tmp_path):
+    eps = synthetic_episodes(3, length=10, image_size=(32, 32), seed=1)
+    eps[1] = {k: v[:7] for k, v in eps[1].items()}
+    rb = ReplayBuffer.create(tmp_path / "demo.zarr")
+    for ep in eps:
+        rb.add_episode(ep)
+    assert rb.n_episodes == 3 and rb.n_steps == 27
+    np.testing.assert_array_equal(rb.episode_ends, [10, 17, 27])
+    assert rb.meta["episode_ends"].dtype == np.int64
+    rb2 = ReplayBuffer.open(tmp_path / "demo.zarr")
+    for i, ep in enumerate(eps):
+        got = rb2.get_episode(i)
+        for k in ep:
+            np.testing.assert_array_equal(got[k], ep[k])
+    with pytest.raises(FileExistsError):
+        ReplayBuffer.create(tmp_path / "demo.zarr")
+
+
+def test_replay_buffer_rejects_bad_episodes():
+    rb = ReplayBuffer.create()
+    ep = synthetic_episodes(1, length=5, image_size=(16, 16))[0]
+    rb.add_episode(ep)
+    with pytest.raises(ValueError, match="keys"):
+        rb.add_episode({k: v for k, v in ep.items() if k != "image"})
+    bad = dict(ep, action=ep["action"][:4])
+    with pytest.raises(ValueError, match="first"):
+        rb.add_episode(bad)
+    nan = dict(ep, joints=np.full_like(ep["joints"], np.nan))
+    with pytest.raises(ValueError, match="NaN"):
+        rb.add_episode(nan)
+    with pytest.raises(ValueError, match="step shape"):
+        rb.add_episode(dict(ep, image=np.zeros((5, 8, 8, 3), np.uint8)))
+    assert rb.n_episodes == 1
+
+
+def test_sequence_indices_padding():
+    # two episodes of 5 and 3 steps; horizon 4, pad 1 before (To=2), 2 after (Ta=3)
+    rows = sequence_indices(np.array([5, 8]), horizon=4, pad_before=1, pad_after=2)
+    # windows start at -1 .. L-4+2  -> ep0: -1..3 (5 windows), ep1: -1..1 (3 windows)
+    assert len(rows) == 8
+    idx = [window_index(r, 4).tolist() for r in rows]
+    assert idx[0] == [0, 0, 1, 2]  # first observation repeated
+    assert idx[4] == [3, 4, 4, 4]  # last action repeated
+    assert idx[5] == [5, 5, 6, 7]
+    assert idx[7] == [6, 7, 7, 7]
+    # windows never cross an episode boundary
+    for r, ix in zip(rows, idx):
+        assert (min(ix) >= 5) == (r[0] >= 5) and (max(ix) < 5) == (r[0] < 5)
+    masked = sequence_indices(np.array([5, 8]), 4, 1, 2, episode_mask=np.array([False, True]))
+    assert len(masked) == 3 and masked[:, 0].min() >= 5
+
+
+def test_dataset_items():
+    eps = synthetic_episodes(2, length=12, image_size=(32, 32))
+    rb = ReplayBuffer.from_episodes(eps)
+    ds = PolicyDataset(rb, horizon=8, n_obs_steps=2, n_action_steps=4)
+    assert len(ds) == 2 * (12 - 8 + 3 + 1 + 1)
+    it = ds[0]
+    assert it["image"].shape == (2, 3, 32, 32) and it["image"].dtype == torch.uint8
+    assert it["proprio"].shape == (2, 23) and it["action"].shape == (8, 23)
+    assert it["raw_force"].shape == (2, 120, 3) and it["joints"].shape == (2, 16)
+    # window 0 is padded: both observations are step 0; actions start at step 0
+    np.testing.assert_array_equal(it["joints"][0], eps[0]["joints"][0])
+    np.testing.assert_array_equal(it["joints"][1], eps[0]["joints"][0])
+    np.testing.assert_array_equal(it["action"][1], eps[0]["action"][0])
+    np.testing.assert_array_equal(it["proprio"][0, :7], eps[0]["arm_pose"][0])
+    it = ds[3]  # window starting at step 2: obs 2, 3; actions 2..9
+    np.testing.assert_array_equal(it["joints"][1], eps[0]["joints"][3])
+    np.testing.assert_array_equal(it["action"], eps[0]["action"][2:10])
+
+
+def test_config_overrides_and_validation(tmp_path):
+    cfg = apply_overrides(PolicyConfig(), ["unet.down_dims=[256,512,1024]", "train.batch_size=8", "tactile.encoder=None",
+                                           "vision.crop_size=(80,80)", "tactile.encoder_cfg.proj_dim=128"])
+    assert cfg.unet.down_dims == (256, 512, 1024) and cfg.train.batch_size == 8 and cfg.tactile.encoder is None
+    assert cfg.vision.crop_size == (80, 80) and cfg.tactile.encoder_cfg == {"proj_dim": 128}
+    assert PolicyConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ValueError, match="unknown config field"):
+        apply_overrides(cfg, ["train.batchsize=8"])
+    with pytest.raises(ValueError, match="key=value"):
+        apply_overrides(cfg, ["train.batch_size"])
+    with pytest.raises(ValueError, match="horizon"):
+        apply_overrides(cfg, ["diffusion.n_action_steps=20"])
+    with pytest.raises(ValueError, match="divisible"):
+        apply_overrides(cfg, ["diffusion.horizon=10", "diffusion.n_action_steps=4"])
+
+
+def test_crop_random_in_training_centre_in_eval():
+    img = torch.arange(2 * 3 * 10 * 12, dtype=torch.float32).reshape(2, 3, 10, 12)
+    crop = Crop((6, 8))
+    crop.eval()
+    torch.testing.assert_close(crop(img), img[..., 2:8, 2:10])
+    crop.train()
+    torch.manual_seed(0)
+    seen = set()
+    for _ in range(20):
+        out = crop(img)
+        assert out.shape == (2, 3, 6, 8)
+        y0, x0 = divmod(int(out[0, 0, 0, 0].item()), 12)
+        torch.testing.assert_close(out[0], img[0, :, y0 : y0 + 6, x0 : x0 + 8])
+        seen.add((y0, x0))
+    assert len(seen) > 3
+
+
+def test_vision_backbones():
+    cfg = PolicyConfig().vision
+    net = build_vision(cfg)
+    x = torch.randint(0, 255, (2, 3, 96, 96), dtype=torch.uint8)
+    assert net(x).shape == (2, cfg.feature_dim)
+    with pytest.raises(ValueError, match="dinov2_path"):
+        build_vision(apply_overrides(PolicyConfig(), ["vision.backbone='dinov2'"]).vision)
+    with pytest.raises(FileNotFoundError, match="not a directory"):
+        build_vision(apply_overrides(PolicyConfig(), ["vision.backbone='dinov2'", "vision.dinov2_path='/nonexistent/dinov2'"]).vision)
+
+
+def test_freeze_pose_keeps_forces_and_freezes_poses():
+    rng = np.random.default_rng(0)
+    feats = {"canonical": rng.normal(size=(4, 120, 12)).astype(np.float32),
+             "raw9": rng.normal(size=(4, 120, 9)).astype(np.float32),
+             "flat_force": rng.normal(size=(4, 360)).astype(np.float32)}
+    ref = {k: v[:1] for k, v in feats.items()}
+    out = freeze_pose(feats, ref)
+    for t in range(4):
+        np.testing.assert_array_equal(out["canonical"][t, :, :6], feats["canonical"][0, :, :6])
+        np.testing.assert_array_equal(out["canonical"][t, :, 6:], feats["canonical"][t, :, 6:])
+        np.testing.assert_array_equal(out["raw9"][t, :, :6], feats["raw9"][0, :, :6])
+        np.testing.assert_array_equal(out["raw9"][t, :, 6:], feats["raw9"][t, :, 6:])
+    np.testing.assert_array_equal(out["flat_force"], feats["flat_force"])
+    assert not np.array_equal(feats["canonical"][1, :, :6], feats["canonical"][0, :, :6])  # input untouched
