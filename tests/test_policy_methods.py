@@ -1,0 +1,125 @@
+"""Every method configuration builds and trains; pretrained encoders are loaded and fine-tuned
+at their own learning rate; the evaluation-time ablations act on the tactile features."""
+import numpy as np
+import pytest
+import torch
+
+tacdex = pytest.importorskip("tacdex")
+models = pytest.importorskip("tacdex.models")
+
+from tacdex.policy import METHODS, Policy, method_config, train  # noqa: E402
+from tacdex.policy.obs_encoder import TactileFeaturizer  # noqa: E402
+from tacdex.policy.synthetic import synthetic_buffer  # noqa: E402
+from tacdex.policy.train import param_groups  # noqa: E402
+
+torch.set_num_threads(1)
+
+TINY = ["train.threads=1", "train.batch_size=4", "train.lr_warmup_steps=1", "train.log_every=1",
+        "vision.image_size=(32,32)", "vision.crop_size=(28,28)", "vision.widths=(8,16)", "vision.feature_dim=16",
+        "unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16", "diffusion.num_inference_steps=2"]
+
+
+@pytest.fixture(scope="module")
+def buf():
+    return synthetic_buffer(2, 10, image_size=(32, 32), seed=5)
+
+
+@pytest.fixture(scope="module")
+def gat_ckpt(tmp_path_factory):
+    """A plain GATEncoder state dict (what load_pretrained accepts), random but fixed."""
+    torch.manual_seed(7)
+    enc = models.build_tactile_encoder("ours")
+    p = tmp_path_factory.mktemp("pre") / "enc.pt"
+    torch.save(enc.gat.state_dict(), p)
+    return p, enc.gat.state_dict()
+
+
+@pytest.mark.parametrize("method", list(METHODS))
+def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
+    needs = METHODS[method][1]
+    cfg = method_config(method, TINY + ["train.num_steps=2"], pretrained=str(gat_ckpt[0]) if needs else None)
+    r = train(cfg, buf, tmp_path, progress=False)
+    assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])
+    model = r["model"]
+    enc = model.obs_encoder.tactile
+    assert (enc is None) == (method == "dp")
+    p = Policy.load(tmp_path, seed=0)
+    ep = buf.get_episode(0)
+    a = p.act({k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose")})
+    assert a.shape == (23,) and np.isfinite(a).all()
+    if needs:
+        from tacdex.policy import build_model
+
+        groups = {g["name"]: g for g in param_groups(build_model(cfg), cfg)}
+        assert groups["tactile"]["lr"] == 1e-5 and groups["policy"]["lr"] == cfg.train.lr
+
+
+def test_pretrained_encoder_is_loaded(buf, gat_ckpt):
+    from tacdex.policy import build_model
+
+    cfg = method_config("ours", TINY, pretrained=str(gat_ckpt[0]))
+    m = build_model(cfg)
+    for k, v in gat_ckpt[1].items():
+        assert torch.equal(m.obs_encoder.tactile.gat.state_dict()[k], v), k
+    fresh = build_model(method_config("ours-no-pre", TINY))
+    k0 = next(iter(gat_ckpt[1]))
+    assert not torch.equal(fresh.obs_encoder.tactile.gat.state_dict()[k0], gat_ckpt[1][k0])
+    with pytest.raises(ValueError, match="--pretrained"):
+        build_model(method_config("ours", TINY))
+    with pytest.raises(ValueError, match="without pretraining"):
+        method_config("ours-no-pre", pretrained=str(gat_ckpt[0]))
+    with pytest.raises(ValueError, match="no tactile encoder"):
+        method_config("dp", pretrained=str(gat_ckpt[0]))
+
+
+def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
+    r = train(method_config("hato", TINY + ["train.num_steps=1"]), buf, tmp_path, progress=False)
+    enc = r["model"].obs_encoder.tactile
+    f = TactileFeaturizer(("flat_force",))(buf["joints"][:], buf["raw_force"][:])["flat_force"]
+    np.testing.assert_allclose(enc.mean.numpy(), f.mean(0), rtol=1e-4, atol=1e-5)
+
+
+class _Recorder(torch.nn.Module):
+    """A tactile encoder that records what it is fed."""
+
+    def __init__(self, keys):
+        super().__init__()
+        self.input_keys, self.out_dim, self.seen = tuple(keys), 4, []
+        self.lin = torch.nn.Linear(1, 4)
+
+    def forward(self, tac):
+        self.seen.append({k: v.clone() for k, v in tac.items()})
+        B = next(iter(tac.values())).shape[0]
+        return self.lin(torch.ones(B, 1))
+
+
+@pytest.mark.parametrize("ablation", [None, "spatial", "force"])
+def test_eval_ablations_change_the_tactile_input(ablation, buf):
+    from tacdex.policy.model import DiffusionPolicyModel
+
+    cfg = method_config("ours", TINY + ["tactile.require_pretrained=false", "diffusion.n_action_steps=1",
+                                        "diffusion.n_obs_steps=1"])
+    rec = _Recorder(("canonical", "raw9"))
+    model = DiffusionPolicyModel(cfg, rec)
+    model.normalizer.fit({"action": buf["action"][:], "proprio": np.concatenate([buf["arm_pose"][:], buf["joints"][:]], -1)})
+    p = Policy(model, ablation=ablation)
+    ep = buf.get_episode(0)
+    steps = [0, 5, 9]
+    for i in steps:
+        p.act({k: ep[k][i] for k in ("image", "joints", "raw_force", "arm_pose")})
+    hand = tacdex.load_hand()
+    for n, i in enumerate(steps):
+        got = {k: v[0, 0].numpy() for k, v in rec.seen[n].items()} if rec.seen[n]["canonical"].ndim == 4 else \
+              {k: v[0].numpy() for k, v in rec.seen[n].items()}
+        raw = ep["raw_force"][i:i + 1] * (0.0 if ablation == "force" else 1.0)
+        joints = ep["joints"][:1] if ablation == "spatial" else ep["joints"][i:i + 1]
+        # spatial == features with the sensor poses (joints) of step 0 and the forces of step i
+        want = hand.featurize(joints.astype(np.float64), raw.astype(np.float64))
+        np.testing.assert_allclose(got["canonical"], want["canonical"][0], atol=1e-6)
+        np.testing.assert_allclose(got["raw9"], want["raw9"][0], atol=1e-6)
+    if ablation == "force":
+        assert np.all(got["canonical"][:, 9:] == 0)
+    if ablation is None:  # the un-ablated input really changes between steps 0 and 9
+        assert not np.allclose(rec.seen[0]["canonical"].numpy()[..., :6], rec.seen[2]["canonical"].numpy()[..., :6])
+    with pytest.raises(ValueError, match="ablation"):
+        Policy(model, ablation="nope")
