@@ -137,12 +137,37 @@ def episode_from_log(ep: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
 
     joints = pick("joints", "hand_joints")
     raw = pick("raw_force", "raw_forces", "forces")
-    images = pick("image", "images")
+    images = next((ep[k] for k in ("image", "images") if k in ep and ep[k] is not None), None)
+    if isinstance(images, Mapping):  # {camera name: frames}: the first camera by name
+        images = images[sorted(images)[0]] if images else None
+    if images is not None and not (isinstance(images, np.ndarray) and images.dtype != object):
+        seq = list(images)
+        if any(im is None for im in seq):
+            images = np.empty(len(seq), dtype=object)
+            images[:] = seq
+        else:
+            images = np.stack([np.asarray(im) for im in seq])
     actions = pick("action", "actions")
     arm = pick("arm_pose", "wrist_pose", "ee_pose")
     missing = [n for n, v in (("joints", joints), ("raw_force", raw), ("images", images), ("actions", actions)) if v is None]
     if missing:
         raise ValueError(f"episode lacks {missing} (has {sorted(ep)})")
+    n = len(joints)
+    # rows the log could not fill (read_episode: NaN joints/actions, None images, force_valid False)
+    valid = np.isfinite(np.asarray(joints, dtype=np.float64)).all(axis=1) & np.isfinite(np.asarray(actions, dtype=np.float64)).all(axis=1)
+    if images.dtype == object:
+        valid &= np.array([im is not None for im in images])
+    fv = pick("force_valid")
+    if fv is not None:
+        fv = np.asarray(fv).reshape(n, -1).all(axis=1)
+        valid &= fv
+    if not valid.any():
+        raise ValueError("episode has no step with joints, forces, image and action all present")
+    keep = np.flatnonzero(valid)
+    joints, raw, actions = joints[keep], raw[keep], actions[keep]
+    images = np.stack([np.asarray(images[i]) for i in keep]) if images.dtype == object else images[keep]
+    if arm is not None:
+        arm = arm[keep]
     if images.ndim == 5:  # (N, cams, H, W, 3): the first camera
         images = images[:, 0]
     if images.ndim == 4 and images.shape[1] == 3 and images.shape[-1] != 3:  # CHW -> HWC
