@@ -157,7 +157,10 @@ pub fn main_with_args(args: Vec<String>) -> i32 {
     };
     match run(cli) {
         Ok(out) => {
-            println!("{out}");
+            use std::io::Write;
+            let mut so = std::io::stdout();
+            let _ = writeln!(so, "{out}");
+            let _ = so.flush();
             0
         }
         Err(e) => {

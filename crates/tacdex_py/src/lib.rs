@@ -4,6 +4,7 @@ use pyo3::prelude::*;
 use pyo3::types::PyList;
 
 mod arrays;
+mod driver;
 mod errors;
 mod hand;
 mod robot;
@@ -16,5 +17,6 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<hand::PyHand>()?;
     m.add("FEATURE_KEYS", tactile_core::FEATURE_KEYS.to_vec())?;
     // [driver-register] paxini_driver bindings are registered here.
+    driver::register(m)?;
     Ok(())
 }

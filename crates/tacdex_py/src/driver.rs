@@ -1,0 +1,554 @@
+//! Python bindings for paxini_driver: `Gen2Decoder`, `Gen3Parser`, `gen3_read_request`,
+//! `PortReader` (live blocks from a serial port), `Recorder` (MCAP writer whose writes
+//! never block) and `log_main` (the `tacdex-log` CLI, run in-process).
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use numpy::{PyArray1, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyOSError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyBytes, PyDict, PyList};
+
+use paxini_driver::gen2::{self, Gen2Block, Part};
+use paxini_driver::gen3;
+use paxini_driver::hand::Profile;
+use paxini_driver::port::{PortConfig, PortEvent, PortReader as RsPortReader, StampedBlock};
+use paxini_driver::recorder::{ImageData, Msg, Recorder as RsRecorder, RecorderOptions, TactileMsg};
+use paxini_driver::util::{to_json, wall_ns};
+use paxini_driver::DriverError;
+
+const NAMES: [&str; 6] = ["Gen2Decoder", "Gen3Parser", "gen3_read_request", "PortReader", "Recorder", "log_main"];
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyGen2Decoder>()?;
+    m.add_class::<PyGen3Parser>()?;
+    m.add_class::<PyPortReader>()?;
+    m.add_class::<PyRecorder>()?;
+    m.add_function(wrap_pyfunction!(gen3_read_request, m)?)?;
+    m.add_function(wrap_pyfunction!(log_main, m)?)?;
+    let all = match m.getattr("__all__") {
+        Ok(a) => a.downcast_into::<PyList>()?,
+        Err(_) => {
+            let l = PyList::empty(m.py());
+            m.add("__all__", &l)?;
+            l
+        }
+    };
+    for n in NAMES {
+        if !all.contains(n)? {
+            all.append(n)?;
+        }
+    }
+    Ok(())
+}
+
+fn to_py(e: DriverError) -> PyErr {
+    if e.is_input() {
+        PyValueError::new_err(e.to_string())
+    } else {
+        PyOSError::new_err(e.to_string())
+    }
+}
+
+fn counts_array<'py>(py: Python<'py>, flat: Vec<i16>) -> PyResult<Bound<'py, PyAny>> {
+    let n = flat.len() / 3;
+    Ok(PyArray1::from_vec(py, flat).reshape([n, 3])?.into_any())
+}
+
+fn gen2_dict<'py>(py: Python<'py>, b: &Gen2Block) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("part", b.part.as_str())?;
+    d.set_item("group", b.group)?;
+    d.set_item("status", b.status)?;
+    d.set_item("counts", counts_array(py, b.counts.iter().flatten().copied().collect())?)?;
+    d.set_item("trailer", PyBytes::new(py, &b.trailer))?;
+    Ok(d)
+}
+
+/// Incremental GEN2 stream decoder.
+///
+/// `push(data)` returns the valid blocks completed by `data` as dicts
+/// `{"part": "tip"|"pulp", "group": 0|1, "status": int, "counts": int16 (15, 3), "trailer": bytes}`.
+/// A complete block that has another header inside it is held back until two more bytes
+/// arrive (or `flush()` says the line is idle): that is how a truncated block followed by a
+/// new one costs only itself. Invalid blocks are counted in `stats()`, never returned.
+#[pyclass(name = "Gen2Decoder", module = "tacdex_core")]
+pub struct PyGen2Decoder {
+    inner: gen2::Gen2Decoder,
+    out: Vec<Gen2Block>,
+}
+
+impl PyGen2Decoder {
+    fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let l = PyList::empty(py);
+        for b in self.out.drain(..) {
+            l.append(gen2_dict(py, &b)?)?;
+        }
+        Ok(l)
+    }
+}
+
+#[pymethods]
+impl PyGen2Decoder {
+    #[new]
+    fn new() -> Self {
+        PyGen2Decoder { inner: gen2::Gen2Decoder::new(), out: Vec::new() }
+    }
+
+    /// Push bytes (bytes, bytearray or memoryview); returns the blocks they complete.
+    fn push<'py>(&mut self, py: Python<'py>, data: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyList>> {
+        let bytes: Vec<u8> = if let Ok(b) = data.downcast::<PyBytes>() {
+            b.as_bytes().to_vec()
+        } else {
+            data.extract::<Vec<u8>>().map_err(|_| {
+                PyValueError::new_err(format!("push() needs bytes, bytearray or memoryview, got {}", data.get_type().name().map(|n| n.to_string()).unwrap_or_default()))
+            })?
+        };
+        self.inner.push(&bytes, &mut self.out);
+        self.drain(py)
+    }
+
+    /// The line is idle: decide a complete block held back for lookahead.
+    fn flush<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        self.inner.flush(&mut self.out);
+        self.drain(py)
+    }
+
+    /// End of stream: flush, then count an incomplete block as bad_length and drop it.
+    fn reset<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        self.inner.reset(&mut self.out);
+        self.drain(py)
+    }
+
+    /// Counters: bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length.
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.stats();
+        let d = PyDict::new(py);
+        d.set_item("bytes_in", s.bytes_in)?;
+        d.set_item("blocks_ok", s.blocks_ok)?;
+        d.set_item("bytes_skipped", s.bytes_skipped)?;
+        d.set_item("resyncs", s.resyncs)?;
+        d.set_item("invalid_status", s.invalid_status)?;
+        d.set_item("bad_length", s.bad_length)?;
+        Ok(d)
+    }
+
+    /// Bytes held back (partial block or lookahead).
+    fn pending(&self) -> usize {
+        self.inner.pending_len()
+    }
+}
+
+/// GEN3 response parser for responses of `taxels` taxels.
+#[pyclass(name = "Gen3Parser", module = "tacdex_core")]
+pub struct PyGen3Parser {
+    inner: gen3::Gen3Parser,
+}
+
+#[pymethods]
+impl PyGen3Parser {
+    #[new]
+    #[pyo3(signature = (taxels, trailing_lrc=false))]
+    fn new(taxels: usize, trailing_lrc: bool) -> PyResult<Self> {
+        if taxels == 0 || taxels > 21845 {
+            return Err(PyValueError::new_err(format!("taxels must be in 1..=21845, got {taxels}")));
+        }
+        Ok(PyGen3Parser { inner: gen3::Gen3Parser::new(taxels, trailing_lrc) })
+    }
+
+    /// Push bytes; returns the completed responses' counts, each int16 (taxels, 3).
+    fn push<'py>(&mut self, py: Python<'py>, data: Vec<u8>) -> PyResult<Bound<'py, PyList>> {
+        let mut out = Vec::new();
+        self.inner.push(&data, &mut out);
+        let l = PyList::empty(py);
+        for r in out {
+            l.append(counts_array(py, r.counts.iter().flatten().copied().collect())?)?;
+        }
+        Ok(l)
+    }
+
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let s = self.inner.stats();
+        let d = PyDict::new(py);
+        d.set_item("bytes_in", s.bytes_in)?;
+        d.set_item("responses_ok", s.responses_ok)?;
+        d.set_item("bytes_skipped", s.bytes_skipped)?;
+        d.set_item("resyncs", s.resyncs)?;
+        d.set_item("bad_checksum", s.bad_checksum)?;
+        d.set_item("bad_length", s.bad_length)?;
+        Ok(d)
+    }
+}
+
+/// GEN3 distributed-force read request (with LRC) for module `address` with `taxels` taxels.
+#[pyfunction]
+fn gen3_read_request<'py>(py: Python<'py>, address: u8, taxels: u16) -> Bound<'py, PyBytes> {
+    PyBytes::new(py, &gen3::distributed_force_request(address, taxels))
+}
+
+fn stamped_dict<'py>(py: Python<'py>, b: StampedBlock) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("port", b.port)?;
+    d.set_item("seq", b.seq)?;
+    d.set_item("mono_ns", b.mono_ns)?;
+    d.set_item("wall_ns", b.wall_ns)?;
+    d.set_item("part", b.part.as_str())?;
+    d.set_item("group", b.group)?;
+    d.set_item("status", b.status)?;
+    d.set_item("trailer", PyBytes::new(py, &b.trailer))?;
+    d.set_item("counts", counts_array(py, b.counts)?)?;
+    Ok(d)
+}
+
+/// Live blocks from one serial port, read by a background thread that keeps the port open
+/// and reconnects after a pulled cable. `read(timeout)` returns the blocks that arrived
+/// (dicts with port, seq, mono_ns, wall_ns, part, group, status, trailer, counts).
+#[pyclass(name = "PortReader", module = "tacdex_core")]
+pub struct PyPortReader {
+    reader: Option<RsPortReader>,
+    rx: Mutex<Receiver<PortEvent>>,
+    events: Vec<(String, String)>,
+}
+
+#[pymethods]
+impl PyPortReader {
+    #[new]
+    #[pyo3(signature = (path, profile="gen2", baud=None, index=0))]
+    fn new(py: Python<'_>, path: String, profile: &str, baud: Option<u32>, index: usize) -> PyResult<Self> {
+        let profile = Profile::parse(profile).map_err(to_py)?;
+        let mut cfg = PortConfig::gen2(&path, index);
+        cfg.profile = profile;
+        cfg.baud = baud.unwrap_or(profile.default_baud());
+        let (tx, rx) = mpsc::channel();
+        let reader = py
+            .allow_threads(|| RsPortReader::start(cfg, move |ev| {
+                let _ = tx.send(ev);
+            }))
+            .map_err(to_py)?;
+        Ok(PyPortReader { reader: Some(reader), rx: Mutex::new(rx), events: Vec::new() })
+    }
+
+    /// Wait up to `timeout` seconds for blocks; returns all that are available (maybe []).
+    #[pyo3(signature = (timeout=1.0))]
+    fn read<'py>(&mut self, py: Python<'py>, timeout: f64) -> PyResult<Bound<'py, PyList>> {
+        if !(timeout >= 0.0 && timeout.is_finite()) {
+            return Err(PyValueError::new_err(format!("timeout must be a finite number >= 0, got {timeout}")));
+        }
+        let rx = &self.rx;
+        let mut got: Vec<PortEvent> = py.allow_threads(|| {
+            let mut v = Vec::new();
+            let Ok(rx) = rx.lock() else { return v };
+            match rx.recv_timeout(Duration::from_secs_f64(timeout)) {
+                Ok(e) => v.push(e),
+                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => return v,
+            }
+            while let Ok(e) = rx.try_recv() {
+                v.push(e);
+            }
+            v
+        });
+        let l = PyList::empty(py);
+        for e in got.drain(..) {
+            match e {
+                PortEvent::Blocks(bs) => {
+                    for b in bs {
+                        l.append(stamped_dict(py, b)?)?;
+                    }
+                }
+                PortEvent::Status { kind, detail, .. } => self.events.push((kind.to_string(), detail)),
+            }
+        }
+        Ok(l)
+    }
+
+    /// Port status changes seen so far: list of (kind, detail), kind in open/disconnect/reconnect.
+    fn events(&self) -> Vec<(String, String)> {
+        self.events.clone()
+    }
+
+    /// Counters (blocks, bytes, reconnects, decoder stats) as a dict.
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let s = self.reader.as_ref().map(|r| r.stats()).unwrap_or_default();
+        json_to_py(py, &to_json(&s))
+    }
+
+    fn close(&mut self, py: Python<'_>) {
+        if let Some(mut r) = self.reader.take() {
+            py.allow_threads(|| {
+                r.stop();
+            });
+        }
+    }
+
+    fn __enter__(slf: Py<Self>) -> Py<Self> {
+        slf
+    }
+
+    fn __exit__(&mut self, py: Python<'_>, _a: PyObject, _b: PyObject, _c: PyObject) {
+        self.close(py)
+    }
+}
+
+fn json_to_py<'py>(py: Python<'py>, s: &str) -> PyResult<Bound<'py, PyAny>> {
+    py.import("json")?.call_method1("loads", (s,))
+}
+
+fn t_or_now(t_ns: Option<i64>) -> PyResult<u64> {
+    match t_ns {
+        None => Ok(wall_ns()),
+        Some(t) if t >= 0 => Ok(t as u64),
+        Some(t) => Err(PyValueError::new_err(format!("t_ns must be >= 0 (ns since the Unix epoch), got {t}"))),
+    }
+}
+
+/// Read an integer numpy array (any integer dtype) as i16 values plus its shape.
+fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
+    let arr = a
+        .downcast::<PyUntypedArray>()
+        .map_err(|_| PyValueError::new_err("counts must be a numpy integer array of shape (15, 3) or (120, 3)"))?;
+    let kind = arr.dtype().kind();
+    if kind != b'i' && kind != b'u' {
+        return Err(PyValueError::new_err(format!("counts must have an integer dtype (raw sensor counts), got {}", arr.dtype())));
+    }
+    let shape = arr.shape().to_vec();
+    let np = a.py().import("numpy")?;
+    let flat = np.call_method1("ascontiguousarray", (a, "int64"))?.call_method0("ravel")?;
+    let v: Vec<i64> = flat.extract()?;
+    let mut out = Vec::with_capacity(v.len());
+    for x in v {
+        out.push(i16::try_from(x).map_err(|_| PyValueError::new_err(format!("count {x} does not fit in int16")))?);
+    }
+    Ok((out, shape))
+}
+
+fn finite(what: &str, v: &[f64], names: Option<&[String]>) -> PyResult<()> {
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        let label = names.and_then(|n| n.get(i)).map(|n| format!(" ('{n}')")).unwrap_or_default();
+        return Err(PyValueError::new_err(format!("{what}[{i}]{label} is {} (must be finite)", v[i])));
+    }
+    Ok(())
+}
+
+/// MCAP recorder (format: docs/log_format.md). Every write copies its data and queues it
+/// for a background thread, so it never blocks the caller's control loop on I/O.
+///
+/// `Recorder(path, sensor_names=None, metadata=None, chunk_ms=500, split_bytes=None,
+/// split_seconds=None)`; `sensor_names` (the hand description's order) is needed to write
+/// a whole hand (N*15, 3) at once. Timestamps are ns since the Unix epoch (`t_ns=None`:
+/// now). Use as a context manager or call `close()`, which returns a summary dict.
+#[pyclass(name = "Recorder", module = "tacdex_core")]
+pub struct PyRecorder {
+    inner: Option<RsRecorder>,
+    sensors: Vec<Arc<str>>,
+    seqs: BTreeMap<String, u64>,
+    path: PathBuf,
+}
+
+impl PyRecorder {
+    fn rec(&self) -> PyResult<&RsRecorder> {
+        self.inner.as_ref().ok_or_else(|| PyValueError::new_err(format!("recorder for {} is closed", self.path.display())))
+    }
+    fn send(&self, m: Msg) -> PyResult<()> {
+        self.rec()?.send(m).map_err(to_py)
+    }
+    fn tactile(&mut self, sensor: Arc<str>, counts: Vec<i16>, t: u64) -> PyResult<()> {
+        let seq = self.seqs.entry(sensor.to_string()).or_insert(0);
+        let s = *seq;
+        *seq += 1;
+        let part = if sensor.ends_with("pulp") { Part::Pulp } else { Part::Tip };
+        self.send(Msg::Tactile(TactileMsg { sensor, port: -1, seq: s, part, group: 0, status: 1, mono_ns: 0, wall_ns: t, counts, trailer: vec![] }))
+    }
+}
+
+#[pymethods]
+impl PyRecorder {
+    #[new]
+    #[pyo3(signature = (path, sensor_names=None, metadata=None, chunk_ms=500, split_bytes=None, split_seconds=None))]
+    fn new(
+        path: PathBuf,
+        sensor_names: Option<Vec<String>>,
+        metadata: Option<BTreeMap<String, String>>,
+        chunk_ms: u64,
+        split_bytes: Option<u64>,
+        split_seconds: Option<f64>,
+    ) -> PyResult<Self> {
+        if chunk_ms == 0 {
+            return Err(PyValueError::new_err("chunk_ms must be > 0"));
+        }
+        if split_seconds.is_some_and(|s| !(s > 0.0)) {
+            return Err(PyValueError::new_err("split_seconds must be > 0"));
+        }
+        let opts = RecorderOptions { chunk_ms, split_bytes, split_seconds, ..Default::default() };
+        let rec = RsRecorder::create(&path, opts).map_err(to_py)?;
+        if let Some(md) = metadata {
+            rec.send(Msg::Metadata { name: "episode".into(), map: md }).map_err(to_py)?;
+        }
+        let sensors = sensor_names.unwrap_or_default().iter().map(|s| Arc::from(s.as_str())).collect();
+        Ok(PyRecorder { inner: Some(rec), sensors, seqs: BTreeMap::new(), path })
+    }
+
+    /// Raw counts for one sensor (`sensor` = name, counts (15, 3)) or the whole hand
+    /// (`sensor=None`, counts (len(sensor_names)*15, 3), split in sensor_names order).
+    #[pyo3(signature = (sensor, counts, t_ns=None))]
+    fn write_tactile(&mut self, sensor: Option<String>, counts: &Bound<'_, PyAny>, t_ns: Option<i64>) -> PyResult<()> {
+        let t = t_or_now(t_ns)?;
+        let (flat, shape) = int_counts(counts)?;
+        if shape.len() != 2 || shape[1] != 3 {
+            return Err(PyValueError::new_err(format!("counts must have shape (taxels, 3), got {shape:?}")));
+        }
+        match sensor {
+            Some(name) => {
+                if name.is_empty() || name.contains('/') {
+                    return Err(PyValueError::new_err(format!("sensor name '{name}' must be non-empty and contain no '/'")));
+                }
+                if !self.sensors.is_empty() && !self.sensors.iter().any(|s| **s == *name) {
+                    return Err(PyValueError::new_err(format!("unknown sensor '{name}'; sensor_names are {:?}", self.sensors)));
+                }
+                if shape[0] != gen2::TAXELS {
+                    return Err(PyValueError::new_err(format!("one sensor's counts must be (15, 3), got {shape:?}")));
+                }
+                self.tactile(Arc::from(name.as_str()), flat, t)
+            }
+            None => {
+                let n = self.sensors.len();
+                if n == 0 {
+                    return Err(PyValueError::new_err("writing a whole hand (sensor=None) needs Recorder(..., sensor_names=[...])"));
+                }
+                if shape[0] != n * gen2::TAXELS {
+                    return Err(PyValueError::new_err(format!("whole-hand counts must be ({}, 3) for {n} sensors, got {shape:?}", n * gen2::TAXELS)));
+                }
+                for (i, chunk) in flat.chunks_exact(gen2::TAXELS * 3).enumerate() {
+                    let name = self.sensors[i].clone();
+                    self.tactile(name, chunk.to_vec(), t)?;
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Joint positions (driver order), optional velocities/efforts, on `topic`.
+    #[pyo3(signature = (names, positions, t_ns=None, velocity=None, effort=None, topic="/joint_states"))]
+    fn write_joints(
+        &self,
+        names: Vec<String>,
+        positions: Vec<f64>,
+        t_ns: Option<i64>,
+        velocity: Option<Vec<f64>>,
+        effort: Option<Vec<f64>>,
+        topic: &str,
+    ) -> PyResult<()> {
+        let t = t_or_now(t_ns)?;
+        if names.len() != positions.len() {
+            return Err(PyValueError::new_err(format!("{} joint names but {} positions", names.len(), positions.len())));
+        }
+        finite("positions", &positions, Some(&names))?;
+        let velocity = velocity.unwrap_or_default();
+        let effort = effort.unwrap_or_default();
+        for (what, v) in [("velocity", &velocity), ("effort", &effort)] {
+            if !v.is_empty() && v.len() != names.len() {
+                return Err(PyValueError::new_err(format!("{what} has {} values for {} joints", v.len(), names.len())));
+            }
+            finite(what, v, Some(&names))?;
+        }
+        if !topic.starts_with('/') {
+            return Err(PyValueError::new_err(format!("topic '{topic}' must start with '/'")));
+        }
+        self.send(Msg::Joints { topic: topic.to_string(), t_ns: t, name: names, position: positions, velocity, effort })
+    }
+
+    /// An action vector (any length), with optional labels.
+    #[pyo3(signature = (values, t_ns=None, names=None, topic="/action"))]
+    fn write_action(&self, values: Vec<f64>, t_ns: Option<i64>, names: Option<Vec<String>>, topic: &str) -> PyResult<()> {
+        let t = t_or_now(t_ns)?;
+        let names = names.unwrap_or_default();
+        if !names.is_empty() && names.len() != values.len() {
+            return Err(PyValueError::new_err(format!("{} action names for {} values", names.len(), values.len())));
+        }
+        finite("action", &values, Some(&names))?;
+        if !topic.starts_with('/') {
+            return Err(PyValueError::new_err(format!("topic '{topic}' must start with '/'")));
+        }
+        self.send(Msg::Action { topic: topic.to_string(), t_ns: t, values, names })
+    }
+
+    /// A camera image: encoded JPEG/PNG bytes, or a uint8 (H, W, 3) RGB array (encoded as
+    /// PNG on the writer thread). Logged on `/camera/<camera>`.
+    #[pyo3(signature = (camera, image, t_ns=None))]
+    fn write_image(&self, camera: &str, image: &Bound<'_, PyAny>, t_ns: Option<i64>) -> PyResult<()> {
+        let t = t_or_now(t_ns)?;
+        if camera.is_empty() || camera.contains('/') {
+            return Err(PyValueError::new_err(format!("camera name '{camera}' must be non-empty and contain no '/'")));
+        }
+        let data = if let Ok(b) = image.downcast::<PyBytes>() {
+            let d = b.as_bytes();
+            let format = if d.starts_with(&[0xFF, 0xD8, 0xFF]) {
+                "jpeg"
+            } else if d.starts_with(b"\x89PNG\r\n\x1a\n") {
+                "png"
+            } else {
+                return Err(PyValueError::new_err("image bytes are neither JPEG nor PNG (pass encoded bytes or a uint8 (H, W, 3) array)"));
+            };
+            ImageData::Encoded { format: format.into(), data: d.to_vec() }
+        } else if let Ok(arr) = image.downcast::<PyUntypedArray>() {
+            let shape = arr.shape().to_vec();
+            if arr.dtype().to_string() != "uint8" || shape.len() != 3 || shape[2] != 3 || shape[0] == 0 || shape[1] == 0 {
+                return Err(PyValueError::new_err(format!("image array must be uint8 (H, W, 3), got {} {shape:?}", arr.dtype())));
+            }
+            let np = image.py().import("numpy")?;
+            let c = np.call_method1("ascontiguousarray", (image,))?;
+            let pixels: Vec<u8> = c.call_method0("tobytes")?.downcast::<PyBytes>()?.as_bytes().to_vec();
+            ImageData::Rgb8 { width: shape[1] as u32, height: shape[0] as u32, pixels }
+        } else {
+            return Err(PyValueError::new_err("image must be JPEG/PNG bytes or a uint8 (H, W, 3) numpy array"));
+        };
+        self.send(Msg::Image { camera: camera.to_string(), t_ns: t, image: data })
+    }
+
+    /// Write an MCAP metadata record (string map), e.g. name="episode".
+    fn set_metadata(&self, name: String, metadata: BTreeMap<String, String>) -> PyResult<()> {
+        self.send(Msg::Metadata { name, map: metadata })
+    }
+
+    /// Block until everything written so far is in a closed chunk on the OS.
+    fn flush(&self, py: Python<'_>) -> PyResult<()> {
+        let r = self.rec()?;
+        py.allow_threads(|| r.flush()).map_err(to_py)
+    }
+
+    /// Finish the file (summary, indexes); returns {files, messages, per_topic, first_ns, last_ns}.
+    fn close<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let mut r = self.inner.take().ok_or_else(|| PyValueError::new_err(format!("recorder for {} is already closed", self.path.display())))?;
+        let s = py.allow_threads(|| r.close()).map_err(to_py)?;
+        json_to_py(py, &to_json(&s))
+    }
+
+    #[getter]
+    fn closed(&self) -> bool {
+        self.inner.is_none()
+    }
+
+    fn __enter__(slf: Py<Self>) -> Py<Self> {
+        slf
+    }
+
+    fn __exit__(&mut self, py: Python<'_>, _a: PyObject, _b: PyObject, _c: PyObject) -> PyResult<()> {
+        if self.inner.is_some() {
+            self.close(py)?;
+        }
+        Ok(())
+    }
+}
+
+/// Run the `tacdex-log` CLI in this process (GIL released); returns its exit code.
+#[pyfunction]
+fn log_main(py: Python<'_>, argv: Vec<String>) -> i32 {
+    py.allow_threads(|| {
+        std::panic::catch_unwind(|| paxini_driver::cli::main_with_args(argv)).unwrap_or_else(|_| {
+            eprintln!("tacdex-log: internal error (panic)");
+            101
+        })
+    })
+}

@@ -1,0 +1,251 @@
+"""Read tacdex MCAP logs (docs/log_format.md) into aligned numpy arrays.
+
+Reading uses only the PyPI ``mcap`` library and ``json``: no tacdex extension code.
+
+Alignment rule
+--------------
+The timeline is the ``/joint_states`` timestamps when the file has any, otherwise the
+tactile *frames*: the log times of the first sensor (in the hand's sensor order) that has
+messages. At each timeline instant every other stream contributes its **nearest sample in
+time, if it lies within ``tolerance_ms``** (default: half the timeline's median period, at
+least 1 ms); otherwise the value is missing: NaN for joints and actions, zero counts with
+``force_valid[i, s] = False`` for forces, ``None`` for images. Nothing is interpolated, so
+raw counts stay the integers that were logged.
+"""
+from __future__ import annotations
+
+import base64
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+TAXELS = 15
+DEFAULT_SENSORS = (
+    "thumb_tip", "thumb_pulp", "index_tip", "index_pulp",
+    "middle_tip", "middle_pulp", "ring_tip", "ring_pulp",
+)
+
+
+@dataclass
+class Episode:
+    """Aligned arrays of one recording (N timeline instants)."""
+
+    timestamps: np.ndarray            # (N,) int64, ns since the Unix epoch
+    joint_names: list[str]            # driver order
+    joints: np.ndarray                # (N, J) float64, NaN where missing
+    sensor_names: list[str]           # hand description order
+    forces: np.ndarray                # (N, S*15, 3) int16 raw counts
+    force_valid: np.ndarray           # (N, S) bool
+    actions: np.ndarray               # (N, A) float64, NaN where missing
+    images: dict[str, list]           # camera -> N encoded images (bytes) or None
+    image_formats: dict[str, str] = field(default_factory=dict)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    timeline: str = ""
+    tolerance_ns: int = 0
+
+    def __len__(self) -> int:
+        return int(self.timestamps.shape[0])
+
+    def image(self, camera: str, i: int) -> Optional[np.ndarray]:
+        """Decode image i of `camera` to uint8 (H, W, 3) (needs Pillow)."""
+        data = self.images[camera][i]
+        if data is None:
+            return None
+        import io as _io
+
+        from PIL import Image
+
+        return np.asarray(Image.open(_io.BytesIO(data)).convert("RGB"))
+
+
+def _sensor_order(hand, found: Sequence[str], recorded: Optional[str]) -> list[str]:
+    if hand is not None:
+        names = getattr(hand, "sensor_names", None)
+        if names is None and isinstance(hand, (str, Path)):
+            import tomllib
+
+            with open(hand, "rb") as f:
+                names = [s["name"] for s in tomllib.load(f).get("sensors", [])]
+        if names is None and isinstance(hand, (list, tuple)):
+            names = list(hand)
+        if names is None:
+            raise ValueError("hand must be a tacdex Hand (with .sensor_names) or a list of sensor names")
+        return list(names)
+    if recorded:
+        return [s for s in recorded.split(",") if s]
+    if set(found) <= set(DEFAULT_SENSORS):
+        return list(DEFAULT_SENSORS)
+    return sorted(found)
+
+
+def _nearest(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
+    """Index into src_t of the nearest sample to each t within tol, or -1."""
+    if src_t.size == 0:
+        return np.full(t.shape, -1, dtype=np.int64)
+    j = np.searchsorted(src_t, t)
+    lo = np.clip(j - 1, 0, src_t.size - 1)
+    hi = np.clip(j, 0, src_t.size - 1)
+    dlo = np.abs(t - src_t[lo])
+    dhi = np.abs(src_t[hi] - t)
+    best = np.where(dhi < dlo, hi, lo)
+    d = np.minimum(dlo, dhi)
+    return np.where(d <= tol, best, -1)
+
+
+def read_messages(path):
+    """Yield (topic, schema_name, log_time_ns, decoded_json) for every message, in file order."""
+    from mcap.reader import make_reader
+
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            yield channel.topic, (schema.name if schema else ""), message.log_time, json.loads(message.data)
+
+
+def read_metadata(path) -> dict[str, dict[str, str]]:
+    from mcap.reader import make_reader
+
+    out = {}
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        for m in reader.iter_metadata():
+            out[m.name] = dict(m.metadata)
+    return out
+
+
+def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: Optional[float] = None) -> Episode:
+    """Read a tacdex MCAP file into an aligned :class:`Episode`.
+
+    hand: a tacdex Hand (``.sensor_names``), a description TOML path, or a list of sensor
+    names fixing the force order;
+    default: the recording's ``tacdex.recording`` sensors, else the LEAP order.
+    timeline: "joints", "tactile", or a topic; default joints if present, else tactile.
+    tolerance_ms: nearest-sample tolerance (see the module docstring).
+    """
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"no such log file: {path}")
+    meta = read_metadata(path)
+    tactile: dict[str, list] = {}
+    joints_t, joints_v, joint_names = [], [], None
+    act_t, act_v = [], []
+    imgs: dict[str, list] = {}
+    fmts: dict[str, str] = {}
+    other: dict[str, list] = {}
+    for topic, _schema, t, msg in read_messages(path):
+        if topic.startswith("/tactile/"):
+            c = np.asarray(msg["counts"], dtype=np.int16).reshape(-1, 3)
+            if c.shape[0] != TAXELS:
+                raise ValueError(f"{path}: {topic} has a block of {c.shape[0]} taxels, expected {TAXELS}")
+            tactile.setdefault(topic[len("/tactile/"):], []).append((t, c))
+        elif topic == "/joint_states":
+            names = list(msg["name"])
+            if joint_names is None:
+                joint_names = names
+            if names != joint_names:
+                pos = dict(zip(names, msg["position"]))
+                missing = [n for n in joint_names if n not in pos]
+                if missing:
+                    raise ValueError(f"{path}: /joint_states changed its joints (missing {missing})")
+                joints_v.append([pos[n] for n in joint_names])
+            else:
+                joints_v.append(list(msg["position"]))
+            joints_t.append(t)
+        elif topic == "/action":
+            act_t.append(t)
+            act_v.append(list(msg["values"]))
+        elif topic.startswith("/camera/"):
+            cam = topic[len("/camera/"):]
+            imgs.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
+            fmts[cam] = msg.get("format", "")
+        else:
+            other.setdefault(topic, []).append(t)
+
+    rec = meta.get("tacdex.recording", {})
+    sensors = _sensor_order(hand, list(tactile), rec.get("sensors"))
+    unknown = sorted(set(tactile) - set(sensors))
+    if unknown:
+        raise ValueError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
+    for v in tactile.values():
+        v.sort(key=lambda x: x[0])
+
+    # Timeline.
+    if timeline is None:
+        timeline = "joints" if joints_t else "tactile"
+    if timeline == "joints":
+        if not joints_t:
+            raise ValueError(f"{path}: timeline='joints' but the file has no /joint_states")
+        t_line = np.asarray(joints_t, dtype=np.int64)
+    elif timeline == "tactile":
+        first = next((s for s in sensors if s in tactile), None)
+        if first is None:
+            raise ValueError(f"{path}: no tactile messages to build a timeline from")
+        t_line = np.asarray([t for t, _ in tactile[first]], dtype=np.int64)
+    else:
+        src = {"/joint_states": joints_t, "/action": act_t}.get(timeline)
+        if src is None and timeline.startswith("/tactile/"):
+            src = [t for t, _ in tactile.get(timeline[len("/tactile/"):], [])]
+        if src is None and timeline.startswith("/camera/"):
+            src = [t for t, _ in imgs.get(timeline[len("/camera/"):], [])]
+        if src is None:
+            src = other.get(timeline)
+        if not src:
+            raise ValueError(f"{path}: timeline topic {timeline!r} has no messages")
+        t_line = np.asarray(src, dtype=np.int64)
+    order = np.argsort(t_line, kind="stable")
+    t_line = t_line[order]
+    n = t_line.size
+
+    if tolerance_ms is None:
+        period = int(np.median(np.diff(t_line))) if n > 1 else 0
+        tol = max(period // 2, 1_000_000)
+    else:
+        if not (tolerance_ms >= 0):
+            raise ValueError(f"tolerance_ms must be >= 0, got {tolerance_ms}")
+        tol = int(tolerance_ms * 1e6)
+
+    s_count = len(sensors)
+    forces = np.zeros((n, s_count * TAXELS, 3), dtype=np.int16)
+    valid = np.zeros((n, s_count), dtype=bool)
+    for si, name in enumerate(sensors):
+        blocks = tactile.get(name, [])
+        if not blocks:
+            continue
+        bt = np.asarray([t for t, _ in blocks], dtype=np.int64)
+        bc = np.stack([c for _, c in blocks])
+        idx = _nearest(bt, t_line, tol)
+        ok = idx >= 0
+        forces[ok, si * TAXELS:(si + 1) * TAXELS] = bc[idx[ok]]
+        valid[:, si] = ok
+
+    def aligned(ts, vals):
+        width = max((len(v) for v in vals), default=0)
+        out = np.full((n, width), np.nan)
+        if not ts:
+            return out
+        arr = np.full((len(vals), width), np.nan)
+        for i, v in enumerate(vals):
+            arr[i, :len(v)] = v
+        ts = np.asarray(ts, dtype=np.int64)
+        o = np.argsort(ts, kind="stable")
+        idx = _nearest(ts[o], t_line, tol)
+        ok = idx >= 0
+        out[ok] = arr[o][idx[ok]]
+        return out
+
+    joints = aligned(joints_t, joints_v)
+    actions = aligned(act_t, act_v)
+    images = {}
+    for cam, lst in imgs.items():
+        lst.sort(key=lambda x: x[0])
+        it = np.asarray([t for t, _ in lst], dtype=np.int64)
+        idx = _nearest(it, t_line, tol)
+        images[cam] = [lst[i][1] if i >= 0 else None for i in idx]
+    return Episode(
+        timestamps=t_line, joint_names=list(joint_names or []), joints=joints,
+        sensor_names=sensors, forces=forces, force_valid=valid, actions=actions,
+        images=images, image_formats=fmts, metadata=meta, timeline=timeline, tolerance_ns=tol,
+    )
