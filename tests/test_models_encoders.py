@@ -10,7 +10,7 @@ import torch
 from tacdex.models import ENCODER_NAMES, build_tactile_encoder, load_pretrained, save_official
 from tacdex.pretrain.synthetic import grid_edge_index
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
 EI = torch.from_numpy(grid_edge_index())
 
 

@@ -12,7 +12,7 @@ from tacdex.models import GATEncoder, load_official_encoder, ours_to_official, s
 from tacdex.models.gat import BlockGraph, batch_edge_index
 from tacdex.pretrain.synthetic import grid_edge_index
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
 REF = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 needs_ref = pytest.mark.skipif(not (REF / "official_encoder_golden.npz").exists(),
                                reason=f"reference files not found at {REF} (../shared is absent)")

@@ -14,7 +14,7 @@ from tacdex.pretrain.config import ModelConfig, ObjectiveConfig, PretrainConfig
 from tacdex.pretrain.model import ForcePretrainer
 from tacdex.pretrain.synthetic import grid_edge_index
 
-torch.set_num_threads(2)
+torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
 EI = torch.from_numpy(grid_edge_index())
 SMALL = dict(channels=8)
 REF = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "reference"

@@ -83,8 +83,20 @@ class BlockGraph:
         # row finite logits and zero its weights afterwards
         self.has_in = (count.sum(-1) > 0)  # (G, S)
         bias[~self.has_in] = 0.0
-        self.bias = bias.to(torch.float32)
         self.all_have_in = bool(self.has_in.all())
+        # the dense kernels (softmax over the last dim above all) vectorise only when the
+        # block is a multiple of 8 wide: pad each block with inert nodes (a self-loop
+        # each, no edge to or from a real node); outputs at pad nodes are dropped
+        self.padded = -(-size // 8) * 8
+        pad = self.padded - size
+        if pad:
+            full = torch.full((self.groups, self.padded, self.padded), -math.inf, dtype=torch.float64)
+            full[:, :size, :size] = bias
+            ar = torch.arange(size, self.padded)
+            full[:, ar, ar] = 0.0
+            bias = full
+            self.has_in = torch.cat([self.has_in, torch.ones(self.groups, pad, dtype=torch.bool)], 1)
+        self.bias = bias.to(torch.float32)
 
 
 class GATLayer(nn.Module):
@@ -212,11 +224,17 @@ class GATEncoder(nn.Module):
             return h.view(B, self.num_nodes, -1)
         B = x.shape[0]
         G, S = self.graph.groups, self.graph.block
+        h = self._pad(x.reshape(B, G, S, self.in_dim))
         has_in = None if self.graph.all_have_in else self.attn_has_in
-        h = x.reshape(B, G, S, self.in_dim)
         for layer in self.gat_layers:
             h = layer.forward_dense(h, self.attn_bias, has_in)
-        return h.reshape(B, self.num_nodes, -1)
+        return h[..., :S, :].reshape(B, self.num_nodes, -1)
+
+    def _pad(self, h: torch.Tensor) -> torch.Tensor:
+        pad = self.graph.padded - self.graph.block
+        if not pad:
+            return h
+        return torch.cat([h, h.new_zeros(*h.shape[:-2], pad, h.shape[-1])], dim=-2)
 
     def forward_blocks(self, xb: torch.Tensor, block_ids: torch.Tensor) -> torch.Tensor:
         """Dense path on selected node blocks only: ``xb`` (K, S, F) holds K blocks (of
@@ -225,10 +243,10 @@ class GATEncoder(nn.Module):
         graph and reading those blocks. Returns (K, S, out_dim)."""
         bias = self.attn_bias[block_ids]
         has_in = None if self.graph.all_have_in else self.attn_has_in[block_ids]
-        h = xb
+        h = self._pad(xb)
         for layer in self.gat_layers:
             h = layer.forward_dense(h, bias, has_in)
-        return h
+        return h[..., : self.graph.block, :]
 
     def forward_graph(self, x: torch.Tensor, edge_index: torch.Tensor) -> torch.Tensor:
         """The general PyG path on any (already batched) graph: x (num_nodes_total, F)."""
