@@ -200,3 +200,12 @@ def test_freeze_pose_keeps_forces_and_freezes_poses():
         np.testing.assert_array_equal(out["raw9"][t, :, 6:], feats["raw9"][t, :, 6:])
     np.testing.assert_array_equal(out["flat_force"], feats["flat_force"])
     assert not np.array_equal(feats["canonical"][1, :, :6], feats["canonical"][0, :, :6])  # input untouched
+
+
+def test_unet_cond_cache_matches_full_conditioning():
+    torch.manual_seed(1)
+    net = ConditionalUnet1D(23, 30, down_dims=(16, 32, 64), n_groups=8, diffusion_step_embed_dim=16).eval()
+    x, c = torch.randn(2, 16, 23), torch.randn(2, 30)
+    cache = net.prepare_cond(c)
+    for t in (0, 17, 99):
+        torch.testing.assert_close(net(x, t, cond_cache=cache), net(x, t, c), atol=1e-5, rtol=1e-5)

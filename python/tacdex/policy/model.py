@@ -87,8 +87,9 @@ class DiffusionPolicyModel(nn.Module):
         x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
         sched = self.inference_scheduler
         sched.set_timesteps(num_inference_steps or d.num_inference_steps, device=cond.device)
+        cache = self.unet.prepare_cond(cond)
         for t in sched.timesteps:
-            eps = self.unet(x, t, cond)
+            eps = self.unet(x, t, cond_cache=cache)
             x = sched.step(eps, t, x, generator=generator).prev_sample
         return self.normalizer.unnormalize("action", x)
 

@@ -47,9 +47,21 @@ class FiLMResBlock(nn.Module):
         self.film = nn.Sequential(nn.Mish(), nn.Linear(cond_dim, c_out * 2 if predict_scale else c_out))
         self.skip = nn.Conv1d(c_in, c_out, 1) if c_in != c_out else nn.Identity()
 
-    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+    def obs_film(self, obs_cond: torch.Tensor, step_dim: int) -> torch.Tensor:
+        """The observation part of the FiLM linear, W_obs mish(obs) + b: constant over the
+        denoising steps of one sample, so `sample` computes it once (mish is elementwise, so
+        Linear(mish([step, obs])) = W_step mish(step) + W_obs mish(obs) + b)."""
+        lin = self.film[1]
+        return nn.functional.linear(nn.functional.mish(obs_cond), lin.weight[:, step_dim:], lin.bias)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor, obs_film: Optional[torch.Tensor] = None) -> torch.Tensor:
         h = self.conv1(x)
-        f = self.film(cond).unsqueeze(-1)
+        if obs_film is None:
+            f = self.film(cond)
+        else:  # cond is the step embedding only
+            lin = self.film[1]
+            f = obs_film + nn.functional.linear(nn.functional.mish(cond), lin.weight[:, : cond.shape[-1]])
+        f = f.unsqueeze(-1)
         if self.predict_scale:
             scale, bias = f[:, : self.c_out], f[:, self.c_out :]
             h = h * scale + bias
@@ -97,24 +109,37 @@ class ConditionalUnet1D(nn.Module):
             ]))
         self.final = nn.Sequential(ConvNormAct(dims[1], dims[1], kernel_size, n_groups), nn.Conv1d(dims[1], action_dim, 1))
 
-    def forward(self, sample: torch.Tensor, timestep, global_cond: Optional[torch.Tensor] = None) -> torch.Tensor:
+    def blocks(self) -> list:
+        return [b for level in self.down for b in level[:2]] + list(self.mid) + [b for level in self.up for b in level[:2]]
+
+    def prepare_cond(self, global_cond: torch.Tensor) -> dict:
+        """Per-block observation FiLM terms for repeated calls with the same condition."""
+        dim = self.step_emb.dim
+        return {id(b): b.obs_film(global_cond, dim) for b in self.blocks()}
+
+    def forward(self, sample: torch.Tensor, timestep, global_cond: Optional[torch.Tensor] = None,
+                cond_cache: Optional[dict] = None) -> torch.Tensor:
+        """`cond_cache` (from `prepare_cond(global_cond)`) replaces `global_cond`: same result,
+        the observation part of every FiLM layer computed once per sample instead of per step."""
         x = sample.transpose(1, 2)  # (B, D, T)
         B = x.shape[0]
         t = torch.as_tensor(timestep, device=x.device)
         if t.ndim == 0:
             t = t.expand(B)
         cond = self.step_emb(t)
-        if global_cond is not None:
+        if cond_cache is None and global_cond is not None:
             cond = torch.cat([cond, global_cond], dim=-1)
+        cc = cond_cache or {}
+        run = lambda b, h: b(h, cond, cc.get(id(b)))  # noqa: E731
         skips = []
         for b1, b2, down in self.down:
-            x = b2(b1(x, cond), cond)
+            x = run(b2, run(b1, x))
             skips.append(x)
             x = down(x)
         for b in self.mid:
-            x = b(x, cond)
+            x = run(b, x)
         for b1, b2, up in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
-            x = up(b2(b1(x, cond), cond))
+            x = up(run(b2, run(b1, x)))
         x = self.final(x)
         return x.transpose(1, 2)
