@@ -6,7 +6,8 @@
 //! block except at byte 0; the trailer (bytes 48..49, undecoded by any driver) carries the
 //! block's global index in two 7-bit bytes, so a test can check exactly which blocks got
 //! through. Faults (per block, independent): `garbage` (1..16 random non-tag bytes before
-//! the block; never after a truncated block), `flip` (one bit of byte 0, 1 or 2), `truncate`
+//! the block; never right after a truncated block), `flip` (one bit of byte 0, 1 or 2; the
+//! status byte right after a truncated block), `truncate`
 //! (the block cut to 1..49 bytes), `status` (an invalid status byte), `pause` (up to 100 ms
 //! of silence before the block), `disconnect` (per frame: after it, the pty vanishes for up
 //! to 1 s and reappears at the path). flip, truncate and status make their block
@@ -265,6 +266,9 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
     let mut next = Instant::now();
     let mut block_index = 0u64;
     let mut gen3_buf = Vec::new();
+    // The previous block was truncated: the next must start with an intact header right
+    // away (no garbage, no header flip), or no decoder could tell where the cut was.
+    let mut after_truncate = false;
     let mut rbuf = [0u8; 512];
     let bump = |s: &mut EmulatorSummary, k: &str| *s.faults.get_mut(k).expect("kind") += 1;
     for frame in 0..cfg.frames {
@@ -276,7 +280,6 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
                 }
                 next += period;
                 let mut out: Vec<u8> = Vec::with_capacity(256);
-                let mut after_truncate = false;
                 for (k, (tag, g)) in FRAME_ORDER.iter().enumerate() {
                     let part = if *tag == TAG_PULP { Part::Pulp } else { Part::Tip };
                     let counts = sims[k].counts(&mut rng, dt);
@@ -316,7 +319,7 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
                     }
                     if rng.f64() < cfg.faults.get("flip") {
                         bump(&mut s, "flip");
-                        let byte = rng.range(0, 2) as usize;
+                        let byte = if after_truncate { 2 } else { rng.range(0, 2) as usize };
                         let bit = rng.range(0, 7);
                         b[byte] ^= 1 << bit;
                         corrupted = true;
@@ -397,6 +400,7 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
         if !last && (cfg.disconnect_at.contains(&(frame + 1)) || rng.f64() < cfg.faults.get("disconnect")) {
             bump(&mut s, "disconnect");
             s.disconnects += 1;
+            after_truncate = false; // the reader resets its decoder on reconnect
             // Give the reader time to drain what was written, then vanish.
             std::thread::sleep(Duration::from_millis(150));
             drop(pty);

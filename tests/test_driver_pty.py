@@ -1,0 +1,257 @@
+"""End to end through the emulator on a pty: `tacdex-log emulate` + `tacdex-log record`
+(the installed console script, i.e. the real Rust CLI), files read back with the PyPI
+`mcap` library and json only."""
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+mcap_reader = pytest.importorskip("mcap.reader")
+
+ROOT = Path(__file__).resolve().parents[1]
+HAND = ROOT / "python/tacdex/assets/hands/leap_paxini.toml"
+PORT_SENSORS = [
+    ["thumb_pulp", "thumb_tip", "index_pulp", "index_tip"],
+    ["middle_pulp", "middle_tip", "ring_pulp", "ring_tip"],
+]
+
+
+def tacdex_log() -> list[str]:
+    if os.environ.get("TACDEX_LOG"):  # e.g. target/release/tacdex-log while developing
+        return [os.environ["TACDEX_LOG"]]
+    exe = Path(sys.executable).with_name("tacdex-log")
+    if exe.exists():
+        return [str(exe)]
+    found = shutil.which("tacdex-log")
+    if found:
+        return [found]
+    return [sys.executable, "-m", "tacdex.log_cli"]
+
+
+def hand_file(tmp_path: Path) -> Path:
+    if HAND.exists():
+        return HAND
+    p = tmp_path / "hand.toml"
+    p.write_text('name = "leap"\n' + "".join(
+        f'[[sensors]]\nname = "{n}"\n' for n in
+        ["thumb_tip", "thumb_pulp", "index_tip", "index_pulp", "middle_tip", "middle_pulp", "ring_tip", "ring_pulp"]))
+    return p
+
+
+def start_emulator(link: Path, frames: int, rate: float, faults: str = "", seed: int = 0, extra=()):
+    return subprocess.Popen(
+        [*tacdex_log(), "emulate", "--link", str(link), "--rate", str(rate), "--frames", str(frames),
+         "--faults", faults, "--seed", str(seed), *extra],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def wait_link(link: Path, timeout=20.0):
+    t0 = time.time()
+    while not link.exists():
+        if time.time() - t0 > timeout:
+            raise TimeoutError(f"emulator did not create {link}")
+        time.sleep(0.02)
+
+
+def start_record(hand: Path, links, out: Path, duration=None, extra=()):
+    cmd = [*tacdex_log(), "record", "--hand", str(hand), "--out", str(out)]
+    for link in links:
+        cmd += ["--port", str(link)]
+    if duration is not None:
+        cmd += ["--duration", str(duration)]
+    return subprocess.Popen([*cmd, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def finish(p: subprocess.Popen, timeout=60):
+    out, err = p.communicate(timeout=timeout)
+    assert p.returncode == 0, f"rc={p.returncode}\nstdout={out}\nstderr={err}"
+    return json.loads(out)
+
+
+def tactile_messages(path: Path):
+    """topic -> list of decoded messages, in file order, using only mcap + json."""
+    got: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for schema, channel, message in mcap_reader.make_reader(f).iter_messages(log_time_order=False):
+            if channel.topic.startswith("/tactile/"):
+                assert schema.encoding == "jsonschema" and channel.message_encoding == "json"
+                got.setdefault(channel.topic[len("/tactile/"):], []).append(json.loads(message.data))
+    return got
+
+
+def expected_per_sensor(em: dict, port: int):
+    """sensor -> list of trailer ids of the blocks the emulator sent uncorrupted, in order."""
+    bad = set(em["corrupted_blocks"])
+    exp: dict[str, list] = {s: [] for s in PORT_SENSORS[port]}
+    for idx in range(em["blocks_sent"]):
+        if idx not in bad:
+            exp[PORT_SENSORS[port][idx % 4]].append([idx & 0x7F, (idx >> 7) & 0x7F])
+    return exp
+
+
+def test_faults_every_uncorrupted_block_recorded_in_order(tmp_path):
+    hand = hand_file(tmp_path)
+    links = [tmp_path / "pax0", tmp_path / "pax1"]
+    faults = "garbage=0.05,flip=0.02,truncate=0.03,status=0.02,pause=0.005"
+    ems = [start_emulator(links[0], 1500, 500, faults, seed=11), start_emulator(links[1], 1500, 500, faults, seed=12)]
+    for link in links:
+        wait_link(link)
+    out = tmp_path / "rec.mcap"
+    rec = start_record(hand, links, out, duration=None)
+    em = [finish(e) for e in ems]
+    time.sleep(0.3)
+    rec.send_signal(signal.SIGINT)
+    summary = finish(rec)
+    got = tactile_messages(out)
+    assert sum(e["blocks_corrupted"] for e in em) > 0, "the faults must have damaged something"
+    total_expected = sum(e["blocks_sent"] - e["blocks_corrupted"] for e in em)
+    assert summary["blocks_recorded"] == total_expected
+    assert sum(len(v) for v in got.values()) == total_expected
+    for port in (0, 1):
+        for sensor, ids in expected_per_sensor(em[port], port).items():
+            assert [m["trailer"] for m in got[sensor]] == ids, sensor
+            assert summary["per_sensor"][sensor] == len(ids)
+            seqs = [m["seq"] for m in got[sensor]]
+            assert seqs == sorted(seqs)
+            assert all(len(m["counts"]) == 45 for m in got[sensor])
+            assert all(m["status"] == 1 and m["port"] == port for m in got[sensor])
+    # every corrupted block is accounted for by a decoder counter
+    errs = summary["errors"]
+    assert errs["invalid_status"] + errs["bad_length"] > 0
+    assert summary["resyncs"] > 0
+    assert summary["reconnects"] == 0
+    assert summary["first_ns"] <= summary["last_ns"]
+
+
+def test_pulled_cable_counts_one_reconnect(tmp_path):
+    hand = hand_file(tmp_path)
+    link = tmp_path / "pax0"
+    em_p = start_emulator(link, 600, 300, seed=3, extra=["--disconnect-at", "300"])
+    wait_link(link)
+    out = tmp_path / "rec.mcap"
+    rec = start_record(hand, [link], out)
+    em = finish(em_p)
+    time.sleep(0.3)
+    rec.send_signal(signal.SIGTERM)
+    summary = finish(rec)
+    assert em["disconnects"] == 1
+    assert summary["reconnects"] == 1
+    assert summary["blocks_recorded"] == em["blocks_sent"] == 2400
+    got = tactile_messages(out)
+    for sensor, ids in expected_per_sensor(em, 0).items():
+        assert [m["trailer"] for m in got[sensor]] == ids
+    kinds = []
+    with open(out, "rb") as f:
+        for _s, ch, msg in mcap_reader.make_reader(f).iter_messages(topics=["/driver/events"]):
+            kinds.append(json.loads(msg.data)["kind"])
+    assert kinds[:3] == ["open", "disconnect", "reconnect"]
+
+
+def test_sigint_gives_complete_file(tmp_path):
+    hand = hand_file(tmp_path)
+    link = tmp_path / "pax0"
+    em_p = start_emulator(link, 100000, 200, seed=5)
+    wait_link(link)
+    out = tmp_path / "rec.mcap"
+    rec = start_record(hand, [link], out)
+    time.sleep(1.5)
+    rec.send_signal(signal.SIGINT)
+    summary = finish(rec)
+    em_p.kill()
+    em_p.wait()
+    assert summary["stopped_by"] == "signal"
+    assert summary["blocks_recorded"] > 200
+    with open(out, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        s = reader.get_summary()
+        assert s is not None and s.statistics is not None, "finished file has a summary"
+        n = sum(1 for _ in reader.iter_messages(topics=[f"/tactile/{x}" for x in PORT_SENSORS[0]]))
+        names = [m.name for m in reader.iter_metadata()]
+    assert n == summary["blocks_recorded"]
+    assert "tacdex.stats" in names and "tacdex.recording" in names
+    assert Path(sys.executable).exists()
+
+
+def test_sigkill_then_recover_keeps_all_but_last_second(tmp_path):
+    hand = hand_file(tmp_path)
+    link = tmp_path / "pax0"
+    em_p = start_emulator(link, 100000, 300, seed=6)
+    wait_link(link)
+    out = tmp_path / "rec.mcap"
+    rec = start_record(hand, [link], out)
+    time.sleep(2.5)
+    kill_ns = time.time_ns()
+    rec.send_signal(signal.SIGKILL)
+    rec.wait()
+    em_p.kill()
+    em_p.wait()
+    # killed: no summary, the PyPI reader can't index it
+    fixed = tmp_path / "fixed.mcap"
+    r = subprocess.run([*tacdex_log(), "recover", str(out), str(fixed)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0, r.stderr
+    rs = json.loads(r.stdout)
+    assert rs["truncated"] is True
+    times = {}
+    with open(fixed, "rb") as f:
+        reader = mcap_reader.make_reader(f)
+        assert reader.get_summary() is not None
+        for _s, ch, msg in reader.iter_messages():
+            if ch.topic.startswith("/tactile/"):
+                d = json.loads(msg.data)
+                times.setdefault(ch.topic, []).append((msg.log_time, d["seq"]))
+    assert set(times) == {f"/tactile/{x}" for x in PORT_SENSORS[0]}
+    # the port's per-block sequence must be gap-free up to the last recovered block, and
+    # that block must be less than one second older than the kill
+    seqs = sorted(s for v in times.values() for _, s in v)
+    assert seqs == list(range(len(seqs)))
+    last = max(t for v in times.values() for t, _ in v)
+    assert kill_ns - last < 1_000_000_000, (kill_ns - last) / 1e9
+    assert rs["messages"] >= len(seqs)
+
+
+def test_missing_port_is_a_clear_error(tmp_path):
+    hand = hand_file(tmp_path)
+    r = subprocess.run([*tacdex_log(), "record", "--hand", str(hand), "--port", str(tmp_path / "nope"),
+                        "--out", str(tmp_path / "x.mcap"), "--duration", "1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode != 0
+    assert str(tmp_path / "nope") in r.stderr
+    assert "plugged" in r.stderr or "exist" in r.stderr
+
+
+def test_port_reader_latency_and_order(tmp_path):
+    import numpy as np
+    import tacdex_core
+
+    link = tmp_path / "pax0"
+    timing = tmp_path / "timing.txt"
+    em_p = start_emulator(link, 300, 200, seed=7, extra=["--timing", str(timing)])
+    wait_link(link)
+    arrivals = []
+    with tacdex_core.PortReader(str(link)) as pr:
+        t0 = time.time()
+        while len(arrivals) < 1200 and time.time() - t0 < 20:
+            for b in pr.read(0.5):
+                arrivals.append((time.monotonic_ns(), b))
+        ev = pr.events()
+    em = finish(em_p)
+    assert len(arrivals) == em["blocks_sent"] == 1200
+    assert [b["seq"] for _, b in arrivals] == list(range(1200))
+    assert arrivals[0][1]["counts"].shape == (15, 3) and arrivals[0][1]["counts"].dtype == np.int16
+    sent = {}
+    lines = timing.read_text().splitlines()
+    for ln in lines:
+        f, t = ln.split()
+        sent[int(f)] = int(t)
+    lat = [arr - sent[b["seq"] // 4] for arr, b in arrivals if b["seq"] % 4 == 3]
+    lat.sort()
+    p99 = lat[int(0.99 * (len(lat) - 1))]
+    assert p99 < 20_000_000, f"p99 latency {p99/1e6:.2f} ms"  # generous bound on a loaded 2-core box
+    assert ev[0][0] == "open"
