@@ -67,18 +67,21 @@ def bench_act(method, extra, buf, iters):
     pol = Policy(model, seed=0)
     ep = buf.get_episode(0)
     n = ep["joints"].shape[0]
-    stream, sampling = [], []
+    stream, sampling, cpu = [], [], []
     for i in range(iters * d.n_action_steps + d.n_action_steps):
         obs = {k: ep[k][i % n] for k in ("image", "joints", "raw_force", "arm_pose")}
         will_sample = not pol.actions
+        c0 = time.process_time()
         t0 = time.perf_counter()
         pol.act(obs)
         dt = time.perf_counter() - t0
+        dc = time.process_time() - c0
         if i >= d.n_action_steps:  # the first chunk warms up
             stream.append(dt)
             if will_sample:
                 sampling.append(dt)
-    return stream, sampling
+                cpu.append(dc)
+    return stream, sampling, cpu
 
 
 def main():
@@ -98,16 +101,18 @@ def main():
           f"To=2, Ta=8, DDIM 16 steps; batch {args.batch} for training")
     print()
     print(f"{'method':14s} {'sizes':16s} {'params':>8s} {'train step ms':>14s} {'act p50 ms':>11s} {'act p99 ms':>11s} "
-          f"{'sample p50':>11s} {'sample p99':>11s}")
+          f"{'sample p50':>11s} {'sample p99':>11s} {'sample CPU p50':>15s}")
     rows = [(m, "default", []) for m in methods] + [(m, "dp 256-512-1024", DP_SIZES) for m in args.dp_sizes_methods.split(",") if m]
     for m, label, extra in rows:
         tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters)
-        stream, samp = bench_act(m, extra, buf, args.iters)
+        stream, samp, cpu = bench_act(m, extra, buf, args.iters)
         print(f"{m:14s} {label:16s} {nparam / 1e6:7.1f}M {np.median(tt) * 1e3:14.0f} {pct(stream, 50):11.1f} {pct(stream, 99):11.1f} "
-              f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f}", flush=True)
+              f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):15.1f}", flush=True)
     print()
     print("act p50/p99: over every call (7 of 8 return the held chunk); sample p50/p99: the calls that run the")
-    print(f"DDIM sampler (the worst case; target <= 50 ms for `ours` at the defaults). load average after: {os.getloadavg()}")
+    print("DDIM sampler (the worst case; target <= 50 ms for `ours` at the defaults); sample CPU: the process CPU")
+    print("time of those calls, which excludes waiting for a core on a shared machine (with 1 thread, close to the")
+    print(f"wall time on an idle core). load average after: {os.getloadavg()}")
 
 
 if __name__ == "__main__":

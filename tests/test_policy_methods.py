@@ -14,9 +14,9 @@ from tacdex.policy.train import param_groups  # noqa: E402
 
 torch.set_num_threads(1)
 
-TINY = ["train.threads=1", "train.batch_size=4", "train.lr_warmup_steps=1", "train.log_every=1",
-        "vision.image_size=(32,32)", "vision.crop_size=(28,28)", "vision.widths=(8,16)", "vision.feature_dim=16",
-        "unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16", "diffusion.num_inference_steps=2"]
+from test_policy_train import TINY as _TINY  # noqa: E402
+
+TINY = _TINY + ["train.batch_size=4", "train.lr_warmup_steps=1", "diffusion.num_inference_steps=2"]
 
 
 @pytest.fixture(scope="module")
