@@ -143,14 +143,13 @@ class GATLayer(nn.Module):
         lead = x.shape[:-2]
         w = self.conv.lin.weight  # (H*C, F)
         # the attention scores are linear in x: fold att_src / att_dst into the linear map
-        # so one matmul yields the messages and both scores (a_src = (att_src^T W_h) x)
+        # (a_src = (att_src^T W_h) x), a (2H, F) matrix, instead of reducing over the
+        # (*, S, H, C) messages
         w3 = w.view(H, C, -1)
-        w_src = torch.einsum("hc,hcf->hf", self.conv.att_src.view(H, C), w3)
-        w_dst = torch.einsum("hc,hcf->hf", self.conv.att_dst.view(H, C), w3)
-        y = F.linear(x, torch.cat([w, w_src, w_dst], 0))  # (*, S, H*C + 2H)
-        h = y[..., : H * C].view(*lead, S, H, C)
-        a_src = y[..., H * C: H * C + H].transpose(-1, -2)  # (*, H, S)
-        a_dst = y[..., H * C + H:].transpose(-1, -2)
+        w_att = torch.cat([(self.conv.att_src.view(H, C, 1) * w3).sum(1), (self.conv.att_dst.view(H, C, 1) * w3).sum(1)], 0)
+        h = F.linear(x, w).view(*lead, S, H, C)
+        a = F.linear(x, w_att).transpose(-1, -2)  # (*, 2H, S)
+        a_src, a_dst = a[..., :H, :], a[..., H:, :]
         # logits[..., h, i, j] for the edge j -> i
         logits = F.leaky_relu(a_dst.unsqueeze(-1) + a_src.unsqueeze(-2), self.negative_slope) + bias.unsqueeze(-3)
         alpha = torch.softmax(logits, dim=-1)

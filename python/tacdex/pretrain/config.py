@@ -30,6 +30,7 @@ class ObjectiveConfig:
     remask: bool = False              # GraphMAE re-mask: zero the masked nodes' codes before the decoder
     replace_rate: float = 0.0         # GraphMAE: fraction of masked nodes given another node's forces instead
     fast_reencode: bool = True        # re-encode only the sensor blocks the substitution changed (exact)
+    detach_substitution: bool = False # stop the net-force gradient at the substituted reconstructions (published: flows)
 
 
 @dataclass

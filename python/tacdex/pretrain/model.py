@@ -166,7 +166,8 @@ class ForcePretrainer(nn.Module):
             if net_force is None:
                 raise ValueError("net-force prediction needs the net_force target (B, 3)")
             if self.use_lf:
-                z2 = self.reencode(x, z, idx, lf_pred, fast)
+                sub = lf_pred.detach() if self.ocfg.detach_substitution else lf_pred
+                z2 = self.reencode(x, z, idx, sub, fast)
             else:
                 z2 = self.encoder(x)
             nf_pred = self.nf_head(z2.flatten(1))

@@ -1,0 +1,144 @@
+"""`tacdex pretrain`: force-based pretraining of the GAT tactile encoder.
+
+    tacdex pretrain --data PLAY_DIR --out runs/pre [--config cfg.json] [--set optim.lr=3e-4 ...]
+    tacdex pretrain --synthetic 20 --out runs/smoke --steps 200     # generated play data
+    torchrun --nproc_per_node 2 -m tacdex.pretrain.cli --data PLAY_DIR --out runs/ddp
+
+``--data`` is a directory (searched recursively) or file of MCAP logs / .npz episodes, or
+an existing cache directory. Common settings have their own flags; anything else is
+``--set section.key=value`` (sections: model, objective, augment, optim, data, run).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from .config import PretrainConfig
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--data", help="play data: MCAP / .npz episodes (file or directory) or a cache directory")
+    src.add_argument("--synthetic", type=int, metavar="EPISODES",
+                     help="generate this many synthetic play episodes (smoke runs, tests)")
+    p.add_argument("--synthetic-frames", type=int, default=400, help="frames per synthetic episode (400)")
+    p.add_argument("--method", choices=["force", "byol"], default="force",
+                   help="force: 3DTacDex force-based pretraining of the GAT encoder (default); "
+                        "byol: BYOL pretraining of the T-DEX tactile-image CNN (options: --set byol.KEY=VALUE)")
+    p.add_argument("--out", required=True, help="output directory (checkpoints, metrics.json, loss_curve.png)")
+    p.add_argument("--config", help="a JSON config file (as written to <out>/config.json)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override one config value, e.g. --set objective.mask_rate=0.05 (repeatable)")
+    p.add_argument("--steps", type=int, help="optim.steps")
+    p.add_argument("--batch-size", type=int, help="optim.batch_size (global, split over DDP ranks)")
+    p.add_argument("--lr", type=float, help="optim.lr")
+    p.add_argument("--objective", choices=["lf+nf", "lf", "nf"], help="objective.objective (ablations: lf, nf)")
+    p.add_argument("--feature", choices=["canonical", "raw9", "no_cr"], help="model.feature")
+    p.add_argument("--eval-every", type=int, help="run.eval_every")
+    p.add_argument("--threads", type=int, help="run.num_threads")
+    p.add_argument("--hand", help="hand description (name or .toml path); default: the shipped LEAP + PaXini")
+    p.add_argument("--no-resume", action="store_true", help="start afresh even if <out>/last.pt exists")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def build_config(args: argparse.Namespace) -> PretrainConfig:
+    cfg = PretrainConfig.load(args.config) if args.config else PretrainConfig()
+    flags = {"optim.steps": args.steps, "optim.batch_size": args.batch_size, "optim.lr": args.lr,
+             "objective.objective": args.objective, "model.feature": args.feature,
+             "run.eval_every": args.eval_every, "run.num_threads": args.threads}
+    items = [f"{k}={json.dumps(v)}" for k, v in flags.items() if v is not None]
+    if args.no_progress:
+        items.append("run.progress=false")
+    cfg.override(items + list(args.overrides))
+    if args.eval_every is not None and not any(o.startswith("run.save_every=") for o in args.overrides):
+        cfg.run.save_every = args.eval_every
+    return cfg
+
+
+def build_byol_config(args: argparse.Namespace):
+    import dataclasses
+
+    from .byol import BYOLConfig
+    cfg = BYOLConfig()
+    for k, v in (("steps", args.steps), ("batch_size", args.batch_size), ("lr", args.lr), ("eval_every", args.eval_every)):
+        if v is not None:
+            setattr(cfg, k, v)
+    names = {f.name for f in dataclasses.fields(cfg)}
+    for item in args.overrides:
+        key, _, raw = item.partition("=")
+        if not key.startswith("byol.") or key[5:] not in names:
+            raise ValueError(f"with --method byol, overrides are byol.KEY=VALUE with KEY in {sorted(names)}; got {item!r}")
+        try:
+            val = json.loads(raw)
+        except json.JSONDecodeError:
+            val = raw
+        setattr(cfg, key[5:], tuple(val) if isinstance(val, list) else val)
+    cfg.progress = not args.no_progress
+    return cfg
+
+
+def run(args: argparse.Namespace) -> int:
+    import tacdex
+
+    from .train import maybe_init_distributed, pretrain
+
+    try:
+        cfg = build_byol_config(args) if args.method == "byol" else build_config(args)
+    except ValueError as err:
+        print(f"tacdex pretrain: {err}", file=sys.stderr)
+        return 2
+    if args.threads:
+        import torch
+        torch.set_num_threads(args.threads)
+    if args.method == "force":
+        maybe_init_distributed()
+    hand = tacdex.load_hand(args.hand) if args.hand else tacdex.load_hand()
+    data = args.data
+    seed = cfg.seed if args.method == "byol" else cfg.run.seed
+    if args.synthetic is not None:
+        from .data import build_cache, PlayCache
+        from .synthetic import synthetic_episodes
+        cache_dir = Path(args.out) / f"synthetic_{args.synthetic}x{args.synthetic_frames}_seed{seed}"
+        import torch.distributed as dist
+        rank = dist.get_rank() if dist.is_available() and dist.is_initialized() else 0
+        if rank == 0 and not (cache_dir / "meta.json").exists():
+            Path(args.out).mkdir(parents=True, exist_ok=True)
+            build_cache(synthetic_episodes(args.synthetic, args.synthetic_frames, seed=seed, hand=hand),
+                        cache_dir, hand=hand, progress=not args.no_progress)
+        if dist.is_available() and dist.is_initialized():
+            dist.barrier()
+        data = PlayCache(cache_dir)
+    if args.method == "byol":
+        from .byol import pretrain_byol
+        from .data import open_play_data
+        cache = data if not isinstance(data, (str, Path)) else open_play_data(data, hand=hand, out_dir=args.out,
+                                                                             progress=not args.no_progress)
+        metrics = pretrain_byol(cfg, cache, args.out, hand, resume=not args.no_resume)
+        print(f"done: step {metrics['step']}; best {metrics['best']}; outputs in {args.out}")
+        return 0
+    metrics = pretrain(cfg, data, args.out, hand=hand, resume=not args.no_resume)
+    if metrics:
+        best = metrics.get("best") or {}
+        shown = {k: round(v, 4) if isinstance(v, float) else v for k, v in best.items()}
+        print(f"done: step {metrics['step']}; best {shown}; outputs in {args.out}")
+    return 0
+
+
+def add_commands(subparsers) -> None:
+    p = subparsers.add_parser("pretrain", help="force-based pretraining of the GAT tactile encoder",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="tacdex-pretrain", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    add_arguments(p)
+    return run(p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
