@@ -28,7 +28,7 @@ def test_byol_loss_and_ema_target():
     cfg = BYOLConfig(proj_hidden=32, proj_dim=16, tau=0.5)
     m = BYOL(TDexEncoder(channels=(8, 16), out_dim=16), cfg)
     loss = m.loss(torch.rand(8, 3, 12, 12), torch.Generator().manual_seed(0))
-    assert 0 <= float(loss) <= 8
+    assert 0 <= float(loss.detach()) <= 8
     loss.backward()
     assert all(p.grad is None for p in m.target.parameters())
     assert m.online.fc.weight.grad is not None and m.predictor[0].weight.grad is not None

@@ -1,0 +1,328 @@
+"""The pretraining loop: Adam + cosine decay, periodic evaluation (local- and net-force
+RMSE in raw sensor units on held-out episodes, beside the trivial predictors), the best
+checkpoint by net-force error, resume after a kill, DistributedDataParallel under torchrun.
+
+Output directory:
+
+* ``config.json``: the run's config;
+* ``last.pt``: full state (model, optimiser, schedule, RNG, step, history), for resuming;
+* ``best.pt``: the best evaluation so far (by net-force RMSE; by local-force RMSE for the
+  "lf" ablation); ``best_encoder_official.pt``: its encoder in the published layout;
+* ``metrics.json``: evaluations, training-loss history, baselines, throughput;
+* ``loss_curve.png``.
+
+Every file is written to a temporary name and renamed, so a kill never leaves a torn file.
+"""
+from __future__ import annotations
+
+import itertools
+import math
+import os
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.distributed as dist
+
+from ..models.official import ours_to_official
+from .augment import random_rotations, rotate_features
+from .config import PretrainConfig, write_json_atomic
+from .data import PlayCache, Split, batch_indices, open_play_data, steps_per_epoch
+from .model import ForcePretrainer
+
+CKPT_FORMAT = "tacdex-pretrain-v1"
+
+
+def save_atomic(obj, path: Path) -> None:
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _dist_info() -> tuple[int, int]:
+    if dist.is_available() and dist.is_initialized():
+        return dist.get_rank(), dist.get_world_size()
+    return 0, 1
+
+
+def maybe_init_distributed() -> bool:
+    """Initialise a gloo process group when launched by torchrun (WORLD_SIZE > 1)."""
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and dist.is_available() and not dist.is_initialized():
+        dist.init_process_group("gloo")
+        return True
+    return False
+
+
+def make_lr_lambda(cfg: PretrainConfig):
+    total, lo = cfg.optim.steps, cfg.optim.lr_min / cfg.optim.lr if cfg.optim.lr > 0 else 0.0
+    if cfg.optim.lr_schedule == "constant":
+        return lambda s: 1.0
+    return lambda s: lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * min(s, total) / total))
+
+
+def load_batch(cache: PlayCache, idx: np.ndarray, feature: str) -> tuple[torch.Tensor, torch.Tensor]:
+    x = torch.from_numpy(cache.node_features(idx, feature))
+    nf = torch.from_numpy(np.asarray(cache.array("net_force")[idx]))
+    return x, nf
+
+
+class Evaluator:
+    """Local-force and net-force RMSE in raw units on the validation frames, with the trivial
+    predictors on the same masked nodes: each taxel's training-mean force, and the
+    training-mean net force."""
+
+    def __init__(self, cache: PlayCache, split: Split, cfg: PretrainConfig):
+        self.cache, self.cfg = cache, cfg
+        self.frames = split.val_frames if len(split.val_frames) else split.train_frames
+        tr = split.train_frames
+        sample = tr if len(tr) <= 50000 else np.sort(np.random.default_rng(0).choice(tr, 50000, replace=False))
+        feat = cache.node_features(sample, cfg.model.feature)
+        self.taxel_mean = torch.from_numpy(feat[..., -3:].mean(0))  # (120, 3) feature units
+        self.nf_mean = torch.from_numpy(np.asarray(cache.array("net_force")[sample]).mean(0))
+
+    @torch.no_grad()
+    def __call__(self, model: ForcePretrainer) -> dict:
+        was_training = model.training
+        model.eval()
+        scale = self.cache.force_divisor
+        tscale = torch.from_numpy(self.cache.taxel_force_divisor).float().unsqueeze(-1)  # (120, 1)
+        g = torch.Generator().manual_seed(self.cfg.run.seed + 7919)
+        bs = min(self.cfg.optim.batch_size, 512)
+        acc = dict(lf=0.0, lf_base=0.0, lf_n=0, lf_nz=0.0, lf_nz_n=0, nf=0.0, nf_base=0.0, nf_n=0)
+        nbatches = 0
+        for s in range(0, len(self.frames), bs):
+            if self.cfg.run.eval_batches and nbatches >= self.cfg.run.eval_batches:
+                break
+            idx = self.frames[s:s + bs]
+            x, nf = load_batch(self.cache, idx, self.cfg.model.feature)
+            out = model(x, nf, generator=g)
+            if out.lf_pred is not None and out.lf_pred.numel():
+                node = out.mask_index % model.num_nodes
+                err = (out.lf_pred.float() - out.lf_true) * tscale[node]
+                base = (self.taxel_mean[node] - out.lf_true) * tscale[node]
+                acc["lf"] += float(err.square().sum())
+                acc["lf_base"] += float(base.square().sum())
+                acc["lf_n"] += err.numel()
+                nz = out.lf_true.abs().sum(-1) > 0
+                acc["lf_nz"] += float(err[nz].square().sum())
+                acc["lf_nz_n"] += int(nz.sum()) * 3
+            if out.nf_pred is not None:
+                err = (out.nf_pred.float() - nf) * scale
+                acc["nf"] += float(err.square().sum())
+                acc["nf_base"] += float(((self.nf_mean - nf) * scale).square().sum())
+                acc["nf_n"] += err.numel()
+            nbatches += 1
+        model.train(was_training)
+        res = {"frames": int(min(len(self.frames), nbatches * bs))}
+        if acc["lf_n"]:
+            res.update(lf_rmse_raw=math.sqrt(acc["lf"] / acc["lf_n"]),
+                       lf_rmse_raw_taxel_mean=math.sqrt(acc["lf_base"] / acc["lf_n"]),
+                       masked_nodes=acc["lf_n"] // 3)
+            if acc["lf_nz_n"]:
+                res["lf_rmse_raw_nonzero"] = math.sqrt(acc["lf_nz"] / acc["lf_nz_n"])
+        if acc["nf_n"]:
+            res.update(nf_rmse_raw=math.sqrt(acc["nf"] / acc["nf_n"]),
+                       nf_rmse_raw_train_mean=math.sqrt(acc["nf_base"] / acc["nf_n"]))
+        return res
+
+
+def plot_curves(history: dict, path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
+    tr = history.get("train", [])
+    if tr:
+        steps = [h["step"] for h in tr]
+        for key, label in (("loss", "loss"), ("lf_loss", "local force (MSE)"), ("nf_loss", "net force (MSE)")):
+            vals = [h.get(key) for h in tr]
+            if any(v is not None for v in vals):
+                axes[0].plot(steps, [np.nan if v is None else v for v in vals], label=label)
+        axes[0].set_yscale("log")
+    axes[0].set_xlabel("step"), axes[0].set_title("training loss (feature units)")
+    ev = history.get("eval", [])
+    if ev:
+        steps = [h["step"] for h in ev]
+        for key, label, style in (("lf_rmse_raw", "local force", "-"), ("lf_rmse_raw_taxel_mean", "local: taxel mean", ":"),
+                                  ("nf_rmse_raw", "net force", "-"), ("nf_rmse_raw_train_mean", "net: train mean", ":")):
+            vals = [h.get(key) for h in ev]
+            if any(v is not None for v in vals):
+                axes[1].plot(steps, [np.nan if v is None else v for v in vals], style, label=label, marker=".")
+        axes[1].set_yscale("log")
+    axes[1].set_xlabel("step"), axes[1].set_title("validation RMSE (raw counts)")
+    for ax in axes:
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend()
+    fig.tight_layout()
+    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
+    fig.savefig(tmp, format="png", dpi=100)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: str | os.PathLike, *,
+             hand=None, resume: bool = True, max_steps: Optional[int] = None) -> dict:
+    """Run (or resume) force-based pretraining. ``max_steps`` stops early at that step (the
+    schedule still spans ``cfg.optim.steps``), e.g. to simulate a kill in tests. Returns
+    the metrics dict (also written to ``metrics.json``)."""
+    cfg.validate()
+    rank, world = _dist_info()
+    out = Path(out_dir)
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+    if cfg.run.num_threads > 0:
+        torch.set_num_threads(cfg.run.num_threads)
+    if hand is None:
+        import tacdex
+        hand = tacdex.load_hand()
+    if isinstance(data, PlayCache):
+        cache = data
+    else:
+        if rank == 0:
+            cache = open_play_data(data, cfg.data.cache_dir, hand=hand, out_dir=out, progress=cfg.run.progress)
+        if world > 1:
+            dist.barrier()
+        if rank != 0:
+            cache = open_play_data(data, cfg.data.cache_dir, hand=hand, out_dir=out, progress=False)
+    split = cache.split(cfg.data.val_fraction, cfg.data.split_seed)
+    if len(split.train_frames) == 0:
+        raise ValueError("no training frames after the episode split")
+
+    torch.manual_seed(cfg.run.seed)
+    edge_index = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
+    model = ForcePretrainer(cfg.model, cfg.objective, edge_index=edge_index, num_nodes=int(hand.num_taxels))
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, make_lr_lambda(cfg))
+    gen = torch.Generator().manual_seed(cfg.run.seed * 1000 + rank)
+    state = {"step": 0, "history": {"train": [], "eval": []}, "best": None}
+
+    last = out / "last.pt"
+    if resume and last.exists():
+        ck = torch.load(last, map_location="cpu", weights_only=False)
+        if ck.get("format") != CKPT_FORMAT:
+            raise ValueError(f"{last} is not a tacdex pretraining checkpoint")
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        gens = ck["rng"]
+        gen.set_state(gens[rank] if rank < len(gens) else gens[0])
+        state = {"step": ck["step"], "history": ck["history"], "best": ck.get("best")}
+
+    ddp_model = model
+    if world > 1:
+        from torch.nn.parallel import DistributedDataParallel as DDP
+        ddp_model = DDP(model)
+    if rank == 0:
+        cfg.save(out / "config.json")
+
+    bs_rank = max(1, cfg.optim.batch_size // world)
+    spe = steps_per_epoch(len(split.train_frames), bs_rank, world)
+    evaluator = Evaluator(cache, split, cfg) if rank == 0 else None
+    feature = cfg.model.feature
+    stop = min(cfg.optim.steps, max_steps if max_steps is not None else cfg.optim.steps)
+    amp = cfg.optim.precision == "bf16"
+
+    def checkpoint_dict() -> dict:
+        rng = [gen.get_state()]
+        if world > 1:
+            gathered = [None] * world
+            dist.all_gather_object(gathered, gen.get_state())
+            rng = gathered
+        return {"format": CKPT_FORMAT, "step": state["step"], "config": cfg.to_dict(), "model": model.state_dict(),
+                "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng,
+                "history": state["history"], "best": state["best"], "encoder": model.encoder.state_dict(),
+                "feature": feature, "edge_index": edge_index.clone(), "world_size": world}
+
+    def write_metrics(extra: Optional[dict] = None) -> dict:
+        m = {"step": state["step"], "steps_total": cfg.optim.steps, "best": state["best"],
+             "last_eval": state["history"]["eval"][-1] if state["history"]["eval"] else None,
+             "data": {"frames": len(cache), "episodes": cache.num_episodes,
+                      "train_episodes": int(len(split.train_episodes)), "val_episodes": int(len(split.val_episodes)),
+                      "train_frames": int(len(split.train_frames)), "val_frames": int(len(split.val_frames))},
+             "world_size": world, "config": cfg.to_dict(), "history": state["history"]}
+        if extra:
+            m.update(extra)
+        write_json_atomic(out / "metrics.json", m)
+        return m
+
+    def evaluate_and_save(final: bool = False) -> None:
+        if rank == 0:
+            res = evaluator(model)
+            res["step"] = state["step"]
+            state["history"]["eval"].append(res)
+            key = "nf_rmse_raw" if model.use_nf else "lf_rmse_raw"
+            if key in res and (state["best"] is None or res[key] < state["best"][key]):
+                state["best"] = dict(res)
+                save_atomic(checkpoint_dict() if world == 1 else _rank0_ckpt(), out / "best.pt")
+                save_atomic(ours_to_official(model.encoder), out / "best_encoder_official.pt")
+        ck = checkpoint_dict()
+        if rank == 0:
+            save_atomic(ck, last)
+            plot_curves(state["history"], out / "loss_curve.png")
+
+    def _rank0_ckpt() -> dict:  # best.pt under DDP: rank 0's RNG only (best.pt is not for resuming)
+        return {"format": CKPT_FORMAT, "step": state["step"], "config": cfg.to_dict(), "model": model.state_dict(),
+                "encoder": model.encoder.state_dict(), "feature": feature, "edge_index": edge_index.clone(),
+                "best": state["best"]}
+
+    from tqdm import tqdm
+    bar = tqdm(total=stop, initial=state["step"], desc="pretrain", unit="step",
+               disable=not cfg.run.progress or rank != 0, dynamic_ncols=True)
+    model.train()
+    t_start, steps_timed = time.perf_counter(), 0
+    agg = {"loss": 0.0, "lf_loss": 0.0, "nf_loss": 0.0, "n": 0}
+    while state["step"] < stop:
+        step = state["step"]
+        epoch, pos = divmod(step, spe)
+        it = itertools.islice(batch_indices(split.train_frames, bs_rank, epoch, cfg.data.split_seed + cfg.run.seed,
+                                            rank, world), pos, None)
+        for idx in it:
+            if state["step"] >= stop:
+                break
+            x, nf = load_batch(cache, idx, feature)
+            if cfg.augment.rotation:
+                rot = random_rotations(x.shape[0], cfg.augment.rotation_dist, generator=gen)
+                x, nf = rotate_features(x, rot, nf, taxel_positions=(feature == "no_cr"))
+            opt.zero_grad(set_to_none=True)
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+                o = ddp_model(x, nf, generator=gen)
+            o.loss.backward()
+            opt.step()
+            sched.step()
+            state["step"] += 1
+            steps_timed += 1
+            agg["loss"] += float(o.loss.detach())
+            agg["lf_loss"] += float(o.lf_loss.detach()) if o.lf_loss is not None else 0.0
+            agg["nf_loss"] += float(o.nf_loss.detach()) if o.nf_loss is not None else 0.0
+            agg["n"] += 1
+            bar.update(1)
+            s = state["step"]
+            if s % cfg.run.log_every == 0 or s == stop:
+                n = agg["n"]
+                rec = {"step": s, "loss": agg["loss"] / n, "lr": sched.get_last_lr()[0],
+                       "lf_loss": agg["lf_loss"] / n if model.use_lf else None,
+                       "nf_loss": agg["nf_loss"] / n if model.use_nf else None}
+                state["history"]["train"].append(rec)
+                bar.set_postfix(loss=f"{rec['loss']:.4g}")
+                agg = {"loss": 0.0, "lf_loss": 0.0, "nf_loss": 0.0, "n": 0}
+            if s % cfg.run.eval_every == 0 or s % cfg.run.save_every == 0 or s == stop:
+                evaluate_and_save()
+                if rank == 0:
+                    write_metrics()
+    bar.close()
+    elapsed = time.perf_counter() - t_start
+    extra = {"train_seconds_this_run": elapsed,
+             "graphs_per_s_this_run": steps_timed * bs_rank * world / elapsed if steps_timed else None}
+    if world > 1:
+        # the replicas must hold identical parameters after every synchronised step
+        check = torch.stack([p.detach().double().sum() for p in model.parameters()])
+        gathered = [torch.zeros_like(check) for _ in range(world)]
+        dist.all_gather(gathered, check)
+        extra["ddp_params_in_sync"] = all(torch.equal(gathered[0], g) for g in gathered[1:])
+    metrics = write_metrics(extra) if rank == 0 else {}
+    if world > 1:
+        dist.barrier()
+    return metrics
