@@ -1,0 +1,167 @@
+"""Pretraining throughput and one-frame encoder latency, side by side.
+
+    .venv/bin/python benches/pretrain.py            # published size, batch 512
+    .venv/bin/python benches/pretrain.py --quick    # fewer steps
+
+Rows (the same architecture, losses and optimiser in every row: 3 GAT layers 4 x 32,
+decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation):
+
+* ``ours``: dense block attention over the fixed hand graph + exact partial re-encoding
+  (the defaults of ``tacdex pretrain``);
+* ``ours, full re-encode``: the dense path without the partial re-encoding;
+* ``ours, bf16 autocast``: an option (``optim.precision=bf16``), not the published setting;
+* ``PyG reference``: PyG GATConv message passing with a PyG ``Batch`` collated from a
+  list of ``Data`` every step, full re-encoding: how the published code runs;
+* ``official``: the published implementation's figure measured on this CPU
+  (../shared/reference/README.md: 168 graphs/s); the published code is not part of this
+  project and is not run here.
+
+The machine is shared: the load average is printed before and after.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+
+OFFICIAL_GRAPHS_PER_S = 168.0  # ../shared/reference/README.md, "Measured here"
+
+
+def loadavg() -> str:
+    try:
+        return open("/proc/loadavg").read().split()[0:3].__str__()
+    except OSError:
+        return "?"
+
+
+def make_data(hand, n_frames: int):
+    from tacdex.pretrain.synthetic import synthetic_episodes
+    eps = synthetic_episodes(max(1, n_frames // 256), 256, seed=0, hand=hand)
+    joints = np.concatenate([e["joints"] for e in eps])
+    raw = np.concatenate([e["raw_force"] for e in eps])
+    f = hand.featurize(joints, raw)
+    return f["canonical"], f["net_force"]
+
+
+def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False):
+    from tacdex.pretrain.augment import random_rotations, rotate_features
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    gen = torch.Generator().manual_seed(0)
+    rng = np.random.default_rng(0)
+    ei = model.encoder.edge_index
+    times, cpu = [], []
+    for s in range(warmup + steps):
+        t0, c0 = time.perf_counter(), time.process_time()
+        idx = np.sort(rng.choice(len(x_all), batch, replace=False))
+        x = torch.from_numpy(x_all[idx])
+        nf = torch.from_numpy(nf_all[idx])
+        rot = random_rotations(batch, generator=gen)
+        x, nf = rotate_features(x, rot, nf)
+        if collate_pyg:
+            # the published pipeline builds a PyG Batch from per-graph Data objects every step
+            from torch_geometric.data import Batch, Data
+            b = Batch.from_data_list([Data(x=x[i], edge_index=ei) for i in range(batch)])
+            x = b.x.view(batch, -1, x.shape[-1])
+        opt.zero_grad(set_to_none=True)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+            out = model(x, nf, generator=gen)
+        out.loss.backward()
+        opt.step()
+        if s >= warmup:
+            times.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+    med = statistics.median(times)
+    return {"name": name, "s_per_step": med, "graphs_per_s": batch / med, "best_graphs_per_s": batch / min(times),
+            "cpu_s_per_step": statistics.median(cpu)}
+
+
+def bench_infer(fn, reps=200):
+    with torch.inference_mode():
+        for _ in range(20):
+            fn()
+        ts = []
+        for _ in range(reps):
+            t = time.perf_counter()
+            fn()
+            ts.append(time.perf_counter() - t)
+    ts.sort()
+    return ts[len(ts) // 2] * 1e3, ts[0] * 1e3
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--batch", type=int, default=512)
+    ap.add_argument("--steps", type=int, default=8)
+    ap.add_argument("--warmup", type=int, default=2)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="3 timed steps, skip the slow rows' repeats")
+    ap.add_argument("--skip-pyg", action="store_true", help="skip the (slow) PyG reference row")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.steps, args.warmup = 3, 1
+    torch.set_num_threads(args.threads)
+
+    import tacdex
+    from tacdex.models import GATEncoder, build_tactile_encoder
+    from tacdex.pretrain.config import ModelConfig, ObjectiveConfig
+    from tacdex.pretrain.model import ForcePretrainer
+
+    hand = tacdex.load_hand()
+    ei = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
+    x_all, nf_all = make_data(hand, 4 * args.batch)
+    print(f"torch {torch.__version__}, {args.threads} threads, {os.cpu_count()} CPUs; batch {args.batch}; "
+          f"{args.steps} timed steps after {args.warmup} warm-up; load average before {loadavg()}")
+
+    rows = []
+
+    def pre(backend="dense", fast=True):
+        torch.manual_seed(0)
+        return ForcePretrainer(ModelConfig(backend=backend), ObjectiveConfig(fast_reencode=fast), edge_index=ei)
+
+    rows.append(bench_train("ours (dense + partial re-encode)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup))
+    rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
+    rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
+                            precision="bf16"))
+    if not args.skip_pyg:
+        rows.append(bench_train("PyG reference (GATConv + Batch collation)", pre("pyg", False), x_all, nf_all,
+                                args.batch, max(2, args.steps // 2), 1, collate_pyg=True))
+    ours = rows[0]["graphs_per_s"]
+    pyg = next((r["graphs_per_s"] for r in rows if r["name"].startswith("PyG")), None)
+    print("\npretraining step (batch %d, published model size)" % args.batch)
+    print(f"{'path':46s} {'s/step':>8s} {'cpu s':>7s} {'graphs/s':>9s} {'best':>7s} {'vs official':>12s} {'vs PyG ref':>10s}")
+    for r in rows:
+        vs_pyg = f"{r['graphs_per_s'] / pyg:9.2f}x" if pyg else "      n/a"
+        print(f"{r['name']:46s} {r['s_per_step']:8.3f} {r['cpu_s_per_step']:7.2f} {r['graphs_per_s']:9.0f} "
+              f"{r['best_graphs_per_s']:7.0f} {r['graphs_per_s'] / OFFICIAL_GRAPHS_PER_S:11.2f}x {vs_pyg}")
+    print(f"{'official (README figure, this CPU, not run)':46s} {args.batch / OFFICIAL_GRAPHS_PER_S:8.3f} {'':7s} "
+          f"{OFFICIAL_GRAPHS_PER_S:9.0f} {'':7s} {1.0:11.2f}x")
+    print("(cpu s: process CPU seconds per step over all threads; wall s/step much above cpu s / threads means the "
+          "process was waiting for cores other work held)")
+    target = 5 * OFFICIAL_GRAPHS_PER_S
+    print(f"target >= {target:.0f} graphs/s (5x official): {'MET' if ours >= target else 'NOT MET'} "
+          f"({ours:.0f} graphs/s, {ours / OFFICIAL_GRAPHS_PER_S:.2f}x)")
+
+    print("\none-frame inference (median / best of 200, ms)")
+    enc = GATEncoder(edge_index=ei).eval()
+    feat = build_tactile_encoder("ours", edge_index=ei).eval()
+    x1 = torch.from_numpy(x_all[:1].copy())
+    tac = {"canonical": x1}
+    res = []
+    for threads in (1, args.threads):
+        torch.set_num_threads(threads)
+        res.append((f"GAT encoder, dense, {threads} thread(s)", *bench_infer(lambda: enc(x1))))
+        res.append((f"GAT encoder, PyG, {threads} thread(s)", *bench_infer(lambda: enc(x1, backend="pyg"))))
+        res.append((f"'ours' feature (GAT + Linear 15360->512), {threads} thread(s)", *bench_infer(lambda: feat(tac))))
+    for name, med, best in res:
+        print(f"{name:60s} {med:7.3f} {best:7.3f}   target <= 2 ms: {'MET' if med <= 2.0 else 'NOT MET'}")
+    print(f"\nload average after {loadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
