@@ -157,6 +157,9 @@ struct BlockOut<'a> {
 struct Scratch {
     q: Vec<f64>,
     poses: Vec<Pose>,
+    /// Per-sensor staging: scaled forces and base-frame positions of its taxels.
+    force: Vec<[f32; 3]>,
+    position: Vec<[f32; 3]>,
 }
 
 impl Hand {
@@ -213,9 +216,12 @@ impl Hand {
                     }
                 }
             }
+            let widest = self.sensors.iter().map(|s| s.num_taxels).max().unwrap_or(0);
             let init = || Scratch {
                 q: vec![0.0; self.robot.num_dof()],
                 poses: vec![Pose::IDENTITY; self.program.num_slots()],
+                force: vec![[0.0; 3]; widest],
+                position: vec![[0.0; 3]; widest],
             };
             let run = |scratch: &mut Scratch, mut block: BlockOut| {
                 for i in 0..block.len {
@@ -258,8 +264,27 @@ impl Hand {
         })
     }
 
+    /// One frame, monomorphised over the rotation width `R` so that every row write has
+    /// a length known at compile time.
     #[inline]
     fn frame<F: ForceSample>(
+        &self,
+        joints: &[f64],
+        forces: &[F],
+        base_rotation: Option<&Matrix3<f64>>,
+        options: &FeatureOptions,
+        scratch: &mut Scratch,
+        outs: [&mut [f32]; 8],
+    ) {
+        match options.rotation.dim() {
+            3 => self.frame_r::<3, F>(joints, forces, base_rotation, options, scratch, outs),
+            4 => self.frame_r::<4, F>(joints, forces, base_rotation, options, scratch, outs),
+            _ => self.frame_r::<6, F>(joints, forces, base_rotation, options, scratch, outs),
+        }
+    }
+
+    #[inline(always)]
+    fn frame_r<const R: usize, F: ForceSample>(
         &self,
         joints: &[f64],
         forces: &[F],
@@ -271,9 +296,10 @@ impl Hand {
         let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = outs;
         self.expand_joints(joints, &mut scratch.q);
         self.program.run(&scratch.q, &mut scratch.poses);
-        let cdim = options.canonical_dim();
-        let rdim = options.raw_dim();
-        let rot_dim = options.rotation.dim();
+        let cdim = 9 + R;
+        let rdim = 6 + R;
+        let per_taxel_pose = options.pose == PoseSource::Taxel;
+        let need_xyz = !taxel_xyz.is_empty() || !raw9.is_empty() || (per_taxel_pose && !canonical.is_empty());
         let mut total_force = Vector3::zeros();
         let mut total_torque = Vector3::zeros();
         for (s, sensor) in self.sensors.iter().enumerate() {
@@ -286,47 +312,79 @@ impl Hand {
             if !sensor_pose.is_empty() {
                 pose.write_row_major(&mut sensor_pose[s * 16..s * 16 + 16]);
             }
+            // The pose part of a row is shared by all taxels of the sensor.
+            let mut head = [0.0f32; 9];
+            write3(&mut head, &pose.trans);
             let mut rot_features = [0.0f32; 6];
             write_rotation(&pose.rot, options.rotation, &mut rot_features);
-            let force_to_base = link.rot * layout.force_axes;
+            head[3..3 + R].copy_from_slice(&rot_features[..R]);
+
+            let (first, count) = (sensor.first_taxel, sensor.num_taxels);
+            let raw = &forces[first * 3..(first + count) * 3];
             let inv_divisor = 1.0 / layout.force_divisor;
-            let mut sensor_force = Vector3::zeros();
-            for k in 0..sensor.num_taxels {
-                let taxel = sensor.first_taxel + k;
-                let raw = &forces[taxel * 3..taxel * 3 + 3];
-                let f = Vector3::new(raw[0].to_f64(), raw[1].to_f64(), raw[2].to_f64()) * inv_divisor;
-                let p = pose.apply(&layout.taxels[k]);
-                let f_base = force_to_base * f;
-                sensor_force += f_base;
-                total_torque += p.cross(&f_base);
-                if !taxel_xyz.is_empty() {
-                    write3(&mut taxel_xyz[taxel * 3..], &p);
-                }
-                if !canonical.is_empty() {
-                    let row = &mut canonical[taxel * cdim..(taxel + 1) * cdim];
-                    let position = match options.pose {
-                        crate::features::PoseSource::Sensor => pose.trans,
-                        crate::features::PoseSource::Taxel => p,
-                    };
-                    write3(row, &position);
-                    row[3..3 + rot_dim].copy_from_slice(&rot_features[..rot_dim]);
-                    write3(&mut row[3 + rot_dim..], &layout.canonical[k]);
-                    write3(&mut row[6 + rot_dim..], &f);
-                }
-                if !raw9.is_empty() {
-                    let row = &mut raw9[taxel * rdim..(taxel + 1) * rdim];
-                    write3(row, &p);
-                    row[3..3 + rot_dim].copy_from_slice(&rot_features[..rot_dim]);
-                    write3(&mut row[3 + rot_dim..], &f);
-                }
-                if !flat_force.is_empty() {
-                    write3(&mut flat_force[taxel * 3..], &f);
+            let scaled = &mut scratch.force[..count];
+            for (f, r) in scaled.iter_mut().zip(raw.chunks_exact(3)) {
+                *f = [
+                    (r[0].to_f64() * inv_divisor) as f32,
+                    (r[1].to_f64() * inv_divisor) as f32,
+                    (r[2].to_f64() * inv_divisor) as f32,
+                ];
+            }
+            // Sums in the link's axes, rotated to the base once per sensor:
+            // sum p x f = R_l sum(u x g) + T_s x R_l sum g, with u = R_off t and g = A f.
+            let mut sum_f = Vector3::zeros();
+            let mut sum_uf = Vector3::zeros();
+            for (k, r) in raw.chunks_exact(3).enumerate() {
+                let f = Vector3::new(r[0].to_f64(), r[1].to_f64(), r[2].to_f64());
+                sum_f += f;
+                sum_uf += sensor.taxels_a[k].cross(&f);
+            }
+            let sum_g = layout.force_axes * sum_f * inv_divisor;
+            let sum_ug = sensor.cross_map * sum_uf * inv_divisor;
+            let positions = &mut scratch.position[..count];
+            if need_xyz {
+                for (p, u) in positions.iter_mut().zip(&sensor.taxels_in_link) {
+                    let v = link.rot * u + pose.trans;
+                    *p = [v.x as f32, v.y as f32, v.z as f32];
                 }
             }
-            if !sensor_net_force.is_empty() {
-                write3(&mut sensor_net_force[s * 3..], &sensor_force);
+            if !taxel_xyz.is_empty() {
+                for (row, p) in taxel_xyz[first * 3..(first + count) * 3].chunks_exact_mut(3).zip(positions.iter()) {
+                    row.copy_from_slice(p);
+                }
             }
+            if !flat_force.is_empty() {
+                for (row, f) in flat_force[first * 3..(first + count) * 3].chunks_exact_mut(3).zip(scaled.iter()) {
+                    row.copy_from_slice(f);
+                }
+            }
+            if !canonical.is_empty() {
+                let rows = canonical[first * cdim..(first + count) * cdim].chunks_exact_mut(cdim);
+                for (k, (row, f)) in rows.zip(scaled.iter()).enumerate() {
+                    if per_taxel_pose {
+                        row[0..3].copy_from_slice(&positions[k]);
+                        row[3..3 + R].copy_from_slice(&head[3..3 + R]);
+                    } else {
+                        row[..3 + R].copy_from_slice(&head[..3 + R]);
+                    }
+                    row[3 + R..6 + R].copy_from_slice(&layout.canonical_f32[k]);
+                    row[6 + R..9 + R].copy_from_slice(f);
+                }
+            }
+            if !raw9.is_empty() {
+                let rows = raw9[first * rdim..(first + count) * rdim].chunks_exact_mut(rdim);
+                for ((row, f), p) in rows.zip(scaled.iter()).zip(positions.iter()) {
+                    row[0..3].copy_from_slice(p);
+                    row[3..3 + R].copy_from_slice(&head[3..3 + R]);
+                    row[3 + R..6 + R].copy_from_slice(f);
+                }
+            }
+            let sensor_force = link.rot * sum_g;
             total_force += sensor_force;
+            total_torque += link.rot * sum_ug + pose.trans.cross(&sensor_force);
+            if !sensor_net_force.is_empty() {
+                write3(&mut sensor_net_force[s * 3..s * 3 + 3], &sensor_force);
+            }
         }
         if !net_force.is_empty() {
             write3(net_force, &total_force);
@@ -372,11 +430,10 @@ impl Hand {
     }
 }
 
-#[inline]
+#[inline(always)]
 fn write3(out: &mut [f32], v: &Vector3<f64>) {
-    out[0] = v.x as f32;
-    out[1] = v.y as f32;
-    out[2] = v.z as f32;
+    let out: &mut [f32; 3] = (&mut out[..3]).try_into().expect("three slots");
+    *out = [v.x as f32, v.y as f32, v.z as f32];
 }
 
 /// Extrinsic x-y-z Euler angles (R = Rz(c) Ry(b) Rx(a)), as scipy's `as_euler('xyz')`.

@@ -16,6 +16,7 @@ pub struct TaxelLayout {
     pub taxels: Vec<Vector3<f64>>,
     /// Taxel positions scaled into the sensor's bounding box: centre 0, diagonal 2.
     pub canonical: Vec<Vector3<f64>>,
+    pub(crate) canonical_f32: Vec<[f32; 3]>,
     pub force_axes: Matrix3<f64>,
     pub force_divisor: f64,
     pub newtons_per_count: Option<f64>,
@@ -37,6 +38,12 @@ pub struct Sensor {
     pub finger: Option<String>,
     pub part: Option<String>,
     pub image_block: [usize; 2],
+    /// Taxels in the link's axes relative to the sensor origin: u = R_off t.
+    pub(crate) taxels_in_link: Vec<Vector3<f64>>,
+    /// A^-1 u, and cof(A) = det(A) A^-T: u x (A f) = cof(A) ((A^-1 u) x f), which lets the
+    /// torque sum run on raw forces and apply A once per sensor.
+    pub(crate) taxels_a: Vec<Vector3<f64>>,
+    pub(crate) cross_map: Matrix3<f64>,
 }
 
 #[derive(Debug, Clone)]
@@ -102,17 +109,27 @@ impl Hand {
         for (index, (spec, &link)) in description.sensors.iter().zip(&link_ids).enumerate() {
             let layout = layout_names.iter().position(|n| **n == spec.sensor_type).expect("validated");
             let num_taxels = layouts[layout].taxels.len();
+            let offset = Pose::from_xyz_rpy(spec.origin, spec.rpy);
+            let axes = layouts[layout].force_axes;
+            let axes_inv = axes.try_inverse().ok_or_else(|| TactileError::Description {
+                path: description.name.clone(),
+                message: format!("sensor type '{}': force_axes is not invertible", spec.sensor_type),
+            })?;
+            let taxels_in_link: Vec<Vector3<f64>> = layouts[layout].taxels.iter().map(|t| offset.rot * t).collect();
             sensors.push(Sensor {
                 name: spec.name.clone(),
                 layout,
                 link: spec.link.clone(),
                 slot: program.slot(link).expect("program reaches every sensor link"),
-                offset: Pose::from_xyz_rpy(spec.origin, spec.rpy),
+                offset,
                 first_taxel,
                 num_taxels,
                 finger: spec.finger.clone(),
                 part: spec.part.clone(),
                 image_block: spec.image_block.unwrap_or([0, index]),
+                taxels_a: taxels_in_link.iter().map(|u| axes_inv * u).collect(),
+                cross_map: axes_inv.transpose() * axes.determinant(),
+                taxels_in_link,
             });
             first_taxel += num_taxels;
         }
@@ -223,9 +240,11 @@ impl TaxelLayout {
             LengthUnit::Mm => 1e-3,
         };
         let taxels: Vec<Vector3<f64>> = t.taxels.iter().map(|p| Vector3::from(*p) * scale).collect();
+        let canonical = canonical_coordinates(&taxels);
         TaxelLayout {
             name: name.to_string(),
-            canonical: canonical_coordinates(&taxels),
+            canonical_f32: canonical.iter().map(|c| [c.x as f32, c.y as f32, c.z as f32]).collect(),
+            canonical,
             taxels,
             force_axes: Matrix3::from_row_slice(&t.force_axes.concat()),
             force_divisor: t.force_divisor,

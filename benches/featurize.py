@@ -1,0 +1,133 @@
+"""Side-by-side featurisation figures, measured in one run (this machine is noisy):
+
+- `Hand.featurize` frames/s on a 100k-frame batch, all outputs and the canonical features only;
+- the cost of one single-frame call from Python;
+- pinocchio FK + all frame placements per frame from Python, on the same URDF;
+- a per-frame Python preprocessing (pinocchio FK + numpy features, the shape of the
+  official pipeline; the official code itself is not available here);
+- the memory floor: writing the same output bytes with numpy.
+
+Run: .venv/bin/python benches/featurize.py [--frames 100000]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+
+import tacdex
+
+
+def best_of(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+def inputs(hand, n, seed=0):
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array(hand.joint_limits).T
+    joints = rng.uniform(lo, hi, size=(n, hand.num_joints))
+    forces = rng.integers(-60, 200, size=(n, hand.num_taxels, 3)).astype(np.int16)
+    return joints, forces
+
+
+def python_preprocessing(hand, model, data, pin, joints, forces, frame_ids, q_index):
+    """Per-frame features the way a Python pipeline computes them."""
+    offsets = hand.sensor_offsets.astype(np.float64)
+    taxels = hand.taxel_offsets.astype(np.float64)
+    canon = hand.canonical_taxels
+    swap = np.array([[0, 0, 1], [0, 1, 0], [1, 0, 0]], dtype=np.float64)
+    out = []
+    for j, f in zip(joints, forces):
+        q = pin.neutral(model)
+        q[q_index] = j
+        pin.framesForwardKinematics(model, data, q)
+        base = data.oMf[frame_ids["palm_lower"]].homogeneous
+        inv_base = np.linalg.inv(base)
+        rows, net = [], np.zeros(3)
+        for s, (first, count) in enumerate(hand.sensor_taxels):
+            link = inv_base @ data.oMf[frame_ids[hand.sensor_links[s]]].homogeneous
+            pose = link @ offsets[s]
+            r = pose[:3, :3]
+            euler = np.array([np.arctan2(r[2, 1], r[2, 2]), -np.arcsin(np.clip(r[2, 0], -1, 1)), np.arctan2(r[1, 0], r[0, 0])])
+            force = f[first : first + count] / 50.0
+            net += (link[:3, :3] @ (swap @ force.T)).sum(axis=1)
+            for k in range(count):
+                rows.append(np.concatenate([pose[:3, 3], euler / np.pi, canon[first + k], force[k]]))
+        out.append((np.array(rows), net))
+    return out
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("--repeats", type=int, default=5)
+    args = parser.parse_args()
+    hand = tacdex.load_hand()
+    n = args.frames
+    joints, forces = inputs(hand, n)
+    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (other work on the machine skews figures)")
+
+    hand.featurize(joints[:1000], forces[:1000])  # warm the thread pool
+    t_all = best_of(lambda: hand.featurize(joints, forces), args.repeats)
+    t_canon = best_of(lambda: hand.featurize(joints, forces, keys=["canonical"]), args.repeats)
+    t_net = best_of(lambda: hand.featurize(joints, forces, keys=["net_force"]), args.repeats)
+    widths = {k: v.size // n for k, v in hand.featurize(joints[:n], forces[:n]).items()}
+    out_bytes = sum(widths.values()) * 4 * n
+    t_fill = best_of(lambda: np.full(out_bytes // 4, 1.0, dtype=np.float32), args.repeats)
+
+    single = 2000
+    t_single = best_of(lambda: [hand.featurize(joints[i], forces[i]) for i in range(single)], 3) / single
+
+    rows = [
+        ("featurize, all outputs (frames/s)", n / t_all),
+        ("featurize, canonical only (frames/s)", n / t_canon),
+        ("featurize, net force only (frames/s)", n / t_net),
+        ("numpy writing the same output bytes (frames/s)", n / t_fill),
+    ]
+    print(f"\nbatch of {n:,} frames, {out_bytes / n / 1024:.1f} KiB of outputs per frame")
+    for name, value in rows:
+        print(f"  {name:<52} {value:>14,.0f}")
+    print(f"  {'one single-frame call from Python (us)':<52} {t_single * 1e6:>14.1f}")
+    print(f"  {'memory floor share of featurize time':<52} {t_fill / t_all:>14.2f}")
+
+    try:
+        import pinocchio as pin
+    except ImportError:
+        print("\npinocchio is not installed: skipping the comparison")
+        return
+    urdf = str(tacdex.ASSETS / "hands" / "leap_paxini.urdf")
+    model = pin.buildModelFromUrdf(urdf)
+    data = model.createData()
+    q_index = np.array([model.joints[model.getJointId(name)].idx_q for name in hand.joint_names])
+    qs = np.zeros((single, model.nq))
+    qs[:, q_index] = joints[:single]
+
+    def pin_fk():
+        for q in qs:
+            pin.framesForwardKinematics(model, data, q)
+
+    t_pin = best_of(pin_fk, 3) / single
+    frame_ids = {name: model.getFrameId(name, pin.BODY) for name in set(hand.sensor_links) | {"palm_lower"}}
+    py_frames = 200
+    t_py = best_of(
+        lambda: python_preprocessing(hand, model, data, pin, joints[:py_frames], forces[:py_frames], frame_ids, q_index), 2
+    ) / py_frames
+    per_frame = t_all / n
+    print(f"\npinocchio {pin.__version__} FK + {model.nframes} frame placements, per frame from Python: {t_pin * 1e6:.2f} us")
+    print(f"per-frame Python preprocessing (pinocchio + numpy): {t_py * 1e3:.2f} ms/frame ({1 / t_py:,.0f} frames/s)")
+    print("\nratios (same run)")
+    print(f"  featurize per frame / pinocchio FK-only per frame: {per_frame / t_pin:8.3f}   (target <= 1.0)")
+    print(f"  featurize throughput / Python preprocessing:       {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
+    print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 20 us)")
+    print(f"  all outputs: {n / t_all:,.0f} frames/s (target >= 500,000)")
+
+
+if __name__ == "__main__":
+    main()

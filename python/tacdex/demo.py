@@ -1,0 +1,175 @@
+"""`make demo` / `tacdex demo`: load the default hand, featurise a batch of frames, print
+throughput and write pictures: the taxel layouts before and after canonicalisation (as
+in the paper's figure 3) and the hand's taxels with their force arrows."""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+
+import tacdex
+
+
+def synthetic_frames(hand, n: int, seed: int = 0):
+    """Joint configurations within limits and smooth contact blobs on a few sensors."""
+    rng = np.random.default_rng(seed)
+    lo, hi = np.array(hand.joint_limits).T
+    joints = rng.uniform(lo, lo + 0.6 * (hi - lo), size=(n, hand.num_joints))
+    forces = np.zeros((n, hand.num_taxels, 3), dtype=np.int16)
+    canon = hand.canonical_taxels
+    for i in range(n):
+        for s in rng.choice(hand.num_sensors, size=3, replace=False):
+            first, count = hand.sensor_taxels[s]
+            centre = canon[first + rng.integers(count)]
+            weight = np.exp(-np.sum((canon[first : first + count] - centre) ** 2, axis=1) / 0.15)
+            normal = rng.uniform(40, 200) * weight
+            shear = rng.normal(0, 15, size=2) * weight[:, None]
+            forces[i, first : first + count, 2] = np.clip(normal, 0, 255)
+            forces[i, first : first + count, :2] = np.clip(shear, -128, 127)
+    return joints, forces
+
+
+def plot_canonicalisation(hand, path: Path):
+    import matplotlib.pyplot as plt
+
+    offsets, canon = hand.taxel_offsets * 1000.0, hand.canonical_taxels
+    kinds = {}
+    for s, kind in enumerate(hand.sensor_types):
+        kinds.setdefault(kind, s)
+    fig = plt.figure(figsize=(4.2 * len(kinds), 7.5))
+    for col, (kind, s) in enumerate(kinds.items()):
+        first, count = hand.sensor_taxels[s]
+        for row, (points, title, unit) in enumerate(
+            [(offsets[first : first + count], "sensor frame", "mm"), (canon[first : first + count], "canonical", "")]
+        ):
+            ax = fig.add_subplot(2, len(kinds), row * len(kinds) + col + 1, projection="3d")
+            ax.scatter(points[:, 0], points[:, 1], points[:, 2], c=np.arange(count), cmap="viridis", s=40)
+            for k, p in enumerate(points):
+                ax.text(p[0], p[1], p[2], str(k), fontsize=7)
+            ax.set_title(f"{kind}: {title}")
+            ax.set_xlabel(f"x {unit}")
+            ax.set_ylabel(f"y {unit}")
+            ax.set_zlabel(f"z {unit}")
+            if row == 1:
+                ax.set_xlim(-1, 1)
+                ax.set_ylim(-1, 1)
+                ax.set_zlim(-1, 1)
+    fig.suptitle("Taxel layouts before and after canonicalisation (bounding box centred, diagonal 2)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_hand_forces(hand, features, frame: int, path: Path):
+    import matplotlib.pyplot as plt
+
+    xyz = features["taxel_xyz"][frame] * 1000.0
+    pose = features["sensor_pose"][frame]
+    raw = features["flat_force"][frame].reshape(-1, 3)
+    swap = np.array([[0, 0, 1], [0, 1, 0], [1, 0, 0]], dtype=np.float32)
+    arrows = np.zeros_like(raw)
+    for s, (first, count) in enumerate(hand.sensor_taxels):
+        arrows[first : first + count] = raw[first : first + count] @ swap.T @ pose[s, :3, :3].T
+    fig = plt.figure(figsize=(8, 7))
+    ax = fig.add_subplot(projection="3d")
+    magnitude = np.linalg.norm(arrows, axis=1)
+    ax.scatter(xyz[:, 0], xyz[:, 1], xyz[:, 2], c=magnitude, cmap="magma_r", s=14, edgecolor="grey", linewidth=0.3)
+    scale = 6.0
+    ax.quiver(xyz[:, 0], xyz[:, 1], xyz[:, 2], *(arrows * scale).T, color="tab:red", linewidth=0.8)
+    net = features["net_force"][frame]
+    centre = xyz.mean(axis=0)
+    ax.quiver(*centre, *(net * scale * 0.3), color="tab:blue", linewidth=2.5, label="net force (x0.3)")
+    for s, name in enumerate(hand.sensor_names):
+        p = pose[s, :3, 3] * 1000.0
+        ax.text(p[0], p[1], p[2], name, fontsize=7)
+    ax.set_xlabel("x (mm)")
+    ax.set_ylabel("y (mm)")
+    ax.set_zlabel("z (mm)")
+    ax.set_title(f"{hand.name}: taxels in the {hand.base_link} frame, force arrows (raw/50 x {scale:g})")
+    ax.legend(loc="upper left")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_tactile_image(hand, raw_force, path: Path):
+    import matplotlib.pyplot as plt
+
+    image = hand.tactile_image(raw_force)
+    fig, axes = plt.subplots(1, 3, figsize=(10, 3.6))
+    for axis, ax in enumerate(axes):
+        im = ax.imshow(image[axis], cmap="coolwarm" if axis < 2 else "magma_r")
+        ax.set_title(f"force axis {'xyz'[axis]} (raw/50)")
+        fig.colorbar(im, ax=ax, fraction=0.046)
+    fig.suptitle("Whole-hand tactile image (T-DEX input): tips on top, pads below; thumb, index, middle, ring")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def run(out: Path, frames: int = 100_000, seed: int = 0) -> dict:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    out.mkdir(parents=True, exist_ok=True)
+    hand = tacdex.load_hand()
+    print(f"loaded {hand!r}")
+    print(f"generating {frames:,} synthetic frames ...", flush=True)
+    joints, forces = synthetic_frames(hand, min(frames, 2000), seed)
+    reps = int(np.ceil(frames / len(joints)))
+    joints = np.tile(joints, (reps, 1))[:frames]
+    forces = np.tile(forces, (reps, 1, 1))[:frames]
+    hand.featurize(joints[:256], forces[:256])
+    start = time.perf_counter()
+    features = hand.featurize(joints, forces)
+    elapsed = time.perf_counter() - start
+    rate = frames / elapsed
+    print(f"featurized {frames:,} frames (all outputs) in {elapsed * 1e3:.0f} ms: {rate:,.0f} frames/s")
+    for key, value in features.items():
+        print(f"  {key:<17} {str(value.shape):<18} {value.dtype}")
+    busiest = int(np.argmax(np.abs(features["net_force"]).sum(axis=1)[:2000]))
+    pictures = {
+        "canonicalisation": out / "canonicalisation.png",
+        "hand_forces": out / "hand_forces.png",
+        "tactile_image": out / "tactile_image.png",
+    }
+    plot_canonicalisation(hand, pictures["canonicalisation"])
+    plot_hand_forces(hand, features, busiest, pictures["hand_forces"])
+    plot_tactile_image(hand, forces[busiest : busiest + 1][0], pictures["tactile_image"])
+    summary = {
+        "hand": hand.name,
+        "frames": frames,
+        "featurize_frames_per_s": round(rate),
+        "net_force_example": features["net_force"][busiest].round(3).tolist(),
+        "pictures": {k: str(v) for k, v in pictures.items()},
+    }
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print("\nsummary")
+    for key, value in summary.items():
+        print(f"  {key}: {value}")
+    return summary
+
+
+def add_commands(subparsers) -> None:
+    parser = subparsers.add_parser("demo", help="featurise a batch and draw the taxel layout and forces")
+    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.set_defaults(func=lambda args: run(args.out, args.frames, args.seed) and 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m tacdex.demo", description=__doc__)
+    parser.add_argument("--out", type=Path, default=Path("out/demo"))
+    parser.add_argument("--frames", type=int, default=100_000)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    run(args.out, args.frames, args.seed)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
