@@ -155,13 +155,17 @@ def test_pulled_cable_counts_one_reconnect(tmp_path):
     assert kinds[:3] == ["open", "disconnect", "reconnect"]
 
 
-def test_sigint_gives_complete_file(tmp_path):
-    hand = hand_file(tmp_path)
+def endless_recording(tmp_path, rate, seed):
+    """An emulator that outlives the test, and a recorder on it (no duration)."""
     link = tmp_path / "pax0"
-    em_p = start_emulator(link, 100000, 200, seed=5)
+    em_p = start_emulator(link, 100000, rate, seed=seed)
     wait_link(link)
     out = tmp_path / "rec.mcap"
-    rec = start_record(hand, [link], out)
+    return em_p, start_record(hand_file(tmp_path), [link], out), out
+
+
+def test_sigint_gives_complete_file(tmp_path):
+    em_p, rec, out = endless_recording(tmp_path, 200, 5)
     time.sleep(1.5)
     rec.send_signal(signal.SIGINT)
     summary = finish(rec)
@@ -177,16 +181,10 @@ def test_sigint_gives_complete_file(tmp_path):
         names = [m.name for m in reader.iter_metadata()]
     assert n == summary["blocks_recorded"]
     assert "tacdex.stats" in names and "tacdex.recording" in names
-    assert Path(sys.executable).exists()
 
 
 def test_sigkill_then_recover_keeps_all_but_last_second(tmp_path):
-    hand = hand_file(tmp_path)
-    link = tmp_path / "pax0"
-    em_p = start_emulator(link, 100000, 300, seed=6)
-    wait_link(link)
-    out = tmp_path / "rec.mcap"
-    rec = start_record(hand, [link], out)
+    em_p, rec, out = endless_recording(tmp_path, 300, 6)
     time.sleep(2.5)
     kill_ns = time.time_ns()
     rec.send_signal(signal.SIGKILL)
@@ -255,3 +253,21 @@ def test_port_reader_latency_and_order(tmp_path):
     p99 = lat[int(0.99 * (len(lat) - 1))]
     assert p99 < 20_000_000, f"p99 latency {p99/1e6:.2f} ms"  # generous bound on a loaded 2-core box
     assert ev[0][0] == "open"
+
+
+@pytest.mark.slow
+def test_ten_minutes_two_ports_1khz_zero_loss(tmp_path):
+    hand = hand_file(tmp_path)
+    links = [tmp_path / "pax0", tmp_path / "pax1"]
+    frames = 600_000
+    ems = [start_emulator(links[0], frames, 1000, seed=21), start_emulator(links[1], frames, 1000, seed=22)]
+    for link in links:
+        wait_link(link)
+    out = tmp_path / "long.mcap"
+    rec = start_record(hand, links, out)
+    em = [finish(e, timeout=900) for e in ems]
+    time.sleep(0.5)
+    rec.send_signal(signal.SIGINT)
+    summary = finish(rec, timeout=120)
+    assert summary["blocks_recorded"] == sum(e["blocks_sent"] for e in em) == 2 * 4 * frames
+    assert all(v == 0 for v in summary["errors"].values()), summary["errors"]

@@ -277,22 +277,8 @@ fn read_loop(cfg: PortConfig, port: serialport::TTYPort, stop: Arc<AtomicBool>, 
                 // Idle line: a complete block held for lookahead is whole.
                 if let Proto::Gen2(d) = &mut proto {
                     if d.has_ambiguous() {
-                        let (mono, wall) = (mono_ns(), wall_ns());
                         d.flush(&mut g2out);
-                        let blocks: Vec<_> = g2out
-                            .drain(..)
-                            .map(|b| {
-                                seq += 1;
-                                StampedBlock::from_gen2(cfg.index, seq - 1, mono, wall, &b)
-                            })
-                            .collect();
-                        if let Ok(mut s) = stats.lock() {
-                            s.blocks += blocks.len() as u64;
-                            update_decoder_stats(&mut s, &proto);
-                        }
-                        if !blocks.is_empty() {
-                            sink(PortEvent::Blocks(blocks));
-                        }
+                        emit_gen2(&mut g2out, cfg.index, &mut seq, &stats, sink);
                     }
                 }
             }
@@ -308,25 +294,31 @@ fn read_loop(cfg: PortConfig, port: serialport::TTYPort, stop: Arc<AtomicBool>, 
     }
     // Stream ends: count any partial block.
     if let Proto::Gen2(d) = &mut proto {
-        let (mono, wall) = (mono_ns(), wall_ns());
         d.reset(&mut g2out);
-        let blocks: Vec<_> = g2out
-            .drain(..)
-            .map(|b| {
-                seq += 1;
-                StampedBlock::from_gen2(cfg.index, seq - 1, mono, wall, &b)
-            })
-            .collect();
-        if let Ok(mut s) = stats.lock() {
-            s.blocks += blocks.len() as u64;
-        }
-        if !blocks.is_empty() {
-            sink(PortEvent::Blocks(blocks));
-        }
+        emit_gen2(&mut g2out, cfg.index, &mut seq, &stats, sink);
     }
     if let Ok(mut s) = stats.lock() {
         update_decoder_stats(&mut s, &proto);
     }
+}
+
+/// Stamp (now) and hand over blocks decided without a read (idle flush, end of stream).
+fn emit_gen2(out: &mut Vec<Gen2Block>, port: usize, seq: &mut u64, stats: &Mutex<PortStats>, sink: &mut dyn FnMut(PortEvent)) {
+    if out.is_empty() {
+        return;
+    }
+    let (mono, wall) = (mono_ns(), wall_ns());
+    let blocks: Vec<_> = out
+        .drain(..)
+        .map(|b| {
+            *seq += 1;
+            StampedBlock::from_gen2(port, *seq - 1, mono, wall, &b)
+        })
+        .collect();
+    if let Ok(mut s) = stats.lock() {
+        s.blocks += blocks.len() as u64;
+    }
+    sink(PortEvent::Blocks(blocks));
 }
 
 fn update_decoder_stats(s: &mut PortStats, proto: &Proto) {

@@ -236,7 +236,10 @@ impl FileWriter {
         let path = if self.splitting() { split_name(&self.base, self.part) } else { self.base.clone() };
         if let Some(dir) = path.parent() {
             if !dir.as_os_str().is_empty() && !dir.exists() {
-                return Err(DriverError::Input(format!("output directory {} does not exist", dir.display())));
+                return Err(DriverError::io(
+                    format!("cannot create {}", path.display()),
+                    std::io::Error::new(std::io::ErrorKind::NotFound, format!("output directory {} does not exist", dir.display())),
+                ));
             }
         }
         let f = File::create(&path).map_err(|e| DriverError::io(format!("cannot create {}", path.display()), e))?;

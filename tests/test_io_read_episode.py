@@ -1,0 +1,119 @@
+"""tacdex.io.read_episode on files written by tacdex_core.Recorder: alignment rule,
+tolerance, missing samples, sensor order; and the files decode with plain mcap + json."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import tacdex_core
+from tacdex import io
+
+SENSORS = list(io.DEFAULT_SENSORS)
+T0 = 1_700_000_000_000_000_000
+MS = 1_000_000
+
+
+def write_episode(path, n=20, tactile_offset_ms=3.0, drop_sensor_at=None):
+    with tacdex_core.Recorder(str(path), sensor_names=SENSORS, metadata={"task": "pick", "seed": "7"}) as r:
+        for i in range(n):
+            t = T0 + i * 20 * MS  # joints at 50 Hz
+            r.write_joints([f"j{k}" for k in range(16)], [i + k / 100 for k in range(16)], t_ns=t)
+            r.write_action([float(i), -float(i)], t_ns=t + 1 * MS)
+            hand = np.zeros((120, 3), np.int16)
+            hand[:, 2] = np.repeat(np.arange(8), 15) * 10 + i  # sensor s has z = 10 s + i
+            ts = t + int(tactile_offset_ms * MS)
+            if drop_sensor_at is not None and i == drop_sensor_at:
+                for s, name in enumerate(SENSORS):
+                    if s != 2:
+                        r.write_tactile(name, hand[s * 15:(s + 1) * 15], t_ns=ts)
+            else:
+                r.write_tactile(None, hand, t_ns=ts)
+            if i % 2 == 0:
+                img = np.full((6, 8, 3), i, np.uint8)
+                r.write_image("wrist", img, t_ns=t)
+    return path
+
+
+def test_roundtrip_alignment_nearest_within_tolerance(tmp_path):
+    p = write_episode(tmp_path / "ep.mcap")
+    ep = io.read_episode(p)
+    assert len(ep) == 20 and ep.timeline == "joints"
+    assert ep.sensor_names == SENSORS
+    assert ep.forces.shape == (20, 120, 3) and ep.forces.dtype == np.int16
+    assert ep.force_valid.all()
+    for i in range(20):
+        np.testing.assert_array_equal(ep.forces[i, :, 2], np.repeat(np.arange(8), 15) * 10 + i)
+    np.testing.assert_allclose(ep.joints[:, 0], np.arange(20))
+    np.testing.assert_allclose(ep.actions[:, 1], -np.arange(20))
+    assert ep.joint_names[:2] == ["j0", "j1"]
+    # images at 25 Hz against a 50 Hz timeline with tolerance 10 ms: every other one missing
+    assert ep.images["wrist"][0] is not None and ep.images["wrist"][1] is None
+    assert ep.image("wrist", 2)[0, 0, 0] == 2
+    assert ep.metadata["episode"] == {"task": "pick", "seed": "7"}
+    assert ep.tolerance_ns == 10 * MS
+
+
+def test_outside_tolerance_is_missing(tmp_path):
+    p = write_episode(tmp_path / "ep.mcap", tactile_offset_ms=12.0)
+    ep = io.read_episode(p)  # default tolerance 10 ms < 12 ms offset ... but 20-12 = 8 ms to the next one
+    # nearest tactile to joint i is the block of frame i-1 (8 ms before), within tolerance
+    assert ep.force_valid[1:].all()
+    np.testing.assert_array_equal(ep.forces[5, :15, 2], np.full(15, 4))
+    assert not ep.force_valid[0].any()  # frame 0's nearest is 12 ms away
+    ep2 = io.read_episode(p, tolerance_ms=5)
+    assert not ep2.force_valid.any()
+    assert (ep2.forces == 0).all()
+
+
+def test_missing_sensor_block_is_flagged(tmp_path):
+    p = write_episode(tmp_path / "ep.mcap", drop_sensor_at=4, tactile_offset_ms=0.0)
+    ep = io.read_episode(p, tolerance_ms=1)
+    assert not ep.force_valid[4, 2] and ep.force_valid[4, 3] and ep.force_valid[3, 2]
+    assert (ep.forces[4, 30:45] == 0).all()
+
+
+def test_tactile_timeline_and_custom_sensor_order(tmp_path):
+    p = write_episode(tmp_path / "ep.mcap")
+    ep = io.read_episode(p, timeline="tactile")
+    assert ep.timeline == "tactile" and len(ep) == 20
+    rev = SENSORS[::-1]
+    ep2 = io.read_episode(p, hand=rev)
+    np.testing.assert_array_equal(ep2.forces[:, :15], ep.forces[:, 105:])
+    with pytest.raises(ValueError, match="not among"):
+        io.read_episode(p, hand=SENSORS[:4])
+    with pytest.raises(FileNotFoundError):
+        io.read_episode(tmp_path / "missing.mcap")
+
+
+def test_plain_mcap_reader_decodes_everything(tmp_path):
+    from mcap.reader import make_reader
+
+    p = write_episode(tmp_path / "ep.mcap", n=3)
+    seen = {}
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        for schema, channel, message in reader.iter_messages():
+            d = json.loads(message.data)
+            assert json.loads(schema.data)["title"] == schema.name
+            assert d["timestamp"]["sec"] * 10**9 + d["timestamp"]["nsec"] == message.log_time
+            seen[channel.topic] = seen.get(channel.topic, 0) + 1
+        stats = reader.get_summary().statistics
+    assert seen["/tactile/thumb_tip"] == 3 and seen["/joint_states"] == 3 and seen["/camera/wrist"] == 2
+    assert stats.message_count == sum(seen.values())
+
+
+def test_recorder_split_and_flush(tmp_path):
+    base = tmp_path / "split.mcap"
+    r = tacdex_core.Recorder(str(base), sensor_names=SENSORS, split_bytes=20_000)
+    for i in range(300):
+        r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=T0 + i * MS)
+    r.flush()
+    s = r.close()
+    assert len(s["files"]) > 1 and s["messages"] == 2400
+    total = 0
+    for f in s["files"]:
+        ep = io.read_episode(f)
+        total += len(ep)
+    assert total == 300
