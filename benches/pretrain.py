@@ -11,7 +11,7 @@ decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation
 * ``ours, full re-encode``: the dense path without the partial re-encoding;
 * ``ours, bf16 autocast``: an option (``optim.precision=bf16``), not the published setting;
 * ``PyG reference``: PyG GATConv message passing with a PyG ``Batch`` collated from a
-  list of ``Data`` every step, full re-encoding: how the published code runs;
+  list of ``Data`` every step, full re-encoding, foreach Adam: how the published code runs;
 * ``official``: the published implementation's figure measured on this CPU
   (../shared/reference/README.md: 168 graphs/s); the published code is not part of this
   project and is not run here.
@@ -48,9 +48,9 @@ def make_data(hand, n_frames: int):
     return f["canonical"], f["net_force"]
 
 
-def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False):
+def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False, fused=True):
     from tacdex.pretrain.augment import random_rotations, rotate_features
-    opt = torch.optim.Adam(model.parameters(), lr=1e-3)
+    opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=fused or None)
     gen = torch.Generator().manual_seed(0)
     rng = np.random.default_rng(0)
     ei = model.encoder.edge_index
@@ -117,6 +117,14 @@ def main(argv=None) -> int:
     print(f"torch {torch.__version__}, {args.threads} threads, {os.cpu_count()} CPUs; batch {args.batch}; "
           f"{args.steps} timed steps after {args.warmup} warm-up; load average before {loadavg()}")
 
+    a, w = torch.randn(512, 15360), torch.randn(960, 15360)
+    a @ w.T
+    t0 = time.perf_counter()
+    for _ in range(3):
+        a @ w.T
+    gflops = 3 * 2 * 512 * 15360 * 960 / (time.perf_counter() - t0) / 1e9
+    print(f"machine state: fp32 matmul 512x15360x960 at {gflops:.0f} GFLOPS now ({args.threads} threads; "
+          f"about 129 when this machine was idle)")
     rows = []
 
     def pre(backend="dense", fast=True):
@@ -129,7 +137,7 @@ def main(argv=None) -> int:
                             precision="bf16"))
     if not args.skip_pyg:
         rows.append(bench_train("PyG reference (GATConv + Batch collation)", pre("pyg", False), x_all, nf_all,
-                                args.batch, max(2, args.steps // 2), 1, collate_pyg=True))
+                                args.batch, max(2, args.steps // 2), 1, collate_pyg=True, fused=False))
     ours = rows[0]["graphs_per_s"]
     pyg = next((r["graphs_per_s"] for r in rows if r["name"].startswith("PyG")), None)
     print("\npretraining step (batch %d, published model size)" % args.batch)

@@ -48,6 +48,7 @@ class OptimConfig:
     lr_schedule: str = "cosine"       # "cosine" (to lr_min over `steps`) | "constant"
     lr_min: float = 0.0
     precision: str = "fp32"           # "fp32" | "bf16" (CPU autocast; an option, not the published setting)
+    fused_adam: bool = True           # torch's fused Adam kernel (the same update; ~5x cheaper on CPU than foreach)
 
 
 @dataclass

@@ -194,7 +194,8 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     torch.manual_seed(cfg.run.seed)
     edge_index = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
     model = ForcePretrainer(cfg.model, cfg.objective, edge_index=edge_index, num_nodes=int(hand.num_taxels))
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay)
+    opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay,
+                           fused=cfg.optim.fused_adam or None)
     sched = torch.optim.lr_scheduler.LambdaLR(opt, make_lr_lambda(cfg))
     gen = torch.Generator().manual_seed(cfg.run.seed * 1000 + rank)
     state = {"step": 0, "history": {"train": [], "eval": []}, "best": None}
