@@ -68,8 +68,8 @@ def test_play_log_reads_back_with_read_episode(episodes, tmp_path):
     lay = load_layout()
     path = write_episode(tmp_path / "ep.mcap", ep, lay.joint_names, lay.names)
     back = read_episode(path)
-    np.testing.assert_array_equal(np.asarray(back["raw_force"]), ep.tactile)
-    np.testing.assert_allclose(np.asarray(back["joints"]), ep.joints)
+    np.testing.assert_array_equal(back.forces, ep.tactile)
+    np.testing.assert_allclose(back.joints, ep.joints)
 
 
 def test_cli_play(tmp_path):

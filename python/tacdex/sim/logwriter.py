@@ -140,6 +140,43 @@ class McapWriter:
             self._w = None
 
 
+class RecorderWriter:
+    """The driver's `tacdex_core.Recorder` behind the same methods as `McapWriter`."""
+
+    backend = "tacdex_core.Recorder"
+
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None):
+        import tacdex_core
+
+        meta = {str(k): str(v) for k, v in (metadata or {}).items()}
+        self._rec = tacdex_core.Recorder(str(path), metadata=meta or None)
+
+    def tactile(self, t_ns: int, sensor: str, counts: np.ndarray) -> None:
+        self._rec.write_tactile(sensor, np.asarray(counts, dtype=np.int16).reshape(-1, 3), t_ns=int(t_ns))
+
+    def joints(self, t_ns: int, names: list[str], position, velocity=(), effort=()) -> None:
+        self._rec.write_joints(
+            list(names), [float(v) for v in position], t_ns=int(t_ns),
+            velocity=[float(v) for v in velocity] or None, effort=[float(v) for v in effort] or None,
+        )
+
+    def action(self, t_ns: int, values, names=()) -> None:
+        self._rec.write_action([float(v) for v in values], t_ns=int(t_ns), names=list(names) or None)
+
+    def image(self, t_ns: int, camera: str, rgb: np.ndarray) -> None:
+        self._rec.write_image(camera, encode_png(rgb), t_ns=int(t_ns))
+
+    def close(self) -> None:
+        if self._rec is not None:
+            self._rec.close()
+            self._rec = None
+
+
 def open_writer(path: str | Path, metadata: dict[str, str] | None = None):
-    """A writer for one log file: the driver's Recorder when available, else McapWriter."""
+    """A writer for one log file: the driver's Recorder when the extension has it (so
+    simulated logs come from the same writer as real ones), else McapWriter."""
+    import tacdex_core
+
+    if hasattr(tacdex_core, "Recorder"):
+        return RecorderWriter(path, metadata)
     return McapWriter(path, metadata)
