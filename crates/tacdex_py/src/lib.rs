@@ -1,7 +1,6 @@
 //! The `tacdex_core` Python extension: a thin layer that validates, converts and
 //! releases the GIL around the Rust core.
 use pyo3::prelude::*;
-use pyo3::types::PyList;
 
 mod arrays;
 mod driver;
@@ -12,7 +11,7 @@ mod robot;
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
-    m.add("__all__", PyList::new(m.py(), ["Robot", "Hand", "FEATURE_KEYS", "__version__"])?)?;
+    // `add` and `add_class` also append each name to the module's `__all__`.
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<hand::PyHand>()?;
     m.add("FEATURE_KEYS", tactile_core::FEATURE_KEYS.to_vec())?;
