@@ -1,0 +1,245 @@
+"""Common machinery of the simulated tasks: the environment loop, observations, actions,
+the scripted-expert helpers and episode records.
+
+Timing: the policy acts at `CONTROL_HZ` = 10 Hz (50 physics steps of 2 ms per action) with a
+step limit of `STEP_LIMIT` = 300 actions (30 s simulated). The paper's limit is 600 steps
+at 5 Hz (120 s on the real robot); the simulated tasks are set up closer to the hand and the
+experts finish in under 15 s, so 30 s keeps a >2x margin while keeping episodes cheap.
+
+Observation (the real system's): `image` (H,W,3) uint8 from the diagonal camera (the hand
+occludes the contact, nothing is hidden from the render), `tactile` (120,3) int16 raw
+counts, `proprio` (23,) = wrist position 3 + wxyz quaternion 4 + 16 joints (driver order),
+and `joints` (16,).
+Action (23,): wrist target position 3 + wxyz quaternion 4, then 16 joint targets (driver
+order), the layout `tacdex.policy` uses.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Iterator
+
+import mujoco
+import numpy as np
+
+from ..env import PALM_DOWN, HandSim
+from ..model import SimConfig
+from ..taxels import TaxelConfig
+
+CONTROL_HZ = 10.0
+STEP_LIMIT = 300
+WRIST_ACTION_NAMES = ["wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz"]
+
+
+def quat_yaw(yaw: float) -> np.ndarray:
+    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+
+
+def quat_mul(a, b) -> np.ndarray:
+    out = np.zeros(4)
+    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
+    return out
+
+
+def quat_axis_angle(axis, angle: float) -> np.ndarray:
+    axis = np.asarray(axis, float)
+    axis = axis / np.linalg.norm(axis)
+    return np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis]
+
+
+def rotate(q, v) -> np.ndarray:
+    out = np.zeros(3)
+    mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(q, float))
+    return out
+
+
+def yaw_of(q) -> float:
+    """Yaw (rad) of a body's x axis in the world."""
+    x = rotate(q, [1.0, 0.0, 0.0])
+    return float(np.arctan2(x[1], x[0]))
+
+
+def up_of(q) -> np.ndarray:
+    """The body's z axis in the world."""
+    return rotate(q, [0.0, 0.0, 1.0])
+
+
+def wrap(a: float) -> float:
+    return float((a + np.pi) % (2 * np.pi) - np.pi)
+
+
+class Task:
+    """One task: its scene, initial conditions, success rule, failure causes and expert.
+
+    Subclasses define `name`, `scene(spec)`, `sample(rng) -> dict` (initial conditions,
+    JSON-able), `place(sim, init)` (set the objects' state), `success(sim, init)`,
+    `failure(sim, init, trace) -> str` and `expert(env) -> iterator of actions`."""
+
+    name = "task"
+    step_limit = STEP_LIMIT
+    start_wrist = (0.0, 0.0, 0.25)
+
+    def scene(self, spec: mujoco.MjSpec) -> None:
+        raise NotImplementedError
+
+    def sample(self, rng: np.random.Generator) -> dict:
+        raise NotImplementedError
+
+    def place(self, sim: HandSim, init: dict) -> None:
+        raise NotImplementedError
+
+    def success(self, sim: HandSim, init: dict) -> bool:
+        raise NotImplementedError
+
+    def failure(self, sim: HandSim, init: dict) -> str:
+        """The cause of a failed episode (called at the end when `success` is False)."""
+        raise NotImplementedError
+
+    def expert(self, env: "TaskEnv") -> Iterator[np.ndarray]:
+        raise NotImplementedError
+
+    # helpers
+    @staticmethod
+    def set_free(sim: HandSim, joint: str, pos, quat) -> None:
+        j = sim.model.joint(joint)
+        a = sim.model.jnt_qposadr[j.id]
+        sim.data.qpos[a : a + 3] = pos
+        sim.data.qpos[a + 3 : a + 7] = np.asarray(quat, float) / np.linalg.norm(quat)
+        v = sim.model.jnt_dofadr[j.id]
+        sim.data.qvel[v : v + 6] = 0.0
+
+
+@dataclass
+class StepRecord:
+    t_ns: int
+    joints: np.ndarray
+    tactile: np.ndarray
+    action: np.ndarray
+    image: np.ndarray | None
+
+
+@dataclass
+class EpisodeResult:
+    task: str
+    seed: int
+    init: dict
+    success: bool
+    cause: str  # "success" or the failure cause
+    steps: int
+    records: list[StepRecord] = field(default_factory=list)
+
+
+class TaskEnv:
+    """A task's environment: `reset(seed)`, `step(action)` at CONTROL_HZ, observations."""
+
+    def __init__(self, task: Task, config: SimConfig | None = None, taxel_config: TaxelConfig | None = None,
+                 *, image: bool = True, taxels: bool = True):
+        self.task = task
+        self.sim = HandSim(config, taxel_config, scene=task.scene, taxels=taxels)
+        self.image = image
+        self.substeps = max(1, int(round(1.0 / CONTROL_HZ / self.sim.config.timestep)))
+        self.init: dict = {}
+        self.t = 0
+        self.rng = np.random.default_rng(0)
+
+    def reset(self, seed: int) -> dict:
+        self.rng = np.random.default_rng([seed, 7])
+        self.init = self.task.sample(np.random.default_rng(seed))
+        self.sim.reset(wrist_pos=self.task.start_wrist, joints=self.open_hand(), seed=seed)
+        self.task.place(self.sim, self.init)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
+        self.sim.step(100)  # settle the objects
+        self.t = 0
+        return self.observation()
+
+    def open_hand(self) -> np.ndarray:
+        return self.sim.driver_vector({"12": 1.4, "14": -0.2, "15": -0.2})
+
+    def proprio(self) -> np.ndarray:
+        p, q = self.sim.wrist_pose()
+        return np.concatenate([p, q, self.sim.joints()])
+
+    def current_action(self) -> np.ndarray:
+        p, q = self.sim.wrist_target()
+        return np.concatenate([p, q, self.sim.joint_targets()])
+
+    def observation(self) -> dict:
+        obs = {"joints": self.sim.joints(), "tactile": self.sim.tactile(), "proprio": self.proprio()}
+        if self.image:
+            obs["image"] = self.sim.render()
+        return obs
+
+    def step(self, action) -> tuple[dict, bool]:
+        a = np.asarray(action, float)
+        if a.shape != (23,):
+            raise ValueError(f"action must be (23,) = wrist pos 3 + quat 4 + 16 joint targets, got {a.shape}")
+        self.sim.set_wrist(a[:3], a[3:7])
+        self.sim.set_joint_targets(a[7:])
+        self.sim.step(self.substeps)
+        self.t += 1
+        return self.observation(), self.t >= self.task.step_limit
+
+    def success(self) -> bool:
+        return bool(self.task.success(self.sim, self.init))
+
+
+def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool = False, image: bool | None = None,
+                policy: Callable[[dict], np.ndarray] | None = None) -> EpisodeResult:
+    """Roll out the task's expert (or `policy(obs) -> action`) from `seed` until it ends or
+    the step limit; returns the outcome and, with `record`, every step."""
+    env = env or TaskEnv(task, image=bool(image) if image is not None else record, taxels=record)
+    obs = env.reset(seed)
+    records: list[StepRecord] = []
+    expert = task.expert(env) if policy is None else None
+    period_ns = int(1e9 / CONTROL_HZ)
+    t0 = 1_700_000_000_000_000_000 + int(seed) * 10**12
+    for k in range(task.step_limit):
+        if expert is not None:
+            try:
+                a = next(expert)
+            except StopIteration:  # the expert is done: the episode ends here
+                break
+        else:
+            a = policy(obs)
+        obs, done = env.step(a)
+        if record:
+            records.append(StepRecord(t0 + (k + 1) * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image")))
+        if expert is None and env.success():
+            pass
+        if done:
+            break
+    ok = env.success()
+    cause = "success" if ok else task.failure(env.sim, env.init)
+    return EpisodeResult(task.name, seed, env.init, ok, cause, env.t, records)
+
+
+class Motion:
+    """Scripted motion helpers for experts: smooth moves of the commanded action."""
+
+    def __init__(self, env: TaskEnv):
+        self.env = env
+        self.pos, self.quat = (np.asarray(x, float) for x in env.sim.wrist_target())
+        self.q = env.sim.joint_targets()
+
+    def action(self) -> np.ndarray:
+        return np.concatenate([self.pos, self.quat, self.q])
+
+    def move(self, pos=None, quat=None, q=None, seconds: float = 1.0) -> Iterator[np.ndarray]:
+        p0, q0, j0 = self.pos.copy(), self.quat.copy(), self.q.copy()
+        p1 = p0 if pos is None else np.asarray(pos, float)
+        r1 = q0 if quat is None else np.asarray(quat, float)
+        if np.dot(q0, r1) < 0:
+            r1 = -r1
+        j1 = j0 if q is None else np.asarray(q, float)
+        n = max(1, int(round(seconds * CONTROL_HZ)))
+        for i in range(n):
+            u = (i + 1) / n
+            u = u * u * (3 - 2 * u)
+            self.pos = (1 - u) * p0 + u * p1
+            r = (1 - u) * q0 + u * r1
+            self.quat = r / np.linalg.norm(r)
+            self.q = (1 - u) * j0 + u * j1
+            yield self.action()
+
+    def hold(self, seconds: float) -> Iterator[np.ndarray]:
+        for _ in range(max(1, int(round(seconds * CONTROL_HZ)))):
+            yield self.action()

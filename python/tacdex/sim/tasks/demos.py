@@ -1,0 +1,71 @@
+"""Expert demonstrations written as tacdex MCAP logs (docs/log_format.md) with actions."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from .base import WRIST_ACTION_NAMES, CONTROL_HZ, EpisodeResult, TaskEnv, run_episode
+from . import make_task
+
+
+def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_names: list[str], camera: str = "diagonal") -> Path:
+    from ..logwriter import open_writer
+
+    meta = {"source": "tacdex.sim demos", "task": res.task, "seed": str(res.seed), "init": json.dumps(res.init),
+            "success": str(res.success).lower(), "cause": res.cause, "steps": str(res.steps), "control_hz": str(CONTROL_HZ)}
+    tmp = path.with_name(path.name + ".part")
+    w = open_writer(tmp, metadata=meta)
+    try:
+        action_names = WRIST_ACTION_NAMES + list(joint_names)
+        for r in res.records:
+            w.joints(r.t_ns, list(joint_names), r.joints)
+            for s, sensor in enumerate(sensor_names):
+                w.tactile(r.t_ns, sensor, r.tactile[15 * s : 15 * (s + 1)])
+            w.action(r.t_ns, r.action, action_names)
+            if r.image is not None:
+                w.image(r.t_ns, camera, r.image)
+    finally:
+        w.close()
+    tmp.replace(path)
+    return path
+
+
+def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, progress: bool = True, only_success: bool = False) -> list[dict]:
+    """Roll out the expert on seeds seed, seed+1, ... and write out/episode_XXXX.mcap;
+    returns one summary per episode (also in out/demos.json)."""
+    task = make_task(task_name)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = TaskEnv(task, image=True, taxels=True)
+    it = range(episodes)
+    bar = None
+    if progress:
+        try:
+            from tqdm import tqdm
+
+            bar = tqdm(total=episodes, desc=f"{task_name} demos", unit="ep")
+        except ImportError:
+            pass
+    rows = []
+    s = seed
+    try:
+        for i in it:
+            while True:
+                res = run_episode(task, s, env=env, record=True)
+                s += 1
+                if res.success or not only_success:
+                    break
+            path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names)
+            rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps})
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(success=f"{sum(r['success'] for r in rows)}/{len(rows)}")
+    finally:
+        if bar is not None:
+            bar.close()
+        env.sim.close()
+    summary = out / "demos.json"
+    tmp = summary.with_suffix(".json.part")
+    tmp.write_text(json.dumps({"task": task_name, "seed": seed, "episodes": rows}, indent=2))
+    tmp.replace(summary)
+    return rows

@@ -1,0 +1,89 @@
+"""Simulated tasks: success detection on hand-made states, experts on a small seed set,
+`tacdex sim demos` episodes read back."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from tacdex.sim.tasks import TASKS, TaskEnv, make_task, run_episode
+from tacdex.sim.tasks.base import quat_axis_angle, quat_yaw
+
+# the fast suite's seeds per task and the full set (slow)
+FAST_SEEDS = {"open_box": [0, 1, 2], "reorient": [0, 1, 2], "flip": [0, 1, 2], "assembly": [0, 1, 2]}
+FULL_SEEDS = list(range(100, 130))
+RATE = 0.9
+
+
+def _env(name):
+    return TaskEnv(make_task(name), image=False, taxels=False)
+
+
+def test_open_box_success_detection():
+    env = _env("open_box")
+    env.reset(0)
+    t, sim = env.task, env.sim
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "lid_shut"
+    hinge = sim.model.jnt_qposadr[sim.model.joint("lid_hinge").id]
+    sim.data.qpos[hinge] = np.deg2rad(90)
+    sim.step(1)
+    assert t.lid_angle(sim) > 80 and t.success(sim, env.init)
+    sim.data.qpos[hinge] = np.deg2rad(30)
+    sim.step(1)
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "lid_partly_open"
+    # open but pushed away 5 cm
+    x, y = env.init["box_xy"]
+    t.set_free(sim, "box_free", [x + 0.05, y, 0.0255], [1, 0, 0, 0])
+    sim.data.qpos[hinge] = np.deg2rad(90)
+    sim.step(1)
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "box_pushed"
+
+
+@pytest.mark.parametrize("name", sorted(FAST_SEEDS))
+def test_expert_fast_seeds(name):
+    if name not in TASKS:
+        pytest.skip(f"task {name} not built")
+    task = make_task(name)
+    env = TaskEnv(task, image=False, taxels=False)
+    results = [run_episode(task, s, env=env) for s in FAST_SEEDS[name]]
+    causes = {r.seed: r.cause for r in results}
+    assert all(r.success for r in results), f"{name} expert failures by seed: {causes}"
+    assert all(r.steps <= task.step_limit for r in results)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", sorted(FAST_SEEDS))
+def test_expert_full_seed_set(name):
+    if name not in TASKS:
+        pytest.skip(f"task {name} not built")
+    task = make_task(name)
+    env = TaskEnv(task, image=False, taxels=False)
+    results = [run_episode(task, s, env=env) for s in FULL_SEEDS]
+    rate = np.mean([r.success for r in results])
+    causes: dict[str, int] = {}
+    for r in results:
+        causes[r.cause] = causes.get(r.cause, 0) + 1
+    print(f"{name}: success {rate:.2f} on {len(FULL_SEEDS)} seeds, causes {causes}")
+    assert rate >= RATE, f"{name} expert success {rate:.2f} < {RATE}: causes {causes}"
+
+
+def test_sim_demos_writes_readable_episodes(tmp_path):
+    from tacdex.io import read_episode
+
+    out = tmp_path / "demos"
+    cmd = [sys.executable, "-m", "tacdex.cli", "sim", "demos", "--task", "open_box", "--episodes", "1", "--out", str(out), "--no-progress"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    summary = json.loads(run.stdout.strip().splitlines()[-1])
+    assert summary["episodes"] == 1
+    rows = json.loads((out / "demos.json").read_text())["episodes"]
+    ep = read_episode(out / "episode_0000.mcap")
+    n = rows[0]["steps"]
+    assert len(ep.timestamps) == n
+    assert ep.actions.shape == (n, 23) and np.isfinite(ep.actions).all()
+    assert ep.joints.shape == (n, 16)
+    assert np.allclose(np.linalg.norm(ep.actions[:, 3:7], axis=1), 1.0, atol=1e-6)
+    assert "diagonal" in ep.images and all(im is not None for im in ep.images["diagonal"])
