@@ -128,10 +128,11 @@ macro_rules! with_forces {
     };
 }
 
-/// Move a Rust buffer into a numpy array of the given shape (no copy).
+/// Move a Rust buffer into a numpy array of the given shape (no copy, one array object).
 pub fn to_numpy<'py, T: Element>(py: Python<'py>, data: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    let flat = data.into_pyarray(py);
-    Ok(flat.reshape(shape)?.into_any())
+    let array = numpy::ndarray::ArrayD::from_shape_vec(numpy::ndarray::IxDyn(shape), data)
+        .map_err(|e| value_error(format!("internal shape error: {e}")))?;
+    Ok(array.into_pyarray(py).into_any())
 }
 
 pub fn type_name(obj: &Bound<'_, PyAny>) -> String {
