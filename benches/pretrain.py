@@ -101,6 +101,7 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="3 timed steps, skip the slow rows' repeats")
     ap.add_argument("--skip-pyg", action="store_true", help="skip the (slow) PyG reference row")
+    ap.add_argument("--compile", action="store_true", help="add a row with torch.compile'd GAT kernels (compiles first)")
     args = ap.parse_args(argv)
     if args.quick:
         args.steps, args.warmup = 3, 1
@@ -127,14 +128,21 @@ def main(argv=None) -> int:
           f"about 129 when this machine was idle)")
     rows = []
 
-    def pre(backend="dense", fast=True):
+    def pre(backend="dense", fast=True, compile=False):
         torch.manual_seed(0)
-        return ForcePretrainer(ModelConfig(backend=backend), ObjectiveConfig(fast_reencode=fast), edge_index=ei)
+        return ForcePretrainer(ModelConfig(backend=backend, compile=compile), ObjectiveConfig(fast_reencode=fast),
+                               edge_index=ei)
 
     rows.append(bench_train("ours (dense + partial re-encode)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup))
     rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
     rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
                             precision="bf16"))
+    if args.compile:
+        t0 = time.perf_counter()
+        m = pre(compile=True)
+        bench_train("compile warm-up", m, x_all, nf_all, args.batch, 1, 2)
+        print(f"(torch.compile warm-up took {time.perf_counter() - t0:.0f} s)")
+        rows.append(bench_train("ours + torch.compile (option)", m, x_all, nf_all, args.batch, args.steps, 1))
     if not args.skip_pyg:
         rows.append(bench_train("PyG reference (GATConv + Batch collation)", pre("pyg", False), x_all, nf_all,
                                 args.batch, max(2, args.steps // 2), 1, collate_pyg=True, fused=False))

@@ -181,3 +181,22 @@ def test_rotation_matches_featurize_base_rotation():
         torch.testing.assert_close(euler_xyz_to_matrix(x2[..., 3:6] * math.pi), euler_xyz_to_matrix(ref[..., 3:6] * math.pi), atol=2e-5, rtol=0)
         torch.testing.assert_close(x2[..., 6:], ref[..., 6:], atol=1e-6, rtol=0)
         torch.testing.assert_close(nf2, torch.from_numpy(turned["net_force"]).double(), atol=1e-4, rtol=1e-5)
+
+
+@pytest.mark.slow
+def test_compiled_dense_kernels_match_eager():
+    """model.compile=true (torch.compile'd GAT kernels, dynamic shapes): same losses and
+    gradients as eager, over masks with different numbers of re-encoded blocks."""
+    torch.manual_seed(0)
+    eager = ForcePretrainer(ModelConfig(**SMALL), ObjectiveConfig(), edge_index=EI)
+    torch.manual_seed(0)
+    comp = ForcePretrainer(ModelConfig(compile=True, **SMALL), ObjectiveConfig(), edge_index=EI)
+    x, nf = data(16)
+    for seed in range(3):
+        idx = eager.sample_mask(16, generator=torch.Generator().manual_seed(seed))
+        oa, ob = eager(x, nf, mask_index=idx), comp(x, nf, mask_index=idx)
+        torch.testing.assert_close(oa.loss, ob.loss, atol=1e-5, rtol=1e-5)
+        ga = torch.autograd.grad(oa.loss, list(eager.parameters()))
+        gb = torch.autograd.grad(ob.loss, list(comp.parameters()))
+        for u, v in zip(ga, gb):
+            torch.testing.assert_close(u, v, atol=1e-5, rtol=1e-4)

@@ -202,6 +202,16 @@ class GATEncoder(nn.Module):
         self.register_buffer("attn_has_in", self.graph.has_in.to(dev), persistent=False)
         self._batched_cache: dict = {}
 
+    def compile_dense(self, **kwargs) -> "GATEncoder":
+        """Compile each layer's dense kernel with ``torch.compile`` (inductor fuses the
+        elementwise work around the matmuls). Opt-in: the first call compiles (minutes on a
+        small CPU); shapes are marked dynamic so the partial re-encoding does not recompile
+        for every block count."""
+        kwargs.setdefault("dynamic", True)
+        for layer in self.gat_layers:
+            layer.forward_dense = torch.compile(layer.forward_dense, **kwargs)
+        return self
+
     def batched_edge_index(self, batch: int) -> torch.Tensor:
         key = (batch, self.edge_index.device)
         ei = self._batched_cache.get(key)

@@ -17,6 +17,7 @@ class ModelConfig:
     channels: int = 32                # per head; 4 x 32 = 128 concatenated
     decoder_heads: int = 1            # the decoder: one GAT layer to the input dimension
     backend: str = "dense"            # "dense" (fixed-topology fast path) | "pyg" (GATConv message passing)
+    compile: bool = False             # torch.compile the dense GAT kernels (opt-in: compiling takes minutes)
 
 
 @dataclass

@@ -70,6 +70,10 @@ class ForcePretrainer(nn.Module):
             # read from the first head, as the published indexing does)
             if objective.mask_mode == "token":
                 self.mask_token = nn.Parameter(torch.zeros(3))
+        if model.compile and model.backend == "dense":
+            self.encoder.compile_dense()
+            if self.use_lf:
+                self.decoder.compile_dense()
         if self.use_nf:
             hid = num_nodes * d // 16
             self.nf_head = nn.Sequential(nn.Linear(num_nodes * d, hid), nn.PReLU(), nn.Linear(hid, 3))
