@@ -271,3 +271,23 @@ def test_ten_minutes_two_ports_1khz_zero_loss(tmp_path):
     summary = finish(rec, timeout=120)
     assert summary["blocks_recorded"] == sum(e["blocks_sent"] for e in em) == 2 * 4 * frames
     assert all(v == 0 for v in summary["errors"].values()), summary["errors"]
+
+
+def test_gen3_request_response_recording(tmp_path):
+    hand = tmp_path / "g3.toml"
+    hand.write_text('name = "g3"\n[[sensors]]\nname = "thumb_tip"\n[driver]\nprofile = "gen3"\n'
+                    'gen3 = [ { address = 1, taxels = 15 } ]\n')
+    link = tmp_path / "g3"
+    em_p = subprocess.Popen([*tacdex_log(), "emulate", "--profile", "gen3", "--link", str(link), "--frames", "100"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_link(link)
+    out = tmp_path / "g3.mcap"
+    rec = start_record(hand, [link], out)
+    em = finish(em_p)
+    time.sleep(0.2)
+    rec.send_signal(signal.SIGINT)
+    summary = finish(rec)
+    assert em["blocks_sent"] == 100
+    assert summary["per_sensor"] == {"thumb_tip": 100}
+    got = tactile_messages(out)
+    assert len(got["thumb_tip"]) == 100 and all(len(m["counts"]) == 45 for m in got["thumb_tip"])

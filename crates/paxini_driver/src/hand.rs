@@ -88,7 +88,7 @@ pub struct HandWiring {
     pub baud: u32,
     /// Per port: `[first pulp, first tip, second pulp, second tip]` as indices into `sensors`.
     pub ports: Vec<[usize; 4]>,
-    /// GEN3: one module per port.
+    /// GEN3: one module per port; port i's responses go to `sensors[i]`.
     pub gen3: Vec<Gen3Module>,
 }
 
@@ -131,6 +131,8 @@ impl HandWiring {
             })
         };
         let mut ports = Vec::new();
+        // GEN3 modules map port i to sensor i; only GEN2 streams need the finger wiring.
+        let port_fingers = if profile == Profile::Gen2 { port_fingers } else { Vec::new() };
         for (a, b) in &port_fingers {
             ports.push([find(a, Part::Pulp)?, find(a, Part::Tip)?, find(b, Part::Pulp)?, find(b, Part::Tip)?]);
         }
