@@ -5,7 +5,7 @@
 - pinocchio FK + all frame placements per frame from Python, on the same URDF;
 - a per-frame Python preprocessing (pinocchio FK + numpy features, the shape of the
   official pipeline; the official code itself is not available here);
-- the memory floor: writing the same output bytes with numpy.
+- the memory floor: numpy writing the same output bytes (fresh and reused arrays).
 
 Run: .venv/bin/python benches/featurize.py [--frames 100000]
 """
@@ -78,9 +78,13 @@ def main():
     t_all = best_of(lambda: hand.featurize(joints, forces), args.repeats)
     t_canon = best_of(lambda: hand.featurize(joints, forces, keys=["canonical"]), args.repeats)
     t_net = best_of(lambda: hand.featurize(joints, forces, keys=["net_force"]), args.repeats)
-    widths = {k: v.size // n for k, v in hand.featurize(joints[:n], forces[:n]).items()}
+    reused = hand.featurize(joints, forces)  # buffers written again in place below
+    t_reuse = best_of(lambda: hand.featurize(joints, forces, out=reused), args.repeats)
+    widths = {k: v.size // n for k, v in reused.items()}
     out_bytes = sum(widths.values()) * 4 * n
     t_fill = best_of(lambda: np.full(out_bytes // 4, 1.0, dtype=np.float32), args.repeats)
+    scratch = np.empty(out_bytes // 4, dtype=np.float32)
+    t_refill = best_of(lambda: scratch.fill(1.0), args.repeats)
 
     single = 2000
     t_single = best_of(lambda: [hand.featurize(joints[i], forces[i]) for i in range(single)], 3) / single
@@ -89,13 +93,16 @@ def main():
         ("featurize, all outputs (frames/s)", n / t_all),
         ("featurize, canonical only (frames/s)", n / t_canon),
         ("featurize, net force only (frames/s)", n / t_net),
-        ("numpy writing the same output bytes (frames/s)", n / t_fill),
+        ("featurize, all outputs into reused buffers (frames/s)", n / t_reuse),
+        ("numpy writing the same bytes, fresh array (frames/s)", n / t_fill),
+        ("numpy writing the same bytes, reused array (frames/s)", n / t_refill),
     ]
     print(f"\nbatch of {n:,} frames, {out_bytes / n / 1024:.1f} KiB of outputs per frame")
     for name, value in rows:
         print(f"  {name:<52} {value:>14,.0f}")
     print(f"  {'one single-frame call from Python (us)':<52} {t_single * 1e6:>14.1f}")
-    print(f"  {'memory floor share of featurize time':<52} {t_fill / t_all:>14.2f}")
+    print(f"  {'numpy fill / featurize time, fresh outputs':<52} {t_fill / t_all:>14.2f}")
+    print(f"  {'numpy fill / featurize time, reused outputs':<52} {t_refill / t_reuse:>14.2f}")
 
     try:
         import pinocchio as pin
@@ -126,7 +133,7 @@ def main():
     print(f"  featurize per frame / pinocchio FK-only per frame: {per_frame / t_pin:8.3f}   (target <= 1.0)")
     print(f"  featurize throughput / Python preprocessing:       {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
     print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 20 us)")
-    print(f"  all outputs: {n / t_all:,.0f} frames/s (target >= 500,000)")
+    print(f"  all outputs: {n / t_all:,.0f} frames/s fresh, {n / t_reuse:,.0f} frames/s into reused buffers (target >= 500,000)")
 
 
 if __name__ == "__main__":

@@ -202,3 +202,32 @@ def test_description_errors_name_the_problem(tmp_path):
         load(source.replace("grid = [[0, 0], ", "grid = [", 1))
     with pytest.raises(ValueError, match="unknown field `colour`"):
         load(source.replace("[[sensors]]\n", "[[sensors]]\ncolour = 1\n", 1))
+
+
+def test_featurize_into_preallocated_and_memmap(hand, tmp_path):
+    joints, forces = frames(hand, 200)
+    expected = hand.featurize(joints, forces)
+    out = {"canonical": np.empty((200, 120, 12), np.float32), "net_force": np.zeros((200, 3), np.float32)}
+    returned = hand.featurize(joints, forces, out=out)
+    assert returned is out
+    np.testing.assert_array_equal(out["canonical"], expected["canonical"])
+    np.testing.assert_array_equal(out["net_force"], expected["net_force"])
+    cache = np.lib.format.open_memmap(tmp_path / "raw9.npy", mode="w+", dtype=np.float32, shape=(200, 120, 9))
+    hand.featurize(joints, forces, out={"raw9": cache})
+    cache.flush()
+    np.testing.assert_array_equal(np.load(tmp_path / "raw9.npy"), expected["raw9"])
+
+
+@pytest.mark.parametrize(
+    "out, message",
+    [
+        ({"canonical": np.empty((2, 120, 12), np.float64)}, "must be a float32 numpy array"),
+        ({"canonical": np.empty((3, 120, 12), np.float32)}, "must be C-contiguous with shape"),
+        ({"canonical": np.empty((2, 12, 120), np.float32).transpose(0, 2, 1)}, "must be C-contiguous"),
+        ({"bogus": np.empty((2, 3), np.float32)}, "unknown feature key 'bogus'"),
+    ],
+)
+def test_featurize_into_rejects_bad_buffers(hand, out, message):
+    joints, forces = frames(hand, 2)
+    with pytest.raises(ValueError, match=message):
+        hand.featurize(joints, forces, out=out)

@@ -3,6 +3,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use pyo3::prelude::*;
+use numpy::{PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::types::PyDict;
 use tactile_core::{
     FeatureOptions, FeatureSet, GraphOptions, Hand, Neighbourhood, PoseSource, RotationRepr, FEATURE_KEYS,
@@ -159,8 +160,10 @@ impl PyHand {
     /// raw9 (N,T,9), flat_force (N,3T), net_force (N,3), sensor_net_force (N,S,3),
     /// net_torque (N,3). `rotation` ("euler", "quat", "rot6d") and `pose` ("sensor",
     /// "taxel") select options beyond the paper; `base_rotation` (N,3,3) expresses every
-    /// output in a rotated base frame; `keys` limits the outputs computed.
-    #[pyo3(signature = (joints, raw_force, *, rotation="euler", pose="sensor", base_rotation=None, keys=None))]
+    /// output in a rotated base frame; `keys` limits the outputs computed; `out` is a
+    /// dict of preallocated C-contiguous float32 arrays (e.g. reused buffers or np.memmap
+    /// caches) to write into instead, and is returned.
+    #[pyo3(signature = (joints, raw_force, *, rotation="euler", pose="sensor", base_rotation=None, keys=None, out=None))]
     fn featurize<'py>(
         &self,
         py: Python<'py>,
@@ -170,6 +173,7 @@ impl PyHand {
         pose: &str,
         base_rotation: Option<&Bound<'py, PyAny>>,
         keys: Option<Vec<String>>,
+        out: Option<Bound<'py, PyDict>>,
     ) -> PyResult<Bound<'py, PyDict>> {
         let options = FeatureOptions {
             rotation: RotationRepr::parse(rotation).map_err(to_py)?,
@@ -204,15 +208,6 @@ impl PyHand {
         };
         let hand = &self.inner;
         let frames = batch.frames;
-        let features = with_forces!(py, forces, |slice| hand.featurize(
-            &joints.data,
-            slice,
-            rotation_input.as_deref(),
-            frames,
-            &options,
-            set
-        ))
-        .map_err(to_py)?;
         let s = hand.sensors().len();
         let t = hand.num_taxels();
         let shapes: [Vec<usize>; 8] = [
@@ -225,6 +220,56 @@ impl PyHand {
             vec![s, 3],
             vec![3],
         ];
+        if let Some(out) = out {
+            if keys.is_some() {
+                return Err(value_error("pass either keys or out, not both (out's keys choose the outputs)"));
+            }
+            let mut targets = Vec::new();
+            for (key, value) in out.iter() {
+                let key: String = key.extract().map_err(|_| value_error("out keys must be feature names"))?;
+                let k = FEATURE_KEYS.iter().position(|n| *n == key).ok_or_else(|| {
+                    value_error(format!("unknown feature key '{key}' in out (known: {})", FEATURE_KEYS.join(", ")))
+                })?;
+                let expected = self.shaped(&batch, &shapes[k]);
+                let array = value
+                    .downcast::<numpy::PyArrayDyn<f32>>()
+                    .map_err(|_| value_error(format!("out['{key}'] must be a float32 numpy array of shape {expected:?}")))?;
+                if array.shape() != expected.as_slice() || !array.is_c_contiguous() {
+                    return Err(value_error(format!(
+                        "out['{key}'] must be C-contiguous with shape {expected:?}, got {:?}",
+                        array.shape()
+                    )));
+                }
+                let writable = array
+                    .try_readwrite()
+                    .map_err(|_| value_error(format!("out['{key}'] is not writeable or is passed twice")))?;
+                targets.push((k, writable));
+            }
+            let mut buffers: [&mut [f32]; 8] = Default::default();
+            for (k, writable) in targets.iter_mut() {
+                buffers[*k] = writable.as_slice_mut().map_err(|_| value_error("out arrays must be contiguous"))?;
+            }
+            let rotation_ref = rotation_input.as_deref();
+            with_forces!(py, forces, |slice| hand.featurize_into(
+                &joints.data,
+                slice,
+                rotation_ref,
+                frames,
+                &options,
+                buffers
+            ))
+            .map_err(to_py)?;
+            return Ok(out);
+        }
+        let features = with_forces!(py, forces, |slice| hand.featurize(
+            &joints.data,
+            slice,
+            rotation_input.as_deref(),
+            frames,
+            &options,
+            set
+        ))
+        .map_err(to_py)?;
         let out = PyDict::new(py);
         for ((key, data), shape) in FEATURE_KEYS.iter().zip(features.into_arrays()).zip(&shapes) {
             if set.0[FEATURE_KEYS.iter().position(|k| k == key).expect("known key")] {

@@ -182,6 +182,39 @@ impl Hand {
         options: &FeatureOptions,
         keys: FeatureSet,
     ) -> Result<Features> {
+        let widths = self.feature_widths(options);
+        let mut buffers: [Vec<f32>; 8] =
+            std::array::from_fn(|k| if keys.0[k] { vec![0.0f32; frames * widths[k]] } else { Vec::new() });
+        {
+            let outs: [&mut [f32]; 8] = buffers.each_mut().map(|b| b.as_mut_slice());
+            self.featurize_into(joints, forces, base_rotation, frames, options, outs)?;
+        }
+        let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = buffers;
+        Ok(Features {
+            frames,
+            sensor_pose,
+            taxel_xyz,
+            canonical,
+            raw9,
+            flat_force,
+            net_force,
+            sensor_net_force,
+            net_torque,
+        })
+    }
+
+    /// `featurize` into caller-owned buffers (e.g. reused arrays or a memory-mapped
+    /// cache), in `FEATURE_KEYS` order; an empty buffer means "not wanted", any other
+    /// must hold exactly `frames` rows of `feature_widths`.
+    pub fn featurize_into<F: ForceSample>(
+        &self,
+        joints: &[f64],
+        forces: &[F],
+        base_rotation: Option<&[f64]>,
+        frames: usize,
+        options: &FeatureOptions,
+        mut buffers: [&mut [f32]; 8],
+    ) -> Result<()> {
         let j = self.num_joints();
         let t = self.num_taxels();
         expect_len("joints", joints.len(), frames * j, &format!("({frames}, {j})"))?;
@@ -198,8 +231,12 @@ impl Hand {
         }
 
         let widths = self.feature_widths(options);
-        let mut buffers: [Vec<f32>; 8] =
-            std::array::from_fn(|k| if keys.0[k] { vec![0.0f32; frames * widths[k]] } else { Vec::new() });
+        for (k, buffer) in buffers.iter().enumerate() {
+            if !buffer.is_empty() {
+                expect_len(FEATURE_KEYS[k], buffer.len(), frames * widths[k], &format!("({frames}, ...)"))?;
+            }
+        }
+        let keys = FeatureSet(std::array::from_fn(|k| !buffers[k].is_empty()));
         {
             let nblocks = frames.div_ceil(BLOCK);
             let mut blocks: Vec<BlockOut> = (0..nblocks)
@@ -250,18 +287,7 @@ impl Hand {
                 blocks.into_iter().for_each(|b| run(&mut scratch, b));
             }
         }
-        let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = buffers;
-        Ok(Features {
-            frames,
-            sensor_pose,
-            taxel_xyz,
-            canonical,
-            raw9,
-            flat_force,
-            net_force,
-            sensor_net_force,
-            net_torque,
-        })
+        Ok(())
     }
 
     /// One frame, monomorphised over the rotation width `R` so that every row write has
