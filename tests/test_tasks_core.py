@@ -42,6 +42,24 @@ def test_open_box_success_detection():
     assert not t.success(sim, env.init) and t.failure(sim, env.init) == "box_pushed"
 
 
+def test_assembly_success_detection():
+    env = _env("assembly")
+    env.reset(0)
+    t, sim = env.task, env.sim
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "not_entered"
+    from tacdex.sim.tasks.assembly import MOUTH_X, PEG
+
+    t.set_free(sim, "peg_free", [MOUTH_X - 0.045 + PEG[0], 0.0, PEG[2]], quat_yaw(0.0))  # 4.5 cm deep, square
+    sim.step(5)
+    assert t.success(sim, env.init)
+    t.set_free(sim, "peg_free", [MOUTH_X - 0.01 + PEG[0], 0.0, PEG[2]], quat_yaw(0.0))  # only 1 cm in
+    sim.step(5)
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "not_deep_enough"
+    t.set_free(sim, "peg_free", [0.2, 0.1, PEG[2]], quat_yaw(0.0))  # beside the socket
+    sim.step(5)
+    assert not t.success(sim, env.init)
+
+
 @pytest.mark.parametrize("name", sorted(FAST_SEEDS))
 def test_expert_fast_seeds(name):
     if name not in TASKS:
