@@ -1,6 +1,8 @@
 """`make demo` / `tacdex demo`: load the default hand, featurise a batch of frames, print
-throughput and write pictures: the taxel layouts before and after canonicalisation (as
-in the paper's figure 3) and the hand's taxels with their force arrows."""
+throughput and write pictures (the taxel layouts before and after canonicalisation as in
+the paper's figure 3, the hand's taxels with their force arrows, the tactile image); then,
+at toy scale, simulate play data with the MuJoCo hand and pretrain the tactile encoder on
+it (loss curve). Ends with a summary (also in summary.json)."""
 from __future__ import annotations
 
 import argparse
@@ -88,6 +90,7 @@ def plot_hand_forces(hand, features, frame: int, path: Path):
     ax.set_xlabel("x (mm)")
     ax.set_ylabel("y (mm)")
     ax.set_zlabel("z (mm)")
+    ax.set_box_aspect(np.ptp(xyz, axis=0) + 1e-6)
     ax.set_title(f"{hand.name}: taxels in the {hand.base_link} frame, force arrows (raw/50 x {scale:g})")
     ax.legend(loc="upper left")
     fig.tight_layout()
@@ -110,13 +113,28 @@ def plot_tactile_image(hand, raw_force, path: Path):
     plt.close(fig)
 
 
-def run(out: Path, frames: int = 100_000, seed: int = 0) -> dict:
+def run_pipeline(out: Path, seed: int, episodes: int = 6, steps: int = 200, pretrain_steps: int = 200) -> dict:
+    """Simulated play data -> featurised cache -> force-based pretraining, at toy scale."""
+    from tacdex.cli import main as cli
+
+    play, pre = out / "play", out / "pretrain"
+    print(f"\n[2/3] simulating {episodes} play episodes x {steps} frames ...", flush=True)
+    cli(["sim", "play", "--episodes", str(episodes), "--steps", str(steps), "--out", str(play), "--seed", str(seed)])
+    print(f"\n[3/3] force-based pretraining for {pretrain_steps} steps on the play data ...", flush=True)
+    cli(["pretrain", "--data", str(play), "--out", str(pre), "--steps", str(pretrain_steps), "--batch-size", "64",
+         "--eval-every", "50", "--no-resume"])
+    metrics = json.loads((pre / "metrics.json").read_text())
+    return {"play_data": str(play), "pretrain_dir": str(pre), "pretrain_loss_curve": str(pre / "loss_curve.png"),
+            "pretrain_best": metrics.get("best", metrics)}
+
+
+def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) -> dict:
     import matplotlib
 
     matplotlib.use("Agg")
     out.mkdir(parents=True, exist_ok=True)
     hand = tacdex.load_hand()
-    print(f"loaded {hand!r}")
+    print(f"[1/3] loaded {hand!r}")
     print(f"generating {frames:,} synthetic frames ...", flush=True)
     joints, forces = synthetic_frames(hand, min(frames, 2000), seed)
     reps = int(np.ceil(frames / len(joints)))
@@ -146,6 +164,8 @@ def run(out: Path, frames: int = 100_000, seed: int = 0) -> dict:
         "net_force_example": features["net_force"][busiest].round(3).tolist(),
         "pictures": {k: str(v) for k, v in pictures.items()},
     }
+    if pipeline:
+        summary.update(run_pipeline(out, seed))
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     print("\nsummary")
     for key, value in summary.items():
@@ -158,7 +178,8 @@ def add_commands(subparsers) -> None:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.set_defaults(func=lambda args: run(args.out, args.frames, args.seed) and 0)
+    parser.add_argument("--features-only", action="store_true", help="skip the simulated play data and pretraining")
+    parser.set_defaults(func=lambda args: run(args.out, args.frames, args.seed, not args.features_only) and 0)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -166,8 +187,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--features-only", action="store_true", help="skip the simulated play data and pretraining")
     args = parser.parse_args(argv)
-    run(args.out, args.frames, args.seed)
+    run(args.out, args.frames, args.seed, not args.features_only)
     return 0
 
 
