@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tacdex.sim.tasks import TASKS, TaskEnv, make_task, run_episode
-from tacdex.sim.tasks.base import quat_axis_angle, quat_yaw
+from tacdex.sim.tasks.base import quat_axis_angle, quat_mul, quat_yaw
 
 # the fast suite's seeds per task and the full set (slow)
 FAST_SEEDS = {"open_box": [0, 1, 2], "reorient": [0, 1, 2], "flip": [0, 1, 2], "assembly": [0, 1, 2]}
@@ -76,6 +76,27 @@ def test_flip_success_detection():
     t.set_free(sim, "cap_free", [0.0, 0.6, -0.7], quat_axis_angle([1, 0, 0], np.pi))  # fell on the floor
     sim.step(2)
     assert not t.success(sim, env.init) and t.failure(sim, env.init) == "off_table"
+
+
+def test_reorient_success_detection():
+    env = _env("reorient")
+    env.reset(0)
+    t, sim = env.task, env.sim
+    from tacdex.sim.tasks.reorient import HALF_H, RADIUS
+
+    x, y = env.init["bottle_xy"]
+    target = env.init["target_yaw"]
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "wrong_yaw"
+    t.set_free(sim, "bottle_free", [x, y, HALF_H], quat_yaw(target + np.deg2rad(5)))  # upright, 5 deg off
+    sim.step(20)
+    assert t.success(sim, env.init)
+    t.set_free(sim, "bottle_free", [x, y, HALF_H], quat_yaw(target + np.deg2rad(15)))  # upright, 15 deg off
+    sim.step(20)
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "wrong_yaw"
+    lying = quat_mul(quat_yaw(target), quat_axis_angle([0, 1, 0], np.pi / 2))  # toppled, x axis still at the target yaw
+    t.set_free(sim, "bottle_free", [x, y, RADIUS], lying)
+    sim.step(20)
+    assert not t.success(sim, env.init) and t.failure(sim, env.init) == "toppled"
 
 
 @pytest.mark.parametrize("name", sorted(FAST_SEEDS))
