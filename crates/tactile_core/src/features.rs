@@ -184,7 +184,7 @@ impl Hand {
     ) -> Result<Features> {
         let widths = self.feature_widths(options);
         let mut buffers: [Vec<f32>; 8] =
-            std::array::from_fn(|k| if keys.0[k] { vec![0.0f32; frames * widths[k]] } else { Vec::new() });
+            std::array::from_fn(|k| if keys.0[k] { output_buffer(frames * widths[k]) } else { Vec::new() });
         {
             let outs: [&mut [f32]; 8] = buffers.each_mut().map(|b| b.as_mut_slice());
             self.featurize_into(joints, forces, base_rotation, frames, options, outs)?;
@@ -454,6 +454,26 @@ impl Hand {
         });
         Ok(image)
     }
+}
+
+/// A zeroed output buffer. Large ones are fresh mmap'd zero pages; asking for huge pages
+/// before the first touch turns thousands of page faults (each also zeroing 4 KiB, and
+/// serialising the worker threads on the page-table lock) into a few.
+fn output_buffer(len: usize) -> Vec<f32> {
+    let buffer = vec![0.0f32; len];
+    #[cfg(target_os = "linux")]
+    {
+        const HUGE: usize = 2 << 20;
+        let start = buffer.as_ptr() as usize;
+        let end = start + len * std::mem::size_of::<f32>();
+        let aligned = start.next_multiple_of(HUGE);
+        if end > aligned + HUGE {
+            let span = (end - aligned) / HUGE * HUGE;
+            // SAFETY: advisory only, on whole pages inside this live allocation.
+            unsafe { libc::madvise(aligned as *mut libc::c_void, span, libc::MADV_HUGEPAGE) };
+        }
+    }
+    buffer
 }
 
 #[inline(always)]
