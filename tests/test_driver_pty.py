@@ -70,6 +70,17 @@ def start_record(hand: Path, links, out: Path, duration=None, extra=()):
     return subprocess.Popen([*cmd, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+def record_until_emulator_done(hand: Path, em_p: subprocess.Popen, links, out: Path, sig=signal.SIGINT):
+    """Record `links` until the emulator exits, then stop the recorder with `sig`."""
+    for link in links:
+        wait_link(link)
+    rec = start_record(hand, links, out)
+    em = finish(em_p)
+    time.sleep(0.3)
+    rec.send_signal(sig)
+    return em, finish(rec)
+
+
 def finish(p: subprocess.Popen, timeout=60):
     out, err = p.communicate(timeout=timeout)
     assert p.returncode == 0, f"rc={p.returncode}\nstdout={out}\nstderr={err}"
@@ -135,13 +146,8 @@ def test_pulled_cable_counts_one_reconnect(tmp_path):
     hand = hand_file(tmp_path)
     link = tmp_path / "pax0"
     em_p = start_emulator(link, 600, 300, seed=3, extra=["--disconnect-at", "300"])
-    wait_link(link)
     out = tmp_path / "rec.mcap"
-    rec = start_record(hand, [link], out)
-    em = finish(em_p)
-    time.sleep(0.3)
-    rec.send_signal(signal.SIGTERM)
-    summary = finish(rec)
+    em, summary = record_until_emulator_done(hand, em_p, [link], out, signal.SIGTERM)
     assert em["disconnects"] == 1
     assert summary["reconnects"] == 1
     assert summary["blocks_recorded"] == em["blocks_sent"] == 2400
@@ -280,13 +286,8 @@ def test_gen3_request_response_recording(tmp_path):
     link = tmp_path / "g3"
     em_p = subprocess.Popen([*tacdex_log(), "emulate", "--profile", "gen3", "--link", str(link), "--frames", "100"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    wait_link(link)
     out = tmp_path / "g3.mcap"
-    rec = start_record(hand, [link], out)
-    em = finish(em_p)
-    time.sleep(0.2)
-    rec.send_signal(signal.SIGINT)
-    summary = finish(rec)
+    em, summary = record_until_emulator_done(hand, em_p, [link], out)
     assert em["blocks_sent"] == 100
     assert summary["per_sensor"] == {"thumb_tip": 100}
     got = tactile_messages(out)

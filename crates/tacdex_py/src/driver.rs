@@ -124,16 +124,8 @@ impl PyGen2Decoder {
     }
 
     /// Counters: bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length.
-    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.inner.stats();
-        let d = PyDict::new(py);
-        d.set_item("bytes_in", s.bytes_in)?;
-        d.set_item("blocks_ok", s.blocks_ok)?;
-        d.set_item("bytes_skipped", s.bytes_skipped)?;
-        d.set_item("resyncs", s.resyncs)?;
-        d.set_item("invalid_status", s.invalid_status)?;
-        d.set_item("bad_length", s.bad_length)?;
-        Ok(d)
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &to_json(self.inner.stats()))
     }
 
     /// Bytes held back (partial block or lookahead).
@@ -170,16 +162,9 @@ impl PyGen3Parser {
         Ok(l)
     }
 
-    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let s = self.inner.stats();
-        let d = PyDict::new(py);
-        d.set_item("bytes_in", s.bytes_in)?;
-        d.set_item("responses_ok", s.responses_ok)?;
-        d.set_item("bytes_skipped", s.bytes_skipped)?;
-        d.set_item("resyncs", s.resyncs)?;
-        d.set_item("bad_checksum", s.bad_checksum)?;
-        d.set_item("bad_length", s.bad_length)?;
-        Ok(d)
+    /// Counters: bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length.
+    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        json_to_py(py, &to_json(self.inner.stats()))
     }
 }
 
