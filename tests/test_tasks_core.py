@@ -144,3 +144,28 @@ def test_sim_demos_writes_readable_episodes(tmp_path):
     assert ep.joints.shape == (n, 16)
     assert np.allclose(np.linalg.norm(ep.actions[:, 3:7], axis=1), 1.0, atol=1e-6)
     assert "diagonal" in ep.images and all(im is not None for im in ep.images["diagonal"])
+
+
+def test_observation_and_action_format():
+    env = TaskEnv(make_task("open_box"), image=True, taxels=True)
+    obs = env.reset(3)
+    assert obs["image"].shape == (96, 96, 3) and obs["image"].dtype == np.uint8
+    assert obs["tactile"].shape == (120, 3) and obs["tactile"].dtype == np.int16
+    assert obs["proprio"].shape == (23,) and obs["joints"].shape == (16,)
+    assert np.allclose(obs["proprio"][7:], obs["joints"])
+    a = env.current_action()
+    assert a.shape == (23,)
+    obs2, done = env.step(a)
+    assert not done and env.t == 1
+    with pytest.raises(ValueError, match="23"):
+        env.step(np.zeros(16))
+    env.sim.close()
+
+
+def test_experts_cli_reports_causes(tmp_path):
+    out = tmp_path / "experts.json"
+    cmd = [sys.executable, "-m", "tacdex.cli", "sim", "experts", "--task", "assembly", "--seeds", "0,1", "--out", str(out), "--no-progress"]
+    run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr
+    res = json.loads(out.read_text())["results"][0]
+    assert res["episodes"] == 2 and sum(res["causes"].values()) == 2

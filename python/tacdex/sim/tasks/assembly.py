@@ -82,8 +82,8 @@ class Assembly(Task):
             return "jammed_crooked"
         return "not_deep_enough"
 
-    def debug(self, sim):
-        return round(self.depth(sim), 3), round(self.peg_yaw(sim), 1), sim.body_pose("peg")[0].round(3)
+    def describe(self, sim: HandSim, init: dict) -> dict:
+        return {"depth_m": round(self.depth(sim), 4), "yaw_deg": round(self.peg_yaw(sim), 1)}
 
     def expert(self, env: TaskEnv):
         """Index and middle fingers bent down behind the peg, pulling it into the channel

@@ -97,6 +97,10 @@ class Task:
     def expert(self, env: "TaskEnv") -> Iterator[np.ndarray]:
         raise NotImplementedError
 
+    def describe(self, sim: HandSim, init: dict) -> dict:
+        """The privileged quantities the success rule looks at (for reports)."""
+        return {}
+
     # helpers
     @staticmethod
     def set_free(sim: HandSim, joint: str, pos, quat) -> None:
@@ -125,6 +129,7 @@ class EpisodeResult:
     success: bool
     cause: str  # "success" or the failure cause
     steps: int
+    final: dict = field(default_factory=dict)  # task.describe() at the end
     records: list[StepRecord] = field(default_factory=list)
 
 
@@ -203,13 +208,11 @@ def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool 
         obs, done = env.step(a)
         if record:
             records.append(StepRecord(t0 + (k + 1) * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image")))
-        if expert is None and env.success():
-            pass
         if done:
             break
     ok = env.success()
     cause = "success" if ok else task.failure(env.sim, env.init)
-    return EpisodeResult(task.name, seed, env.init, ok, cause, env.t, records)
+    return EpisodeResult(task.name, seed, env.init, ok, cause, env.t, task.describe(env.sim, env.init), records)
 
 
 class Motion:

@@ -18,6 +18,13 @@ def add_sim_commands(sub) -> None:
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_demos)
 
+    e = sub.add_parser("experts", help="success rates of the scripted experts on a seed set, failures by cause")
+    e.add_argument("--task", default="all", help="a task name or 'all'")
+    e.add_argument("--seeds", default="100:150", help="'A:B' (half-open range) or a comma list")
+    e.add_argument("--out", default=None, help="also write the results as JSON here")
+    e.add_argument("--no-progress", action="store_true")
+    e.set_defaults(func=_experts)
+
 
 def _demos(args: argparse.Namespace) -> int:
     from .demos import generate
@@ -29,4 +36,23 @@ def _demos(args: argparse.Namespace) -> int:
         causes[r["cause"]] = causes.get(r["cause"], 0) + 1
     print(json.dumps({"task": args.task, "episodes": len(rows), "out": str(args.out), "success_rate": round(sum(r["success"] for r in rows) / max(len(rows), 1), 3),
                       "causes": causes, "seconds": round(time.perf_counter() - t0, 1)}))
+    return 0
+
+
+def _experts(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from . import TASKS
+    from .evaluate import evaluate, parse_seeds
+
+    names = sorted(TASKS) if args.task == "all" else [args.task]
+    seeds = parse_seeds(args.seeds)
+    results = [evaluate(n, seeds, progress=not args.no_progress) for n in names]
+    for r in results:
+        print(json.dumps({k: v for k, v in r.items() if k != "failed"} | {"failed_seeds": [f["seed"] for f in r["failed"]]}))
+    if args.out:
+        path = Path(args.out)
+        tmp = path.with_name(path.name + ".part")
+        tmp.write_text(json.dumps({"seeds": args.seeds, "results": results}, indent=2))
+        tmp.replace(path)
     return 0

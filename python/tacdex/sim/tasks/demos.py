@@ -12,7 +12,7 @@ def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_na
     from ..logwriter import open_writer
 
     meta = {"source": "tacdex.sim demos", "task": res.task, "seed": str(res.seed), "init": json.dumps(res.init),
-            "success": str(res.success).lower(), "cause": res.cause, "steps": str(res.steps), "control_hz": str(CONTROL_HZ)}
+            "success": str(res.success).lower(), "cause": res.cause, "final": json.dumps(res.final), "steps": str(res.steps), "control_hz": str(CONTROL_HZ)}
     tmp = path.with_name(path.name + ".part")
     w = open_writer(tmp, metadata=meta)
     try:
@@ -37,7 +37,6 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     env = TaskEnv(task, image=True, taxels=True)
-    it = range(episodes)
     bar = None
     if progress:
         try:
@@ -49,14 +48,14 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
     rows = []
     s = seed
     try:
-        for i in it:
+        for i in range(episodes):
             while True:
                 res = run_episode(task, s, env=env, record=True)
                 s += 1
                 if res.success or not only_success:
                     break
             path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names)
-            rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps})
+            rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps, "final": res.final})
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(success=f"{sum(r['success'] for r in rows)}/{len(rows)}")

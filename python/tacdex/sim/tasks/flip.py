@@ -80,8 +80,9 @@ class Flip(Task):
             return "on_edge"
         return "held_flipped"
 
-    def debug(self, sim):
-        return round(self.tilt(sim), 1), sim.body_pose("cap")[0].round(3)
+    def describe(self, sim: HandSim, init: dict) -> dict:
+        p, _ = sim.body_pose("cap")
+        return {"tilt_deg": round(self.tilt(sim), 1), "cap_xyz": [round(float(v), 3) for v in p]}
 
     def expert(self, env: TaskEnv):
         """Stand the cap on its rim by closing the grasp on it, then tip it over towards its

@@ -71,8 +71,8 @@ class OpenBox(Task):
             return "lid_partly_open"
         return "lid_shut"
 
-    def debug(self, sim):
-        return (round(self.lid_angle(sim), 1), sim.body_pose("box")[0].round(3), sim.wrist_pose()[0].round(3))
+    def describe(self, sim: HandSim, init: dict) -> dict:
+        return {"lid_deg": round(self.lid_angle(sim), 1), "box_shift_m": round(self.box_shift(sim, init), 4)}
 
     # ---- expert ----------------------------------------------------------------------
     def expert(self, env: TaskEnv):

@@ -68,8 +68,8 @@ class Reorient(Task):
             return "still_held"
         return "wrong_yaw"
 
-    def debug(self, sim):
-        return round(self.yaw_error(sim, {"target_yaw": 0.0} | getattr(self, "_init", {})), 1), round(self.tilt(sim), 1)
+    def describe(self, sim: HandSim, init: dict) -> dict:
+        return {"yaw_error_deg": round(self.yaw_error(sim, init), 1), "tilt_deg": round(self.tilt(sim), 1)}
 
     def expert(self, env: TaskEnv):
         """Grasp the bottle where it stands (no lift: the table carries its weight), turn
