@@ -14,7 +14,7 @@ from tacdex.sim.tasks.base import quat_axis_angle, quat_mul, quat_yaw
 
 # the fast suite's seeds per task and the full set (slow)
 FAST_SEEDS = {"open_box": [0, 1, 2], "reorient": [0, 1, 2], "flip": [0, 1, 2], "assembly": [0, 1, 2]}
-FULL_SEEDS = list(range(100, 130))
+FULL_SEEDS = list(range(100, 200))  # the measured set (`tacdex sim experts --seeds 100:200`)
 RATE = 0.9
 
 
@@ -131,7 +131,7 @@ def test_sim_demos_writes_readable_episodes(tmp_path):
     from tacdex.io import read_episode
 
     out = tmp_path / "demos"
-    cmd = [sys.executable, "-m", "tacdex.cli", "sim", "demos", "--task", "open_box", "--episodes", "1", "--out", str(out), "--no-progress"]
+    cmd = [sys.executable, "-m", "tacdex.cli", "sim", "demos", "--task", "reorient", "--episodes", "1", "--out", str(out), "--no-progress"]
     run = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr
     summary = json.loads(run.stdout.strip().splitlines()[-1])
@@ -144,6 +144,10 @@ def test_sim_demos_writes_readable_episodes(tmp_path):
     assert ep.joints.shape == (n, 16)
     assert np.allclose(np.linalg.norm(ep.actions[:, 3:7], axis=1), 1.0, atol=1e-6)
     assert "diagonal" in ep.images and all(im is not None for im in ep.images["diagonal"])
+    assert np.abs(ep.forces).max() > 0  # the grasp shows up on the pads
+    meta = ep.metadata["episode"]
+    assert meta["task"] == "reorient" and meta["success"] == str(rows[0]["success"]).lower()
+    assert set(json.loads(meta["init"])) == {"bottle_xy", "yaw", "target_yaw"}
 
 
 def test_observation_and_action_format():
