@@ -59,6 +59,11 @@ demo: $(EXT_STAMP)
 bench: $(EXT_STAMP)
 	cargo bench -p tactile_core --bench featurize -- --noplot
 	$(PY) benches/featurize.py
+	cargo bench -p paxini_driver --bench decode -- --noplot
+	$(PY) benches/driver.py
+	$(PY) benches/pretrain.py
+	$(PY) benches/policy.py
+	$(PY) benches/sim.py
 
 clean:
 	cargo clean
