@@ -100,6 +100,19 @@ def test_reorient_success_detection():
 
 
 @pytest.mark.parametrize("name", sorted(FAST_SEEDS))
+def test_start_state_hand_clear_of_objects(name):
+    """The hand's start pose touches nothing (a start overlap shoves the objects)."""
+    env = _env(name)
+    sim = env.sim
+    for seed in (0, 5, 11, 117, 125):
+        env.reset(seed)
+        for i in range(sim.data.ncon):
+            c = sim.data.contact[i]
+            bodies = {int(sim.model.geom_bodyid[c.geom1]), int(sim.model.geom_bodyid[c.geom2])}
+            assert not (bodies & sim.hand_bodies), f"{name} seed {seed}: the hand touches {[sim.model.body(b).name for b in bodies]} at the start"
+
+
+@pytest.mark.parametrize("name", sorted(FAST_SEEDS))
 def test_expert_fast_seeds(name):
     if name not in TASKS:
         pytest.skip(f"task {name} not built")

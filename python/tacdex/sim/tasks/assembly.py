@@ -27,6 +27,8 @@ YAW_TOL = 10.0
 
 class Assembly(Task):
     name = "assembly"
+    steer_m_per_rad = 0.12  # tuned on seeds 0-39
+    center_gain = 1.0  # the pull point on the channel axis (0.5 left 4 of seeds 100:200 stuck at the mouth)
     start_wrist = (0.15, 0.0, 0.2)
 
     def scene(self, spec: mujoco.MjSpec) -> None:
@@ -86,16 +88,16 @@ class Assembly(Task):
         return {"depth_m": round(self.depth(sim), 4), "yaw_deg": round(self.peg_yaw(sim), 1)}
 
     def expert(self, env: TaskEnv):
-        """Index and middle fingers bent down behind the peg, pulling it into the channel
-        with the pads; the pull line is steered by the peg's measured lateral offset."""
+        """The index finger bent down behind the peg, pulling it into the channel with its
+        pad; the pull point is steered by the peg's measured yaw and lateral offset."""
         sim = env.sim
         m = Motion(env)
         v = sim.driver_vector
         quat = np.array([1.0, 0, 0, 0])
-        q = v({"0": 1.57, "4": 1.57, "12": 0.0})  # thumb out to the side, clear of the peg
+        q = v({"0": 1.57, "12": 0.0})  # index bent down; thumb out to the side, clear of the peg
         pads = sim.fk_taxels(np.zeros(3), quat, q).reshape(-1, 15, 3)
         names = sim.sensor_names
-        tips = np.stack([pads[names.index("index_tip")], pads[names.index("middle_tip")]]).reshape(-1, 3)
+        tips = pads[names.index("index_tip")]
         face = np.array([tips[:, 0].min(), tips[:, 1].mean(), tips[:, 2].min()])  # pads' pulling line, rel. to wrist
 
         def wrist_for(point):
@@ -109,7 +111,11 @@ class Assembly(Task):
             p, _ = sim.body_pose("peg")
             if self.depth(sim) > INSERT_M + 0.008:
                 break
-            target = np.array([p[0] + PEG[0] - 0.006, -0.3 * p[1], m.pos[2]])
+            # a point pull: off the peg's centre line against its yaw (squares it up), and
+            # towards the channel's axis
+            psi = wrap(yaw_of(sim.body_pose("peg")[1]))
+            d = float(np.clip(-self.steer_m_per_rad * psi, -0.015, 0.015))
+            target = np.array([p[0] + PEG[0] - 0.006, p[1] + d - self.center_gain * p[1], m.pos[2]])
             goal = wrist_for([target[0] - 0.01, target[1], back[2]])
             yield from m.move(goal, quat, q, 0.1)
         yield from m.move(m.pos + [0.02, 0, 0.0], quat, q, 0.4)

@@ -24,7 +24,7 @@ PUSHED_M = 0.03
 
 class OpenBox(Task):
     name = "open_box"
-    start_wrist = (0.22, 0.0, 0.2)
+    start_wrist = (0.25, 0.0, 0.3)
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         box = spec.worldbody.add_body(name="box", pos=[0, 0, HALF[2]])
@@ -91,6 +91,7 @@ class OpenBox(Task):
         hinge = box + [-HALF[0], 0.0, HALF[2] + LID_T]
         r = 2 * HALF[0] + TAB[0]  # radius of the tab's middle from the hinge
         under = hinge + [r, 0.0, -LID_T - 0.006]
+        yield from m.move(m.pos, quat, fingers, 0.8)  # turn round up high, clear of the box
         yield from m.move(wrist_for(under + [0.03, 0, 0.04]), quat, fingers, 1.0)
         yield from m.move(wrist_for(under + [0.03, 0, -0.008]), quat, fingers, 1.0)
         yield from m.move(wrist_for(under + [0.0, 0, -0.008]), quat, fingers, 0.8)
