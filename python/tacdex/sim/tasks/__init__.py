@@ -6,22 +6,12 @@ expert, `tacdex sim demos` writes expert demonstrations as MCAP logs."""
 from __future__ import annotations
 
 from .base import CONTROL_HZ, STEP_LIMIT, EpisodeResult, Task, TaskEnv, run_episode
+from .assembly import Assembly
+from .flip import Flip
 from .open_box import OpenBox
+from .reorient import Reorient
 
-TASKS: dict[str, type[Task]] = {"open_box": OpenBox}
-try:
-    from .reorient import Reorient
-
-    TASKS["reorient"] = Reorient
-except ImportError:  # pragma: no cover
-    pass
-for _mod, _cls in (("flip", "Flip"), ("assembly", "Assembly")):
-    try:
-        import importlib
-
-        TASKS[_mod] = getattr(importlib.import_module(f"{__name__}.{_mod}"), _cls)
-    except (ImportError, AttributeError):
-        pass
+TASKS: dict[str, type[Task]] = {"open_box": OpenBox, "reorient": Reorient, "flip": Flip, "assembly": Assembly}
 
 
 def make_task(name: str) -> Task:
@@ -31,4 +21,4 @@ def make_task(name: str) -> Task:
         raise ValueError(f"unknown task {name!r}: choose from {', '.join(TASKS)}") from None
 
 
-__all__ = ["CONTROL_HZ", "STEP_LIMIT", "TASKS", "EpisodeResult", "Task", "TaskEnv", "make_task", "run_episode"]
+__all__ = ["Assembly", "Flip", "OpenBox", "Reorient", "CONTROL_HZ", "STEP_LIMIT", "TASKS", "EpisodeResult", "Task", "TaskEnv", "make_task", "run_episode"]

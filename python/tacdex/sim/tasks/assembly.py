@@ -107,15 +107,28 @@ class Assembly(Task):
         back = p + [PEG[0] + 0.012, 0.0, -PEG[2] + 0.006]  # behind the peg's back face, low
         yield from m.move(wrist_for(back + [0.02, 0, 0.06]), quat, q, 1.2)
         yield from m.move(wrist_for(back + [0.0, 0, 0.0]), quat, q, 0.8)
-        for _ in range(100):
+        history: list[float] = []
+        nudge, stalls = 0.0, 0
+        for _ in range(140):
             p, _ = sim.body_pose("peg")
-            if self.depth(sim) > INSERT_M + 0.008:
+            depth = self.depth(sim)
+            if depth > INSERT_M + 0.008:
                 break
+            history.append(depth)
+            if len(history) > 10 and history[-1] - history[-11] < 0.0005 and stalls < 4:
+                # stalled at the mouth: back off, then pull off-centre (alternating sides)
+                # for a while to turn the peg's front corner off the edge it caught on
+                stalls += 1
+                history.clear()
+                yield from m.move(m.pos + [0.012, 0, 0], quat, q, 0.3)
+                nudge = (1 if stalls % 2 else -1) * np.sign(p[1] or 1.0) * 0.012
             # a point pull: off the peg's centre line against its yaw (squares it up), and
             # towards the channel's axis
             psi = wrap(yaw_of(sim.body_pose("peg")[1]))
             d = float(np.clip(-self.steer_m_per_rad * psi, -0.015, 0.015))
-            target = np.array([p[0] + PEG[0] - 0.006, p[1] + d - self.center_gain * p[1], m.pos[2]])
+            target = np.array([p[0] + PEG[0] - 0.006, p[1] + d - self.center_gain * p[1] + nudge, m.pos[2]])
+            if len(history) > 6:
+                nudge = 0.0
             goal = wrist_for([target[0] - 0.01, target[1], back[2]])
             yield from m.move(goal, quat, q, 0.1)
         yield from m.move(m.pos + [0.02, 0, 0.0], quat, q, 0.4)

@@ -21,7 +21,7 @@ from typing import Callable, Iterator
 import mujoco
 import numpy as np
 
-from ..env import PALM_DOWN, HandSim
+from ..env import HandSim
 from ..model import SimConfig
 from ..taxels import TaxelConfig
 

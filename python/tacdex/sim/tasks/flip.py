@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_axis_angle, quat_mul, quat_yaw, rotate, up_of
+from .base import Motion, Task, TaskEnv, quat_yaw, up_of
 from .grasp import Grasp
 
 RADIUS, HALF_H = 0.025, 0.012

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_mul, quat_yaw, rotate, up_of, wrap, yaw_of
+from .base import Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
 from .grasp import Grasp
 
 RADIUS, HALF_H = 0.02, 0.04
