@@ -190,7 +190,8 @@ class TaskEnv:
 def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool = False, image: bool | None = None,
                 policy: Callable[[dict], np.ndarray] | None = None) -> EpisodeResult:
     """Roll out the task's expert (or `policy(obs) -> action`) from `seed` until it ends or
-    the step limit; returns the outcome and, with `record`, every step."""
+    the step limit; returns the outcome and, with `record`, every step: the observation at
+    step k (joints, tactile, image) with the action chosen at step k, at time k / CONTROL_HZ."""
     env = env or TaskEnv(task, image=bool(image) if image is not None else record, taxels=record)
     obs = env.reset(seed)
     records: list[StepRecord] = []
@@ -205,9 +206,9 @@ def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool 
                 break
         else:
             a = policy(obs)
+        if record:  # what was observed at step k, with the action taken on it (BC pairs)
+            records.append(StepRecord(t0 + k * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image")))
         obs, done = env.step(a)
-        if record:
-            records.append(StepRecord(t0 + (k + 1) * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image")))
         if done:
             break
     ok = env.success()

@@ -49,11 +49,13 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
     s = seed
     try:
         for i in range(episodes):
-            while True:
+            for _try in range(20):
                 res = run_episode(task, s, env=env, record=True)
                 s += 1
                 if res.success or not only_success:
                     break
+            else:
+                raise RuntimeError(f"{task_name}: the expert failed 20 seeds in a row (last {s - 1}: {res.cause})")
             path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names)
             rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps, "final": res.final})
             if bar is not None:
