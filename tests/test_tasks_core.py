@@ -186,3 +186,20 @@ def test_experts_cli_reports_causes(tmp_path):
     assert run.returncode == 0, run.stderr
     res = json.loads(out.read_text())["results"][0]
     assert res["episodes"] == 2 and sum(res["causes"].values()) == 2
+
+
+def test_demo_episode_fits_the_policy_buffer(tmp_path):
+    """A demo, read back and its PNGs decoded, maps onto tacdex.policy's replay buffer keys."""
+    pytest.importorskip("PIL")
+    from tacdex.io import read_episode
+    from tacdex.policy.replay_buffer import episode_from_log
+    from tacdex.sim.tasks.demos import generate
+
+    rows = generate("assembly", 1, tmp_path, seed=0, progress=False)
+    ep = read_episode(tmp_path / rows[0]["file"])
+    images = np.stack([ep.image("diagonal", i) for i in range(len(ep))])
+    e = episode_from_log({"joints": ep.joints, "forces": ep.forces, "force_valid": ep.force_valid, "actions": ep.actions, "images": images})
+    n = rows[0]["steps"]
+    assert e["image"].shape == (n, 96, 96, 3) and e["action"].shape == (n, 23) and e["arm_pose"].shape == (n, 7)
+    # the arm pose the buffer derives is the previous step's commanded wrist pose
+    assert np.allclose(e["arm_pose"][1:], e["action"][:-1, :7], atol=1e-6)
