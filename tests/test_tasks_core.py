@@ -203,3 +203,18 @@ def test_demo_episode_fits_the_policy_buffer(tmp_path):
     assert e["image"].shape == (n, 96, 96, 3) and e["action"].shape == (n, 23) and e["arm_pose"].shape == (n, 7)
     # the arm pose the buffer derives is the previous step's commanded wrist pose
     assert np.allclose(e["arm_pose"][1:], e["action"][:-1, :7], atol=1e-6)
+
+
+def test_unseen_object_variants_change_the_model():
+    from tacdex.sim.tasks import flip, open_box
+
+    env = TaskEnv(open_box.OpenBox(**open_box.UNSEEN["stiff_hinge"]), image=False, taxels=False)
+    m = env.sim.model
+    assert m.jnt_stiffness[m.joint("lid_hinge").id] == pytest.approx(0.002)
+    assert m.dof_damping[m.jnt_dofadr[m.joint("lid_hinge").id]] == pytest.approx(0.01)
+    env = TaskEnv(flip.Flip(**flip.UNSEEN["heavy_cap"]), image=False, taxels=False)
+    assert env.sim.model.body("cap").mass[0] == pytest.approx(0.12)
+    with pytest.raises(ValueError, match="unknown flip parameters"):
+        flip.Flip(colour="red")
+    r = run_episode(env.task, 100, env=env)
+    assert r.cause in {"success", "not_flipped", "on_edge", "off_table", "still_held", "held_flipped"}

@@ -23,18 +23,36 @@ POS = (0.0, 0.0)
 FLIP_DEG = 30.0
 
 
+#: The cap's physical and visual parameters (the defaults are the training object);
+#: `UNSEEN` holds variants for generalisation tests (colour, mass, friction).
+DEFAULT_PARAMS = {"mass": 0.05, "friction": 1.0, "rolling_friction": 0.003, "rgba": (0.25, 0.35, 0.8, 1.0)}
+UNSEEN = {
+    "green_cap": {"rgba": (0.2, 0.7, 0.3, 1.0)},
+    "heavy_cap": {"mass": 0.12},
+    "slippery_cap": {"friction": 0.5},
+    "light_cap": {"mass": 0.02},
+}
+
+
 class Flip(Task):
     name = "flip"
     start_wrist = (0.0, 0.0, 0.25)
     scoop_close = {"12": 1.4, "0": 1.6, "2": 0.6, "3": 0.3, "4": 1.6, "6": 0.6, "7": 0.3, "14": 0.7, "15": 0.7}
     scoop_height = 0.8  # of the cap's half-height: where the fingers close (tuned on seeds 0-7)
 
+    def __init__(self, **params):
+        unknown = set(params) - set(DEFAULT_PARAMS)
+        if unknown:
+            raise ValueError(f"unknown flip parameters {sorted(unknown)}: use {sorted(DEFAULT_PARAMS)}")
+        self.params = DEFAULT_PARAMS | params
+
     def scene(self, spec: mujoco.MjSpec) -> None:
+        P = self.params
         b = spec.worldbody.add_body(name="cap", pos=[POS[0], POS[1], HALF_H])
         b.add_freejoint(name="cap_free")
-        g = b.add_geom(name="cap_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RADIUS, HALF_H, 0], mass=0.05,
-                       rgba=[0.25, 0.35, 0.8, 1])
-        g.friction = [1.0, 0.005, 0.003]
+        g = b.add_geom(name="cap_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RADIUS, HALF_H, 0], mass=P["mass"],
+                       rgba=list(P["rgba"]))
+        g.friction = [P["friction"], 0.005, P["rolling_friction"]]
         g.condim = 6  # rolling friction: a ribbed cap on its rim doesn't roll away like a wheel
         mark = b.add_geom(name="cap_top_mark", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * RADIUS, 0.0008, 0],
                           pos=[0, 0, HALF_H], rgba=[0.9, 0.15, 0.1, 1], contype=0, conaffinity=0, mass=0.0)

@@ -22,20 +22,39 @@ OPEN_DEG = 60.0
 PUSHED_M = 0.03
 
 
+#: The object's physical and visual parameters (the defaults are the training objects);
+#: `UNSEEN` holds variants for generalisation tests (colour, mass, friction, hinge).
+DEFAULT_PARAMS = {"box_mass": 0.5, "box_friction": 1.0, "lid_mass": 0.025, "hinge_damping": 0.002, "hinge_stiffness": 0.0,
+                  "box_rgba": (0.2, 0.45, 0.75, 1.0), "lid_rgba": (0.85, 0.75, 0.3, 1.0)}
+UNSEEN = {
+    "red_box": {"box_rgba": (0.75, 0.2, 0.2, 1.0), "lid_rgba": (0.3, 0.3, 0.3, 1.0)},
+    "light_slippery": {"box_mass": 0.25, "box_friction": 0.5},
+    "heavy_lid": {"lid_mass": 0.06},
+    "stiff_hinge": {"hinge_damping": 0.01, "hinge_stiffness": 0.002},
+}
+
+
 class OpenBox(Task):
     name = "open_box"
     start_wrist = (0.25, 0.0, 0.3)
 
+    def __init__(self, **params):
+        unknown = set(params) - set(DEFAULT_PARAMS)
+        if unknown:
+            raise ValueError(f"unknown open_box parameters {sorted(unknown)}: use {sorted(DEFAULT_PARAMS)}")
+        self.params = DEFAULT_PARAMS | params
+
     def scene(self, spec: mujoco.MjSpec) -> None:
         box = spec.worldbody.add_body(name="box", pos=[0, 0, HALF[2]])
         box.add_freejoint(name="box_free")
-        g = box.add_geom(name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(HALF), mass=0.5, rgba=[0.2, 0.45, 0.75, 1])
-        g.friction = [1.0, 0.005, 0.0001]
+        P = self.params
+        g = box.add_geom(name="box_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(HALF), mass=P["box_mass"], rgba=list(P["box_rgba"]))
+        g.friction = [P["box_friction"], 0.005, 0.0001]
         lid = box.add_body(name="lid", pos=[-HALF[0], 0, HALF[2] + LID_T])
         lid.add_joint(name="lid_hinge", type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, -1, 0], range=[0, np.deg2rad(120)],
-                      damping=0.002, limited=mujoco.mjtLimited.mjLIMITED_TRUE)
+                      damping=P["hinge_damping"], stiffness=P["hinge_stiffness"], limited=mujoco.mjtLimited.mjLIMITED_TRUE)
         plate = lid.add_geom(name="lid_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[HALF[0], HALF[1], LID_T], pos=[HALF[0], 0, 0],
-                             mass=0.025, rgba=[0.85, 0.75, 0.3, 1])
+                             mass=P["lid_mass"], rgba=list(P["lid_rgba"]))
         plate.friction = [0.8, 0.005, 0.0001]
         tab = lid.add_geom(name="tab_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=[TAB[0], TAB[1], LID_T],
                            pos=[2 * HALF[0] + TAB[0], 0, 0], mass=0.005, rgba=[0.9, 0.3, 0.2, 1])
