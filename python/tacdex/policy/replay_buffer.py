@@ -199,11 +199,20 @@ def load_mcap_dir(directory: str | os.PathLike, out: Optional[str | os.PathLike]
         raise FileNotFoundError(f"no .mcap episodes under {directory}")
     rb = ReplayBuffer.create(out)
     for f in tqdm(files, desc="episodes", disable=not progress):
-        ep = read_episode(str(f))
-        if not isinstance(ep, Mapping):
-            ep = {k: getattr(ep, k) for k in dir(ep) if not k.startswith("_") and isinstance(getattr(ep, k), np.ndarray)}
-        rb.add_episode(episode_from_log(ep))
+        rb.add_episode(episode_from_log(log_arrays(read_episode(str(f)))))
     return rb
+
+
+def log_arrays(ep) -> Mapping:
+    """A `tacdex.io.Episode` as the arrays `episode_from_log` takes: its numpy fields, and
+    the first camera (by name) decoded to uint8 (H, W, 3) frames (None where missing)."""
+    if isinstance(ep, Mapping):
+        return ep
+    arrays = {k: v for k, v in vars(ep).items() if isinstance(v, np.ndarray)}
+    if ep.images:
+        camera = sorted(ep.images)[0]
+        arrays["images"] = [ep.image(camera, i) for i in range(len(ep.images[camera]))]
+    return arrays
 
 
 def open_data(path: str | os.PathLike, progress: bool = True) -> ReplayBuffer:
@@ -215,7 +224,7 @@ def open_data(path: str | os.PathLike, progress: bool = True) -> ReplayBuffer:
     if p.is_file() and p.suffix == ".mcap":
         from tacdex.io import read_episode
 
-        return ReplayBuffer.from_episodes([episode_from_log(read_episode(str(p)))])
+        return ReplayBuffer.from_episodes([episode_from_log(log_arrays(read_episode(str(p))))])
     if p.is_dir():
         return load_mcap_dir(p, progress=progress)
     raise FileNotFoundError(f"--data {p}: not a replay buffer (zarr), an .mcap file or a directory of them")
