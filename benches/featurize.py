@@ -87,7 +87,12 @@ def main():
     t_refill = best_of(lambda: scratch.fill(1.0), args.repeats)
 
     single = 2000
-    t_single = best_of(lambda: [hand.featurize(joints[i], forces[i]) for i in range(single)], 3) / single
+
+    def single_calls():
+        for i in range(single):
+            hand.featurize(joints[i], forces[i])
+
+    t_single = best_of(single_calls, 3) / single
 
     rows = [
         ("featurize, all outputs (frames/s)", n / t_all),
@@ -121,6 +126,12 @@ def main():
             pin.framesForwardKinematics(model, data, q)
 
     t_pin = best_of(pin_fk, 3) / single
+    import tacdex_core
+
+    robot = tacdex_core.Robot.from_urdf(urdf)
+    q_ours = np.zeros((n, robot.num_dof))
+    q_ours[:, [robot.joint_names.index(name) for name in hand.joint_names]] = joints
+    t_ours_fk = best_of(lambda: robot.link_poses(q_ours), 3) / n
     frame_ids = {name: model.getFrameId(name, pin.BODY) for name in set(hand.sensor_links) | {"palm_lower"}}
     py_frames = 200
     t_py = best_of(
@@ -128,9 +139,11 @@ def main():
     ) / py_frames
     per_frame = t_all / n
     print(f"\npinocchio {pin.__version__} FK + {model.nframes} frame placements, per frame from Python: {t_pin * 1e6:.2f} us")
+    print(f"tacdex_core Robot.link_poses, all {len(robot.link_names)} links, batched, per frame: {t_ours_fk * 1e6:.2f} us")
     print(f"per-frame Python preprocessing (pinocchio + numpy): {t_py * 1e3:.2f} ms/frame ({1 / t_py:,.0f} frames/s)")
     print("\nratios (same run)")
     print(f"  featurize per frame / pinocchio FK-only per frame: {per_frame / t_pin:8.3f}   (target <= 1.0)")
+    print(f"  tacdex_core FK per frame / pinocchio FK per frame:  {t_ours_fk / t_pin:8.3f}")
     print(f"  featurize throughput / Python preprocessing:       {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
     print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 20 us)")
     print(f"  all outputs: {n / t_all:,.0f} frames/s fresh, {n / t_reuse:,.0f} frames/s into reused buffers (target >= 500,000)")

@@ -2,6 +2,7 @@
 use std::sync::Arc;
 
 use pyo3::prelude::*;
+use rayon::prelude::*;
 use tactile_core::{Pose, Robot};
 
 use crate::arrays::{f64_input, to_numpy};
@@ -90,19 +91,26 @@ impl PyRobot {
         let data = py.allow_threads(move || {
             let program = robot.program(base, None);
             let slots: Vec<usize> = (0..links).map(|l| program.slot(l).expect("all links reached")).collect();
-            let mut poses = vec![Pose::IDENTITY; program.num_slots()];
             let mut out = vec![0.0f64; frames * links * 16];
-            for (f, frame) in out.chunks_mut(links * 16).enumerate() {
-                program.run(&input.data[f * dof..(f + 1) * dof], &mut poses);
-                for (l, &slot) in slots.iter().enumerate() {
-                    let m = poses[slot].to_matrix();
-                    for r in 0..4 {
-                        for c in 0..4 {
-                            frame[l * 16 + r * 4 + c] = m[(r, c)];
+            // Blocks of frames over the thread pool, one pose scratch per worker.
+            const BLOCK: usize = 64;
+            out.par_chunks_mut(BLOCK * links * 16).enumerate().for_each_init(
+                || vec![Pose::IDENTITY; program.num_slots()],
+                |poses, (b, block)| {
+                    for (i, frame) in block.chunks_mut(links * 16).enumerate() {
+                        let f = b * BLOCK + i;
+                        program.run(&input.data[f * dof..(f + 1) * dof], poses);
+                        for (l, &slot) in slots.iter().enumerate() {
+                            let m = poses[slot].to_matrix();
+                            for r in 0..4 {
+                                for c in 0..4 {
+                                    frame[l * 16 + r * 4 + c] = m[(r, c)];
+                                }
+                            }
                         }
                     }
-                }
-            }
+                },
+            );
             out
         });
         let shape: Vec<usize> = if single { vec![links, 4, 4] } else { vec![frames, links, 4, 4] };
