@@ -104,7 +104,11 @@ def plot_tactile_image(hand, raw_force, path: Path):
     image = hand.tactile_image(raw_force)
     fig, axes = plt.subplots(1, 3, figsize=(10, 3.6))
     for axis, ax in enumerate(axes):
-        im = ax.imshow(image[axis], cmap="coolwarm" if axis < 2 else "magma_r")
+        if axis < 2:  # shear: signed, so centre the diverging map on zero
+            m = float(np.abs(image[axis]).max()) or 1.0
+            im = ax.imshow(image[axis], cmap="coolwarm", vmin=-m, vmax=m)
+        else:
+            im = ax.imshow(image[axis], cmap="magma_r", vmin=0)
         ax.set_title(f"force axis {'xyz'[axis]} (raw/50)")
         fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle("Whole-hand tactile image (T-DEX input): tips on top, pads below; thumb, index, middle, ring")
