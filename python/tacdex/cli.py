@@ -17,16 +17,22 @@ COMMAND_MODULES = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="tacdex", description="3D tactile representation, pretraining and policies")
-    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMAND_MODULES:
+def optional_modules(names):
+    """The modules among `names` that exist. A module that is missing is skipped; one that
+    exists but fails to import (a missing dependency inside it) raises."""
+    for name in names:
         try:
-            module = importlib.import_module(name)
+            yield importlib.import_module(name)
         except ModuleNotFoundError as err:
             if err.name and (name == err.name or name.startswith(err.name + ".")):
                 continue
             raise
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tacdex", description="3D tactile representation, pretraining and policies")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module in optional_modules(COMMAND_MODULES):
         module.add_commands(subparsers)
     return parser
 

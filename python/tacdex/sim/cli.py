@@ -4,7 +4,6 @@ each providing `add_sim_commands(sim_subparsers)`."""
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import time
 
@@ -31,13 +30,9 @@ def add_commands(subparsers) -> None:
     play.add_argument("--no-progress", action="store_true")
     play.set_defaults(func=_play)
 
-    for name in SIM_COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name and (name == err.name or name.startswith(err.name + ".")):
-                continue
-            raise
+    from tacdex.cli import optional_modules
+
+    for module in optional_modules(SIM_COMMAND_MODULES):
         module.add_sim_commands(sub)
 
 
