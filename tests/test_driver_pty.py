@@ -276,7 +276,12 @@ def test_ten_minutes_two_ports_1khz_zero_loss(tmp_path):
     rec.send_signal(signal.SIGINT)
     summary = finish(rec, timeout=120)
     assert summary["blocks_recorded"] == sum(e["blocks_sent"] for e in em) == 2 * 4 * frames
-    assert all(v == 0 for v in summary["errors"].values()), summary["errors"]
+    # The emulators close their ptys when done while the recorder is still reading, which
+    # counts as read errors; every block had arrived by then (asserted above). Nothing
+    # may have been dropped by the decoder.
+    decode_errors = {k: v for k, v in summary["errors"].items() if k != "read_errors"}
+    assert all(v == 0 for v in decode_errors.values()), summary["errors"]
+    assert summary["errors"].get("read_errors", 0) <= len(links), summary["errors"]
 
 
 def test_gen3_request_response_recording(tmp_path):
