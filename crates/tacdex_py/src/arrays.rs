@@ -95,35 +95,14 @@ impl<'py> Forces<'py> {
 #[macro_export]
 macro_rules! with_forces {
     ($py:expr, $forces:expr, |$slice:ident| $body:expr) => {
+        $crate::with_forces!(@arms $py, $forces, $slice, $body, F32 F64 I16 I32 I64 U8 I8)
+    };
+    (@arms $py:expr, $forces:expr, $slice:ident, $body:expr, $($variant:ident)*) => {
         match &$forces {
-            $crate::arrays::Forces::F32(a) => {
+            $($crate::arrays::Forces::$variant(a) => {
                 let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
                 $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::F64(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::I16(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::I32(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::I64(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::U8(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
-            $crate::arrays::Forces::I8(a) => {
-                let $slice = a.as_slice().map_err(|_| $crate::errors::value_error("raw_force is not readable"))?;
-                $py.allow_threads(|| $body)
-            }
+            })*
         }
     };
 }
