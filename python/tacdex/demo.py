@@ -1,8 +1,9 @@
 """`make demo` / `tacdex demo`: load the default hand, featurise a batch of frames, print
 throughput and write pictures (the taxel layouts before and after canonicalisation as in
-the paper's figure 3, the hand's taxels with their force arrows, the tactile image); then,
-at toy scale, simulate play data with the MuJoCo hand and pretrain the tactile encoder on
-it (loss curve). Ends with a summary (also in summary.json)."""
+the paper's figure 3, the hand's taxels with their force arrows, the tactile image); then
+the whole method end to end at a small scale in the simulator (`tacdex bench --scale demo`:
+play data, pretraining, demonstrations, `ours` and `dp` trained and evaluated), ending with
+the success tables, their pictures, rollout GIFs and a summary (also in summary.json)."""
 from __future__ import annotations
 
 import argparse
@@ -117,19 +118,28 @@ def plot_tactile_image(hand, raw_force, path: Path):
     plt.close(fig)
 
 
-def run_pipeline(out: Path, seed: int, episodes: int = 6, steps: int = 200, pretrain_steps: int = 200) -> dict:
-    """Simulated play data -> featurised cache -> force-based pretraining, at toy scale."""
-    from tacdex.cli import main as cli
+def run_pipeline(out: Path, seed: int) -> dict:
+    """The whole method end to end at the `demo` scale of `tacdex bench`: simulated play
+    data, force-based pretraining, expert demonstrations of the flip task, `ours` and `dp`
+    trained and evaluated on held-out seeds, the tables and rollout GIFs."""
+    import shutil
 
-    play, pre = out / "play", out / "pretrain"
-    print(f"\n[2/3] simulating {episodes} play episodes x {steps} frames ...", flush=True)
-    cli(["sim", "play", "--episodes", str(episodes), "--steps", str(steps), "--out", str(play), "--seed", str(seed)])
-    print(f"\n[3/3] force-based pretraining for {pretrain_steps} steps on the play data ...", flush=True)
-    cli(["pretrain", "--data", str(play), "--out", str(pre), "--steps", str(pretrain_steps), "--batch-size", "64",
-         "--eval-every", "50", "--no-resume"])
-    metrics = json.loads((pre / "metrics.json").read_text())
-    return {"play_data": str(play), "pretrain_dir": str(pre), "pretrain_loss_curve": str(pre / "loss_curve.png"),
-            "pretrain_best": metrics.get("best", metrics)}
+    from tacdex.bench import make_config, run_bench
+
+    bench_dir = out / "bench"
+    if bench_dir.exists():  # the demo shows a fresh run, not a resumed one
+        shutil.rmtree(bench_dir)
+    print("\n[2/2] the pipeline end to end (tacdex bench --scale demo): play data, pretraining, demonstrations, "
+          "two policies trained and evaluated ...", flush=True)
+    summary = run_bench(make_config("demo", {"seed": seed}), bench_dir)
+    print("\n" + (bench_dir / "results.md").read_text())
+    t1 = {r["label"]: f"{r['successes']}/{r['n']}" for r in summary["table_I"]}
+    t3 = {r["label"]: f"{r['successes']}/{r['n']}" for r in summary["table_III"]}
+    return {"bench_dir": str(bench_dir), "success_table_I": t1, "success_table_III": t3,
+            "bench_pictures": [str(p) for p in sorted(bench_dir.glob("table_*.png"))],
+            "rollout_gifs": [str(p) for p in sorted((bench_dir / "gifs").glob("*.gif"))],
+            "pretrain_loss_curve": str(bench_dir / "pretrain" / "canonical-lf+nf" / "loss_curve.png"),
+            "bench_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
 
 
 def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) -> dict:
@@ -138,7 +148,7 @@ def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) 
     matplotlib.use("Agg")
     out.mkdir(parents=True, exist_ok=True)
     hand = tacdex.load_hand()
-    print(f"[1/3] loaded {hand!r}")
+    print(f"[1/2] loaded {hand!r}")
     print(f"generating {frames:,} synthetic frames ...", flush=True)
     joints, forces = synthetic_frames(hand, min(frames, 2000), seed)
     reps = int(np.ceil(frames / len(joints)))
@@ -182,7 +192,7 @@ def add_commands(subparsers) -> None:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--features-only", action="store_true", help="skip the simulated play data and pretraining")
+    parser.add_argument("--features-only", action="store_true", help="skip the simulated pipeline (play data, pretraining, policies)")
     parser.set_defaults(func=lambda args: run(args.out, args.frames, args.seed, not args.features_only) and 0)
 
 
@@ -191,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("out/demo"))
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--features-only", action="store_true", help="skip the simulated play data and pretraining")
+    parser.add_argument("--features-only", action="store_true", help="skip the simulated pipeline (play data, pretraining, policies)")
     args = parser.parse_args(argv)
     run(args.out, args.frames, args.seed, not args.features_only)
     return 0

@@ -1,0 +1,162 @@
+"""What a benchmark run does, as one typed record per scale.
+
+`tiny` is for the test suite (a minute, numbers meaningless), `demo` is `make demo`'s
+end-to-end run (one task, ours against DP, about 10 minutes on 2 cores), `small` fits this
+project's 2-core CPU budget (at most 2 hours for two tasks, every method), `paper` is sized
+for a GPU machine (the published pretraining and policy settings). Every field can be
+overridden on the command line (`tacdex bench --set train_steps=800`), and the exact record
+is written to `<out>/bench_config.json` with the results.
+"""
+from __future__ import annotations
+
+import ast
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any, Optional
+
+MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
+ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
+EVAL_ABLATIONS = ("spatial", "force")  # Table III: evaluation-time ablations of `ours`
+
+#: The published success rates (real robot, Table I of the paper), shown beside ours.
+PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
+
+#: Which pretraining each method's encoder needs: (node features, objective) or "byol".
+PRETRAINING = {
+    "ours": ("canonical", "lf+nf"),
+    "ours-no-cr": ("no_cr", "lf+nf"),
+    "ours-no-nf": ("canonical", "lf"),
+    "ours-no-lf": ("canonical", "nf"),
+    "tdex": "byol",
+}
+
+
+@dataclass
+class BenchConfig:
+    scale: str = "small"
+    tasks: tuple = ("open_box", "flip")
+    methods: tuple = MAIN_METHODS + ABLATION_METHODS
+    eval_ablations: tuple = EVAL_ABLATIONS
+    seed: int = 0
+    # play data and pretraining
+    play_episodes: int = 24
+    play_steps: int = 200
+    pretrain_steps: int = 250
+    pretrain_batch: int = 128
+    byol_steps: int = 200  # 0: T-DEX trains its CNN from scratch with the policy
+    byol_batch: int = 128
+    # demonstrations and policy training
+    demos: int = 40  # successful expert episodes per task
+    train_steps: int = 500
+    train_batch: int = 32
+    policy_overrides: tuple = ("vision.widths=(16,32,64,128)", "train.lr=3e-4", "train.lr_warmup_steps=50",
+                             "train.checkpoint_every=250")
+    # evaluation
+    eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
+    eval_episodes: int = 8
+    eval_step_limit: Optional[int] = None  # None: the task's own limit
+    success_hold_steps: int = 10  # an episode ends early once success has held this many steps
+    generalisation_tasks: tuple = ("open_box", "flip")
+    generalisation_methods: tuple = ("ours",)
+    generalisation_episodes: int = 4
+    gif_episodes: int = 1  # rollouts saved as GIFs per (task, method)
+    workers: int = 2  # evaluation processes
+    threads: int = 2  # torch threads for pretraining and policy training
+
+    def to_dict(self) -> dict:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2)
+
+    def validate(self) -> None:
+        from tacdex.policy import METHODS
+        from tacdex.sim.tasks import TASKS
+
+        for t in self.tasks + self.generalisation_tasks:
+            if t not in TASKS:
+                raise ValueError(f"unknown task {t!r}; choose from {', '.join(TASKS)}")
+        for m in self.methods + self.generalisation_methods:
+            if m not in METHODS:
+                raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+        for a in self.eval_ablations:
+            if a not in EVAL_ABLATIONS:
+                raise ValueError(f"unknown evaluation-time ablation {a!r}; choose from {', '.join(EVAL_ABLATIONS)}")
+        if self.eval_ablations and "ours" not in self.methods:
+            raise ValueError("evaluation-time ablations apply to `ours`: add it to --methods or pass --ablations ''")
+        missing = [m for m in self.generalisation_methods if m not in self.methods]
+        if missing and self.generalisation_episodes > 0:
+            raise ValueError(f"generalisation methods {missing} are not among the trained methods")
+        for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.eval_seed < self.seed + 10 * self.demos:
+            raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
+
+    def pretrainings(self) -> list[str]:
+        """The pretraining runs the chosen methods need, as names (`canonical-lf+nf`, `byol`...)."""
+        names = []
+        for m in self.methods:
+            p = PRETRAINING.get(m)
+            if p is None or (p == "byol" and self.byol_steps <= 0):
+                continue
+            name = pretraining_name(p)
+            if name not in names:
+                names.append(name)
+        return names
+
+
+def pretraining_name(p) -> str:
+    return "byol" if p == "byol" else f"{p[0]}-{p[1]}"
+
+
+SCALES: dict[str, BenchConfig] = {
+    "tiny": BenchConfig(
+        scale="tiny", tasks=("flip",), methods=("ours", "dp"), play_episodes=2, play_steps=40, pretrain_steps=3,
+        pretrain_batch=16, byol_steps=0, demos=2, train_steps=3, train_batch=4,
+        policy_overrides=("vision.widths=(8,16,16,32)", "unet.down_dims=(16,32,64)", "train.lr_warmup_steps=1",
+                          "train.checkpoint_every=3", "diffusion.num_inference_steps=2"),
+        eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1),
+    "demo": BenchConfig(
+        scale="demo", tasks=("flip",), methods=("ours", "dp"), play_episodes=8, pretrain_steps=150, pretrain_batch=64,
+        byol_steps=0, demos=15, train_steps=300, eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
+    "small": BenchConfig(),
+    "paper": BenchConfig(
+        scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
+        pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
+        train_batch=64, policy_overrides=(), eval_episodes=20, generalisation_methods=MAIN_METHODS,
+        generalisation_episodes=10, workers=4, threads=8),
+}
+
+
+def parse_value(text: str) -> Any:
+    try:
+        return ast.literal_eval(text)
+    except (ValueError, SyntaxError):
+        return text
+
+
+def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[str] | None = None) -> BenchConfig:
+    """The scale's config with `overrides` (field -> value) and `sets` ("field=value") applied."""
+    if scale not in SCALES:
+        raise ValueError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
+    changes: dict[str, Any] = dict(overrides or {})
+    for item in sets or []:
+        key, eq, raw = item.partition("=")
+        if not eq:
+            raise ValueError(f"--set {item!r} is not of the form field=value (e.g. train_steps=800)")
+        changes[key.strip()] = parse_value(raw)
+    names = {f.name: f for f in dataclasses.fields(BenchConfig)}
+    for k, v in list(changes.items()):
+        if k not in names:
+            raise ValueError(f"unknown bench field {k!r}; fields: {', '.join(names)}")
+        if isinstance(getattr(SCALES[scale], k), tuple):
+            changes[k] = tuple(v) if isinstance(v, (list, tuple)) else tuple(x for x in str(v).split(",") if x)
+    cfg = dataclasses.replace(SCALES[scale], **changes)
+    cfg.validate()
+    return cfg
+
+
+__all__ = ["ABLATION_METHODS", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
+           "make_config", "pretraining_name"]

@@ -1,0 +1,275 @@
+"""`tacdex bench`: the whole 3DTacDex pipeline, every method side by side, in simulation.
+
+Stages, in order, each under `<out>/`:
+
+1. `play/`: simulated play data (MCAP logs), featurised once into `play_cache/`;
+2. `pretrain/<name>/`: the tactile pretrainings the methods need (force-based with the
+   canonical or raw-position features and the LF+NF / LF / NF objectives; BYOL for T-DEX);
+3. `demos/<task>/`: scripted-expert demonstrations, and `demos/<task>.zarr`, their replay buffer;
+4. `policies/<task>/<method>/`: one diffusion policy per task and method;
+5. `eval/`: every policy on held-out seeds (and `ours` with the evaluation-time ablations,
+   and the generalisation runs on unseen objects), rollouts as GIFs under `gifs/`;
+6. the tables (`results.md`, `table_*.png`, `results.json`).
+
+A finished stage leaves its marker and is skipped when the command is run again, so a run
+that was killed resumes where it stopped (a policy's training resumes from `latest.pt`).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from .config import PRETRAINING, BenchConfig, pretraining_name
+from .rollout import EvalJob, run_jobs
+
+DONE = "bench_done.json"
+STAGES = ("pretrain", "demos", "train", "evaluate")
+
+
+def _write_json(path: Path, obj) -> None:
+    tmp = path.with_name(path.name + ".part")
+    tmp.write_text(json.dumps(obj, indent=2))
+    os.replace(tmp, path)
+
+
+def _done(d: Path) -> Optional[dict]:
+    f = d / DONE
+    return json.loads(f.read_text()) if f.exists() else None
+
+
+class Bench:
+    def __init__(self, cfg: BenchConfig, out: str | os.PathLike, progress: bool = True, log: Callable[[str], None] = print):
+        cfg.validate()
+        self.cfg = cfg
+        self.out = Path(out)
+        self.progress = progress
+        self.log = log
+        path = self.out / "timings.json"
+        self.timings: dict[str, float] = json.loads(path.read_text()) if path.exists() else {}
+
+    # -- bookkeeping ---------------------------------------------------------------------
+    def _stage(self, name: str, d: Path, fn: Callable[[], dict]) -> dict:
+        found = _done(d)
+        if found is not None:
+            self.log(f"[bench] {name}: done before, skipped")
+            return found
+        self.log(f"[bench] {name} ...")
+        t0 = time.perf_counter()
+        d.mkdir(parents=True, exist_ok=True)
+        info = fn() or {}
+        info["seconds"] = round(time.perf_counter() - t0, 1)
+        self._record_time(name, info["seconds"])
+        _write_json(d / DONE, info)
+        self.log(f"[bench] {name}: {info['seconds']:.0f} s")
+        return info
+
+    def _record_time(self, name: str, seconds: float) -> None:
+        """Stage times go to timings.json as each stage ends, so a killed run keeps them."""
+        path = self.out / "timings.json"
+        timings = json.loads(path.read_text()) if path.exists() else {}
+        timings[name] = seconds
+        timings["total_s"] = round(sum(v for k, v in timings.items() if k != "total_s"), 1)
+        _write_json(path, timings)
+        self.timings = timings
+
+    def _check_config(self) -> None:
+        """A run directory belongs to one configuration: resuming with another is refused."""
+        self.out.mkdir(parents=True, exist_ok=True)
+        path = self.out / "bench_config.json"
+        mine = self.cfg.to_dict()
+        if path.exists():
+            old = json.loads(path.read_text())
+            keep = ("workers", "threads")  # how the run executes, not what it computes
+            diff = sorted(k for k in set(old) | set(mine) if k not in keep and old.get(k) != mine.get(k))
+            if diff:
+                raise ValueError(f"{self.out} holds a run with other settings ({', '.join(diff)}); use another --out or the same settings")
+        _write_json(path, mine)
+
+    # -- stages --------------------------------------------------------------------------
+    def play(self) -> dict:
+        def make() -> dict:
+            from tacdex.sim.play import PlayConfig, generate
+
+            paths = generate(self.out / "play", self.cfg.play_episodes, seed=self.cfg.seed, cfg=PlayConfig(steps=self.cfg.play_steps),
+                             progress=self.progress)
+            return {"episodes": len(paths)}
+
+        return self._stage("play data", self.out / "play", make)
+
+    def pretrain(self, name: str) -> Path:
+        d = self.out / "pretrain" / name
+
+        def make() -> dict:
+            import tacdex
+
+            hand = tacdex.load_hand()
+            c = self.cfg
+            if name == "byol":
+                from tacdex.pretrain.byol import BYOLConfig, pretrain_byol
+                from tacdex.pretrain.data import open_play_data
+
+                cache = open_play_data(self.out / "play", self.out / "play_cache", hand=hand, progress=self.progress)
+                bc = BYOLConfig(steps=c.byol_steps, batch_size=c.byol_batch, eval_every=max(1, c.byol_steps // 2), seed=c.seed,
+                                progress=self.progress)
+                m = pretrain_byol(bc, cache, d, hand)
+                return {"best": m.get("best"), "step": m.get("step")}
+            from tacdex.pretrain.config import PretrainConfig
+            from tacdex.pretrain.train import pretrain
+
+            feature, objective = name.rsplit("-", 1)
+            pc = PretrainConfig()
+            pc.model.feature = feature
+            pc.objective.objective = objective
+            pc.optim.steps = c.pretrain_steps
+            pc.optim.batch_size = c.pretrain_batch
+            pc.run.eval_every = max(1, c.pretrain_steps // 2)
+            pc.run.save_every = max(1, c.pretrain_steps // 2)
+            pc.run.num_threads = c.threads
+            pc.run.seed = c.seed
+            pc.run.progress = self.progress
+            pc.data.cache_dir = str(self.out / "play_cache")
+            pc.validate()
+            m = pretrain(pc, self.out / "play", d, hand=hand)
+            return {"best": m.get("best"), "step": m.get("step")}
+
+        self._stage(f"pretrain {name}", d, make)
+        return d / "best.pt" if (d / "best.pt").exists() else d / "last.pt"
+
+    def demos(self, task: str) -> Path:
+        d = self.out / "demos" / task
+        zarr_path = self.out / "demos" / f"{task}.zarr"
+
+        def make() -> dict:
+            import shutil
+
+            from tacdex.policy.replay_buffer import load_mcap_dir
+            from tacdex.sim.tasks.demos import generate
+
+            rows = generate(task, self.cfg.demos, d, seed=self.cfg.seed, progress=self.progress, only_success=True)
+            if zarr_path.exists():
+                shutil.rmtree(zarr_path)
+            buf = load_mcap_dir(d, out=zarr_path, progress=self.progress)
+            return {"episodes": len(rows), "steps": int(buf.n_steps), "seeds": [r["seed"] for r in rows]}
+
+        self._stage(f"demos {task}", d, make)
+        return zarr_path
+
+    def train(self, task: str, method: str, data: Path, pretrained: dict[str, Path]) -> Path:
+        d = self.out / "policies" / task / method
+
+        def make() -> dict:
+            from tacdex.policy import method_config
+            from tacdex.policy.train import train
+
+            c = self.cfg
+            p = PRETRAINING.get(method)
+            ckpt = pretrained.get(pretraining_name(p)) if p is not None else None
+            overrides = list(c.policy_overrides) + [f"train.num_steps={c.train_steps}", f"train.batch_size={c.train_batch}",
+                                                    f"train.threads={c.threads}", f"train.seed={c.seed}"]
+            cfg = method_config(method, overrides, pretrained=str(ckpt) if ckpt is not None else None)
+            summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
+            hist = summary["history"]
+            return {"steps": summary["step"], "train_time_s": round(summary["train_time_s"], 1),
+                    "loss_first": hist[0][1] if hist else None, "loss_last": hist[-1][1] if hist else None,
+                    "pretrained": str(ckpt) if ckpt is not None else None}
+
+        self._stage(f"train {task}/{method}", d, make)
+        return d / "policy.pt"
+
+    def eval_jobs(self, policies: dict[tuple[str, str], Path]) -> list[EvalJob]:
+        from tacdex.sim.tasks import flip, open_box
+
+        c = self.cfg
+        ev = self.out / "eval"
+        gifs = self.out / "gifs"
+        for p in (ev, gifs, ev / "generalisation"):
+            p.mkdir(parents=True, exist_ok=True)
+        seeds = [c.eval_seed + i for i in range(c.eval_episodes)]
+        jobs = []
+
+        def job(task, label, policy, seeds, out, **kw):
+            gif = str(gifs / f"{task}_{label}.gif") if c.gif_episodes > 0 and kw.get("variant") is None else None
+            jobs.append(EvalJob(task=task, label=label, policy=str(policy), seeds=seeds, out=str(out), step_limit=c.eval_step_limit,
+                                success_hold_steps=c.success_hold_steps, gif=gif, **kw))
+
+        for (task, method), policy in policies.items():
+            job(task, method, policy, seeds, ev / f"{task}_{method}.json")
+            if method == "ours":
+                for a in c.eval_ablations:
+                    job(task, f"ours+{a}", policy, seeds, ev / f"{task}_ours+{a}.json", ablation=a)
+        unseen = {"open_box": open_box.UNSEEN, "flip": flip.UNSEEN}
+        gseeds = seeds[: c.generalisation_episodes]
+        for task in c.generalisation_tasks:
+            for method in c.generalisation_methods:
+                if (task, method) not in policies or not gseeds:
+                    continue
+                for variant in unseen.get(task, {}):
+                    job(task, method, policies[(task, method)], gseeds, ev / "generalisation" / f"{task}_{method}_{variant}.json", variant=variant)
+        return [j for j in jobs if not Path(j.out).exists()]
+
+    def evaluate(self, policies: dict[tuple[str, str], Path]) -> None:
+        jobs = self.eval_jobs(policies)
+        if not jobs:
+            self.log("[bench] evaluation: done before, skipped")
+            return
+        n = sum(len(j.seeds) for j in jobs)
+        self.log(f"[bench] evaluation: {len(jobs)} jobs, {n} episodes, {self.cfg.workers} processes ...")
+        t0 = time.perf_counter()
+        run_jobs(jobs, self.cfg.workers, progress=self.progress)
+        self._record_time("evaluation", round(time.perf_counter() - t0, 1))
+
+    def experts(self) -> dict:
+        """The scripted experts on the same held-out seeds: what the tasks allow."""
+        path = self.out / "eval" / "experts.json"
+        if path.exists():
+            return json.loads(path.read_text())
+        from tacdex.sim.tasks.evaluate import evaluate
+
+        seeds = [self.cfg.eval_seed + i for i in range(self.cfg.eval_episodes)]
+        res = {t: evaluate(t, seeds) for t in self.cfg.tasks}
+        _write_json(path, res)
+        return res
+
+    # -- the whole run -------------------------------------------------------------------
+    def run(self, stop_after: Optional[str] = None) -> Optional[dict]:
+        """All stages; `stop_after` one of STAGES ends the run early (e.g. to prepare data)."""
+        from .report import write_report
+
+        if stop_after is not None and stop_after not in STAGES:
+            raise ValueError(f"unknown stage {stop_after!r}; choose from {', '.join(STAGES)}")
+
+        t0 = time.perf_counter()
+        self._check_config()
+        c = self.cfg
+        pretrained: dict[str, Path] = {}
+        needs = c.pretrainings()
+        if needs:
+            self.play()
+            for name in needs:
+                pretrained[name] = self.pretrain(name)
+        if stop_after == "pretrain":
+            return None
+        data = {task: self.demos(task) for task in c.tasks}
+        if stop_after == "demos":
+            return None
+        policies: dict[tuple[str, str], Path] = {}
+        for task in c.tasks:
+            for method in c.methods:
+                policies[(task, method)] = self.train(task, method, data[task], pretrained)
+        if stop_after == "train":
+            return None
+        self.evaluate(policies)
+        t1 = time.perf_counter()
+        experts = self.experts()
+        self._record_time("experts on the evaluation seeds", round(time.perf_counter() - t1, 1))
+        summary = write_report(self.out, c, experts, self.timings)
+        self.log(f"[bench] done in {(time.perf_counter() - t0) / 60:.1f} min this run "
+                 f"({self.timings['total_s'] / 60:.1f} min of stages in all); tables in {self.out / 'results.md'}")
+        return summary
+
+
+def run_bench(cfg: BenchConfig, out: str | os.PathLike, progress: bool = True, stop_after: Optional[str] = None) -> Optional[dict]:
+    return Bench(cfg, out, progress=progress).run(stop_after)

@@ -1,0 +1,200 @@
+"""The benchmark's tables, in the layout of the paper's: Table I (methods x tasks), Table II
+(ablations of the representation and the pretraining), Table III (evaluation-time
+ablations: spatial or force information removed), the generalisation test on unseen
+objects, and the experts on the same seeds. Markdown (`results.md`), pictures
+(`table_*.png`) and everything as JSON (`results.json`)."""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+from .config import ABLATION_METHODS, MAIN_METHODS, PAPER_TABLE_I, BenchConfig
+
+LABELS = {
+    "ours": "Ours (canonical GAT + force pretraining)",
+    "tdex": "T-DEX",
+    "dp": "DP (no tactile)",
+    "hato": "HATO",
+    "gnn": "GNN (raw 9-D, no pretraining)",
+    "ours-no-cr": "w/o canonical representation",
+    "ours-no-pre": "w/o pretraining",
+    "ours-no-nf": "w/o net-force loss",
+    "ours-no-lf": "w/o local-force loss",
+    "ours+spatial": "w/o spatial information (sensor poses frozen)",
+    "ours+force": "w/o force information (forces zeroed)",
+}
+
+
+def load_results(out: Path) -> tuple[dict, dict]:
+    """(task, label) -> result, and (task, method, variant) -> result."""
+    main, gen = {}, {}
+    ev = out / "eval"
+    for f in sorted(ev.glob("*.json")):
+        r = json.loads(f.read_text())
+        if "job" in r:
+            main[(r["job"]["task"], r["job"]["label"])] = r
+    for f in sorted((ev / "generalisation").glob("*.json")):
+        r = json.loads(f.read_text())
+        j = r["job"]
+        gen[(j["task"], j["label"], j["variant"])] = r
+    return main, gen
+
+
+def cell(r: dict | None) -> str:
+    if r is None:
+        return "-"
+    return f"{r['successes']}/{r['n']} ({100 * r['successes'] / max(r['n'], 1):.0f}%)"
+
+
+def rate(r: dict | None) -> float | None:
+    return None if r is None else 100.0 * r["successes"] / max(r["n"], 1)
+
+
+def table(rows: list[str], tasks: list[str], main: dict, reference: dict | None = None) -> tuple[str, list[dict]]:
+    head = "| method | " + " | ".join(tasks) + " | average |" + (" paper (real robot, avg.) |" if reference else "")
+    sep = "|---|" + "---|" * (len(tasks) + 1) + ("---|" if reference else "")
+    lines, records = [head, sep], []
+    for label in rows:
+        rs = [main.get((t, label)) for t in tasks]
+        if all(r is None for r in rs):
+            continue
+        got = [r for r in rs if r is not None]
+        succ, n = sum(r["successes"] for r in got), sum(r["n"] for r in got)
+        avg = f"{succ}/{n} ({100 * succ / max(n, 1):.0f}%)"
+        ref = f" {reference[label]}% |" if reference and label in reference else (" - |" if reference else "")
+        lines.append(f"| {LABELS.get(label, label)} | " + " | ".join(cell(r) for r in rs) + f" | {avg} |" + ref)
+        records.append({"label": label, "per_task": {t: (None if r is None else {"successes": r["successes"], "n": r["n"], "causes": r["causes"]})
+                                                      for t, r in zip(tasks, rs)}, "successes": succ, "n": n})
+    return "\n".join(lines), records
+
+
+def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, reference: dict | None = None) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    if not records:
+        return
+    groups = tasks + ["average"]
+    width = 0.8 / len(records)
+    fig, ax = plt.subplots(figsize=(2.0 + 1.6 * len(groups) + 0.25 * len(records), 4.2))
+    cmap = plt.get_cmap("tab10")
+    for k, rec in enumerate(records):
+        vals = []
+        for t in tasks:
+            r = rec["per_task"][t]
+            vals.append(np.nan if r is None else 100 * r["successes"] / max(r["n"], 1))
+        vals.append(100 * rec["successes"] / max(rec["n"], 1))
+        x = np.arange(len(groups)) + (k - (len(records) - 1) / 2) * width
+        ax.bar(x, vals, width, label=LABELS.get(rec["label"], rec["label"]), color=cmap(k % 10))
+        if reference and rec["label"] in reference:
+            ax.plot([x[-1] - width / 2, x[-1] + width / 2], [reference[rec["label"]]] * 2, color="k", lw=2)
+    if reference:
+        ax.plot([], [], color="k", lw=2, label="paper, real robot (avg.)")
+    ax.set_xticks(np.arange(len(groups)), groups)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(0, 105)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
+    ax.grid(axis="y", alpha=0.3)
+    fig.tight_layout()
+    tmp = path.with_name(path.name + ".part.png")
+    fig.savefig(tmp, dpi=110)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def generalisation_table(gen: dict, main: dict) -> tuple[str, list[dict]]:
+    if not gen:
+        return "", []
+    lines = ["| task | method | training object | " + " | ".join(sorted({v for _, _, v in gen})) + " |"]
+    variants = sorted({v for _, _, v in gen})
+    lines.append("|---|---|---|" + "---|" * len(variants))
+    records = []
+    for task, method in sorted({(t, m) for t, m, _ in gen}):
+        cells = [cell(gen.get((task, method, v))) for v in variants]
+        lines.append(f"| {task} | {method} | {cell(main.get((task, method)))} | " + " | ".join(cells) + " |")
+        records.append({"task": task, "method": method, "training_object": main.get((task, method), {}).get("successes"),
+                        "variants": {v: (None if (task, method, v) not in gen else {"successes": gen[(task, method, v)]["successes"],
+                                                                                   "n": gen[(task, method, v)]["n"]}) for v in variants}})
+    return "\n".join(lines), records
+
+
+def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> dict:
+    out = Path(out)
+    main, gen = load_results(out)
+    tasks = list(cfg.tasks)
+    t1, r1 = table([m for m in MAIN_METHODS if m in cfg.methods], tasks, main, PAPER_TABLE_I)
+    t2, r2 = table(["ours"] + [m for m in ABLATION_METHODS if m in cfg.methods], tasks, main)
+    t3, r3 = table(["ours"] + [f"ours+{a}" for a in cfg.eval_ablations], tasks, main)
+    tg, rg = generalisation_table(gen, main)
+    plot_table(r1, tasks, f"Table I: success on held-out seeds (scale {cfg.scale}, {cfg.eval_episodes} episodes per cell)", out / "table_I.png", PAPER_TABLE_I)
+    plot_table(r2, tasks, "Table II: ablations of the representation and the pretraining", out / "table_II.png")
+    plot_table(r3, tasks, "Table III: evaluation-time ablations of ours", out / "table_III.png")
+    exp_line = ", ".join(f"{t} {round(e['success_rate'] * e['episodes'])}/{e['episodes']}" for t, e in experts.items())
+    gifs = sorted(p.name for p in (out / "gifs").glob("*.gif")) if (out / "gifs").exists() else []
+    md = [
+        f"# tacdex bench: scale `{cfg.scale}`",
+        "",
+        f"Simulated tasks {', '.join(tasks)}; {cfg.demos} expert demonstrations per task; policies trained {cfg.train_steps} steps "
+        f"at batch {cfg.train_batch}; evaluated on {cfg.eval_episodes} held-out seeds from {cfg.eval_seed} per cell "
+        f"(an episode ends at the step limit or once success has held {cfg.success_hold_steps} steps). "
+        f"Scripted experts on the same seeds: {exp_line}. Stage times: {timings.get('total_s', 0) / 60:.1f} min in all. "
+        "The exact configuration is in `bench_config.json`.",
+        "",
+        "## Table I: methods",
+        "",
+        t1,
+        "",
+        "## Table II: ablations (canonical representation, pretraining, its two losses)",
+        "",
+        t2,
+        "",
+        "## Table III: evaluation-time ablations of ours",
+        "",
+        t3,
+        "",
+    ]
+    if tg:
+        md += ["## Generalisation: unseen objects (colour, shape details, mass, friction, hinge)", "", tg, ""]
+    md += ["## Failure causes", ""]
+    for (task, label), r in sorted(main.items()):
+        md.append(f"- {task} / {label}: " + ", ".join(f"{k} {v}" for k, v in sorted(r["causes"].items())))
+    if gifs:
+        md += ["", "## Rollouts", "", "First evaluation episode of each policy: " + ", ".join(f"`gifs/{g}`" for g in gifs)]
+    md.append("")
+    tmp = out / "results.md.part"
+    tmp.write_text("\n".join(md))
+    os.replace(tmp, out / "results.md")
+    summary = {"scale": cfg.scale, "tasks": tasks, "table_I": r1, "table_II": r2, "table_III": r3, "generalisation": rg,
+               "experts": {t: {k: v for k, v in e.items() if k != "failed"} for t, e in experts.items()}, "timings": timings}
+    tmp = out / "results.json.part"
+    tmp.write_text(json.dumps(summary, indent=2))
+    os.replace(tmp, out / "results.json")
+    return summary
+
+
+def export_results(out: str | os.PathLike, dest: str | os.PathLike) -> Path:
+    """Copy what a reader needs (tables, pictures, GIFs, per-job results, configuration,
+    timings, training curves) from a run directory, without the data and checkpoints."""
+    import shutil
+
+    out, dest = Path(out), Path(dest)
+    dest.mkdir(parents=True, exist_ok=True)
+    for name in ("results.md", "results.json", "bench_config.json", "timings.json", "table_I.png", "table_II.png", "table_III.png"):
+        if (out / name).exists():
+            shutil.copy2(out / name, dest / name)
+    for sub in ("eval", "gifs"):
+        if (out / sub).exists():
+            shutil.copytree(out / sub, dest / sub, dirs_exist_ok=True)
+    for curve in (out / "policies").glob("*/*/loss_curve.png"):
+        task, method = curve.parent.parent.name, curve.parent.name
+        (dest / "curves").mkdir(exist_ok=True)
+        shutil.copy2(curve, dest / "curves" / f"policy_{task}_{method}.png")
+    for curve in (out / "pretrain").glob("*/loss_curve.png"):
+        (dest / "curves").mkdir(exist_ok=True)
+        shutil.copy2(curve, dest / "curves" / f"pretrain_{curve.parent.name}.png")
+    return dest

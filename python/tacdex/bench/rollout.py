@@ -1,0 +1,166 @@
+"""Trained policies rolled out in the simulated tasks, on held-out seeds.
+
+An episode runs until the task's step limit, or ends early once the success rule has held
+for `success_hold_steps` consecutive control steps (a lid that stays open, a cap that stays
+flipped): transient successes do not count, and finished episodes do not waste time.
+`EvalJob`s are plain records so that they can run in worker processes (`run_jobs`).
+"""
+from __future__ import annotations
+
+import json
+import os
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+
+@dataclass
+class EvalJob:
+    task: str
+    label: str  # the row of the table: a method, or "ours+spatial" for an evaluation-time ablation
+    policy: str  # path of policy.pt
+    seeds: list
+    out: str  # result JSON
+    ablation: Optional[str] = None
+    variant: Optional[str] = None  # an unseen-object variant of the task (generalisation)
+    step_limit: Optional[int] = None
+    success_hold_steps: int = 10
+    gif: Optional[str] = None  # write the first episode as a GIF here
+    threads: int = 1
+
+
+@dataclass
+class EpisodeOutcome:
+    seed: int
+    success: bool
+    cause: str
+    steps: int
+    seconds: float
+    final: dict = field(default_factory=dict)
+
+
+def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
+    from tacdex.sim.tasks import TASKS, TaskEnv
+    from tacdex.sim.tasks import flip, open_box
+
+    params = {}
+    if variant is not None:
+        unseen = {"open_box": open_box.UNSEEN, "flip": flip.UNSEEN}.get(task_name, {})
+        if variant not in unseen:
+            raise ValueError(f"task {task_name!r} has no unseen variant {variant!r} (has {sorted(unseen)})")
+        params = unseen[variant]
+    task = TASKS[task_name](**params)
+    if step_limit is not None:
+        task.step_limit = int(step_limit)
+    return TaskEnv(task, image=True, taxels=True)
+
+
+def policy_obs(obs: dict) -> dict:
+    """A task observation in the keys `Policy.act` reads."""
+    return {"image": obs["image"], "joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+
+
+def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None) -> EpisodeOutcome:
+    t0 = time.perf_counter()
+    obs = env.reset(seed)
+    policy.reset(seed)
+    if frames is not None:
+        frames.append(obs["image"])
+    held = 0
+    for _ in range(env.task.step_limit):
+        obs, done = env.step(policy.act(policy_obs(obs)))
+        if frames is not None:
+            frames.append(obs["image"])
+        held = held + 1 if env.success() else 0
+        if done or held >= hold:
+            break
+    ok = env.success()
+    cause = "success" if ok else env.task.failure(env.sim, env.init)
+    return EpisodeOutcome(int(seed), bool(ok), cause, int(env.t), round(time.perf_counter() - t0, 2), env.task.describe(env.sim, env.init))
+
+
+def write_gif(frames: list, path: str | os.PathLike, fps: float = 10.0, scale: int = 2) -> None:
+    from PIL import Image
+
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)).resize((f.shape[1] * scale, f.shape[0] * scale), Image.NEAREST) for f in frames]
+    tmp = Path(f"{path}.part")
+    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
+    os.replace(tmp, path)
+
+
+def run_job(job: EvalJob) -> dict:
+    """Roll out one policy on the job's seeds; writes and returns the result record."""
+    import torch
+
+    from tacdex.policy import Policy
+
+    torch.set_num_threads(job.threads)
+    env = make_env(job.task, job.variant, job.step_limit)
+    policy = Policy.load(job.policy, ablation=job.ablation)
+    episodes = []
+    t0 = time.perf_counter()
+    try:
+        for i, seed in enumerate(job.seeds):
+            frames = [] if (job.gif and i == 0) else None
+            episodes.append(rollout(env, policy, seed, job.success_hold_steps, frames))
+            if frames:
+                write_gif(frames, job.gif)
+    finally:
+        env.sim.close()
+    result = {"job": asdict(job), "episodes": [asdict(e) for e in episodes], "successes": sum(e.success for e in episodes),
+              "n": len(episodes), "seconds": round(time.perf_counter() - t0, 1)}
+    causes: dict[str, int] = {}
+    for e in episodes:
+        causes[e.cause] = causes.get(e.cause, 0) + 1
+    result["causes"] = causes
+    tmp = Path(f"{job.out}.part")
+    tmp.write_text(json.dumps(result, indent=2))
+    os.replace(tmp, job.out)
+    return result
+
+
+def _worker(job: EvalJob) -> dict:
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    return run_job(job)
+
+
+def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[dict]:
+    """Run the jobs in `workers` processes (spawned: MuJoCo's GL contexts and torch's thread
+    pools do not survive fork), longest first; results in the jobs' order."""
+    if not jobs:
+        return []
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=sum(len(j.seeds) for j in jobs), desc="evaluate", unit="ep", dynamic_ncols=True)
+    results: dict[int, dict] = {}
+    try:
+        if workers <= 1:
+            for i, job in enumerate(jobs):
+                results[i] = run_job(job)
+                if bar is not None:
+                    bar.update(len(job.seeds))
+                    bar.set_postfix_str(f"{job.task}/{job.label} {results[i]['successes']}/{results[i]['n']}")
+        else:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(workers) as pool:
+                pending = {pool.apply_async(_worker, (job,)): i for i, job in enumerate(jobs)}
+                while pending:
+                    done = [r for r in pending if r.ready()]
+                    for r in done:
+                        i = pending.pop(r)
+                        results[i] = r.get()  # re-raises a worker's exception here
+                        if bar is not None:
+                            bar.update(len(jobs[i].seeds))
+                            bar.set_postfix_str(f"{jobs[i].task}/{jobs[i].label} {results[i]['successes']}/{results[i]['n']}")
+                    if not done:
+                        time.sleep(0.2)
+    finally:
+        if bar is not None:
+            bar.close()
+    return [results[i] for i in range(len(jobs))]

@@ -1,0 +1,108 @@
+"""`tacdex bench` end to end at the tiny scale: every stage runs, the tables and pictures are
+written, a second run resumes without redoing anything, and bad settings are refused."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tacdex.bench import Bench, make_config
+from tacdex.bench.report import export_results
+from tacdex.cli import main as cli
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench") / "run"
+    cfg = make_config("tiny")
+    summary = Bench(cfg, out, progress=False, log=lambda s: None).run()
+    return cfg, out, summary
+
+
+def test_every_stage_leaves_its_outputs(tiny_run):
+    cfg, out, summary = tiny_run
+    assert (out / "pretrain" / "canonical-lf+nf" / "best.pt").exists()
+    assert (out / "demos" / "flip.zarr").exists()
+    for m in cfg.methods:
+        assert (out / "policies" / "flip" / m / "policy.pt").exists()
+    for name in ("results.md", "results.json", "table_I.png", "table_II.png", "table_III.png", "bench_config.json", "timings.json"):
+        assert (out / name).stat().st_size > 0, name
+    md = (out / "results.md").read_text()
+    assert "## Table I" in md and "## Table III" in md and "78%" in md  # the paper's figure beside ours
+
+
+def test_tables_count_every_episode(tiny_run):
+    cfg, out, summary = tiny_run
+    rows = {r["label"]: r for r in summary["table_I"]}
+    assert set(rows) == {"ours", "dp"}
+    for r in rows.values():
+        assert r["n"] == cfg.eval_episodes and 0 <= r["successes"] <= r["n"]
+        causes = r["per_task"]["flip"]["causes"]
+        assert sum(causes.values()) == cfg.eval_episodes
+    labels = [r["label"] for r in summary["table_III"]]
+    assert labels == ["ours", "ours+spatial", "ours+force"]
+    gen = summary["generalisation"]
+    assert gen and set(gen[0]["variants"]) == {"green_cap", "heavy_cap", "slippery_cap", "light_cap"}
+    for v in gen[0]["variants"].values():
+        assert v["n"] == cfg.generalisation_episodes
+    # held-out seeds: disjoint from the demonstrations'
+    demo_seeds = set(json.loads((out / "demos" / "flip" / "bench_done.json").read_text())["seeds"])
+    ev = json.loads((out / "eval" / "flip_ours.json").read_text())
+    assert demo_seeds.isdisjoint(e["seed"] for e in ev["episodes"])
+    assert all(e["steps"] <= cfg.eval_step_limit for e in ev["episodes"])
+
+
+def test_rollout_gif_has_the_episode(tiny_run):
+    from PIL import Image
+
+    cfg, out, _ = tiny_run
+    ev = json.loads((out / "eval" / "flip_ours.json").read_text())
+    gif = Image.open(out / "gifs" / "flip_ours.gif")
+    assert gif.n_frames == ev["episodes"][0]["steps"] + 1  # the first observation, then one per step
+    assert gif.size == (192, 192)
+
+
+def test_rerun_resumes_without_redoing(tiny_run):
+    cfg, out, _ = tiny_run
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("policy.pt")}
+    logs = []
+    Bench(cfg, out, progress=False, log=logs.append).run()
+    assert all("skipped" in line or "done in" in line for line in logs), logs
+    assert {p: p.stat().st_mtime_ns for p in out.rglob("policy.pt")} == before
+
+
+def test_other_settings_in_the_same_directory_are_refused(tiny_run):
+    cfg, out, _ = tiny_run
+    other = make_config("tiny", {"train_steps": 4})
+    with pytest.raises(ValueError, match="train_steps"):
+        Bench(other, out, progress=False, log=lambda s: None).run()
+
+
+def test_export_copies_the_report_not_the_checkpoints(tiny_run, tmp_path):
+    _, out, _ = tiny_run
+    dest = export_results(out, tmp_path / "results")
+    names = {p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()}
+    assert "results.md" in names and "table_I.png" in names and "gifs/flip_ours.gif" in names
+    assert "curves/policy_flip_ours.png" in names
+    assert not any(n.endswith(".pt") or n.endswith(".mcap") for n in names)
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--methods", "ours,nope"], "unknown method 'nope'"),
+    (["--tasks", "juggle"], "unknown task 'juggle'"),
+    (["--set", "train_steps"], "not of the form field=value"),
+    (["--set", "trian_steps=3"], "unknown bench field 'trian_steps'"),
+    (["--methods", "dp", "--ablations", "spatial"], "evaluation-time ablations apply to `ours`"),
+    (["--seeds", "5:5"], "must be 'A:B' with B > A"),
+    (["--set", "eval_seed=3"], "may overlap the demonstration seeds"),
+])
+def test_bad_settings_name_the_problem(tmp_path, capsys, args, message):
+    assert cli(["bench", "--scale", "tiny", "--out", str(tmp_path / "x")] + args) == 2
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+
+
+def test_print_config_resolves_overrides(capsys):
+    assert cli(["bench", "--scale", "small", "--out", "unused", "--tasks", "flip", "--set", "train_steps=7", "--print-config"]) == 0
+    cfg = json.loads(capsys.readouterr().out)
+    assert cfg["tasks"] == ["flip"] and cfg["train_steps"] == 7 and cfg["generalisation_tasks"] == ["flip"]
