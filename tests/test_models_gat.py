@@ -139,3 +139,57 @@ def test_our_encoder_saves_in_official_layout(tmp_path):
     x = torch.randn(2, 120, 12)
     with torch.no_grad():
         assert torch.equal(back(x), enc(x))
+
+
+@pytest.mark.parametrize("graph", ["grid", "odd"])
+def test_fused_dense_equals_layer_by_layer(graph):
+    """The fused dense Function (all layers, chunked, hand-written backward) computes the
+    same outputs and gradients as GATLayer.forward_dense layer by layer, in float64 so the
+    comparison is exact up to rounding; chunks smaller than the batch and a ragged last
+    chunk; forward_blocks too."""
+    torch.manual_seed(0)
+    ei = torch.from_numpy(grid_edge_index())
+    if graph == "odd":
+        keep = ei[1] != 7
+        ei = torch.cat([ei[:, keep], torch.tensor([[1, 1, 20], [2, 2, 100]])], 1)
+    enc = GATEncoder(in_dim=12, edge_index=ei).double()
+    enc.fused_chunk_rows = 3 * enc.graph.padded
+    x = torch.randn(7, 120, 12, dtype=torch.float64, requires_grad=True)
+    G, S = enc.graph.groups, enc.graph.block
+    ids = torch.tensor([0, G - 1, G // 2, 0])
+    xb = torch.randn(4, S, 12, dtype=torch.float64, requires_grad=True)
+    res = {}
+    for fused in (True, False):
+        enc.fused = fused
+        y, yb = enc(x), enc.forward_blocks(xb, ids)
+        torch.manual_seed(1)
+        loss = (y * torch.randn_like(y)).sum() + (yb * torch.randn_like(yb)).sum()
+        res[fused] = (y, yb, torch.autograd.grad(loss, [x, xb, *enc.parameters()]))
+    for a, b in zip(res[True][:2], res[False][:2]):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+    for a, b in zip(res[True][2], res[False][2]):
+        torch.testing.assert_close(a, b, atol=1e-12, rtol=1e-10)
+
+
+def test_fused_dense_float32_and_bf16_autocast():
+    torch.manual_seed(0)
+    enc = GATEncoder(in_dim=12, edge_index=torch.from_numpy(grid_edge_index()))
+    x = torch.randn(9, 120, 12)
+    outs = {}
+    for fused in (True, False):
+        enc.fused = fused
+        y = enc(x)
+        g = torch.autograd.grad(y.square().mean(), list(enc.parameters()))
+        outs[fused] = (y, g)
+    torch.testing.assert_close(outs[True][0], outs[False][0], atol=1e-5, rtol=1e-5)
+    for a, b in zip(outs[True][1], outs[False][1]):
+        torch.testing.assert_close(a, b, atol=1e-5, rtol=1e-4)
+    enc.fused = True
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        y = enc(x)
+        loss = y.float().square().mean()
+    loss.backward()
+    assert torch.isfinite(y.float()).all()
+    for p in enc.parameters():
+        assert p.grad is not None and p.grad.dtype == torch.float32 and torch.isfinite(p.grad).all()
+    torch.testing.assert_close(y.float(), outs[False][0], atol=0.1, rtol=0.05)

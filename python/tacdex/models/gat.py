@@ -12,7 +12,11 @@ Two ways to run the same parameters:
 * ``backend="dense"`` (default, the fast path): the hand graph never changes, so the
   attention is computed densely inside fixed blocks of nodes (the official graph has no
   edges between sensors, so the blocks are the 8 sensors of 15 taxels) with a precomputed
-  additive mask. No graph collation, no scatter; a batch is a (B, 120, F) tensor.
+  additive mask. No graph collation, no scatter; a batch is a (B, 120, F) tensor. By
+  default all layers run in one autograd Function (``_FusedDenseGAT``) over chunks of
+  blocks that stay in cache, with one GEMM per layer for messages and attention scores
+  and a hand-written backward; ``encoder.fused = False`` runs ``GATLayer.forward_dense``
+  layer by layer (the reference, and what ``compile_dense`` compiles).
 * ``backend="pyg"``: ``torch_geometric.nn.GATConv`` on a batched edge index, the general
   message-passing path (any graph, including PyG ``Batch`` objects).
 
@@ -160,6 +164,162 @@ class GATLayer(nn.Module):
         return self.activation(out) if self.activation is not None else out
 
 
+# ---------------------------------------------------------------------------------------
+# The fused dense path: all layers of a dense encoder in one autograd Function, run over
+# chunks of blocks so that each chunk's intermediates stay in cache, with a hand-written
+# backward. The same function as ``GATLayer.forward_dense`` applied layer by layer (the
+# reference, still used by torch.compile and the tests); equal to float rounding.
+
+FUSED_CHUNK_ROWS = 8192  # padded node rows per chunk (512 blocks of 16): 4 MB per 128-wide activation
+
+
+def _layer_params(layer: "GATLayer") -> tuple[torch.Tensor, ...]:
+    """(W_cat, bias, prelu_weight or None): W_cat (H*C + 2H, F) stacks the linear map and
+    the attention vectors folded into it (rows H*C.. : att_src^T W_h, then att_dst^T W_h),
+    so one GEMM gives the messages and both attention scores."""
+    H, C = layer.heads, layer.channels
+    w = layer.conv.lin.weight
+    w3 = w.view(H, C, -1)
+    w_src = (layer.conv.att_src.view(H, C, 1) * w3).sum(1)
+    w_dst = (layer.conv.att_dst.view(H, C, 1) * w3).sum(1)
+    pa = layer.activation.weight if layer.activation is not None else None
+    return torch.cat([w, w_src, w_dst], 0), layer.conv.bias, pa
+
+
+def _fused_layer_fwd(x, wcat, b, pa, bias, mask, H, C, slope, save):
+    """x (K, S, F) -> out (K, S, H*C); ``save``: also return what the backward needs."""
+    K, S, Fd = x.shape
+    HC = H * C
+    hc = torch.mm(x.reshape(K * S, Fd), wcat.t())                       # (KS, HC + 2H)
+    h_t = hc[:, :HC].reshape(K, S, H, C).transpose(1, 2).contiguous()   # (K, H, S, C)
+    a = hc[:, HC:].reshape(K, S, 2 * H).transpose(1, 2).contiguous()    # (K, 2H, S)
+    e = a[:, H:, :, None] + a[:, :H, None, :]                           # (K, H, S_dst, S_src)
+    logits = F.leaky_relu(e, slope).add_(bias.unsqueeze(1))
+    alpha = torch.softmax(logits, dim=-1)
+    if mask is not None:
+        alpha = alpha.mul_(mask.view(K, 1, S, 1).to(alpha.dtype))
+    o = torch.bmm(alpha.view(K * H, S, S).to(h_t.dtype), h_t.view(K * H, S, C))
+    y = torch.empty(K, S, HC, dtype=torch.result_type(o, b), device=x.device)
+    torch.add(o.view(K, H, S, C).transpose(1, 2), b.view(H, C), out=y.view(K, S, H, C))
+    out = torch.prelu(y, pa) if pa is not None else y
+    return out, ((h_t, alpha, a, y) if save else None)
+
+
+def _fused_layer_bwd(gout, x, wcat, pa, saved, H, C, slope, need_gx, acc):
+    """Backward of ``_fused_layer_fwd`` for one chunk: accumulates the parameter gradients
+    into ``acc`` = [g_wcat, g_b, g_pa] and returns the gradient of x (or None)."""
+    h_t, alpha, a, y = saved
+    K, S, Fd = x.shape
+    HC = H * C
+    if pa is not None:
+        g_pa = (gout * y.clamp(max=0)).sum()
+        acc[2] = g_pa if acc[2] is None else acc[2] + g_pa
+        gy = torch.where(y > 0, gout, gout * pa)
+    else:
+        gy = gout
+    g_b = gy.reshape(K * S, HC).sum(0)
+    acc[1] = g_b if acc[1] is None else acc[1] + g_b
+    go_t = gy.view(K, S, H, C).transpose(1, 2).contiguous().view(K * H, S, C)
+    g_alpha = torch.bmm(go_t, h_t.view(K * H, S, C).to(go_t.dtype).transpose(1, 2))
+    g_h = torch.bmm(alpha.view(K * H, S, S).to(go_t.dtype).transpose(1, 2), go_t)   # (KH, S, C)
+    # masked rows (no incoming edge) have alpha = 0, so softmax' backward gives them 0
+    g_logits = torch._softmax_backward_data(g_alpha.view(K, H, S, S).to(alpha.dtype), alpha, -1, alpha.dtype)
+    e = a[:, H:, :, None] + a[:, :H, None, :]
+    g_e = torch.ops.aten.leaky_relu_backward(g_logits, e, slope, False)
+    g_hc = torch.empty(K, S, HC + 2 * H, dtype=g_h.dtype, device=x.device)
+    g_hc[..., :HC].view(K, S, H, C).copy_(g_h.view(K, H, S, C).transpose(1, 2))
+    g_hc[..., HC:HC + H].copy_(g_e.sum(-2).transpose(1, 2))   # att_src: sum over destinations
+    g_hc[..., HC + H:].copy_(g_e.sum(-1).transpose(1, 2))     # att_dst: sum over sources
+    g_hc = g_hc.view(K * S, HC + 2 * H)
+    xf = x.reshape(K * S, Fd).to(g_hc.dtype)
+    g_w = torch.mm(g_hc.t(), xf)
+    acc[0] = g_w if acc[0] is None else acc[0].add_(g_w)
+    return torch.mm(g_hc, wcat.to(g_hc.dtype)).view(K, S, Fd) if need_gx else None
+
+
+class _FusedDenseGAT(torch.autograd.Function):
+    """All layers of a dense GAT over K blocks: x (K, S, F) unpadded blocks, ``block_ids``
+    (K,) the hand block of each; params: per layer (W_cat, bias, prelu weight or None)."""
+
+    @staticmethod
+    @torch.amp.custom_fwd(device_type="cpu")
+    def forward(ctx, x, block_ids, attn_bias, attn_mask, meta, *params):
+        heads, channels, acts, slope, padded, chunk = meta
+        L = len(heads)
+        K, S, _ = x.shape
+        save = ctx.needs_input_grad is not None and any(ctx.needs_input_grad)
+        out_dim = heads[-1] * channels[-1]
+        out = None
+        saved = []
+        step = max(1, chunk // padded)
+        for k0 in range(0, K, step):
+            k1 = min(K, k0 + step)
+            ids = block_ids[k0:k1]
+            h = x[k0:k1]
+            if padded != S:
+                h = F.pad(h, (0, 0, 0, padded - S))
+            bias = attn_bias[ids]
+            mask = attn_mask[ids] if attn_mask is not None else None
+            chunk_saved = []
+            for li in range(L):
+                wcat, b, pa = params[3 * li: 3 * li + 3]
+                h, sv = _fused_layer_fwd(h, wcat, b, pa if acts[li] else None, bias, mask, heads[li],
+                                         channels[li], slope, save)
+                chunk_saved.append(sv)
+            if out is None:
+                out = torch.empty(K, S, out_dim, dtype=h.dtype, device=x.device)
+            out[k0:k1] = h[:, :S]
+            if save:
+                saved.append(chunk_saved)
+        if out is None:
+            out = x.new_empty(K, S, out_dim)
+        ctx.meta, ctx.saved_chunks = meta, saved
+        ctx.save_for_backward(x, block_ids, attn_bias, attn_mask, *params)
+        return out
+
+    @staticmethod
+    @torch.amp.custom_bwd(device_type="cpu")
+    def backward(ctx, gout):
+        heads, channels, acts, slope, padded, chunk = ctx.meta
+        x, block_ids, attn_bias, attn_mask, *params = ctx.saved_tensors
+        L = len(heads)
+        K, S, Fd = x.shape
+        need_x = ctx.needs_input_grad[0]
+        accs = [[None, None, None] for _ in range(L)]
+        gx = torch.empty_like(x) if need_x else None
+        step = max(1, chunk // padded)
+        for ci, k0 in enumerate(range(0, K, step)):
+            k1 = min(K, k0 + step)
+            chunk_saved = ctx.saved_chunks[ci]
+            g = gout[k0:k1]
+            x0 = x[k0:k1]
+            if padded != S:
+                g = F.pad(g, (0, 0, 0, padded - S))
+                x0 = F.pad(x0, (0, 0, 0, padded - S))
+            # the inputs of layers 1.. are the previous layers' outputs: recompute them
+            # from the saved pre-activations (cheap, in cache)
+            ins = [x0]
+            for li in range(L - 1):
+                y = chunk_saved[li][3]
+                pa = params[3 * li + 2]
+                ins.append(torch.prelu(y, pa) if acts[li] else y)
+            for li in reversed(range(L)):
+                wcat, b, pa = params[3 * li: 3 * li + 3]
+                g = _fused_layer_bwd(g, ins[li], wcat, pa if acts[li] else None, chunk_saved[li], heads[li],
+                                     channels[li], slope, li > 0 or need_x, accs[li])
+            if need_x:
+                gx[k0:k1] = g[:, :S]
+            ctx.saved_chunks[ci] = None
+        grads = []
+        for li in range(L):
+            wcat, b, pa = params[3 * li: 3 * li + 3]
+            gw, gb, gpa = accs[li]
+            grads += [gw.to(wcat.dtype) if gw is not None else None, gb.to(b.dtype) if gb is not None else None,
+                      gpa.reshape(pa.shape).to(pa.dtype) if (pa is not None and gpa is not None) else None]
+        ctx.saved_chunks = None
+        return (gx, None, None, None, None, *grads)
+
+
 class GATEncoder(nn.Module):
     """Node encoder: (B, N, in_dim) float32 -> (B, N, heads*channels) node embeddings.
 
@@ -191,6 +351,10 @@ class GATEncoder(nn.Module):
             d = h * c
         self.gat_layers = nn.ModuleList(layers)
         self.out_dim = d
+        # the dense path runs all layers in one fused autograd Function (exact; see
+        # _FusedDenseGAT); False: layer by layer through GATLayer.forward_dense
+        self.fused = True
+        self.fused_chunk_rows = FUSED_CHUNK_ROWS
         self.set_graph(edge_index)
 
     def set_graph(self, edge_index: torch.Tensor) -> None:
@@ -201,6 +365,7 @@ class GATEncoder(nn.Module):
         self.register_buffer("attn_bias", self.graph.bias.to(dev), persistent=False)
         self.register_buffer("attn_has_in", self.graph.has_in.to(dev), persistent=False)
         self._batched_cache: dict = {}
+        self._ids_cache: dict = {}
 
     def compile_dense(self, **kwargs) -> "GATEncoder":
         """Compile each layer's dense kernel with ``torch.compile`` (inductor fuses the
@@ -208,6 +373,7 @@ class GATEncoder(nn.Module):
         small CPU); shapes are marked dynamic so the partial re-encoding does not recompile
         for every block count."""
         kwargs.setdefault("dynamic", True)
+        self.fused = False
         for layer in self.gat_layers:
             layer.forward_dense = torch.compile(layer.forward_dense, **kwargs)
         return self
@@ -233,11 +399,32 @@ class GATEncoder(nn.Module):
             return h.view(B, self.num_nodes, -1)
         B = x.shape[0]
         G, S = self.graph.groups, self.graph.block
+        if self.fused:
+            key = (B, x.device)
+            ids = self._ids_cache.get(key)
+            if ids is None:
+                ids = torch.arange(G, device=x.device).repeat(B)
+                self._ids_cache = {key: ids}
+            return self._run_fused(x.reshape(B * G, S, self.in_dim), ids).reshape(B, self.num_nodes, -1)
         h = self._pad(x.reshape(B, G, S, self.in_dim))
         has_in = None if self.graph.all_have_in else self.attn_has_in
         for layer in self.gat_layers:
             h = layer.forward_dense(h, self.attn_bias, has_in)
         return h[..., :S, :].reshape(B, self.num_nodes, -1)
+
+    def _run_fused(self, xb: torch.Tensor, block_ids: torch.Tensor) -> torch.Tensor:
+        params, heads, channels, acts = [], [], [], []
+        slopes = {layer.negative_slope for layer in self.gat_layers}
+        if len(slopes) != 1:  # pragma: no cover - every layer is built with the same slope
+            raise ValueError("the fused path needs one LeakyReLU slope for all layers")
+        for layer in self.gat_layers:
+            params += list(_layer_params(layer))
+            heads.append(layer.heads)
+            channels.append(layer.channels)
+            acts.append(layer.activation is not None)
+        meta = (tuple(heads), tuple(channels), tuple(acts), slopes.pop(), self.graph.padded, self.fused_chunk_rows)
+        mask = None if self.graph.all_have_in else self.attn_has_in.to(xb.dtype)
+        return _FusedDenseGAT.apply(xb, block_ids, self.attn_bias, mask, meta, *params)
 
     def _pad(self, h: torch.Tensor) -> torch.Tensor:
         pad = self.graph.padded - self.graph.block
@@ -250,6 +437,8 @@ class GATEncoder(nn.Module):
         possibly different graphs), ``block_ids`` (K,) says which block of the hand each
         one is (0..G-1). Blocks never exchange messages, so this equals running the full
         graph and reading those blocks. Returns (K, S, out_dim)."""
+        if self.fused:
+            return self._run_fused(xb, block_ids)
         bias = self.attn_bias[block_ids]
         has_in = None if self.graph.all_have_in else self.attn_has_in[block_ids]
         h = self._pad(xb)
@@ -267,4 +456,5 @@ class GATEncoder(nn.Module):
     def _apply(self, fn, *args, **kwargs):  # keep the cached batched edge index on the right device
         out = super()._apply(fn, *args, **kwargs)
         self._batched_cache = {}
+        self._ids_cache = {}
         return out
