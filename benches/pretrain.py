@@ -7,7 +7,10 @@ Rows (the same architecture, losses and optimiser in every row: 3 GAT layers 4 x
 decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation):
 
 * ``ours``: dense block attention over the fixed hand graph + exact partial re-encoding
-  (the defaults of ``tacdex pretrain``);
+  (the defaults of ``tacdex pretrain``), all GAT layers in one fused autograd Function
+  (chunked over blocks, hand-written backward);
+* ``ours, layer by layer``: the same without the fused Function (``encoder.fused = False``,
+  the previous default), the side-by-side baseline for it;
 * ``ours, full re-encode``: the dense path without the partial re-encoding;
 * ``ours, bf16 autocast``: an option (``optim.precision=bf16``), not the published setting;
 * ``PyG reference``: PyG GATConv message passing with a PyG ``Batch`` collated from a
@@ -128,12 +131,18 @@ def main(argv=None) -> int:
           f"about 129 when this machine was idle)")
     rows = []
 
-    def pre(backend="dense", fast=True, compile=False):
+    def pre(backend="dense", fast=True, compile=False, fused=True):
         torch.manual_seed(0)
-        return ForcePretrainer(ModelConfig(backend=backend, compile=compile), ObjectiveConfig(fast_reencode=fast),
-                               edge_index=ei)
+        m = ForcePretrainer(ModelConfig(backend=backend, compile=compile), ObjectiveConfig(fast_reencode=fast),
+                            edge_index=ei)
+        if not fused:
+            for enc in (m.encoder, m.decoder):
+                enc.fused = False
+        return m
 
     rows.append(bench_train("ours (dense + partial re-encode)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup))
+    rows.append(bench_train("ours, layer by layer (not fused)", pre(fused=False), x_all, nf_all, args.batch, args.steps,
+                            args.warmup))
     rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
     rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
                             precision="bf16"))
