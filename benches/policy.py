@@ -3,6 +3,11 @@ per method at DDIM 16 steps, at the default U-Net sizes and at diffusion_policy'
 (down_dims 256, 512, 1024).
 
     .venv/bin/python benches/policy.py [--threads 2] [--batch 64] [--iters 30] [--methods ours,dp]
+                                       [--reference] [--no-train]
+
+`--reference` adds a row "(ref)" per method: `act` through the reference path (the history
+encoded in the sampling call, diffusers' DDIMScheduler.step, the U-Net's plain forward, the
+process's thread count), interleaved call by call with the fast path on the same weights.
 
 `act` latency is reported two ways: over a stream of calls (one in n_action_steps samples a
 new chunk, the others pop the held chunk), and for the calls that sample (the worst case,
@@ -59,29 +64,62 @@ def bench_train(method, extra, buf, batch, iters):
     return times, sum(p.numel() for p in model.parameters())
 
 
-def bench_act(method, extra, buf, iters):
+class ReferencePolicy(Policy):
+    """`act` as before the fast path: the whole history encoded in the sampling call, diffusers'
+    DDIMScheduler.step and the U-Net's plain forward per step, torch's thread setting."""
+
+    def __init__(self, model, **kw):
+        super().__init__(model, num_threads=None, **kw)
+
+    @torch.no_grad()
+    def predict_chunk(self):
+        m, d = self.model, self.cfg.diffusion
+        pred = m.sample_reference(m.global_cond(self._obs_batch()), self.generator, self.num_inference_steps)
+        self.n_inferences += 1
+        a = pred[0, d.n_obs_steps - 1 : d.n_obs_steps - 1 + d.n_action_steps].numpy().astype(np.float64)
+        a[:, 3:7] /= np.maximum(np.linalg.norm(a[:, 3:7], axis=1, keepdims=True), 1e-9)
+        return a
+
+    def act(self, obs):
+        frame = self._frame(obs)
+        if not self.history:
+            self.history.extend([frame] * self.cfg.diffusion.n_obs_steps)
+        else:
+            self.history.append(frame)
+        if not self.actions:
+            self.actions.extend(self.predict_chunk())
+        return self.actions.popleft()
+
+
+def bench_act(method, extra, buf, iters, reference=False):
+    """act latencies of the policy (and, with `reference`, of ReferencePolicy on the same
+    model, the two interleaved call by call so that the machine's load hits both alike)."""
     cfg, model = build(method, extra)
     d = cfg.diffusion
     ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
     model.normalizer.fit(ds.normalizer_data())
-    pol = Policy(model, seed=0)
+    pols = {"fast": Policy(model, seed=0)}
+    if reference:
+        pols["reference"] = ReferencePolicy(model, seed=0)
     ep = buf.get_episode(0)
     n = ep["joints"].shape[0]
-    stream, sampling, cpu = [], [], []
+    out = {k: ([], [], []) for k in pols}
     for i in range(iters * d.n_action_steps + d.n_action_steps):
         obs = {k: ep[k][i % n] for k in ("image", "joints", "raw_force", "arm_pose")}
-        will_sample = not pol.actions
-        c0 = time.process_time()
-        t0 = time.perf_counter()
-        pol.act(obs)
-        dt = time.perf_counter() - t0
-        dc = time.process_time() - c0
-        if i >= d.n_action_steps:  # the first chunk warms up
-            stream.append(dt)
-            if will_sample:
-                sampling.append(dt)
-                cpu.append(dc)
-    return stream, sampling, cpu
+        for name, pol in pols.items():
+            stream, sampling, cpu = out[name]
+            will_sample = not pol.actions
+            c0 = time.process_time()
+            t0 = time.perf_counter()
+            pol.act(obs)
+            dt = time.perf_counter() - t0
+            dc = time.process_time() - c0
+            if i >= d.n_action_steps:  # the first chunk warms up
+                stream.append(dt)
+                if will_sample:
+                    sampling.append(dt)
+                    cpu.append(dc)
+    return out
 
 
 def main():
@@ -92,6 +130,9 @@ def main():
     ap.add_argument("--iters", type=int, default=20, help="sampling calls per method for act latency")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--dp-sizes-methods", default="ours,dp")
+    ap.add_argument("--reference", action="store_true",
+                    help="also time the reference act path (diffusers step, plain forward, torch threads), interleaved")
+    ap.add_argument("--no-train", action="store_true", help="act latency only")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     methods = args.methods.split(",")
@@ -104,10 +145,11 @@ def main():
           f"{'sample p50':>11s} {'sample p99':>11s} {'sample CPU p50':>15s}")
     rows = [(m, "default", []) for m in methods] + [(m, "dp 256-512-1024", DP_SIZES) for m in args.dp_sizes_methods.split(",") if m]
     for m, label, extra in rows:
-        tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters)
-        stream, samp, cpu = bench_act(m, extra, buf, args.iters)
-        print(f"{m:14s} {label:16s} {nparam / 1e6:7.1f}M {np.median(tt) * 1e3:14.0f} {pct(stream, 50):11.1f} {pct(stream, 99):11.1f} "
-              f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):15.1f}", flush=True)
+        tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters) if not args.no_train else ([float("nan")], 0)
+        for path, (stream, samp, cpu) in bench_act(m, extra, buf, args.iters, args.reference).items():
+            name = m if path == "fast" else f"{m} (ref)"
+            print(f"{name:14s} {label:16s} {nparam / 1e6:7.1f}M {np.median(tt) * 1e3:14.0f} {pct(stream, 50):11.1f} {pct(stream, 99):11.1f} "
+                  f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):15.1f}", flush=True)
     print()
     print("act p50/p99: over every call (7 of 8 return the held chunk); sample p50/p99: the calls that run the")
     print("DDIM sampler (the worst case; target <= 50 ms for `ours` at the defaults); sample CPU: the process CPU")

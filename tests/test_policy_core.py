@@ -209,3 +209,95 @@ def test_unet_cond_cache_matches_full_conditioning():
     cache = net.prepare_cond(c)
     for t in (0, 17, 99):
         torch.testing.assert_close(net(x, t, cond_cache=cache), net(x, t, c), atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.parametrize("down_dims,horizon,scale,B", [((16, 32, 64), 16, True, 2), ((16, 32, 64), 16, False, 1),
+                                                      ((16, 32, 64, 128), 16, True, 1), ((32, 64), 8, True, 3)])
+def test_unet_forward_steps_matches_forward(down_dims, horizon, scale, B):
+    """The inference path (FiLM terms of all steps batched up front, short sequences as
+    time-major im2col products) is the same function as the plain forward."""
+    torch.manual_seed(2)
+    net = ConditionalUnet1D(23, 30, down_dims=down_dims, n_groups=8, diffusion_step_embed_dim=16,
+                            cond_predict_scale=scale).eval()
+    x, c = torch.randn(B, horizon, 23), torch.randn(B, 30)
+    ts = torch.tensor([99, 50, 17, 0])
+    with torch.no_grad():
+        steps = net.prepare_steps(c, ts, B)
+        for t, films in zip(ts, steps):
+            torch.testing.assert_close(net.forward_steps(x, films), net(x, t, c), atol=1e-5, rtol=1e-5)
+        with torch.inference_mode():
+            torch.testing.assert_close(net.forward_steps(x, steps[1]), net(x, ts[1], c), atol=1e-5, rtol=1e-5)
+
+
+def test_unet_time_major_weight_cache_follows_weight_updates():
+    net = ConditionalUnet1D(23, 10, down_dims=(16, 32, 64), n_groups=8, diffusion_step_embed_dim=16).eval()
+    x, c = torch.randn(1, 16, 23), torch.randn(1, 10)
+    with torch.no_grad():
+        net.forward_steps(x, net.prepare_steps(c, torch.tensor([5]), 1)[0])  # fills the caches
+        for p in net.parameters():
+            p.mul_(1.5)  # in place (an EMA update, load_state_dict)
+        net.mid[0].conv1[0].weight = torch.nn.Parameter(torch.randn_like(net.mid[0].conv1[0].weight))  # replaced
+        torch.testing.assert_close(net.forward_steps(x, net.prepare_steps(c, torch.tensor([5]), 1)[0]), net(x, 5, c),
+                                   atol=1e-5, rtol=1e-5)
+
+
+def _tiny_model(extra=()):
+    from tacdex.policy import build_model, method_config
+
+    cfg = method_config("dp", ["unet.down_dims=(16,32,64)", "unet.diffusion_step_embed_dim=16", "vision.widths=(8,16)",
+                               "vision.feature_dim=16", "vision.image_size=(32,32)", "vision.crop_size=(28,28)", *extra])
+    model = build_model(cfg).eval()
+    rng = np.random.default_rng(0)
+    model.normalizer.fit({"action": rng.normal(0, 2, (50, 23)).astype(np.float32),
+                          "proprio": rng.normal(0, 2, (50, 23)).astype(np.float32)})
+    return model
+
+
+@pytest.mark.parametrize("extra", [(), ("diffusion.prediction_type=sample",), ("diffusion.clip_sample=false",),
+                                   ("diffusion.num_inference_steps=7",)])
+def test_fast_ddim_sampling_matches_diffusers(extra):
+    model = _tiny_model(extra)
+    cond = torch.randn(2, model.unet.down[0][0].film[1].in_features - 16)
+    fast = model.sample(cond, torch.Generator().manual_seed(3))
+    ref = model.sample_reference(cond, torch.Generator().manual_seed(3))
+    n = lambda a: model.normalizer.normalize("action", a)  # noqa: E731  (compare in the sampler's units)
+    torch.testing.assert_close(n(fast), n(ref), atol=1e-5, rtol=1e-5)
+
+
+def test_ddim_coefficients_match_diffusers_step():
+    from tacdex.policy.model import ddim_coefficients
+
+    sched = _tiny_model().inference_scheduler
+    sched.set_timesteps(16)
+    torch.manual_seed(0)
+    for (sa, sb, sa_prev, sb_prev), t in zip(ddim_coefficients(sched), sched.timesteps):
+        x, eps = torch.randn(3, 16, 23), torch.randn(3, 16, 23)
+        x0 = ((x - sb * eps) / sa).clamp(-1, 1)
+        torch.testing.assert_close(sa_prev * x0 + sb_prev * eps, sched.step(eps, t, x).prev_sample, atol=1e-6, rtol=1e-6)
+
+
+def test_policy_act_matches_predict_action():
+    """Policy.act (frame features kept with the frames, the pre-sampling call encoding its
+    frame, one thread) gives model.predict_action's actions for the same history and seed."""
+    from tacdex.policy import Policy
+
+    model = _tiny_model()
+    pol = Policy(model, seed=4)
+    rng = np.random.default_rng(1)
+    obs = [{"image": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8), "joints": rng.normal(size=16),
+            "arm_pose": rng.normal(size=7), "raw_force": np.zeros((120, 3))} for _ in range(17)]
+    gen = torch.Generator().manual_seed(4)
+    threads = torch.get_num_threads()
+    for i, o in enumerate(obs):
+        a = pol.act(o)
+        assert torch.get_num_threads() == threads
+        if i % 8 == 0:  # a sampling call
+            hist = list(pol.history)
+            batch = {"proprio": torch.stack([f["proprio"] for f in hist])[None],
+                     "image": torch.stack([f["image"] for f in hist])[None]}
+            ref = model.predict_action(batch, generator=gen)["action"][0].numpy().astype(np.float64)
+            q = ref[:, 3:7]
+            ref[:, 3:7] = q / np.linalg.norm(q, axis=1, keepdims=True)
+            chunk = np.concatenate([a[None], np.array(pol.actions)])
+            np.testing.assert_allclose(chunk, ref, atol=1e-4, rtol=1e-4)
+    assert pol.n_inferences == 3

@@ -15,6 +15,26 @@ from .obs_encoder import ObsEncoder
 from .unet import ConditionalUnet1D
 
 
+def ddim_coefficients(sched: DDIMScheduler) -> Optional[list]:
+    """Per step of `sched.timesteps` (after `set_timesteps`): (sqrt(a_t), sqrt(1 - a_t),
+    sqrt(a_prev), sqrt(1 - a_prev)) as Python floats, computed in float32 as
+    `DDIMScheduler.step` does, for its update with eta = 0 (deterministic: it draws no noise).
+    None where the configuration needs more than that closed form (thresholding,
+    v-prediction)."""
+    c = sched.config
+    if c.thresholding or c.prediction_type not in ("epsilon", "sample"):
+        return None
+    out = []
+    step = c.num_train_timesteps // sched.num_inference_steps
+    for t in sched.timesteps.tolist():
+        a = sched.alphas_cumprod[t]
+        prev = t - step
+        a_prev = sched.alphas_cumprod[prev] if prev >= 0 else sched.final_alpha_cumprod
+        a_prev = torch.as_tensor(a_prev, dtype=a.dtype)
+        out.append((float(a ** 0.5), float((1 - a) ** 0.5), float(a_prev ** 0.5), float((1 - a_prev) ** 0.5)))
+    return out
+
+
 class DiffusionPolicyModel(nn.Module):
     def __init__(self, cfg: PolicyConfig, tactile_encoder: Optional[nn.Module] = None):
         super().__init__()
@@ -81,10 +101,43 @@ class DiffusionPolicyModel(nn.Module):
     # -- inference ------------------------------------------------------------------------
     @torch.no_grad()
     def sample(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None, num_inference_steps: Optional[int] = None) -> torch.Tensor:
-        """DDIM from Gaussian noise drawn with `generator`; returns un-normalised (B, horizon, A)."""
+        """DDIM from Gaussian noise drawn with `generator`; returns un-normalised (B, horizon, A).
+
+        The schedule is known before the first step, so the FiLM terms of every step (step
+        embedding + observation part) are computed up front in batched products, and the DDIM
+        update (eta 0) runs from precomputed coefficients (`ddim_coefficients`, diffusers'
+        DDIMScheduler.step to float rounding; `sample_reference` is the diffusers path)."""
         B = cond.shape[0]
         d = self.cfg.diffusion
         x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
+        sched = self.inference_scheduler
+        sched.set_timesteps(num_inference_steps or d.num_inference_steps, device=cond.device)
+        coeffs = ddim_coefficients(sched)
+        if coeffs is None:  # a scheduler configuration the closed form does not cover
+            return self.sample_reference(cond, generator, num_inference_steps, x=x)
+        films = self.unet.prepare_steps(cond, sched.timesteps, B)
+        eps_pred = sched.config.prediction_type == "epsilon"
+        clip = float(sched.config.clip_sample_range) if sched.config.clip_sample else None
+        for film, (sa, sb, sa_prev, sb_prev) in zip(films, coeffs):
+            out = self.unet.forward_steps(x, film)
+            if eps_pred:
+                eps, x0 = out, (x - sb * out) / sa
+            else:
+                x0, eps = out, (x - sa * out) / sb
+            if clip is not None:
+                x0 = x0.clamp(-clip, clip)
+            x = sa_prev * x0 + sb_prev * eps
+        return self.normalizer.unnormalize("action", x)
+
+    @torch.no_grad()
+    def sample_reference(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None,
+                         num_inference_steps: Optional[int] = None, x: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """`sample` through diffusers' DDIMScheduler.step and the plain U-Net forward (slower;
+        the reference the fast path is tested against)."""
+        B = cond.shape[0]
+        d = self.cfg.diffusion
+        if x is None:
+            x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
         sched = self.inference_scheduler
         sched.set_timesteps(num_inference_steps or d.num_inference_steps, device=cond.device)
         cache = self.unet.prepare_cond(cond)

@@ -10,6 +10,14 @@ episode) and the current action chunk; it runs the DDIM sampler only when the ch
 up (every `n_action_steps` calls), otherwise it returns the next action of the chunk.
 Sampling noise comes from a generator seeded at `reset(seed)`, so a policy and its reloaded
 checkpoint give identical actions for the same seed.
+
+Latency: each frame's observation features (vision, tactile, proprio) are computed once and
+kept with the frame; the call just before a sampling call computes the features of its frame
+(which the sampling call will read as history), so the sampling call encodes only the newest
+frame. The sampling call runs with `num_threads` torch threads (default 1: at batch 1 the
+U-Net is a chain of small operations, and one thread is the robust choice on a shared CPU,
+where a second thread waiting at every operation's barrier for a busy core costs far more
+than it gains; None keeps torch's setting).
 """
 from __future__ import annotations
 
@@ -26,7 +34,8 @@ from .obs_encoder import EVAL_ABLATIONS, TactileFeaturizer, freeze_pose
 
 class Policy:
     def __init__(self, model, ablation: Optional[str] = None, device: str | torch.device = "cpu", seed: int = 0,
-                 num_inference_steps: Optional[int] = None, hand=None, normalize_quat: bool = True):
+                 num_inference_steps: Optional[int] = None, hand=None, normalize_quat: bool = True,
+                 num_threads: Optional[int] = 1):
         if ablation is not None and ablation not in EVAL_ABLATIONS:
             raise ValueError(f"unknown evaluation-time ablation {ablation!r}; choose from {EVAL_ABLATIONS} or None")
         self.model = model.to(device).eval()
@@ -38,6 +47,7 @@ class Policy:
         self.seed = seed
         self.num_inference_steps = num_inference_steps or self.cfg.diffusion.num_inference_steps
         self.normalize_quat = normalize_quat
+        self.num_threads = num_threads
         enc = model.obs_encoder
         self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
@@ -118,13 +128,36 @@ class Policy:
             obs["tactile"] = {k: torch.stack([f["tactile"][k] for f in frames])[None].to(self.device) for k in self.featurizer.keys}
         return obs
 
+    def _encode(self, frames: list) -> None:
+        """Observation features of the frames that lack them, in one batch, kept with each frame
+        (eval mode: a frame's features do not depend on its batch)."""
+        todo = list({id(f): f for f in frames if "features" not in f}.values())  # the first frame is repeated
+        if not todo:
+            return
+        image = torch.stack([f["image"] for f in todo]).to(self.device) if self.use_image else None
+        tac = ({k: torch.stack([f["tactile"][k] for f in todo]).to(self.device) for k in self.featurizer.keys}
+               if self.featurizer is not None else None)
+        proprio = torch.stack([f["proprio"] for f in todo]).to(self.device)
+        feats = self.model.frame_features(image, tac, proprio)
+        for f, x in zip(todo, feats):
+            f["features"] = x
+
+    def _threads(self):
+        return _Threads(self.num_threads)
+
     # -- acting ---------------------------------------------------------------------------
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict_chunk(self) -> np.ndarray:
         """Sample a new action chunk (n_action_steps, 23) from the current history."""
-        out = self.model.predict_action(self._obs_batch(), generator=self.generator, num_inference_steps=self.num_inference_steps)
+        with self._threads():
+            frames = list(self.history)
+            self._encode(frames)
+            cond = torch.cat([f["features"] for f in frames])[None]
+            pred = self.model.sample(cond, self.generator, self.num_inference_steps)
+        d = self.cfg.diffusion
+        start = d.n_obs_steps - 1
         self.n_inferences += 1
-        a = out["action"][0].cpu().numpy().astype(np.float64)
+        a = pred[0, start : start + d.n_action_steps].cpu().numpy().astype(np.float64)
         if self.normalize_quat:
             q = a[:, 3:7]
             a[:, 3:7] = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-9)
@@ -140,4 +173,25 @@ class Policy:
             self.history.append(frame)
         if not self.actions:
             self.actions.extend(self.predict_chunk())
-        return self.actions.popleft()
+        a = self.actions.popleft()
+        if not self.actions and self.cfg.diffusion.n_obs_steps > 1:
+            # the next call samples and reads this frame as history: encode it now
+            with torch.inference_mode(), self._threads():
+                self._encode([frame])
+        return a
+
+
+class _Threads:
+    """torch's intra-op thread count set for a block and restored after it (None: unchanged)."""
+
+    def __init__(self, n: Optional[int]):
+        self.n = n
+
+    def __enter__(self):
+        self.prev = torch.get_num_threads()
+        if self.n is not None and self.n != self.prev:
+            torch.set_num_threads(self.n)
+
+    def __exit__(self, *exc):
+        if self.n is not None and self.n != self.prev:
+            torch.set_num_threads(self.prev)

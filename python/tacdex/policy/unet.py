@@ -11,6 +11,41 @@ import torch
 from torch import nn
 
 
+# sequences at most this long go through `conv1d_tm` (time-major im2col + one matrix product)
+# at inference, longer ones through F.conv1d (faster there, measured on a 2-core CPU at batch 1)
+TIME_MAJOR_MAX_LEN = 8
+
+
+def _time_major_weight(conv: nn.Conv1d) -> torch.Tensor:
+    """conv.weight (C_out, C_in, k) as (C_out, k * C_in), cached on the module while the
+    weight is the same tensor at the same version (an in-place update or a new parameter
+    recomputes it)."""
+    w = conv.weight
+    c = conv.__dict__.get("_tm_weight")
+    if c is None or c[0] is not w or c[1] != w._version or c[2].device != w.device or c[2].dtype != w.dtype:
+        wk = w.detach().permute(0, 2, 1).reshape(w.shape[0], -1).contiguous()
+        conv.__dict__["_tm_weight"] = c = (w, w._version, wk)
+    return c[2]
+
+
+def conv1d_tm(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
+    """`conv(x)` (stride 1, 'same' padding) for inference: x (B, C, L) -> (B, C_out, L), a
+    transposed view. Short sequences as im2col in time-major order and one `linear`: at batch 1
+    that product is a matrix times a few columns, faster in this layout than F.conv1d's."""
+    L = x.shape[-1]
+    if L > TIME_MAJOR_MAX_LEN or torch.is_grad_enabled():
+        return nn.functional.conv1d(x, conv.weight, conv.bias, padding=conv.padding)
+    k = conv.kernel_size[0]
+    B, C = x.shape[:2]
+    if k == 1:
+        return nn.functional.linear(x.transpose(1, 2), conv.weight[:, :, 0], conv.bias).transpose(1, 2)
+    p = conv.padding[0]
+    xp = nn.functional.pad(x, (p, p)).contiguous()
+    Lp = L + 2 * p
+    cols = xp.as_strided((B, L, k, C), (C * Lp, 1, 1, Lp)).reshape(B, L, k * C)
+    return nn.functional.linear(cols, _time_major_weight(conv), conv.bias).transpose(1, 2)
+
+
 class StepEmbedding(nn.Module):
     """Sinusoidal embedding of the (integer) diffusion step, then a 2-layer MLP."""
 
@@ -70,6 +105,31 @@ class FiLMResBlock(nn.Module):
         h = self.conv2(h)
         return h + self.skip(x)
 
+    def film_terms(self, obs_cond: Optional[torch.Tensor], step_emb: torch.Tensor) -> tuple:
+        """FiLM (scale, bias) for S denoising steps at once: step_emb (S, B, E) of the S steps,
+        obs_cond (B, G) or None. Returns (S, B, C, 1) tensors (scale None without predict_scale):
+        the FiLM linear of every step in one matrix product, its observation part once."""
+        lin = self.film[1]
+        E = step_emb.shape[-1]
+        f = nn.functional.linear(nn.functional.mish(step_emb), lin.weight[:, :E])  # (S, B, C)
+        f = f + (lin.bias if obs_cond is None else self.obs_film(obs_cond, E))
+        f = f.unsqueeze(-1)
+        if self.predict_scale:
+            return f[:, :, : self.c_out].contiguous(), f[:, :, self.c_out :].contiguous()
+        return None, f.contiguous()
+
+    def forward_film(self, x: torch.Tensor, scale: Optional[torch.Tensor], bias: torch.Tensor) -> torch.Tensor:
+        """`forward` with the FiLM terms given (scale, bias: (B, C, 1) from `film_terms`)."""
+        F = nn.functional
+        c1, n1 = self.conv1[0], self.conv1[1]
+        h = F.mish(F.group_norm(conv1d_tm(x, c1), n1.num_groups, n1.weight, n1.bias, n1.eps))
+        h = h + bias if scale is None else torch.addcmul(bias, h, scale)
+        c2, n2 = self.conv2[0], self.conv2[1]
+        h = F.mish(F.group_norm(conv1d_tm(h, c2), n2.num_groups, n2.weight, n2.bias, n2.eps))
+        if isinstance(self.skip, nn.Identity):
+            return h + x
+        return h + conv1d_tm(x, self.skip)
+
 
 class ConditionalUnet1D(nn.Module):
     """eps_theta(a_t, t, obs): input (B, T, action_dim), returns (B, T, action_dim)."""
@@ -116,6 +176,39 @@ class ConditionalUnet1D(nn.Module):
         """Per-block observation FiLM terms for repeated calls with the same condition."""
         dim = self.step_emb.dim
         return {id(b): b.obs_film(global_cond, dim) for b in self.blocks()}
+
+    def prepare_steps(self, global_cond: Optional[torch.Tensor], timesteps: torch.Tensor, batch: int) -> list:
+        """FiLM terms of every block for a known sequence of S timesteps (a sampler's schedule):
+        a list over steps of per-block (scale, bias), for `forward_steps`. The step embedding
+        and the FiLM linears run once per sample for all steps (batched), not once per step."""
+        ts = torch.as_tensor(timesteps).reshape(-1)
+        S = ts.shape[0]
+        emb = self.step_emb(ts.repeat_interleave(batch)).reshape(S, batch, -1)
+        per_block = [b.film_terms(global_cond, emb) for b in self.blocks()]
+        return [[(None if sc is None else sc[i], bi[i]) for sc, bi in per_block] for i in range(S)]
+
+    def forward_steps(self, sample: torch.Tensor, films: list) -> torch.Tensor:
+        """The network at one step, its FiLM terms `films` (one element of `prepare_steps`):
+        the same function as `forward(sample, t, global_cond)`, fewer operations per step."""
+        F = nn.functional
+        x = sample.transpose(1, 2)
+        it = iter(films)
+        skips = []
+        for b1, b2, down in self.down:
+            x = b1.forward_film(x, *next(it))
+            x = b2.forward_film(x, *next(it))
+            skips.append(x)
+            if not isinstance(down, nn.Identity):
+                x = F.conv1d(x, down.weight, down.bias, stride=2, padding=1)
+        for b in self.mid:
+            x = b.forward_film(x, *next(it))
+        for b1, b2, up in self.up:
+            x = torch.cat([x, skips.pop()], dim=1)
+            x = b1.forward_film(x, *next(it))
+            x = b2.forward_film(x, *next(it))
+            x = F.conv_transpose1d(x, up.weight, up.bias, stride=2, padding=1)
+        x = self.final(x)
+        return x.transpose(1, 2)
 
     def forward(self, sample: torch.Tensor, timestep, global_cond: Optional[torch.Tensor] = None,
                 cond_cache: Optional[dict] = None) -> torch.Tensor:
