@@ -47,7 +47,7 @@ def bench_train(method, extra, buf, batch, iters):
     ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
     model.normalizer.fit(ds.normalizer_data())
     feat = TactileFeaturizer(model.obs_encoder.tactile_keys) if model.obs_encoder.tactile is not None else None
-    opt = torch.optim.AdamW(param_groups(model, cfg), lr=1e-4)
+    opt = torch.optim.AdamW(param_groups(model, cfg), lr=1e-4, fused=True)
     model.train()
     rng = np.random.default_rng(0)
     times = []

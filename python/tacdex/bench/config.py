@@ -48,10 +48,10 @@ class BenchConfig:
     byol_batch: int = 128
     # demonstrations and policy training
     demos: int = 40  # successful expert episodes per task
-    train_steps: int = 500
+    train_steps: int = 800
     train_batch: int = 32
     policy_overrides: tuple = ("vision.widths=(16,32,64,128)", "train.lr=3e-4", "train.lr_warmup_steps=50",
-                             "train.checkpoint_every=250")
+                             "train.checkpoint_every=400")
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 8
@@ -120,7 +120,8 @@ SCALES: dict[str, BenchConfig] = {
         eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1),
     "demo": BenchConfig(
         scale="demo", tasks=("flip",), methods=("ours", "dp"), play_episodes=8, pretrain_steps=150, pretrain_batch=64,
-        byol_steps=0, demos=15, train_steps=300, eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
+        byol_steps=0, demos=15, train_steps=300, policy_overrides=("vision.widths=(16,32,64,128)", "train.lr=3e-4",
+        "train.lr_warmup_steps=50", "train.checkpoint_every=150"), eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
     "small": BenchConfig(),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,

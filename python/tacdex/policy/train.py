@@ -99,12 +99,16 @@ class EMA:
     def update(self, model: nn.Module) -> None:
         d = self.decay(self.step)
         src = model.state_dict()
+        floats, float_src = [], []
         for k, v in self.model.state_dict().items():
-            s = src[k]
             if v.dtype.is_floating_point:
-                v.mul_(d).add_(s.detach(), alpha=1 - d)
+                floats.append(v)
+                float_src.append(src[k].detach())
             else:
-                v.copy_(s)
+                v.copy_(src[k])
+        if floats:  # one multi-tensor kernel instead of a loop over hundreds of tensors
+            torch._foreach_mul_(floats, d)
+            torch._foreach_add_(floats, float_src, alpha=1 - d)
         self.step += 1
 
 
@@ -244,7 +248,9 @@ def train(
         if featurizer is not None and not cfg.tactile.pretrained:
             fit_encoder_normalizer(model, ds, featurizer, seed=tc.seed)
     model.to(device)
-    opt = torch.optim.AdamW(param_groups(model, cfg), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay)
+    # fused: one kernel over all parameters; the per-tensor loop was a quarter of a CPU step
+    opt = torch.optim.AdamW(param_groups(model, cfg), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay,
+                            fused=device.type in ("cpu", "cuda"))
     sched = make_lr_scheduler(opt, cfg)
     ema = EMA(model, tc.ema_power, tc.ema_inv_gamma, tc.ema_max_decay, tc.ema_update_after_step) if tc.ema else None
     step, history, val_history, elapsed = 0, [], [], 0.0
