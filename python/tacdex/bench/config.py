@@ -48,10 +48,10 @@ class BenchConfig:
     byol_batch: int = 128
     # demonstrations and policy training
     demos: int = 40  # successful expert episodes per task
-    train_steps: int = 800
+    train_steps: int = 600
     train_batch: int = 32
     policy_overrides: tuple = ("vision.widths=(16,32,64,128)", "train.lr=3e-4", "train.lr_warmup_steps=50",
-                             "train.checkpoint_every=400")
+                             "train.checkpoint_every=300")
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 8
