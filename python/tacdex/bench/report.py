@@ -177,6 +177,20 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     return summary
 
 
+def shrink_gif(src: Path, dst: Path, factor: int = 2, every: int = 2) -> None:
+    """A lighter copy for the repository: 1/factor the size, every `every`-th frame shown
+    `every` times as long (same real-time speed)."""
+    from PIL import Image, ImageSequence
+
+    with Image.open(src) as g:
+        duration = g.info.get("duration", 100)
+        frames = [f.convert("RGB").resize((f.width // factor, f.height // factor), Image.NEAREST)
+                  for i, f in enumerate(ImageSequence.Iterator(g)) if i % every == 0]
+    tmp = dst.with_name(dst.name + ".part")
+    frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=duration * every, loop=0)
+    os.replace(tmp, dst)
+
+
 def export_results(out: str | os.PathLike, dest: str | os.PathLike) -> Path:
     """Copy what a reader needs (tables, pictures, GIFs, per-job results, configuration,
     timings, training curves) from a run directory, without the data and checkpoints."""
@@ -187,9 +201,13 @@ def export_results(out: str | os.PathLike, dest: str | os.PathLike) -> Path:
     for name in ("results.md", "results.json", "bench_config.json", "timings.json", "table_I.png", "table_II.png", "table_III.png"):
         if (out / name).exists():
             shutil.copy2(out / name, dest / name)
-    for sub in ("eval", "gifs"):
-        if (out / sub).exists():
-            shutil.copytree(out / sub, dest / sub, dirs_exist_ok=True)
+    if (out / "eval").exists():
+        shutil.copytree(out / "eval", dest / "eval", dirs_exist_ok=True)
+    for gif in sorted((out / "gifs").glob("*.gif")):
+        # the Table I methods' rollouts, at the camera's own resolution (the run keeps 2x)
+        if gif.stem.split("_")[-1] in MAIN_METHODS:
+            (dest / "gifs").mkdir(exist_ok=True)
+            shrink_gif(gif, dest / "gifs" / gif.name)
     for curve in (out / "policies").glob("*/*/loss_curve.png"):
         task, method = curve.parent.parent.name, curve.parent.name
         (dest / "curves").mkdir(exist_ok=True)
