@@ -31,7 +31,7 @@ def add_commands(subparsers) -> None:
 
 
 def resolve(args: argparse.Namespace):
-    from .config import make_config
+    from .config import SCALES, make_config
 
     over: dict = {}
     if args.tasks:
@@ -46,12 +46,8 @@ def resolve(args: argparse.Namespace):
             raise ValueError(f"--seeds {args.seeds!r} must be 'A:B' with B > A")
         over["eval_seed"], over["eval_episodes"] = int(a), int(b) - int(a)
     if "tasks" in over and not any(s.startswith("generalisation_tasks=") for s in args.sets):
-        from .config import SCALES
-
         over["generalisation_tasks"] = tuple(t for t in SCALES[args.scale].generalisation_tasks if t in over["tasks"])
     if "methods" in over and not any(s.startswith("generalisation_methods=") for s in args.sets):
-        from .config import SCALES
-
         over["generalisation_methods"] = tuple(m for m in SCALES[args.scale].generalisation_methods if m in over["methods"])
     return make_config(args.scale, over, args.sets)
 

@@ -180,7 +180,7 @@ class Bench:
         return d / "policy.pt"
 
     def eval_jobs(self, policies: dict[tuple[str, str], Path]) -> list[EvalJob]:
-        from tacdex.sim.tasks import flip, open_box
+        from tacdex.sim.tasks import TASKS
 
         c = self.cfg
         ev = self.out / "eval"
@@ -200,13 +200,12 @@ class Bench:
             if method == "ours":
                 for a in c.eval_ablations:
                     job(task, f"ours+{a}", policy, seeds, ev / f"{task}_ours+{a}.json", ablation=a)
-        unseen = {"open_box": open_box.UNSEEN, "flip": flip.UNSEEN}
         gseeds = seeds[: c.generalisation_episodes]
         for task in c.generalisation_tasks:
             for method in c.generalisation_methods:
                 if (task, method) not in policies or not gseeds:
                     continue
-                for variant in unseen.get(task, {}):
+                for variant in TASKS[task].unseen:
                     job(task, method, policies[(task, method)], gseeds, ev / "generalisation" / f"{task}_{method}_{variant}.json", variant=variant)
         return [j for j in jobs if not Path(j.out).exists()]
 

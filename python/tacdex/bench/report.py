@@ -110,8 +110,8 @@ def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, re
 def generalisation_table(gen: dict, main: dict) -> tuple[str, list[dict]]:
     if not gen:
         return "", []
-    lines = ["| task | method | training object | " + " | ".join(sorted({v for _, _, v in gen})) + " |"]
     variants = sorted({v for _, _, v in gen})
+    lines = ["| task | method | training object | " + " | ".join(variants) + " |"]
     lines.append("|---|---|---|" + "---|" * len(variants))
     records = []
     for task, method in sorted({(t, m) for t, m, _ in gen}):

@@ -43,16 +43,9 @@ class EpisodeOutcome:
 
 
 def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
-    from tacdex.sim.tasks import TASKS, TaskEnv
-    from tacdex.sim.tasks import flip, open_box
+    from tacdex.sim.tasks import TaskEnv, make_task
 
-    params = {}
-    if variant is not None:
-        unseen = {"open_box": open_box.UNSEEN, "flip": flip.UNSEEN}.get(task_name, {})
-        if variant not in unseen:
-            raise ValueError(f"task {task_name!r} has no unseen variant {variant!r} (has {sorted(unseen)})")
-        params = unseen[variant]
-    task = TASKS[task_name](**params)
+    task = make_task(task_name, variant)
     if step_limit is not None:
         task.step_limit = int(step_limit)
     return TaskEnv(task, image=True, taxels=True)

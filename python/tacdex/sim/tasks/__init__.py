@@ -14,11 +14,16 @@ from .reorient import Reorient
 TASKS: dict[str, type[Task]] = {"open_box": OpenBox, "reorient": Reorient, "flip": Flip, "assembly": Assembly}
 
 
-def make_task(name: str) -> Task:
-    try:
-        return TASKS[name]()
-    except KeyError:
-        raise ValueError(f"unknown task {name!r}: choose from {', '.join(TASKS)}") from None
+def make_task(name: str, variant: str | None = None) -> Task:
+    """The task `name` with its training object, or with the unseen-object `variant`."""
+    if name not in TASKS:
+        raise ValueError(f"unknown task {name!r}: choose from {', '.join(TASKS)}")
+    cls = TASKS[name]
+    if variant is None:
+        return cls()
+    if variant not in cls.unseen:
+        raise ValueError(f"task {name!r} has no unseen variant {variant!r} (has {sorted(cls.unseen)})")
+    return cls(**cls.unseen[variant])
 
 
 __all__ = ["Assembly", "Flip", "OpenBox", "Reorient", "CONTROL_HZ", "STEP_LIMIT", "TASKS", "EpisodeResult", "Task", "TaskEnv", "make_task", "run_episode"]

@@ -77,6 +77,14 @@ class Task:
     name = "task"
     step_limit = STEP_LIMIT
     start_wrist = (0.0, 0.0, 0.25)
+    default_params: dict = {}  # the training object's physical and visual parameters
+    unseen: dict = {}  # variant name -> parameter changes, for generalisation tests
+
+    def __init__(self, **params):
+        unknown = set(params) - set(self.default_params)
+        if unknown:
+            raise ValueError(f"unknown {self.name} parameters {sorted(unknown)}: use {sorted(self.default_params)}")
+        self.params = self.default_params | params
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         raise NotImplementedError

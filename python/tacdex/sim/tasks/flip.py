@@ -40,11 +40,8 @@ class Flip(Task):
     scoop_close = {"12": 1.4, "0": 1.6, "2": 0.6, "3": 0.3, "4": 1.6, "6": 0.6, "7": 0.3, "14": 0.7, "15": 0.7}
     scoop_height = 0.8  # of the cap's half-height: where the fingers close (tuned on seeds 0-7)
 
-    def __init__(self, **params):
-        unknown = set(params) - set(DEFAULT_PARAMS)
-        if unknown:
-            raise ValueError(f"unknown flip parameters {sorted(unknown)}: use {sorted(DEFAULT_PARAMS)}")
-        self.params = DEFAULT_PARAMS | params
+    default_params = DEFAULT_PARAMS
+    unseen = UNSEEN
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         P = self.params

@@ -38,11 +38,8 @@ class OpenBox(Task):
     name = "open_box"
     start_wrist = (0.25, 0.0, 0.3)
 
-    def __init__(self, **params):
-        unknown = set(params) - set(DEFAULT_PARAMS)
-        if unknown:
-            raise ValueError(f"unknown open_box parameters {sorted(unknown)}: use {sorted(DEFAULT_PARAMS)}")
-        self.params = DEFAULT_PARAMS | params
+    default_params = DEFAULT_PARAMS
+    unseen = UNSEEN
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         box = spec.worldbody.add_body(name="box", pos=[0, 0, HALF[2]])
