@@ -1,12 +1,15 @@
-"""`tacdex train`: train a policy method on demonstrations.
+"""`tacdex train`: train a policy method on demonstrations; `tacdex export-lerobot`: write
+demonstrations as a LeRobot dataset.
 
     tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours train.num_steps=5000
     torchrun --nproc_per_node 2 -m tacdex.cli train --data demos/ --method dp --out runs/dp
+    tacdex export-lerobot --data demos/flip.zarr --out lerobot/flip --task "flip the object"
 """
 from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 
 def add_commands(subparsers) -> None:
@@ -31,6 +34,20 @@ def add_commands(subparsers) -> None:
     p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
     p.add_argument("overrides", nargs="*", help="section.field=value")
     p.set_defaults(func=run_train)
+
+    e = subparsers.add_parser(
+        "export-lerobot",
+        help="write a replay buffer as a LeRobot (v2.1) dataset",
+        description="Write the demonstrations of a replay buffer as a LeRobot dataset (codebase v2.1): "
+        "one parquet file per episode with PNG images, and meta/ (info, episodes, tasks, per-episode stats).",
+    )
+    e.add_argument("--data", required=True, metavar="ZARR", help="replay buffer (zarr directory)")
+    e.add_argument("--out", required=True, metavar="DIR", help="dataset directory to create")
+    e.add_argument("--fps", type=int, default=10, help="control rate of the demonstrations (timestamps = frame / fps)")
+    e.add_argument("--task", default=None, metavar="TEXT", help="task description of every episode (default: the buffer's name)")
+    e.add_argument("--robot-type", default=None, metavar="NAME", help="robot_type recorded in meta/info.json")
+    e.add_argument("--overwrite", action="store_true", help="replace an existing dataset at OUT")
+    e.set_defaults(func=run_export_lerobot)
 
 
 def resolve_config(args):
@@ -65,4 +82,18 @@ def run_train(args) -> int:
     hist = result["history"]
     print(f"trained {cfg.method} to step {result['step']}; last loss {hist[-1][1] if hist else float('nan'):.4f}; "
           f"policy in {result['out']}/policy.pt")
+    return 0
+
+
+def run_export_lerobot(args) -> int:
+    from .lerobot import CODEBASE_VERSION, export_lerobot
+
+    try:
+        summary = export_lerobot(args.data, args.out, fps=args.fps, task=args.task, robot_type=args.robot_type,
+                                 overwrite=args.overwrite)
+    except (ValueError, FileNotFoundError, FileExistsError) as err:
+        print(f"tacdex export-lerobot: {err}", file=sys.stderr)
+        return 2
+    print(f"exported {summary.episodes} episodes ({summary.frames} frames, task {summary.task!r}) "
+          f"to {summary.out} as a LeRobot {CODEBASE_VERSION} dataset")
     return 0
