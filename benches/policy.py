@@ -5,6 +5,9 @@ per method at DDIM 16 steps, at the default U-Net sizes and at diffusion_policy'
     .venv/bin/python benches/policy.py [--threads 2] [--batch 64] [--iters 30] [--methods ours,dp]
                                        [--reference] [--no-train]
 
+Each method also gets a row "(no trace)": the same fast path with the U-Net step run eagerly
+instead of through its TorchScript trace (`DiffusionPolicyModel.jit_sampling`), interleaved.
+
 `--reference` adds a row "(ref)" per method: `act` through the reference path (the history
 encoded in the sampling call, diffusers' DDIMScheduler.step, the U-Net's plain forward, the
 process's thread count), interleaved call by call with the fast path on the same weights.
@@ -91,6 +94,18 @@ class ReferencePolicy(Policy):
         return self.actions.popleft()
 
 
+class UntracedPolicy(Policy):
+    """The fast path with the U-Net step run eagerly (no TorchScript trace): the side-by-side
+    baseline for the trace."""
+
+    def predict_chunk(self):
+        self.model.jit_sampling = False
+        try:
+            return super().predict_chunk()
+        finally:
+            self.model.jit_sampling = True
+
+
 def bench_act(method, extra, buf, iters, reference=False):
     """act latencies of the policy (and, with `reference`, of ReferencePolicy on the same
     model, the two interleaved call by call so that the machine's load hits both alike)."""
@@ -98,7 +113,7 @@ def bench_act(method, extra, buf, iters, reference=False):
     d = cfg.diffusion
     ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
     model.normalizer.fit(ds.normalizer_data())
-    pols = {"fast": Policy(model, seed=0)}
+    pols = {"fast": Policy(model, seed=0), "untraced": UntracedPolicy(model, seed=0)}
     if reference:
         pols["reference"] = ReferencePolicy(model, seed=0)
     ep = buf.get_episode(0)
@@ -147,7 +162,7 @@ def main():
     for m, label, extra in rows:
         tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters) if not args.no_train else ([float("nan")], 0)
         for path, (stream, samp, cpu) in bench_act(m, extra, buf, args.iters, args.reference).items():
-            name = m if path == "fast" else f"{m} (ref)"
+            name = {"fast": m, "untraced": f"{m} (no trace)", "reference": f"{m} (ref)"}[path]
             print(f"{name:14s} {label:16s} {nparam / 1e6:7.1f}M {np.median(tt) * 1e3:14.0f} {pct(stream, 50):11.1f} {pct(stream, 99):11.1f} "
                   f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):15.1f}", flush=True)
     print()

@@ -264,6 +264,38 @@ def test_fast_ddim_sampling_matches_diffusers(extra):
     torch.testing.assert_close(n(fast), n(ref), atol=1e-5, rtol=1e-5)
 
 
+@pytest.mark.parametrize("extra", [(), ("unet.cond_predict_scale=false", "diffusion.prediction_type=sample")])
+def test_traced_sampling_equals_eager_and_follows_weight_updates(extra):
+    """`sample` through the TorchScript trace of its DDIM loop gives the eager loop's
+    actions for the same noise; the trace is made again after a weight update (it holds the
+    weights as constants) and kept otherwise; it leaves the U-Net's train/eval mode alone."""
+    model = _tiny_model(extra)
+    cond = torch.randn(1, model.unet.down[0][0].film[1].in_features - 16)
+    run = lambda: model.sample(cond, torch.Generator().manual_seed(5), 4)  # noqa: E731  (4 steps: a quick trace)
+    model.jit_sampling = False
+    eager = run()
+    model.jit_sampling = True
+    traced = run()
+    torch.testing.assert_close(traced, eager, atol=1e-6, rtol=1e-6)
+    assert len(model._traced) == 1
+    first = next(iter(model._traced.values()))[1]
+    run()
+    assert next(iter(model._traced.values()))[1] is first  # reused
+    with torch.no_grad():
+        model.unet.final[1].bias.add_(0.5)
+    model.jit_sampling = False
+    eager2 = run()
+    model.jit_sampling = True
+    traced2 = run()
+    assert not torch.allclose(eager2, eager)
+    torch.testing.assert_close(traced2, eager2, atol=1e-6, rtol=1e-6)
+    assert next(iter(model._traced.values()))[1] is not first  # re-traced
+    model.unet.train()
+    run()
+    assert model.unet.training
+    assert not any("traced" in k or "timesteps" in k for k in model.state_dict())
+
+
 def test_ddim_coefficients_match_diffusers_step():
     from tacdex.policy.model import ddim_coefficients
 

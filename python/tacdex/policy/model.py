@@ -2,6 +2,7 @@
 diffusers' DDPM scheduler for training and DDIM for inference."""
 from __future__ import annotations
 
+import warnings
 from typing import Mapping, Optional
 
 import torch
@@ -59,6 +60,8 @@ class DiffusionPolicyModel(nn.Module):
             prediction_type=d.prediction_type,
         )
         self.inference_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
+        # `sample` runs its DDIM loop as a TorchScript trace (see _denoiser); `Policy` turns it on
+        self.jit_sampling = False
 
     # -- observations ---------------------------------------------------------------------
     def frame_features(self, image, tactile, proprio) -> torch.Tensor:
@@ -106,7 +109,8 @@ class DiffusionPolicyModel(nn.Module):
         The schedule is known before the first step, so the FiLM terms of every step (step
         embedding + observation part) are computed up front in batched products, and the DDIM
         update (eta 0) runs from precomputed coefficients (`ddim_coefficients`, diffusers'
-        DDIMScheduler.step to float rounding; `sample_reference` is the diffusers path)."""
+        DDIMScheduler.step to float rounding; `sample_reference` is the diffusers path). With
+        ``jit_sampling`` that loop runs as a TorchScript trace (`_denoiser`)."""
         B = cond.shape[0]
         d = self.cfg.diffusion
         x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
@@ -115,19 +119,54 @@ class DiffusionPolicyModel(nn.Module):
         coeffs = ddim_coefficients(sched)
         if coeffs is None:  # a scheduler configuration the closed form does not cover
             return self.sample_reference(cond, generator, num_inference_steps, x=x)
-        films = self.unet.prepare_steps(cond, sched.timesteps, B)
-        eps_pred = sched.config.prediction_type == "epsilon"
         clip = float(sched.config.clip_sample_range) if sched.config.clip_sample else None
-        for film, (sa, sb, sa_prev, sb_prev) in zip(films, coeffs):
-            out = self.unet.forward_steps(x, film)
-            if eps_pred:
-                eps, x0 = out, (x - sb * out) / sa
-            else:
-                x0, eps = out, (x - sa * out) / sb
-            if clip is not None:
-                x0 = x0.clamp(-clip, clip)
-            x = sa_prev * x0 + sb_prev * eps
-        return self.normalizer.unnormalize("action", x)
+        loop = _DDIMLoop(self.unet, sched.timesteps, coeffs, sched.config.prediction_type == "epsilon", clip)
+        return self.normalizer.unnormalize("action", self._denoiser(loop, x, cond)(x, cond))
+
+    def _denoiser(self, loop: "_DDIMLoop", x: torch.Tensor, cond: torch.Tensor):
+        """`loop` itself, or (``jit_sampling``) its TorchScript trace. At batch 1 the sampler
+        is thousands of small operations (a few hundred per U-Net step); the trace runs them
+        without Python between them: the same results to the bit, ~1.5x faster on a 2-core
+        CPU. Tracing takes ~2 s (the 16 unrolled steps), which is why `Policy` traces once at
+        construction and plain `sample` calls do not. Traces are kept per shape and schedule
+        and made again when any U-Net weight changes (a trace may hold derived weights, such
+        as the time-major conv weights, as constants)."""
+        if not self.jit_sampling:
+            return loop
+        key = (tuple(x.shape), tuple(cond.shape), x.dtype, x.device, loop.signature)
+        version = tuple((id(p), p._version) for p in self.unet.parameters())
+        cache = self.__dict__.setdefault("_traced", {})  # not a submodule: no state_dict entries
+        hit = cache.get(key)
+        if hit is not None and hit[0] == version:
+            return hit[1]
+        was_training = self.unet.training
+        try:
+            with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+                # (the tracer warns that shape-dependent branches are fixed at this shape:
+                # they are, and the cache key holds the shape)
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                example = (torch.zeros(x.shape, dtype=x.dtype, device=x.device), cond.clone())
+                traced = torch.jit.trace(loop.eval(), example, check_trace=False)
+        except Exception as err:  # noqa: BLE001 - a failed trace costs speed, never correctness
+            warnings.warn(f"sampling without the TorchScript trace ({type(err).__name__}: {err})")
+            self.jit_sampling = False
+            return loop
+        finally:
+            self.unet.train(was_training)
+        if len(cache) >= 8:
+            cache.clear()
+        cache[key] = (version, traced)
+        return traced
+
+    def prepare_sampling(self, batch: int = 1, num_inference_steps: Optional[int] = None) -> None:
+        """Build the sampling trace for `batch` now (``jit_sampling``), so that the first
+        `sample` call at that batch does not pay for it."""
+        if not self.jit_sampling:
+            return
+        d = self.cfg.diffusion
+        p = next(self.unet.parameters())
+        cond = torch.zeros(batch, self.unet.global_cond_dim, dtype=p.dtype, device=p.device)
+        self.sample(cond, torch.Generator(device=p.device).manual_seed(0), num_inference_steps or d.num_inference_steps)
 
     @torch.no_grad()
     def sample_reference(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None,
@@ -153,3 +192,29 @@ class DiffusionPolicyModel(nn.Module):
         d = self.cfg.diffusion
         start = d.n_obs_steps - 1
         return {"action_pred": pred, "action": pred[:, start : start + d.n_action_steps]}
+
+
+class _DDIMLoop(nn.Module):
+    """The deterministic DDIM loop (eta 0) of `sample` for one schedule: noise x (B, T, A) and
+    the condition (B, G) in, normalised actions out. A module so that it can be traced."""
+
+    def __init__(self, unet: ConditionalUnet1D, timesteps: torch.Tensor, coeffs: list, eps_pred: bool,
+                 clip: Optional[float]):
+        super().__init__()
+        self.unet = unet
+        self.register_buffer("timesteps", timesteps.clone(), persistent=False)
+        self.coeffs, self.eps_pred, self.clip = list(coeffs), eps_pred, clip
+        self.signature = (tuple(timesteps.tolist()), tuple(self.coeffs), eps_pred, clip)
+
+    def forward(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
+        films = self.unet.prepare_steps(cond, self.timesteps, x.shape[0])
+        for film, (sa, sb, sa_prev, sb_prev) in zip(films, self.coeffs):
+            out = self.unet.forward_steps(x, film)
+            if self.eps_pred:
+                eps, x0 = out, (x - sb * out) / sa
+            else:
+                x0, eps = out, (x - sa * out) / sb
+            if self.clip is not None:
+                x0 = x0.clamp(-self.clip, self.clip)
+            x = sa_prev * x0 + sb_prev * eps
+        return x

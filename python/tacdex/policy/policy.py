@@ -17,7 +17,8 @@ kept with the frame; the call just before a sampling call computes the features 
 frame. The sampling call runs with `num_threads` torch threads (default 1: at batch 1 the
 U-Net is a chain of small operations, and one thread is the robust choice on a shared CPU,
 where a second thread waiting at every operation's barrier for a busy core costs far more
-than it gains; None keeps torch's setting).
+than it gains; None keeps torch's setting). With `jit` (default) the DDIM loop runs as a
+TorchScript trace made at construction (~2 s once; ~1.5x faster sampling, the same actions).
 """
 from __future__ import annotations
 
@@ -35,7 +36,7 @@ from .obs_encoder import EVAL_ABLATIONS, TactileFeaturizer, freeze_pose
 class Policy:
     def __init__(self, model, ablation: Optional[str] = None, device: str | torch.device = "cpu", seed: int = 0,
                  num_inference_steps: Optional[int] = None, hand=None, normalize_quat: bool = True,
-                 num_threads: Optional[int] = 1):
+                 num_threads: Optional[int] = 1, jit: bool = True):
         if ablation is not None and ablation not in EVAL_ABLATIONS:
             raise ValueError(f"unknown evaluation-time ablation {ablation!r}; choose from {EVAL_ABLATIONS} or None")
         self.model = model.to(device).eval()
@@ -51,6 +52,9 @@ class Policy:
         enc = model.obs_encoder
         self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
+        model.jit_sampling = jit
+        with torch.inference_mode(), self._threads():
+            model.prepare_sampling(1, self.num_inference_steps)
         self.reset(seed)
 
     # -- loading --------------------------------------------------------------------------

@@ -146,6 +146,7 @@ class ConditionalUnet1D(nn.Module):
     ):
         super().__init__()
         dims = [action_dim, *down_dims]
+        self.global_cond_dim = global_cond_dim
         self.step_emb = StepEmbedding(diffusion_step_embed_dim)
         cond_dim = diffusion_step_embed_dim + global_cond_dim
         block = lambda ci, co: FiLMResBlock(ci, co, cond_dim, kernel_size, n_groups, cond_predict_scale)  # noqa: E731
