@@ -214,7 +214,9 @@ def _fused_layer_bwd(gout, x, wcat, pa, saved, H, C, slope, need_gx, acc):
     if pa is not None:
         g_pa = (gout * y.clamp(max=0)).sum()
         acc[2] = g_pa if acc[2] is None else acc[2] + g_pa
-        gy = torch.where(y > 0, gout, gout * pa)
+        # leaky_relu_backward is PReLU's input gradient for a single slope; it is
+        # vectorised, where torch.where / _prelu_kernel_backward run ~10x slower on CPU
+        gy = torch.ops.aten.leaky_relu_backward(gout, y, float(pa), False)
     else:
         gy = gout
     g_b = gy.reshape(K * S, HC).sum(0)
@@ -241,8 +243,10 @@ class _FusedDenseGAT(torch.autograd.Function):
     """All layers of a dense GAT over K blocks: x (K, S, F) unpadded blocks, ``block_ids``
     (K,) the hand block of each; params: per layer (W_cat, bias, prelu weight or None)."""
 
+    # under bf16 autocast the GAT still runs in float32: its cost is the elementwise
+    # attention work, which is slower in bf16 on CPU, not its small GEMMs
     @staticmethod
-    @torch.amp.custom_fwd(device_type="cpu")
+    @torch.amp.custom_fwd(device_type="cpu", cast_inputs=torch.float32)
     def forward(ctx, x, block_ids, attn_bias, attn_mask, meta, *params):
         heads, channels, acts, slope, padded, chunk = meta
         L = len(heads)
