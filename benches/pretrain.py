@@ -12,7 +12,13 @@ decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation
 * ``ours, layer by layer``: the same without the fused Function (``encoder.fused = False``,
   the previous default), the side-by-side baseline for it;
 * ``ours, full re-encode``: the dense path without the partial re-encoding;
-* ``ours, bf16 autocast``: an option (``optim.precision=bf16``), not the published setting;
+* ``ours, bf16 autocast``: ``optim.precision=bf16``, an option, not the published setting:
+  the net-force head's GEMMs (15360 -> 960, most of the step's FLOPs) in bfloat16 with
+  float32 weights, gradients and Adam state; the GAT stays float32 (its cost is elementwise
+  attention work, slower in bf16 on CPU). On a CPU with AMX a bf16 GEMM runs ~3x the
+  float32 rate;
+* ``ours + torch.compile``: ``model.compile``, the layer-by-layer dense path compiled by
+  inductor (the fused Function is not compiled: inductor fails on its backward);
 * ``PyG reference``: PyG GATConv message passing with a PyG ``Batch`` collated from a
   list of ``Data`` every step, full re-encoding, foreach Adam: how the published code runs;
 * ``official``: the published implementation's figure measured on this CPU

@@ -192,4 +192,6 @@ def test_fused_dense_float32_and_bf16_autocast():
     assert torch.isfinite(y.float()).all()
     for p in enc.parameters():
         assert p.grad is not None and p.grad.dtype == torch.float32 and torch.isfinite(p.grad).all()
-    torch.testing.assert_close(y.float(), outs[False][0], atol=0.1, rtol=0.05)
+    # the fused GAT runs in float32 under autocast (bf16 goes to the GEMM-heavy heads)
+    assert y.dtype == torch.float32
+    torch.testing.assert_close(y, outs[False][0], atol=1e-5, rtol=1e-5)

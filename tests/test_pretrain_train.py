@@ -47,8 +47,8 @@ def small_cfg(**over) -> PretrainConfig:
     return cfg
 
 
-@pytest.mark.slow
-def test_short_run_beats_trivial_predictors_on_held_out_episodes(play, tmp_path):
+@pytest.mark.parametrize("precision", ["fp32", "bf16"])
+def test_short_run_beats_trivial_predictors_on_held_out_episodes(play, tmp_path, precision):
     """100 steps of batch 64 (a small encoder, 4 heads x 8). Margins on 6 held-out episodes,
     raw units: masked local-force RMSE <= 0.8 x that of predicting each taxel's training
     mean, net-force RMSE <= 0.8 x that of predicting the training-mean net force.
@@ -58,9 +58,10 @@ def test_short_run_beats_trivial_predictors_on_held_out_episodes(play, tmp_path)
     published 1:1 weights its gradient (which also flows into the substituted
     reconstructions) swamps the local term within a few hundred steps: the test weights
     it 0.05. The rotation augmentation is off: it slows net-force learning beyond a short
-    run. Mask rate 0.05 so a short run sees enough masked nodes."""
+    run. Mask rate 0.05 so a short run sees enough masked nodes. The bf16 option (autocast
+    of the net-force head) must meet the same margins."""
     cfg = small_cfg(**{"optim.steps": 100, "run.eval_every": 50, "run.save_every": 50,
-                       "objective.nf_weight": 0.05, "augment.rotation": False})
+                       "objective.nf_weight": 0.05, "augment.rotation": False, "optim.precision": precision})
     m = pretrain(cfg, play, tmp_path, hand=HAND)
     assert m["data"]["val_episodes"] == 6
     best = m["best"]
