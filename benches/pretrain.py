@@ -134,7 +134,7 @@ def main(argv=None) -> int:
         a @ w.T
     gflops = 3 * 2 * 512 * 15360 * 960 / (time.perf_counter() - t0) / 1e9
     print(f"machine state: fp32 matmul 512x15360x960 at {gflops:.0f} GFLOPS now ({args.threads} threads; "
-          f"about 129 when this machine was idle)")
+          f"234-298 measured on a quiet machine here: lower means other work holds the cores)")
     rows = []
 
     def pre(backend="dense", fast=True, compile=False, fused=True):

@@ -12,8 +12,9 @@ from torch import nn
 
 
 # sequences at most this long go through `conv1d_tm` (time-major im2col + one matrix product)
-# at inference, longer ones through F.conv1d (faster there, measured on a 2-core CPU at batch 1)
-TIME_MAJOR_MAX_LEN = 8
+# at inference, longer ones through F.conv1d. At batch 1 on the 2-core CPU, with the traced
+# sampler, im2col beat F.conv1d at length 16 too (37.0 vs 43.0 ms a sample, interleaved)
+TIME_MAJOR_MAX_LEN = 16
 
 
 def _time_major_weight(conv: nn.Conv1d) -> torch.Tensor:
@@ -36,13 +37,12 @@ def conv1d_tm(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
     if L > TIME_MAJOR_MAX_LEN or torch.is_grad_enabled():
         return nn.functional.conv1d(x, conv.weight, conv.bias, padding=conv.padding)
     k = conv.kernel_size[0]
-    B, C = x.shape[:2]
     if k == 1:
         return nn.functional.linear(x.transpose(1, 2), conv.weight[:, :, 0], conv.bias).transpose(1, 2)
     p = conv.padding[0]
-    xp = nn.functional.pad(x, (p, p)).contiguous()
-    Lp = L + 2 * p
-    cols = xp.as_strided((B, L, k, C), (C * Lp, 1, 1, Lp)).reshape(B, L, k * C)
+    # windows (B, L, k, C) as views, one copy into (B, L, k*C); no arithmetic on x's shape,
+    # which a TorchScript trace would record as tensor operations on every call
+    cols = nn.functional.pad(x, (p, p)).unfold(2, k, 1).permute(0, 2, 3, 1).flatten(2)
     return nn.functional.linear(cols, _time_major_weight(conv), conv.bias).transpose(1, 2)
 
 
