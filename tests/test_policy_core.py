@@ -333,3 +333,21 @@ def test_policy_act_matches_predict_action():
             chunk = np.concatenate([a[None], np.array(pol.actions)])
             np.testing.assert_allclose(chunk, ref, atol=1e-4, rtol=1e-4)
     assert pol.n_inferences == 3
+
+
+@pytest.mark.parametrize("L", [1, 4, 7, 16])
+def test_time_major_convolutions_match_torch(L):
+    """The inference im2col forms equal F.conv1d (stride 1 and 2, k 1/3/5) and the 2x
+    transposed convolution (k 4, stride 2, padding 1)."""
+    from tacdex.policy.unet import conv1d_tm, conv_transpose1d_tm
+
+    torch.manual_seed(L)
+    x = torch.randn(2, 12, L)
+    convs = [torch.nn.Conv1d(12, 8, 5, padding=2), torch.nn.Conv1d(12, 8, 1), torch.nn.Conv1d(12, 12, 3, stride=2, padding=1)]
+    up = torch.nn.ConvTranspose1d(12, 6, 4, stride=2, padding=1)
+    with torch.no_grad():
+        for conv in convs:
+            torch.testing.assert_close(conv1d_tm(x, conv), conv(x), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(conv_transpose1d_tm(x, up), up(x), atol=1e-5, rtol=1e-5)
+        up.weight.mul_(2.0)  # the cached matrix follows an in-place update
+        torch.testing.assert_close(conv_transpose1d_tm(x, up), up(x), atol=1e-5, rtol=1e-5)

@@ -17,33 +17,68 @@ from torch import nn
 TIME_MAJOR_MAX_LEN = 16
 
 
-def _time_major_weight(conv: nn.Conv1d) -> torch.Tensor:
-    """conv.weight (C_out, C_in, k) as (C_out, k * C_in), cached on the module while the
-    weight is the same tensor at the same version (an in-place update or a new parameter
-    recomputes it)."""
+def _cached_weight(conv: nn.Module, make) -> torch.Tensor:
+    """``make(conv.weight)`` cached on the module while the weight is the same tensor at the
+    same version (an in-place update or a new parameter recomputes it)."""
     w = conv.weight
     c = conv.__dict__.get("_tm_weight")
     if c is None or c[0] is not w or c[1] != w._version or c[2].device != w.device or c[2].dtype != w.dtype:
-        wk = w.detach().permute(0, 2, 1).reshape(w.shape[0], -1).contiguous()
-        conv.__dict__["_tm_weight"] = c = (w, w._version, wk)
+        conv.__dict__["_tm_weight"] = c = (w, w._version, make(w.detach()).contiguous())
     return c[2]
 
 
+def _time_major_weight(conv: nn.Conv1d) -> torch.Tensor:
+    """conv.weight (C_out, C_in, k) as (C_out, k * C_in)."""
+    return _cached_weight(conv, lambda w: w.permute(0, 2, 1).reshape(w.shape[0], -1))
+
+
+def _polyphase_weight(up: nn.ConvTranspose1d) -> torch.Tensor:
+    """A ConvTranspose1d(k=4, stride=2, padding=1) weight (C_in, C_out, 4) as one (2 C_out,
+    3 C_in) matrix over the windows [x[m-1], x[m], x[m+1]]: output 2m is W3' x[m-1] + W1' x[m],
+    output 2m+1 is W2' x[m] + W0' x[m+1], with W_k' = weight[:, :, k] transposed."""
+    def make(w):
+        z = torch.zeros_like(w[:, :, 0].t())
+        even = torch.cat([w[:, :, 3].t(), w[:, :, 1].t(), z], 1)
+        odd = torch.cat([z, w[:, :, 2].t(), w[:, :, 0].t()], 1)
+        return torch.cat([even, odd], 0)
+    return _cached_weight(up, make)
+
+
+def _windows(x: torch.Tensor, k: int, p: int, stride: int = 1) -> torch.Tensor:
+    """x (B, C, L) zero-padded by p as windows (B, L_out, k * C), window position then channel:
+    views and one copy. No arithmetic on x's shape, which a TorchScript trace would record as
+    tensor operations run on every call."""
+    return nn.functional.pad(x, (p, p)).unfold(2, k, stride).permute(0, 2, 3, 1).flatten(2)
+
+
+def _time_major_ok(x: torch.Tensor) -> bool:
+    return x.shape[-1] <= TIME_MAJOR_MAX_LEN and not torch.is_grad_enabled()
+
+
 def conv1d_tm(x: torch.Tensor, conv: nn.Conv1d) -> torch.Tensor:
-    """`conv(x)` (stride 1, 'same' padding) for inference: x (B, C, L) -> (B, C_out, L), a
-    transposed view. Short sequences as im2col in time-major order and one `linear`: at batch 1
-    that product is a matrix times a few columns, faster in this layout than F.conv1d's."""
-    L = x.shape[-1]
-    if L > TIME_MAJOR_MAX_LEN or torch.is_grad_enabled():
-        return nn.functional.conv1d(x, conv.weight, conv.bias, padding=conv.padding)
+    """`conv(x)` for inference: x (B, C, L) -> (B, C_out, L_out), a transposed view. Short
+    sequences as im2col in time-major order and one `linear`: at batch 1 that product is a
+    matrix times a few columns, faster in this layout than F.conv1d's."""
+    stride = conv.stride[0]
+    if not _time_major_ok(x):
+        return nn.functional.conv1d(x, conv.weight, conv.bias, stride=stride, padding=conv.padding)
     k = conv.kernel_size[0]
-    if k == 1:
+    if k == 1 and stride == 1:
         return nn.functional.linear(x.transpose(1, 2), conv.weight[:, :, 0], conv.bias).transpose(1, 2)
-    p = conv.padding[0]
-    # windows (B, L, k, C) as views, one copy into (B, L, k*C); no arithmetic on x's shape,
-    # which a TorchScript trace would record as tensor operations on every call
-    cols = nn.functional.pad(x, (p, p)).unfold(2, k, 1).permute(0, 2, 3, 1).flatten(2)
+    cols = _windows(x, k, conv.padding[0], stride)
     return nn.functional.linear(cols, _time_major_weight(conv), conv.bias).transpose(1, 2)
+
+
+def conv_transpose1d_tm(x: torch.Tensor, up: nn.ConvTranspose1d) -> torch.Tensor:
+    """`up(x)` for inference, for the U-Net's 2x up-sampling (k=4, stride 2, padding 1): both
+    output phases from one product over 3-wide windows. x (B, C, L) -> (B, C_out, 2L)."""
+    if not _time_major_ok(x) or (up.kernel_size[0], up.stride[0], up.padding[0]) != (4, 2, 1):
+        return nn.functional.conv_transpose1d(x, up.weight, up.bias, stride=up.stride, padding=up.padding)
+    y = nn.functional.linear(_windows(x, 3, 1), _polyphase_weight(up))   # (B, L, 2 C_out): [even | odd]
+    y = y.unflatten(2, (2, up.out_channels)).flatten(1, 2)               # (B, 2L, C_out)
+    if up.bias is not None:
+        y = y + up.bias
+    return y.transpose(1, 2)
 
 
 class StepEmbedding(nn.Module):
@@ -70,6 +105,12 @@ class ConvNormAct(nn.Sequential):
             nn.GroupNorm(groups, c_out),
             nn.Mish(),
         )
+
+    def forward_tm(self, x: torch.Tensor) -> torch.Tensor:
+        """`self(x)` with the convolution through `conv1d_tm` (inference)."""
+        conv, norm = self[0], self[1]
+        F = nn.functional
+        return F.mish(F.group_norm(conv1d_tm(x, conv), norm.num_groups, norm.weight, norm.bias, norm.eps))
 
 
 class FiLMResBlock(nn.Module):
@@ -120,12 +161,9 @@ class FiLMResBlock(nn.Module):
 
     def forward_film(self, x: torch.Tensor, scale: Optional[torch.Tensor], bias: torch.Tensor) -> torch.Tensor:
         """`forward` with the FiLM terms given (scale, bias: (B, C, 1) from `film_terms`)."""
-        F = nn.functional
-        c1, n1 = self.conv1[0], self.conv1[1]
-        h = F.mish(F.group_norm(conv1d_tm(x, c1), n1.num_groups, n1.weight, n1.bias, n1.eps))
+        h = self.conv1.forward_tm(x)
         h = h + bias if scale is None else torch.addcmul(bias, h, scale)
-        c2, n2 = self.conv2[0], self.conv2[1]
-        h = F.mish(F.group_norm(conv1d_tm(h, c2), n2.num_groups, n2.weight, n2.bias, n2.eps))
+        h = self.conv2.forward_tm(h)
         if isinstance(self.skip, nn.Identity):
             return h + x
         return h + conv1d_tm(x, self.skip)
@@ -191,7 +229,6 @@ class ConditionalUnet1D(nn.Module):
     def forward_steps(self, sample: torch.Tensor, films: list) -> torch.Tensor:
         """The network at one step, its FiLM terms `films` (one element of `prepare_steps`):
         the same function as `forward(sample, t, global_cond)`, fewer operations per step."""
-        F = nn.functional
         x = sample.transpose(1, 2)
         it = iter(films)
         skips = []
@@ -200,15 +237,15 @@ class ConditionalUnet1D(nn.Module):
             x = b2.forward_film(x, *next(it))
             skips.append(x)
             if not isinstance(down, nn.Identity):
-                x = F.conv1d(x, down.weight, down.bias, stride=2, padding=1)
+                x = conv1d_tm(x, down)
         for b in self.mid:
             x = b.forward_film(x, *next(it))
         for b1, b2, up in self.up:
             x = torch.cat([x, skips.pop()], dim=1)
             x = b1.forward_film(x, *next(it))
             x = b2.forward_film(x, *next(it))
-            x = F.conv_transpose1d(x, up.weight, up.bias, stride=2, padding=1)
-        x = self.final(x)
+            x = conv_transpose1d_tm(x, up)
+        x = conv1d_tm(self.final[0].forward_tm(x), self.final[1])
         return x.transpose(1, 2)
 
     def forward(self, sample: torch.Tensor, timestep, global_cond: Optional[torch.Tensor] = None,
