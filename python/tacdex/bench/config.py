@@ -50,8 +50,11 @@ class BenchConfig:
     demos: int = 40  # successful expert episodes per task
     train_steps: int = 600
     train_batch: int = 32
+    # sample prediction (the U-Net predicts the clean actions): at a CPU budget of hundreds to
+    # a few thousand steps it learns the demonstrations where the published epsilon
+    # prediction stays near chance (docs/bench.md); the paper scale keeps epsilon
     policy_overrides: tuple = ("vision.widths=(16,32,64,128)", "train.lr=3e-4", "train.lr_warmup_steps=50",
-                             "train.checkpoint_every=300")
+                             "train.checkpoint_every=300", "diffusion.prediction_type=sample")
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 8
@@ -121,7 +124,7 @@ SCALES: dict[str, BenchConfig] = {
     "demo": BenchConfig(
         scale="demo", tasks=("flip",), methods=("ours", "dp"), play_episodes=8, pretrain_steps=150, pretrain_batch=64,
         byol_steps=0, demos=15, train_steps=300, policy_overrides=("vision.widths=(16,32,64,128)", "train.lr=3e-4",
-        "train.lr_warmup_steps=50", "train.checkpoint_every=150"), eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
+        "train.lr_warmup_steps=50", "train.checkpoint_every=150", "diffusion.prediction_type=sample"), eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
     "small": BenchConfig(),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
