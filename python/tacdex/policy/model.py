@@ -126,7 +126,7 @@ class DiffusionPolicyModel(nn.Module):
     def _denoiser(self, loop: "_DDIMLoop", x: torch.Tensor, cond: torch.Tensor):
         """`loop` itself, or (``jit_sampling``) its TorchScript trace. At batch 1 the sampler
         is thousands of small operations (a few hundred per U-Net step); the trace runs them
-        without Python between them: the same results to the bit, ~1.5x faster on a 2-core
+        without Python between them: the same results to the bit, ~1.3x faster on a 2-core
         CPU. Tracing takes ~2 s (the 16 unrolled steps), which is why `Policy` traces once at
         construction and plain `sample` calls do not. Traces are kept per shape and schedule
         and made again when any U-Net weight changes (a trace may hold derived weights, such

@@ -18,7 +18,7 @@ frame. The sampling call runs with `num_threads` torch threads (default 1: at ba
 U-Net is a chain of small operations, and one thread is the robust choice on a shared CPU,
 where a second thread waiting at every operation's barrier for a busy core costs far more
 than it gains; None keeps torch's setting). With `jit` (default) the DDIM loop runs as a
-TorchScript trace made at construction (~2 s once; ~1.5x faster sampling, the same actions).
+TorchScript trace made at construction (~2 s once; ~1.3x faster sampling, the same actions).
 """
 from __future__ import annotations
 
