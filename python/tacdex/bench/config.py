@@ -1,7 +1,7 @@
 """What a benchmark run does, as one typed record per scale.
 
 `tiny` is for the test suite (a minute, numbers meaningless), `demo` is `make demo`'s
-end-to-end run (one task, ours against DP, about 10 minutes on 2 cores), `small` fits this
+end-to-end run (one task, ours against DP, about 6 minutes on 2 cores), `small` fits this
 project's 2-core CPU budget (at most 2 hours for two tasks, every method), `paper` is sized
 for a GPU machine (the published pretraining and policy settings). Every field can be
 overridden on the command line (`tacdex bench --set train_steps=800`), and the exact record
