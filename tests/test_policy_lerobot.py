@@ -2,7 +2,6 @@
 with pyarrow alone (values, images, indices, meta files, stats), plus the refusals."""
 import io
 import json
-import zlib
 
 import numpy as np
 import pytest
@@ -34,19 +33,9 @@ def _episodes():
 
 
 def _decode_png(data: bytes) -> np.ndarray:
+    from PIL import Image
+
     assert data[:8] == b"\x89PNG\r\n\x1a\n"
-    try:
-        from PIL import Image
-    except ImportError:  # undo what encode_png wrote: one IDAT, Sub filter on every row
-        w, h = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
-        start = data.index(b"IDAT") + 4
-        size = int.from_bytes(data[start - 8 : start - 4], "big")
-        rows = np.frombuffer(zlib.decompress(data[start : start + size]), np.uint8).reshape(h, 1 + w * 3)
-        assert (rows[:, 0] == 1).all()
-        out = rows[:, 1:].copy()
-        for x in range(3, w * 3):
-            out[:, x] += out[:, x - 3]
-        return out.reshape(h, w, 3)
     return np.asarray(Image.open(io.BytesIO(data)).convert("RGB"))
 
 

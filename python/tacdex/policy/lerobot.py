@@ -13,12 +13,11 @@ The layout is described in docs/lerobot.md.
 """
 from __future__ import annotations
 
+import io
 import json
 import math
 import os
 import shutil
-import struct
-import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -135,20 +134,12 @@ def plan_features(buffer: ReplayBuffer) -> list[Feature]:
 
 # -- encoding -----------------------------------------------------------------------------
 def encode_png(image: np.ndarray) -> bytes:
-    """An (H, W, 3) uint8 image as PNG bytes (8-bit RGB, lossless). Written with zlib alone so
-    the export needs no imaging library; the Sub filter on every row compresses rendered and
-    camera images well at no cost (uint8 subtraction wraps exactly as PNG wants)."""
-    h, w, c = image.shape
-    rows = np.ascontiguousarray(image, dtype=np.uint8).reshape(h, w * c)
-    filtered = rows.copy()
-    filtered[:, c:] = rows[:, c:] - rows[:, :-c]
-    raw = np.concatenate([np.ones((h, 1), np.uint8), filtered], axis=1).tobytes()
+    """An (H, W, 3) uint8 image as PNG bytes (lossless), with Pillow as the rest of tacdex."""
+    from PIL import Image
 
-    def chunk(kind: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
-
-    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)  # 8 bits, truecolour, no interlace
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8), "RGB").save(buf, format="PNG")
+    return buf.getvalue()
 
 
 def _hf_feature(f: Feature) -> dict:
