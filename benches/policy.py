@@ -5,7 +5,7 @@ per method at DDIM 16 steps, at the default U-Net sizes and at diffusion_policy'
     .venv/bin/python benches/policy.py [--threads 2] [--batch 64] [--iters 30] [--methods ours,dp]
                                        [--reference] [--no-train]
 
-Each method also gets a row "(no trace)": the same fast path with the U-Net step run eagerly
+Each method also gets a row "(no trace)": the same fast path with the DDIM loop run eagerly
 instead of through its TorchScript trace (`DiffusionPolicyModel.jit_sampling`), interleaved.
 
 `--reference` adds a row "(ref)" per method: `act` through the reference path (the history
@@ -95,7 +95,7 @@ class ReferencePolicy(Policy):
 
 
 class UntracedPolicy(Policy):
-    """The fast path with the U-Net step run eagerly (no TorchScript trace): the side-by-side
+    """The fast path with the DDIM loop run eagerly (no TorchScript trace): the side-by-side
     baseline for the trace."""
 
     def predict_chunk(self):
