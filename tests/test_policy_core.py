@@ -71,6 +71,54 @@ def test_normalizer_errors():
         n.normalize(torch.zeros(2, 4))
 
 
+def test_normalizer_holds_constant_actions_and_floors_near_constant_dims():
+    from tacdex.policy.config import arm_hand_layout
+    from tacdex.policy.normalizer import RANGE_FLOOR
+
+    rng = np.random.default_rng(0)
+    names, kinds = arm_hand_layout(23)
+    x = rng.uniform(-0.5, 0.5, (400, 23))
+    x[:, 2] = 0.25  # wrist z never changes
+    x[:, 10] = 0.3 + rng.uniform(0, 0.002, 400)  # a joint that barely moves (2 mrad)
+    act = RangeNormalizer(23, kinds, hold_constant=True, names=names).fit(x)
+    obs = RangeNormalizer(23, kinds, names=names).fit(x)
+    # held: whatever the network says, the constant comes back
+    y = torch.randn(5, 23) * 3
+    assert torch.allclose(act.unnormalize(y)[:, 2], torch.full((5,), 0.25))
+    assert act.report() == {"held": ["wrist_z"], "floored": ["joint[3]"]}
+    # floored and centred: a 2 mrad joint does not get a scale of 1000
+    assert float(obs.scale[10]) == pytest.approx(2 / RANGE_FLOOR["rad"])
+    yo = obs.normalize(torch.from_numpy(x).float())
+    assert yo.abs().max() <= 1 + 1e-5
+    assert abs(float(yo[:, 10].mean())) < 0.05  # centred on the data
+    # in closed loop the joint drifts by 0.05 rad: bounded, where min-max gave ~50
+    drift = torch.from_numpy(x[:1]).float().clone()
+    drift[0, 10] += 0.05
+    assert float(obs.normalize(drift)[0, 10].abs()) < 3.0
+    assert obs.report()["held"] == [] and "wrist_z" in obs.report()["floored"]
+    # the other dims still map their data range onto [-1, 1]
+    cols = [i for i in range(23) if i not in (2, 10)]
+    assert torch.allclose(yo[:, cols].min(0).values, torch.full((21,), -1.0), atol=1e-4)
+    assert torch.allclose(act.unnormalize(act.normalize(torch.from_numpy(x).float())), torch.from_numpy(x).float(), atol=1e-5)
+
+
+def test_range_monitor_counts_frames_outside_the_training_range():
+    from tacdex.policy.normalizer import RangeMonitor
+
+    mon = RangeMonitor(["a", "b", "c"])
+    mon.update(np.array([0.2, -0.9, 1.05]))  # inside (tolerance 0.1)
+    mon.update(np.array([0.0, 1.5, 0.0]))
+    with pytest.warns(RuntimeWarning, match=r"c \(7\.0\)"):
+        mon.update(np.array([0.0, 0.0, -7.0]))
+    s = mon.summary()
+    assert s["frames"] == 3 and s["frames_out"] == 2 and s["max_abs"] == 7.0
+    assert [w["dim"] for w in s["worst"]] == ["c", "b"]
+    mon.reset()
+    assert mon.summary()["frames"] == 0
+    with pytest.raises(ValueError, match="3 dims"):
+        mon.update(np.zeros(4))
+
+
 def test_replay_buffer_layout_and_disk_round_trip(tmp_path):
     eps = synthetic_episodes(3, length=10, image_size=(32, 32), seed=1)
     eps[1] = {k: v[:7] for k, v in eps[1].items()}
@@ -246,6 +294,7 @@ def _tiny_model(extra=()):
 
     cfg = method_config("dp", ["unet.down_dims=(16,32,64)", "unet.diffusion_step_embed_dim=16", "vision.widths=(8,16)",
                                "vision.feature_dim=16", "vision.image_size=(32,32)", "vision.crop_size=(28,28)", *extra])
+    torch.manual_seed(0)  # the fast/reference agreement is float32 rounding: keep the weights fixed
     model = build_model(cfg).eval()
     rng = np.random.default_rng(0)
     model.normalizer.fit({"action": rng.normal(0, 2, (50, 23)).astype(np.float32),

@@ -42,10 +42,12 @@ def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
     assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])
     model = r["model"]
     enc = model.obs_encoder.tactile
-    assert (enc is None) == (method == "dp")
+    assert (enc is None) == (method in ("dp", "dp-proprio", "privileged"))
+    assert (model.obs_encoder.vision is None) == (method in ("dp-proprio", "privileged"))
+    assert model.cfg.privileged_dim == (3 if method == "privileged" else 0)  # resolved from the data
     p = Policy.load(tmp_path, seed=0)
     ep = buf.get_episode(0)
-    a = p.act({k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose")})
+    a = p.act({k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose", "privileged")})
     assert a.shape == (23,) and np.isfinite(a).all()
     if needs:
         from tacdex.policy import build_model

@@ -23,6 +23,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 TAXELS = 15
+WRIST_POSE_TOPIC = "/wrist_pose"  # tacdex.Action schema: measured wrist position + wxyz quaternion
+PRIVILEGED_TOPIC = "/privileged"  # tacdex.Action schema: simulator state (sim demonstrations)
 DEFAULT_SENSORS = (
     "thumb_tip", "thumb_pulp", "index_tip", "index_pulp",
     "middle_tip", "middle_pulp", "ring_tip", "ring_pulp",
@@ -42,6 +44,8 @@ class Episode:
     actions: np.ndarray               # (N, A) float64, NaN where missing
     images: dict[str, list]           # camera -> N encoded images (bytes) or None
     image_formats: dict[str, str] = field(default_factory=dict)
+    arm_pose: Optional[np.ndarray] = None    # (N, 7) measured wrist pose (/wrist_pose), NaN where missing
+    privileged: Optional[np.ndarray] = None  # (N, P) simulator state (/privileged), sim demonstrations only
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     timeline: str = ""
     tolerance_ns: int = 0
@@ -132,6 +136,7 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
     tactile: dict[str, list] = {}
     joints_t, joints_v, joint_names = [], [], None
     act_t, act_v = [], []
+    vectors: dict[str, tuple[list, list]] = {WRIST_POSE_TOPIC: ([], []), PRIVILEGED_TOPIC: ([], [])}
     imgs: dict[str, list] = {}
     fmts: dict[str, str] = {}
     other: dict[str, list] = {}
@@ -157,6 +162,9 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
         elif topic == "/action":
             act_t.append(t)
             act_v.append(list(msg["values"]))
+        elif topic in vectors:
+            vectors[topic][0].append(t)
+            vectors[topic][1].append(list(msg["values"]))
         elif topic.startswith("/camera/"):
             cam = topic[len("/camera/"):]
             imgs.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
@@ -238,6 +246,7 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
 
     joints = aligned(joints_t, joints_v)
     actions = aligned(act_t, act_v)
+    arm_pose, privileged = (aligned(*vectors[k]) if vectors[k][0] else None for k in (WRIST_POSE_TOPIC, PRIVILEGED_TOPIC))
     images = {}
     for cam, lst in imgs.items():
         lst.sort(key=lambda x: x[0])
@@ -248,4 +257,5 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
         timestamps=t_line, joint_names=list(joint_names or []), joints=joints,
         sensor_names=sensors, forces=forces, force_valid=valid, actions=actions,
         images=images, image_formats=fmts, metadata=meta, timeline=timeline, tolerance_ns=tol,
+        arm_pose=arm_pose, privileged=privileged,
     )

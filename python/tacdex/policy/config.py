@@ -20,6 +20,18 @@ from typing import Any, Optional
 
 PROPRIO_DIM = 23  # arm position 3 + quaternion 4 + 16 hand joints
 ACTION_DIM = 23  # target arm pose 3 + 4, 16 hand joint targets
+ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
+
+
+def arm_hand_layout(dim: int) -> tuple[list, list]:
+    """(names, quantity kinds) of the [arm position 3 | quaternion 4 | hand joints] vectors that
+    proprioception and actions share; kinds pick the normaliser's range floors."""
+    n_joints = dim - len(ARM_POSE_NAMES)
+    if n_joints < 0:
+        raise ValueError(f"an arm + hand vector needs at least {len(ARM_POSE_NAMES)} dims, got {dim}")
+    names = list(ARM_POSE_NAMES) + [f"joint[{i}]" for i in range(n_joints)]
+    kinds = ["m"] * 3 + ["quat"] * 4 + ["rad"] * n_joints
+    return names, kinds
 
 
 @dataclass
@@ -52,6 +64,15 @@ class VisionConfig:
     widths: tuple = (32, 64, 128, 256)  # resnet stage widths
     blocks_per_stage: int = 1
     feature_dim: int = 128
+    # "avg": global average pooling; "spatial_softmax": keypoints (expected x, y of each of
+    # `keypoints` softmax maps) as in diffusion_policy's robomimic encoder: image positions
+    # come out directly instead of having to be learned from pooled features
+    pool: str = "avg"
+    keypoints: int = 32
+
+    def __post_init__(self):
+        if self.backbone is None:  # `--set vision.backbone=none` parses as None: no camera
+            self.backbone = "none"
     dinov2_path: Optional[str] = None  # local directory with a transformers Dinov2Model
     dinov2_finetune: bool = False
 
@@ -101,6 +122,10 @@ class PolicyConfig:
     proprio_dim: int = PROPRIO_DIM
     action_dim: int = ACTION_DIM
     use_proprio: bool = True
+    # privileged simulator state (the task's `privileged()` vector, e.g. object pose and the
+    # hidden variable): the "privileged" baseline row; 0 for every real method, -1 for "the
+    # width of the data's privileged state" (resolved when training starts)
+    privileged_dim: int = 0
 
     # -- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -139,7 +164,11 @@ class PolicyConfig:
             raise ValueError(f"vision.backbone must be 'resnet', 'dinov2' or 'none', got {v.backbone!r}")
         if v.crop_size[0] > v.image_size[0] or v.crop_size[1] > v.image_size[1]:
             raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
-        if v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio:
+        if v.pool not in ("avg", "spatial_softmax"):
+            raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
+        if self.privileged_dim < -1:
+            raise ValueError(f"privileged_dim must be >= 0 (or -1: from the data), got {self.privileged_dim}")
+        if v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio and not self.privileged_dim:
             raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
 
 

@@ -12,6 +12,12 @@
 | `ours-no-nf`  | GAT on the canonical layout       | local force only                      |
 | `ours-no-lf`  | GAT on the canonical layout       | net force only                        |
 
+Baseline rows that show what a task allows without the methods' inputs (not in the paper):
+
+| `dp-proprio`  | none, and no camera: proprioception only                                   |
+| `privileged`  | none, no camera: proprioception + the simulator's privileged state (object |
+|               | pose, the task's hidden variable); `privileged_dim` is set from the data   |
+
 Methods whose encoder is defined by its pretraining (`ours`, `ours-no-cr`, `ours-no-nf`,
 `ours-no-lf`) need `--pretrained ENC.pt` (a checkpoint of `tacdex pretrain` run with the
 matching losses); `tactile.require_pretrained=false` lifts that for smoke tests.
@@ -31,6 +37,8 @@ from .obs_encoder import EVAL_ABLATIONS  # noqa: F401  (re-exported)
 
 # name -> (encoder name, require_pretrained, pretraining variant, description)
 METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
+    "dp-proprio": (None, False, None, "diffusion policy on proprioception only (no camera, no touch)"),
+    "privileged": (None, False, None, "proprioception + privileged simulator state (no camera, no touch)"),
     "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
     "dp": (None, False, None, "diffusion policy without tactile input"),
     "hato": ("hato", False, None, "HATO: MLP on flattened normalised forces"),
@@ -40,6 +48,13 @@ METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
     "ours-no-pre": ("ours", False, None, "ours without pretraining (encoder trained with the policy)"),
     "ours-no-nf": ("ours", True, "lf", "ours pretrained without the net-force loss"),
     "ours-no-lf": ("ours", True, "nf", "ours pretrained without the local-force loss"),
+}
+
+
+#: config overrides that define a method beyond its tactile encoder
+METHOD_SETTINGS: dict[str, tuple[str, ...]] = {
+    "dp-proprio": ("vision.backbone=none",),
+    "privileged": ("vision.backbone=none", "privileged_dim=-1"),
 }
 
 
@@ -53,6 +68,7 @@ def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: 
                          f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of Policy.load)")
     enc, req, variant, _ = METHODS[name]
     cfg = PolicyConfig(method=name, tactile=TactileConfig(encoder=enc, require_pretrained=req, pretraining_variant=variant))
+    cfg = apply_overrides(cfg, list(METHOD_SETTINGS.get(name, ())))
     if pretrained is not None:
         if enc is None:
             raise ValueError(f"method {name!r} has no tactile encoder: --pretrained does not apply")

@@ -10,8 +10,8 @@ from torch import nn
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
-from .config import PolicyConfig
-from .normalizer import Normalizer
+from .config import PolicyConfig, arm_hand_layout
+from .normalizer import Normalizer, NormalizerSpec
 from .obs_encoder import ObsEncoder
 from .unet import ConditionalUnet1D
 
@@ -36,13 +36,28 @@ def ddim_coefficients(sched: DDIMScheduler) -> Optional[list]:
     return out
 
 
+def normalizer_specs(cfg: PolicyConfig) -> dict:
+    """The normaliser's keys: actions (constant dims held), proprioception (floored), and the
+    privileged state of the privileged baseline."""
+    names, kinds = arm_hand_layout(cfg.action_dim)
+    specs = {"action": NormalizerSpec(kinds, names, hold_constant=True)}
+    names, kinds = arm_hand_layout(cfg.proprio_dim)
+    specs["proprio"] = NormalizerSpec(kinds, names)
+    if cfg.privileged_dim:
+        specs["privileged"] = NormalizerSpec(["state"] * cfg.privileged_dim, [f"privileged[{i}]" for i in range(cfg.privileged_dim)])
+    return specs
+
+
 class DiffusionPolicyModel(nn.Module):
     def __init__(self, cfg: PolicyConfig, tactile_encoder: Optional[nn.Module] = None):
         super().__init__()
         cfg.validate()
+        if cfg.privileged_dim < 0:
+            raise ValueError("privileged_dim=-1 (from the data) must be resolved before the model is built "
+                             "(tacdex.policy.train does it from the replay buffer)")
         self.cfg = cfg
         d = cfg.diffusion
-        self.normalizer = Normalizer({"action": cfg.action_dim, "proprio": cfg.proprio_dim})
+        self.normalizer = Normalizer(normalizer_specs(cfg))
         self.obs_encoder = ObsEncoder(cfg, tactile_encoder)
         self.unet = ConditionalUnet1D(
             cfg.action_dim,
@@ -64,21 +79,27 @@ class DiffusionPolicyModel(nn.Module):
         self.jit_sampling = False
 
     # -- observations ---------------------------------------------------------------------
-    def frame_features(self, image, tactile, proprio) -> torch.Tensor:
+    def frame_features(self, image, tactile, proprio, privileged=None) -> torch.Tensor:
         """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,23)
-        un-normalised. Returns (N, F)."""
+        and privileged (N,P) un-normalised. Returns (N, F)."""
         proprio_n = self.normalizer.normalize("proprio", proprio) if self.obs_encoder.use_proprio else None
-        return self.obs_encoder(image, tactile, proprio_n)
+        priv_n = None
+        if self.cfg.privileged_dim:
+            if privileged is None:
+                raise ValueError("this policy reads privileged state: the observation needs 'privileged'")
+            priv_n = self.normalizer.normalize("privileged", privileged)
+        return self.obs_encoder(image, tactile, proprio_n, priv_n)
 
     def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
-        """obs: image (B,To,3,H,W), proprio (B,To,23), tactile {k: (B,To,...)} -> (B, To*F)."""
+        """obs: image (B,To,3,H,W), proprio (B,To,23), tactile {k: (B,To,...)}, privileged
+        (B,To,P) -> (B, To*F)."""
         proprio = obs["proprio"]
         B, To = proprio.shape[:2]
         flat = lambda x: None if x is None else x.reshape(B * To, *x.shape[2:])  # noqa: E731
         image = flat(obs.get("image"))
         tac = obs.get("tactile")
         tac = None if tac is None else {k: flat(v) for k, v in tac.items()}
-        f = self.frame_features(image, tac, flat(proprio))
+        f = self.frame_features(image, tac, flat(proprio), flat(obs.get("privileged")))
         return f.reshape(B, To * f.shape[-1])
 
     # -- training -------------------------------------------------------------------------

@@ -106,15 +106,17 @@ class ObsEncoder(nn.Module):
         self.use_proprio = cfg.use_proprio
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
+        self.privileged_dim = int(cfg.privileged_dim)
         self.feature_dim = (
             (self.vision.out_dim if self.vision is not None else 0)
             + (int(tactile_encoder.out_dim) if tactile_encoder is not None else 0)
-            + self.proprio_dim
+            + self.proprio_dim + self.privileged_dim
         )
 
-    def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor]) -> torch.Tensor:
+    def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
+                privileged_n: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)}, proprio_n (N,23)
-        already normalised. Returns (N, feature_dim)."""
+        and privileged_n (N,P) already normalised. Returns (N, feature_dim)."""
         parts = []
         if self.vision is not None:
             if image is None:
@@ -126,4 +128,6 @@ class ObsEncoder(nn.Module):
             parts.append(self.tactile({k: tactile[k] for k in self.tactile_keys}))
         if self.use_proprio:
             parts.append(proprio_n)
+        if self.privileged_dim:
+            parts.append(privileged_n)
         return torch.cat(parts, dim=-1)

@@ -11,6 +11,17 @@ up (every `n_action_steps` calls), otherwise it returns the next action of the c
 Sampling noise comes from a generator seeded at `reset(seed)`, so a policy and its reloaded
 checkpoint give identical actions for the same seed.
 
+Observation keys `act` reads: `joints` (16,) rad in driver order and `arm_pose` (7,) wrist
+position + wxyz quaternion, always; `image` (H, W, 3) uint8 when the policy has vision;
+`raw_force` (120, 3) raw counts when it has a tactile encoder; `privileged` (P,) for the
+privileged baseline only.
+
+Range monitor: every frame's normalised proprioception (and privileged state) is checked
+against the training range [-1, 1]; `range_report()` says how many frames left it and by
+how much, per dim, and the first frame of an episode beyond 3 warns with the dims' names.
+A policy extrapolating in closed loop is the usual cause of a policy that fits its
+demonstrations and fails on the robot.
+
 Latency: each frame's observation features (vision, tactile, proprio) are computed once and
 kept with the frame; the call just before a sampling call computes the features of its frame
 (which the sampling call will read as history), so the sampling call encodes only the newest
@@ -30,6 +41,7 @@ import numpy as np
 import torch
 
 from .config import PolicyConfig
+from .normalizer import RangeMonitor
 from .obs_encoder import EVAL_ABLATIONS, TactileFeaturizer, freeze_pose
 
 
@@ -52,6 +64,10 @@ class Policy:
         enc = model.obs_encoder
         self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
+        self.use_privileged = self.cfg.privileged_dim > 0
+        norms = model.normalizer.norms
+        self._monitored = ["proprio"] + (["privileged"] if self.use_privileged else [])
+        self.monitor = RangeMonitor([f"{k}.{n}" for k in self._monitored for n in norms[k].names])
         model.jit_sampling = jit
         with torch.inference_mode(), self._threads():
             model.prepare_sampling(1, self.num_inference_steps)
@@ -95,15 +111,28 @@ class Policy:
         self.actions: collections.deque = collections.deque()
         self._pose_ref = None
         self.n_inferences = 0
+        if hasattr(self, "monitor"):
+            self.monitor.reset()
+
+    def range_report(self) -> dict:
+        """Since `reset`: frames seen, frames with a normalised observation dim beyond
+        [-1.1, 1.1], the largest |value| and the worst dims by name."""
+        return self.monitor.summary()
 
     # -- observation -> per-frame tensors -------------------------------------------------
     def _frame(self, obs: Mapping[str, np.ndarray]) -> dict:
-        for k in ("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if self.featurizer else ()):
+        need = (("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if self.featurizer else ())
+                + (("privileged",) if self.use_privileged else ()))
+        for k in need:
             if k not in obs:
-                raise KeyError(f"observation lacks {k!r} (needs image, joints, raw_force, arm_pose)")
+                raise KeyError(f"observation lacks {k!r} (this policy reads {', '.join(need)})")
         joints = np.asarray(obs["joints"], dtype=np.float32).reshape(16)
         arm = np.asarray(obs["arm_pose"], dtype=np.float32).reshape(7)
         frame = {"proprio": torch.from_numpy(np.concatenate([arm, joints]))}
+        if self.use_privileged:
+            frame["privileged"] = torch.from_numpy(np.asarray(obs["privileged"], dtype=np.float32).reshape(self.cfg.privileged_dim))
+        with torch.inference_mode():
+            self.monitor.update(torch.cat([self.model.normalizer.normalize(k, frame[k]) for k in self._monitored]).numpy())
         if self.use_image:
             img = np.asarray(obs["image"])
             if img.ndim != 3:
@@ -123,15 +152,6 @@ class Policy:
             frame["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(feats[k])).float()[0] for k in self.featurizer.keys}
         return frame
 
-    def _obs_batch(self) -> dict:
-        frames = list(self.history)
-        obs = {"proprio": torch.stack([f["proprio"] for f in frames])[None].to(self.device)}
-        if self.use_image:
-            obs["image"] = torch.stack([f["image"] for f in frames])[None].to(self.device)
-        if self.featurizer is not None:
-            obs["tactile"] = {k: torch.stack([f["tactile"][k] for f in frames])[None].to(self.device) for k in self.featurizer.keys}
-        return obs
-
     def _encode(self, frames: list) -> None:
         """Observation features of the frames that lack them, in one batch, kept with each frame
         (eval mode: a frame's features do not depend on its batch)."""
@@ -142,7 +162,8 @@ class Policy:
         tac = ({k: torch.stack([f["tactile"][k] for f in todo]).to(self.device) for k in self.featurizer.keys}
                if self.featurizer is not None else None)
         proprio = torch.stack([f["proprio"] for f in todo]).to(self.device)
-        feats = self.model.frame_features(image, tac, proprio)
+        priv = torch.stack([f["privileged"] for f in todo]).to(self.device) if self.use_privileged else None
+        feats = self.model.frame_features(image, tac, proprio, priv)
         for f, x in zip(todo, feats):
             f["features"] = x
 

@@ -20,6 +20,9 @@ import zarr
 
 POLICY_KEYS = ("image", "joints", "raw_force", "arm_pose", "action")
 OBS_KEYS = ("image", "joints", "raw_force", "arm_pose")
+#: Optional per-step key: the simulator's privileged state (`Task.privileged`), read only by
+#: the privileged baseline.
+PRIVILEGED_KEY = "privileged"
 
 
 class ReplayBuffer:
@@ -149,12 +152,16 @@ def episode_from_log(ep: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
             images = np.stack([np.asarray(im) for im in seq])
     actions = pick("action", "actions")
     arm = pick("arm_pose", "wrist_pose", "ee_pose")
+    privileged = pick(PRIVILEGED_KEY)
     missing = [n for n, v in (("joints", joints), ("raw_force", raw), ("images", images), ("actions", actions)) if v is None]
     if missing:
         raise ValueError(f"episode lacks {missing} (has {sorted(ep)})")
     n = len(joints)
     # rows the log could not fill (read_episode: NaN joints/actions, None images, force_valid False)
     valid = np.isfinite(np.asarray(joints, dtype=np.float64)).all(axis=1) & np.isfinite(np.asarray(actions, dtype=np.float64)).all(axis=1)
+    for extra in (arm, privileged):
+        if extra is not None:
+            valid &= np.isfinite(np.asarray(extra, dtype=np.float64)).reshape(n, -1).all(axis=1)
     if images.dtype == object:
         valid &= np.array([im is not None for im in images])
     fv = pick("force_valid")
@@ -168,6 +175,8 @@ def episode_from_log(ep: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     images = np.stack([np.asarray(images[i]) for i in keep]) if images.dtype == object else images[keep]
     if arm is not None:
         arm = arm[keep]
+    if privileged is not None:
+        privileged = np.asarray(privileged)[keep]
     if images.ndim == 5:  # (N, cams, H, W, 3): the first camera
         images = images[:, 0]
     if images.ndim == 4 and images.shape[1] == 3 and images.shape[-1] != 3:  # CHW -> HWC
@@ -176,15 +185,23 @@ def episode_from_log(ep: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
     if arm is None:
         if actions.shape[-1] != 23:
             raise ValueError(f"episode has no arm pose and actions of width {actions.shape[-1]} (expected 23)")
-        # no measured arm pose: the commanded one (first 7 action columns) of the previous step
+        # no measured arm pose: the commanded one (first 7 action columns) of the previous step.
+        # A policy trained on it sees other inputs in closed loop (where the pose is measured).
+        import warnings
+
+        warnings.warn("episode has no measured arm pose (/wrist_pose): using the previous commanded pose instead; "
+                      "log the measured pose so that training and rollouts see the same input", RuntimeWarning, stacklevel=2)
         arm = np.concatenate([actions[:1, :7], actions[:-1, :7]], axis=0)
-    return {
+    out = {
         "image": images.astype(np.uint8),
         "joints": joints.astype(np.float32),
         "raw_force": raw.astype(np.float32).reshape(n, 120, 3),
         "arm_pose": arm.astype(np.float32).reshape(n, 7),
         "action": actions.astype(np.float32).reshape(n, 23),
     }
+    if privileged is not None:
+        out[PRIVILEGED_KEY] = privileged.astype(np.float32).reshape(n, -1)
+    return out
 
 
 def load_mcap_dir(directory: str | os.PathLike, out: Optional[str | os.PathLike] = None, progress: bool = True) -> ReplayBuffer:
@@ -273,12 +290,13 @@ class PolicyDataset(torch.utils.data.Dataset):
     [arm_pose | joints], action (horizon,23)."""
 
     def __init__(self, buffer: ReplayBuffer, horizon: int, n_obs_steps: int, n_action_steps: int,
-                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True):
+                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True, use_privileged: bool = False):
         self.horizon, self.n_obs = horizon, n_obs_steps
-        missing = [k for k in POLICY_KEYS if k not in buffer.keys() and (use_image or k != "image")]
+        wanted = [k for k in POLICY_KEYS if use_image or k != "image"] + ([PRIVILEGED_KEY] if use_privileged else [])
+        missing = [k for k in wanted if k not in buffer.keys()]
         if missing:
             raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
-        keys = [k for k in POLICY_KEYS if k in buffer.keys() and (use_image or k != "image")]
+        keys = wanted
         self.arrays = {k: buffer[k][:] for k in keys}  # numpy in memory
         self.indices = sequence_indices(buffer.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
         if len(self.indices) == 0:
@@ -299,9 +317,14 @@ class PolicyDataset(torch.utils.data.Dataset):
         out["joints"] = out["joints"].float()
         out["raw_force"] = out["raw_force"].float()
         out["proprio"] = torch.cat([out.pop("arm_pose").float(), out["joints"]], dim=-1)
+        if PRIVILEGED_KEY in out:
+            out[PRIVILEGED_KEY] = out[PRIVILEGED_KEY].float()
         return out
 
     def normalizer_data(self) -> dict[str, np.ndarray]:
         a = self.arrays
-        return {"action": a["action"].astype(np.float32),
+        data = {"action": a["action"].astype(np.float32),
                 "proprio": np.concatenate([a["arm_pose"], a["joints"]], axis=-1).astype(np.float32)}
+        if PRIVILEGED_KEY in a:
+            data[PRIVILEGED_KEY] = a[PRIVILEGED_KEY].astype(np.float32)
+        return data

@@ -3,7 +3,8 @@
 Each episode moves the arm and the hand smoothly from a start to a goal drawn per episode;
 the image shows a coloured square whose position encodes the goal, raw forces rise when the
 hand "closes" (so the tactile input carries information), and the action at step t is the
-state at step t+1 (position control)."""
+state at step t+1 (position control). `privileged` is the goal itself (the state a privileged
+baseline would be given)."""
 from __future__ import annotations
 
 import numpy as np
@@ -41,6 +42,7 @@ def synthetic_episode(rng: np.random.Generator, length: int = 32, image_size: tu
         "raw_force": raw.astype(np.float32),
         "arm_pose": state[:length, :7].copy(),
         "action": state[1:, :].copy(),
+        "privileged": np.repeat(arm1[None].astype(np.float32), length, axis=0),
     }
 
 

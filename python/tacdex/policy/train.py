@@ -28,7 +28,7 @@ from torch import nn
 from .config import PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
-from .replay_buffer import PolicyDataset, ReplayBuffer, open_data, split_episodes
+from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"
@@ -146,6 +146,8 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
     obs: dict = {"proprio": raw["proprio"].to(device)}
     if "image" in raw:
         obs["image"] = raw["image"].to(device)
+    if "privileged" in raw:
+        obs["privileged"] = raw["privileged"].to(device)
     if featurizer is not None:
         B, To = raw["joints"].shape[:2]
         feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, 120, 3).numpy())
@@ -193,6 +195,16 @@ def policy_payload(model: nn.Module, cfg: PolicyConfig, step: int) -> dict:
     return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "state_dict": model.state_dict(), "step": step}
 
 
+def resolve_privileged_dim(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
+    """`privileged_dim=-1` (the privileged baseline) becomes the width of the data's state."""
+    if cfg.privileged_dim >= 0:
+        return cfg
+    if PRIVILEGED_KEY not in buffer.keys():
+        raise ValueError(f"method {cfg.method!r} reads privileged simulator state, but the data have no "
+                         f"{PRIVILEGED_KEY!r} key (simulated demonstrations log it on /privileged)")
+    return cfg.replace(privileged_dim=int(buffer[PRIVILEGED_KEY].shape[-1]))
+
+
 # -- the training run ------------------------------------------------------------------------
 def train(
     cfg: PolicyConfig,
@@ -219,6 +231,8 @@ def train(
     if is_main:
         out.mkdir(parents=True, exist_ok=True)
     latest = out / "latest.pt"
+    buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main)
+    cfg = resolve_privileged_dim(cfg, buffer)
     ckpt = None
     if resume:
         if not latest.exists():
@@ -234,17 +248,25 @@ def train(
     torch.manual_seed(tc.seed + rank)
     np.random.seed(tc.seed + rank)
 
-    buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main)
     train_mask, val_mask = split_episodes(buffer.n_episodes, val_ratio, tc.seed)
     d = cfg.diffusion
     use_image = cfg.vision.backbone != "none"
-    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image)
-    val_ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image) if val_mask.any() else None
+    use_priv = cfg.privileged_dim > 0
+    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image, use_privileged=use_priv)
+    val_ds = (PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image, use_privileged=use_priv)
+              if val_mask.any() else None)
+    if use_priv and ds.arrays["privileged"].shape[-1] != cfg.privileged_dim:
+        raise ValueError(f"privileged_dim={cfg.privileged_dim} but the data's privileged state has "
+                         f"{ds.arrays['privileged'].shape[-1]} dims")
 
     model = build_model(cfg, load_pretrained=ckpt is None)
     featurizer = TactileFeaturizer(model.obs_encoder.tactile_keys, hand) if model.obs_encoder.tactile is not None else None
     if ckpt is None:
         model.normalizer.fit(ds.normalizer_data())
+        if is_main and progress:
+            for key, r in model.normalizer.report().items():
+                if r["held"] or r["floored"]:
+                    print(f"[normaliser] {key}: held constant {r['held'] or '-'}; range floored {r['floored'] or '-'}")
         if featurizer is not None and not cfg.tactile.pretrained:
             fit_encoder_normalizer(model, ds, featurizer, seed=tc.seed)
     model.to(device)

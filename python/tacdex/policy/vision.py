@@ -34,12 +34,34 @@ class BasicBlock(nn.Module):
         return F.relu(h + (x if self.down is None else self.down(x)))
 
 
-class SmallResNet(nn.Module):
-    """ResNet-18-like layout (stem, 4 stages of basic blocks, global average pool) at reduced
-    widths, GroupNorm instead of BatchNorm (batch statistics and EMA do not mix), then a
-    linear projection to `feature_dim`."""
+class SpatialSoftmax(nn.Module):
+    """Feature map (B, C, H, W) -> keypoints (B, 2K): a 1x1 convolution to K maps, a softmax
+    over each map's pixels, and the expected (x, y) in [-1, 1] under it. The output is where
+    things are in the image, which is what a policy needs from its camera and what global
+    average pooling throws away (it must then be relearned from padding effects)."""
 
-    def __init__(self, widths: Sequence[int] = (32, 64, 128, 256), blocks_per_stage: int = 1, feature_dim: int = 128):
+    def __init__(self, channels: int, keypoints: int):
+        super().__init__()
+        self.conv = nn.Conv2d(channels, keypoints, 1)
+        self.out_dim = 2 * keypoints
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        B, _, H, W = x.shape
+        logits = self.conv(x).flatten(2)  # (B, K, H*W)
+        attn = torch.softmax(logits, dim=-1)
+        ys = torch.linspace(-1.0, 1.0, H, device=x.device, dtype=attn.dtype)
+        xs = torch.linspace(-1.0, 1.0, W, device=x.device, dtype=attn.dtype)
+        grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).reshape(H * W, 2)  # (x, y) per pixel
+        return (attn @ grid).flatten(1)  # (B, K*2)
+
+
+class SmallResNet(nn.Module):
+    """ResNet-18-like layout (stem, stages of basic blocks, then global average pooling or
+    spatial-softmax keypoints) at reduced widths, GroupNorm instead of BatchNorm (batch
+    statistics and EMA do not mix), then a linear projection to `feature_dim`."""
+
+    def __init__(self, widths: Sequence[int] = (32, 64, 128, 256), blocks_per_stage: int = 1, feature_dim: int = 128,
+                 pool: str = "avg", keypoints: int = 32):
         super().__init__()
         w0 = widths[0]
         self.stem = nn.Sequential(nn.Conv2d(3, w0, 5, 2, 2, bias=False), _gn(w0), nn.ReLU())
@@ -50,7 +72,15 @@ class SmallResNet(nn.Module):
                 stages.append(BasicBlock(c, w, 2 if (j == 0 and i > 0) else 1))
                 c = w
         self.stages = nn.Sequential(*stages)
-        self.proj = nn.Linear(c, feature_dim)
+        if pool == "avg":
+            self.pool: nn.Module | None = None
+            pooled = c
+        elif pool == "spatial_softmax":
+            self.pool = SpatialSoftmax(c, keypoints)
+            pooled = self.pool.out_dim
+        else:
+            raise ValueError(f"unknown vision pool {pool!r} (avg, spatial_softmax)")
+        self.proj = nn.Linear(pooled, feature_dim)
         self.out_dim = feature_dim
         self.register_buffer("mean", torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1))
         self.register_buffer("std", torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1))
@@ -58,7 +88,7 @@ class SmallResNet(nn.Module):
     def forward(self, img: torch.Tensor) -> torch.Tensor:
         x = (img.float() / 255.0 - self.mean) / self.std
         x = self.stages(self.stem(x))
-        return self.proj(x.mean(dim=(2, 3)))
+        return self.proj(x.mean(dim=(2, 3)) if self.pool is None else self.pool(x))
 
 
 class Dinov2Backbone(nn.Module):
@@ -142,7 +172,7 @@ def build_vision(cfg) -> nn.Module | None:
     if cfg.backbone == "none":
         return None
     if cfg.backbone == "resnet":
-        net = SmallResNet(cfg.widths, cfg.blocks_per_stage, cfg.feature_dim)
+        net = SmallResNet(cfg.widths, cfg.blocks_per_stage, cfg.feature_dim, cfg.pool, cfg.keypoints)
     elif cfg.backbone == "dinov2":
         net = Dinov2Backbone(cfg.dinov2_path, cfg.feature_dim, cfg.dinov2_finetune)
     else:

@@ -125,8 +125,8 @@ class McapWriter:
         self._put(c, t_ns, {"timestamp": _stamp(t_ns), "name": list(names), "position": [float(v) for v in position],
                             "velocity": [float(v) for v in velocity], "effort": [float(v) for v in effort]})
 
-    def action(self, t_ns: int, values, names=()) -> None:
-        c = self._channel("/action", "tacdex.Action")
+    def action(self, t_ns: int, values, names=(), topic: str = "/action") -> None:
+        c = self._channel(topic, "tacdex.Action")
         self._put(c, t_ns, {"timestamp": _stamp(t_ns), "values": [float(v) for v in values], "names": list(names)})
 
     def image(self, t_ns: int, camera: str, rgb: np.ndarray) -> None:
@@ -160,8 +160,8 @@ class RecorderWriter:
             velocity=[float(v) for v in velocity] or None, effort=[float(v) for v in effort] or None,
         )
 
-    def action(self, t_ns: int, values, names=()) -> None:
-        self._rec.write_action([float(v) for v in values], t_ns=int(t_ns), names=list(names) or None)
+    def action(self, t_ns: int, values, names=(), topic: str = "/action") -> None:
+        self._rec.write_action([float(v) for v in values], t_ns=int(t_ns), names=list(names) or None, topic=topic)
 
     def image(self, t_ns: int, camera: str, rgb: np.ndarray) -> None:
         self._rec.write_image(camera, encode_png(rgb), t_ns=int(t_ns))

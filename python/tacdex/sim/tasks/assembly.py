@@ -87,6 +87,11 @@ class Assembly(Task):
     def describe(self, sim: HandSim, init: dict) -> dict:
         return {"depth_m": round(self.depth(sim), 4), "yaw_deg": round(self.peg_yaw(sim), 1)}
 
+    privileged_names = ("peg_x", "peg_y", "peg_z", "peg_cos_yaw", "peg_sin_yaw")
+
+    def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
+        return np.array(self.body_state(sim, "peg"))
+
     def expert(self, env: TaskEnv):
         """The index finger bent down behind the peg, pulling it into the channel with its
         pad; the pull point is steered by the peg's measured yaw and lateral offset."""

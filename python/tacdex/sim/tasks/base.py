@@ -109,6 +109,22 @@ class Task:
         """The privileged quantities the success rule looks at (for reports)."""
         return {}
 
+    #: names of the `privileged` vector's entries
+    privileged_names: tuple = ()
+
+    def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
+        """The simulator state a privileged policy is given (object pose, the task's hidden
+        variable): the "privileged" baseline row, which shows what the task allows when
+        perception is solved. Logged with the demonstrations, never read by a real method."""
+        raise NotImplementedError
+
+    @staticmethod
+    def body_state(sim: HandSim, body: str) -> list:
+        """A free body's position and the cosine and sine of its yaw (no wrap-around)."""
+        p, q = sim.body_pose(body)
+        yaw = yaw_of(q)
+        return [float(p[0]), float(p[1]), float(p[2]), float(np.cos(yaw)), float(np.sin(yaw))]
+
     # helpers
     @staticmethod
     def set_free(sim: HandSim, joint: str, pos, quat) -> None:
@@ -127,6 +143,8 @@ class StepRecord:
     tactile: np.ndarray
     action: np.ndarray
     image: np.ndarray | None
+    arm_pose: np.ndarray | None = None  # measured wrist position + wxyz quaternion (7,)
+    privileged: np.ndarray | None = None  # Task.privileged at this step
 
 
 @dataclass
@@ -215,13 +233,21 @@ def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool 
         else:
             a = policy(obs)
         if record:  # what was observed at step k, with the action taken on it (BC pairs)
-            records.append(StepRecord(t0 + k * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image")))
+            records.append(StepRecord(t0 + k * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image"),
+                                      np.asarray(obs["proprio"][:7], float), privileged_or_none(task, env)))
         obs, done = env.step(a)
         if done:
             break
     ok = env.success()
     cause = "success" if ok else task.failure(env.sim, env.init)
     return EpisodeResult(task.name, seed, env.init, ok, cause, env.t, task.describe(env.sim, env.init), records)
+
+
+def privileged_or_none(task: Task, env: TaskEnv) -> np.ndarray | None:
+    try:
+        return np.asarray(task.privileged(env.sim, env.init), float)
+    except NotImplementedError:
+        return None
 
 
 class Motion:

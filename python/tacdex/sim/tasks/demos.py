@@ -8,7 +8,13 @@ from .base import WRIST_ACTION_NAMES, CONTROL_HZ, EpisodeResult, TaskEnv, run_ep
 from . import make_task
 
 
-def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_names: list[str], camera: str = "diagonal") -> Path:
+# Beyond the driver's topics, demonstrations carry the measured wrist pose (what a real rig
+# reads from the arm) and the simulator's privileged state (the privileged baseline's input).
+from tacdex.io import PRIVILEGED_TOPIC, WRIST_POSE_TOPIC
+
+
+def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_names: list[str], camera: str = "diagonal",
+               privileged_names=()) -> Path:
     from ..logwriter import open_writer
 
     meta = {"source": "tacdex.sim demos", "task": res.task, "seed": str(res.seed), "init": json.dumps(res.init),
@@ -22,6 +28,10 @@ def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_na
             for s, sensor in enumerate(sensor_names):
                 w.tactile(r.t_ns, sensor, r.tactile[15 * s : 15 * (s + 1)])
             w.action(r.t_ns, r.action, action_names)
+            if r.arm_pose is not None:
+                w.action(r.t_ns, r.arm_pose, WRIST_ACTION_NAMES, topic=WRIST_POSE_TOPIC)
+            if r.privileged is not None:
+                w.action(r.t_ns, r.privileged, list(privileged_names), topic=PRIVILEGED_TOPIC)
             if r.image is not None:
                 w.image(r.t_ns, camera, r.image)
     finally:
@@ -56,7 +66,8 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
                     break
             else:
                 raise RuntimeError(f"{task_name}: the expert failed 20 seeds in a row (last {s - 1}: {res.cause})")
-            path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names)
+            path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names,
+                              privileged_names=task.privileged_names)
             rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps, "final": res.final})
             if bar is not None:
                 bar.update(1)

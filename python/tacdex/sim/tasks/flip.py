@@ -99,6 +99,11 @@ class Flip(Task):
         p, _ = sim.body_pose("cap")
         return {"tilt_deg": round(self.tilt(sim), 1), "cap_xyz": [round(float(v), 3) for v in p]}
 
+    privileged_names = ("cap_x", "cap_y", "cap_z", "cap_cos_yaw", "cap_sin_yaw", "cap_up_z")
+
+    def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
+        return np.array(self.body_state(sim, "cap") + [float(up_of(sim.body_pose("cap")[1])[2])])
+
     def expert(self, env: TaskEnv):
         """Stand the cap on its rim by closing the grasp on it, then tip it over towards its
         top face with the index and middle pads; repeat on the measured state."""

@@ -91,6 +91,11 @@ class OpenBox(Task):
         return {"lid_deg": round(self.lid_angle(sim), 1), "box_shift_m": round(self.box_shift(sim, init), 4)}
 
     # ---- expert ----------------------------------------------------------------------
+    privileged_names = ("box_x", "box_y", "box_z", "box_cos_yaw", "box_sin_yaw", "lid_deg")
+
+    def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
+        return np.array(self.body_state(sim, "box") + [self.lid_angle(sim)])
+
     def expert(self, env: TaskEnv):
         sim = env.sim
         m = Motion(env)

@@ -71,6 +71,12 @@ class Reorient(Task):
     def describe(self, sim: HandSim, init: dict) -> dict:
         return {"yaw_error_deg": round(self.yaw_error(sim, init), 1), "tilt_deg": round(self.tilt(sim), 1)}
 
+    privileged_names = ("bottle_x", "bottle_y", "bottle_z", "bottle_cos_yaw", "bottle_sin_yaw", "target_cos_yaw", "target_sin_yaw")
+
+    def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
+        t = init["target_yaw"]
+        return np.array(self.body_state(sim, "bottle") + [float(np.cos(t)), float(np.sin(t))])
+
     def expert(self, env: TaskEnv):
         """Grasp the bottle where it stands (no lift: the table carries its weight), turn
         the wrist about its axis by the measured error less the release spin, let go, and
