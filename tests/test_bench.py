@@ -34,11 +34,18 @@ def test_every_stage_leaves_its_outputs(tiny_run):
 def test_tables_count_every_episode(tiny_run):
     cfg, out, summary = tiny_run
     rows = {r["label"]: r for r in summary["table_I"]}
-    assert set(rows) == {"ours", "dp"}
-    for r in rows.values():
-        assert r["n"] == cfg.eval_episodes and 0 <= r["successes"] <= r["n"]
-        causes = r["per_task"]["flip"]["causes"]
-        assert sum(causes.values()) == cfg.eval_episodes
+    assert set(rows) == {"ours", "dp", "replay", "dp-proprio", "privileged"}
+    for label, r in rows.items():
+        seeds = len(cfg.seeds_of(label)) if label != "replay" else 1
+        n = seeds * cfg.eval_episodes  # every training seed on the same held-out episodes
+        assert r["n"] == n and 0 <= r["successes"] <= r["n"]
+        t = r["per_task"]["flip"]
+        assert sum(t["causes"].values()) == n and len(t["per_seed"]) == seeds
+        lo, hi = t["ci95"]
+        assert 0 <= lo <= r["successes"] / n <= hi <= 1
+        assert (t["p_vs_ours"] is None) == (label == "ours")
+    assert len(cfg.seeds_of("ours")) == 2 and len(cfg.seeds_of("hato")) == 1
+    assert (out / "policies" / "flip" / "ours-s1" / "policy.pt").exists()
     labels = [r["label"] for r in summary["table_III"]]
     assert labels == ["ours", "ours+spatial", "ours+force"]
     gen = summary["generalisation"]

@@ -18,6 +18,9 @@ from typing import Any, Optional
 MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
 ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
 EVAL_ABLATIONS = ("spatial", "force")  # Table III: evaluation-time ablations of `ours`
+#: Rows beside Table I that show what a task allows: one demonstration replayed blind (its
+#: actions, open loop), a policy on proprioception only, and one given the privileged state.
+BASELINES = ("replay", "dp-proprio", "privileged")
 
 #: The published success rates (real robot, Table I of the paper), shown beside ours.
 PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
@@ -38,7 +41,12 @@ class BenchConfig:
     tasks: tuple = ("open_box", "flip")
     methods: tuple = MAIN_METHODS + ABLATION_METHODS
     eval_ablations: tuple = EVAL_ABLATIONS
+    baselines: tuple = BASELINES
     seed: int = 0
+    # every method is trained with train_seeds[0]; `seeded_methods` with each of train_seeds,
+    # so that the table shows how much a cell moves with the training seed alone
+    train_seeds: tuple = (0,)
+    seeded_methods: tuple = ("ours", "dp")
     # play data and pretraining
     play_episodes: int = 24
     play_steps: int = 200
@@ -83,6 +91,11 @@ class BenchConfig:
         for m in self.methods + self.generalisation_methods:
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+        for b in self.baselines:
+            if b not in BASELINES:
+                raise ValueError(f"unknown baseline {b!r}; choose from {', '.join(BASELINES)}")
+        if not self.train_seeds or len(set(self.train_seeds)) != len(self.train_seeds):
+            raise ValueError(f"train_seeds must be distinct and at least one, got {self.train_seeds}")
         for a in self.eval_ablations:
             if a not in EVAL_ABLATIONS:
                 raise ValueError(f"unknown evaluation-time ablation {a!r}; choose from {', '.join(EVAL_ABLATIONS)}")
@@ -96,6 +109,13 @@ class BenchConfig:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         if self.eval_seed < self.seed + 10 * self.demos:
             raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
+
+    def trained_methods(self) -> list[str]:
+        """The methods and the policy baselines that are trained (the replay row is not)."""
+        return list(self.methods) + [b for b in self.baselines if b != "replay" and b not in self.methods]
+
+    def seeds_of(self, method: str) -> tuple:
+        return tuple(self.train_seeds) if method in self.seeded_methods else tuple(self.train_seeds[:1])
 
     def pretrainings(self) -> list[str]:
         """The pretraining runs the chosen methods need, as names (`canonical-lf+nf`, `byol`...)."""
@@ -116,7 +136,7 @@ def pretraining_name(p) -> str:
 
 SCALES: dict[str, BenchConfig] = {
     "tiny": BenchConfig(
-        scale="tiny", tasks=("flip",), methods=("ours", "dp"), play_episodes=2, play_steps=40, pretrain_steps=3,
+        scale="tiny", tasks=("flip",), methods=("ours", "dp"), train_seeds=(0, 1), play_episodes=2, play_steps=40, pretrain_steps=3,
         pretrain_batch=16, byol_steps=0, demos=2, train_steps=3, train_batch=4,
         policy_overrides=("vision.widths=(8,16,16,32)", "unet.down_dims=(16,32,64)", "train.lr_warmup_steps=1",
                           "train.checkpoint_every=3", "diffusion.num_inference_steps=2"),
@@ -162,5 +182,5 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     return cfg
 
 
-__all__ = ["ABLATION_METHODS", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
+__all__ = ["ABLATION_METHODS", "BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
            "make_config", "pretraining_name"]

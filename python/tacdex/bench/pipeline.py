@@ -23,7 +23,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from .config import PRETRAINING, BenchConfig, pretraining_name
-from .rollout import EvalJob, run_jobs
+from .rollout import REPLAY_PREFIX, EvalJob, run_jobs
 
 DONE = "bench_done.json"
 STAGES = ("pretrain", "demos", "train", "evaluate")
@@ -157,8 +157,13 @@ class Bench:
         self._stage(f"demos {task}", d, make)
         return zarr_path
 
-    def train(self, task: str, method: str, data: Path, pretrained: dict[str, Path]) -> Path:
-        d = self.out / "policies" / task / method
+    def policy_name(self, method: str, train_seed: int) -> str:
+        """A policy's directory and result name: the method, with the training seed appended
+        for every seed but the first."""
+        return method if train_seed == self.cfg.train_seeds[0] else f"{method}-s{train_seed}"
+
+    def train(self, task: str, method: str, data: Path, pretrained: dict[str, Path], train_seed: int) -> Path:
+        d = self.out / "policies" / task / self.policy_name(method, train_seed)
 
         def make() -> dict:
             from tacdex.policy import method_config
@@ -168,7 +173,7 @@ class Bench:
             p = PRETRAINING.get(method)
             ckpt = pretrained.get(pretraining_name(p)) if p is not None else None
             overrides = list(c.policy_overrides) + [f"train.num_steps={c.train_steps}", f"train.batch_size={c.train_batch}",
-                                                    f"train.threads={c.threads}", f"train.seed={c.seed}"]
+                                                    f"train.threads={c.threads}", f"train.seed={train_seed}"]
             cfg = method_config(method, overrides, pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
@@ -176,10 +181,10 @@ class Bench:
                     "loss_first": hist[0][1] if hist else None, "loss_last": hist[-1][1] if hist else None,
                     "pretrained": str(ckpt) if ckpt is not None else None}
 
-        self._stage(f"train {task}/{method}", d, make)
+        self._stage(f"train {task}/{self.policy_name(method, train_seed)}", d, make)
         return d / "policy.pt"
 
-    def eval_jobs(self, policies: dict[tuple[str, str], Path]) -> list[EvalJob]:
+    def eval_jobs(self, policies: dict[tuple[str, str, int], Path], data: dict[str, Path]) -> list[EvalJob]:
         from tacdex.sim.tasks import TASKS
 
         c = self.cfg
@@ -190,27 +195,34 @@ class Bench:
         seeds = [c.eval_seed + i for i in range(c.eval_episodes)]
         jobs = []
 
-        def job(task, label, policy, seeds, out, **kw):
-            gif = str(gifs / f"{task}_{label}.gif") if c.gif_episodes > 0 and kw.get("variant") is None else None
+        def job(task, label, policy, seeds, out, train_seed=None, **kw):
+            first = train_seed in (None, c.train_seeds[0])
+            gif = str(gifs / f"{task}_{label}.gif") if c.gif_episodes > 0 and kw.get("variant") is None and first else None
             jobs.append(EvalJob(task=task, label=label, policy=str(policy), seeds=seeds, out=str(out), step_limit=c.eval_step_limit,
-                                success_hold_steps=c.success_hold_steps, gif=gif, **kw))
+                                success_hold_steps=c.success_hold_steps, gif=gif, train_seed=train_seed, **kw))
 
-        for (task, method), policy in policies.items():
-            job(task, method, policy, seeds, ev / f"{task}_{method}.json")
-            if method == "ours":
+        for (task, method, ts), policy in policies.items():
+            name = self.policy_name(method, ts)
+            job(task, method, policy, seeds, ev / f"{task}_{name}.json", train_seed=ts)
+            if method == "ours" and ts == c.train_seeds[0]:
                 for a in c.eval_ablations:
-                    job(task, f"ours+{a}", policy, seeds, ev / f"{task}_ours+{a}.json", ablation=a)
+                    job(task, f"ours+{a}", policy, seeds, ev / f"{task}_ours+{a}.json", train_seed=ts, ablation=a)
+        if "replay" in c.baselines:
+            for task in c.tasks:
+                job(task, "replay", f"{REPLAY_PREFIX}{data[task]}", seeds, ev / f"{task}_replay.json")
         gseeds = seeds[: c.generalisation_episodes]
+        first = c.train_seeds[0]
         for task in c.generalisation_tasks:
             for method in c.generalisation_methods:
-                if (task, method) not in policies or not gseeds:
+                if (task, method, first) not in policies or not gseeds:
                     continue
                 for variant in TASKS[task].unseen:
-                    job(task, method, policies[(task, method)], gseeds, ev / "generalisation" / f"{task}_{method}_{variant}.json", variant=variant)
+                    job(task, method, policies[(task, method, first)], gseeds, ev / "generalisation" / f"{task}_{method}_{variant}.json",
+                        train_seed=first, variant=variant)
         return [j for j in jobs if not Path(j.out).exists()]
 
-    def evaluate(self, policies: dict[tuple[str, str], Path]) -> None:
-        jobs = self.eval_jobs(policies)
+    def evaluate(self, policies: dict[tuple[str, str, int], Path], data: dict[str, Path]) -> None:
+        jobs = self.eval_jobs(policies, data)
         if not jobs:
             self.log("[bench] evaluation: done before, skipped")
             return
@@ -254,13 +266,14 @@ class Bench:
         data = {task: self.demos(task) for task in c.tasks}
         if stop_after == "demos":
             return None
-        policies: dict[tuple[str, str], Path] = {}
+        policies: dict[tuple[str, str, int], Path] = {}
         for task in c.tasks:
-            for method in c.methods:
-                policies[(task, method)] = self.train(task, method, data[task], pretrained)
+            for method in c.trained_methods():
+                for ts in c.seeds_of(method):
+                    policies[(task, method, ts)] = self.train(task, method, data[task], pretrained, ts)
         if stop_after == "train":
             return None
-        self.evaluate(policies)
+        self.evaluate(policies, data)
         t1 = time.perf_counter()
         experts = self.experts()
         self._record_time("experts on the evaluation seeds", round(time.perf_counter() - t1, 1))

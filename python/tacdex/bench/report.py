@@ -10,6 +10,7 @@ import os
 from pathlib import Path
 
 from .config import ABLATION_METHODS, MAIN_METHODS, PAPER_TABLE_I, BenchConfig
+from .stats import fisher_exact, format_p, format_rate, wilson
 
 LABELS = {
     "ours": "Ours (canonical GAT + force pretraining)",
@@ -23,17 +24,32 @@ LABELS = {
     "ours-no-lf": "w/o local-force loss",
     "ours+spatial": "w/o spatial information (sensor poses frozen)",
     "ours+force": "w/o force information (forces zeroed)",
+    "replay": "baseline: one demo replayed blind",
+    "dp-proprio": "baseline: proprioception only",
+    "privileged": "baseline: privileged state (no camera, no touch)",
 }
 
 
 def load_results(out: Path) -> tuple[dict, dict]:
-    """(task, label) -> result, and (task, method, variant) -> result."""
-    main, gen = {}, {}
+    """(task, label) -> the result pooled over training seeds, and (task, method, variant) ->
+    result. A pooled result has the summed `successes` and `n`, summed `causes`, and
+    `per_seed`: (training seed, successes, n) of each policy."""
+    main: dict = {}
+    gen = {}
     ev = out / "eval"
     for f in sorted(ev.glob("*.json")):
         r = json.loads(f.read_text())
-        if "job" in r:
-            main[(r["job"]["task"], r["job"]["label"])] = r
+        if "job" not in r:
+            continue
+        key = (r["job"]["task"], r["job"]["label"])
+        pooled = main.setdefault(key, {"successes": 0, "n": 0, "causes": {}, "per_seed": []})
+        pooled["successes"] += r["successes"]
+        pooled["n"] += r["n"]
+        for c, k in r["causes"].items():
+            pooled["causes"][c] = pooled["causes"].get(c, 0) + k
+        pooled["per_seed"].append((r["job"].get("train_seed"), r["successes"], r["n"]))
+    for pooled in main.values():
+        pooled["per_seed"].sort(key=lambda x: (x[0] is None, x[0] or 0))
     for f in sorted((ev / "generalisation").glob("*.json")):
         r = json.loads(f.read_text())
         j = r["job"]
@@ -41,17 +57,25 @@ def load_results(out: Path) -> tuple[dict, dict]:
     return main, gen
 
 
-def cell(r: dict | None) -> str:
+def cell(r: dict | None, ref: dict | None = None) -> str:
+    """Pooled rate with its 95 % interval; the per-seed rates where there are several; and
+    Fisher's p against `ref` (ours)."""
     if r is None:
         return "-"
-    return f"{r['successes']}/{r['n']} ({100 * r['successes'] / max(r['n'], 1):.0f}%)"
+    text = format_rate(r["successes"], r["n"])
+    seeds = r.get("per_seed", [])
+    if len(seeds) > 1:
+        text += " seeds " + "/".join(f"{100 * k / max(n, 1):.0f}" for _, k, n in seeds)
+    if ref is not None and ref is not r:
+        text += f" p={format_p(fisher_exact(r['successes'], r['n'], ref['successes'], ref['n']))}"
+    return text
 
 
 def rate(r: dict | None) -> float | None:
     return None if r is None else 100.0 * r["successes"] / max(r["n"], 1)
 
 
-def table(rows: list[str], tasks: list[str], main: dict, reference: dict | None = None) -> tuple[str, list[dict]]:
+def table(rows: list[str], tasks: list[str], main: dict, reference: dict | None = None, against: str | None = "ours") -> tuple[str, list[dict]]:
     head = "| method | " + " | ".join(tasks) + " | average |" + (" paper (real robot, avg.) |" if reference else "")
     sep = "|---|" + "---|" * (len(tasks) + 1) + ("---|" if reference else "")
     lines, records = [head, sep], []
@@ -61,11 +85,20 @@ def table(rows: list[str], tasks: list[str], main: dict, reference: dict | None 
             continue
         got = [r for r in rs if r is not None]
         succ, n = sum(r["successes"] for r in got), sum(r["n"] for r in got)
-        avg = f"{succ}/{n} ({100 * succ / max(n, 1):.0f}%)"
+        avg = format_rate(succ, n)
         ref = f" {reference[label]}% |" if reference and label in reference else (" - |" if reference else "")
-        lines.append(f"| {LABELS.get(label, label)} | " + " | ".join(cell(r) for r in rs) + f" | {avg} |" + ref)
-        records.append({"label": label, "per_task": {t: (None if r is None else {"successes": r["successes"], "n": r["n"], "causes": r["causes"]})
-                                                      for t, r in zip(tasks, rs)}, "successes": succ, "n": n})
+        refs = [main.get((t, against)) if against else None for t in tasks]
+        lines.append(f"| {LABELS.get(label, label)} | " + " | ".join(cell(r, q) for r, q in zip(rs, refs)) + f" | {avg} |" + ref)
+        per_task = {}
+        for t, r, q in zip(tasks, rs, refs):
+            if r is None:
+                per_task[t] = None
+                continue
+            lo, hi = wilson(r["successes"], r["n"])
+            per_task[t] = {"successes": r["successes"], "n": r["n"], "causes": r["causes"], "ci95": [round(lo, 4), round(hi, 4)],
+                           "per_seed": r.get("per_seed", []),
+                           "p_vs_" + str(against): (None if q is None or q is r else fisher_exact(r["successes"], r["n"], q["successes"], q["n"]))}
+        records.append({"label": label, "per_task": per_task, "successes": succ, "n": n})
     return "\n".join(lines), records
 
 
@@ -127,7 +160,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     out = Path(out)
     main, gen = load_results(out)
     tasks = list(cfg.tasks)
-    t1, r1 = table([m for m in MAIN_METHODS if m in cfg.methods], tasks, main, PAPER_TABLE_I)
+    t1, r1 = table([m for m in MAIN_METHODS if m in cfg.methods] + list(cfg.baselines), tasks, main, PAPER_TABLE_I)
     t2, r2 = table(["ours"] + [m for m in ABLATION_METHODS if m in cfg.methods], tasks, main)
     t3, r3 = table(["ours"] + [f"ours+{a}" for a in cfg.eval_ablations], tasks, main)
     tg, rg = generalisation_table(gen, main)
@@ -144,6 +177,13 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
         f"(an episode ends at the step limit or once success has held {cfg.success_hold_steps} steps). "
         f"Scripted experts on the same seeds: {exp_line}. Stage times: {timings.get('total_s', 0) / 60:.1f} min in all. "
         "The exact configuration is in `bench_config.json`.",
+        "",
+        "How to read a cell: successes/episodes (rate, 95 % Wilson interval); `seeds a/b/c` the rates of the policies "
+        f"trained with training seeds {', '.join(str(x) for x in cfg.train_seeds)} (pooled in the count) for "
+        f"{', '.join(m for m in cfg.seeded_methods if m in cfg.trained_methods()) or 'no method'}; `p` Fisher's exact "
+        "two-sided p against ours on the same task (p < 0.05: the difference is unlikely to be chance). The baseline "
+        "rows show what a task gives away: a blind replay of one demonstration, proprioception alone, and the "
+        "privileged simulator state (object pose, hidden variable) in place of camera and touch.",
         "",
         "## Table I: methods",
         "",

@@ -30,6 +30,7 @@ class EvalJob:
     success_hold_steps: int = 10
     gif: Optional[str] = None  # write the first episode as a GIF here
     threads: int = 1
+    train_seed: Optional[int] = None  # the policy's training seed (None: not a trained policy)
 
 
 @dataclass
@@ -40,6 +41,42 @@ class EpisodeOutcome:
     steps: int
     seconds: float
     final: dict = field(default_factory=dict)
+    ranges: dict = field(default_factory=dict)  # Policy.range_report(): normalised inputs outside the training range
+
+
+#: `EvalJob.policy` of the blind-replay row: the prefix, then the demonstrations' replay buffer.
+REPLAY_PREFIX = "replay:"
+
+
+class ReplayPolicy:
+    """The first demonstration's actions replayed open loop, whatever is observed (then its
+    last action held). What it scores is what a task gives away without perception."""
+
+    def __init__(self, buffer_path: str):
+        from tacdex.policy.replay_buffer import ReplayBuffer
+
+        buf = ReplayBuffer.open(buffer_path)
+        self.actions = np.asarray(buf["action"][buf.episode_slice(0)], dtype=np.float64)
+        self.t = 0
+
+    def reset(self, seed: Optional[int] = None) -> None:
+        self.t = 0
+
+    def act(self, obs: dict) -> np.ndarray:
+        a = self.actions[min(self.t, len(self.actions) - 1)]
+        self.t += 1
+        return a
+
+    def range_report(self) -> dict:  # it reads no observation
+        return {}
+
+
+def load_policy(job: "EvalJob"):
+    if job.policy.startswith(REPLAY_PREFIX):
+        return ReplayPolicy(job.policy[len(REPLAY_PREFIX):])
+    from tacdex.policy import Policy
+
+    return Policy.load(job.policy, ablation=job.ablation)
 
 
 def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
@@ -51,9 +88,16 @@ def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
     return TaskEnv(task, image=True, taxels=True)
 
 
-def policy_obs(obs: dict) -> dict:
-    """A task observation in the keys `Policy.act` reads."""
-    return {"image": obs["image"], "joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+def policy_obs(obs: dict, env) -> dict:
+    """A task observation in the keys `Policy.act` reads (with the privileged state, which
+    only the privileged baseline reads)."""
+    out = {"image": obs["image"], "joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+    from tacdex.sim.tasks.base import privileged_or_none
+
+    priv = privileged_or_none(env.task, env)
+    if priv is not None:
+        out["privileged"] = priv
+    return out
 
 
 def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None) -> EpisodeOutcome:
@@ -64,7 +108,7 @@ def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None) ->
         frames.append(obs["image"])
     held = 0
     for _ in range(env.task.step_limit):
-        obs, done = env.step(policy.act(policy_obs(obs)))
+        obs, done = env.step(policy.act(policy_obs(obs, env)))
         if frames is not None:
             frames.append(obs["image"])
         held = held + 1 if env.success() else 0
@@ -72,7 +116,9 @@ def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None) ->
             break
     ok = env.success()
     cause = "success" if ok else env.task.failure(env.sim, env.init)
-    return EpisodeOutcome(int(seed), bool(ok), cause, int(env.t), round(time.perf_counter() - t0, 2), env.task.describe(env.sim, env.init))
+    ranges = policy.range_report()
+    return EpisodeOutcome(int(seed), bool(ok), cause, int(env.t), round(time.perf_counter() - t0, 2), env.task.describe(env.sim, env.init),
+                          ranges)
 
 
 def write_gif(frames: list, path: str | os.PathLike, fps: float = 10.0, scale: int = 2) -> None:
@@ -88,11 +134,9 @@ def run_job(job: EvalJob) -> dict:
     """Roll out one policy on the job's seeds; writes and returns the result record."""
     import torch
 
-    from tacdex.policy import Policy
-
     torch.set_num_threads(job.threads)
     env = make_env(job.task, job.variant, job.step_limit)
-    policy = Policy.load(job.policy, ablation=job.ablation)
+    policy = load_policy(job)
     episodes = []
     t0 = time.perf_counter()
     try:
