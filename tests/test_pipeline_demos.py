@@ -18,3 +18,31 @@ def test_sim_demos_train_a_policy(tmp_path):
     assert cli(["train", "--data", str(demos), "--method", "dp", "--out", str(run), "--no-progress",
                 "train.num_steps=2", "train.batch_size=4", "unet.down_dims=[16,32]"]) == 0
     assert (run / "policy.pt").is_file()
+
+
+def test_demos_log_the_measured_wrist_pose_and_training_reads_it(tmp_path):
+    """The arm pose the policy trains on is the measured one, as in a rollout: not the
+    previous commanded target (the two differ while the wrist tracks its target)."""
+    import warnings
+
+    from tacdex.io import read_episode
+    from tacdex.sim.tasks import TaskEnv, make_task, run_episode
+    from tacdex.sim.tasks.demos import write_demo
+
+    task = make_task("open_box")
+    env = TaskEnv(task, image=True, taxels=True)
+    res = run_episode(task, 5, env=env, record=True)
+    path = write_demo(tmp_path / "ep.mcap", res, env.sim.joint_names, env.sim.sensor_names, privileged_names=task.privileged_names)
+    env.sim.close()
+    measured = np.stack([r.arm_pose for r in res.records])
+    ep = read_episode(path)
+    np.testing.assert_allclose(ep.arm_pose, measured, atol=1e-9)
+    assert ep.privileged.shape == (len(res.records), len(task.privileged_names))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no fallback to the commanded pose
+        buf = open_data(path, progress=False)
+    np.testing.assert_allclose(buf["arm_pose"][:], measured, atol=1e-6)
+    commanded = np.stack([r.action[:7] for r in res.records])
+    lag = np.abs(measured[1:, :3] - commanded[:-1, :3]).max()
+    assert lag > 1e-4, "the measured and commanded wrist positions should differ while the wrist moves"
+    assert "privileged" in buf.keys()

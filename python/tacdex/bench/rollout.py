@@ -58,6 +58,7 @@ class ReplayPolicy:
         buf = ReplayBuffer.open(buffer_path)
         self.actions = np.asarray(buf["action"][buf.episode_slice(0)], dtype=np.float64)
         self.t = 0
+        self.use_image = False
 
     def reset(self, seed: Optional[int] = None) -> None:
         self.t = 0
@@ -91,7 +92,9 @@ def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
 def policy_obs(obs: dict, env) -> dict:
     """A task observation in the keys `Policy.act` reads (with the privileged state, which
     only the privileged baseline reads)."""
-    out = {"image": obs["image"], "joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+    out = {"joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+    if "image" in obs:
+        out["image"] = obs["image"]
     from tacdex.sim.tasks.base import privileged_or_none
 
     priv = privileged_or_none(env.task, env)
@@ -102,6 +105,9 @@ def policy_obs(obs: dict, env) -> dict:
 
 def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None) -> EpisodeOutcome:
     t0 = time.perf_counter()
+    # the camera is rendered only for a policy that reads it or a GIF (rendering is most of
+    # an episode's cost on a CPU)
+    env.image = policy.use_image or frames is not None
     obs = env.reset(seed)
     policy.reset(seed)
     if frames is not None:
