@@ -400,3 +400,33 @@ def test_time_major_convolutions_match_torch(L):
         torch.testing.assert_close(conv_transpose1d_tm(x, up), up(x), atol=1e-5, rtol=1e-5)
         up.weight.mul_(2.0)  # the cached matrix follows an in-place update
         torch.testing.assert_close(conv_transpose1d_tm(x, up), up(x), atol=1e-5, rtol=1e-5)
+
+
+def test_spatial_softmax_returns_where_the_feature_is():
+    from tacdex.policy.vision import SpatialSoftmax
+
+    ss = SpatialSoftmax(1, 1)
+    with torch.no_grad():
+        ss.conv.weight.fill_(60.0)
+        ss.conv.bias.zero_()
+    x = torch.zeros(2, 1, 8, 10)
+    x[0, 0, 2, 5] = 1.0  # row 2, column 5
+    x[1, 0, 7, 0] = 1.0
+    out = ss(x)
+    grid_x, grid_y = torch.linspace(-1, 1, 10), torch.linspace(-1, 1, 8)
+    torch.testing.assert_close(out[0], torch.stack([grid_x[5], grid_y[2]]), atol=1e-3, rtol=0)
+    torch.testing.assert_close(out[1], torch.stack([grid_x[0], grid_y[7]]), atol=1e-3, rtol=0)
+
+
+def test_vision_options_build_and_keep_shapes():
+    from tacdex.policy.config import VisionConfig
+    from tacdex.policy.vision import build_vision
+
+    img = torch.randint(0, 255, (3, 3, 96, 96), dtype=torch.uint8)
+    for kw in ({}, {"pool": "spatial_softmax", "widths": (8, 16)}, {"pool": "spatial_softmax", "widths": (8, 16), "resize": (48, 48)}):
+        net = build_vision(VisionConfig(feature_dim=24, **kw)).eval()
+        assert net(img).shape == (3, 24)
+    from tacdex.policy import method_config
+
+    with pytest.raises(ValueError, match="vision.pool"):
+        method_config("dp", ["vision.pool=max"])

@@ -31,8 +31,9 @@ def test_train_writes_artifacts(tmp_path, tiny_buffer):
     r = train(cfg, tiny_buffer, tmp_path, progress=False)
     assert r["step"] == 4 and len(r["history"]) == 4
     assert all(np.isfinite(l) for _, l in r["history"])
-    for f in ("latest.pt", "policy.pt", "loss_curve.png", "metrics.json", "config.json"):
+    for f in ("latest.pt", "policy.pt", "loss_curve.png", "metrics.json", "config.json", "normalizer.json"):
         assert (tmp_path / f).is_file(), f
+    assert set(json.loads((tmp_path / "normalizer.json").read_text())) == {"action", "proprio"}
     assert (tmp_path / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert json.loads((tmp_path / "config.json").read_text()) == cfg.to_dict()
     m = json.loads((tmp_path / "metrics.json").read_text())

@@ -61,6 +61,9 @@ class VisionConfig:
     image_size: tuple = (96, 96)  # (H, W) of the camera images in the data
     crop_size: tuple = (84, 84)  # random crop in training, centre crop at inference
     random_crop: bool = True
+    # resize the crop to (H, W) before the network (None: keep it): a 48x48 input costs the
+    # convolutions a third of 84x84, and spatial-softmax keypoints stay sub-pixel
+    resize: Optional[tuple] = None
     widths: tuple = (32, 64, 128, 256)  # resnet stage widths
     blocks_per_stage: int = 1
     feature_dim: int = 128

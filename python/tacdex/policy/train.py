@@ -9,6 +9,7 @@ Files written to the output directory:
   policy.pt        the policy for inference (EMA weights, normaliser, config): Policy.load()
   loss_curve.png   training (and validation) loss
   metrics.json     step, losses, timings
+  normalizer.json  which action dims are held constant and which ranges were floored
 """
 from __future__ import annotations
 
@@ -263,9 +264,11 @@ def train(
     featurizer = TactileFeaturizer(model.obs_encoder.tactile_keys, hand) if model.obs_encoder.tactile is not None else None
     if ckpt is None:
         model.normalizer.fit(ds.normalizer_data())
-        if is_main and progress:
-            for key, r in model.normalizer.report().items():
-                if r["held"] or r["floored"]:
+        if is_main:
+            report = model.normalizer.report()
+            atomic_write_text(json.dumps(report, indent=2), out / "normalizer.json")
+            for key, r in report.items():
+                if progress and (r["held"] or r["floored"]):
                     print(f"[normaliser] {key}: held constant {r['held'] or '-'}; range floored {r['floored'] or '-'}")
         if featurizer is not None and not cfg.tactile.pretrained:
             fit_encoder_normalizer(model, ds, featurizer, seed=tc.seed)

@@ -167,6 +167,19 @@ class Crop(nn.Module):
         return img[..., y0 : y0 + self.h, x0 : x0 + self.w]
 
 
+class Resize(nn.Module):
+    """Area-average resize of (B, 3, H, W) images in [0, 255] to `size` (kept as float)."""
+
+    def __init__(self, size: Sequence[int]):
+        super().__init__()
+        self.size = (int(size[0]), int(size[1]))
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        if tuple(img.shape[-2:]) == self.size:
+            return img
+        return F.interpolate(img.float(), size=self.size, mode="area")
+
+
 def build_vision(cfg) -> nn.Module | None:
     """(B, 3, H, W) images -> (B, feature_dim), crop included; None for backbone 'none'."""
     if cfg.backbone == "none":
@@ -177,6 +190,9 @@ def build_vision(cfg) -> nn.Module | None:
         net = Dinov2Backbone(cfg.dinov2_path, cfg.feature_dim, cfg.dinov2_finetune)
     else:
         raise ValueError(f"unknown vision backbone {cfg.backbone!r} (resnet, dinov2, none)")
-    m = nn.Sequential(Crop(cfg.crop_size, cfg.random_crop), net)
+    stages = [Crop(cfg.crop_size, cfg.random_crop)]
+    if cfg.resize is not None:
+        stages.append(Resize(cfg.resize))
+    m = nn.Sequential(*stages, net)
     m.out_dim = net.out_dim
     return m
