@@ -1,9 +1,12 @@
 """`make demo` / `tacdex demo`: load the default hand, featurise a batch of frames, print
 throughput and write pictures (the taxel layouts before and after canonicalisation as in
 the paper's figure 3, the hand's taxels with their force arrows, the tactile image); then
-the whole method end to end at a small scale in the simulator (`tacdex bench --scale demo`:
-play data, pretraining, demonstrations, `ours` and `dp` trained and evaluated), ending with
-the success tables, their pictures, rollout GIFs and a summary (also in summary.json)."""
+learning in the simulator at a small scale (`tacdex bench --scale demo`): expert
+demonstrations of open_box (the box anywhere in an 18 x 12 cm area), a camera policy (DP)
+trained and evaluated on held-out seeds beside the three rows that show what the task
+gives away (one demonstration replayed blind, proprioception only, the privileged box
+pose), ending with the success table with 95 % intervals, its picture, rollout GIFs and a
+summary that says what the numbers mean (also in summary.json)."""
 from __future__ import annotations
 
 import argparse
@@ -119,26 +122,40 @@ def plot_tactile_image(hand, raw_force, path: Path):
 
 
 def run_pipeline(out: Path, seed: int) -> dict:
-    """The whole method end to end at the `demo` scale of `tacdex bench`: simulated play
-    data, force-based pretraining, expert demonstrations of the flip task, `ours` and `dp`
-    trained and evaluated on held-out seeds, the tables and rollout GIFs."""
+    """`tacdex bench --scale demo` in `out/bench`, and what its table means."""
     import shutil
 
     from tacdex.bench import make_config, run_bench
+    from tacdex.bench.stats import fisher_exact, format_p, wilson
 
     bench_dir = out / "bench"
     if bench_dir.exists():  # the demo shows a fresh run, not a resumed one
         shutil.rmtree(bench_dir)
-    print("\n[2/2] the pipeline end to end (tacdex bench --scale demo): play data, pretraining, demonstrations, "
-          "two policies trained and evaluated ...", flush=True)
+    print("\n[2/2] learning in simulation (tacdex bench --scale demo): open_box demonstrations, a camera policy "
+          "and three baseline rows trained and evaluated on held-out seeds ...", flush=True)
     summary = run_bench(make_config("demo", {"seed": seed}), bench_dir)
     print("\n" + (bench_dir / "results.md").read_text())
-    t1 = {r["label"]: f"{r['successes']}/{r['n']}" for r in summary["table_I"]}
-    t3 = {r["label"]: f"{r['successes']}/{r['n']}" for r in summary["table_III"]}
-    return {"bench_dir": str(bench_dir), "success_table_I": t1, "success_table_III": t3,
+    rows = {r["label"]: r for r in summary["table_I"]}
+    t1 = {}
+    for label, r in rows.items():
+        lo, hi = wilson(r["successes"], r["n"])
+        t1[label] = f"{r['successes']}/{r['n']} (95% interval {100 * lo:.0f}-{100 * hi:.0f}%)"
+    verdict = []
+    dp, proprio = rows.get("dp"), rows.get("dp-proprio")
+    if dp is not None and proprio is not None:
+        p = fisher_exact(dp["successes"], dp["n"], proprio["successes"], proprio["n"])
+        verdict.append(f"the camera policy {t1['dp']} against proprioception alone {t1['dp-proprio']}: Fisher p={format_p(p)}"
+                       + (" (the policy uses its camera to find the box)" if p < 0.05 and dp["successes"] > proprio["successes"]
+                          else " (no significant difference at this budget)"))
+    if "privileged" in t1:
+        verdict.append(f"given the true box pose instead of the camera: {t1['privileged']} (what the task allows when perception is solved)")
+    if "replay" in t1:
+        verdict.append(f"one demonstration replayed blind: {t1['replay']} (what the task gives away without perception)")
+    for line in verdict:
+        print("  " + line)
+    return {"bench_dir": str(bench_dir), "success_table_I": t1, "what_it_means": verdict,
             "bench_pictures": [str(p) for p in sorted(bench_dir.glob("table_*.png"))],
             "rollout_gifs": [str(p) for p in sorted((bench_dir / "gifs").glob("*.gif"))],
-            "pretrain_loss_curve": str(bench_dir / "pretrain" / "canonical-lf+nf" / "loss_curve.png"),
             "bench_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
 
 

@@ -35,17 +35,23 @@ PRETRAINING = {
 }
 
 
+#: The policy settings of the CPU presets (demo, small): sample prediction and a small
+#: spatial-softmax vision encoder, which learn in a CPU budget of ~1000-2000 steps.
+CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
+              "train.checkpoint_every=500", "diffusion.prediction_type=sample")
+
+
 @dataclass
 class BenchConfig:
     scale: str = "small"
-    tasks: tuple = ("open_box", "flip")
+    tasks: tuple = ("open_box", "sort")  # a perception task (the box anywhere) and a touch task (mass)
     methods: tuple = MAIN_METHODS + ABLATION_METHODS
     eval_ablations: tuple = EVAL_ABLATIONS
     baselines: tuple = BASELINES
     seed: int = 0
     # every method is trained with train_seeds[0]; `seeded_methods` with each of train_seeds,
     # so that the table shows how much a cell moves with the training seed alone
-    train_seeds: tuple = (0,)
+    train_seeds: tuple = (0, 1, 2)
     seeded_methods: tuple = ("ours", "dp")
     # play data and pretraining
     play_episodes: int = 24
@@ -55,20 +61,21 @@ class BenchConfig:
     byol_steps: int = 200  # 0: T-DEX trains its CNN from scratch with the policy
     byol_batch: int = 128
     # demonstrations and policy training
-    demos: int = 40  # successful expert episodes per task
-    train_steps: int = 600
+    demos: int = 100  # successful expert episodes per task (about 1 s each)
+    train_steps: int = 1500
     train_batch: int = 32
     # sample prediction (the U-Net predicts the clean actions): at a CPU budget of hundreds to
     # a few thousand steps it learns the demonstrations where the published epsilon
     # prediction stays near chance (docs/bench.md); the paper scale keeps epsilon
-    policy_overrides: tuple = ("vision.widths=(16,32,64,128)", "train.lr=3e-4", "train.lr_warmup_steps=50",
-                             "train.checkpoint_every=300", "diffusion.prediction_type=sample")
+    # spatial-softmax keypoints: on open_box, DP with them completed 19/20 after 1500 steps
+    # where the same DP with global average pooling completed 6/20 (docs/bench.md)
+    policy_overrides: tuple = CPU_POLICY
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
-    eval_episodes: int = 8
+    eval_episodes: int = 50  # per training seed; Fisher power to tell 78 % from 53 %: 69 % at 50, >99 % at 150 (3 seeds)
     eval_step_limit: Optional[int] = None  # None: the task's own limit
     success_hold_steps: int = 10  # an episode ends early once success has held this many steps
-    generalisation_tasks: tuple = ("open_box", "flip")
+    generalisation_tasks: tuple = ("open_box", "sort")
     generalisation_methods: tuple = ("ours",)
     generalisation_episodes: int = 4
     gif_episodes: int = 1  # rollouts saved as GIFs per (task, method)
@@ -141,10 +148,11 @@ SCALES: dict[str, BenchConfig] = {
         policy_overrides=("vision.widths=(8,16,16,32)", "unet.down_dims=(16,32,64)", "train.lr_warmup_steps=1",
                           "train.checkpoint_every=3", "diffusion.num_inference_steps=2"),
         eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1),
+    # make demo: the perception task, vision DP beside the three baseline rows; no tactile
+    # method, so no play data or pretraining (the tiny bench in the tests covers those)
     "demo": BenchConfig(
-        scale="demo", tasks=("flip",), methods=("ours", "dp"), play_episodes=8, pretrain_steps=150, pretrain_batch=64,
-        byol_steps=0, demos=15, train_steps=300, policy_overrides=("vision.widths=(16,32,64,128)", "train.lr=3e-4",
-        "train.lr_warmup_steps=50", "train.checkpoint_every=150", "diffusion.prediction_type=sample"), eval_episodes=4, generalisation_tasks=("flip",), generalisation_episodes=1),
+        scale="demo", tasks=("open_box",), methods=("dp",), eval_ablations=(), train_seeds=(0,), byol_steps=0, demos=60,
+        train_steps=1000, eval_episodes=20, generalisation_tasks=(), generalisation_methods=(), generalisation_episodes=0),
     "small": BenchConfig(),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
