@@ -1,4 +1,5 @@
-"""The paper's four tasks in simulation, with scripted experts on privileged state.
+"""The paper's four tasks in simulation, with scripted experts on privileged state, plus
+`sort` (weigh a block by touch and sort it by weight; its expert decides by touch).
 
 `TASKS` maps a name to its class; `TaskEnv(task)` is the environment (observations and
 actions in the real system's format, see `base`), `run_episode(task, seed)` a rollout of the
@@ -10,8 +11,9 @@ from .assembly import Assembly
 from .flip import Flip
 from .open_box import OpenBox
 from .reorient import Reorient
+from .sort import Sort
 
-TASKS: dict[str, type[Task]] = {"open_box": OpenBox, "reorient": Reorient, "flip": Flip, "assembly": Assembly}
+TASKS: dict[str, type[Task]] = {"open_box": OpenBox, "reorient": Reorient, "flip": Flip, "assembly": Assembly, "sort": Sort}
 
 
 def make_task(name: str, variant: str | None = None) -> Task:
@@ -26,4 +28,4 @@ def make_task(name: str, variant: str | None = None) -> Task:
     return cls(**cls.unseen[variant])
 
 
-__all__ = ["Assembly", "Flip", "OpenBox", "Reorient", "CONTROL_HZ", "STEP_LIMIT", "TASKS", "EpisodeResult", "Task", "TaskEnv", "make_task", "run_episode"]
+__all__ = ["Assembly", "Flip", "OpenBox", "Reorient", "Sort", "CONTROL_HZ", "STEP_LIMIT", "TASKS", "EpisodeResult", "Task", "TaskEnv", "make_task", "run_episode"]
