@@ -25,6 +25,12 @@ from ..env import HandSim
 from ..model import SimConfig
 from ..taxels import TaxelConfig
 
+#: Geom flags of markings that are only paint (labels, target zones): contype 0 and a
+#: conaffinity bit no geom's contype has, so they touch nothing. contype = conaffinity = 0
+#: would make them "visual" geoms, which the compiler drops without a word: importing the
+#: hand's URDF turns `discardvisual` on.
+PAINT = {"contype": 0, "conaffinity": 1 << 5}
+
 CONTROL_HZ = 10.0
 STEP_LIMIT = 300
 WRIST_ACTION_NAMES = ["wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz"]

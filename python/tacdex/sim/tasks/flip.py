@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_yaw, up_of
+from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of
 from .grasp import Grasp
 
 RADIUS, HALF_H = 0.025, 0.012
@@ -52,10 +52,10 @@ class Flip(Task):
         g.friction = [P["friction"], 0.005, P["rolling_friction"]]
         g.condim = 6  # rolling friction: a ribbed cap on its rim doesn't roll away like a wheel
         mark = b.add_geom(name="cap_top_mark", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * RADIUS, 0.0008, 0],
-                          pos=[0, 0, HALF_H], rgba=[0.9, 0.15, 0.1, 1], contype=0, conaffinity=0, mass=0.0)
+                          pos=[0, 0, HALF_H], rgba=[0.9, 0.15, 0.1, 1], **PAINT, mass=0.0)
         mark.group = 1
         side = b.add_geom(name="cap_side_mark", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.002, 0.006, 0.6 * HALF_H],
-                          pos=[RADIUS, 0, 0], rgba=[0.95, 0.9, 0.2, 1], contype=0, conaffinity=0, mass=0.0)
+                          pos=[RADIUS, 0, 0], rgba=[0.95, 0.9, 0.2, 1], **PAINT, mass=0.0)
         side.group = 1
 
     def sample(self, rng: np.random.Generator) -> dict:

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
+from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
 from .grasp import Grasp
 
 RADIUS, HALF_H = 0.02, 0.04
@@ -33,7 +33,7 @@ class Reorient(Task):
                        rgba=[0.3, 0.7, 0.4, 1])
         g.friction = [1.0, 0.005, 0.0001]
         label = b.add_geom(name="bottle_label", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.002, 0.008, 0.015],
-                           pos=[RADIUS, 0, 0.01], rgba=[0.9, 0.15, 0.1, 1], contype=0, conaffinity=0, mass=0.0)
+                           pos=[RADIUS, 0, 0.01], rgba=[0.9, 0.15, 0.1, 1], **PAINT, mass=0.0)
         label.group = 1
 
     def sample(self, rng: np.random.Generator) -> dict:

@@ -52,7 +52,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_axis_angle
+from .base import PAINT, Motion, Task, TaskEnv, quat_axis_angle
 from .grasp import PALM_TO_PINCH_Z
 
 HALF = (0.02, 0.03, 0.035)  # block half-extents: 4 cm deep (x, the pinch), 6 cm wide, 7 cm tall
@@ -134,12 +134,10 @@ class Sort(Task):
         g = b.add_geom(name="block_geom", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(HALF), mass=0.1,  # place() sets it
                        rgba=list(P["rgba"]))
         g.friction = [P["friction"], 0.005, 0.0001]
-        # the zones are paint: contype 0 and a conaffinity bit no geom's contype has, so they
-        # touch nothing. (contype = conaffinity = 0 would make them "visual" geoms, which the
-        # compiler drops: the URDF import turns `discardvisual` on.)
+        # the zones are paint (base.PAINT: they touch nothing, and are not dropped as visual)
         for kind, rgba in ZONE_RGBA.items():
             spec.worldbody.add_geom(name=f"zone_{kind}", type=mujoco.mjtGeom.mjGEOM_BOX, size=[ZONE_HALF, ZONE_HALF, 0.0005],
-                                    pos=[*zone_center(kind == "heavy"), 0.0005], rgba=list(rgba), contype=0, conaffinity=1 << 5)
+                                    pos=[*zone_center(kind == "heavy"), 0.0005], rgba=list(rgba), **PAINT)
 
     def sample(self, rng: np.random.Generator) -> dict:
         heavy = bool(rng.integers(2))
