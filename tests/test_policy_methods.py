@@ -125,3 +125,26 @@ def test_eval_ablations_change_the_tactile_input(ablation, buf):
         assert not np.allclose(rec.seen[0]["canonical"].numpy()[..., :6], rec.seen[2]["canonical"].numpy()[..., :6])
     with pytest.raises(ValueError, match="ablation"):
         Policy(model, ablation="nope")
+
+
+def test_policy_reports_observations_outside_the_training_range(buf, tmp_path):
+    """The range monitor in closed loop: in-range observations stay quiet, a joint far from
+    anything in the demonstrations is counted, named and warned about."""
+    import warnings
+
+    cfg = method_config("dp-proprio", TINY + ["train.num_steps=1"])
+    train(cfg, buf, tmp_path, progress=False)
+    p = Policy.load(tmp_path, seed=0)
+    ep = buf.get_episode(0)
+    obs = {k: ep[k][0] for k in ("joints", "arm_pose")}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        p.act(obs)
+    assert p.range_report()["frames_out"] == 0
+    far = dict(obs, joints=obs["joints"] + np.eye(16)[3] * 5.0)  # joint 3 five radians off
+    with pytest.warns(RuntimeWarning, match=r"proprio\.joint\[3\]"):
+        p.act(far)
+    r = p.range_report()
+    assert r["frames"] == 2 and r["frames_out"] == 1 and r["worst"][0]["dim"] == "proprio.joint[3]"
+    p.reset()
+    assert p.range_report()["frames"] == 0
