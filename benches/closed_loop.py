@@ -1,0 +1,74 @@
+"""One policy configuration trained on a replay buffer and judged in closed loop, without the
+whole bench: the quick way to compare two settings (e.g. vision pooling) on the same data.
+
+    python benches/closed_loop.py --task open_box --data out/bench_ob/demos/open_box.zarr \\
+        --method dp --out out/vision_ss --steps 1500 --episodes 20 --threads 1 --workers 1 \\
+        --set 'vision.widths=(16,32,64)' --set vision.pool=spatial_softmax
+
+Starts from the CPU presets' policy settings (`tacdex.bench.config.CPU_POLICY`, which `--set`
+overrides), evaluates on the bench's held-out seeds (100000, 100001, ...), and prints the
+training time, the success count with its 95 % interval, the failure causes and how far the
+policy's normalised inputs left the training range.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--task", required=True)
+    p.add_argument("--data", required=True, help="replay buffer (zarr) or directory of MCAP demonstrations")
+    p.add_argument("--method", required=True)
+    p.add_argument("--out", required=True)
+    p.add_argument("--steps", type=int, default=1500)
+    p.add_argument("--batch", type=int, default=32)
+    p.add_argument("--episodes", type=int, default=20)
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--pretrained", help="tactile encoder checkpoint for the methods that need one")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
+    p.add_argument("--eval-only", action="store_true")
+    a = p.parse_args()
+
+    from tacdex.bench.config import BenchConfig, CPU_POLICY
+    from tacdex.bench.rollout import EvalJob, run_jobs
+    from tacdex.bench.stats import format_rate
+    from tacdex.policy import method_config
+    from tacdex.policy.train import train
+
+    out = Path(a.out)
+    if not a.eval_only:
+        overrides = list(CPU_POLICY) + [f"train.checkpoint_every={a.steps}", f"train.num_steps={a.steps}",
+                                        f"train.batch_size={a.batch}", f"train.threads={a.threads}", f"train.seed={a.seed}"] + a.set
+        cfg = method_config(a.method, overrides, pretrained=a.pretrained)
+        r = train(cfg, a.data, out, progress=True)
+        print(f"train {a.method}: {r['train_time_s']:.0f} s, {1000 * r['train_time_s'] / a.steps:.0f} ms/step, "
+              f"final loss {r['history'][-1][1]:.4f}", flush=True)
+    seeds = [BenchConfig().eval_seed + i for i in range(a.episodes)]
+    jobs = [EvalJob(task=a.task, label=a.method, policy=str(out / "policy.pt"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}.json"))
+            for i in range(a.workers)]
+    t0 = time.perf_counter()
+    res = run_jobs(jobs, a.workers, progress=True)
+    succ, n = sum(r["successes"] for r in res), sum(r["n"] for r in res)
+    causes: dict = {}
+    for r in res:
+        for k, v in r["causes"].items():
+            causes[k] = causes.get(k, 0) + v
+    worst = [e["ranges"].get("max_abs", 0.0) for r in res for e in r["episodes"]]
+    print(f"eval {a.method} on {a.task}: {format_rate(succ, n)}, causes {causes}, {time.perf_counter() - t0:.0f} s; "
+          f"largest normalised input per episode: median {np.median(worst):.2f}, max {np.max(worst):.2f}", flush=True)
+    summary = {"method": a.method, "task": a.task, "successes": succ, "n": n, "causes": causes, "set": a.set, "steps": a.steps,
+               "jobs": [asdict(j) for j in jobs]}
+    (out / "closed_loop.json").write_text(json.dumps(summary, indent=2))
+
+
+if __name__ == "__main__":
+    main()
