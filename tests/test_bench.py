@@ -110,6 +110,6 @@ def test_bad_settings_name_the_problem(tmp_path, capsys, args, message):
 
 
 def test_print_config_resolves_overrides(capsys):
-    assert cli(["bench", "--scale", "small", "--out", "unused", "--tasks", "flip", "--set", "train_steps=7", "--print-config"]) == 0
+    assert cli(["bench", "--scale", "small", "--out", "unused", "--tasks", "sort", "--set", "train_steps=7", "--print-config"]) == 0
     cfg = json.loads(capsys.readouterr().out)
-    assert cfg["tasks"] == ["flip"] and cfg["train_steps"] == 7 and cfg["generalisation_tasks"] == ["flip"]
+    assert cfg["tasks"] == ["sort"] and cfg["train_steps"] == 7 and cfg["generalisation_tasks"] == ["sort"]
