@@ -144,7 +144,7 @@ def run_pipeline(out: Path, seed: int) -> dict:
     dp, proprio = rows.get("dp"), rows.get("dp-proprio")
     if dp is not None and proprio is not None:
         p = fisher_exact(dp["successes"], dp["n"], proprio["successes"], proprio["n"])
-        verdict.append(f"the camera policy {t1['dp']} against proprioception alone {t1['dp-proprio']}: Fisher p={format_p(p)}"
+        verdict.append(f"the camera policy {t1['dp']} against proprioception alone {t1['dp-proprio']}: Fisher {format_p(p)}"
                        + (" (the policy uses its camera to find the box)" if p < 0.05 and dp["successes"] > proprio["successes"]
                           else " (no significant difference at this budget)"))
     if "privileged" in t1:

@@ -67,7 +67,7 @@ def cell(r: dict | None, ref: dict | None = None) -> str:
     if len(seeds) > 1:
         text += " seeds " + "/".join(f"{100 * k / max(n, 1):.0f}" for _, k, n in seeds)
     if ref is not None and ref is not r:
-        text += f" p={format_p(fisher_exact(r['successes'], r['n'], ref['successes'], ref['n']))}"
+        text += " " + format_p(fisher_exact(r['successes'], r['n'], ref['successes'], ref['n']))
     return text
 
 
@@ -116,26 +116,31 @@ def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, re
     fig, ax = plt.subplots(figsize=(2.0 + 1.6 * len(groups) + 0.25 * len(records), 4.2))
     cmap = plt.get_cmap("tab10")
     for k, rec in enumerate(records):
-        vals = []
-        for t in tasks:
-            r = rec["per_task"][t]
-            vals.append(np.nan if r is None else 100 * r["successes"] / max(r["n"], 1))
-        vals.append(100 * rec["successes"] / max(rec["n"], 1))
+        vals, lows, highs = [], [], []
+        counts = [rec["per_task"][t] for t in tasks] + [rec]
+        for r in counts:
+            if r is None:
+                vals.append(np.nan), lows.append(0.0), highs.append(0.0)
+                continue
+            v = 100 * r["successes"] / max(r["n"], 1)
+            lo, hi = wilson(r["successes"], r["n"])
+            vals.append(v), lows.append(v - 100 * lo), highs.append(100 * hi - v)
         x = np.arange(len(groups)) + (k - (len(records) - 1) / 2) * width
-        ax.bar(x, vals, width, label=LABELS.get(rec["label"], rec["label"]), color=cmap(k % 10))
+        ax.bar(x, vals, width, yerr=[lows, highs], capsize=2, error_kw={"lw": 0.8}, label=LABELS.get(rec["label"], rec["label"]),
+               color=cmap(k % 10))
         if reference and rec["label"] in reference:
             ax.plot([x[-1] - width / 2, x[-1] + width / 2], [reference[rec["label"]]] * 2, color="k", lw=2)
     if reference:
         ax.plot([], [], color="k", lw=2, label="paper, real robot (avg.)")
     ax.set_xticks(np.arange(len(groups)), groups)
-    ax.set_ylabel("success rate (%)")
+    ax.set_ylabel("success rate (%), bars: 95 % interval")
     ax.set_ylim(0, 105)
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     tmp = path.with_name(path.name + ".part.png")
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=110, bbox_inches="tight")
     plt.close(fig)
     os.replace(tmp, path)
 

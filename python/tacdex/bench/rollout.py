@@ -138,9 +138,13 @@ def write_gif(frames: list, path: str | os.PathLike, fps: float = 10.0, scale: i
 
 def run_job(job: EvalJob) -> dict:
     """Roll out one policy on the job's seeds; writes and returns the result record."""
+    import warnings
+
     import torch
 
     torch.set_num_threads(job.threads)
+    # each episode's range report goes into the result record; the warning would repeat it
+    warnings.filterwarnings("ignore", message="normalised .* far outside the training range", category=RuntimeWarning)
     env = make_env(job.task, job.variant, job.step_limit)
     policy = load_policy(job)
     episodes = []

@@ -59,4 +59,5 @@ def format_rate(k: int, n: int) -> str:
 
 
 def format_p(p: float) -> str:
-    return "<0.001" if p < 0.001 else f"{p:.3f}" if p < 0.1 else f"{p:.2f}"
+    """'p<0.001', 'p=0.012', 'p=0.47'."""
+    return "p<0.001" if p < 0.001 else f"p={p:.3f}" if p < 0.1 else f"p={p:.2f}"
