@@ -107,13 +107,19 @@ def _check(task, results):
     assert all(r.steps <= MAX_STEPS for r in results), [r.steps for r in results]
 
 
-def test_sort_expert_fast_seeds():
+def _run_seeds(seeds):
+    """The expert on `seeds`: episode results, and (seed, decided heavy, truly heavy, load N)."""
     task = Sort()
     env = _env(task=task)
     results, decided = [], []
-    for s in FAST_SEEDS:
+    for s in seeds:
         results.append(run_episode(task, s, env=env))
         decided.append((s, task.decision["heavy"], results[-1].init["heavy"], task.decision["load_n"]))
+    return task, results, decided
+
+
+def test_sort_expert_fast_seeds():
+    task, results, decided = _run_seeds(FAST_SEEDS)
     _check(task, results)
     assert all(d == h for _, d, h, _ in decided), f"touch decisions (seed, decided, truth, load N): {decided}"
     assert {h for _, _, h, _ in decided} == {True, False}  # both classes in the set
@@ -153,12 +159,8 @@ def test_sort_episodes_do_not_depend_on_the_previous_one():
 
 @pytest.mark.slow
 def test_sort_expert_full_seed_set():
-    task = Sort()
-    env = _env(task=task)
-    results, right = [], []
-    for s in FULL_SEEDS:
-        results.append(run_episode(task, s, env=env))
-        right.append(task.decision["heavy"] == results[-1].init["heavy"])
+    task, results, decided = _run_seeds(FULL_SEEDS)
+    right = [d == h for _, d, h, _ in decided]
     causes: dict[str, int] = {}
     for r in results:
         causes[r.cause] = causes.get(r.cause, 0) + 1

@@ -92,14 +92,10 @@ def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
 def policy_obs(obs: dict, env) -> dict:
     """A task observation in the keys `Policy.act` reads (with the privileged state, which
     only the privileged baseline reads)."""
-    out = {"joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7]}
+    out = {"joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7],
+           "privileged": np.asarray(env.task.privileged(env.sim, env.init), float)}
     if "image" in obs:
         out["image"] = obs["image"]
-    from tacdex.sim.tasks.base import privileged_or_none
-
-    priv = privileged_or_none(env.task, env)
-    if priv is not None:
-        out["privileged"] = priv
     return out
 
 

@@ -240,20 +240,13 @@ def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool 
             a = policy(obs)
         if record:  # what was observed at step k, with the action taken on it (BC pairs)
             records.append(StepRecord(t0 + k * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image"),
-                                      np.asarray(obs["proprio"][:7], float), privileged_or_none(task, env)))
+                                      np.asarray(obs["proprio"][:7], float), np.asarray(task.privileged(env.sim, env.init), float)))
         obs, done = env.step(a)
         if done:
             break
     ok = env.success()
     cause = "success" if ok else task.failure(env.sim, env.init)
     return EpisodeResult(task.name, seed, env.init, ok, cause, env.t, task.describe(env.sim, env.init), records)
-
-
-def privileged_or_none(task: Task, env: TaskEnv) -> np.ndarray | None:
-    try:
-        return np.asarray(task.privileged(env.sim, env.init), float)
-    except NotImplementedError:
-        return None
 
 
 class Motion:
