@@ -107,6 +107,9 @@ class TrainConfig:
     ema_max_decay: float = 0.9999
     ema_update_after_step: int = 0
     grad_clip: Optional[float] = None
+    # keyframe weighting (policy/keyframes.py): windows where a proprio-only copycat predictor
+    # errs are drawn up to 1 + boost times as often; 0 = uniform windows (the published setting)
+    keyframe_boost: float = 0.0
     seed: int = 42
     num_workers: int = 0
     checkpoint_every: int = 500
