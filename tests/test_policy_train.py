@@ -52,7 +52,7 @@ def test_resume_continues_exactly(tmp_path, tiny_buffer):
     for k in a:
         assert torch.equal(a[k], b[k]), k
     assert [round(l, 6) for _, l in full["history"]] == [round(l, 6) for _, l in resumed["history"]]
-    with pytest.raises(ValueError, match="differs"):
+    with pytest.raises(ValueError, match="train.num_steps: 6 saved, 7 now"):
         train(method_config("dp", TINY + ["train.num_steps=7"]), tiny_buffer, tmp_path / "part", progress=False, resume=True)
     with pytest.raises(FileNotFoundError):
         train(cfg, tiny_buffer, tmp_path / "nothing", progress=False, resume=True)
@@ -137,7 +137,7 @@ def test_overfit_tiny_dataset_epsilon(tmp_path):
     assert np.isfinite(err).all()
 
 
-def test_cli_train_and_resume(tmp_path, tiny_buffer):
+def test_cli_train_and_resume(tmp_path, tiny_buffer, capsys):
     from tacdex.cli import main
     from tacdex.policy.replay_buffer import ReplayBuffer
 
@@ -149,8 +149,21 @@ def test_cli_train_and_resume(tmp_path, tiny_buffer):
             "train.num_steps=4", "train.checkpoint_every=2"]
     assert main(args) == 0
     assert Policy.load(tmp_path / "run").cfg.train.num_steps == 4
+    capsys.readouterr()
     assert main(args + ["--resume"]) == 0  # already at the last step: nothing to do, still valid
-    with pytest.raises(SystemExit, match="unknown config field"):
-        main(["train", "--data", str(data), "--method", "dp", "--out", str(tmp_path / "x"), "train.nope=1"])
-    with pytest.raises(SystemExit, match="pretrained"):
-        main(["train", "--data", str(data), "--method", "ours", "--out", str(tmp_path / "y"), "--no-progress", *TINY])
+    assert "resumed from step 4; already finished" in capsys.readouterr().out
+    latest = (tmp_path / "run" / "latest.pt").read_bytes()
+    assert main(args) == 2  # a run is there and --resume was not given: refused, nothing rewritten
+    assert "already holds a run (checkpoint latest.pt at step 4); pass --resume" in capsys.readouterr().err
+    assert (tmp_path / "run" / "latest.pt").read_bytes() == latest
+
+    def error_of(*argv):
+        assert main(list(argv)) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("tacdex: error: ") and "\n" not in err and "Traceback" not in err, err
+        return err
+
+    assert "unknown config field" in error_of("train", "--data", str(data), "--method", "dp", "--out", str(tmp_path / "x"),
+                                               "train.nope=1")
+    assert "pretrained" in error_of("train", "--data", str(data), "--method", "ours", "--out", str(tmp_path / "y"),
+                                    "--no-progress", *TINY)

@@ -128,7 +128,9 @@ def test_cli_writes_outputs(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["step"] == 6 and len(m["history"]["eval"]) == 2
     bad = subprocess.run(cmd[:-1] + ["--set", "optim.nope=1"], capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "unknown option optim.nope" in bad.stderr
+    assert bad.returncode == 2 and "tacdex: error: unknown option optim.nope" in bad.stderr
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # a run is there: refused
+    assert again.returncode == 2 and "already holds a run" in again.stderr and "Traceback" not in again.stderr
 
 
 @pytest.mark.slow
@@ -146,8 +148,9 @@ def test_ddp_two_cpu_processes_gloo(tmp_path):
     assert m["world_size"] == 2 and m["step"] == 6 and m["ddp_params_in_sync"] is True
     ck = _state(out / "last.pt")
     assert ck["world_size"] == 2 and len(ck["rng"]) == 2
-    # the DDP run resumes too
-    r2 = subprocess.run(cmd[:-1] + ["--set", "optim.steps=8", "--no-progress"], capture_output=True, text=True,
+    # a finished DDP run: refused without --resume, or with other settings; resumed with its own
+    r2 = subprocess.run(cmd + ["--resume", "--set", "optim.steps=8"], capture_output=True, text=True,
                         timeout=600, env=env, cwd=ROOT)
-    assert r2.returncode == 0, r2.stderr[-3000:]
-    assert json.loads((out / "metrics.json").read_text())["step"] == 8
+    assert r2.returncode == 2 and "optim.steps: 6 saved, 8 now" in r2.stderr, r2.stderr[-3000:]
+    r3 = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
+    assert r3.returncode == 0 and "resumed from step 6; already finished" in r3.stdout, r3.stderr[-3000:]

@@ -5,7 +5,10 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import sys
+
+from .errors import TacdexError
 
 # Modules that contribute subcommands; missing ones (areas not installed yet) are skipped.
 COMMAND_MODULES = (
@@ -37,13 +40,36 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+# What a bad file, directory or flag raises. Bugs raise other types and keep their traceback;
+# TACDEX_TRACEBACK=1 shows the traceback of these too.
+USER_ERRORS = (TacdexError, ValueError, OSError)
+
+
+def error_line(err: BaseException) -> str:
+    msg = err
+    if isinstance(err, OSError) and not isinstance(err, TacdexError) and err.filename and err.strerror:
+        msg = f"{err.filename}: {err.strerror}"
+    return " ".join(f"tacdex: error: {msg}".split())
+
+
+def run_reporting_errors(func, args) -> int:
+    """func(args) as an exit status; a user error becomes one line on stderr and status 2."""
+    try:
+        return int(func(args) or 0)
+    except USER_ERRORS as err:
+        if os.environ.get("TACDEX_TRACEBACK"):
+            raise
+        print(error_line(err), file=sys.stderr)
+        return 2
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
-    return int(args.func(args) or 0)
+    return run_reporting_errors(args.func, args)
 
 
 if __name__ == "__main__":

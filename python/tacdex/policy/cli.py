@@ -3,13 +3,15 @@ demonstrations as a LeRobot dataset.
 
     tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours train.num_steps=5000
     torchrun --nproc_per_node 2 -m tacdex.cli train --data demos/ --method dp --out runs/dp
+    tacdex train ... --resume      # continue a killed run (same settings; see tacdex.runstate)
     tacdex export-lerobot --data demos/flip.zarr --out lerobot/flip --task "flip the object"
 """
 from __future__ import annotations
 
 import argparse
 import json
-import sys
+
+from ..errors import InputError
 
 
 def add_commands(subparsers) -> None:
@@ -28,7 +30,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--pretrained", default=None, help="tactile encoder checkpoint from `tacdex pretrain`")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy.pt, loss curve)")
     p.add_argument("--config", default=None, help="a config.json to start from (e.g. of an earlier run)")
-    p.add_argument("--resume", action="store_true", help="continue from OUT/latest.pt")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in OUT (its latest.pt) with the same settings; without it a directory "
+                        "holding a run is refused")
     p.add_argument("--val-ratio", type=float, default=0.0, help="fraction of episodes held out for validation")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
@@ -55,10 +59,13 @@ def resolve_config(args):
     from .methods import method_config
 
     if args.config:
-        with open(args.config) as f:
-            base = PolicyConfig.from_dict(json.load(f))
+        try:
+            with open(args.config) as f:
+                base = PolicyConfig.from_dict(json.load(f))
+        except (ValueError, TypeError, AttributeError) as err:  # not JSON, or not a PolicyConfig's layout
+            raise InputError(f"--config {args.config}: not a policy config ({err})") from err
         if base.method != args.method:
-            raise SystemExit(f"--config is for method {base.method!r}, not --method {args.method!r}")
+            raise InputError(f"--config {args.config} is for method {base.method!r}, not --method {args.method!r}")
         if args.pretrained:
             base.tactile.pretrained = args.pretrained
         return apply_overrides(base, args.overrides)
@@ -68,17 +75,16 @@ def resolve_config(args):
 def run_train(args) -> int:
     from .train import train
 
-    try:
-        cfg = resolve_config(args)
-    except ValueError as err:
-        raise SystemExit(f"tacdex train: {err}")
+    cfg = resolve_config(args)
     if args.print_config:
         print(cfg.to_json())
         return 0
+    if not 0.0 <= args.val_ratio < 1.0:
+        raise InputError(f"--val-ratio {args.val_ratio}: must be in [0, 1)")
     try:
         result = train(cfg, args.data, args.out, resume=args.resume, progress=not args.no_progress, val_ratio=args.val_ratio)
-    except (ValueError, FileNotFoundError, KeyError) as err:
-        raise SystemExit(f"tacdex train: {err}")
+    except KeyError as err:  # the data lack a key the method reads
+        raise InputError(f"--data {args.data}: {err.args[0] if err.args else err}") from err
     hist = result["history"]
     print(f"trained {cfg.method} to step {result['step']}; last loss {hist[-1][1] if hist else float('nan'):.4f}; "
           f"policy in {result['out']}/policy.pt")
@@ -88,12 +94,8 @@ def run_train(args) -> int:
 def run_export_lerobot(args) -> int:
     from .lerobot import CODEBASE_VERSION, export_lerobot
 
-    try:
-        summary = export_lerobot(args.data, args.out, fps=args.fps, task=args.task, robot_type=args.robot_type,
-                                 overwrite=args.overwrite)
-    except (ValueError, FileNotFoundError, FileExistsError) as err:
-        print(f"tacdex export-lerobot: {err}", file=sys.stderr)
-        return 2
+    summary = export_lerobot(args.data, args.out, fps=args.fps, task=args.task, robot_type=args.robot_type,
+                             overwrite=args.overwrite)
     print(f"exported {summary.episodes} episodes ({summary.frames} frames, task {summary.task!r}) "
           f"to {summary.out} as a LeRobot {CODEBASE_VERSION} dataset")
     return 0

@@ -18,6 +18,8 @@ import numpy as np
 import torch
 import zarr
 
+from ..errors import InputError, MissingInputError
+
 POLICY_KEYS = ("image", "joints", "raw_force", "arm_pose", "action")
 OBS_KEYS = ("image", "joints", "raw_force", "arm_pose")
 #: Optional per-step key: the simulator's privileged state (`Task.privileged`), read only by
@@ -48,11 +50,19 @@ class ReplayBuffer:
         return cls(zarr.group(store=zarr.DirectoryStore(str(p))))
 
     @classmethod
-    def open(cls, path: str | os.PathLike, mode: str = "r") -> "ReplayBuffer":
+    def open(cls, path: str | os.PathLike, mode: str = "r", verify: bool = True) -> "ReplayBuffer":
+        """Open a zarr replay buffer. `verify` checks it first (`verify_store`): a deleted chunk
+        would otherwise read as zeros, and a damaged one fail deep inside training."""
         p = Path(path)
         if not (p / "meta").exists() or not (p / "data").exists():
-            raise FileNotFoundError(f"{p} is not a replay buffer (expected data/ and meta/episode_ends in a zarr directory)")
-        return cls(zarr.open_group(str(p), mode=mode))
+            raise MissingInputError(f"{p} is not a replay buffer (expected data/ and meta/episode_ends in a zarr directory)")
+        try:
+            rb = cls(zarr.open_group(str(p), mode=mode))
+        except (ValueError, KeyError, zarr.errors.GroupNotFoundError) as err:  # folders, but not a zarr group
+            raise InputError(f"{p} is not a replay buffer (not a zarr group: {err})") from err
+        if verify:
+            verify_store(rb, p)
+        return rb
 
     @classmethod
     def from_episodes(cls, episodes: Iterable[Mapping[str, np.ndarray]], path=None) -> "ReplayBuffer":
@@ -127,6 +137,53 @@ class ReplayBuffer:
                 raise ValueError(f"episode array {k!r} has step shape {v.shape[1:]}, buffer has {arr.shape[1:]}")
             arr.append(v.astype(arr.dtype, copy=False))
         self.meta["episode_ends"].append(np.array([self.n_steps + n], dtype=np.int64))
+
+
+def _chunk_keys(arr) -> list[str]:
+    import itertools
+
+    sep = getattr(arr, "_dimension_separator", None) or "."
+    return [sep.join(map(str, idx)) for idx in itertools.product(*(range(n) for n in arr.cdata_shape))]
+
+
+def _verify_array(arr, where: Path) -> None:
+    """Every chunk of `arr` is there and decodes."""
+    if arr.nchunks_initialized < arr.nchunks:
+        # zarr reads a missing chunk as the fill value: zeros that would train silently
+        present = set(arr.store.listdir(arr.path)) if hasattr(arr.store, "listdir") else set()
+        missing = [k for k in _chunk_keys(arr) if k.split("/")[0] not in present][:3]
+        raise InputError(f"{where}: {arr.nchunks - arr.nchunks_initialized} of {arr.nchunks} chunks are missing "
+                         f"(first: {', '.join(missing) or '?'}); the replay buffer is incomplete")
+    rows = arr.chunks[0] if arr.ndim else 1
+    for start in range(0, arr.shape[0] if arr.ndim else 1, rows):
+        try:
+            arr[start:start + rows] if arr.ndim else arr[...]
+        except Exception as err:  # noqa: BLE001 - codecs raise RuntimeError, ValueError, ... on damaged bytes
+            raise InputError(f"{where}: the chunk holding rows {start}-{min(start + rows, arr.shape[0]) - 1} "
+                             f"does not decode ({type(err).__name__}: {err}); the file is damaged") from err
+
+
+def verify_store(rb: ReplayBuffer, path: Path) -> None:
+    """Check a buffer read from `path`: episode_ends is a 1-D increasing integer array ending at
+    the length of every data array, and every chunk is present and decodes."""
+    if "episode_ends" not in rb.meta:
+        raise InputError(f"{path}/meta: no episode_ends array; not a replay buffer")
+    ends_arr = rb.meta["episode_ends"]
+    where = path / "meta" / "episode_ends"
+    _verify_array(ends_arr, where)
+    ends = ends_arr[:]
+    if ends.ndim != 1 or not np.issubdtype(ends.dtype, np.integer):
+        raise InputError(f"{where}: expected a 1-D integer array, got shape {ends.shape} of {ends.dtype}")
+    if len(ends) and (ends[0] <= 0 or np.any(np.diff(ends) <= 0)):
+        at = 0 if ends[0] <= 0 else int(np.flatnonzero(np.diff(ends) <= 0)[0]) + 1
+        raise InputError(f"{where}: episode ends must be positive and increasing; entry {at} is {int(ends[at])}"
+                         + (f" after {int(ends[at - 1])}" if at else ""))
+    n = int(ends[-1]) if len(ends) else 0
+    for key in rb.keys():
+        arr = rb.data[key]
+        if arr.shape[0] != n:
+            raise InputError(f"{path}/data/{key}: {arr.shape[0]} steps, but episode_ends ends at {n}")
+        _verify_array(arr, path / "data" / key)
 
 
 # -- sources ------------------------------------------------------------------------------

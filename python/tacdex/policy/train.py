@@ -26,6 +26,9 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from .. import runstate
+from ..errors import InputError
+from ..runstate import atomic_save, atomic_write_text, save_figure
 from .config import PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
@@ -33,26 +36,12 @@ from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_dat
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"
+# settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
+# it computes (validation saves and restores the RNG, so its frequency leaves training alone)
+RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every")
 
 
 # -- small utilities -----------------------------------------------------------------------
-def atomic_save(obj, path: str | os.PathLike) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    with open(tmp, "wb") as f:
-        torch.save(obj, f)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def atomic_write_text(text: str, path: str | os.PathLike) -> None:
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def plot_losses(history: list, val_history: list, path: str | os.PathLike, title: str = "") -> None:
     import matplotlib
 
@@ -72,11 +61,8 @@ def plot_losses(history: list, val_history: list, path: str | os.PathLike, title
     ax.set_title(title)
     ax.grid(True, alpha=0.3)
     ax.legend()
-    path = Path(path)
-    tmp = path.with_name(f".{path.stem}.tmp{os.getpid()}.png")
-    fig.savefig(tmp, dpi=100, bbox_inches="tight")
+    save_figure(fig, path, dpi=100, bbox_inches="tight")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 class EMA:
@@ -211,7 +197,7 @@ def train(
     cfg: PolicyConfig,
     data,
     out_dir: str | os.PathLike,
-    resume: bool = False,
+    resume: Optional[bool] = None,
     progress: bool = True,
     hand=None,
     val_ratio: float = 0.0,
@@ -219,6 +205,9 @@ def train(
 ) -> dict:
     """Train `cfg` on `data` (a path for `open_data`, or a ReplayBuffer) into `out_dir`.
 
+    `resume` follows `tacdex.runstate`'s rule: False refuses a directory holding a run
+    (latest.pt), True requires one, None continues one if there; a run continues only with the
+    settings it was started with.
     `max_steps` stops early (e.g. to simulate a kill) without changing the schedule, which
     always spans `cfg.train.num_steps`. Returns a summary dict."""
     from tqdm.auto import tqdm
@@ -232,19 +221,14 @@ def train(
     if is_main:
         out.mkdir(parents=True, exist_ok=True)
     latest = out / "latest.pt"
+    # before the data are read, so that a refused directory is reported at once
+    ckpt = runstate.find_run(out, latest.name, resume, fmt=CHECKPOINT_FORMAT, clean=is_main)
     buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main)
     cfg = resolve_privileged_dim(cfg, buffer)
-    ckpt = None
-    if resume:
-        if not latest.exists():
-            raise FileNotFoundError(f"--resume: no checkpoint {latest}")
-        ckpt = torch.load(latest, map_location="cpu", weights_only=False)
-        if ckpt.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{latest} is not a tacdex policy training checkpoint")
-        saved = PolicyConfig.from_dict(ckpt["config"])
-        if saved.to_dict() != cfg.to_dict():
-            diff = sorted(k for k in cfg.to_dict() if cfg.to_dict()[k] != saved.to_dict().get(k))
-            raise ValueError(f"--resume: the config differs from the checkpoint's in {diff}; resume with the same settings")
+    inputs = {"episodes": buffer.n_episodes, "steps": buffer.n_steps, "val_ratio": val_ratio, "world_size": world}
+    if ckpt is not None:
+        runstate.check_settings(ckpt, latest, PolicyConfig.from_dict(ckpt["config"]).to_dict(), cfg.to_dict(),
+                                RESUME_IGNORED, inputs)
 
     torch.manual_seed(tc.seed + rank)
     np.random.seed(tc.seed + rank)
@@ -279,6 +263,7 @@ def train(
     sched = make_lr_scheduler(opt, cfg)
     ema = EMA(model, tc.ema_power, tc.ema_inv_gamma, tc.ema_max_decay, tc.ema_update_after_step) if tc.ema else None
     step, history, val_history, elapsed = 0, [], [], 0.0
+    running, n_running = 0.0, 0  # losses since the last history record
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
         opt.load_state_dict(ckpt["optimizer"])
@@ -291,6 +276,9 @@ def train(
         rng = ckpt["rng"][rank] if rank < len(ckpt["rng"]) else ckpt["rng"][0]
         torch.set_rng_state(rng["torch"])
         np.random.set_state(rng["numpy"])
+        running, n_running = ckpt.get("loss_since_log", (0.0, 0))
+        if is_main:
+            runstate.announce_resume(ckpt, tc.num_steps)
     if is_main:
         atomic_write_text(cfg.to_json(), out / "config.json")
 
@@ -300,7 +288,8 @@ def train(
 
     n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world))
     if n_per_epoch == 0:
-        raise ValueError(f"data set of {len(ds)} windows is too small for {world} processes")
+        raise InputError(f"{data if not isinstance(data, ReplayBuffer) else 'the replay buffer'}: "
+                         f"{len(ds)} training windows are too few for {world} processes")
     stop = min(tc.num_steps, max_steps) if max_steps is not None else tc.num_steps
 
     def save_all(final: bool = False) -> None:
@@ -320,6 +309,7 @@ def train(
             "model": model.state_dict(), "optimizer": opt.state_dict(), "lr_scheduler": sched.state_dict(),
             "ema": ema.model.state_dict() if ema is not None else None, "ema_step": ema.step if ema is not None else 0,
             "history": history, "val_history": val_history, "rng": rng_all, "elapsed_s": elapsed,
+            "inputs": inputs, "loss_since_log": (running, n_running),
         }
         atomic_save(state, latest)
         atomic_save(policy_payload(ema.model if ema is not None else model, cfg, step), out / "policy.pt")
@@ -350,7 +340,6 @@ def train(
 
     bar = tqdm(total=stop, initial=step, desc=f"train {cfg.method}", disable=not (progress and is_main), dynamic_ncols=True)
     model.train()
-    running, n_running = 0.0, 0
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)
         batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world)[pos:]

@@ -23,11 +23,14 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from .. import runstate
 from ..models.encoders import TDexEncoder
 from .config import write_json_atomic
 from .data import PlayCache, batch_indices, steps_per_epoch
 
 BYOL_FORMAT = "tacdex-byol-v1"
+# what a resumed run may change (see `tacdex.runstate`): how it runs and reports only
+BYOL_RESUME_IGNORED = ("progress", "eval_every", "log_every")
 
 
 @dataclass
@@ -145,13 +148,22 @@ def _images(cache: PlayCache, hand, idx: np.ndarray) -> torch.Tensor:
     return torch.from_numpy(np.ascontiguousarray(hand.tactile_image(raw), dtype=np.float32))
 
 
-def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike, hand, resume: bool = True) -> dict:
+def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike, hand,
+                  resume: Optional[bool] = None) -> dict:
+    """BYOL pretraining into `out_dir`; `resume` as in `tacdex.runstate` (None: continue a run
+    with the same settings if the directory holds one)."""
     from tqdm import tqdm
 
     from .train import plot_curves, save_atomic
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
+    last = out / "last.pt"
+    ck = runstate.find_run(out, last.name, resume, fmt=BYOL_FORMAT)
+    inputs = {"frames": len(cache), "episodes": cache.num_episodes}
+    if ck is not None:
+        runstate.check_settings(ck, last, {**asdict(BYOLConfig()), **(ck.get("config") or {})}, asdict(cfg),
+                                BYOL_RESUME_IGNORED, inputs)
     torch.manual_seed(cfg.seed)
     split = cache.split(cfg.val_fraction, cfg.split_seed)
     enc = TDexEncoder(out_dim=cfg.out_dim, weights_path=cfg.weights_path)
@@ -164,13 +176,13 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
     opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed)
     state = {"step": 0, "history": {"train": [], "eval": []}, "best": None}
-    last = out / "last.pt"
-    if resume and last.exists():
-        ck = torch.load(last, map_location="cpu", weights_only=False)
+    if ck is not None:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         gen.set_state(ck["rng"])
         state = {"step": ck["step"], "history": ck["history"], "best": ck.get("best")}
+        runstate.announce_resume(ck, cfg.steps)
+        del ck
     write_json_atomic(out / "config.json", asdict(cfg))
     spe = steps_per_epoch(len(split.train_frames), cfg.batch_size)
     val = split.val_frames if len(split.val_frames) else split.train_frames
@@ -192,7 +204,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
     def ckpt() -> dict:
         return {"format": BYOL_FORMAT, "step": state["step"], "config": asdict(cfg), "model": model.state_dict(),
                 "optimizer": opt.state_dict(), "rng": gen.get_state(), "history": state["history"],
-                "best": state["best"], "encoder": model.online.state_dict()}
+                "best": state["best"], "encoder": model.online.state_dict(), "inputs": inputs}
 
     bar = tqdm(total=cfg.steps, initial=state["step"], desc="byol", unit="step", disable=not cfg.progress)
     model.train()

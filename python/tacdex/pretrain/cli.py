@@ -1,12 +1,17 @@
 """`tacdex pretrain`: force-based pretraining of the GAT tactile encoder.
 
     tacdex pretrain --data PLAY_DIR --out runs/pre [--config cfg.json] [--set optim.lr=3e-4 ...]
+    tacdex pretrain --data PLAY_DIR --out runs/pre --resume       # continue a killed run
     tacdex pretrain --synthetic 20 --out runs/smoke --steps 200     # generated play data
     torchrun --nproc_per_node 2 -m tacdex.pretrain.cli --data PLAY_DIR --out runs/ddp
 
 ``--data`` is a directory (searched recursively) or file of MCAP logs / .npz episodes, or
 an existing cache directory. Common settings have their own flags; anything else is
 ``--set section.key=value`` (sections: model, objective, augment, optim, data, run).
+
+A directory that holds a run (``last.pt``) is refused unless ``--resume`` is given, and a
+run resumes only with the settings it was started with (threads, progress and how often it
+logs, evaluates and saves may change); the error names each setting that differs.
 """
 from __future__ import annotations
 
@@ -15,6 +20,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..errors import InputError
 from .config import PretrainConfig
 
 
@@ -39,7 +45,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--eval-every", type=int, help="run.eval_every")
     p.add_argument("--threads", type=int, help="run.num_threads")
     p.add_argument("--hand", help="hand description (name or .toml path); default: the shipped LEAP + PaXini")
-    p.add_argument("--no-resume", action="store_true", help="start afresh even if <out>/last.pt exists")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in OUT (its last.pt) with the same settings; without it a directory "
+                        "holding a run is refused")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -84,11 +92,10 @@ def run(args: argparse.Namespace) -> int:
 
     from .train import maybe_init_distributed, pretrain
 
-    try:
-        cfg = build_byol_config(args) if args.method == "byol" else build_config(args)
-    except ValueError as err:
-        print(f"tacdex pretrain: {err}", file=sys.stderr)
-        return 2
+    cfg = build_byol_config(args) if args.method == "byol" else build_config(args)
+    if args.synthetic is not None and (args.synthetic < 1 or args.synthetic_frames < 1):
+        raise InputError(f"--synthetic {args.synthetic} --synthetic-frames {args.synthetic_frames}: "
+                         "need at least one episode of at least one frame")
     if args.threads:
         import torch
         torch.set_num_threads(args.threads)
@@ -115,10 +122,10 @@ def run(args: argparse.Namespace) -> int:
         from .data import open_play_data
         cache = data if not isinstance(data, (str, Path)) else open_play_data(data, hand=hand, out_dir=args.out,
                                                                              progress=not args.no_progress)
-        metrics = pretrain_byol(cfg, cache, args.out, hand, resume=not args.no_resume)
+        metrics = pretrain_byol(cfg, cache, args.out, hand, resume=args.resume)
         print(f"done: step {metrics['step']}; best {metrics['best']}; outputs in {args.out}")
         return 0
-    metrics = pretrain(cfg, data, args.out, hand=hand, resume=not args.no_resume)
+    metrics = pretrain(cfg, data, args.out, hand=hand, resume=args.resume)
     if metrics:
         best = metrics.get("best") or {}
         shown = {k: round(v, 4) if isinstance(v, float) else v for k, v in best.items()}
@@ -137,7 +144,9 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="tacdex-pretrain", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     add_arguments(p)
-    return run(p.parse_args(argv))
+    from tacdex.cli import run_reporting_errors
+
+    return run_reporting_errors(run, p.parse_args(argv))
 
 
 if __name__ == "__main__":

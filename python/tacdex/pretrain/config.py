@@ -8,6 +8,8 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
+from ..runstate import write_json_atomic  # noqa: F401 - also imported from here by the pretraining modules
+
 
 @dataclass
 class ModelConfig:
@@ -158,12 +160,3 @@ def _set(obj, section: str, key: str, value: Any) -> None:
     elif isinstance(cur, int) and not isinstance(cur, bool) and isinstance(value, float) and value.is_integer():
         value = int(value)
     setattr(obj, key, value)
-
-
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
-    path = os.fspath(path)
-    tmp = f"{path}.tmp{os.getpid()}"
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2, sort_keys=False)
-        f.write("\n")
-    os.replace(tmp, path)

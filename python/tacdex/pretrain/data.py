@@ -24,9 +24,12 @@ from typing import Iterable, Iterator, Optional, Sequence
 
 import numpy as np
 
+from ..errors import InputError, MissingInputError
+
 CACHE_VERSION = 1
 FLOAT_KEYS = ("canonical", "raw9", "taxel_xyz", "net_force")
 EPISODE_SUFFIXES = (".mcap", ".npz")
+MCAP_MAGIC = b"\x89MCAP0\r\n"
 
 
 # ----------------------------------------------------------------------------- sources
@@ -39,11 +42,11 @@ def find_episode_files(path: str | os.PathLike) -> list[Path]:
     if p.is_file():
         return [p]
     if not p.is_dir():
-        raise OSError(f"play data {p} does not exist")
+        raise MissingInputError(f"play data {p} does not exist")
     files = sorted(f for f in p.rglob("*") if f.suffix in EPISODE_SUFFIXES and f.is_file()
                    and ".tacdex_cache" not in f.parts)
     if not files:
-        raise OSError(f"no episode files ({', '.join(EPISODE_SUFFIXES)}) under {p}")
+        raise MissingInputError(f"no episode files ({', '.join(EPISODE_SUFFIXES)}) under {p}")
     return files
 
 
@@ -71,16 +74,42 @@ def episode_arrays(ep) -> tuple[np.ndarray, np.ndarray]:
 
 
 def read_episode_file(path: Path):
-    if path.suffix == ".npz":
-        with np.load(path) as z:
-            return {k: z[k] for k in z.files}
+    """The episode in `path`; a file that cannot be read raises InputError naming it."""
+    if path.suffix not in EPISODE_SUFFIXES:
+        raise InputError(f"{path}: unknown episode file type (expected {EPISODE_SUFFIXES})")
+    if path.stat().st_size == 0:
+        raise InputError(f"{path}: empty file (0 bytes)")
     if path.suffix == ".mcap":
+        with open(path, "rb") as f:
+            head = f.read(len(MCAP_MAGIC))
+        if head != MCAP_MAGIC:
+            raise InputError(f"{path}: not an MCAP file (starts with {head!r}, not the MCAP magic)")
         try:
             from tacdex.io import read_episode
         except ImportError as err:
             raise ImportError("reading MCAP logs needs tacdex.io.read_episode (the driver area's reader)") from err
+    try:
+        if path.suffix == ".npz":
+            with np.load(path) as z:
+                return {k: z[k] for k in z.files}
         return read_episode(str(path))
-    raise ValueError(f"{path}: unknown episode file type (expected {EPISODE_SUFFIXES})")
+    except (MemoryError, KeyboardInterrupt):
+        raise
+    except Exception as err:  # noqa: BLE001 - the readers raise struct.error, EOFError, zipfile and mcap errors...
+        hint = "; `tacdex-log recover` may rebuild a damaged log" if path.suffix == ".mcap" else ""
+        kind = type(err).__name__ if type(err).__module__ == "builtins" else f"{type(err).__module__}.{type(err).__name__}"
+        raise InputError(f"{path}: cannot read the episode ({kind}: {err}){hint}") from err
+
+
+def read_episode_files(files: Sequence[Path]) -> Iterator[dict]:
+    """The episodes of `files`, each checked, with the file named in any error."""
+    for f in files:
+        ep = read_episode_file(f)
+        try:
+            episode_arrays(ep)
+        except ValueError as err:
+            raise InputError(f"{f}: {err}") from err
+        yield ep
 
 
 # ----------------------------------------------------------------------------- cache
@@ -143,7 +172,8 @@ def build_cache(episodes: Iterable, cache_dir: str | os.PathLike, hand=None, sou
             f.close()
     if total == 0:
         shutil.rmtree(tmp)
-        raise ValueError("no frames in the given episodes")
+        named = ", ".join(src["path"] for src in (sources or [])[:3]) or "the given episodes"
+        raise InputError(f"{named}: no frames to pretrain on")
     for k in FLOAT_KEYS:
         _write_npy_from_bin(tmp / f"{k}.bin", tmp / f"{k}.npy", np.float32, (total, *dims[k]))
     _write_npy_from_bin(tmp / "raw_force.bin", tmp / "raw_force.npy", np.int16, (total, *dims["raw_force"]))
@@ -201,8 +231,7 @@ def open_play_data(data: str | os.PathLike, cache_dir: Optional[str | os.PathLik
                 return cache
         except (OSError, ValueError, KeyError):
             pass
-    episodes = (read_episode_file(f) for f in files)
-    return build_cache(episodes, cdir, hand=hand, sources=sources, progress=progress)
+    return build_cache(read_episode_files(files), cdir, hand=hand, sources=sources, progress=progress)
 
 
 @dataclass
@@ -218,8 +247,15 @@ class PlayCache:
 
     def __init__(self, path: str | os.PathLike):
         self.path = Path(path)
-        with open(self.path / "meta.json") as f:
-            self.meta = json.load(f)
+        try:
+            with open(self.path / "meta.json") as f:
+                self.meta = json.load(f)
+            int(self.meta["frames"]), len(self.meta["episodes"])
+        except FileNotFoundError as err:
+            raise MissingInputError(f"{self.path}: not a play data cache (no meta.json)") from err
+        except (ValueError, KeyError, TypeError) as err:
+            raise InputError(f"{self.path / 'meta.json'}: damaged play data cache ({type(err).__name__}: {err}); "
+                             "delete the cache directory to rebuild it") from err
         self._arrays: dict[str, np.ndarray] = {}
 
     def array(self, key: str) -> np.ndarray:
@@ -227,7 +263,14 @@ class PlayCache:
             f = self.path / f"{key}.npy"
             if not f.exists():
                 raise KeyError(f"cache {self.path} has no {key!r}")
-            self._arrays[key] = np.load(f, mmap_mode="r")
+            try:
+                a = np.load(f, mmap_mode="r")
+            except (ValueError, OSError) as err:  # a cut or overwritten .npy
+                raise InputError(f"{f}: damaged play data cache ({err}); delete {self.path} to rebuild it") from err
+            if a.shape[0] != len(self):
+                raise InputError(f"{f}: {a.shape[0]} frames, the cache's meta.json says {len(self)}; "
+                                 f"delete {self.path} to rebuild it")
+            self._arrays[key] = a
         return self._arrays[key]
 
     def __len__(self) -> int:

@@ -26,19 +26,20 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
+from .. import runstate
+from ..errors import InputError
 from ..models.official import ours_to_official
+from ..runstate import atomic_save as save_atomic
 from .augment import random_rotations, rotate_features
 from .config import PretrainConfig, write_json_atomic
 from .data import PlayCache, Split, batch_indices, open_play_data, steps_per_epoch
 from .model import ForcePretrainer
 
 CKPT_FORMAT = "tacdex-pretrain-v1"
-
-
-def save_atomic(obj, path: Path) -> None:
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+# settings a resumed run may change: they decide how the run executes and reports, not what
+# it computes (evaluation uses its own generator, so its frequency leaves training alone)
+RESUME_IGNORED = ("run.num_threads", "run.progress", "run.log_every", "run.eval_every", "run.save_every",
+                  "data.cache_dir")
 
 
 def _dist_info() -> tuple[int, int]:
@@ -157,22 +158,24 @@ def plot_curves(history: dict, path: Path) -> None:
         if ax.get_legend_handles_labels()[0]:
             ax.legend()
     fig.tight_layout()
-    tmp = path.with_name(f"{path.name}.tmp{os.getpid()}")
-    fig.savefig(tmp, format="png", dpi=100)
+    runstate.save_figure(fig, path, format="png", dpi=100)
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: str | os.PathLike, *,
-             hand=None, resume: bool = True, max_steps: Optional[int] = None) -> dict:
-    """Run (or resume) force-based pretraining. ``max_steps`` stops early at that step (the
-    schedule still spans ``cfg.optim.steps``), e.g. to simulate a kill in tests. Returns
-    the metrics dict (also written to ``metrics.json``)."""
+             hand=None, resume: Optional[bool] = None, max_steps: Optional[int] = None) -> dict:
+    """Run (or resume) force-based pretraining. ``resume`` follows `tacdex.runstate`'s rule:
+    False refuses a directory holding a run, True requires one, None continues one if there.
+    ``max_steps`` stops early at that step (the schedule still spans ``cfg.optim.steps``),
+    e.g. to simulate a kill in tests. Returns the metrics dict (also written to ``metrics.json``)."""
     cfg.validate()
     rank, world = _dist_info()
     out = Path(out_dir)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
+    last = out / "last.pt"
+    # before the data are read (featurising them can take minutes): a refusal comes at once
+    ck = runstate.find_run(out, last.name, resume, fmt=CKPT_FORMAT, clean=rank == 0)
     if cfg.run.num_threads > 0:
         torch.set_num_threads(cfg.run.num_threads)
     if hand is None:
@@ -189,7 +192,12 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
             cache = open_play_data(data, cfg.data.cache_dir, hand=hand, out_dir=out, progress=False)
     split = cache.split(cfg.data.val_fraction, cfg.data.split_seed)
     if len(split.train_frames) == 0:
-        raise ValueError("no training frames after the episode split")
+        raise InputError(f"{cache.path}: no training frames after the episode split ({cache.num_episodes} episodes, "
+                         f"data.val_fraction={cfg.data.val_fraction})")
+    inputs = {"frames": len(cache), "episodes": cache.num_episodes, "world_size": world}
+    if ck is not None:
+        runstate.check_settings(ck, last, PretrainConfig.from_dict(ck.get("config")).to_dict(), cfg.to_dict(),
+                                RESUME_IGNORED, inputs)
 
     torch.manual_seed(cfg.run.seed)
     edge_index = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
@@ -199,18 +207,19 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     sched = torch.optim.lr_scheduler.LambdaLR(opt, make_lr_lambda(cfg))
     gen = torch.Generator().manual_seed(cfg.run.seed * 1000 + rank)
     state = {"step": 0, "history": {"train": [], "eval": []}, "best": None}
+    agg = {"loss": 0.0, "lf_loss": 0.0, "nf_loss": 0.0, "n": 0}  # losses since the last history record
 
-    last = out / "last.pt"
-    if resume and last.exists():
-        ck = torch.load(last, map_location="cpu", weights_only=False)
-        if ck.get("format") != CKPT_FORMAT:
-            raise ValueError(f"{last} is not a tacdex pretraining checkpoint")
+    if ck is not None:
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         gens = ck["rng"]
         gen.set_state(gens[rank] if rank < len(gens) else gens[0])
         state = {"step": ck["step"], "history": ck["history"], "best": ck.get("best")}
+        agg = dict(ck.get("loss_since_log") or agg)
+        if rank == 0:
+            runstate.announce_resume(ck, cfg.optim.steps)
+        del ck
 
     ddp_model = model
     if world > 1:
@@ -235,7 +244,8 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
         return {"format": CKPT_FORMAT, "step": state["step"], "config": cfg.to_dict(), "model": model.state_dict(),
                 "optimizer": opt.state_dict(), "scheduler": sched.state_dict(), "rng": rng,
                 "history": state["history"], "best": state["best"], "encoder": model.encoder.state_dict(),
-                "feature": feature, "edge_index": edge_index.clone(), "world_size": world}
+                "feature": feature, "edge_index": edge_index.clone(), "world_size": world, "inputs": inputs,
+                "loss_since_log": dict(agg)}
 
     def write_metrics(extra: Optional[dict] = None) -> dict:
         m = {"step": state["step"], "steps_total": cfg.optim.steps, "best": state["best"],
@@ -274,7 +284,6 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
                disable=not cfg.run.progress or rank != 0, dynamic_ncols=True)
     model.train()
     t_start, steps_timed = time.perf_counter(), 0
-    agg = {"loss": 0.0, "lf_loss": 0.0, "nf_loss": 0.0, "n": 0}
     while state["step"] < stop:
         step = state["step"]
         epoch, pos = divmod(step, spe)

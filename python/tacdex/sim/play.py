@@ -17,6 +17,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..errors import InputError
 from .env import PALM_DOWN, HandSim
 from .model import SimConfig
 from .objects import SHAPES, ObjectSpec, objects_scene, random_object
@@ -44,6 +45,16 @@ class PlayConfig:
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
+
+    def validate(self) -> "PlayConfig":
+        """Values the simulation cannot run with, named by their `tacdex sim play` flag."""
+        bad = [f"--steps {self.steps} (frames per episode, at least 1)" if self.steps < 1 else "",
+               f"--hz {self.hz} (frame rate, above 0)" if not self.hz > 0 or not np.isfinite(self.hz) else "",
+               f"--width {self.sim.width} (image width, at least 1)" if self.sim.width < 1 else "",
+               f"--height {self.sim.height} (image height, at least 1)" if self.sim.height < 1 else ""]
+        if any(bad):
+            raise InputError("play data: " + "; ".join(b for b in bad if b))
+        return self
 
 
 @dataclass
@@ -249,7 +260,7 @@ class Episode:
 
 def run_episode(seed: int, cfg: PlayConfig | None = None, index: int = 0) -> Episode:
     """Simulate one play episode; deterministic for (seed, index, cfg)."""
-    cfg = cfg or PlayConfig()
+    cfg = (cfg or PlayConfig()).validate()
     rng = np.random.default_rng([seed, index])
     obj = random_object(rng, "object", center=(0.0, 0.0), spread=(0.03, 0.03), shapes=cfg.shapes)
     sim = HandSim(cfg.sim, cfg.taxels, scene=objects_scene([obj]), seed=int(rng.integers(2**31)))
@@ -323,7 +334,9 @@ def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | No
     """Write `episodes` play episodes to out/episode_XXXX.mcap plus out/play_config.json."""
     from .model import load_layout
 
-    cfg = cfg or PlayConfig()
+    cfg = (cfg or PlayConfig()).validate()
+    if episodes < 0:
+        raise InputError(f"play data: --episodes {episodes} (at least 0)")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     layout = load_layout(cfg.sim.hand)
