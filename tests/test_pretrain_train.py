@@ -151,6 +151,9 @@ def test_ddp_two_cpu_processes_gloo(tmp_path):
     # a finished DDP run: refused without --resume, or with other settings; resumed with its own
     r2 = subprocess.run(cmd + ["--resume", "--set", "optim.steps=8"], capture_output=True, text=True,
                         timeout=600, env=env, cwd=ROOT)
-    assert r2.returncode == 2 and "optim.steps: 6 saved, 8 now" in r2.stderr, r2.stderr[-3000:]
+    # each rank exits with status 2 and the one-line error; torchrun itself then reports the
+    # failed child its own way (status 1, its traceback)
+    assert r2.returncode != 0 and "tacdex: error:" in r2.stderr and "optim.steps: 6 saved, 8 now" in r2.stderr, \
+        r2.stderr[-3000:]
     r3 = subprocess.run(cmd + ["--resume"], capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
     assert r3.returncode == 0 and "resumed from step 6; already finished" in r3.stdout, r3.stderr[-3000:]
