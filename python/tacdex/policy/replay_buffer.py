@@ -355,7 +355,8 @@ class PolicyDataset(torch.utils.data.Dataset):
             raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
         keys = wanted
         self.arrays = {k: buffer[k][:] for k in keys}  # numpy in memory
-        self.indices = sequence_indices(buffer.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
+        self.episode_ends = np.asarray(buffer.episode_ends)
+        self.indices = sequence_indices(self.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
         if len(self.indices) == 0:
             raise ValueError(f"no training windows: episodes too short for horizon {horizon} or none selected")
 

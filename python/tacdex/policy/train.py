@@ -32,6 +32,7 @@ from ..runstate import atomic_save, atomic_write_text, save_figure
 from .config import PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
+from .keyframes import keyframe_weights, plot_weights
 from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
@@ -115,11 +116,13 @@ def setup_distributed() -> tuple[int, int, int]:
     return rank, world, int(os.environ.get("LOCAL_RANK", "0"))
 
 
-def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int) -> list[list[int]]:
+def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int,
+                  weights: Optional[np.ndarray] = None) -> list[list[int]]:
     """The batches of one epoch for one rank: a permutation drawn from (seed, epoch), split
-    evenly over ranks (the remainder dropped so every rank runs the same number of steps)."""
+    evenly over ranks (the remainder dropped so every rank runs the same number of steps).
+    With `weights` (keyframe weighting), n windows drawn with replacement in proportion to them."""
     g = np.random.default_rng([seed, epoch])
-    perm = g.permutation(n)
+    perm = g.permutation(n) if weights is None else g.choice(n, size=n, replace=True, p=weights / weights.sum())
     per_rank = n // world
     shard = perm[rank * per_rank : (rank + 1) * per_rank]
     bs = min(batch_size, per_rank)
@@ -286,7 +289,17 @@ def train(
     if world > 1:
         ddp_model = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
 
-    n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world))
+    # after a resume too: the weights follow from the data and the (restored) normaliser
+    window_weights = None
+    if tc.keyframe_boost > 0:
+        kw = keyframe_weights(ds, model.normalizer, tc.keyframe_boost)
+        window_weights = kw.weights
+        if is_main:
+            atomic_write_text(json.dumps(kw.summary(), indent=2), out / "keyframes.json")
+            plot_weights(kw, out / "keyframe_weights.png", f"{cfg.method}: keyframe weights (boost {tc.keyframe_boost:g})")
+            if progress:
+                print(f"[keyframes] {kw.summary()}")
+    n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world, window_weights))
     if n_per_epoch == 0:
         raise InputError(f"{data if not isinstance(data, ReplayBuffer) else 'the replay buffer'}: "
                          f"{len(ds)} training windows are too few for {world} processes")
@@ -342,7 +355,7 @@ def train(
     model.train()
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)
-        batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world)[pos:]
+        batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world, window_weights)[pos:]
         loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)
         for raw in loader:
             t0 = time.perf_counter()
