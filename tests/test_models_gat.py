@@ -2,28 +2,24 @@
 official checkpoint golden and the official layout round trip."""
 from __future__ import annotations
 
-import pathlib
-
 import numpy as np
 import pytest
 import torch
 
+import tacdex
 from tacdex.models import GATEncoder, load_official_encoder, ours_to_official, save_official
 from tacdex.models.gat import BlockGraph, batch_edge_index
 from tacdex.pretrain.synthetic import grid_edge_index
 
+from conftest import require_reference
+
 torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
-REF = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "reference"
-needs_ref = pytest.mark.skipif(not (REF / "official_encoder_golden.npz").exists(),
-                               reason=f"reference files not found at {REF} (../shared is absent)")
 
 
-def _core_hand():
-    try:
-        import tacdex
-        return tacdex.load_hand()
-    except Exception:  # noqa: BLE001 - extension not built
-        return None
+@pytest.fixture
+def ref():
+    require_reference("official_encoder_golden.npz")
+    return require_reference("3dtacdex_encoder.pt").parent
 
 
 def test_block_graph_finds_sensor_blocks():
@@ -82,11 +78,10 @@ def test_bad_input_shape_names_the_fix():
         enc(torch.randn(2, 119, 12))
 
 
-@needs_ref
 @pytest.mark.parametrize("backend", ["dense", "pyg"])
-def test_official_checkpoint_golden(backend):
-    g = np.load(REF / "official_encoder_golden.npz")
-    enc = load_official_encoder(REF / "3dtacdex_encoder.pt", edge_index=torch.from_numpy(g["edge_index_frame0"]),
+def test_official_checkpoint_golden(backend, ref):
+    g = np.load(ref / "official_encoder_golden.npz")
+    enc = load_official_encoder(ref / "3dtacdex_encoder.pt", edge_index=torch.from_numpy(g["edge_index_frame0"]),
                                 backend=backend)
     with torch.no_grad():
         out = enc(torch.from_numpy(g["feature12"]))
@@ -94,27 +89,23 @@ def test_official_checkpoint_golden(backend):
     assert np.abs(out.numpy() - g["embedding"]).max() < 1e-5
 
 
-@needs_ref
-def test_official_checkpoint_with_the_hands_own_graph():
-    hand = _core_hand()
-    if hand is None:
-        pytest.skip("tacdex_core is not built")
-    g = np.load(REF / "official_encoder_golden.npz")
+def test_official_checkpoint_with_the_hands_own_graph(ref):
+    hand = tacdex.load_hand()
+    g = np.load(ref / "official_encoder_golden.npz")
     ours = {tuple(e) for e in np.asarray(hand.edge_index(kind="four", self_loops=True)).T.tolist()}
     theirs = {tuple(e) for e in g["edge_index_frame0"].T.tolist()}
     assert ours == theirs
-    enc = load_official_encoder(REF / "3dtacdex_encoder.pt")  # graph from tacdex_core
+    enc = load_official_encoder(ref / "3dtacdex_encoder.pt")  # graph from tacdex_core
     with torch.no_grad():
         out = enc(torch.from_numpy(g["feature12"]))
     assert np.abs(out.numpy() - g["embedding"]).max() < 1e-5
 
 
-@needs_ref
-def test_official_layout_round_trip(tmp_path):
-    official = torch.load(REF / "3dtacdex_encoder.pt", map_location="cpu", weights_only=True)
-    g = np.load(REF / "official_encoder_golden.npz")
+def test_official_layout_round_trip(tmp_path, ref):
+    official = torch.load(ref / "3dtacdex_encoder.pt", map_location="cpu", weights_only=True)
+    g = np.load(ref / "official_encoder_golden.npz")
     ei = torch.from_numpy(g["edge_index_frame0"])
-    enc = load_official_encoder(REF / "3dtacdex_encoder.pt", edge_index=ei)
+    enc = load_official_encoder(ref / "3dtacdex_encoder.pt", edge_index=ei)
     sd = ours_to_official(enc)
     assert set(sd) == set(official)
     for k in official:

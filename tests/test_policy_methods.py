@@ -4,13 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-tacdex = pytest.importorskip("tacdex")
-models = pytest.importorskip("tacdex.models")
-
-from tacdex.policy import METHODS, Policy, method_config, train  # noqa: E402
-from tacdex.policy.obs_encoder import TactileFeaturizer  # noqa: E402
-from tacdex.policy.synthetic import synthetic_buffer  # noqa: E402
-from tacdex.policy.train import param_groups  # noqa: E402
+import tacdex
+from tacdex import models
+from tacdex.policy import METHODS, Policy, method_config, train
+from tacdex.policy.obs_encoder import TactileFeaturizer
+from tacdex.policy.synthetic import synthetic_buffer
+from tacdex.policy.train import param_groups
 
 torch.set_num_threads(1)
 

@@ -40,11 +40,9 @@ def test_byol_loss_and_ema_target():
 
 
 def test_short_byol_run_initialises_the_tdex_encoder(tmp_path):
-    tacdex = pytest.importorskip("tacdex")
-    try:
-        hand = tacdex.load_hand()
-    except Exception as err:  # noqa: BLE001
-        pytest.skip(f"tacdex_core is not built ({err})")
+    import tacdex
+
+    hand = tacdex.load_hand()
     from tacdex.models import build_tactile_encoder
     from tacdex.pretrain.data import build_cache
     from tacdex.pretrain.synthetic import synthetic_episodes

@@ -4,14 +4,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import tacdex
+import tacdex_core
+from tacdex.io import read_episode
 from tacdex.pretrain.data import PlayCache, batch_indices, build_cache, open_play_data, steps_per_epoch
 from tacdex.pretrain.synthetic import synthetic_episodes, synthetic_raw_force
 
-tacdex = pytest.importorskip("tacdex")
-try:
-    HAND = tacdex.load_hand()
-except Exception as err:  # noqa: BLE001
-    pytest.skip(f"tacdex_core is not built ({err})", allow_module_level=True)
+HAND = tacdex.load_hand()
 
 
 def test_synthetic_forces_are_plausible_counts():
@@ -86,24 +85,23 @@ def test_directory_of_npz_episodes_is_cached_once(tmp_path):
 
 
 def test_mcap_episodes_through_tacdex_io(tmp_path):
-    io = pytest.importorskip("tacdex.io", reason="tacdex.io (the driver area's MCAP reader) has not landed")
-    sim_log = pytest.importorskip("tacdex.sim.logwriter")
     ep = synthetic_episodes(1, 20, seed=5, hand=HAND)[0]
-    w = sim_log.McapWriter(tmp_path / "ep.mcap")
+    rec = tacdex_core.Recorder(str(tmp_path / "ep.mcap"))
     t0 = 1_700_000_000_000_000_000
     for i in range(20):
         t = t0 + i * 10_000_000
-        w.joints(t, list(HAND.joint_names), ep["joints"][i])
+        rec.write_joints(list(HAND.joint_names), [float(v) for v in ep["joints"][i]], t_ns=t)
         for s, name in enumerate(HAND.sensor_names):
-            w.tactile(t, name, ep["raw_force"][i, 15 * s:15 * (s + 1)].astype(int))
-    w.close()
-    read = io.read_episode(str(tmp_path / "ep.mcap"))
+            rec.write_tactile(name, ep["raw_force"][i, 15 * s:15 * (s + 1)].astype(np.int16), t_ns=t)
+    rec.close()
+    read = read_episode(str(tmp_path / "ep.mcap"))
+    np.testing.assert_array_equal(read.forces, ep["raw_force"])
     cache = open_play_data(tmp_path / "ep.mcap", cache_dir=tmp_path / "cache", progress=False)
-    assert cache.num_episodes == 1 and len(cache) == len(read["joints"] if isinstance(read, dict) else read.joints)
+    assert cache.num_episodes == 1 and len(cache) == len(read.joints) == 20
 
 
 def test_bad_episode_names_the_problem(tmp_path):
-    with pytest.raises(ValueError, match="joints and raw forces"):
+    with pytest.raises(ValueError, match="needs joints .* and raw_force"):
         build_cache([{"joints": np.zeros((3, 16))}], tmp_path / "c", hand=HAND, progress=False)
     with pytest.raises(OSError, match="no episode files"):
         open_play_data(tmp_path)

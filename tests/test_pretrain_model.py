@@ -3,12 +3,12 @@ ablations, and the rotation augmentation."""
 from __future__ import annotations
 
 import math
-import pathlib
 
 import numpy as np
 import pytest
 import torch
 
+import tacdex
 from tacdex.pretrain.augment import euler_xyz_to_matrix, matrix_to_euler_xyz, random_rotations, rotate_features
 from tacdex.pretrain.config import ModelConfig, ObjectiveConfig, PretrainConfig
 from tacdex.pretrain.model import ForcePretrainer
@@ -17,7 +17,6 @@ from tacdex.pretrain.synthetic import grid_edge_index
 torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
 EI = torch.from_numpy(grid_edge_index())
 SMALL = dict(channels=8)
-REF = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "reference"
 
 
 def make(objective="lf+nf", backend="dense", **ocfg):
@@ -146,9 +145,8 @@ def test_euler_round_trip_and_rotation_properties():
         torch.testing.assert_close(torch.linalg.det(rot), torch.ones(100, dtype=torch.float64))
 
 
-@pytest.mark.skipif(not (REF / "golden_leap_paxini.npz").exists(), reason=f"reference files not found at {REF}")
-def test_rotation_on_golden_features():
-    gold = np.load(REF / "golden_leap_paxini.npz")
+def test_rotation_on_golden_features(reference_dir):
+    gold = np.load(reference_dir / "golden_leap_paxini.npz")
     f = torch.from_numpy(gold["feature12"])
     pose = torch.from_numpy(gold["sensor_pose"]).repeat_interleave(15, dim=1)  # (N,120,4,4)
     # our Euler convention reproduces the golden sensor orientations
@@ -163,11 +161,7 @@ def test_rotation_on_golden_features():
 
 
 def test_rotation_matches_featurize_base_rotation():
-    try:
-        import tacdex
-        hand = tacdex.load_hand()
-    except Exception:  # noqa: BLE001
-        pytest.skip("tacdex_core is not built")
+    hand = tacdex.load_hand()
     from tacdex.pretrain.synthetic import synthetic_episodes
     ep = synthetic_episodes(1, 50, seed=3, hand=hand)[0]
     rot = random_rotations(50, generator=torch.Generator().manual_seed(2))

@@ -12,16 +12,13 @@ import numpy as np
 import pytest
 import torch
 
+import tacdex
 from tacdex.pretrain.config import PretrainConfig
 from tacdex.pretrain.data import build_cache
 from tacdex.pretrain.synthetic import synthetic_episodes
 from tacdex.pretrain.train import pretrain
 
-tacdex = pytest.importorskip("tacdex")
-try:
-    HAND = tacdex.load_hand()
-except Exception as err:  # noqa: BLE001
-    pytest.skip(f"tacdex_core is not built ({err})", allow_module_level=True)
+HAND = tacdex.load_hand()
 
 torch.set_num_threads(1)  # the machine is shared: one thread avoids OpenMP oversubscription stalls
 ROOT = Path(__file__).resolve().parents[1]

@@ -60,10 +60,8 @@ def test_play_log_format_and_read_back(episodes, tmp_path):
 
 
 def test_play_log_reads_back_with_read_episode(episodes, tmp_path):
-    try:
-        from tacdex.io import read_episode
-    except ImportError:
-        pytest.skip("tacdex.io.read_episode has not landed yet (driver issue); the raw MCAP format is checked above")
+    from tacdex.io import read_episode
+
     ep = episodes[0]
     lay = load_layout()
     path = write_episode(tmp_path / "ep.mcap", ep, lay.joint_names, lay.names)

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from tacdex.sim.tasks import TASKS, TaskEnv, make_task, run_episode
+from tacdex.sim.tasks import TaskEnv, make_task, run_episode
 from tacdex.sim.tasks.base import quat_axis_angle, quat_mul, quat_yaw
 
 # the fast suite's seeds per task and the full set (slow)
@@ -114,8 +114,6 @@ def test_start_state_hand_clear_of_objects(name):
 
 @pytest.mark.parametrize("name", sorted(FAST_SEEDS))
 def test_expert_fast_seeds(name):
-    if name not in TASKS:
-        pytest.skip(f"task {name} not built")
     task = make_task(name)
     env = TaskEnv(task, image=False, taxels=False)
     results = [run_episode(task, s, env=env) for s in FAST_SEEDS[name]]
@@ -127,8 +125,6 @@ def test_expert_fast_seeds(name):
 @pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(FAST_SEEDS))
 def test_expert_full_seed_set(name):
-    if name not in TASKS:
-        pytest.skip(f"task {name} not built")
     task = make_task(name)
     env = TaskEnv(task, image=False, taxels=False)
     results = [run_episode(task, s, env=env) for s in FULL_SEEDS]

@@ -18,15 +18,12 @@ import numpy as np
 import pytest
 import torch
 
+import tacdex
 from tacdex import runstate
 from tacdex.cli import main
 from tacdex.errors import RunStateError
 
-tacdex = pytest.importorskip("tacdex")
-try:
-    HAND = tacdex.load_hand()
-except Exception as err:  # noqa: BLE001
-    pytest.skip(f"tacdex_core is not built ({err})", allow_module_level=True)
+HAND = tacdex.load_hand()
 
 torch.set_num_threads(1)
 ROOT = Path(__file__).resolve().parents[1]

@@ -10,7 +10,8 @@ import sys
 
 from .errors import TacdexError
 
-# Modules that contribute subcommands; missing ones (areas not installed yet) are skipped.
+# Modules that contribute subcommands. Every one is part of the package: one that fails to
+# import is a bug, so its ImportError propagates instead of the subcommand vanishing.
 COMMAND_MODULES = (
     "tacdex.demo",
     "tacdex.pretrain.cli",
@@ -20,23 +21,11 @@ COMMAND_MODULES = (
 )
 
 
-def optional_modules(names):
-    """The modules among `names` that exist. A module that is missing is skipped; one that
-    exists but fails to import (a missing dependency inside it) raises."""
-    for name in names:
-        try:
-            yield importlib.import_module(name)
-        except ModuleNotFoundError as err:
-            if err.name and (name == err.name or name.startswith(err.name + ".")):
-                continue
-            raise
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tacdex", description="3D tactile representation, pretraining and policies")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module in optional_modules(COMMAND_MODULES):
-        module.add_commands(subparsers)
+    for name in COMMAND_MODULES:
+        importlib.import_module(name).add_commands(subparsers)
     return parser
 
 

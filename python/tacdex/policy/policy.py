@@ -111,8 +111,7 @@ class Policy:
         self.actions: collections.deque = collections.deque()
         self._pose_ref = None
         self.n_inferences = 0
-        if hasattr(self, "monitor"):
-            self.monitor.reset()
+        self.monitor.reset()
 
     def range_report(self) -> dict:
         """Since `reset`: frames seen, frames with a normalised observation dim beyond

@@ -150,7 +150,7 @@ def _verify_array(arr, where: Path) -> None:
     """Every chunk of `arr` is there and decodes."""
     if arr.nchunks_initialized < arr.nchunks:
         # zarr reads a missing chunk as the fill value: zeros that would train silently
-        present = set(arr.store.listdir(arr.path)) if hasattr(arr.store, "listdir") else set()
+        present = set(arr.store.listdir(arr.path))
         missing = [k for k in _chunk_keys(arr) if k.split("/")[0] not in present][:3]
         raise InputError(f"{where}: {arr.nchunks - arr.nchunks_initialized} of {arr.nchunks} chunks are missing "
                          f"(first: {', '.join(missing) or '?'}); the replay buffer is incomplete")

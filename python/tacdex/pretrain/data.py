@@ -25,6 +25,7 @@ from typing import Iterable, Iterator, Optional, Sequence
 import numpy as np
 
 from ..errors import InputError, MissingInputError
+from ..io import Episode, read_episode
 
 CACHE_VERSION = 1
 FLOAT_KEYS = ("canonical", "raw9", "taxel_xyz", "net_force")
@@ -50,22 +51,18 @@ def find_episode_files(path: str | os.PathLike) -> list[Path]:
     return files
 
 
-def _field(ep, names: Sequence[str]):
-    for n in names:
-        if isinstance(ep, dict) and n in ep:
-            return ep[n]
-        if not isinstance(ep, dict) and hasattr(ep, n):
-            return getattr(ep, n)
-    return None
-
-
-def episode_arrays(ep) -> tuple[np.ndarray, np.ndarray]:
-    """(joints (N,16) float64, raw_force (N,120,3)) from an episode dict / object."""
-    joints = _field(ep, ("joints", "hand_joints", "joint_positions"))
-    raw = _field(ep, ("raw_force", "raw_forces", "forces", "tactile"))
+def episode_arrays(ep: dict | Episode) -> tuple[np.ndarray, np.ndarray]:
+    """(joints (N,J) float64, raw_force (N,T,3)) from a `tacdex.io.Episode` or a dict of the
+    documented keys (joints or hand_joints, raw_force)."""
+    if isinstance(ep, Episode):
+        joints, raw = ep.joints, ep.forces
+    elif isinstance(ep, dict):
+        joints = ep["joints"] if "joints" in ep else ep.get("hand_joints")
+        raw = ep.get("raw_force")
+    else:
+        raise TypeError(f"an episode is a tacdex.io.Episode or a dict of arrays, not {type(ep).__name__}")
     if joints is None or raw is None:
-        have = sorted(ep) if isinstance(ep, dict) else [a for a in dir(ep) if not a.startswith("_")]
-        raise ValueError(f"an episode needs joints and raw forces; it has {have}")
+        raise ValueError(f"an episode needs joints (or hand_joints) and raw_force; it has {sorted(ep)}")
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     raw = np.ascontiguousarray(raw)
     if joints.ndim != 2 or raw.ndim != 3 or raw.shape[2] != 3 or joints.shape[0] != raw.shape[0]:
@@ -84,10 +81,6 @@ def read_episode_file(path: Path):
             head = f.read(len(MCAP_MAGIC))
         if head != MCAP_MAGIC:
             raise InputError(f"{path}: not an MCAP file (starts with {head!r}, not the MCAP magic)")
-        try:
-            from tacdex.io import read_episode
-        except ImportError as err:
-            raise ImportError("reading MCAP logs needs tacdex.io.read_episode (the driver area's reader)") from err
     try:
         if path.suffix == ".npz":
             with np.load(path) as z:

@@ -30,10 +30,10 @@ def add_commands(subparsers) -> None:
     play.add_argument("--no-progress", action="store_true")
     play.set_defaults(func=_play)
 
-    from tacdex.cli import optional_modules
+    import importlib
 
-    for module in optional_modules(SIM_COMMAND_MODULES):
-        module.add_sim_commands(sub)
+    for name in SIM_COMMAND_MODULES:
+        importlib.import_module(name).add_sim_commands(sub)
 
 
 def play_config_from_args(args: argparse.Namespace):

@@ -102,6 +102,7 @@ class HandSim:
                 self.hand_bodies.add(b)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._f6 = np.zeros(6)
+        self._scratch: mujoco.MjData | None = None  # fk_taxels' kinematics copy, made on first use
         self.reset()
 
     # ---- state -----------------------------------------------------------------------
@@ -250,7 +251,7 @@ class HandSim:
     def fk_taxels(self, wrist_pos, wrist_quat, joints) -> np.ndarray:
         """World taxel positions (120,3) for a wrist pose and joints (driver order), by
         kinematics on a scratch copy (the simulation state is untouched)."""
-        if not hasattr(self, "_scratch"):
+        if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
         d = self._scratch
         d.qpos[:] = self.data.qpos

@@ -346,12 +346,9 @@ def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | No
     tmp.replace(conf)
     it = range(episodes)
     if progress:
-        try:
-            from tqdm import tqdm
+        from tqdm import tqdm
 
-            it = tqdm(it, desc="play episodes", unit="ep")
-        except ImportError:
-            pass
+        it = tqdm(it, desc="play episodes", unit="ep")
     paths = []
     for i in it:
         ep = run_episode(seed, cfg, i)
