@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 import tacdex
+from tacdex.runstate import atomic_write_json, save_figure
 
 
 def synthetic_frames(hand, n: int, seed: int = 0):
@@ -65,7 +66,7 @@ def plot_canonicalisation(hand, path: Path):
                 ax.set_zlim(-1, 1)
     fig.suptitle("Taxel layouts before and after canonicalisation (bounding box centred, diagonal 2)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -98,7 +99,7 @@ def plot_hand_forces(hand, features, frame: int, path: Path):
     ax.set_title(f"{hand.name}: taxels in the {hand.base_link} frame, force arrows (raw/50 x {scale:g})")
     ax.legend(loc="upper left")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -117,7 +118,7 @@ def plot_tactile_image(hand, raw_force, path: Path):
         fig.colorbar(im, ax=ax, fraction=0.046)
     fig.suptitle("Whole-hand tactile image (T-DEX input): tips on top, pads below; thumb, index, middle, ring")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 
@@ -197,7 +198,7 @@ def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) 
     }
     if pipeline:
         summary.update(run_pipeline(out, seed))
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    atomic_write_json(summary, out / "summary.json")
     print("\nsummary")
     for key, value in summary.items():
         print(f"  {key}: {value}")

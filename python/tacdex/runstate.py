@@ -22,7 +22,7 @@ import os
 import re
 import shutil
 from pathlib import Path
-from typing import Any, Iterable, Mapping, Optional
+from typing import Any, Callable, Iterable, Mapping, Optional
 
 from .errors import InputError, MissingInputError, RunStateError
 
@@ -39,7 +39,12 @@ def temp_path(path: str | os.PathLike, keep_suffix: bool = False) -> Path:
     return path.with_name(f".{path.name}.tmp{os.getpid()}")
 
 
-def _replace_from_temp(path: Path, write, keep_suffix: bool = False) -> None:
+def atomic_write(path: str | os.PathLike, write: Callable[[Path], Any], keep_suffix: bool = False) -> None:
+    """`write(tmp)` creates the file at a temporary name beside `path`, which is then renamed
+    to `path`: a reader or a kill sees the old file or the new one, never half of one. The one
+    place the project writes files this way; keep_suffix for writers that pick the format
+    from the name."""
+    path = Path(path)
     tmp = temp_path(path, keep_suffix)
     try:
         write(tmp)
@@ -51,7 +56,7 @@ def _replace_from_temp(path: Path, write, keep_suffix: bool = False) -> None:
 
 
 def atomic_save(obj, path: str | os.PathLike) -> None:
-    """torch.save to a temporary file, synced, then renamed: a kill leaves the old or the new file."""
+    """torch.save, synced before the rename (checkpoints must survive a power cut too)."""
     import torch
 
     def write(tmp: Path) -> None:
@@ -60,20 +65,38 @@ def atomic_save(obj, path: str | os.PathLike) -> None:
             f.flush()
             os.fsync(f.fileno())
 
-    _replace_from_temp(Path(path), write)
+    atomic_write(path, write)
 
 
 def atomic_write_text(text: str, path: str | os.PathLike) -> None:
-    _replace_from_temp(Path(path), lambda tmp: tmp.write_text(text))
+    atomic_write(path, lambda tmp: tmp.write_text(text))
 
 
-def write_json_atomic(path: str | os.PathLike, obj: Any) -> None:
+def atomic_write_bytes(data: bytes, path: str | os.PathLike) -> None:
+    atomic_write(path, lambda tmp: tmp.write_bytes(data))
+
+
+def atomic_write_json(obj: Any, path: str | os.PathLike) -> None:
+    """obj as indented JSON with a final newline (the one JSON layout of every file written)."""
     atomic_write_text(json.dumps(obj, indent=2) + "\n", path)
 
 
 def save_figure(fig, path: str | os.PathLike, **kw) -> None:
-    """fig.savefig through a temporary name that keeps the suffix (the format comes from it)."""
-    _replace_from_temp(Path(path), lambda tmp: fig.savefig(tmp, **kw), keep_suffix=True)
+    atomic_write(path, lambda tmp: fig.savefig(tmp, **kw), keep_suffix=True)
+
+
+def replace_directory(tmp: str | os.PathLike, path: str | os.PathLike) -> None:
+    """Move the finished directory `tmp` to `path`, replacing any directory there. Two
+    directories cannot be swapped in one rename, so the old one is first renamed aside (to a
+    temporary name that `remove_stale_temporaries` recognises if a kill falls in between)."""
+    path = Path(path)
+    if not path.exists():
+        os.replace(tmp, path)
+        return
+    old = temp_path(path.with_name(path.name + ".old"))
+    os.replace(path, old)
+    os.replace(tmp, path)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def _pid_alive(pid: int) -> bool:

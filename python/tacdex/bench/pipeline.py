@@ -22,17 +22,12 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+from ..runstate import atomic_write_json
 from .config import PRETRAINING, BenchConfig, pretraining_name
 from .rollout import REPLAY_PREFIX, EvalJob, run_jobs
 
 DONE = "bench_done.json"
 STAGES = ("pretrain", "demos", "train", "evaluate")
-
-
-def _write_json(path: Path, obj) -> None:
-    tmp = path.with_name(path.name + ".part")
-    tmp.write_text(json.dumps(obj, indent=2))
-    os.replace(tmp, path)
 
 
 def _done(d: Path) -> Optional[dict]:
@@ -62,7 +57,7 @@ class Bench:
         info = fn() or {}
         info["seconds"] = round(time.perf_counter() - t0, 1)
         self._record_time(name, info["seconds"])
-        _write_json(d / DONE, info)
+        atomic_write_json(info, d / DONE)
         self.log(f"[bench] {name}: {info['seconds']:.0f} s")
         return info
 
@@ -72,7 +67,7 @@ class Bench:
         timings = json.loads(path.read_text()) if path.exists() else {}
         timings[name] = seconds
         timings["total_s"] = round(sum(v for k, v in timings.items() if k != "total_s"), 1)
-        _write_json(path, timings)
+        atomic_write_json(timings, path)
         self.timings = timings
 
     def _check_config(self) -> None:
@@ -86,7 +81,7 @@ class Bench:
             diff = sorted(k for k in set(old) | set(mine) if k not in keep and old.get(k) != mine.get(k))
             if diff:
                 raise ValueError(f"{self.out} holds a run with other settings ({', '.join(diff)}); use another --out or the same settings")
-        _write_json(path, mine)
+        atomic_write_json(mine, path)
 
     # -- stages --------------------------------------------------------------------------
     def play(self) -> dict:
@@ -241,7 +236,7 @@ class Bench:
 
         seeds = [self.cfg.eval_seed + i for i in range(self.cfg.eval_episodes)]
         res = {t: evaluate(t, seeds) for t in self.cfg.tasks}
-        _write_json(path, res)
+        atomic_write_json(res, path)
         return res
 
     # -- the whole run -------------------------------------------------------------------

@@ -9,6 +9,7 @@ import json
 import os
 from pathlib import Path
 
+from ..runstate import atomic_write, atomic_write_json, atomic_write_text, save_figure
 from .config import ABLATION_METHODS, MAIN_METHODS, PAPER_TABLE_I, BenchConfig
 from .stats import fisher_exact, format_p, format_rate, wilson
 
@@ -139,10 +140,8 @@ def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, re
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.0, 1.0))
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
-    tmp = path.with_name(path.name + ".part.png")
-    fig.savefig(tmp, dpi=110, bbox_inches="tight")
+    save_figure(fig, path, dpi=110, bbox_inches="tight")
     plt.close(fig)
-    os.replace(tmp, path)
 
 
 def generalisation_table(gen: dict, main: dict) -> tuple[str, list[dict]]:
@@ -211,14 +210,10 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     if gifs:
         md += ["", "## Rollouts", "", "First evaluation episode of each policy: " + ", ".join(f"`gifs/{g}`" for g in gifs)]
     md.append("")
-    tmp = out / "results.md.part"
-    tmp.write_text("\n".join(md))
-    os.replace(tmp, out / "results.md")
+    atomic_write_text("\n".join(md), out / "results.md")
     summary = {"scale": cfg.scale, "tasks": tasks, "table_I": r1, "table_II": r2, "table_III": r3, "generalisation": rg,
                "experts": {t: {k: v for k, v in e.items() if k != "failed"} for t, e in experts.items()}, "timings": timings}
-    tmp = out / "results.json.part"
-    tmp.write_text(json.dumps(summary, indent=2))
-    os.replace(tmp, out / "results.json")
+    atomic_write_json(summary, out / "results.json")
     return summary
 
 
@@ -231,9 +226,8 @@ def shrink_gif(src: Path, dst: Path, factor: int = 2, every: int = 2) -> None:
         duration = g.info.get("duration", 100)
         frames = [f.convert("RGB").resize((f.width // factor, f.height // factor), Image.NEAREST)
                   for i, f in enumerate(ImageSequence.Iterator(g)) if i % every == 0]
-    tmp = dst.with_name(dst.name + ".part")
-    frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=duration * every, loop=0)
-    os.replace(tmp, dst)
+    atomic_write(dst, lambda tmp: frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:],
+                                                 duration=duration * every, loop=0))
 
 
 def export_results(out: str | os.PathLike, dest: str | os.PathLike) -> Path:

@@ -11,10 +11,11 @@ import json
 import os
 import time
 from dataclasses import asdict, dataclass, field
-from pathlib import Path
 from typing import Optional
 
 import numpy as np
+
+from ..runstate import atomic_write, atomic_write_json
 
 
 @dataclass
@@ -127,9 +128,8 @@ def write_gif(frames: list, path: str | os.PathLike, fps: float = 10.0, scale: i
     from PIL import Image
 
     images = [Image.fromarray(np.asarray(f, dtype=np.uint8)).resize((f.shape[1] * scale, f.shape[0] * scale), Image.NEAREST) for f in frames]
-    tmp = Path(f"{path}.part")
-    images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:], duration=int(1000 / fps), loop=0)
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: images[0].save(tmp, format="GIF", save_all=True, append_images=images[1:],
+                                                  duration=int(1000 / fps), loop=0))
 
 
 def run_job(job: EvalJob) -> dict:
@@ -159,9 +159,7 @@ def run_job(job: EvalJob) -> dict:
     for e in episodes:
         causes[e.cause] = causes.get(e.cause, 0) + 1
     result["causes"] = causes
-    tmp = Path(f"{job.out}.part")
-    tmp.write_text(json.dumps(result, indent=2))
-    os.replace(tmp, job.out)
+    atomic_write_json(result, job.out)
     return result
 
 

@@ -15,6 +15,7 @@ from typing import Mapping, Optional
 
 import torch
 
+from ..runstate import atomic_save
 from .gat import GATEncoder
 
 
@@ -71,10 +72,7 @@ def ours_to_official(encoder: GATEncoder) -> dict[str, torch.Tensor]:
 
 def save_official(encoder: GATEncoder, path: str | os.PathLike) -> None:
     """Write ``encoder`` as an official-layout state dict, atomically."""
-    path = os.fspath(path)
-    tmp = f"{path}.tmp{os.getpid()}"
-    torch.save(ours_to_official(encoder), tmp)
-    os.replace(tmp, path)
+    atomic_save(ours_to_official(encoder), path)
 
 
 def load_official_encoder(path: str | os.PathLike, edge_index: Optional[torch.Tensor] = None,

@@ -26,6 +26,7 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from ..runstate import replace_directory
 from .replay_buffer import ReplayBuffer
 
 CODEBASE_VERSION = "v2.1"
@@ -320,14 +321,6 @@ def export_lerobot(data: str | os.PathLike | ReplayBuffer, out: str | os.PathLik
         shutil.rmtree(partial, ignore_errors=True)
         raise
 
-    if out.exists():
-        old = out.with_name(out.name + ".replaced")
-        if old.exists():
-            shutil.rmtree(old)
-        out.rename(old)
-        partial.rename(out)
-        shutil.rmtree(old)
-    else:
-        partial.rename(out)
+    replace_directory(partial, out)
     return ExportSummary(out=out, episodes=len(lengths), frames=n_steps, chunks=n_chunks, fps=fps, task=task,
                          features=info["features"])

@@ -25,7 +25,7 @@ import torch.nn.functional as F
 
 from .. import runstate
 from ..models.encoders import TDexEncoder
-from .config import write_json_atomic
+from ..runstate import atomic_write_json
 from .data import PlayCache, batch_indices, steps_per_epoch
 
 BYOL_FORMAT = "tacdex-byol-v1"
@@ -183,7 +183,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
         state = {"step": ck["step"], "history": ck["history"], "best": ck.get("best")}
         runstate.announce_resume(ck, cfg.steps)
         del ck
-    write_json_atomic(out / "config.json", asdict(cfg))
+    atomic_write_json(asdict(cfg), out / "config.json")
     spe = steps_per_epoch(len(split.train_frames), cfg.batch_size)
     val = split.val_frames if len(split.val_frames) else split.train_frames
 
@@ -233,7 +233,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
                     save_atomic(ckpt(), out / "best.pt")
                 save_atomic(ckpt(), last)
                 plot_curves({"train": state["history"]["train"], "eval": []}, out / "loss_curve.png")
-                write_json_atomic(out / "metrics.json", {"step": s, "best": state["best"], "history": state["history"],
-                                                         "config": asdict(cfg)})
+                atomic_write_json({"step": s, "best": state["best"], "history": state["history"], "config": asdict(cfg)},
+                                  out / "metrics.json")
     bar.close()
     return {"step": state["step"], "best": state["best"], "history": state["history"]}

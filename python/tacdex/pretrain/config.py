@@ -8,7 +8,7 @@ import os
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from ..runstate import write_json_atomic  # noqa: F401 - also imported from here by the pretraining modules
+from ..runstate import atomic_write_json
 
 
 @dataclass
@@ -102,7 +102,7 @@ class PretrainConfig:
             return cls.from_dict(json.load(f))
 
     def save(self, path: str | os.PathLike) -> None:
-        write_json_atomic(path, self.to_dict())
+        atomic_write_json(self.to_dict(), path)
 
     def override(self, items: list[str]) -> "PretrainConfig":
         """Apply ``section.key=value`` overrides (value parsed as JSON, else a string)."""

@@ -26,6 +26,7 @@ import numpy as np
 
 from ..errors import InputError, MissingInputError
 from ..io import Episode, read_episode
+from ..runstate import replace_directory, temp_path
 
 CACHE_VERSION = 1
 FLOAT_KEYS = ("canonical", "raw9", "taxel_xyz", "net_force")
@@ -134,7 +135,7 @@ def build_cache(episodes: Iterable, cache_dir: str | os.PathLike, hand=None, sou
         hand = tacdex.load_hand()
     final = Path(cache_dir)
     final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = final.parent / f".{final.name}.tmp{os.getpid()}"
+    tmp = temp_path(final)
     if tmp.exists():
         shutil.rmtree(tmp)
     tmp.mkdir()
@@ -179,13 +180,7 @@ def build_cache(episodes: Iterable, cache_dir: str | os.PathLike, hand=None, sou
     }
     with open(tmp / "meta.json", "w") as f:
         json.dump(meta, f, indent=1)
-    if final.exists():
-        old = final.parent / f".{final.name}.old{os.getpid()}"
-        os.replace(final, old)
-        os.replace(tmp, final)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, final)
+    replace_directory(tmp, final)
     return PlayCache(final)
 
 

@@ -29,9 +29,9 @@ import torch.distributed as dist
 from .. import runstate
 from ..errors import InputError
 from ..models.official import ours_to_official
-from ..runstate import atomic_save as save_atomic
+from ..runstate import atomic_save as save_atomic, atomic_write_json
 from .augment import random_rotations, rotate_features
-from .config import PretrainConfig, write_json_atomic
+from .config import PretrainConfig
 from .data import PlayCache, Split, batch_indices, open_play_data, steps_per_epoch
 from .model import ForcePretrainer
 
@@ -256,7 +256,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
              "world_size": world, "config": cfg.to_dict(), "history": state["history"]}
         if extra:
             m.update(extra)
-        write_json_atomic(out / "metrics.json", m)
+        atomic_write_json(m, out / "metrics.json")
         return m
 
     def evaluate_and_save(final: bool = False) -> None:

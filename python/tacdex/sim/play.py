@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InputError
+from ..runstate import atomic_write, atomic_write_json
 from .env import PALM_DOWN, HandSim
 from .model import SimConfig
 from .objects import SHAPES, ObjectSpec, objects_scene, random_object
@@ -309,23 +310,24 @@ def write_episode(path: str | Path, ep: Episode, joint_names: list[str], sensor_
     """Write an episode as a tacdex MCAP log (docs/log_format.md), atomically."""
     from .logwriter import open_writer
 
+    def write(tmp: Path) -> None:
+        w = open_writer(tmp, metadata=ep.metadata)
+        try:
+            names = list(joint_names)
+            action_names = names + WRIST_ACTION_NAMES
+            for k in range(len(ep.t_ns)):
+                t = int(ep.t_ns[k])
+                w.joints(t, names, ep.joints[k])
+                for s, sensor in enumerate(sensor_names):
+                    w.tactile(t, sensor, ep.tactile[k, 15 * s : 15 * (s + 1)])
+                w.action(t, ep.actions[k], action_names)
+                if ep.images is not None:
+                    w.image(t, "diagonal", ep.images[k])
+        finally:
+            w.close()
+
     path = Path(path)
-    tmp = path.with_name(path.name + ".part")
-    w = open_writer(tmp, metadata=ep.metadata)
-    try:
-        names = list(joint_names)
-        action_names = names + WRIST_ACTION_NAMES
-        for k in range(len(ep.t_ns)):
-            t = int(ep.t_ns[k])
-            w.joints(t, names, ep.joints[k])
-            for s, sensor in enumerate(sensor_names):
-                w.tactile(t, sensor, ep.tactile[k, 15 * s : 15 * (s + 1)])
-            w.action(t, ep.actions[k], action_names)
-            if ep.images is not None:
-                w.image(t, "diagonal", ep.images[k])
-    finally:
-        w.close()
-    tmp.replace(path)
+    atomic_write(path, write)
     return path
 
 
@@ -340,10 +342,7 @@ def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | No
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     layout = load_layout(cfg.sim.hand)
-    conf = out / "play_config.json"
-    tmp = conf.with_suffix(".json.part")
-    tmp.write_text(json.dumps({"seed": seed, "episodes": episodes, "play": cfg.to_dict()}, indent=2))
-    tmp.replace(conf)
+    atomic_write_json({"seed": seed, "episodes": episodes, "play": cfg.to_dict()}, out / "play_config.json")
     it = range(episodes)
     if progress:
         from tqdm import tqdm
