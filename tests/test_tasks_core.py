@@ -214,3 +214,33 @@ def test_unseen_object_variants_change_the_model():
         flip.Flip(colour="red")
     r = run_episode(env.task, 100, env=env)
     assert r.cause in {"success", "not_flipped", "on_edge", "off_table", "still_held", "held_flipped"}
+
+
+def test_action_noise_is_a_slow_drift_of_the_stated_size():
+    from tacdex.sim.tasks.base import CONTROL_HZ, ActionNoise
+
+    gen = ActionNoise(wrist_m=0.01, tau_s=1.0).offsets(seed=3)
+    x = np.array([next(gen) for _ in range(20000)])
+    assert np.allclose(x.std(axis=0), 0.01, rtol=0.1)
+    lag1 = np.mean([np.corrcoef(x[:-1, i], x[1:, i])[0, 1] for i in range(3)])
+    assert abs(lag1 - np.exp(-1.0 / CONTROL_HZ)) < 0.02
+    with pytest.raises(ValueError, match="tau_s"):
+        ActionNoise(wrist_m=0.01, tau_s=0.0)
+
+
+def test_noisy_demonstrations_record_the_clean_action():
+    # DART: the wrist goes where the noisy command sends it, the record keeps the expert's
+    # command, so the logged pose and the logged action differ by about the noise
+    from tacdex.sim.tasks.base import ActionNoise
+
+    task = make_task("sort")
+    env = TaskEnv(task, image=False, taxels=True)
+    clean = run_episode(task, 0, env=env, record=True)
+    noisy = run_episode(task, 0, env=env, record=True, noise=ActionNoise(wrist_m=0.01))
+    # the pose measured at step k+1 is where the command of step k took the wrist
+    gap = lambda res: np.array([b.arm_pose[:3] - a.action[:3] for a, b in zip(res.records, res.records[1:])])  # noqa: E731
+    assert np.abs(gap(clean)).max() < 0.002
+    assert 0.004 < gap(noisy).std() < 0.02
+    # the expert's plan (its first 10 commands, before anything depends on touch) is the same
+    first = lambda res: np.array([r.action for r in res.records[:10]])  # noqa: E731
+    assert np.allclose(first(clean), first(noisy))

@@ -219,15 +219,46 @@ class TaskEnv:
         return bool(self.task.success(self.sim, self.init))
 
 
+@dataclass(frozen=True)
+class ActionNoise:
+    """Noise added to the wrist position the expert commands, while the clean command is what
+    is recorded (DART, Laskey et al. 2017). A cloned policy drifts off the expert's path in
+    closed loop; without noise the demonstrations never show a state off the path, so the
+    policy has not seen how to come back, and it follows its own drift (on sort it carried
+    the block to the side it had drifted to, whatever the flag said). With it, every
+    demonstration shows states up to a few cm off the path and the commands that lead back.
+
+    The noise is an Ornstein-Uhlenbeck process per axis: stationary std `wrist_m`, time
+    constant `tau_s` (slow drifts, not jitter: jitter would only shake the weighing)."""
+
+    wrist_m: float = 0.0
+    tau_s: float = 1.0
+
+    def __post_init__(self):
+        if self.wrist_m < 0 or self.tau_s <= 0:
+            raise ValueError(f"action noise needs wrist_m >= 0 and tau_s > 0, got {self.wrist_m}, {self.tau_s}")
+
+    def offsets(self, seed: int) -> Iterator[np.ndarray]:
+        """The wrist offsets (3,) of successive control steps, from `seed`."""
+        rng = np.random.default_rng([seed, 11])
+        a = float(np.exp(-1.0 / (CONTROL_HZ * self.tau_s)))
+        n = rng.normal(0.0, self.wrist_m, 3)
+        while True:
+            yield n
+            n = a * n + np.sqrt(1.0 - a * a) * rng.normal(0.0, self.wrist_m, 3)
+
+
 def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool = False, image: bool | None = None,
-                policy: Callable[[dict], np.ndarray] | None = None) -> EpisodeResult:
+                policy: Callable[[dict], np.ndarray] | None = None, noise: ActionNoise | None = None) -> EpisodeResult:
     """Roll out the task's expert (or `policy(obs) -> action`) from `seed` until it ends or
     the step limit; returns the outcome and, with `record`, every step: the observation at
-    step k (joints, tactile, image) with the action chosen at step k, at time k / CONTROL_HZ."""
+    step k (joints, tactile, image) with the action chosen at step k, at time k / CONTROL_HZ.
+    With `noise`, the executed wrist position carries it and the record the clean action."""
     env = env or TaskEnv(task, image=bool(image) if image is not None else record, taxels=record)
     obs = env.reset(seed)
     records: list[StepRecord] = []
     expert = task.expert(env) if policy is None else None
+    offsets = noise.offsets(seed) if noise is not None and noise.wrist_m > 0 else None
     period_ns = int(1e9 / CONTROL_HZ)
     t0 = 1_700_000_000_000_000_000 + int(seed) * 10**12
     for k in range(task.step_limit):
@@ -241,6 +272,9 @@ def run_episode(task: Task, seed: int, env: TaskEnv | None = None, record: bool 
         if record:  # what was observed at step k, with the action taken on it (BC pairs)
             records.append(StepRecord(t0 + k * period_ns, obs["joints"], obs["tactile"], np.asarray(a, float), obs.get("image"),
                                       np.asarray(obs["proprio"][:7], float), np.asarray(task.privileged(env.sim, env.init), float)))
+        if offsets is not None:
+            a = np.array(a, float)
+            a[:3] += next(offsets)
         obs, done = env.step(a)
         if done:
             break

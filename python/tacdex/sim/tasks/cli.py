@@ -15,6 +15,9 @@ def add_sim_commands(sub) -> None:
     p.add_argument("--out", required=True, help="output directory (episode_XXXX.mcap, demos.json)")
     p.add_argument("--seed", type=int, default=0, help="first seed (episodes use seed, seed+1, ...)")
     p.add_argument("--only-success", action="store_true", help="skip seeds where the expert fails")
+    p.add_argument("--noise-wrist-m", type=float, default=0.0,
+                   help="DART noise: std (m) of a slow drift added to the executed wrist position; the logs keep the clean actions")
+    p.add_argument("--noise-tau-s", type=float, default=1.0, help="time constant (s) of that drift")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_demos)
 
@@ -27,10 +30,13 @@ def add_sim_commands(sub) -> None:
 
 
 def _demos(args: argparse.Namespace) -> int:
+    from .base import ActionNoise
     from .demos import generate
 
     t0 = time.perf_counter()
-    rows = generate(args.task, args.episodes, args.out, seed=args.seed, progress=not args.no_progress, only_success=args.only_success)
+    noise = ActionNoise(args.noise_wrist_m, args.noise_tau_s) if args.noise_wrist_m > 0 else None
+    rows = generate(args.task, args.episodes, args.out, seed=args.seed, progress=not args.no_progress, only_success=args.only_success,
+                    noise=noise)
     causes: dict[str, int] = {}
     for r in rows:
         causes[r["cause"]] = causes.get(r["cause"], 0) + 1

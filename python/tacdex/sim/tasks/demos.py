@@ -4,7 +4,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from .base import WRIST_ACTION_NAMES, CONTROL_HZ, EpisodeResult, TaskEnv, run_episode
+from .base import WRIST_ACTION_NAMES, CONTROL_HZ, ActionNoise, EpisodeResult, TaskEnv, run_episode
 from . import make_task
 
 
@@ -14,11 +14,13 @@ from tacdex.io import PRIVILEGED_TOPIC, WRIST_POSE_TOPIC
 
 
 def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_names: list[str], camera: str = "diagonal",
-               privileged_names=()) -> Path:
+               privileged_names=(), noise: ActionNoise | None = None) -> Path:
     from ..logwriter import open_writer
 
     meta = {"source": "tacdex.sim demos", "task": res.task, "seed": str(res.seed), "init": json.dumps(res.init),
             "success": str(res.success).lower(), "cause": res.cause, "final": json.dumps(res.final), "steps": str(res.steps), "control_hz": str(CONTROL_HZ)}
+    if noise is not None:
+        meta["action_noise"] = json.dumps({"wrist_m": noise.wrist_m, "tau_s": noise.tau_s})
     tmp = path.with_name(path.name + ".part")
     w = open_writer(tmp, metadata=meta)
     try:
@@ -40,9 +42,11 @@ def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_na
     return path
 
 
-def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, progress: bool = True, only_success: bool = False) -> list[dict]:
+def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, progress: bool = True, only_success: bool = False,
+             noise: ActionNoise | None = None) -> list[dict]:
     """Roll out the expert on seeds seed, seed+1, ... and write out/episode_XXXX.mcap;
-    returns one summary per episode (also in out/demos.json)."""
+    returns one summary per episode (also in out/demos.json). `noise`: DART noise on the
+    executed wrist (the logs keep the clean actions)."""
     task = make_task(task_name)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -60,14 +64,14 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
     try:
         for i in range(episodes):
             for _try in range(20):
-                res = run_episode(task, s, env=env, record=True)
+                res = run_episode(task, s, env=env, record=True, noise=noise)
                 s += 1
                 if res.success or not only_success:
                     break
             else:
                 raise RuntimeError(f"{task_name}: the expert failed 20 seeds in a row (last {s - 1}: {res.cause})")
             path = write_demo(out / f"episode_{i:04d}.mcap", res, env.sim.joint_names, env.sim.sensor_names,
-                              privileged_names=task.privileged_names)
+                              privileged_names=task.privileged_names, noise=noise)
             rows.append({"file": path.name, "seed": res.seed, "success": res.success, "cause": res.cause, "steps": res.steps, "final": res.final})
             if bar is not None:
                 bar.update(1)
@@ -78,6 +82,6 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
         env.sim.close()
     summary = out / "demos.json"
     tmp = summary.with_suffix(".json.part")
-    tmp.write_text(json.dumps({"task": task_name, "seed": seed, "episodes": rows}, indent=2))
+    tmp.write_text(json.dumps({"task": task_name, "seed": seed, "noise": None if noise is None else vars(noise), "episodes": rows}, indent=2))
     tmp.replace(summary)
     return rows
