@@ -32,3 +32,8 @@ def require_reference(name: str = "") -> Path:
 @pytest.fixture(scope="session")
 def reference_dir() -> Path:
     return require_reference()
+
+
+def as_sets(overrides) -> list[str]:
+    """["a.b=1", ...] as command-line flags: ["--set", "a.b=1", ...]."""
+    return [flag for item in overrides for flag in ("--set", item)]

@@ -97,8 +97,8 @@ def test_export_copies_the_report_not_the_checkpoints(tiny_run, tmp_path):
 @pytest.mark.parametrize("args, message", [
     (["--methods", "ours,nope"], "unknown method 'nope'"),
     (["--tasks", "juggle"], "unknown task 'juggle'"),
-    (["--set", "train_steps"], "not of the form field=value"),
-    (["--set", "trian_steps=3"], "unknown bench field 'trian_steps'"),
+    (["--set", "train_steps"], "not of the form KEY=VALUE"),
+    (["--set", "trian_steps=3"], "unknown config key 'trian_steps'; valid keys: scale, tasks,"),
     (["--methods", "dp", "--ablations", "spatial"], "evaluation-time ablations apply to `ours`"),
     (["--seeds", "5:5"], "must be 'A:B' with B > A"),
     (["--set", "eval_seed=3"], "may overlap the demonstration seeds"),

@@ -15,6 +15,8 @@ import zarr
 
 from tacdex.cli import main
 
+from conftest import as_sets
+
 torch.set_num_threads(1)
 
 
@@ -62,7 +64,7 @@ def test_pretraining_on_bad_inputs(tmp_path, capsys, mcap):
         assert str(f) in err, err
     assert "empty file" in _pretrain(capsys, tmp_path / "zero", out)
     assert "not an MCAP file" in _pretrain(capsys, tmp_path / "text", out)
-    assert "joints and raw forces" in _pretrain(capsys, tmp_path / "bad", out)
+    assert "needs joints (or hand_joints) and raw_force" in _pretrain(capsys, tmp_path / "bad", out)
     # nothing trained: no checkpoint in the output directory
     assert not (out / "last.pt").exists()
 
@@ -117,7 +119,7 @@ def _damaged(demos: Path, tmp_path: Path, how) -> Path:
 
 
 def _train(capsys, data: Path, out: Path) -> str:
-    return error_of(capsys, "train", "--data", data, "--method", "dp", "--out", out, "--no-progress", *TINY)
+    return error_of(capsys, "train", "--data", data, "--method", "dp", "--out", out, "--no-progress", *as_sets(TINY))
 
 
 def _set_ends(ends):
@@ -151,7 +153,7 @@ def test_exporting_a_buffer_with_a_deleted_chunk_is_refused(tmp_path, capsys, de
 
 def test_a_damaged_checkpoint_on_resume(tmp_path, capsys, demos):
     out = tmp_path / "run"
-    argv = ["train", "--data", demos, "--method", "dp", "--out", out, "--no-progress", *TINY]
+    argv = ["train", "--data", demos, "--method", "dp", "--out", out, "--no-progress", *as_sets(TINY)]
     assert main([str(a) for a in argv]) == 0
     latest = out / "latest.pt"
     latest.write_bytes(latest.read_bytes()[:1000])  # cut, as a full disk would leave it

@@ -5,6 +5,8 @@ import numpy as np
 from tacdex.cli import main as cli
 from tacdex.policy.replay_buffer import open_data
 
+from conftest import as_sets
+
 
 def test_sim_demos_train_a_policy(tmp_path):
     demos = tmp_path / "demos"
@@ -16,7 +18,7 @@ def test_sim_demos_train_a_policy(tmp_path):
     assert np.abs(buffer.data["raw_force"]).sum() > 0  # the expert touched the box
     run = tmp_path / "policy"
     assert cli(["train", "--data", str(demos), "--method", "dp", "--out", str(run), "--no-progress",
-                "train.num_steps=2", "train.batch_size=4", "unet.down_dims=[16,32]"]) == 0
+                *as_sets(["train.num_steps=2", "train.batch_size=4", "unet.down_dims=[16,32]"])]) == 0
     assert (run / "policy.pt").is_file()
 
 

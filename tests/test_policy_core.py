@@ -196,9 +196,9 @@ def test_config_overrides_and_validation(tmp_path):
     assert cfg.unet.down_dims == (256, 512, 1024) and cfg.train.batch_size == 8 and cfg.tactile.encoder is None
     assert cfg.vision.crop_size == (80, 80) and cfg.tactile.encoder_cfg == {"proj_dim": 128}
     assert PolicyConfig.from_dict(cfg.to_dict()) == cfg
-    with pytest.raises(ValueError, match="unknown config field"):
+    with pytest.raises(ValueError, match="unknown config key 'train.batchsize'; valid keys in train: train.batch_size, "):
         apply_overrides(cfg, ["train.batchsize=8"])
-    with pytest.raises(ValueError, match="key=value"):
+    with pytest.raises(ValueError, match="not of the form KEY=VALUE"):
         apply_overrides(cfg, ["train.batch_size"])
     with pytest.raises(ValueError, match="horizon"):
         apply_overrides(cfg, ["diffusion.n_action_steps=20"])

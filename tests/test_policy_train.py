@@ -9,6 +9,8 @@ import torch
 from tacdex.policy import Policy, method_config, train
 from tacdex.policy.synthetic import synthetic_buffer
 
+from conftest import as_sets
+
 torch.set_num_threads(1)
 
 # small sizes so that a step takes milliseconds; the defaults are exercised by the slow tests
@@ -145,8 +147,8 @@ def test_cli_train_and_resume(tmp_path, tiny_buffer, capsys):
     rb = ReplayBuffer.create(data)
     for i in range(tiny_buffer.n_episodes):
         rb.add_episode(tiny_buffer.get_episode(i))
-    args = ["train", "--data", str(data), "--method", "dp", "--out", str(tmp_path / "run"), "--no-progress", *TINY,
-            "train.num_steps=4", "train.checkpoint_every=2"]
+    args = ["train", "--data", str(data), "--method", "dp", "--out", str(tmp_path / "run"), "--no-progress",
+            *as_sets(TINY + ["train.num_steps=4", "train.checkpoint_every=2"])]
     assert main(args) == 0
     assert Policy.load(tmp_path / "run").cfg.train.num_steps == 4
     capsys.readouterr()
@@ -163,7 +165,7 @@ def test_cli_train_and_resume(tmp_path, tiny_buffer, capsys):
         assert err.startswith("tacdex: error: ") and "\n" not in err and "Traceback" not in err, err
         return err
 
-    assert "unknown config field" in error_of("train", "--data", str(data), "--method", "dp", "--out", str(tmp_path / "x"),
-                                               "train.nope=1")
+    assert "unknown config key 'train.nope'" in error_of("train", "--data", str(data), "--method", "dp", "--out",
+                                                          str(tmp_path / "x"), "--set", "train.nope=1")
     assert "pretrained" in error_of("train", "--data", str(data), "--method", "ours", "--out", str(tmp_path / "y"),
-                                    "--no-progress", *TINY)
+                                    "--no-progress", *as_sets(TINY))

@@ -124,7 +124,7 @@ def test_config_overrides_and_validation(tmp_path):
     assert cfg.optim.lr == 3e-4 and cfg.objective.objective == "lf" and cfg.augment.rotation is False
     cfg.save(tmp_path / "c.json")
     assert PretrainConfig.load(tmp_path / "c.json") == cfg
-    with pytest.raises(ValueError, match="unknown option optim.lrr"):
+    with pytest.raises(ValueError, match="unknown config key 'optim.lrr'; valid keys in optim: optim.lr, "):
         PretrainConfig().override(["optim.lrr=1"])
     with pytest.raises(ValueError, match="objective.objective"):
         PretrainConfig().override(["objective.objective=both"])

@@ -23,6 +23,8 @@ from tacdex import runstate
 from tacdex.cli import main
 from tacdex.errors import RunStateError
 
+from conftest import as_sets
+
 HAND = tacdex.load_hand()
 
 torch.set_num_threads(1)
@@ -118,8 +120,8 @@ def test_policy_training_killed_and_resumed_matches_an_uninterrupted_run(tmp_pat
     total = 30
 
     def argv(out):
-        return ["train", "--data", str(demos), "--method", "dp", "--out", str(out), "--no-progress", *POLICY_TINY,
-                f"train.num_steps={total}", "train.checkpoint_every=5", "train.log_every=4"]
+        return ["train", "--data", str(demos), "--method", "dp", "--out", str(out), "--no-progress",
+                *as_sets(POLICY_TINY + [f"train.num_steps={total}", "train.checkpoint_every=5", "train.log_every=4"])]
 
     full, killed = tmp_path / "full", tmp_path / "killed"
     assert main(argv(full)) == 0

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 
 
 def add_commands(subparsers) -> None:
@@ -22,10 +21,11 @@ def add_commands(subparsers) -> None:
     p.add_argument("--methods", help="comma list of methods to train (default: all nine)")
     p.add_argument("--ablations", help="comma list of evaluation-time ablations of ours (spatial,force; '' for none)")
     p.add_argument("--seeds", help="held-out evaluation seeds 'A:B' (half-open range)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="FIELD=VALUE", help="any field of the bench config")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="any key of the bench config, e.g. --set train_steps=800 (repeatable; keys as --print-config shows them)")
     p.add_argument("--stop-after", choices=["pretrain", "demos", "train"], help="end after this stage (a later run resumes)")
     p.add_argument("--export", metavar="DIR", help="also copy the tables, pictures, GIFs and configuration here (e.g. results/small)")
-    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=run)
 
@@ -53,21 +53,13 @@ def resolve(args: argparse.Namespace):
 
 
 def run(args: argparse.Namespace) -> int:
-    try:
-        cfg = resolve(args)
-    except ValueError as err:
-        print(f"tacdex bench: {err}", file=sys.stderr)
-        return 2
+    cfg = resolve(args)
     if args.print_config:
         print(cfg.to_json())
         return 0
     from .pipeline import run_bench
 
-    try:
-        summary = run_bench(cfg, args.out, progress=not args.no_progress, stop_after=args.stop_after)
-    except ValueError as err:
-        print(f"tacdex bench: {err}", file=sys.stderr)
-        return 2
+    summary = run_bench(cfg, args.out, progress=not args.no_progress, stop_after=args.stop_after)
     if summary is None:
         print(json.dumps({"out": args.out, "stopped_after": args.stop_after}))
         return 0

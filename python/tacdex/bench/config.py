@@ -9,11 +9,12 @@ is written to `<out>/bench_config.json` with the results.
 """
 from __future__ import annotations
 
-import ast
 import dataclasses
 import json
 from dataclasses import dataclass
 from typing import Any, Optional
+
+from ..config_overrides import apply_overrides, set_key, to_plain
 
 MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
 ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
@@ -83,7 +84,7 @@ class BenchConfig:
     threads: int = 2  # torch threads for pretraining and policy training
 
     def to_dict(self) -> dict:
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+        return to_plain(self)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2)
@@ -162,30 +163,15 @@ SCALES: dict[str, BenchConfig] = {
 }
 
 
-def parse_value(text: str) -> Any:
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
 def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[str] | None = None) -> BenchConfig:
-    """The scale's config with `overrides` (field -> value) and `sets` ("field=value") applied."""
+    """The scale's config with `overrides` (field -> value) and then `sets` ("field=value", the
+    grammar of every command: `tacdex.config_overrides`) applied."""
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
-    changes: dict[str, Any] = dict(overrides or {})
-    for item in sets or []:
-        key, eq, raw = item.partition("=")
-        if not eq:
-            raise ValueError(f"--set {item!r} is not of the form field=value (e.g. train_steps=800)")
-        changes[key.strip()] = parse_value(raw)
-    names = {f.name: f for f in dataclasses.fields(BenchConfig)}
-    for k, v in list(changes.items()):
-        if k not in names:
-            raise ValueError(f"unknown bench field {k!r}; fields: {', '.join(names)}")
-        if isinstance(getattr(SCALES[scale], k), tuple):
-            changes[k] = tuple(v) if isinstance(v, (list, tuple)) else tuple(x for x in str(v).split(",") if x)
-    cfg = dataclasses.replace(SCALES[scale], **changes)
+    cfg = dataclasses.replace(SCALES[scale])
+    for key, value in (overrides or {}).items():
+        set_key(cfg, key, value)
+    cfg = apply_overrides(cfg, sets or [])
     cfg.validate()
     return cfg
 

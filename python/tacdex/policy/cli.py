@@ -1,8 +1,8 @@
 """`tacdex train`: train a policy method on demonstrations; `tacdex export-lerobot`: write
 demonstrations as a LeRobot dataset.
 
-    tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours train.num_steps=5000
-    torchrun --nproc_per_node 2 -m tacdex.cli train --data demos/ --method dp --out runs/dp
+    tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours --set train.num_steps=5000
+    torchrun --nproc_per_node 2 -m tacdex.policy.cli --data demos/ --method dp --out runs/dp
     tacdex train ... --resume      # continue a killed run (same settings; see tacdex.runstate)
     tacdex export-lerobot --data demos/flip.zarr --out lerobot/flip --task "flip the object"
 """
@@ -10,21 +10,26 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 
 from ..errors import InputError
 
 
-def add_commands(subparsers) -> None:
+def train_parser_kw() -> dict:
     from .methods import METHODS
 
-    p = subparsers.add_parser(
-        "train",
-        help="train a visuo-tactile diffusion policy",
+    return dict(
         description="Train a diffusion policy (methods: " + ", ".join(METHODS) + ") on demonstrations. "
-        "Overrides are section.field=value, e.g. train.num_steps=5000 unet.down_dims=[256,512,1024].",
+        "Overrides are --set section.field=value, e.g. --set train.num_steps=5000 --set unet.down_dims=[256,512,1024] "
+        "(keys as --print-config shows them); each run saves its resolved config as OUT/config.json.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="\n".join(f"  {k:12s} {v[3]}" for k, v in METHODS.items()),
     )
+
+
+def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    from .methods import METHODS
+
     p.add_argument("--data", required=True, help="replay buffer (zarr directory) or a directory of MCAP episodes")
     p.add_argument("--method", required=True, choices=list(METHODS), help="the method configuration")
     p.add_argument("--pretrained", default=None, help="tactile encoder checkpoint from `tacdex pretrain`")
@@ -35,9 +40,14 @@ def add_commands(subparsers) -> None:
                         "holding a run is refused")
     p.add_argument("--val-ratio", type=float, default=0.0, help="fraction of episodes held out for validation")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
-    p.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
-    p.add_argument("overrides", nargs="*", help="section.field=value")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value, e.g. --set train.num_steps=5000 (repeatable)")
     p.set_defaults(func=run_train)
+
+
+def add_commands(subparsers) -> None:
+    add_train_arguments(subparsers.add_parser("train", help="train a visuo-tactile diffusion policy", **train_parser_kw()))
 
     e = subparsers.add_parser(
         "export-lerobot",
@@ -99,3 +109,16 @@ def run_export_lerobot(args) -> int:
     print(f"exported {summary.episodes} episodes ({summary.frames} frames, task {summary.task!r}) "
           f"to {summary.out} as a LeRobot {CODEBASE_VERSION} dataset")
     return 0
+
+
+def main(argv=None) -> int:
+    """`python -m tacdex.policy.cli` (what torchrun starts on every rank): `tacdex train`."""
+    from tacdex.cli import run_reporting_errors
+
+    p = argparse.ArgumentParser(prog="tacdex-train", **train_parser_kw())
+    add_train_arguments(p)
+    return run_reporting_errors(run_train, p.parse_args(argv))
+
+
+if __name__ == "__main__":
+    sys.exit(main())

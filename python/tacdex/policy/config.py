@@ -1,8 +1,8 @@
 """Typed configuration of the visuo-tactile diffusion policy.
 
 Every artifact (checkpoint, policy file) stores the full `PolicyConfig` as a plain dict, and
-every field can be overridden from the command line as `section.field=value`
-(e.g. `unet.down_dims=[256,512,1024] train.batch_size=32`).
+every field can be overridden from the command line as `--set section.field=value`
+(e.g. `--set unet.down_dims=[256,512,1024] --set train.batch_size=32`).
 
 Defaults follow diffusion_policy's published settings where the issue names them (DDPM 100
 steps, squaredcos_cap_v2, epsilon prediction, DDIM 16 steps at inference, horizon 16, 2
@@ -12,11 +12,12 @@ that `act` fits the 5 Hz control budget on a 2-core CPU; `benches/policy.py` pri
 """
 from __future__ import annotations
 
-import ast
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Iterable, Optional
+
+from .. import config_overrides
 
 PROPRIO_DIM = 23  # arm position 3 + quaternion 4 + 16 hand joints
 ACTION_DIM = 23  # target arm pose 3 + 4, 16 hand joint targets
@@ -135,11 +136,11 @@ class PolicyConfig:
 
     # -- serialisation -------------------------------------------------------------------
     def to_dict(self) -> dict:
-        return _to_plain(dataclasses.asdict(self))
+        return config_overrides.to_plain(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PolicyConfig":
-        return _from_dict(cls, d)
+        return config_overrides.from_dict(cls, d)
 
     def to_json(self) -> str:
         return json.dumps(self.to_dict(), indent=2, sort_keys=True)
@@ -178,62 +179,9 @@ class PolicyConfig:
             raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
 
 
-def _to_plain(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {k: _to_plain(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_to_plain(v) for v in x]
-    return x
-
-
-def _from_dict(cls, d: dict):
-    kwargs = {}
-    fields = {f.name: f for f in dataclasses.fields(cls)}
-    for k, v in d.items():
-        if k not in fields:
-            raise ValueError(f"unknown config field {cls.__name__}.{k}")
-        f = fields[k]
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default  # type: ignore
-        if dataclasses.is_dataclass(default):
-            kwargs[k] = _from_dict(type(default), v)
-        elif isinstance(default, tuple) and isinstance(v, (list, tuple)):
-            kwargs[k] = tuple(v)
-        else:
-            kwargs[k] = v
-    return cls(**kwargs)
-
-
-def _parse_value(text: str) -> Any:
-    low = text.strip().lower()
-    if low in ("none", "null"):
-        return None
-    if low == "true":
-        return True
-    if low == "false":
-        return False
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError):
-        return text
-
-
-def apply_overrides(cfg: PolicyConfig, overrides: list[str]) -> PolicyConfig:
-    """Apply `section.field=value` (or top-level `field=value`) overrides; returns a new config."""
-    d = cfg.to_dict()
-    for item in overrides:
-        if "=" not in item:
-            raise ValueError(f"override {item!r} is not of the form key=value (e.g. train.batch_size=32)")
-        key, _, value = item.partition("=")
-        parts = key.strip().split(".")
-        node = d
-        for p in parts[:-1]:
-            if p not in node or not isinstance(node[p], dict):
-                raise ValueError(f"unknown config section {p!r} in override {item!r}")
-            node = node[p]
-        leaf = parts[-1]
-        if leaf not in node and not (len(parts) >= 2 and parts[-2] == "encoder_cfg"):
-            raise ValueError(f"unknown config field {key!r} in override {item!r}")
-        node[leaf] = _parse_value(value)
-    new = PolicyConfig.from_dict(d)
+def apply_overrides(cfg: PolicyConfig, overrides: Iterable[str]) -> PolicyConfig:
+    """A new config with `section.field=value` (or top-level `field=value`) overrides
+    applied, in the grammar of every command (`tacdex.config_overrides`), and validated."""
+    new = config_overrides.apply_overrides(cfg, overrides)
     new.validate()
     return new

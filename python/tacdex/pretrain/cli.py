@@ -7,7 +7,9 @@
 
 ``--data`` is a directory (searched recursively) or file of MCAP logs / .npz episodes, or
 an existing cache directory. Common settings have their own flags; anything else is
-``--set section.key=value`` (sections: model, objective, augment, optim, data, run).
+``--set section.key=value`` (sections: model, objective, augment, optim, data, run; with
+``--method byol`` the keys of the BYOL config, ``--set steps=500``). ``--print-config``
+prints the resolved config; each run saves it as ``<out>/config.json``.
 
 A directory that holds a run (``last.pt``) is refused unless ``--resume`` is given, and a
 run resumes only with the settings it was started with (threads, progress and how often it
@@ -20,6 +22,7 @@ import json
 import sys
 from pathlib import Path
 
+from ..config_overrides import apply_overrides, from_dict, set_key, to_plain
 from ..errors import InputError
 from .config import PretrainConfig
 
@@ -32,11 +35,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--synthetic-frames", type=int, default=400, help="frames per synthetic episode (400)")
     p.add_argument("--method", choices=["force", "byol"], default="force",
                    help="force: 3DTacDex force-based pretraining of the GAT encoder (default); "
-                        "byol: BYOL pretraining of the T-DEX tactile-image CNN (options: --set byol.KEY=VALUE)")
+                        "byol: BYOL pretraining of the T-DEX tactile-image CNN (its keys: --set steps=VALUE, ...)")
     p.add_argument("--out", required=True, help="output directory (checkpoints, metrics.json, loss_curve.png)")
     p.add_argument("--config", help="a JSON config file (as written to <out>/config.json)")
-    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override one config value, e.g. --set objective.mask_rate=0.05 (repeatable)")
+    p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one config value, e.g. --set objective.mask_rate=0.05 (repeatable; keys as "
+                        "--print-config shows them)")
+    p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
     p.add_argument("--steps", type=int, help="optim.steps")
     p.add_argument("--batch-size", type=int, help="optim.batch_size (global, split over DDP ranks)")
     p.add_argument("--lr", type=float, help="optim.lr")
@@ -51,48 +56,58 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+# The flags that stand for a config key, per method: (flag's dest, key).
+FLAG_KEYS = {
+    "force": (("steps", "optim.steps"), ("batch_size", "optim.batch_size"), ("lr", "optim.lr"),
+              ("objective", "objective.objective"), ("feature", "model.feature"), ("eval_every", "run.eval_every"),
+              ("threads", "run.num_threads")),
+    "byol": (("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"), ("eval_every", "eval_every")),
+}
+
+
+def _with_flags(cfg, args: argparse.Namespace):
+    for dest, key in FLAG_KEYS[args.method]:
+        if getattr(args, dest) is not None:
+            set_key(cfg, key, getattr(args, dest))
+    for dest in ("objective", "feature"):
+        if args.method == "byol" and getattr(args, dest) is not None:
+            raise InputError(f"--{dest} applies to --method force only")
+    return cfg
+
+
 def build_config(args: argparse.Namespace) -> PretrainConfig:
-    cfg = PretrainConfig.load(args.config) if args.config else PretrainConfig()
-    flags = {"optim.steps": args.steps, "optim.batch_size": args.batch_size, "optim.lr": args.lr,
-             "objective.objective": args.objective, "model.feature": args.feature,
-             "run.eval_every": args.eval_every, "run.num_threads": args.threads}
-    items = [f"{k}={json.dumps(v)}" for k, v in flags.items() if v is not None]
+    cfg = _with_flags(PretrainConfig.load(args.config) if args.config else PretrainConfig(), args)
     if args.no_progress:
-        items.append("run.progress=false")
-    cfg.override(items + list(args.overrides))
+        cfg.run.progress = False
+    cfg.override(args.overrides)
     if args.eval_every is not None and not any(o.startswith("run.save_every=") for o in args.overrides):
         cfg.run.save_every = args.eval_every
     return cfg
 
 
 def build_byol_config(args: argparse.Namespace):
-    import dataclasses
-
     from .byol import BYOLConfig
-    cfg = BYOLConfig()
-    for k, v in (("steps", args.steps), ("batch_size", args.batch_size), ("lr", args.lr), ("eval_every", args.eval_every)):
-        if v is not None:
-            setattr(cfg, k, v)
-    names = {f.name for f in dataclasses.fields(cfg)}
-    for item in args.overrides:
-        key, _, raw = item.partition("=")
-        if not key.startswith("byol.") or key[5:] not in names:
-            raise ValueError(f"with --method byol, overrides are byol.KEY=VALUE with KEY in {sorted(names)}; got {item!r}")
-        try:
-            val = json.loads(raw)
-        except json.JSONDecodeError:
-            val = raw
-        setattr(cfg, key[5:], tuple(val) if isinstance(val, list) else val)
-    cfg.progress = not args.no_progress
+
+    if args.config:
+        with open(args.config) as f:
+            base = from_dict(BYOLConfig, json.load(f))
+    else:
+        base = BYOLConfig()
+    cfg = apply_overrides(_with_flags(base, args), args.overrides)
+    if args.no_progress:
+        cfg.progress = False
     return cfg
 
 
 def run(args: argparse.Namespace) -> int:
+    cfg = build_byol_config(args) if args.method == "byol" else build_config(args)
+    if args.print_config:
+        print(json.dumps(to_plain(cfg), indent=2))
+        return 0
     import tacdex
 
     from .train import maybe_init_distributed, pretrain
 
-    cfg = build_byol_config(args) if args.method == "byol" else build_config(args)
     if args.synthetic is not None and (args.synthetic < 1 or args.synthetic_frames < 1):
         raise InputError(f"--synthetic {args.synthetic} --synthetic-frames {args.synthetic_frames}: "
                          "need at least one episode of at least one frame")

@@ -6,8 +6,9 @@ import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Iterable, Optional
 
+from .. import config_overrides
 from ..runstate import atomic_write_json
 
 
@@ -82,17 +83,11 @@ class PretrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
 
     def to_dict(self) -> dict:
-        return dataclasses.asdict(self)
+        return config_overrides.to_plain(self)
 
     @classmethod
     def from_dict(cls, d: dict) -> "PretrainConfig":
-        cfg = cls()
-        for section, values in (d or {}).items():
-            if not hasattr(cfg, section):
-                raise ValueError(f"unknown config section {section!r}; sections: {[f.name for f in dataclasses.fields(cls)]}")
-            sub = getattr(cfg, section)
-            for k, v in values.items():
-                _set(sub, section, k, v)
+        cfg = config_overrides.from_dict(cls, d)
         cfg.validate()
         return cfg
 
@@ -104,21 +99,12 @@ class PretrainConfig:
     def save(self, path: str | os.PathLike) -> None:
         atomic_write_json(self.to_dict(), path)
 
-    def override(self, items: list[str]) -> "PretrainConfig":
-        """Apply ``section.key=value`` overrides (value parsed as JSON, else a string)."""
-        for item in items or []:
-            if "=" not in item or "." not in item.split("=", 1)[0]:
-                raise ValueError(f"override {item!r} must look like section.key=value, e.g. optim.lr=3e-4")
-            key, raw = item.split("=", 1)
-            section, name = key.split(".", 1)
-            if not hasattr(self, section):
-                raise ValueError(f"override {item!r}: unknown section {section!r}")
-            try:
-                value: Any = json.loads(raw)
-            except json.JSONDecodeError:
-                value = raw
-            _set(getattr(self, section), section, name, value)
-        self.validate()
+    def override(self, items: Iterable[str]) -> "PretrainConfig":
+        """Apply ``section.key=value`` overrides (`tacdex.config_overrides`) in place."""
+        new = config_overrides.apply_overrides(self, items)
+        new.validate()
+        for f in dataclasses.fields(self):
+            setattr(self, f.name, getattr(new, f.name))
         return self
 
     def validate(self) -> None:
@@ -144,19 +130,3 @@ class PretrainConfig:
         if self.optim.batch_size < 1 or self.optim.steps < 1:
             raise ValueError("optim.batch_size and optim.steps must be >= 1")
 
-
-def _set(obj, section: str, key: str, value: Any) -> None:
-    fields = {f.name: f for f in dataclasses.fields(obj)}
-    if key not in fields:
-        raise ValueError(f"unknown option {section}.{key}; {section} has {sorted(fields)}")
-    cur = getattr(obj, key)
-    if isinstance(cur, bool) and not isinstance(value, bool):
-        if isinstance(value, str) and value.lower() in ("true", "false", "1", "0"):
-            value = value.lower() in ("true", "1")
-        else:
-            raise ValueError(f"{section}.{key} must be true/false, got {value!r}")
-    elif isinstance(cur, float) and isinstance(value, int) and not isinstance(value, bool):
-        value = float(value)
-    elif isinstance(cur, int) and not isinstance(cur, bool) and isinstance(value, float) and value.is_integer():
-        value = int(value)
-    setattr(obj, key, value)

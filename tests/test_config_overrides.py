@@ -1,0 +1,101 @@
+"""One config grammar for every command (tacdex.config_overrides): the same `--set` text gives
+the same typed value in `tacdex train`, `tacdex pretrain` (force and BYOL) and `tacdex bench`;
+`--print-config` prints what a run would use; unknown keys are one line naming the key and
+the valid ones."""
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from tacdex.bench.config import BenchConfig
+from tacdex.cli import main
+from tacdex.config_overrides import apply_overrides, from_dict, parse_value, to_plain
+from tacdex.policy.config import PolicyConfig
+from tacdex.pretrain.byol import BYOLConfig
+from tacdex.pretrain.config import PretrainConfig
+
+# Each command's way in, with keys of its config by the kind of value they hold.
+COMMANDS = {
+    "train": (["train", "--data", "unused", "--method", "dp", "--out", "unused"],
+              {"float": "train.lr", "bool": "train.ema", "none": "tactile.lr", "tuple": "train.betas"}),
+    "pretrain": (["pretrain", "--synthetic", "1", "--out", "unused"],
+                 {"float": "optim.lr", "bool": "augment.rotation", "none": "data.cache_dir"}),
+    "byol": (["pretrain", "--method", "byol", "--synthetic", "1", "--out", "unused"],
+             {"float": "lr", "bool": "progress", "none": "weights_path", "tuple": "crop_scale"}),
+    "bench": (["bench", "--scale", "tiny", "--out", "unused"],
+              {"none": "eval_step_limit", "tuple": "train_seeds", "int": "train_steps"}),
+}
+# override text -> the value every command must end up with, per kind of field
+TEXTS = {
+    "float": [("3e-4", 3e-4), ("2", 2.0)],
+    "int": [("7", 7), ("1e3", 1000)],
+    "bool": [("false", False), ("True", True)],
+    "none": [("none", None), ("null", None)],
+    "tuple": [("(0.5,1)", [0.5, 1]), ("[0.5,1]", [0.5, 1]), ("0.5,1", [0.5, 1])],
+}
+CASES = [(cmd, kind, text, want) for cmd, (_, keys) in COMMANDS.items() for kind in keys for text, want in TEXTS[kind]]
+
+
+def printed_config(capsys, command: str, *sets: str) -> dict:
+    argv, _ = COMMANDS[command]
+    capsys.readouterr()
+    assert main(argv + [f for s in sets for f in ("--set", s)] + ["--print-config"]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def lookup(d: dict, key: str):
+    for part in key.split("."):
+        d = d[part]
+    return d
+
+
+@pytest.mark.parametrize("command, kind, text, want", CASES, ids=[f"{c}-{k}-{t}" for c, k, t, _ in CASES])
+def test_the_same_text_gives_the_same_value_in_every_command(capsys, command, kind, text, want):
+    key = COMMANDS[command][1][kind]
+    got = lookup(printed_config(capsys, command, f"{key}={text}"), key)
+    assert got == want and type(got) is type(want), f"{command}: --set {key}={text} gave {got!r}"
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_unknown_key_is_one_line_naming_it_and_the_valid_ones(capsys, command):
+    argv, keys = COMMANDS[command]
+    real = next(iter(keys.values()))
+    section, dot, name = real.rpartition(".")
+    wrong = f"{section}{dot}no_such_key"
+    capsys.readouterr()
+    assert main(argv + ["--set", f"{wrong}=1", "--print-config"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and err.startswith(f"tacdex: error: unknown config key '{wrong}'; valid keys"), err
+    assert real in err  # the valid keys of that section are listed
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_a_wrongly_typed_value_is_refused_naming_the_key(capsys, command):
+    argv, keys = COMMANDS[command]
+    key = keys.get("float") or keys["int"]
+    assert main(argv + ["--set", f"{key}=fast", "--print-config"]) == 2
+    assert f"tacdex: error: {key} is a" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("cls", [PolicyConfig, PretrainConfig, BYOLConfig, BenchConfig])
+def test_a_saved_config_loads_back_equal(cls):
+    cfg = cls()
+    assert from_dict(cls, json.loads(json.dumps(to_plain(cfg)))) == cfg
+
+
+def test_values():
+    assert [parse_value(t) for t in ("8", "1e3", "TRUE", "Null", "'a b'", "lf+nf", "[1, 2]")] == \
+        [8, 1000.0, True, None, "a b", "lf+nf", [1, 2]]
+    cfg = apply_overrides(PolicyConfig(), ["train.num_steps=1e3", "method=001", "vision.resize=48,48",
+                                           "tactile.encoder_cfg.heads=8"])
+    assert cfg.train.num_steps == 1000 and type(cfg.train.num_steps) is int
+    assert cfg.method == "001" and cfg.vision.resize == (48, 48) and cfg.tactile.encoder_cfg == {"heads": 8}
+    with pytest.raises(ValueError, match="train.num_steps is an int, got 1.5"):
+        apply_overrides(PolicyConfig(), ["train.num_steps=1.5"])
+    with pytest.raises(ValueError, match="train is a section; set one of its keys: train.batch_size, "):
+        apply_overrides(PolicyConfig(), ["train=1"])
+    with pytest.raises(ValueError, match="not of the form KEY=VALUE"):
+        apply_overrides(PolicyConfig(), ["train.lr"])
+    with pytest.raises(ValueError, match="unknown config key 'optm.lr'; valid keys: model.*, objective.*"):
+        apply_overrides(PretrainConfig(), ["optm.lr=1"])
