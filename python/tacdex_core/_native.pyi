@@ -1,0 +1,218 @@
+# Type stub of the compiled extension (crates/tacdex_py). Shapes are in the docstrings: N
+# frames, J joints, T taxels, S sensors, L links. tests/test_stubs.py checks that every
+# public name of the module, and every method and attribute of its classes, is declared here
+# with the keywords the extension accepts.
+from collections.abc import Mapping, Sequence
+from os import PathLike
+from types import TracebackType
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+__version__: str
+__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
+
+FEATURE_KEYS: list[str]
+"""Every key `Hand.featurize` can return, in the order it computes them."""
+
+_Path = str | PathLike[str]
+_F32 = npt.NDArray[np.float32]
+_F64 = npt.NDArray[np.float64]
+_I16 = npt.NDArray[np.int16]
+_I64 = npt.NDArray[np.int64]
+
+class Robot:
+    """A kinematic tree from a URDF (arms, legged robots, hands); meshes are never opened."""
+
+    @staticmethod
+    def from_urdf(path: _Path) -> Robot:
+        """Load a URDF file (`package://` and missing meshes are fine)."""
+    @staticmethod
+    def from_urdf_string(text: str) -> Robot:
+        """Parse URDF text."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def root_link(self) -> str: ...
+    @property
+    def num_dof(self) -> int: ...
+    @property
+    def joint_names(self) -> list[str]:
+        """Actuated joints in URDF order (mimic joints follow their leader and are not listed)."""
+    @property
+    def link_names(self) -> list[str]: ...
+    @property
+    def joint_limits(self) -> list[tuple[float, float]]:
+        """(lower, upper) per actuated joint; continuous joints are unbounded."""
+    def link_poses(self, q: npt.ArrayLike, base: str | None = None) -> _F64:
+        """Poses of every link (`link_names` order) relative to `base` (default: the root):
+        q (N, ndof) -> (N, L, 4, 4) float64, or (ndof,) -> (L, 4, 4)."""
+
+class Hand:
+    """A sensorised hand: its URDF kinematics and the description of its tactile sensors."""
+
+    @staticmethod
+    def from_description(path: _Path, urdf: _Path | None = None) -> Hand:
+        """Load a hand description (TOML); `urdf` replaces the URDF the description names."""
+    @property
+    def name(self) -> str: ...
+    @property
+    def base_link(self) -> str: ...
+    @property
+    def num_joints(self) -> int: ...
+    @property
+    def num_sensors(self) -> int: ...
+    @property
+    def num_taxels(self) -> int: ...
+    @property
+    def joint_names(self) -> list[str]:
+        """URDF joint names in the driver's order: the columns of `joints`."""
+    @property
+    def joint_limits(self) -> list[tuple[float, float]]:
+        """(lower, upper) of each joint, driver order."""
+    @property
+    def sensor_names(self) -> list[str]: ...
+    @property
+    def sensor_types(self) -> list[str]:
+        """Sensor type name of each sensor."""
+    @property
+    def sensor_links(self) -> list[str]:
+        """Link each sensor is mounted on."""
+    @property
+    def sensor_offsets(self) -> _F32:
+        """Sensor origin offsets in their link frames, (S, 4, 4)."""
+    @property
+    def sensor_taxels(self) -> list[tuple[int, int]]:
+        """(first taxel, taxel count) of each sensor in the (T, 3) force layout."""
+    @property
+    def taxel_offsets(self) -> _F32:
+        """Taxel positions in their sensor frames (T, 3), metres."""
+    @property
+    def canonical_taxels(self) -> _F32:
+        """Canonical taxel coordinates (T, 3): each sensor centred, diagonal 2."""
+    @property
+    def force_divisor(self) -> list[float]:
+        """Force scale per sensor: features carry raw / divisor."""
+    @property
+    def newtons_per_count(self) -> list[float | None]:
+        """Newtons per raw count of each sensor (None where the description does not say)."""
+    @property
+    def image_shape(self) -> tuple[int, int]:
+        """(H, W) of `tactile_image`."""
+    def featurize(
+        self,
+        joints: npt.ArrayLike,
+        raw_force: npt.ArrayLike,
+        *,
+        rotation: Literal["euler", "quat", "rot6d"] = "euler",
+        pose: Literal["sensor", "taxel"] = "sensor",
+        base_rotation: npt.ArrayLike | None = None,
+        keys: Sequence[str] | None = None,
+        out: dict[str, _F32] | None = None,
+    ) -> dict[str, _F32]:
+        """Tactile features of a batch: joints (N, J) driver order, raw_force (N, T, 3) raw
+        counts of any numeric dtype (one frame: (J,) and (T, 3)). float32 arrays:
+        sensor_pose (N,S,4,4), taxel_xyz (N,T,3), canonical (N,T,12), raw9 (N,T,9),
+        flat_force (N,3T), net_force (N,3), sensor_net_force (N,S,3), net_torque (N,3).
+        `base_rotation` (N,3,3) expresses every output in a rotated base frame; `keys` limits
+        what is computed; `out` holds preallocated C-contiguous float32 arrays to fill and
+        return."""
+    def tactile_image(self, raw_force: npt.ArrayLike) -> _F32:
+        """Whole-hand tactile image (T-DEX): raw_force (N, T, 3) -> (N, 3, H, W) float32."""
+    def edge_index(
+        self,
+        kind: Literal["four", "eight"] = "four",
+        self_loops: bool = True,
+        batch: int = 1,
+        tip_pulp: bool = False,
+        thumb_fingers: bool = False,
+    ) -> _I64:
+        """Taxel graph as a PyG edge_index (2, E * batch) int64, graph g's nodes offset by
+        g * num_taxels."""
+
+class Gen2Decoder:
+    """Incremental GEN2 stream decoder; `push` returns the valid blocks its bytes complete as
+    dicts {part, group, status, counts: int16 (15, 3), trailer: bytes}."""
+
+    def __init__(self) -> None: ...
+    def push(self, data: bytes | bytearray | memoryview) -> list[dict[str, Any]]: ...
+    def flush(self) -> list[dict[str, Any]]:
+        """The line is idle: decide a complete block held back for lookahead."""
+    def reset(self) -> list[dict[str, Any]]:
+        """End of stream: flush, then count an incomplete block as bad_length and drop it."""
+    def pending(self) -> int:
+        """Bytes held back (partial block or lookahead)."""
+    def stats(self) -> dict[str, int]:
+        """bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length."""
+
+class Gen3Parser:
+    """GEN3 response parser for responses of `taxels` taxels."""
+
+    def __init__(self, taxels: int, trailing_lrc: bool = False) -> None: ...
+    def push(self, data: bytes | bytearray | memoryview) -> list[_I16]:
+        """The completed responses' counts, each int16 (taxels, 3)."""
+    def stats(self) -> dict[str, int]:
+        """bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length."""
+
+class PortReader:
+    """Live blocks from one serial port, read by a background thread that keeps the port open
+    and reconnects after a pulled cable."""
+
+    def __init__(self, path: _Path, profile: str = "gen2", baud: int | None = None, index: int = 0) -> None: ...
+    def read(self, timeout: float = 1.0) -> list[dict[str, Any]]:
+        """Blocks that arrived within `timeout` seconds (maybe []): dicts with port, seq,
+        mono_ns, wall_ns, part, group, status, trailer, counts."""
+    def events(self) -> list[tuple[str, str]]:
+        """Port status changes so far: (kind, detail), kind in open/disconnect/reconnect."""
+    def stats(self) -> dict[str, Any]: ...
+    def close(self) -> None: ...
+    def __enter__(self) -> PortReader: ...
+    def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
+
+class Recorder:
+    """MCAP recorder (docs/log_format.md): every write is copied and queued for a background
+    thread, so the caller's control loop never blocks on I/O. Timestamps are ns since the
+    Unix epoch (t_ns=None: now)."""
+
+    def __init__(
+        self,
+        path: _Path,
+        sensor_names: Sequence[str] | None = None,
+        metadata: Mapping[str, str] | None = None,
+        chunk_ms: int = 500,
+        split_bytes: int | None = None,
+        split_seconds: float | None = None,
+    ) -> None: ...
+    @property
+    def closed(self) -> bool: ...
+    def write_tactile(self, sensor: str | None, counts: npt.ArrayLike, t_ns: int | None = None) -> None:
+        """Raw counts of one sensor (15, 3), or of the whole hand (sensor=None,
+        (len(sensor_names) * 15, 3), split in sensor_names order)."""
+    def write_joints(
+        self,
+        names: Sequence[str],
+        positions: Sequence[float],
+        t_ns: int | None = None,
+        velocity: Sequence[float] | None = None,
+        effort: Sequence[float] | None = None,
+        topic: str = "/joint_states",
+    ) -> None: ...
+    def write_action(self, values: Sequence[float], t_ns: int | None = None, names: Sequence[str] | None = None,
+                     topic: str = "/action") -> None: ...
+    def write_image(self, camera: str, image: bytes | npt.NDArray[np.uint8], t_ns: int | None = None) -> None:
+        """Encoded JPEG/PNG bytes, or a uint8 (H, W, 3) RGB array (encoded as PNG on the
+        writer thread); logged on /camera/<camera>."""
+    def set_metadata(self, name: str, metadata: Mapping[str, str]) -> None: ...
+    def flush(self) -> None:
+        """Block until everything written so far is in a closed chunk on the OS."""
+    def close(self) -> dict[str, Any]:
+        """Finish the file; returns {files, messages, per_topic, first_ns, last_ns}."""
+    def __enter__(self) -> Recorder: ...
+    def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
+
+def gen3_read_request(address: int, taxels: int) -> bytes:
+    """GEN3 distributed-force read request (with LRC) for module `address`."""
+
+def log_main(argv: Sequence[str]) -> int:
+    """Run the `tacdex-log` CLI in this process (GIL released); returns its exit code."""

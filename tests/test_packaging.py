@@ -1,0 +1,81 @@
+"""pyproject.toml matches the code: the Python it needs, and extras that give every package
+the code imports (and every package requirements.txt pins for `make test`)."""
+from __future__ import annotations
+
+import ast
+import re
+import sys
+import tomllib
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
+FIRST_PARTY = {"tacdex", "tacdex_core"}
+# import name -> distribution name, where they differ or the import is third-party
+DISTRIBUTION = {"PIL": "pillow", "torch_geometric": "torch-geometric", "numpy": "numpy", "torch": "torch",
+                "diffusers": "diffusers", "matplotlib": "matplotlib", "tqdm": "tqdm", "mujoco": "mujoco",
+                "mcap": "mcap", "zarr": "zarr", "pyarrow": "pyarrow", "transformers": "transformers"}
+BUILD_ONLY = {"maturin"}
+
+
+def name_of(requirement: str) -> str:
+    return re.split(r"[<>=!~\[; ]", requirement.strip(), maxsplit=1)[0].lower()
+
+
+def closure(extra: str) -> set[str]:
+    """The distributions `pip install tacdex[extra]` brings, following tacdex[...] references."""
+    out: set[str] = {name_of(r) for r in PYPROJECT["dependencies"]}
+    todo, seen = [extra], set()
+    while todo:
+        e = todo.pop()
+        seen.add(e)
+        for req in PYPROJECT["optional-dependencies"][e]:
+            m = re.fullmatch(r"tacdex\[([\w,\-]+)\]", req.strip())
+            if m:
+                todo += [x for x in m[1].split(",") if x not in seen]
+            else:
+                out.add(name_of(req))
+    return out
+
+
+def imported_modules() -> dict[str, str]:
+    """Top-level module -> a file of python/tacdex that imports it."""
+    found = {}
+    for path in sorted((ROOT / "python" / "tacdex").rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            else:
+                continue
+            for n in names:
+                found.setdefault(n.split(".")[0], str(path.relative_to(ROOT)))
+    return found
+
+
+def test_requires_python_matches_the_code():
+    assert PYPROJECT["requires-python"] == ">=3.11"  # tomllib (tacdex.io, the tests) is 3.11+
+    assert sys.version_info >= (3, 11)
+
+
+def test_every_import_comes_with_an_extra():
+    third_party = {m: f for m, f in imported_modules().items()
+                   if m not in sys.stdlib_module_names and m not in FIRST_PARTY}
+    unknown = {m: f for m, f in third_party.items() if m not in DISTRIBUTION}
+    assert not unknown, f"imports with no distribution named in this test (add it, and to an extra): {unknown}"
+    missing = {m: f for m, f in third_party.items() if DISTRIBUTION[m] not in closure("all")}
+    assert not missing, f"tacdex[all] does not install what these import: {missing}"
+
+
+def test_requirements_are_the_extras():
+    pinned = {name_of(line) for line in (ROOT / "requirements.txt").read_text().splitlines()
+              if line.strip() and not line.startswith("#")}
+    assert pinned - BUILD_ONLY - closure("test") == set(), "requirements.txt pins what no extra installs"
+    assert closure("all") - pinned - {"pillow"} == set(), "an extra installs what `make test` does not pin"
+
+
+def test_each_extra_is_self_contained():
+    # every extra resolves (no reference to an extra that does not exist)
+    for extra in PYPROJECT["optional-dependencies"]:
+        assert closure(extra)
