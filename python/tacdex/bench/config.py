@@ -63,6 +63,10 @@ class BenchConfig:
     byol_batch: int = 128
     # demonstrations and policy training
     demos: int = 100  # successful expert episodes per task (about 1 s each)
+    # DART noise in the demonstrations (sim.tasks.base.ActionNoise): a slow drift of this std
+    # (m) on the executed wrist while the clean command is recorded; 0 = clean demonstrations
+    demo_noise_m: float = 0.0
+    demo_noise_tau_s: float = 1.0
     train_steps: int = 1500
     train_batch: int = 32
     # sample prediction (the U-Net predicts the clean actions): at a CPU budget of hundreds to
@@ -112,6 +116,8 @@ class BenchConfig:
         missing = [m for m in self.generalisation_methods if m not in self.methods]
         if missing and self.generalisation_episodes > 0:
             raise ValueError(f"generalisation methods {missing} are not among the trained methods")
+        if self.demo_noise_m < 0 or self.demo_noise_tau_s <= 0:
+            raise ValueError(f"demo_noise_m must be >= 0 and demo_noise_tau_s > 0, got {self.demo_noise_m}, {self.demo_noise_tau_s}")
         for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
