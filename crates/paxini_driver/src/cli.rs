@@ -69,7 +69,8 @@ enum Cmd {
         /// Also disconnect after this frame (repeatable; deterministic tests).
         #[arg(long = "disconnect-at")]
         disconnect_at: Vec<u64>,
-        /// Seconds to wait for a reader.
+        /// Seconds to wait for a reader (at start and after each disconnect), and for a
+        /// reader that stopped reading to drain the pty.
         #[arg(long, default_value_t = 30.0)]
         reader_timeout: f64,
         /// Write "frame mono_ns" per frame (time its last byte was written).
@@ -79,9 +80,11 @@ enum Cmd {
         #[arg(long, default_value_t = 15)]
         taxels: u16,
     },
-    /// Channels, counts, duration, rates and gaps of an MCAP file (JSON).
+    /// Channels, counts, duration, rates and gaps of an MCAP file (JSON); a damaged or
+    /// unfinished file is read as far as it can be, with its problems listed.
     Info { file: PathBuf },
-    /// Rebuild a valid, indexed MCAP file from a truncated one.
+    /// Rebuild a valid, indexed MCAP file from a damaged or unfinished one: bad chunks and
+    /// records are skipped (CRCs checked) and listed; every intact message is kept.
     Recover { input: PathBuf, output: PathBuf },
 }
 
@@ -126,11 +129,30 @@ fn run(cli: Cli) -> Result<String> {
                 timing,
                 gen3_taxels: taxels,
             };
-            let s = emulator::run(&cfg, &mut log)?;
+            // SIGINT/SIGTERM end the run with a summary and a complete timing file.
+            let guard = record::SignalGuard::install();
+            let s = emulator::run_until(&cfg, &mut log, &|| guard.stopped())?;
             Ok(json(&s))
         }
-        Cmd::Info { file } => Ok(json(&mcapfile::info(&file)?)),
-        Cmd::Recover { input, output } => Ok(json(&mcapfile::recover(&input, &output)?)),
+        Cmd::Info { file } => {
+            let i = mcapfile::info(&file)?;
+            if !i.problems.is_empty() {
+                log(&format!(
+                    "tacdex-log: {} is damaged or unfinished ({} problems, listed under \"problems\"); `tacdex-log recover {} OUT` rebuilds a clean copy",
+                    file.display(),
+                    i.problems.len(),
+                    file.display()
+                ));
+            }
+            Ok(json(&i))
+        }
+        Cmd::Recover { input, output } => {
+            let s = mcapfile::recover(&input, &output)?;
+            if !s.problems.is_empty() {
+                log(&format!("tacdex-log: recovered {} messages; dropped: {}", s.messages, s.problems.join("; ")));
+            }
+            Ok(json(&s))
+        }
     }
 }
 

@@ -89,10 +89,16 @@ pub struct EmulatorSummary {
     pub elapsed_s: f64,
     pub first_frame_mono_ns: u64,
     pub last_frame_mono_ns: u64,
+    /// "frames" when all were sent, "signal" after SIGINT/SIGTERM (the CLI).
+    pub stopped_by: String,
 }
 
 struct Pty {
     master: OwnedFd,
+}
+
+fn timed_out(msg: String) -> DriverError {
+    DriverError::Io { context: "emulator".into(), source: std::io::Error::new(std::io::ErrorKind::TimedOut, msg) }
 }
 
 fn errno_err(what: &str) -> DriverError {
@@ -122,6 +128,19 @@ impl Pty {
                 libc::cfmakeraw(&mut t);
                 libc::tcsetattr(m, libc::TCSANOW, &t);
             }
+            // A fresh master reports no hang-up until a slave has been opened and closed
+            // once, so without this "no reader yet" looks like "reader attached" and the
+            // writes fill the pty's buffer, then block.
+            let s = libc::open(name.as_ptr(), libc::O_RDWR | libc::O_NOCTTY | libc::O_CLOEXEC);
+            if s < 0 {
+                return Err(errno_err("open pty slave"));
+            }
+            libc::close(s);
+            // Writes never block: a reader that stops reading is waited for with a timeout.
+            let fl = libc::fcntl(m, libc::F_GETFL);
+            if fl < 0 || libc::fcntl(m, libc::F_SETFL, fl | libc::O_NONBLOCK) < 0 {
+                return Err(errno_err("fcntl O_NONBLOCK"));
+            }
             let tmp = link.with_extension(format!("tmp{}", std::process::id()));
             let _ = std::fs::remove_file(&tmp);
             std::os::unix::fs::symlink(&slave_name, &tmp).map_err(|e| DriverError::io(format!("symlink {}", tmp.display()), e))?;
@@ -138,36 +157,64 @@ impl Pty {
         r >= 0 && p.revents & libc::POLLHUP != 0
     }
 
-    fn wait_reader(&self, timeout: Duration) -> Result<()> {
+    /// Wait until a process opens the slave. `Ok(false)`: stopped by `stop` first.
+    fn wait_reader(&self, timeout: Duration, stop: &dyn Fn() -> bool) -> Result<bool> {
         let t0 = Instant::now();
         while self.hung_up() {
+            if stop() {
+                return Ok(false);
+            }
             if t0.elapsed() > timeout {
-                return Err(DriverError::Io {
-                    context: "emulator".into(),
-                    source: std::io::Error::new(std::io::ErrorKind::TimedOut, format!("no reader opened the pty within {:.1} s", timeout.as_secs_f64())),
-                });
+                return Err(timed_out(format!("no reader opened the pty within {:.1} s (--reader-timeout)", timeout.as_secs_f64())));
             }
             std::thread::sleep(Duration::from_millis(2));
         }
         // Let the reader finish configuring the port (termios) before data flows.
         std::thread::sleep(Duration::from_millis(20));
-        Ok(())
+        Ok(true)
     }
 
-    fn write_all(&self, mut data: &[u8]) -> Result<()> {
+    /// Write all of `data`. When the pty's buffer is full, wait for the reader to drain
+    /// it, or (if it went away) for a new reader, each at most `timeout`; `Ok(false)`:
+    /// stopped by `stop` first.
+    fn write_all(&self, mut data: &[u8], timeout: Duration, stop: &dyn Fn() -> bool) -> Result<bool> {
+        let mut stalled: Option<Instant> = None;
         while !data.is_empty() {
             // SAFETY: writing from a live slice to our fd.
             let n = unsafe { libc::write(self.master.as_raw_fd(), data.as_ptr().cast(), data.len()) };
-            if n < 0 {
-                let e = std::io::Error::last_os_error();
-                if e.kind() == std::io::ErrorKind::Interrupted {
-                    continue;
-                }
-                return Err(DriverError::io("emulator write", e));
+            if n >= 0 {
+                data = &data[n as usize..];
+                stalled = None;
+                continue;
             }
-            data = &data[n as usize..];
+            let e = std::io::Error::last_os_error();
+            match e.kind() {
+                std::io::ErrorKind::Interrupted => continue,
+                std::io::ErrorKind::WouldBlock => {}
+                _ => return Err(DriverError::io("emulator write", e)),
+            }
+            if stop() {
+                return Ok(false);
+            }
+            if self.hung_up() {
+                if !self.wait_reader(timeout, stop)? {
+                    return Ok(false);
+                }
+                stalled = None;
+                continue;
+            }
+            let since = *stalled.get_or_insert_with(Instant::now);
+            if since.elapsed() > timeout {
+                return Err(timed_out(format!(
+                    "the reader has read nothing for {:.1} s with the pty's buffer full (--reader-timeout)",
+                    timeout.as_secs_f64()
+                )));
+            }
+            let mut p = libc::pollfd { fd: self.master.as_raw_fd(), events: libc::POLLOUT, revents: 0 };
+            // SAFETY: one pollfd we own.
+            unsafe { libc::poll(&mut p, 1, 20) };
         }
-        Ok(())
+        Ok(true)
     }
 
     /// Read whatever is available within `timeout_ms` (GEN3 requests).
@@ -243,13 +290,126 @@ impl SensorSim {
     }
 }
 
-pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSummary> {
+/// One write, or a silence, of the stream the emulator sends.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum Piece {
+    Bytes(Vec<u8>),
+    Pause(Duration),
+}
+
+fn bump(s: &mut EmulatorSummary, k: &str) {
+    *s.faults.entry(k.to_string()).or_insert(0) += 1;
+}
+
+/// The emulator's data and faults, apart from the pty and the clock, so that a test can
+/// decode exactly the bytes the emulator sends without a pty's timing.
+pub struct Gen2Stream {
+    rng: Rng,
+    sims: Vec<SensorSim>,
+    faults: Faults,
+    dt: f64,
+    block_index: u64,
+    /// The previous block was truncated: the next must start with an intact header right
+    /// away (no garbage, no header flip), or no decoder could tell where the cut was.
+    after_truncate: bool,
+}
+
+impl Gen2Stream {
+    pub fn new(seed: u64, faults: Faults, rate_hz: f64) -> Self {
+        let mut rng = Rng::new(seed);
+        let sims = (0..4).map(|_| SensorSim::new(&mut rng)).collect();
+        Gen2Stream { rng, sims, faults, dt: 1.0 / rate_hz, block_index: 0, after_truncate: false }
+    }
+
+    /// Forces of one GEN3 module (the first sensor's generator).
+    fn module_counts(&mut self) -> [[i16; 3]; TAXELS] {
+        self.sims[0].counts(&mut self.rng, self.dt)
+    }
+
+    /// The reader resets its decoder when the port comes back.
+    pub fn reconnected(&mut self) {
+        self.after_truncate = false;
+    }
+
+    /// The next frame (four blocks, with their faults), counted into `s` (all but
+    /// `bytes_sent` and `frames_sent`, which count what was really written).
+    pub fn frame(&mut self, s: &mut EmulatorSummary) -> Vec<Piece> {
+        let mut pieces = Vec::new();
+        let mut out: Vec<u8> = Vec::with_capacity(256);
+        let rng = &mut self.rng;
+        for (k, (tag, g)) in FRAME_ORDER.iter().enumerate() {
+            let part = if *tag == TAG_PULP { Part::Pulp } else { Part::Tip };
+            let counts = self.sims[k].counts(rng, self.dt);
+            let idx = self.block_index;
+            self.block_index += 1;
+            let trailer = [(idx & 0x7F) as u8, ((idx >> 7) & 0x7F) as u8];
+            let mut b = encode_block(part, (*g == GROUP_SECOND) as u8, 1, &counts, trailer).to_vec();
+            if rng.f64() < self.faults.get("pause") {
+                bump(s, "pause");
+                pieces.push(Piece::Bytes(std::mem::take(&mut out)));
+                pieces.push(Piece::Pause(Duration::from_micros(rng.range(1, 100_000))));
+            }
+            if rng.f64() < self.faults.get("garbage") && !self.after_truncate {
+                bump(s, "garbage");
+                let n = rng.range(1, 16);
+                for _ in 0..n {
+                    let mut x = rng.next_u64() as u8;
+                    while x == 0xAA || x == 0xCC {
+                        x = rng.next_u64() as u8;
+                    }
+                    out.push(x);
+                }
+                s.garbage_bytes += n;
+            }
+            let mut corrupted = false;
+            if rng.f64() < self.faults.get("status") {
+                bump(s, "status");
+                let mut v = rng.range(0, 0x7F) as u8;
+                if v == 1 {
+                    v = 0;
+                }
+                b[2] = v;
+                corrupted = true;
+            }
+            if rng.f64() < self.faults.get("flip") {
+                bump(s, "flip");
+                let byte = if self.after_truncate { 2 } else { rng.range(0, 2) as usize };
+                let bit = rng.range(0, 7);
+                b[byte] ^= 1 << bit;
+                corrupted = true;
+            }
+            self.after_truncate = false;
+            if rng.f64() < self.faults.get("truncate") {
+                bump(s, "truncate");
+                b.truncate(rng.range(1, 49) as usize);
+                corrupted = true;
+                self.after_truncate = true;
+            }
+            if corrupted {
+                s.blocks_corrupted += 1;
+                s.corrupted_blocks.push(idx);
+            }
+            out.extend_from_slice(&b);
+            s.blocks_sent += 1;
+        }
+        pieces.push(Piece::Bytes(out));
+        pieces.retain(|p| !matches!(p, Piece::Bytes(b) if b.is_empty()));
+        pieces
+    }
+}
+
+pub fn run(cfg: &EmulatorConfig, log: impl FnMut(&str)) -> Result<EmulatorSummary> {
+    run_until(cfg, log, &|| false)
+}
+
+/// [`run`], ending early (with a summary, `stopped_by: "signal"`) once `stop()` is true:
+/// the CLI passes its SIGINT/SIGTERM flag.
+pub fn run_until(cfg: &EmulatorConfig, mut log: impl FnMut(&str), stop: &dyn Fn() -> bool) -> Result<EmulatorSummary> {
     if cfg.rate_hz <= 0.0 || !cfg.rate_hz.is_finite() {
         return Err(DriverError::Config(format!("--rate must be > 0, got {}", cfg.rate_hz)));
     }
-    let mut rng = Rng::new(cfg.seed);
-    let mut sims: Vec<SensorSim> = (0..4).map(|_| SensorSim::new(&mut rng)).collect();
-    let mut s = EmulatorSummary { profile: cfg.profile.as_str().into(), ..Default::default() };
+    let mut gen2 = Gen2Stream::new(cfg.seed, cfg.faults.clone(), cfg.rate_hz);
+    let mut s = EmulatorSummary { profile: cfg.profile.as_str().into(), stopped_by: "frames".into(), ..Default::default() };
     for k in FAULT_KINDS {
         s.faults.insert(k.to_string(), 0);
     }
@@ -258,20 +418,20 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
         None => None,
     };
     let mut pty = Pty::create(&cfg.link)?;
+    // The link goes when the emulator does, whichever way it ends.
+    let _unlink = Unlink(&cfg.link);
     log(&format!("emulator: {} pty linked at {}, waiting for a reader", cfg.profile.as_str(), cfg.link.display()));
-    pty.wait_reader(cfg.reader_timeout)?;
-    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
-    let dt = 1.0 / cfg.rate_hz;
     let t0 = Instant::now();
+    let timeout = cfg.reader_timeout;
+    let mut live = pty.wait_reader(timeout, stop)?;
+    let period = Duration::from_secs_f64(1.0 / cfg.rate_hz);
     let mut next = Instant::now();
-    let mut block_index = 0u64;
     let mut gen3_buf = Vec::new();
-    // The previous block was truncated: the next must start with an intact header right
-    // away (no garbage, no header flip), or no decoder could tell where the cut was.
-    let mut after_truncate = false;
     let mut rbuf = [0u8; 512];
-    let bump = |s: &mut EmulatorSummary, k: &str| *s.faults.get_mut(k).expect("kind") += 1;
     for frame in 0..cfg.frames {
+        if !live || stop() {
+            break;
+        }
         match cfg.profile {
             Profile::Gen2 => {
                 let now = Instant::now();
@@ -279,81 +439,25 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
                     std::thread::sleep(next - now);
                 }
                 next += period;
-                let mut out: Vec<u8> = Vec::with_capacity(256);
-                for (k, (tag, g)) in FRAME_ORDER.iter().enumerate() {
-                    let part = if *tag == TAG_PULP { Part::Pulp } else { Part::Tip };
-                    let counts = sims[k].counts(&mut rng, dt);
-                    let idx = block_index;
-                    block_index += 1;
-                    let trailer = [(idx & 0x7F) as u8, ((idx >> 7) & 0x7F) as u8];
-                    let mut b = encode_block(part, (*g == GROUP_SECOND) as u8, 1, &counts, trailer).to_vec();
-                    // pause: silence before this block
-                    if rng.f64() < cfg.faults.get("pause") {
-                        bump(&mut s, "pause");
-                        pty.write_all(&out)?;
-                        s.bytes_sent += out.len() as u64;
-                        out.clear();
-                        std::thread::sleep(Duration::from_micros(rng.range(1, 100_000)));
-                    }
-                    if rng.f64() < cfg.faults.get("garbage") && !after_truncate {
-                        bump(&mut s, "garbage");
-                        let n = rng.range(1, 16);
-                        for _ in 0..n {
-                            let mut x = rng.next_u64() as u8;
-                            while x == 0xAA || x == 0xCC {
-                                x = rng.next_u64() as u8;
+                for piece in gen2.frame(&mut s) {
+                    match piece {
+                        Piece::Bytes(b) => {
+                            live = pty.write_all(&b, timeout, stop)?;
+                            if !live {
+                                break;
                             }
-                            out.push(x);
+                            s.bytes_sent += b.len() as u64;
                         }
-                        s.garbage_bytes += n;
+                        Piece::Pause(d) => std::thread::sleep(d),
                     }
-                    let mut corrupted = false;
-                    if rng.f64() < cfg.faults.get("status") {
-                        bump(&mut s, "status");
-                        let mut v = rng.range(0, 0x7F) as u8;
-                        if v == 1 {
-                            v = 0;
-                        }
-                        b[2] = v;
-                        corrupted = true;
-                    }
-                    if rng.f64() < cfg.faults.get("flip") {
-                        bump(&mut s, "flip");
-                        let byte = if after_truncate { 2 } else { rng.range(0, 2) as usize };
-                        let bit = rng.range(0, 7);
-                        b[byte] ^= 1 << bit;
-                        corrupted = true;
-                    }
-                    after_truncate = false;
-                    if rng.f64() < cfg.faults.get("truncate") {
-                        bump(&mut s, "truncate");
-                        b.truncate(rng.range(1, 49) as usize);
-                        corrupted = true;
-                        after_truncate = true;
-                    }
-                    if corrupted {
-                        s.blocks_corrupted += 1;
-                        s.corrupted_blocks.push(idx);
-                    }
-                    out.extend_from_slice(&b);
-                    s.blocks_sent += 1;
                 }
-                pty.write_all(&out)?;
-                let t = mono_ns();
-                s.bytes_sent += out.len() as u64;
-                s.frames_sent += 1;
-                if frame == 0 {
-                    s.first_frame_mono_ns = t;
-                }
-                s.last_frame_mono_ns = t;
-                if let Some(w) = timing.as_mut() {
-                    use std::io::Write;
-                    let _ = writeln!(w, "{frame} {t}");
+                if !live {
+                    break;
                 }
             }
             Profile::Gen3 => {
                 // Answer one read request per frame.
-                let deadline = Instant::now() + Duration::from_secs(5);
+                let deadline = Instant::now() + timeout.min(Duration::from_secs(5));
                 let req = loop {
                     if let Some(pos) = gen3_buf.windows(2).position(|w| w == gen3::REQ_HEADER) {
                         if gen3_buf.len() >= pos + 14 {
@@ -365,65 +469,125 @@ pub fn run(cfg: &EmulatorConfig, mut log: impl FnMut(&str)) -> Result<EmulatorSu
                             continue;
                         }
                     }
-                    if Instant::now() > deadline {
+                    if Instant::now() > deadline || stop() {
                         break None;
                     }
                     let n = pty.read_some(&mut rbuf, 20);
                     gen3_buf.extend_from_slice(&rbuf[..n]);
                 };
                 let Some((addr, reg, count)) = req else {
-                    return Err(DriverError::Io {
-                        context: "emulator".into(),
-                        source: std::io::Error::new(std::io::ErrorKind::TimedOut, "gen3: no read request from the reader within 5 s"),
-                    });
+                    if stop() {
+                        break;
+                    }
+                    return Err(timed_out(format!(
+                        "gen3: no read request from the reader within {:.1} s",
+                        timeout.min(Duration::from_secs(5)).as_secs_f64()
+                    )));
                 };
                 let taxels = (count as usize / 3).max(1);
                 let mut payload = Vec::with_capacity(taxels * 3);
-                let c = sims[0].counts(&mut rng, dt);
+                let c = gen2.module_counts();
                 for i in 0..taxels {
                     let t = c[i % TAXELS];
                     payload.extend_from_slice(&[t[0] as i8 as u8, t[1] as i8 as u8, t[2] as u8]);
                 }
                 let resp = gen3::build_response(addr, reg, &payload, false);
-                pty.write_all(&resp)?;
+                if !pty.write_all(&resp, timeout, stop)? {
+                    break;
+                }
                 s.bytes_sent += resp.len() as u64;
                 s.blocks_sent += 1;
-                s.frames_sent += 1;
-                let t = mono_ns();
-                if frame == 0 {
-                    s.first_frame_mono_ns = t;
-                }
-                s.last_frame_mono_ns = t;
+            }
+        }
+        let t = mono_ns();
+        s.frames_sent += 1;
+        if frame == 0 {
+            s.first_frame_mono_ns = t;
+        }
+        s.last_frame_mono_ns = t;
+        if let Some(w) = timing.as_mut() {
+            use std::io::Write;
+            let _ = writeln!(w, "{frame} {t}");
+            // Whole lines reach the file as it goes, so even a SIGKILL leaves it readable.
+            if frame % 64 == 63 {
+                let _ = w.flush();
             }
         }
         let last = frame + 1 == cfg.frames;
-        if !last && (cfg.disconnect_at.contains(&(frame + 1)) || rng.f64() < cfg.faults.get("disconnect")) {
+        if !last && (cfg.disconnect_at.contains(&(frame + 1)) || gen2.rng.f64() < cfg.faults.get("disconnect")) {
             bump(&mut s, "disconnect");
             s.disconnects += 1;
-            after_truncate = false; // the reader resets its decoder on reconnect
+            gen2.reconnected();
             // Give the reader time to drain what was written, then vanish.
             std::thread::sleep(Duration::from_millis(150));
             drop(pty);
             let _ = std::fs::remove_file(&cfg.link);
-            let gone = Duration::from_millis(rng.range(200, 1000));
+            let gone = Duration::from_millis(gen2.rng.range(200, 1000));
             log(&format!("emulator: disconnected after frame {} for {} ms", frame + 1, gone.as_millis()));
             std::thread::sleep(gone);
             pty = Pty::create(&cfg.link)?;
-            pty.wait_reader(cfg.reader_timeout)?;
+            live = pty.wait_reader(timeout, stop)?;
             next = Instant::now();
         }
     }
+    if stop() {
+        s.stopped_by = "signal".into();
+    }
     if let Some(mut w) = timing {
         use std::io::Write;
-        let _ = w.flush();
+        w.flush().map_err(|e| DriverError::io("write the timing file", e))?;
     }
     // Let the reader drain before the pty goes away.
     let t_end = Instant::now();
-    while t_end.elapsed() < Duration::from_millis(300) && !pty.hung_up() {
+    while t_end.elapsed() < Duration::from_millis(300) && !pty.hung_up() && !stop() {
         std::thread::sleep(Duration::from_millis(20));
     }
     s.elapsed_s = t0.elapsed().as_secs_f64();
-    drop(pty);
-    let _ = std::fs::remove_file(&cfg.link);
     Ok(s)
+}
+
+/// Removes the pty link when dropped.
+struct Unlink<'a>(&'a Path);
+
+impl Drop for Unlink<'_> {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(self.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::gen2::Gen2Decoder;
+
+    /// The emulator's own account against the decoder, on its exact bytes and pauses (no
+    /// pty timing): exactly the blocks it did not corrupt come out, in order.
+    fn decoded_vs_sent(faults: &str, seed: u64, frames: u64) -> (Vec<u64>, Vec<u64>) {
+        let mut g = Gen2Stream::new(seed, Faults::parse(faults).unwrap(), 500.0);
+        let mut s = EmulatorSummary::default();
+        let mut d = Gen2Decoder::new();
+        let mut out = Vec::new();
+        for _ in 0..frames {
+            for p in g.frame(&mut s) {
+                match p {
+                    Piece::Bytes(b) => d.push(&b, &mut out),
+                    Piece::Pause(_) => d.flush(&mut out),
+                }
+            }
+        }
+        d.reset(&mut out);
+        let got = out.iter().map(|b| b.trailer[0] as u64 | (b.trailer[1] as u64) << 7).collect();
+        let want = (0..s.blocks_sent).filter(|i| !s.corrupted_blocks.contains(i)).map(|i| i & 0x3FFF).collect();
+        (got, want)
+    }
+
+    #[test]
+    fn every_fault_kind_costs_exactly_the_corrupted_blocks() {
+        for seed in 0..40 {
+            let (got, want) = decoded_vs_sent("garbage=0.05,flip=0.03,truncate=0.04,status=0.03,pause=0.005", seed, 600);
+            if let Some(i) = (0..got.len().max(want.len())).find(|&i| got.get(i) != want.get(i)) {
+                panic!("seed {seed}: {} blocks decoded, {} expected; first difference at {i}: {:?} vs {:?}", got.len(), want.len(), got.get(i), want.get(i));
+            }
+        }
+    }
 }

@@ -1,20 +1,29 @@
 //! GEN2 stream decoder: 50-byte blocks `[part, group, status, 15 x (x:i8, y:i8, z:u8), t0, t1]`.
 //!
 //! The decoder is incremental: push bytes in any chunking, get the blocks those bytes
-//! complete. It never panics and keeps memory bounded (at most one block of lookahead).
+//! complete. It never panics and keeps memory bounded ([`MAX_PENDING`] bytes of lookahead).
 //!
 //! Resynchronisation rule. A *header* is a part tag (0xAA pulp, 0xCC tip) followed by a
-//! group tag (0xEE first finger, 0xFF second). Bytes before a header are skipped and
-//! counted. Once 50 bytes follow a header the candidate block is decided:
+//! group tag (0xEE first finger, 0xFF second); a *valid* header also has the status byte
+//! 0x01. Bytes before a header are skipped and counted. Once 50 bytes follow a header the
+//! candidate block is decided:
 //! - if no other header starts inside it (offsets 2..=49), it is accepted at once when its
 //!   status is 0x01, or counted as `invalid_status` (all 50 bytes consumed);
 //! - if a header starts inside it at offset k, the candidate is either a block whose
-//!   payload happens to contain the tag pair, or a block truncated to k bytes followed by
-//!   a new block. The decoder looks two bytes past the candidate: a header there means the
-//!   candidate was whole; anything else means it was truncated (`bad_length`), and decoding
-//!   resumes at offset k, so the truncated block costs only itself. When the stream goes
-//!   idle (`flush`, or the serial reader's read timeout) before the two bytes arrive, the
-//!   candidate is taken as whole: a pause follows a complete block.
+//!   payload happens to contain the tag pair (real counts often do: z = 0xCC then
+//!   x = -1 is 0xCC 0xFF), or a block truncated to k bytes followed by a new block. Two
+//!   bytes cannot tell these apart, so the decoder reads the next [`MAX_PENDING`] bytes
+//!   every way they can be read as blocks (whole, or cut where a header starts inside
+//!   them) and tag-free garbage, scores each reading by what it has to assume (a cut, a
+//!   garbage run and its length, a status byte other than 0x01, a block out of the port
+//!   frame's order `AA EE, CC EE, AA FF, CC FF`, a valid header inside a payload), and
+//!   takes the first step of the cheapest; a tie keeps the block whole. A truncated
+//!   block costs only itself (`bad_length`), and decoding resumes at offset k. When the
+//!   stream goes idle (`flush`, or the serial reader's read timeout) the bytes held so
+//!   far are read the same way, silence counting as a block's end. One case stays
+//!   ambiguous: a payload holding a valid header, then garbage, can read as well as a
+//!   cut block followed by a whole one.
+
 use serde::Serialize;
 
 pub const BLOCK_LEN: usize = 50;
@@ -146,6 +155,7 @@ impl Gen2Decoder {
         Self::default()
     }
 
+
     pub fn stats(&self) -> &Gen2Stats {
         &self.stats
     }
@@ -240,18 +250,15 @@ impl Gen2Decoder {
         if a.len() < BLOCK_LEN {
             return Step::Wait;
         }
-        // 2. A complete candidate at a[0..50]. Does another header start inside it?
-        let inner = (2..BLOCK_LEN).find(|&k| is_tag(a[k]) && (k + 1 >= a.len() || is_group(a[k + 1])));
-        let whole = match inner {
-            None => true,
-            Some(_) if a.len() >= BLOCK_LEN + 2 => is_tag(a[BLOCK_LEN]) && is_group(a[BLOCK_LEN + 1]),
-            Some(_) if idle => true,
-            Some(_) => return Step::Wait,
+        // 2. A complete candidate at a[0..50]: whole, or cut short by a block inside it?
+        let cut = match truncated_at(a, idle, &COSTS) {
+            Some(c) => c,
+            None => return Step::Wait,
         };
         self.skipping = false;
-        if !whole {
+        if let Some(k) = cut {
             self.stats.bad_length += 1;
-            return Step::Consumed(inner.unwrap_or(1));
+            return Step::Consumed(k);
         }
         let block: &[u8; BLOCK_LEN] = a[..BLOCK_LEN].try_into().expect("50 bytes");
         if block[2] == STATUS_VALID {
@@ -262,6 +269,174 @@ impl Gen2Decoder {
         }
         Step::Consumed(BLOCK_LEN)
     }
+}
+
+/// The longest garbage run looked across before a decision (real garbage comes in short runs).
+const MAX_GAP: usize = 64;
+/// How far an ambiguous block's decision looks: past a block cut short, the block after
+/// it and a gap, to the header that follows.
+const HORIZON: usize = 2 * BLOCK_LEN + MAX_GAP + 3;
+/// The most bytes the decoder holds back between pushes.
+pub const MAX_PENDING: usize = HORIZON;
+
+/// What a reading of the stream has to assume, in points (think: minus log-odds). The
+/// weights were chosen on three models at once: the emulator's faults (payloads free of
+/// tag bytes; truncations, flips, bad status, garbage, pauses), ordered streams with
+/// arbitrary counts and tag-free garbage (issue 16), and the same with valid headers
+/// planted in 10% of payloads (the one reading that stays ambiguous; 1.3% of such
+/// streams lose a block). Garbage is paid per byte, so a reading never wins by
+/// swallowing a valid block into garbage; a valid header inside a payload is paid for,
+/// so a block cut short followed by a valid block reads as cut.
+#[derive(Clone, Copy, Debug)]
+struct Costs {
+    pub truncation: u32,
+    /// A garbage run costs this, plus `garbage_per_8_bytes` for every 8 bytes.
+    pub garbage_run: u32,
+    pub garbage_per_8_bytes: u32,
+    /// Garbage, then silence (idle): a pause follows a complete block, not garbage.
+    pub idle_after_garbage: u32,
+    /// The stream went idle in the middle of a block.
+    pub pause_in_block: u32,
+    pub bad_status: u32,
+    /// A whole block whose payload holds a valid header (tag, group, 0x01).
+    pub header_in_payload: u32,
+    /// A tag byte not followed by a group byte where a block should start.
+    pub broken_header: u32,
+    pub out_of_order: u32,
+}
+
+const COSTS: Costs = Costs {
+    truncation: 3,
+    garbage_run: 2,
+    garbage_per_8_bytes: 4,
+    idle_after_garbage: 4,
+    pause_in_block: 4,
+    bad_status: 3,
+    header_in_payload: 8,
+    broken_header: 6,
+    out_of_order: 36,
+};
+
+/// Position of a header in the port frame ([`FRAME_ORDER`]).
+fn frame_pos(tag: u8, group: u8) -> usize {
+    FRAME_ORDER.iter().position(|&h| h == (tag, group)).unwrap_or(0)
+}
+
+/// The first step of a reading of the stream: the block at 0 is whole, or cut at k.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum First {
+    Whole,
+    Cut(usize),
+}
+
+/// The cheapest reading found so far, to some point; ties go to the reading that keeps
+/// the block at 0 whole (and then to the earlier one found), so the result never depends
+/// on the order the readings are tried in beyond that.
+#[derive(Clone, Copy)]
+struct Reading {
+    cost: u32,
+    first: First,
+}
+
+fn better(new: Reading, old: Option<Reading>) -> bool {
+    match old {
+        None => true,
+        Some(o) => new.cost < o.cost || (new.cost == o.cost && new.first == First::Whole && o.first != First::Whole),
+    }
+}
+
+fn keep(slot: &mut Option<Reading>, r: Reading) {
+    if better(r, *slot) {
+        *slot = Some(r);
+    }
+}
+
+fn gap_cost(c: &Costs, len: usize) -> u32 {
+    match len {
+        0 => 0,
+        n => c.garbage_run + (n as u32 * c.garbage_per_8_bytes).div_ceil(8),
+    }
+}
+
+/// Decide the candidate at `a[0..50]` (a header at 0): `Some(None)` whole, `Some(Some(k))`
+/// truncated to its first k bytes, `None` undecidable until more bytes arrive.
+///
+/// Without a header inside it the block is whole. Otherwise every reading of the next
+/// [`HORIZON`] bytes as blocks (whole, or cut short where a header starts inside them)
+/// and tag-free garbage is scored, cheapest first step wins: a shortest path over the
+/// header positions, as each reading only goes forward. The window is fixed (or ends
+/// where the stream went idle), so any chunking of the same bytes decides the same way.
+fn truncated_at(a: &[u8], idle: bool, c: &Costs) -> Option<Option<usize>> {
+    let inner = |k: usize| is_tag(a[k]) && (k + 1 >= a.len() || is_group(a[k + 1]));
+    if !(2..BLOCK_LEN).any(inner) {
+        return Some(None);
+    }
+    if a.len() < HORIZON && !idle {
+        return None;
+    }
+    let w = &a[..a.len().min(HORIZON)];
+    let n = w.len();
+    // The window ends in silence (idle before the horizon), or is cut by the horizon,
+    // where nothing past it is held against a reading.
+    let silent = n < HORIZON;
+    let pause = if silent { c.pause_in_block } else { 0 };
+    let order = |from: usize, to: usize| if to == (from + 1) % FRAME_ORDER.len() { 0 } else { c.out_of_order };
+    let mut at: [Option<Reading>; HORIZON] = [None; HORIZON];
+    at[0] = Some(Reading { cost: 0, first: First::Whole });
+    let mut done: Option<Reading> = None;
+    for p in 0..n {
+        let Some(r) = at[p] else { continue };
+        let here = frame_pos(w[p], w[p + 1]);
+        let status = if p + 2 < n && w[p + 2] != STATUS_VALID { c.bad_status } else { 0 };
+        // Cut short where another header starts inside it.
+        for q in (p + 2..(p + BLOCK_LEN).min(n)).filter(|&q| is_tag(w[q])) {
+            let first = if p == 0 { First::Cut(q) } else { r.first };
+            let cost = r.cost + c.truncation + if q > p + 2 { status } else { 0 };
+            if q + 1 >= n {
+                keep(&mut done, Reading { cost: cost + pause, first });
+            } else if is_group(w[q + 1]) {
+                keep(&mut at[q], Reading { cost: cost + order(here, frame_pos(w[q], w[q + 1])), first });
+            }
+        }
+        // Whole, then tag-free garbage (and tag bytes that open no header) to the next header.
+        let first = if p == 0 { First::Whole } else { r.first };
+        let valid_inside = (p + 2..(p + BLOCK_LEN - 2).min(n.saturating_sub(2)))
+            .filter(|&q| is_tag(w[q]) && is_group(w[q + 1]) && w[q + 2] == STATUS_VALID)
+            .count() as u32;
+        let cost = r.cost + status + valid_inside * c.header_in_payload;
+        let end = p + BLOCK_LEN;
+        if end > n {
+            keep(&mut done, Reading { cost: cost + pause, first });
+            continue;
+        }
+        let mut broken = 0;
+        let mut j = end;
+        loop {
+            while j < n && !is_tag(w[j]) {
+                j += 1;
+            }
+            let gap = broken + gap_cost(c, j - end);
+            if j >= n {
+                let tail = if silent && j > end { gap + c.idle_after_garbage } else { gap };
+                keep(&mut done, Reading { cost: cost + tail, first });
+                break;
+            }
+            if j + 1 >= n {
+                keep(&mut done, Reading { cost: cost + gap + pause, first });
+                break;
+            }
+            if is_group(w[j + 1]) {
+                keep(&mut at[j], Reading { cost: cost + gap + order(here, frame_pos(w[j], w[j + 1])), first });
+                break;
+            }
+            broken += c.broken_header;
+            j += 1;
+        }
+    }
+    Some(match done.map(|r| r.first) {
+        Some(First::Cut(k)) => Some(k),
+        _ => None,
+    })
 }
 
 #[cfg(test)]
@@ -397,6 +572,65 @@ mod tests {
         assert_eq!(out.len(), 5);
         assert_eq!(out[0].counts, c);
         assert_eq!(st.bad_length, 0);
+    }
+
+    /// The issue-16 case: a payload holding `CC EE` / `CC FF`, then garbage before the
+    /// next frame. Two bytes after the block are garbage, not a header, yet the block is
+    /// whole: the next tag byte opens the block that follows it in the frame.
+    #[test]
+    fn payload_header_pair_then_garbage_is_kept() {
+        for (group, status) in [(0xEE_u8, 0x01_u8), (0xFF, 0x01), (0xEE, 0x07)] {
+            for taxel in 0..TAXELS {
+                let mut s = frame(3);
+                // The frame's last block (CC FF) gets the pair at its taxel's z, x.
+                let mut c = counts(6);
+                c[taxel][2] = 0xCC;
+                if taxel + 1 < TAXELS {
+                    c[taxel + 1] = [group as i8 as i16, status as i16, c[taxel + 1][2]];
+                }
+                s.truncate(150);
+                s.extend_from_slice(&encode_block(Part::Tip, 1, 1, &c, [0, 0]));
+                s.extend([0x10u8, 0x20, 0x30, 0xEE, 0xFF, 0x01, 0x42]);
+                s.extend(frame(4));
+                let (out, st) = decode_all(&s);
+                assert_eq!(st.bad_length, 0, "taxel {taxel} group {group:#x} status {status}");
+                assert_eq!(out.len(), 8, "taxel {taxel}");
+                assert_eq!(out[3].counts, c);
+            }
+        }
+    }
+
+    /// A truncated block followed by a block with a damaged status byte (what the
+    /// emulator sends for `truncate` then `flip`) is still cut, never taken whole.
+    #[test]
+    fn truncated_then_bad_status_is_cut() {
+        for cut in 2..BLOCK_LEN {
+            let f = frame(5);
+            let mut s = f[..cut].to_vec();
+            let mut rest = f[50..].to_vec();
+            rest[2] = 0x00;
+            s.extend(rest);
+            s.extend(frame(6));
+            let (out, st) = decode_all(&s);
+            assert_eq!(out.len(), 6, "cut at {cut}");
+            assert_eq!((st.bad_length, st.invalid_status), (1, 1), "cut at {cut}");
+        }
+    }
+
+    /// A truncated block whose successor ends the burst: idle decides it cut, because the
+    /// successor explains every byte held.
+    #[test]
+    fn truncated_then_idle_is_cut() {
+        let f = frame(5);
+        let mut d = Gen2Decoder::new();
+        let mut out = Vec::new();
+        d.push(&f[..30], &mut out);
+        d.push(&f[50..100], &mut out);
+        assert!(out.is_empty());
+        d.flush(&mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].part, Part::Tip);
+        assert_eq!(d.stats().bad_length, 1);
     }
 
     #[test]
