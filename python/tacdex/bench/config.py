@@ -160,7 +160,9 @@ SCALES: dict[str, BenchConfig] = {
     "demo": BenchConfig(
         scale="demo", tasks=("open_box",), methods=("dp",), eval_ablations=(), train_seeds=(0,), byol_steps=0, demos=60,
         train_steps=1000, eval_episodes=20, generalisation_tasks=(), generalisation_methods=(), generalisation_episodes=0),
-    "small": BenchConfig(),
+    # DART noise: without it the privileged policy on sort drifted and followed its drift to the
+    # wrong zone (15/30); with 1 cm it completed 28/30 (docs/bench.md, session 5)
+    "small": BenchConfig(demo_noise_m=0.01),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
