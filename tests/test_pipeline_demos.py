@@ -48,3 +48,20 @@ def test_demos_log_the_measured_wrist_pose_and_training_reads_it(tmp_path):
     lag = np.abs(measured[1:, :3] - commanded[:-1, :3]).max()
     assert lag > 1e-4, "the measured and commanded wrist positions should differ while the wrist moves"
     assert "privileged" in buf.keys()
+
+
+def test_noisy_demos_cli_records_the_noise(tmp_path):
+    import json
+
+    from tacdex.io import read_episode
+
+    demos = tmp_path / "demos"
+    assert cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(demos), "--no-progress",
+                "--noise-wrist-m", "0.01", "--noise-tau-s", "0.5"]) == 0
+    summary = json.loads((demos / "demos.json").read_text())
+    assert summary["noise"] == {"wrist_m": 0.01, "tau_s": 0.5}
+    ep = read_episode(demos / "episode_0000.mcap")
+    # the measured wrist is off the recorded (clean) command by about the noise
+    gap = ep.arm_pose[1:, :3] - ep.actions[:-1, :3]
+    assert 0.003 < gap.std() < 0.02
+    assert cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(tmp_path / "x"), "--noise-wrist-m", "-1"]) == 2

@@ -34,7 +34,7 @@ def _demos(args: argparse.Namespace) -> int:
     from .demos import generate
 
     t0 = time.perf_counter()
-    noise = ActionNoise(args.noise_wrist_m, args.noise_tau_s) if args.noise_wrist_m > 0 else None
+    noise = ActionNoise(args.noise_wrist_m, args.noise_tau_s) if args.noise_wrist_m != 0 else None  # a negative std is refused
     rows = generate(args.task, args.episodes, args.out, seed=args.seed, progress=not args.no_progress, only_success=args.only_success,
                     noise=noise)
     causes: dict[str, int] = {}
