@@ -117,3 +117,63 @@ def test_recorder_split_and_flush(tmp_path):
         ep = io.read_episode(f)
         total += len(ep)
     assert total == 300
+
+
+def _write_frames(r, start, n):
+    for i in range(start, start + n):
+        t = T0 + i * 20 * MS
+        r.write_joints([f"j{k}" for k in range(16)], [float(i)] * 16, t_ns=t)
+        r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=t + MS)
+
+
+def test_killed_recorder_file_reads_to_its_last_chunk_with_a_warning(tmp_path):
+    """What a SIGKILL leaves: flushed chunks, no summary, no footer."""
+    p = tmp_path / "live.mcap"
+    killed = tmp_path / "killed.mcap"
+    r = tacdex_core.Recorder(str(p), sensor_names=SENSORS)
+    _write_frames(r, 0, 30)
+    r.flush()  # the chunk is on the OS, as the 500 ms timer would leave it
+    killed.write_bytes(p.read_bytes())
+    _write_frames(r, 30, 10)  # after the "kill": not in the copy
+    r.close()
+    with pytest.warns(UserWarning, match="unfinished.*last complete chunk.*tacdex-log recover"):
+        ep = io.read_episode(killed)
+    assert len(ep) == 30
+    np.testing.assert_allclose(ep.joints[:, 0], np.arange(30))
+    assert ep.force_valid.all()
+
+
+def test_file_cut_short_reads_the_chunks_before_the_cut(tmp_path):
+    p = tmp_path / "ep.mcap"
+    r = tacdex_core.Recorder(str(p), sensor_names=SENSORS)
+    for k in range(4):
+        _write_frames(r, 10 * k, 10)
+        r.flush()  # four chunks
+    r.close()
+    data = p.read_bytes()
+    whole = len(io.read_episode(p))
+    for cut in (len(data) // 3, len(data) // 2, len(data) - 30):
+        c = tmp_path / f"cut{cut}.mcap"
+        c.write_bytes(data[:cut])
+        with pytest.warns(UserWarning, match="unfinished"):
+            ep = io.read_episode(c)
+        assert 0 < len(ep) <= whole
+        assert len(ep) % 10 == 0, "only whole chunks"
+        np.testing.assert_allclose(ep.joints[:, 0], np.arange(len(ep)))
+
+
+@pytest.mark.parametrize("content", [b"hello\n", b"", b"\x89MCAP0\r\n" + bytes(range(256)) * 4])
+def test_damaged_or_foreign_files_name_the_fix(tmp_path, content):
+    p = tmp_path / "bad.mcap"
+    p.write_bytes(content)
+    with pytest.raises(ValueError, match="tacdex-log recover"):
+        io.read_episode(p)
+
+
+def test_corrupt_chunk_names_the_fix(tmp_path):
+    p = write_episode(tmp_path / "ep.mcap")
+    data = bytearray(p.read_bytes())
+    data[len(data) // 3] ^= 0x10  # inside a chunk: its CRC no longer matches
+    p.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match="tacdex-log recover"):
+        io.read_episode(p)

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import base64
 import json
+import struct
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
@@ -99,24 +100,112 @@ def _nearest(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
     return np.where(d <= tol, best, -1)
 
 
-def read_messages(path):
-    """Yield (topic, schema_name, log_time_ns, decoded_json) for every message, in file order."""
+RECOVER_HINT = "`tacdex-log recover IN OUT` rebuilds a readable copy of a damaged log"
+
+
+class DamagedLogError(ValueError):
+    """The log cannot be read as it is (see :data:`RECOVER_HINT`)."""
+
+
+def _finished(path) -> bool:
+    """True when the file ends in a readable summary and footer (the writer finished it)."""
     from mcap.reader import make_reader
 
+    try:
+        with open(path, "rb") as f:
+            return make_reader(f).get_summary() is not None
+    except Exception:
+        return False
+
+
+def _stream_records(path):
+    """Records of an unfinished file (a killed recorder's, or one cut short), in file order,
+    up to its last complete chunk; warns once if the file stops short of its end."""
+    import warnings
+
+    from mcap.exceptions import EndOfFile
+    from mcap.records import Footer
+    from mcap.stream_reader import StreamReader
+
+    size = Path(path).stat().st_size
+    if size < 8:
+        raise DamagedLogError(f"{path}: not an MCAP log ({size} bytes); {RECOVER_HINT}")
     with open(path, "rb") as f:
-        reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
-            yield channel.topic, (schema.name if schema else ""), message.log_time, json.loads(message.data)
+        try:
+            for record in StreamReader(f, validate_crcs=True).records:
+                if isinstance(record, Footer):
+                    return
+                yield record
+        except (EndOfFile, struct.error) as e:
+            # Ran out of bytes: unfinished if the reader got to the end, else damaged.
+            if f.tell() < size:
+                raise DamagedLogError(f"{path}: damaged MCAP log ({type(e).__name__}: {e}); {RECOVER_HINT}") from e
+        except Exception as e:
+            raise DamagedLogError(f"{path}: damaged MCAP log ({type(e).__name__}: {e}); {RECOVER_HINT}") from e
+    warnings.warn(
+        f"{path}: the log is unfinished (its writer was killed, or the file was cut short): "
+        f"read up to its last complete chunk; {RECOVER_HINT}",
+        stacklevel=3,
+    )
+
+
+def _messages(path):
+    """(schema_name, topic, log_time, data) for every message, in file order."""
+    from mcap.records import Channel, Message, Schema
+
+    if _finished(path):
+        from mcap.reader import make_reader
+
+        try:
+            with open(path, "rb") as f:
+                for schema, channel, message in make_reader(f, validate_crcs=True).iter_messages(log_time_order=False):
+                    yield (schema.name if schema else ""), channel.topic, message.log_time, message.data
+        except Exception as e:
+            raise DamagedLogError(f"{path}: damaged MCAP log ({type(e).__name__}: {e}); {RECOVER_HINT}") from e
+        return
+    schemas, channels = {}, {}
+    for r in _stream_records(path):
+        if isinstance(r, Schema):
+            schemas[r.id] = r.name
+        elif isinstance(r, Channel):
+            channels[r.id] = (schemas.get(r.schema_id, ""), r.topic)
+        elif isinstance(r, Message) and r.channel_id in channels:
+            yield (*channels[r.channel_id], r.log_time, r.data)
+
+
+def read_messages(path):
+    """Yield (topic, schema_name, log_time_ns, decoded_json) for every message, in file order.
+    An unfinished file is read up to its last complete chunk, with a warning."""
+    for schema, topic, log_time, data in _messages(path):
+        try:
+            decoded = json.loads(data)
+        except ValueError as e:
+            raise DamagedLogError(f"{path}: a {topic} message is not valid JSON ({e}); {RECOVER_HINT}") from e
+        yield topic, schema, log_time, decoded
 
 
 def read_metadata(path) -> dict[str, dict[str, str]]:
-    from mcap.reader import make_reader
+    from mcap.records import Metadata
 
     out = {}
-    with open(path, "rb") as f:
-        reader = make_reader(f)
-        for m in reader.iter_metadata():
-            out[m.name] = dict(m.metadata)
+    if _finished(path):
+        from mcap.reader import make_reader
+
+        try:
+            with open(path, "rb") as f:
+                for m in make_reader(f).iter_metadata():
+                    out[m.name] = dict(m.metadata)
+        except Exception as e:
+            raise DamagedLogError(f"{path}: damaged MCAP log ({type(e).__name__}: {e}); {RECOVER_HINT}") from e
+        return out
+    import warnings
+
+    with warnings.catch_warnings():
+        # read_messages warns about the same file once.
+        warnings.simplefilter("ignore")
+        for r in _stream_records(path):
+            if isinstance(r, Metadata):
+                out[r.name] = dict(r.metadata)
     return out
 
 

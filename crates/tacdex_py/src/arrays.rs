@@ -11,6 +11,12 @@ pub struct Input<T> {
     pub shape: Vec<usize>,
 }
 
+/// Shape and C-contiguity of a numpy array, read without touching its data.
+pub fn array_layout(obj: &Bound<'_, PyAny>) -> Option<(Vec<usize>, bool)> {
+    let a = obj.downcast::<numpy::PyUntypedArray>().ok()?;
+    Some((a.shape().to_vec(), a.is_c_contiguous()))
+}
+
 /// Floats as f64, converting any numeric dtype once.
 pub fn f64_input(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Input<f64>> {
     let array: PyArrayLikeDyn<'_, f64, numpy::AllowTypeChange> = obj

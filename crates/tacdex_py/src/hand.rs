@@ -9,8 +9,8 @@ use tactile_core::{
     FeatureOptions, FeatureSet, GraphOptions, Hand, Neighbourhood, PoseSource, RotationRepr, FEATURE_KEYS,
 };
 
-use crate::arrays::{f64_input, to_numpy, Forces};
-use crate::errors::{to_py, value_error};
+use crate::arrays::{array_layout, f64_input, to_numpy, Forces};
+use crate::errors::{ensure_memory, to_py, value_error};
 use crate::with_forces;
 
 #[pyclass(name = "Hand", module = "tacdex_core", frozen)]
@@ -32,6 +32,33 @@ impl PyHand {
             [n, a, 3] if *a == t => Ok(Batch { frames: *n, single: false }),
             other => Err(value_error(format!("raw_force must have shape (N, {t}, 3) or ({t}, 3), got {other:?}"))),
         }
+    }
+
+    /// MemoryError, before any input is copied, when the copies and outputs of a
+    /// `featurize` call cannot fit (shapes are checked properly later).
+    fn check_featurize_memory(
+        &self,
+        joints: &Bound<'_, PyAny>,
+        raw_force: &Bound<'_, PyAny>,
+        options: &FeatureOptions,
+        set: FeatureSet,
+        outputs: bool,
+    ) -> PyResult<()> {
+        let Some((fs, f_contiguous)) = array_layout(raw_force) else { return Ok(()) };
+        let frames = if fs.len() == 3 { fs[0] } else { 1 };
+        let hand = &self.inner;
+        let per_frame_out: usize = if outputs {
+            hand.feature_widths(options).iter().zip(set.0).filter(|(_, on)| *on).map(|(w, _)| w).sum()
+        } else {
+            0
+        };
+        // joints are always copied to f64; raw forces only when not C-contiguous.
+        let joint_copy = array_layout(joints).map_or(0, |(js, _)| js.iter().product::<usize>());
+        let force_copy = if f_contiguous { 0 } else { frames.saturating_mul(hand.num_taxels() * 3) };
+        let bytes = [(joint_copy, 8), (force_copy, 8), (frames.saturating_mul(per_frame_out), 4)]
+            .iter()
+            .try_fold(0u64, |acc, &(n, size)| acc.checked_add((n as u64).checked_mul(size)?));
+        ensure_memory(&format!("featurize of {frames} frames"), bytes)
     }
 
     fn shaped(&self, batch: &Batch, per_frame: &[usize]) -> Vec<usize> {
@@ -183,6 +210,7 @@ impl PyHand {
             Some(keys) => FeatureSet::from_keys(keys.iter().map(String::as_str)).map_err(to_py)?,
             None => FeatureSet::default(),
         };
+        self.check_featurize_memory(joints, raw_force, &options, set, out.is_none())?;
         let joints = f64_input(joints, "joints")?;
         let forces = Forces::extract(raw_force)?;
         let batch = self.force_batch(&forces.shape())?;

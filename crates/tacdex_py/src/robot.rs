@@ -5,8 +5,8 @@ use pyo3::prelude::*;
 use rayon::prelude::*;
 use tactile_core::{Pose, Robot};
 
-use crate::arrays::{f64_input, to_numpy};
-use crate::errors::{to_py, value_error};
+use crate::arrays::{array_layout, f64_input, to_numpy};
+use crate::errors::{ensure_memory, to_py, value_error};
 
 #[pyclass(name = "Robot", module = "tacdex_core", frozen)]
 pub struct PyRobot {
@@ -70,8 +70,17 @@ impl PyRobot {
         q: &Bound<'py, PyAny>,
         base: Option<&str>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let input = f64_input(q, "q")?;
         let dof = self.inner.num_dof();
+        let links = self.inner.link_names().len();
+        // Before q is copied: a huge batch is a MemoryError, not an abort.
+        if let Some((shape, _)) = array_layout(q) {
+            let frames = if shape.len() == 2 { shape[0] } else { 1 };
+            let bytes = tactile_core::alloc::bytes_of(&[frames, dof.max(1), 8], 1)
+                .zip(tactile_core::alloc::bytes_of(&[frames, links, 16], 8))
+                .and_then(|(a, b)| a.checked_add(b));
+            ensure_memory(&format!("link_poses of {frames} frames x {links} links"), bytes)?;
+        }
+        let input = f64_input(q, "q")?;
         let (frames, single) = match input.shape.as_slice() {
             [d] if *d == dof => (1, true),
             [n, d] if *d == dof => (*n, false),
@@ -87,11 +96,10 @@ impl PyRobot {
             None => self.inner.link_id(self.inner.root_link()).map_err(to_py)?,
         };
         let robot = self.inner.clone();
-        let links = robot.link_names().len();
         let data = py.allow_threads(move || {
             let program = robot.program(base, None);
             let slots: Vec<usize> = (0..links).map(|l| program.slot(l).expect("all links reached")).collect();
-            let mut out = vec![0.0f64; frames * links * 16];
+            let mut out = tactile_core::alloc::zeroed::<f64>(&format!("link_poses of {frames} frames"), frames * links * 16)?;
             // Blocks of frames over the thread pool, one pose scratch per worker.
             const BLOCK: usize = 64;
             out.par_chunks_mut(BLOCK * links * 16).enumerate().for_each_init(
@@ -111,8 +119,8 @@ impl PyRobot {
                     }
                 },
             );
-            out
-        });
+            Ok(out)
+        }).map_err(to_py)?;
         let shape: Vec<usize> = if single { vec![links, 4, 4] } else { vec![frames, links, 4, 4] };
         to_numpy(py, data, &shape)
     }

@@ -57,6 +57,23 @@ pub enum TactileError {
 
     #[error("{0}")]
     InvalidArgument(String),
+
+    #[error("{what}: needs {} of memory, {}; process fewer at a time (e.g. in chunks) or write into preallocated arrays", fmt_bytes(*.bytes), fmt_available(*.available))]
+    OutOfMemory { what: String, bytes: Option<u64>, available: Option<u64> },
+}
+
+fn fmt_bytes(b: Option<u64>) -> String {
+    match b {
+        Some(b) => format!("{b} bytes ({:.1} GiB)", b as f64 / (1u64 << 30) as f64),
+        None => "more bytes than a 64-bit size can count".into(),
+    }
+}
+
+fn fmt_available(a: Option<u64>) -> String {
+    match a {
+        Some(a) => format!("and {:.1} GiB are available", a as f64 / (1u64 << 30) as f64),
+        None => "which cannot be allocated".into(),
+    }
 }
 
 pub type Result<T> = std::result::Result<T, TactileError>;

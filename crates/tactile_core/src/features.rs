@@ -183,8 +183,13 @@ impl Hand {
         keys: FeatureSet,
     ) -> Result<Features> {
         let widths = self.feature_widths(options);
-        let mut buffers: [Vec<f32>; 8] =
-            std::array::from_fn(|k| if keys.0[k] { output_buffer(frames * widths[k]) } else { Vec::new() });
+        // All outputs are checked together: the first one alone may fit when all do not.
+        let total = (0..8).filter(|&k| keys.0[k]).try_fold(0u64, |acc, k| acc.checked_add(crate::alloc::bytes_of(&[frames, widths[k]], 4)?));
+        crate::alloc::ensure(&format!("featurize of {frames} frames (outputs)"), total)?;
+        let mut buffers: [Vec<f32>; 8] = Default::default();
+        for k in (0..8).filter(|&k| keys.0[k]) {
+            buffers[k] = output_buffer(&FEATURE_KEYS[k], frames * widths[k])?;
+        }
         {
             let outs: [&mut [f32]; 8] = buffers.each_mut().map(|b| b.as_mut_slice());
             self.featurize_into(joints, forces, base_rotation, frames, options, outs)?;
@@ -444,7 +449,9 @@ impl Hand {
             }
         }
         let plane = self.image_shape[0] * self.image_shape[1];
-        let mut image = vec![0.0f32; frames * 3 * plane];
+        let len = crate::alloc::bytes_of(&[frames, 3, plane], 1).and_then(|n| usize::try_from(n).ok());
+        let len = len.ok_or_else(|| TactileError::OutOfMemory { what: format!("tactile_image of {frames} frames"), bytes: None, available: None })?;
+        let mut image = crate::alloc::zeroed::<f32>(&format!("tactile_image of {frames} frames"), len)?;
         image.par_chunks_mut(3 * plane).enumerate().for_each(|(f, out)| {
             for (taxel, &(pixel, inv_divisor, _)) in pixel_of.iter().enumerate() {
                 for axis in 0..3 {
@@ -459,8 +466,8 @@ impl Hand {
 /// A zeroed output buffer. Large ones are fresh mmap'd zero pages; asking for huge pages
 /// before the first touch turns thousands of page faults (each also zeroing 4 KiB, and
 /// serialising the worker threads on the page-table lock) into a few.
-fn output_buffer(len: usize) -> Vec<f32> {
-    let buffer = vec![0.0f32; len];
+fn output_buffer(key: &str, len: usize) -> Result<Vec<f32>> {
+    let buffer = crate::alloc::zeroed::<f32>(&format!("featurize output '{key}'"), len)?;
     #[cfg(target_os = "linux")]
     {
         const HUGE: usize = 2 << 20;
@@ -473,7 +480,7 @@ fn output_buffer(len: usize) -> Vec<f32> {
             unsafe { libc::madvise(aligned as *mut libc::c_void, span, libc::MADV_HUGEPAGE) };
         }
     }
-    buffer
+    Ok(buffer)
 }
 
 #[inline(always)]

@@ -104,7 +104,10 @@ impl Hand {
         let edges = self.edges(options)?;
         let e = edges.len();
         let n = self.num_taxels() as i64;
-        let mut out = vec![0i64; 2 * e * batch];
+        let what = format!("edge_index(batch={batch}) ({e} edges a graph)");
+        let len = crate::alloc::bytes_of(&[2, e, batch], 1).and_then(|n| usize::try_from(n).ok());
+        let len = len.ok_or_else(|| TactileError::OutOfMemory { what: what.clone(), bytes: None, available: None })?;
+        let mut out = crate::alloc::zeroed::<i64>(&what, len)?;
         let (sources, targets) = out.split_at_mut(e * batch);
         for g in 0..batch {
             let offset = g as i64 * n;

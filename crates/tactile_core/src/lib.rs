@@ -4,6 +4,7 @@
 //! link. A [`Hand`] adds a base link, the driver's joint order and the tactile sensors
 //! of a [`HandDescription`]; it computes the 3DTacDex canonical representation, the raw
 //! representation, taxel graphs and net forces for batches of frames.
+pub mod alloc;
 pub mod description;
 pub mod error;
 pub mod features;
