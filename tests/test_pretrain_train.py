@@ -125,7 +125,7 @@ def test_cli_writes_outputs(tmp_path):
     m = json.loads((out / "metrics.json").read_text())
     assert m["step"] == 6 and len(m["history"]["eval"]) == 2
     bad = subprocess.run(cmd[:-1] + ["--set", "optim.nope=1"], capture_output=True, text=True, timeout=120)
-    assert bad.returncode == 2 and "tacdex: error: unknown option optim.nope" in bad.stderr
+    assert bad.returncode == 2 and "tacdex: error: unknown config key 'optim.nope'" in bad.stderr
     again = subprocess.run(cmd, capture_output=True, text=True, timeout=120)  # a run is there: refused
     assert again.returncode == 2 and "already holds a run" in again.stderr and "Traceback" not in again.stderr
 
