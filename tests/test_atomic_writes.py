@@ -11,8 +11,8 @@ import pytest
 from tacdex import runstate
 
 PACKAGE = Path(runstate.__file__).parent
-# Writers in an area another session owns, still on their own `.part` names (issue 14).
-NOT_YET_CONVERTED = {"sim/tasks/cli.py", "sim/tasks/demos.py", "sim/tasks/pictures.py"}
+# Writers still on their own temporary names: none left.
+NOT_YET_CONVERTED: set = set()
 
 
 def test_helpers_write_whole_files(tmp_path):

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from ..runstate import save_figure
 from .replay_buffer import window_index
 
 
@@ -112,7 +113,7 @@ def plot_weights(kw: KeyframeWeights, path, title: str = "") -> None:
     ax.set_ylabel("mean sampling weight")
     ax.set_title(title or "keyframe weights: how often each step is trained on, relative to uniform", fontsize=9)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -295,10 +295,11 @@ def train(
         kw = keyframe_weights(ds, model.normalizer, tc.keyframe_boost)
         window_weights = kw.weights
         if is_main:
-            atomic_write_text(json.dumps(kw.summary(), indent=2), out / "keyframes.json")
+            summary = kw.summary()
+            atomic_write_text(json.dumps(summary, indent=2), out / "keyframes.json")
             plot_weights(kw, out / "keyframe_weights.png", f"{cfg.method}: keyframe weights (boost {tc.keyframe_boost:g})")
             if progress:
-                print(f"[keyframes] {kw.summary()}")
+                print(f"[keyframes] {summary}")
     n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world, window_weights))
     if n_per_epoch == 0:
         raise InputError(f"{data if not isinstance(data, ReplayBuffer) else 'the replay buffer'}: "

@@ -46,7 +46,7 @@ def _demos(args: argparse.Namespace) -> int:
 
 
 def _experts(args: argparse.Namespace) -> int:
-    from pathlib import Path
+    from tacdex.runstate import atomic_write_json
 
     from . import TASKS
     from .evaluate import evaluate, parse_seeds
@@ -57,8 +57,5 @@ def _experts(args: argparse.Namespace) -> int:
     for r in results:
         print(json.dumps({k: v for k, v in r.items() if k != "failed"} | {"failed_seeds": [f["seed"] for f in r["failed"]]}))
     if args.out:
-        path = Path(args.out)
-        tmp = path.with_name(path.name + ".part")
-        tmp.write_text(json.dumps({"seeds": args.seeds, "results": results}, indent=2))
-        tmp.replace(path)
+        atomic_write_json({"seeds": args.seeds, "results": results}, args.out)
     return 0

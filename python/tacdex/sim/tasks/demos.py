@@ -11,6 +11,7 @@ from . import make_task
 # Beyond the driver's topics, demonstrations carry the measured wrist pose (what a real rig
 # reads from the arm) and the simulator's privileged state (the privileged baseline's input).
 from tacdex.io import PRIVILEGED_TOPIC, WRIST_POSE_TOPIC
+from tacdex.runstate import atomic_write, atomic_write_json
 
 
 def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_names: list[str], camera: str = "diagonal",
@@ -21,25 +22,30 @@ def write_demo(path: Path, res: EpisodeResult, joint_names: list[str], sensor_na
             "success": str(res.success).lower(), "cause": res.cause, "final": json.dumps(res.final), "steps": str(res.steps), "control_hz": str(CONTROL_HZ)}
     if noise is not None:
         meta["action_noise"] = json.dumps({"wrist_m": noise.wrist_m, "tau_s": noise.tau_s})
-    tmp = path.with_name(path.name + ".part")
-    w = open_writer(tmp, metadata=meta)
-    try:
-        action_names = WRIST_ACTION_NAMES + list(joint_names)
-        for r in res.records:
-            w.joints(r.t_ns, list(joint_names), r.joints)
-            for s, sensor in enumerate(sensor_names):
-                w.tactile(r.t_ns, sensor, r.tactile[15 * s : 15 * (s + 1)])
-            w.action(r.t_ns, r.action, action_names)
-            if r.arm_pose is not None:
-                w.action(r.t_ns, r.arm_pose, WRIST_ACTION_NAMES, topic=WRIST_POSE_TOPIC)
-            if r.privileged is not None:
-                w.action(r.t_ns, r.privileged, list(privileged_names), topic=PRIVILEGED_TOPIC)
-            if r.image is not None:
-                w.image(r.t_ns, camera, r.image)
-    finally:
-        w.close()
-    tmp.replace(path)
+    def write(tmp: Path) -> None:
+        w = open_writer(tmp, metadata=meta)
+        try:
+            _write_records(w, res, joint_names, sensor_names, camera, privileged_names)
+        finally:
+            w.close()
+
+    atomic_write(path, write)
     return path
+
+
+def _write_records(w, res: EpisodeResult, joint_names, sensor_names, camera: str, privileged_names) -> None:
+    action_names = WRIST_ACTION_NAMES + list(joint_names)
+    for r in res.records:
+        w.joints(r.t_ns, list(joint_names), r.joints)
+        for s, sensor in enumerate(sensor_names):
+            w.tactile(r.t_ns, sensor, r.tactile[15 * s : 15 * (s + 1)])
+        w.action(r.t_ns, r.action, action_names)
+        if r.arm_pose is not None:
+            w.action(r.t_ns, r.arm_pose, WRIST_ACTION_NAMES, topic=WRIST_POSE_TOPIC)
+        if r.privileged is not None:
+            w.action(r.t_ns, r.privileged, list(privileged_names), topic=PRIVILEGED_TOPIC)
+        if r.image is not None:
+            w.image(r.t_ns, camera, r.image)
 
 
 def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, progress: bool = True, only_success: bool = False,
@@ -80,8 +86,6 @@ def generate(task_name: str, episodes: int, out: str | Path, seed: int = 0, prog
         if bar is not None:
             bar.close()
         env.sim.close()
-    summary = out / "demos.json"
-    tmp = summary.with_suffix(".json.part")
-    tmp.write_text(json.dumps({"task": task_name, "seed": seed, "noise": None if noise is None else vars(noise), "episodes": rows}, indent=2))
-    tmp.replace(summary)
+    atomic_write_json({"task": task_name, "seed": seed, "noise": None if noise is None else vars(noise), "episodes": rows},
+                      out / "demos.json")
     return rows

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 
 from . import make_task
+from tacdex.runstate import save_figure
 from .base import TaskEnv, run_episode
 
 
@@ -44,10 +45,8 @@ def save_strip(task_name: str, path: str | Path, seed: int = 0, frames: int = 5)
     fig.suptitle(f"{task_name}: scripted expert, seed {seed} ({'success' if ok else 'failure'})", fontsize=10)
     fig.tight_layout()
     path = Path(path)
-    tmp = path.with_name(path.stem + ".part.png")
-    fig.savefig(tmp, dpi=80)
+    save_figure(fig, path, dpi=80)
     plt.close(fig)
-    tmp.replace(path)
     return path
 
 
