@@ -75,6 +75,9 @@ class BenchConfig:
     # spatial-softmax keypoints: on open_box, DP with them completed 19/20 after 1500 steps
     # where the same DP with global average pooling completed 6/20 (docs/bench.md)
     policy_overrides: tuple = CPU_POLICY
+    # policy settings for the tactile methods only (every one of them alike, so that the
+    # encoders are compared on equal terms)
+    tactile_overrides: tuple = ()
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 50  # per training seed; Fisher power to tell 78 % from 53 %: 69 % at 50, >99 % at 150 (3 seeds)
@@ -162,7 +165,9 @@ SCALES: dict[str, BenchConfig] = {
         train_steps=1000, eval_episodes=20, generalisation_tasks=(), generalisation_methods=(), generalisation_episodes=0),
     # DART noise: without it the privileged policy on sort drifted and followed its drift to the
     # wrong zone (15/30); with 1 cm it completed 28/30 (docs/bench.md, session 5)
-    "small": BenchConfig(demo_noise_m=0.01),
+    # the net-force input over 8 frames: ours on sort went from 13/30 (chance) without it to
+    # the figures in results/sort-net-force (session 6)
+    "small": BenchConfig(demo_noise_m=0.01, tactile_overrides=("tactile.net_force_frames=8",)),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,

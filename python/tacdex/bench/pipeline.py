@@ -163,7 +163,7 @@ class Bench:
         d = self.out / "policies" / task / self.policy_name(method, train_seed)
 
         def make() -> dict:
-            from tacdex.policy import method_config
+            from tacdex.policy import METHODS, method_config
             from tacdex.policy.train import train
 
             c = self.cfg
@@ -171,6 +171,8 @@ class Bench:
             ckpt = pretrained.get(pretraining_name(p)) if p is not None else None
             overrides = list(c.policy_overrides) + [f"train.num_steps={c.train_steps}", f"train.batch_size={c.train_batch}",
                                                     f"train.threads={c.threads}", f"train.seed={train_seed}"]
+            if METHODS[method][0] is not None:  # a tactile method
+                overrides += list(c.tactile_overrides)
             cfg = method_config(method, overrides, pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]

@@ -90,6 +90,9 @@ class TactileConfig:
     pretraining_variant: Optional[str] = None  # "lf+nf", "lf", "nf": which pretraining it expects
     freeze: bool = False
     lr: Optional[float] = None  # None: 1e-5 with a pretrained encoder (adaptac-dex), else train.lr
+    # K > 0: each frame also carries the hand's net force and torque averaged over the last K
+    # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
+    net_force_frames: int = 0
 
 
 @dataclass
@@ -173,6 +176,11 @@ class PolicyConfig:
             raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
         if v.pool not in ("avg", "spatial_softmax"):
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
+        if self.tactile.net_force_frames < 0:
+            raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
+        if self.tactile.net_force_frames and self.tactile.encoder is None:
+            raise ValueError(f"tactile.net_force_frames={self.tactile.net_force_frames} needs a tactile method: "
+                             f"method {self.method!r} reads no touch")
         if self.privileged_dim < -1:
             raise ValueError(f"privileged_dim must be >= 0 (or -1: from the data), got {self.privileged_dim}")
         if v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio and not self.privileged_dim:

@@ -11,6 +11,7 @@ import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
 from .config import PolicyConfig, arm_hand_layout
+from . import net_force_input
 from .normalizer import Normalizer, NormalizerSpec
 from .obs_encoder import ObsEncoder
 from .unet import ConditionalUnet1D
@@ -38,13 +39,15 @@ def ddim_coefficients(sched: DDIMScheduler) -> Optional[list]:
 
 def normalizer_specs(cfg: PolicyConfig) -> dict:
     """The normaliser's keys: actions (constant dims held), proprioception (floored), and the
-    privileged state of the privileged baseline."""
+    privileged state of the privileged baseline, and the net-force input where it is on."""
     names, kinds = arm_hand_layout(cfg.action_dim)
     specs = {"action": NormalizerSpec(kinds, names, hold_constant=True)}
     names, kinds = arm_hand_layout(cfg.proprio_dim)
     specs["proprio"] = NormalizerSpec(kinds, names)
     if cfg.privileged_dim:
         specs["privileged"] = NormalizerSpec(["state"] * cfg.privileged_dim, [f"privileged[{i}]" for i in range(cfg.privileged_dim)])
+    if cfg.tactile.net_force_frames:
+        specs["net_force"] = NormalizerSpec(list(net_force_input.KINDS), list(net_force_input.NAMES))
     return specs
 
 
@@ -79,27 +82,32 @@ class DiffusionPolicyModel(nn.Module):
         self.jit_sampling = False
 
     # -- observations ---------------------------------------------------------------------
-    def frame_features(self, image, tactile, proprio, privileged=None) -> torch.Tensor:
-        """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,23)
-        and privileged (N,P) un-normalised. Returns (N, F)."""
+    def frame_features(self, image, tactile, proprio, privileged=None, net_force=None) -> torch.Tensor:
+        """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,23),
+        privileged (N,P) and net_force (N,6) un-normalised. Returns (N, F)."""
         proprio_n = self.normalizer.normalize("proprio", proprio) if self.obs_encoder.use_proprio else None
-        priv_n = None
+        priv_n = nf_n = None
         if self.cfg.privileged_dim:
             if privileged is None:
                 raise ValueError("this policy reads privileged state: the observation needs 'privileged'")
             priv_n = self.normalizer.normalize("privileged", privileged)
-        return self.obs_encoder(image, tactile, proprio_n, priv_n)
+        if self.cfg.tactile.net_force_frames:
+            if net_force is None:
+                raise ValueError("this policy reads the net-force input (tactile.net_force_frames > 0): "
+                                 "the observation needs 'net_force'")
+            nf_n = self.normalizer.normalize("net_force", net_force)
+        return self.obs_encoder(image, tactile, proprio_n, priv_n, nf_n)
 
     def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
         """obs: image (B,To,3,H,W), proprio (B,To,23), tactile {k: (B,To,...)}, privileged
-        (B,To,P) -> (B, To*F)."""
+        (B,To,P), net_force (B,To,6) -> (B, To*F)."""
         proprio = obs["proprio"]
         B, To = proprio.shape[:2]
         flat = lambda x: None if x is None else x.reshape(B * To, *x.shape[2:])  # noqa: E731
         image = flat(obs.get("image"))
         tac = obs.get("tactile")
         tac = None if tac is None else {k: flat(v) for k, v in tac.items()}
-        f = self.frame_features(image, tac, flat(proprio), flat(obs.get("privileged")))
+        f = self.frame_features(image, tac, flat(proprio), flat(obs.get("privileged")), flat(obs.get("net_force")))
         return f.reshape(B, To * f.shape[-1])
 
     # -- training -------------------------------------------------------------------------

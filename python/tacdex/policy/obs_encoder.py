@@ -20,6 +20,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from . import net_force_input
 from .vision import build_vision
 
 EVAL_ABLATIONS = ("spatial", "force")
@@ -97,7 +98,7 @@ class TactileFeaturizer:
 
 
 class ObsEncoder(nn.Module):
-    """Per-frame features: [vision | tactile | normalised proprio]."""
+    """Per-frame features: [vision | tactile | normalised proprio | privileged | net force]."""
 
     def __init__(self, cfg, tactile_encoder: Optional[nn.Module] = None):
         super().__init__()
@@ -107,16 +108,17 @@ class ObsEncoder(nn.Module):
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
         self.privileged_dim = int(cfg.privileged_dim)
+        self.net_force_dim = net_force_input.DIM if cfg.tactile.net_force_frames else 0
         self.feature_dim = (
             (self.vision.out_dim if self.vision is not None else 0)
             + (int(tactile_encoder.out_dim) if tactile_encoder is not None else 0)
-            + self.proprio_dim + self.privileged_dim
+            + self.proprio_dim + self.privileged_dim + self.net_force_dim
         )
 
     def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
-                privileged_n: Optional[torch.Tensor] = None) -> torch.Tensor:
-        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)}, proprio_n (N,23)
-        and privileged_n (N,P) already normalised. Returns (N, feature_dim)."""
+                privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None) -> torch.Tensor:
+        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)}, proprio_n (N,23),
+        privileged_n (N,P) and net_force_n (N,6) already normalised. Returns (N, feature_dim)."""
         parts = []
         if self.vision is not None:
             if image is None:
@@ -130,4 +132,6 @@ class ObsEncoder(nn.Module):
             parts.append(proprio_n)
         if self.privileged_dim:
             parts.append(privileged_n)
+        if self.net_force_dim:
+            parts.append(net_force_n)
         return torch.cat(parts, dim=-1)

@@ -14,7 +14,9 @@ checkpoint give identical actions for the same seed.
 Observation keys `act` reads: `joints` (16,) rad in driver order and `arm_pose` (7,) wrist
 position + wxyz quaternion, always; `image` (H, W, 3) uint8 when the policy has vision;
 `raw_force` (120, 3) raw counts when it has a tactile encoder; `privileged` (P,) for the
-privileged baseline only.
+privileged baseline only. With the net-force input (`tactile.net_force_frames` = K) every
+call adds its frame's net force and torque to a window of the last K, so `act` must be
+called at every control step (as the data were recorded), not only when a chunk is due.
 
 Range monitor: every frame's normalised proprioception (and privileged state) is checked
 against the training range [-1, 1]; `range_report()` says how many frames left it and by
@@ -40,6 +42,7 @@ from typing import Mapping, Optional
 import numpy as np
 import torch
 
+from . import net_force_input
 from .config import PolicyConfig
 from .normalizer import RangeMonitor
 from .obs_encoder import EVAL_ABLATIONS, TactileFeaturizer, freeze_pose
@@ -65,8 +68,11 @@ class Policy:
         self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
         self.use_privileged = self.cfg.privileged_dim > 0
+        k = self.cfg.tactile.net_force_frames
+        self.net_force = net_force_input.NetForceHistory(k) if k else None
         norms = model.normalizer.norms
-        self._monitored = ["proprio"] + (["privileged"] if self.use_privileged else [])
+        self._monitored = (["proprio"] + (["privileged"] if self.use_privileged else [])
+                           + (["net_force"] if self.net_force is not None else []))
         self.monitor = RangeMonitor([f"{k}.{n}" for k in self._monitored for n in norms[k].names])
         model.jit_sampling = jit
         with torch.inference_mode(), self._threads():
@@ -110,6 +116,9 @@ class Policy:
         self.history: collections.deque = collections.deque(maxlen=self.cfg.diffusion.n_obs_steps)
         self.actions: collections.deque = collections.deque()
         self._pose_ref = None
+        self._joints_ref = None
+        if self.net_force is not None:
+            self.net_force.reset()
         self.n_inferences = 0
         self.monitor.reset()
 
@@ -130,6 +139,18 @@ class Policy:
         frame = {"proprio": torch.from_numpy(np.concatenate([arm, joints]))}
         if self.use_privileged:
             frame["privileged"] = torch.from_numpy(np.asarray(obs["privileged"], dtype=np.float32).reshape(self.cfg.privileged_dim))
+        raw = None
+        if self.featurizer is not None:
+            raw = np.asarray(obs["raw_force"], dtype=np.float32).reshape(1, 120, 3)
+            if self.ablation == "force":
+                raw = np.zeros_like(raw)
+        if self.net_force is not None:
+            if self._joints_ref is None:
+                self._joints_ref = joints.copy()
+            # the spatial ablation freezes the sensor poses: the net force rotates with the first frame's
+            nf_joints = self._joints_ref if self.ablation == "spatial" else joints
+            value = net_force_input.frame_values(self.featurizer.hand, nf_joints[None], raw)[0]
+            frame["net_force"] = torch.from_numpy(self.net_force.push(value))
         with torch.inference_mode():
             self.monitor.update(torch.cat([self.model.normalizer.normalize(k, frame[k]) for k in self._monitored]).numpy())
         if self.use_image:
@@ -140,9 +161,6 @@ class Policy:
                 img = img.transpose(1, 2, 0)
             frame["image"] = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
         if self.featurizer is not None:
-            raw = np.asarray(obs["raw_force"], dtype=np.float32).reshape(1, 120, 3)
-            if self.ablation == "force":
-                raw = np.zeros_like(raw)
             feats = self.featurizer(joints[None], raw)
             if self.ablation == "spatial":
                 if self._pose_ref is None:
@@ -162,7 +180,8 @@ class Policy:
                if self.featurizer is not None else None)
         proprio = torch.stack([f["proprio"] for f in todo]).to(self.device)
         priv = torch.stack([f["privileged"] for f in todo]).to(self.device) if self.use_privileged else None
-        feats = self.model.frame_features(image, tac, proprio, priv)
+        nf = torch.stack([f["net_force"] for f in todo]).to(self.device) if self.net_force is not None else None
+        feats = self.model.frame_features(image, tac, proprio, priv, nf)
         for f, x in zip(todo, feats):
             f["features"] = x
 

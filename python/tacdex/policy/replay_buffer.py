@@ -344,10 +344,12 @@ class PolicyDataset(torch.utils.data.Dataset):
     """Windows of `horizon` steps: the first `n_obs_steps` observations and all actions.
 
     Items: image (To,3,H,W) uint8, joints (To,16), raw_force (To,120,3), proprio (To,23) =
-    [arm_pose | joints], action (horizon,23)."""
+    [arm_pose | joints], action (horizon,23), and (To, ...) of each of `frame_arrays`: inputs
+    derived from the buffer, one row per buffer step (the net-force input)."""
 
     def __init__(self, buffer: ReplayBuffer, horizon: int, n_obs_steps: int, n_action_steps: int,
-                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True, use_privileged: bool = False):
+                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True, use_privileged: bool = False,
+                 frame_arrays: Optional[Mapping[str, np.ndarray]] = None):
         self.horizon, self.n_obs = horizon, n_obs_steps
         wanted = [k for k in POLICY_KEYS if use_image or k != "image"] + ([PRIVILEGED_KEY] if use_privileged else [])
         missing = [k for k in wanted if k not in buffer.keys()]
@@ -355,6 +357,11 @@ class PolicyDataset(torch.utils.data.Dataset):
             raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
         keys = wanted
         self.arrays = {k: buffer[k][:] for k in keys}  # numpy in memory
+        for k, arr in (frame_arrays or {}).items():
+            if k in self.arrays or len(arr) != buffer.n_steps:
+                raise ValueError(f"derived input {k!r}: needs a new name and {buffer.n_steps} rows, got {len(arr)}")
+            self.arrays[k] = np.asarray(arr, dtype=np.float32)
+        self.derived = tuple(frame_arrays or ())
         self.episode_ends = np.asarray(buffer.episode_ends)
         self.indices = sequence_indices(self.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
         if len(self.indices) == 0:
@@ -385,4 +392,6 @@ class PolicyDataset(torch.utils.data.Dataset):
                 "proprio": np.concatenate([a["arm_pose"], a["joints"]], axis=-1).astype(np.float32)}
         if PRIVILEGED_KEY in a:
             data[PRIVILEGED_KEY] = a[PRIVILEGED_KEY].astype(np.float32)
+        for k in self.derived:
+            data[k] = a[k]
         return data

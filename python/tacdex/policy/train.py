@@ -29,6 +29,7 @@ from torch import nn
 from .. import runstate
 from ..errors import InputError
 from ..runstate import atomic_save, atomic_write_text, save_figure
+from . import net_force_input
 from .config import PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
@@ -138,6 +139,8 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
         obs["image"] = raw["image"].to(device)
     if "privileged" in raw:
         obs["privileged"] = raw["privileged"].to(device)
+    if "net_force" in raw:
+        obs["net_force"] = raw["net_force"].to(device)
     if featurizer is not None:
         B, To = raw["joints"].shape[:2]
         feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, 120, 3).numpy())
@@ -240,8 +243,12 @@ def train(
     d = cfg.diffusion
     use_image = cfg.vision.backbone != "none"
     use_priv = cfg.privileged_dim > 0
-    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image, use_privileged=use_priv)
-    val_ds = (PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image, use_privileged=use_priv)
+    derived = ({"net_force": net_force_input.buffer_input(buffer, cfg.tactile.net_force_frames, hand)}
+               if cfg.tactile.net_force_frames else None)
+    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image, use_privileged=use_priv,
+                       frame_arrays=derived)
+    val_ds = (PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image, use_privileged=use_priv,
+                            frame_arrays=derived)
               if val_mask.any() else None)
     if use_priv and ds.arrays["privileged"].shape[-1] != cfg.privileged_dim:
         raise ValueError(f"privileged_dim={cfg.privileged_dim} but the data's privileged state has "

@@ -1,0 +1,95 @@
+"""The net-force input: the hand's net force and torque, averaged over the last K frames.
+
+Why it exists. On the touch task (sort: a block's mass, no visual cue) the deciding quantity
+is the weight the pads carry: the sum over all taxels of each taxel's force rotated by its
+sensor's pose. Measured on 100 DART demonstrations (session 6, `results/sort-net-force`):
+
+- a linear read-out of the core's `net_force` tells heavy from light on 82-85 % of the
+  frames around the weighing, against 70-77 % from the raw counts and 58-62 % from the
+  trained GAT embedding, whose pretraining (250 steps on CPU) predicts the net force with
+  an error of 62 counts where the two masses differ by about 12;
+- averaging it over the last 4-8 frames (the expert averages 10 readings) lifts that to
+  97-99 %: a single reading is ±0.4 N of sensor noise against a 1 N difference.
+
+A sum of rotated forces over 120 taxels is exact and cheap in the Rust core and slow for a
+network to learn at CPU budgets, and no policy can average noise it sees in two frames. So
+a tactile policy can read it directly: with `tactile.net_force_frames = K > 0`, every
+observation frame carries [net force (3) | net torque (3)] in the palm frame (feature units:
+raw counts / the layout's divisor; torque in those units times metres), each the mean over
+that frame and the K - 1 before it in the episode (fewer at its start). The same two
+functions serve training (`episode_windowed_mean` over a replay buffer) and rollouts
+(`NetForceHistory`, one frame per control step), so they agree exactly.
+
+It is an input beside the tactile encoder, not part of the paper's method; every tactile
+method gets it under the same setting, so comparing encoders stays fair (`tacdex bench`
+sets it for all tactile methods through `tactile_overrides`).
+"""
+from __future__ import annotations
+
+import collections
+from typing import Sequence
+
+import numpy as np
+
+KEYS = ("net_force", "net_torque")
+DIM = 6
+NAMES = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
+KINDS = ("tactile_force",) * 3 + ("tactile_torque",) * 3
+
+
+def frame_values(hand, joints: np.ndarray, raw_force: np.ndarray) -> np.ndarray:
+    """(N, 16) joints + (N, T, 3) raw counts -> (N, 6) [net force | net torque] per frame."""
+    joints = np.ascontiguousarray(joints, dtype=np.float64)
+    raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
+    f = hand.featurize(joints, raw_force, keys=list(KEYS))
+    return np.concatenate([np.asarray(f[k], dtype=np.float32).reshape(len(joints), 3) for k in KEYS], axis=1)
+
+
+def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int) -> np.ndarray:
+    """Per row, the mean of that row and the `frames - 1` rows before it, not crossing an
+    episode's start. values (N, D); episode_ends as in a replay buffer."""
+    if frames < 1:
+        raise ValueError(f"the net-force window must be >= 1 frame, got {frames}")
+    values = np.asarray(values, dtype=np.float64)
+    out = np.empty(values.shape, dtype=np.float32)
+    start = 0
+    for end in np.asarray(episode_ends, dtype=np.int64):
+        end = int(end)
+        seg = values[start:end]
+        c = np.concatenate([np.zeros((1,) + seg.shape[1:]), np.cumsum(seg, axis=0)])
+        i = np.arange(end - start)
+        lo = np.maximum(0, i - frames + 1)
+        out[start:end] = (c[i + 1] - c[lo]) / (i + 1 - lo)[:, None]
+        start = end
+    if start != len(values):
+        raise ValueError(f"episode_ends end at {start} but there are {len(values)} frames")
+    return out
+
+
+class NetForceHistory:
+    """The rollout side: push one frame's values per control step, get the window's mean."""
+
+    def __init__(self, frames: int):
+        if frames < 1:
+            raise ValueError(f"the net-force window must be >= 1 frame, got {frames}")
+        self.frames = frames
+        self.reset()
+
+    def reset(self) -> None:
+        self._window: collections.deque = collections.deque(maxlen=self.frames)
+
+    def push(self, value: np.ndarray) -> np.ndarray:
+        self._window.append(np.asarray(value, dtype=np.float64).reshape(DIM))
+        return np.mean(self._window, axis=0).astype(np.float32)
+
+
+def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarray:
+    """The net-force input of every step of a replay buffer (N, 6), windowed per episode."""
+    if hand is None:
+        from .obs_encoder import default_hand
+
+        hand = default_hand()
+    joints, raw = buffer["joints"], buffer["raw_force"]
+    n = buffer.n_steps
+    values = np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk]) for i in range(0, n, chunk)]) if n else np.zeros((0, DIM), np.float32)
+    return episode_windowed_mean(values, buffer.episode_ends, frames)

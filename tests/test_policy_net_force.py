@@ -1,0 +1,97 @@
+"""The net-force input (`tactile.net_force_frames`): the windowed mean in training equals the
+rollout's, it is the core's net force, a policy trained with it reads it, and bad settings
+are refused by name."""
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import tacdex
+from tacdex.policy import Policy, method_config, train
+from tacdex.policy import net_force_input
+from tacdex.policy.synthetic import synthetic_buffer
+
+torch.set_num_threads(1)
+
+TINY = ["train.threads=1", "train.batch_size=8", "train.lr_warmup_steps=2", "train.log_every=1",
+        "vision.image_size=(32,32)", "vision.crop_size=(28,28)", "vision.widths=(8,16)", "vision.feature_dim=16",
+        "unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16", "diffusion.num_inference_steps=4",
+        "tactile.encoder=hato", "tactile.net_force_frames=3"]
+
+
+def test_windowed_mean_is_causal_per_episode_and_matches_the_rollout_history():
+    rng = np.random.default_rng(0)
+    x = rng.normal(size=(11, 6))
+    ends = [4, 11]
+    m = net_force_input.episode_windowed_mean(x, ends, 3)
+    np.testing.assert_allclose(m[0], x[0], rtol=1e-6)
+    np.testing.assert_allclose(m[3], x[1:4].mean(0), rtol=1e-6)
+    np.testing.assert_allclose(m[4], x[4], rtol=1e-6)  # a new episode does not see the last one
+    np.testing.assert_allclose(m[5], x[4:6].mean(0), rtol=1e-6)
+    hist = net_force_input.NetForceHistory(3)
+    for start, end in ((0, 4), (4, 11)):
+        hist.reset()
+        online = np.stack([hist.push(v) for v in x[start:end]])
+        np.testing.assert_allclose(online, m[start:end], rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="end at 11 but there are 12"):
+        net_force_input.episode_windowed_mean(np.zeros((12, 6)), ends, 2)
+    with pytest.raises(ValueError, match=">= 1 frame"):
+        net_force_input.NetForceHistory(0)
+
+
+def test_frame_values_are_the_core_net_force_and_torque():
+    hand = tacdex.load_hand()
+    rng = np.random.default_rng(1)
+    joints = rng.uniform(-0.2, 0.8, (5, hand.num_joints))
+    raw = rng.integers(0, 300, (5, hand.num_taxels, 3)).astype(np.float64)
+    v = net_force_input.frame_values(hand, joints, raw)
+    f = hand.featurize(joints, raw)
+    np.testing.assert_allclose(v[:, :3], f["net_force"], rtol=1e-6)
+    np.testing.assert_allclose(v[:, 3:], f["net_torque"], rtol=1e-6)
+    assert abs(v[:, :3]).max() > 0.1  # not a trivially zero input
+
+
+def test_policy_trained_with_the_input_reads_it(tmp_path):
+    buf = synthetic_buffer(2, 12, image_size=(32, 32), seed=3)
+    cfg = method_config("hato", TINY + ["train.num_steps=2", "train.checkpoint_every=2"])
+    train(cfg, buf, tmp_path, progress=False)
+    norm = json.loads((tmp_path / "normalizer.json").read_text())
+    assert "net_force" in norm
+    pol = Policy.load(tmp_path, jit=False)
+    assert pol.model.obs_encoder.net_force_dim == 6
+
+    def run(scale):
+        pol.reset(seed=0)
+        out = []
+        for i in range(9):
+            obs = {k: buf[k][i] for k in ("image", "joints", "arm_pose")}
+            obs["raw_force"] = buf["raw_force"][i] * scale
+            out.append(pol.act(obs))
+        return np.array(out)
+
+    a = run(1.0)
+    with pytest.warns(RuntimeWarning, match="net_force.force"):  # four times the forces: outside the data
+        b = run(4.0)
+    assert not np.allclose(a, b)  # the forces reach the actions
+    # the window holds the last 3 frames: the input a rollout sees is the training one
+    pol.reset(seed=0)
+    for i in range(5):
+        pol.act({k: buf[k][i] for k in ("image", "joints", "arm_pose", "raw_force")})
+    expected = net_force_input.buffer_input(buf, 3)[4]
+    np.testing.assert_allclose(pol.history[-1]["net_force"].numpy(), expected, rtol=1e-4, atol=1e-5)
+
+
+def test_bad_settings_are_refused_by_name():
+    with pytest.raises(ValueError, match="net_force_frames must be >= 0"):
+        method_config("hato", ["tactile.net_force_frames=-1"])
+    with pytest.raises(ValueError, match="method 'dp' reads no touch"):
+        method_config("dp", ["tactile.net_force_frames=4"])
+
+
+def test_bench_gives_the_input_to_tactile_methods_only():
+    from tacdex.bench.config import make_config
+
+    c = make_config("small")
+    assert "tactile.net_force_frames=8" in c.tactile_overrides
+    assert make_config("tiny").tactile_overrides == ()
