@@ -1,0 +1,86 @@
+"""Which tactile quantity tells the touch task's hidden variable, frame by frame, offline.
+
+On a replay buffer of sort demonstrations (its `privileged[0]` is the heavy flag), for the
+frames at fixed episode steps around the weighing and the carry, a ridge read-out
+(standardised inputs, 5 folds by episode) of:
+
+- the core's net force (palm frame), and its vertical component alone;
+- the net force averaged over the last K frames (the policy's net-force input), with a
+  threshold at the midpoint of the class means at each step;
+- the per-sensor net forces, the raw counts summed per pad, the flat forces.
+
+    python benches/touch_probe.py --data out/exp/sort100_dart.zarr
+
+Prints accuracies (the share of frames whose class the read-out gets right; the majority
+class is printed beside them).
+"""
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+
+def ridge_accuracy(X: np.ndarray, y: np.ndarray, episode: np.ndarray, lam: float, folds: int = 5) -> float:
+    acc = []
+    for k in range(folds):
+        te = episode % folds == k
+        tr = ~te
+        mu, sd = X[tr].mean(0), X[tr].std(0) + 1e-8
+        Z = np.c_[(X - mu) / sd, np.ones(len(X))]
+        w = np.linalg.solve(Z[tr].T @ Z[tr] + lam * tr.sum() * np.eye(Z.shape[1]), Z[tr].T @ (2.0 * y[tr] - 1))
+        acc.append(np.mean((Z[te] @ w > 0) == y[te]))
+    return float(np.mean(acc))
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", required=True, help="replay buffer (zarr) of sort demonstrations")
+    p.add_argument("--windows", default="1,2,4,8,16")
+    a = p.parse_args()
+
+    import tacdex
+    from tacdex.policy import net_force_input
+    from tacdex.policy.replay_buffer import ReplayBuffer
+
+    buf = ReplayBuffer.open(a.data, verify=False)
+    ends = np.asarray(buf.episode_ends)
+    starts = np.r_[0, ends[:-1]]
+    joints, raw = buf["joints"][:].astype(np.float64), buf["raw_force"][:].astype(np.float64)
+    heavy = buf["privileged"][:, 0] > 0.5
+    episode = np.searchsorted(ends, np.arange(len(joints)), side="right")
+    step = np.arange(len(joints)) - starts[episode]
+    hand = tacdex.load_hand()
+    values = net_force_input.frame_values(hand, joints, raw)
+
+    print(f"{buf.n_episodes} episodes, heavy {heavy[starts].mean():.2f} of them")
+    for lo, hi, name in ((38, 45, "weighing, steps 38-44"), (46, 60, "carry, steps 46-59")):
+        sel = (step >= lo) & (step < hi)
+        f = hand.featurize(joints[sel], raw[sel], keys=["sensor_net_force", "flat_force"])
+        n = int(sel.sum())
+        inputs = {
+            "net force (3)": values[sel, :3],
+            "net force z (1)": values[sel, 2:3],
+            "per-sensor net force (24)": f["sensor_net_force"].reshape(n, -1),
+            "raw counts summed per pad (24)": raw[sel].reshape(n, hand.num_sensors, -1, 3).sum(2).reshape(n, -1),
+            "flat forces (360)": f["flat_force"].reshape(n, -1),
+        }
+        print(f"{name}: {n} frames; ridge read-out accuracy at L2 1 / 0.1 / 0.01")
+        for label, X in inputs.items():
+            accs = " ".join(f"{ridge_accuracy(X, heavy[sel], episode[sel], lam):.3f}" for lam in (1.0, 0.1, 0.01))
+            print(f"  {label:32s} {accs}")
+    print("net force z averaged over the last K frames, midpoint threshold per step")
+    steps = (36, 40, 44, 46, 50, 56)
+    print("  K   " + " ".join(f"step {s:>3d}" for s in steps))
+    for K in (int(k) for k in a.windows.split(",")):
+        m = net_force_input.episode_windowed_mean(values, ends, K)[:, 2]
+        row = []
+        for s in steps:
+            sel = step == s
+            thr = (m[sel & heavy].mean() + m[sel & ~heavy].mean()) / 2
+            row.append(f"{np.mean((m[sel] < thr) == heavy[sel]):8.2f}")
+        print(f"  {K:<3d} " + " ".join(row))
+
+
+if __name__ == "__main__":
+    main()
