@@ -51,8 +51,15 @@ def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
     if needs:
         from tacdex.policy import build_model
 
-        groups = {g["name"]: g for g in param_groups(build_model(cfg), cfg)}
+        fresh = build_model(cfg)
+        groups = {g["name"]: g for g in param_groups(fresh, cfg)}
         assert groups["tactile"]["lr"] == 1e-5 and groups["policy"]["lr"] == cfg.train.lr
+        slow = {id(q) for q in groups["tactile"]["params"]}
+        enc = fresh.obs_encoder.tactile
+        # what the checkpoint filled trains slowly; a GAT encoder's new projection at the policy's rate
+        assert slow == {id(q) for q in enc.pretrained_part().parameters()}
+        if hasattr(enc, "proj"):
+            assert not slow & {id(q) for q in enc.proj.parameters()}
 
 
 def test_pretrained_encoder_is_loaded(buf, gat_ckpt):

@@ -22,6 +22,11 @@ class TactileEncoder(nn.Module):
     out_dim: int = 0
     name: str = ""
 
+    def pretrained_part(self) -> nn.Module:
+        """The part a pretraining checkpoint initialises (the policy trains it at
+        `tactile.lr`, the rest at the policy's rate): the whole encoder unless overridden."""
+        return self
+
     def _check(self, tac: dict) -> None:
         missing = [k for k in self.input_keys if k not in tac]
         if missing:
@@ -73,6 +78,10 @@ class GATTactileEncoder(TactileEncoder):
         self.proj = nn.Linear(flat, proj_dim) if proj_dim else nn.Identity()
         self.out_dim = proj_dim or flat
         self.node_dim = self.gat.out_dim
+
+    def pretrained_part(self) -> nn.Module:
+        """What `load_pretrained` fills: the GAT (the projection is new, trained with the policy)."""
+        return self.gat
 
     def node_embeddings(self, tac: dict) -> torch.Tensor:
         self._check(tac)

@@ -165,15 +165,20 @@ def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames
 
 
 def param_groups(model, cfg: PolicyConfig) -> list[dict]:
+    """The policy's rate for everything but the tactile encoder's pretrained part, which
+    trains at `tactile.lr` (default 1e-5 when pretrained, as adaptac-dex). Only what the
+    checkpoint filled gets the small rate: a GAT encoder's projection to the policy is new,
+    and at 1e-5 it would stay the random map it was initialised as."""
     enc = model.obs_encoder.tactile
     lr = cfg.train.lr
     t_lr = cfg.tactile.lr if cfg.tactile.lr is not None else (1e-5 if cfg.tactile.pretrained else lr)
-    enc_ids = {id(p) for p in enc.parameters()} if enc is not None else set()
-    rest = [p for p in model.parameters() if p.requires_grad and id(p) not in enc_ids]
+    slow = enc if (enc is not None and not cfg.tactile.pretrained) else (enc.pretrained_part() if enc is not None else None)
+    slow_ids = {id(p) for p in slow.parameters()} if slow is not None else set()
+    rest = [p for p in model.parameters() if p.requires_grad and id(p) not in slow_ids]
     groups = [{"params": rest, "lr": lr, "name": "policy"}]
-    enc_params = [p for p in enc.parameters() if p.requires_grad] if enc is not None else []
-    if enc_params:
-        groups.append({"params": enc_params, "lr": t_lr, "name": "tactile"})
+    slow_params = [p for p in slow.parameters() if p.requires_grad] if slow is not None else []
+    if slow_params:
+        groups.append({"params": slow_params, "lr": t_lr, "name": "tactile"})
     return groups
 
 
