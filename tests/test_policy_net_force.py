@@ -2,6 +2,7 @@
 rollout's, it is the core's net force, a policy trained with it reads it, and bad settings
 are refused by name."""
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -33,11 +34,20 @@ def test_windowed_mean_is_causal_per_episode_and_matches_the_rollout_history():
     for start, end in ((0, 4), (4, 11)):
         hist.reset()
         online = np.stack([hist.push(v) for v in x[start:end]])
-        np.testing.assert_allclose(online, m[start:end], rtol=1e-5, atol=1e-6)
+        np.testing.assert_allclose(online, net_force_input.compress(m[start:end]), rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="end at 11 but there are 12"):
         net_force_input.episode_windowed_mean(np.zeros((12, 6)), ends, 2)
     with pytest.raises(ValueError, match=">= 1 frame"):
         net_force_input.NetForceHistory(0)
+
+
+def test_compression_is_odd_monotone_and_widens_small_forces():
+    x = np.array([[-15.0, -0.28, -0.05, 0.0, 0.05, 15.0]]).T * np.ones((1, 6))
+    y = net_force_input.compress(x)
+    np.testing.assert_allclose(net_force_input.compress(-x), -y, rtol=1e-6)
+    assert np.all(np.diff(y[:, 2]) > 0)
+    # the two masses' loads (0.05, 0.28 units) differ by a tenth of the range to 15 units, not 2 %
+    assert (y[2, 2] - y[1, 2]) / (y[5, 2] - y[0, 2]) > 0.09
 
 
 def test_frame_values_are_the_core_net_force_and_torque():
@@ -71,7 +81,8 @@ def test_policy_trained_with_the_input_reads_it(tmp_path):
         return np.array(out)
 
     a = run(1.0)
-    with pytest.warns(RuntimeWarning, match="net_force.force"):  # four times the forces: outside the data
+    with warnings.catch_warnings():  # four times the forces may leave the training range
+        warnings.simplefilter("ignore", RuntimeWarning)
         b = run(4.0)
     assert not np.allclose(a, b)  # the forces reach the actions
     # the window holds the last 3 frames: the input a rollout sees is the training one

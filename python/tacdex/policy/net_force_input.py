@@ -20,6 +20,14 @@ that frame and the K - 1 before it in the episode (fewer at its start). The same
 functions serve training (`episode_windowed_mean` over a replay buffer) and rollouts
 (`NetForceHistory`, one frame per control step), so they agree exactly.
 
+The values are compressed by a signed logarithm, sign(x) log(1 + |x| / s), with s = 0.1 for
+the force (5 counts at the PaXini divisor) and 0.005 for the torque, before the policy's
+range normaliser sees them. Without it the normaliser's range is set by the squeeze of the
+grasp (net force z up to 15 units) while the two masses differ by 0.23 units in the carry:
+0.03 of the normalised range, which the policy trained on it ignored (sort: 16/50, every
+failure but one the wrong zone or a missed zone; session 6). After the logarithm the gap is
+about ten times wider.
+
 It is an input beside the tactile encoder, not part of the paper's method; every tactile
 method gets it under the same setting, so comparing encoders stays fair (`tacdex bench`
 sets it for all tactile methods through `tactile_overrides`).
@@ -35,10 +43,19 @@ KEYS = ("net_force", "net_torque")
 DIM = 6
 NAMES = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
 KINDS = ("tactile_force",) * 3 + ("tactile_torque",) * 3
+#: the signed logarithm's scale per component (feature units; torque: units times metres)
+LOG_SCALE = np.array([0.1] * 3 + [0.005] * 3)
+
+
+def compress(values: np.ndarray) -> np.ndarray:
+    """sign(x) log(1 + |x| / s) per component (see the module docstring)."""
+    v = np.asarray(values, dtype=np.float64)
+    return (np.sign(v) * np.log1p(np.abs(v) / LOG_SCALE)).astype(np.float32)
 
 
 def frame_values(hand, joints: np.ndarray, raw_force: np.ndarray) -> np.ndarray:
-    """(N, 16) joints + (N, T, 3) raw counts -> (N, 6) [net force | net torque] per frame."""
+    """(N, 16) joints + (N, T, 3) raw counts -> (N, 6) [net force | net torque] per frame
+    (not compressed: the window averages forces, then `compress` applies)."""
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
     f = hand.featurize(joints, raw_force, keys=list(KEYS))
@@ -67,7 +84,8 @@ def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frame
 
 
 class NetForceHistory:
-    """The rollout side: push one frame's values per control step, get the window's mean."""
+    """The rollout side: push one frame's values per control step, get the window's
+    compressed mean (what `buffer_input` gives for that step in training)."""
 
     def __init__(self, frames: int):
         if frames < 1:
@@ -80,11 +98,12 @@ class NetForceHistory:
 
     def push(self, value: np.ndarray) -> np.ndarray:
         self._window.append(np.asarray(value, dtype=np.float64).reshape(DIM))
-        return np.mean(self._window, axis=0).astype(np.float32)
+        return compress(np.mean(self._window, axis=0))
 
 
 def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarray:
-    """The net-force input of every step of a replay buffer (N, 6), windowed per episode."""
+    """The net-force input of every step of a replay buffer (N, 6): windowed per episode,
+    then compressed."""
     if hand is None:
         from .obs_encoder import default_hand
 
@@ -92,4 +111,4 @@ def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarra
     joints, raw = buffer["joints"], buffer["raw_force"]
     n = buffer.n_steps
     values = np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk]) for i in range(0, n, chunk)]) if n else np.zeros((0, DIM), np.float32)
-    return episode_windowed_mean(values, buffer.episode_ends, frames)
+    return compress(episode_windowed_mean(values, buffer.episode_ends, frames))
