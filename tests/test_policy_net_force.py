@@ -96,8 +96,20 @@ def test_policy_trained_with_the_input_reads_it(tmp_path):
 def test_bad_settings_are_refused_by_name():
     with pytest.raises(ValueError, match="net_force_frames must be >= 0"):
         method_config("hato", ["tactile.net_force_frames=-1"])
-    with pytest.raises(ValueError, match="method 'dp' reads no touch"):
-        method_config("dp", ["tactile.net_force_frames=4"])
+
+
+def test_a_policy_without_a_tactile_encoder_can_read_the_net_force(tmp_path):
+    """proprio + net force only: the baseline row that shows what six numbers of touch give."""
+    buf = synthetic_buffer(2, 12, image_size=(32, 32), seed=3)
+    extra = [o for o in TINY if not o.startswith("tactile.encoder")]
+    cfg = method_config("dp-proprio", extra + ["train.num_steps=2", "train.checkpoint_every=2"])
+    train(cfg, buf, tmp_path, progress=False)
+    pol = Policy.load(tmp_path, jit=False)
+    assert pol.model.obs_encoder.tactile is None and pol.model.obs_encoder.net_force_dim == 6
+    with pytest.raises(KeyError, match="raw_force"):
+        pol.act({k: buf[k][0] for k in ("joints", "arm_pose")})
+    pol.reset()
+    assert np.isfinite(pol.act({k: buf[k][0] for k in ("joints", "arm_pose", "raw_force")})).all()
 
 
 def test_bench_gives_the_input_to_tactile_methods_only():

@@ -114,6 +114,9 @@ class TrainConfig:
     # keyframe weighting (policy/keyframes.py): windows where a proprio-only copycat predictor
     # errs are drawn up to 1 + boost times as often; 0 = uniform windows (the published setting)
     keyframe_boost: float = 0.0
+    # std of Gaussian noise added to the normalised proprioception in training (0: none):
+    # blurs the small per-episode differences a policy can otherwise memorise an episode by
+    proprio_noise: float = 0.0
     seed: int = 42
     num_workers: int = 0
     checkpoint_every: int = 500
@@ -178,12 +181,12 @@ class PolicyConfig:
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
-        if self.tactile.net_force_frames and self.tactile.encoder is None:
-            raise ValueError(f"tactile.net_force_frames={self.tactile.net_force_frames} needs a tactile method: "
-                             f"method {self.method!r} reads no touch")
+        if self.train.proprio_noise < 0:
+            raise ValueError(f"train.proprio_noise must be >= 0, got {self.train.proprio_noise}")
         if self.privileged_dim < -1:
             raise ValueError(f"privileged_dim must be >= 0 (or -1: from the data), got {self.privileged_dim}")
-        if v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio and not self.privileged_dim:
+        if (v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio and not self.privileged_dim
+                and not self.tactile.net_force_frames):
             raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
 
 

@@ -70,6 +70,8 @@ class Policy:
         self.use_privileged = self.cfg.privileged_dim > 0
         k = self.cfg.tactile.net_force_frames
         self.net_force = net_force_input.NetForceHistory(k) if k else None
+        # the net-force input reads the forces even without a tactile encoder
+        self._hand = self.featurizer if self.featurizer is not None else TactileFeaturizer((), hand)
         norms = model.normalizer.norms
         self._monitored = (["proprio"] + (["privileged"] if self.use_privileged else [])
                            + (["net_force"] if self.net_force is not None else []))
@@ -129,7 +131,8 @@ class Policy:
 
     # -- observation -> per-frame tensors -------------------------------------------------
     def _frame(self, obs: Mapping[str, np.ndarray]) -> dict:
-        need = (("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if self.featurizer else ())
+        reads_force = self.featurizer is not None or self.net_force is not None
+        need = (("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if reads_force else ())
                 + (("privileged",) if self.use_privileged else ()))
         for k in need:
             if k not in obs:
@@ -140,7 +143,7 @@ class Policy:
         if self.use_privileged:
             frame["privileged"] = torch.from_numpy(np.asarray(obs["privileged"], dtype=np.float32).reshape(self.cfg.privileged_dim))
         raw = None
-        if self.featurizer is not None:
+        if reads_force:
             raw = np.asarray(obs["raw_force"], dtype=np.float32).reshape(1, 120, 3)
             if self.ablation == "force":
                 raw = np.zeros_like(raw)
@@ -149,7 +152,7 @@ class Policy:
                 self._joints_ref = joints.copy()
             # the spatial ablation freezes the sensor poses: the net force rotates with the first frame's
             nf_joints = self._joints_ref if self.ablation == "spatial" else joints
-            value = net_force_input.frame_values(self.featurizer.hand, nf_joints[None], raw)[0]
+            value = net_force_input.frame_values(self._hand.hand, nf_joints[None], raw)[0]
             frame["net_force"] = torch.from_numpy(self.net_force.push(value))
         with torch.inference_mode():
             self.monitor.update(torch.cat([self.model.normalizer.normalize(k, frame[k]) for k in self._monitored]).numpy())
