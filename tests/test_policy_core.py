@@ -430,3 +430,20 @@ def test_vision_options_build_and_keep_shapes():
 
     with pytest.raises(ValueError, match="vision.pool"):
         method_config("dp", ["vision.pool=max"])
+
+
+def test_proprio_noise_is_drawn_in_training_only():
+    model = _tiny_model(["train.proprio_noise=0.5"])
+    img = torch.randint(0, 255, (3, 3, 32, 32), dtype=torch.uint8)
+    proprio = torch.randn(3, 23)
+    with torch.no_grad():
+        a, b = model.frame_features(img, None, proprio), model.frame_features(img, None, proprio)
+        torch.testing.assert_close(a, b)  # eval: no noise
+        model.train()
+        c = model.frame_features(img, None, proprio)
+        model.eval()
+    width = model.obs_encoder.proprio_dim
+    delta = (c - a)[:, -width:]
+    assert 0.3 < float(delta.std()) < 0.7  # the noise is on the proprio part, at its std
+    with pytest.raises(ValueError, match="proprio_noise must be >= 0"):
+        _tiny_model(["train.proprio_noise=-1"])
