@@ -118,3 +118,21 @@ def test_bench_gives_the_input_to_tactile_methods_only():
     c = make_config("small")
     assert "tactile.net_force_frames=8" in c.tactile_overrides
     assert make_config("tiny").tactile_overrides == ()
+
+
+def test_the_gain_scales_the_normalised_input_only():
+    from tacdex.policy import build_model
+
+    feats = {}
+    for gain in (1.0, 3.0):
+        cfg = method_config("dp-proprio", ["tactile.net_force_frames=2", f"tactile.net_force_gain={gain}",
+                                           "unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16"])
+        model = build_model(cfg).eval()
+        rng = np.random.default_rng(0)
+        model.normalizer.fit({"action": rng.normal(size=(20, 23)).astype(np.float32),
+                              "proprio": rng.normal(size=(20, 23)).astype(np.float32),
+                              "net_force": rng.normal(size=(20, 6)).astype(np.float32)})
+        with torch.no_grad():
+            feats[gain] = model.frame_features(None, None, torch.ones(2, 23), net_force=torch.full((2, 6), 0.7))
+    torch.testing.assert_close(feats[3.0][:, :23], feats[1.0][:, :23])
+    torch.testing.assert_close(feats[3.0][:, 23:], 3.0 * feats[1.0][:, 23:])

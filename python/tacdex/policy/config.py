@@ -93,6 +93,10 @@ class TactileConfig:
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
+    # the normalised net-force input is multiplied by this: at 1 the two masses differ by 0.26
+    # of its range and the U-Net ignored it (swapping it changed no decision); at 8 it is read
+    # (benches/net_force_probe.py)
+    net_force_gain: float = 1.0
 
 
 @dataclass

@@ -97,7 +97,7 @@ class DiffusionPolicyModel(nn.Module):
             if net_force is None:
                 raise ValueError("this policy reads the net-force input (tactile.net_force_frames > 0): "
                                  "the observation needs 'net_force'")
-            nf_n = self.normalizer.normalize("net_force", net_force)
+            nf_n = self.normalizer.normalize("net_force", net_force) * self.cfg.tactile.net_force_gain
         return self.obs_encoder(image, tactile, proprio_n, priv_n, nf_n)
 
     def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
