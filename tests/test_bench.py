@@ -25,6 +25,10 @@ def test_every_stage_leaves_its_outputs(tiny_run):
     assert (out / "demos" / "flip.zarr").exists()
     for m in cfg.methods:
         assert (out / "policies" / "flip" / m / "policy.pt").exists()
+    # the tactile methods get `tactile_overrides`, the others not
+    frames = {m: json.loads((out / "policies" / "flip" / m / "config.json").read_text())["tactile"]["net_force_frames"]
+              for m in ("ours", "dp", "privileged")}
+    assert frames == {"ours": 2, "dp": 0, "privileged": 0}
     for name in ("results.md", "results.json", "table_I.png", "table_II.png", "table_III.png", "bench_config.json", "timings.json"):
         assert (out / name).stat().st_size > 0, name
     md = (out / "results.md").read_text()

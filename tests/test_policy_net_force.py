@@ -117,7 +117,8 @@ def test_bench_gives_the_input_to_tactile_methods_only():
 
     c = make_config("small")
     assert "tactile.net_force_frames=8" in c.tactile_overrides
-    assert make_config("tiny").tactile_overrides == ()
+    assert make_config("tiny").tactile_overrides == ("tactile.net_force_frames=2",)  # the tiny bench runs the path
+    assert make_config("demo").tactile_overrides == ()
 
 
 def test_the_gain_scales_the_normalised_input_only():

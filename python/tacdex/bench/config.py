@@ -157,7 +157,8 @@ SCALES: dict[str, BenchConfig] = {
         pretrain_batch=16, byol_steps=0, demos=2, train_steps=3, train_batch=4,
         policy_overrides=("vision.widths=(8,16,16,32)", "unet.down_dims=(16,32,64)", "train.lr_warmup_steps=1",
                           "train.checkpoint_every=3", "diffusion.num_inference_steps=2"),
-        eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1),
+        eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1,
+        tactile_overrides=("tactile.net_force_frames=2",)),
     # make demo: the perception task, vision DP beside the three baseline rows; no tactile
     # method, so no play data or pretraining (the tiny bench in the tests covers those)
     "demo": BenchConfig(
@@ -165,9 +166,9 @@ SCALES: dict[str, BenchConfig] = {
         train_steps=1000, eval_episodes=20, generalisation_tasks=(), generalisation_methods=(), generalisation_episodes=0),
     # DART noise: without it the privileged policy on sort drifted and followed its drift to the
     # wrong zone (15/30); with 1 cm it completed 28/30 (docs/bench.md, session 5)
-    # the net-force input over 8 frames: ours on sort went from 13/30 (chance) without it to
-    # the figures in results/sort-net-force (session 6)
-    "small": BenchConfig(demo_noise_m=0.01, tactile_overrides=("tactile.net_force_frames=8",)),
+    # the net-force input over 8 frames, at gain 8: the only setting in which a tactile policy
+    # was shown to decide sort by touch (results/sort-net-force, session 6)
+    "small": BenchConfig(demo_noise_m=0.01, tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8")),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
