@@ -447,3 +447,21 @@ def test_proprio_noise_is_drawn_in_training_only():
     assert 0.3 < float(delta.std()) < 0.7  # the noise is on the proprio part, at its std
     with pytest.raises(ValueError, match="proprio_noise must be >= 0"):
         _tiny_model(["train.proprio_noise=-1"])
+
+
+def test_feature_dropout_acts_on_the_encoders_in_training_only():
+    model = _tiny_model(["train.feature_dropout=0.5"])
+    img = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
+    proprio = torch.randn(4, 23)
+    vis = model.obs_encoder.vision.out_dim
+    with torch.no_grad():
+        a = model.frame_features(img, None, proprio)
+        assert (a[:, :vis] != 0).float().mean() > 0.9  # eval: nothing dropped
+        model.train()
+        torch.manual_seed(0)
+        c = model.frame_features(img, None, proprio)
+        model.eval()
+    assert 0.3 < float((c[:, :vis] == 0).float().mean()) < 0.7  # about half the vision features dropped
+    torch.testing.assert_close(c[:, vis:], a[:, vis:])  # proprio untouched
+    with pytest.raises(ValueError, match="feature_dropout must be in"):
+        _tiny_model(["train.feature_dropout=1"])

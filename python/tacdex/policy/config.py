@@ -121,6 +121,9 @@ class TrainConfig:
     # std of Gaussian noise added to the normalised proprioception in training (0: none):
     # blurs the small per-episode differences a policy can otherwise memorise an episode by
     proprio_noise: float = 0.0
+    # dropout on the vision and tactile encoders' features in training (0: none): makes
+    # recalling a demonstration from high-dimensional inputs harder than reading the cue
+    feature_dropout: float = 0.0
     seed: int = 42
     num_workers: int = 0
     checkpoint_every: int = 500
@@ -185,6 +188,8 @@ class PolicyConfig:
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
+        if not 0 <= self.train.feature_dropout < 1:
+            raise ValueError(f"train.feature_dropout must be in [0, 1), got {self.train.feature_dropout}")
         if self.train.proprio_noise < 0:
             raise ValueError(f"train.proprio_noise must be >= 0, got {self.train.proprio_noise}")
         if self.privileged_dim < -1:

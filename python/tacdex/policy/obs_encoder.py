@@ -108,6 +108,7 @@ class ObsEncoder(nn.Module):
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
         self.privileged_dim = int(cfg.privileged_dim)
+        self.dropout = nn.Dropout(cfg.train.feature_dropout) if cfg.train.feature_dropout else nn.Identity()
         self.net_force_dim = net_force_input.DIM if cfg.tactile.net_force_frames else 0
         self.feature_dim = (
             (self.vision.out_dim if self.vision is not None else 0)
@@ -123,11 +124,11 @@ class ObsEncoder(nn.Module):
         if self.vision is not None:
             if image is None:
                 raise ValueError("this policy has a vision backbone: the observation needs an 'image'")
-            parts.append(self.vision(image))
+            parts.append(self.dropout(self.vision(image)))
         if self.tactile is not None:
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
-            parts.append(self.tactile({k: tactile[k] for k in self.tactile_keys}))
+            parts.append(self.dropout(self.tactile({k: tactile[k] for k in self.tactile_keys})))
         if self.use_proprio:
             parts.append(proprio_n)
         if self.privileged_dim:
