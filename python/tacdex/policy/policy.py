@@ -18,7 +18,8 @@ privileged baseline only. With the net-force input (`tactile.net_force_frames` =
 call adds its frame's net force and torque to a window of the last K, so `act` must be
 called at every control step (as the data were recorded), not only when a chunk is due.
 
-Range monitor: every frame's normalised proprioception (and privileged state) is checked
+Range monitor: every frame's normalised proprioception (and privileged state, and the
+net-force input) is checked
 against the training range [-1, 1]; `range_report()` says how many frames left it and by
 how much, per dim, and the first frame of an episode beyond 3 warns with the dims' names.
 A policy extrapolating in closed loop is the usual cause of a policy that fits its
@@ -71,7 +72,7 @@ class Policy:
         k = self.cfg.tactile.net_force_frames
         self.net_force = net_force_input.NetForceHistory(k) if k else None
         # the net-force input reads the forces even without a tactile encoder
-        self._hand = self.featurizer if self.featurizer is not None else TactileFeaturizer((), hand)
+        self._hand_source = self.featurizer if self.featurizer is not None else TactileFeaturizer((), hand)
         norms = model.normalizer.norms
         self._monitored = (["proprio"] + (["privileged"] if self.use_privileged else [])
                            + (["net_force"] if self.net_force is not None else []))
@@ -152,7 +153,7 @@ class Policy:
                 self._joints_ref = joints.copy()
             # the spatial ablation freezes the sensor poses: the net force rotates with the first frame's
             nf_joints = self._joints_ref if self.ablation == "spatial" else joints
-            value = net_force_input.frame_values(self._hand.hand, nf_joints[None], raw)[0]
+            value = net_force_input.frame_values(self._hand_source.hand, nf_joints[None], raw)[0]
             frame["net_force"] = torch.from_numpy(self.net_force.push(value))
         with torch.inference_mode():
             self.monitor.update(torch.cat([self.model.normalizer.normalize(k, frame[k]) for k in self._monitored]).numpy())

@@ -172,7 +172,7 @@ def param_groups(model, cfg: PolicyConfig) -> list[dict]:
     enc = model.obs_encoder.tactile
     lr = cfg.train.lr
     t_lr = cfg.tactile.lr if cfg.tactile.lr is not None else (1e-5 if cfg.tactile.pretrained else lr)
-    slow = enc if (enc is not None and not cfg.tactile.pretrained) else (enc.pretrained_part() if enc is not None else None)
+    slow = None if enc is None else (enc.pretrained_part() if cfg.tactile.pretrained else enc)
     slow_ids = {id(p) for p in slow.parameters()} if slow is not None else set()
     rest = [p for p in model.parameters() if p.requires_grad and id(p) not in slow_ids]
     groups = [{"params": rest, "lr": lr, "name": "policy"}]
