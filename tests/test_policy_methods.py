@@ -80,6 +80,33 @@ def test_pretrained_encoder_is_loaded(buf, gat_ckpt):
         method_config("dp", pretrained=str(gat_ckpt[0]))
 
 
+def test_frozen_encoder_trains_its_head_on_cached_features(buf, gat_ckpt, tmp_path):
+    """tactile.freeze: the GAT keeps its pretrained weights, the projection trains, and the
+    cached features give what the live encoder gives (float16 rounding only)."""
+    from tacdex.policy import build_model
+    from tacdex.policy.train import frozen_tactile_features
+
+    cfg = method_config("ours", TINY + ["train.num_steps=3", "tactile.freeze=true", "train.ema=false"], pretrained=str(gat_ckpt[0]))
+    torch.manual_seed(cfg.train.seed)  # as train() does before it builds the model
+    start = build_model(cfg).obs_encoder.tactile
+    r = train(cfg, buf, tmp_path, progress=False)
+    assert r["tactile_cached"]
+    enc = r["model"].obs_encoder.tactile
+    for k, v in gat_ckpt[1].items():
+        assert torch.equal(enc.gat.state_dict()[k], v), k
+    assert all(p.requires_grad for p in enc.proj.parameters())
+    assert not torch.equal(enc.proj.weight, start.proj.weight)
+    feat = TactileFeaturizer(enc.input_keys)
+    arrays = {"joints": buf["joints"][:8], "raw_force": buf["raw_force"][:8]}
+    cache = frozen_tactile_features(enc, feat, arrays, torch.device("cpu"), chunk=3)
+    assert cache.dtype == np.float16 and cache.shape == (8, enc.proj.in_features)
+    tac = {k: torch.from_numpy(v).float() for k, v in feat(arrays["joints"], arrays["raw_force"]).items() if k in enc.input_keys}
+    with torch.no_grad():
+        live = enc(tac)
+        cached = enc.head(torch.from_numpy(cache).float())
+    torch.testing.assert_close(cached, live, rtol=2e-2, atol=2e-3 * float(live.abs().max()))
+
+
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
     r = train(method_config("hato", TINY + ["train.num_steps=1"]), buf, tmp_path, progress=False)
     enc = r["model"].obs_encoder.tactile

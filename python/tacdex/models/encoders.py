@@ -27,8 +27,19 @@ class TactileEncoder(nn.Module):
 
     def pretrained_part(self) -> nn.Module:
         """The part a pretraining checkpoint initialises (the policy trains it at
-        `tactile.lr`, the rest at the policy's rate): the whole encoder unless overridden."""
+        `tactile.lr`, the rest at the policy's rate, and `tactile.freeze` freezes it): the
+        whole encoder unless overridden."""
         return self
+
+    # forward(tac) == head(frozen_features(tac)); frozen_features reads only the
+    # pretrained part, so with that part frozen, training can compute it once per frame
+    def frozen_features(self, tac: dict) -> torch.Tensor:
+        """What the pretrained part makes of `tac`: (B, F)."""
+        return self(tac)
+
+    def head(self, z: torch.Tensor) -> torch.Tensor:
+        """The rest of the encoder on `frozen_features`' output: (B, F) -> (B, out_dim)."""
+        return z
 
     def _check(self, tac: dict) -> None:
         missing = [k for k in self.input_keys if k not in tac]
@@ -101,9 +112,14 @@ class GATTactileEncoder(TactileEncoder):
         self._check(tac)
         return self.gat(gat_node_features(tac, self.feature, self.layout))
 
+    def frozen_features(self, tac: dict) -> torch.Tensor:
+        return self.node_embeddings(tac).flatten(1)
+
+    def head(self, z: torch.Tensor) -> torch.Tensor:
+        return self.proj(z)
+
     def forward(self, tac: dict) -> torch.Tensor:
-        z = self.node_embeddings(tac)
-        return self.proj(z.flatten(1))
+        return self.head(self.frozen_features(tac))
 
 
 # ----------------------------------------------------------------------------- HATO

@@ -101,6 +101,8 @@ class TactileConfig:
     pretrained: Optional[str] = None  # encoder checkpoint from `tacdex pretrain`
     require_pretrained: bool = False  # the method is defined with a pretrained encoder
     pretraining_variant: Optional[str] = None  # "lf+nf", "lf", "nf": which pretraining it expects
+    # the encoder's pretrained part (the GAT of the GAT encoders, the whole of the others)
+    # is not trained; training then computes its output once per frame (train.py)
     freeze: bool = False
     lr: Optional[float] = None  # None: 1e-5 with a pretrained encoder (adaptac-dex), else train.lr
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K

@@ -117,6 +117,6 @@ def build_model(cfg: PolicyConfig, load_pretrained: bool = True):
     if enc is not None and load_pretrained:
         load_pretrained_encoder(enc, cfg)
     if enc is not None and cfg.tactile.freeze:
-        for p in enc.parameters():
+        for p in enc.pretrained_part().parameters():
             p.requires_grad_(False)
     return DiffusionPolicyModel(cfg, enc)

@@ -110,14 +110,15 @@ class DiffusionPolicyModel(nn.Module):
         return self.obs_encoder(image, tactile, proprio_n, priv_n, nf_n, clock_n)
 
     def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
-        """obs: image (B,To,3,H,W), proprio (B,To,P_dim), tactile {k: (B,To,...)}, privileged
-        (B,To,P), net_force (B,To,6), clock (B,To,1) -> (B, To*F)."""
+        """obs: image (B,To,3,H,W), proprio (B,To,P_dim), tactile {k: (B,To,...)} or the frozen
+        encoder's cached features (B,To,F), privileged (B,To,P), net_force (B,To,6), clock
+        (B,To,1) -> (B, To*F)."""
         proprio = obs["proprio"]
         B, To = proprio.shape[:2]
         flat = lambda x: None if x is None else x.reshape(B * To, *x.shape[2:])  # noqa: E731
         image = flat(obs.get("image"))
         tac = obs.get("tactile")
-        tac = None if tac is None else {k: flat(v) for k, v in tac.items()}
+        tac = flat(tac) if tac is None or isinstance(tac, torch.Tensor) else {k: flat(v) for k, v in tac.items()}
         f = self.frame_features(image, tac, flat(proprio), flat(obs.get("privileged")), flat(obs.get("net_force")),
                                 flat(obs.get(clock_input.KEY)))
         return f.reshape(B, To * f.shape[-1])

@@ -123,7 +123,8 @@ class ObsEncoder(nn.Module):
     def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
                 privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None,
                 clock_n: Optional[torch.Tensor] = None) -> torch.Tensor:
-        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)}, proprio_n (N,proprio_dim),
+        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)} (or the tactile
+        encoder's `frozen_features` (N,F), computed beforehand), proprio_n (N,proprio_dim),
         privileged_n (N,P), net_force_n (N,6) and clock_n (N,1) already normalised. Returns (N, feature_dim)."""
         parts = []
         if self.vision is not None:
@@ -133,7 +134,10 @@ class ObsEncoder(nn.Module):
         if self.tactile is not None:
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
-            parts.append(self.dropout(self.tactile({k: tactile[k] for k in self.tactile_keys})))
+            if isinstance(tactile, torch.Tensor):  # frozen_features computed once (training a frozen encoder)
+                parts.append(self.dropout(self.tactile.head(tactile)))
+            else:
+                parts.append(self.dropout(self.tactile({k: tactile[k] for k in self.tactile_keys})))
         if self.use_proprio:
             parts.append(proprio_n)
         if self.privileged_dim:

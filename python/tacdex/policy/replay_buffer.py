@@ -373,6 +373,13 @@ class PolicyDataset(torch.utils.data.Dataset):
         if len(self.indices) == 0:
             raise ValueError(f"no training windows: episodes too short for horizon {horizon} or none selected")
 
+    def attach_frame_cache(self, key: str, arr: np.ndarray) -> None:
+        """A per-frame array (one row per buffer step) that items carry as they are, neither
+        converted nor normalised: e.g. a frozen encoder's features, kept in float16."""
+        if key in self.arrays or len(arr) != len(self.arrays["action"]):
+            raise ValueError(f"frame cache {key!r}: needs a new name and {len(self.arrays['action'])} rows, got {len(arr)}")
+        self.arrays[key] = arr
+
     def __len__(self) -> int:
         return len(self.indices)
 

@@ -39,6 +39,8 @@ from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_dat
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"
+# the frozen tactile encoder's features, one row per frame (frozen_tactile_features)
+TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
 RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every")
@@ -143,12 +145,38 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
     for key in ("net_force", clock_input.KEY):
         if key in raw:
             obs[key] = raw[key].to(device)
-    if featurizer is not None:
+    if TACTILE_CACHE_KEY in raw:
+        obs["tactile"] = raw[TACTILE_CACHE_KEY].float().to(device)
+    elif featurizer is not None:
         B, To = raw["joints"].shape[:2]
         feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy())
         obs["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]).to(device)
                           for k, v in feats.items() if k in featurizer.keys}
     return {"obs": obs, "action": raw["action"].to(device)}
+
+
+@torch.no_grad()
+def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray], device: torch.device,
+                            chunk: int = 256) -> np.ndarray:
+    """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force), (N, F) float16.
+
+    With the pretrained part frozen, a training step would compute the same features again at
+    every draw of a frame; for the GAT that is a third of a CPU step. float16 halves the
+    cache (86k frames x 15360 values: 2.6 GB); it rounds the features by about 1e-3 of their
+    size, against the float32 the rollouts compute live."""
+    was_training = encoder.training
+    encoder.eval()
+    n = len(arrays["joints"])
+    out = None
+    for s in range(0, n, chunk):
+        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk])
+        tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
+        z = encoder.frozen_features(tac).cpu().numpy()
+        if out is None:
+            out = np.empty((n, z.shape[1]), dtype=np.float16)
+        out[s : s + len(z)] = z
+    encoder.train(was_training)
+    return out
 
 
 def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames: int = 4096, seed: int = 0) -> None:
@@ -318,6 +346,16 @@ def train(
         running, n_running = ckpt.get("loss_since_log", (0.0, 0))
         if is_main:
             runstate.announce_resume(ckpt, tc.num_steps)
+    if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
+        t0 = time.perf_counter()
+        cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device)
+        for d_ in (ds, val_ds):
+            if d_ is not None:
+                d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
+        featurizer = None  # the batches carry the cached features instead of the forces
+        if progress and is_main:
+            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached ({cache.nbytes / 2**30:.2f} GiB, "
+                  f"{time.perf_counter() - t0:.0f} s)")
     if is_main:
         atomic_write_text(cfg.to_json(), out / "config.json")
 
@@ -426,4 +464,4 @@ def train(
     if world > 1:
         dist.barrier()
     return {"step": step, "history": history, "val_history": val_history, "out": str(out), "train_time_s": elapsed,
-            "model": ema.model if ema is not None else model}
+            "model": ema.model if ema is not None else model, "tactile_cached": TACTILE_CACHE_KEY in ds.arrays}
