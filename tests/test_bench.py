@@ -107,6 +107,7 @@ def test_export_copies_the_report_not_the_checkpoints(tiny_run, tmp_path):
     (["--methods", "dp", "--ablations", "spatial"], "evaluation-time ablations apply to `ours`"),
     (["--seeds", "5:5"], "must be 'A:B' with B > A"),
     (["--set", "eval_seed=3"], "may overlap the demonstration seeds"),
+    (["--set", "demos_by_task={'juggle': 3}"], "demos_by_task: 'juggle'"),
 ])
 def test_bad_settings_name_the_problem(tmp_path, capsys, args, message):
     assert cli(["bench", "--scale", "tiny", "--out", str(tmp_path / "x")] + args) == 2
@@ -118,3 +119,15 @@ def test_print_config_resolves_overrides(capsys):
     assert cli(["bench", "--scale", "small", "--out", "unused", "--tasks", "sort", "--set", "train_steps=7", "--print-config"]) == 0
     cfg = json.loads(capsys.readouterr().out)
     assert cfg["tasks"] == ["sort"] and cfg["train_steps"] == 7 and cfg["generalisation_tasks"] == ["sort"]
+
+
+def test_tasks_use_their_own_demo_noise_and_count():
+    from tacdex.bench.config import make_config
+    from tacdex.sim.tasks import task_class
+
+    cfg = make_config("small", sets=["demos_by_task={'sort': 700}"])
+    assert cfg.demos_of("sort") == 700 and cfg.demos_of("open_box") == cfg.demos
+    assert cfg.demo_noise_of("sort") == task_class("sort").demo_noise  # its sideways window
+    assert cfg.demo_noise_of("open_box").wrist_m == cfg.demo_noise_m  # no window of its own
+    plain = make_config("small", sets=["task_demo_noise=false"])
+    assert plain.demo_noise_of("sort").wrist_m == plain.demo_noise_m

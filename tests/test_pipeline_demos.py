@@ -71,3 +71,22 @@ def test_noisy_demos_cli_records_the_noise(tmp_path):
     assert cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(tmp_path / "x"), "--noise-wrist-m", "-1"]) == 2
     with pytest.raises(SystemExit):  # argparse names the flag and the bad value
         cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(tmp_path / "y"), "--noise-axes", "1,1"])
+
+
+def test_task_noise_uses_the_tasks_own_window(tmp_path, capsys):
+    import json
+    from dataclasses import asdict
+
+    from tacdex.sim.tasks import task_class
+
+    demos = tmp_path / "demos"
+    assert cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(demos), "--no-progress", "--task-noise"]) == 0
+    own = {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(task_class("sort").demo_noise).items()}
+    assert json.loads((demos / "demos.json").read_text())["noise"] == own
+    assert own["from_s"] > 0 and own["axes"][1] > own["axes"][0]  # a sideways window after the grasp
+    capsys.readouterr()
+    assert cli(["sim", "demos", "--task", "flip", "--episodes", "1", "--out", str(tmp_path / "f"), "--task-noise"]) == 2
+    assert "task 'flip' has no DART window of its own" in capsys.readouterr().err
+    assert cli(["sim", "demos", "--task", "sort", "--episodes", "1", "--out", str(tmp_path / "g"), "--task-noise",
+                "--noise-wrist-m", "0.01"]) == 2
+    assert "exclude each other" in capsys.readouterr().err

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from ..config_overrides import apply_overrides, set_key, to_plain
@@ -67,6 +67,11 @@ class BenchConfig:
     # (m) on the executed wrist while the clean command is recorded; 0 = clean demonstrations
     demo_noise_m: float = 0.0
     demo_noise_tau_s: float = 1.0
+    # a task with a DART window of its own (`Task.demo_noise`; sort's is sideways, between the
+    # grasp and the carry) uses that instead of demo_noise_m
+    task_demo_noise: bool = True
+    # demonstrations per task where it differs from `demos`, e.g. {"sort": 1000}
+    demos_by_task: dict = field(default_factory=dict)
     train_steps: int = 1500
     train_batch: int = 32
     # sample prediction (the U-Net predicts the clean actions): at a CPU budget of hundreds to
@@ -124,8 +129,24 @@ class BenchConfig:
         for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        if self.eval_seed < self.seed + 10 * self.demos:
+        for t, n in self.demos_by_task.items():
+            if t not in self.tasks + self.generalisation_tasks or int(n) < 1:
+                raise ValueError(f"demos_by_task: {t!r}: {n} (needs one of the tasks and at least 1 demonstration)")
+        if self.eval_seed < self.seed + 10 * max([self.demos, *self.demos_by_task.values()]):
             raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
+
+    def demos_of(self, task: str) -> int:
+        return int(self.demos_by_task.get(task, self.demos))
+
+    def demo_noise_of(self, task: str):
+        """The DART noise (`ActionNoise`) of `task`'s demonstrations, or None."""
+        from tacdex.sim.tasks import task_class
+        from tacdex.sim.tasks.base import ActionNoise
+
+        own = task_class(task).demo_noise if self.task_demo_noise else None
+        if own is not None:
+            return own
+        return ActionNoise(self.demo_noise_m, self.demo_noise_tau_s) if self.demo_noise_m > 0 else None
 
     def trained_methods(self) -> list[str]:
         """The methods and the policy baselines that are trained (the replay row is not)."""

@@ -141,11 +141,10 @@ class Bench:
             import shutil
 
             from tacdex.policy.replay_buffer import load_mcap_dir
-            from tacdex.sim.tasks.base import ActionNoise
             from tacdex.sim.tasks.demos import generate
 
-            noise = ActionNoise(self.cfg.demo_noise_m, self.cfg.demo_noise_tau_s) if self.cfg.demo_noise_m > 0 else None
-            rows = generate(task, self.cfg.demos, d, seed=self.cfg.seed, progress=self.progress, only_success=True, noise=noise)
+            rows = generate(task, self.cfg.demos_of(task), d, seed=self.cfg.seed, progress=self.progress, only_success=True,
+                            noise=self.cfg.demo_noise_of(task))
             if zarr_path.exists():
                 shutil.rmtree(zarr_path)
             buf = load_mcap_dir(d, out=zarr_path, progress=self.progress)

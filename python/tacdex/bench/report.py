@@ -224,7 +224,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     md = [
         f"# tacdex bench: scale `{cfg.scale}`",
         "",
-        f"Simulated tasks {', '.join(tasks)}; {cfg.demos} expert demonstrations per task; policies trained {cfg.train_steps} steps "
+        f"Simulated tasks {', '.join(tasks)}; expert demonstrations per task: {', '.join(f'{t} {cfg.demos_of(t)}' for t in tasks)}; policies trained {cfg.train_steps} steps "
         f"at batch {cfg.train_batch}; evaluated on {cfg.eval_episodes} held-out seeds from {cfg.eval_seed} per cell "
         f"(an episode ends at the step limit or once success has held {cfg.success_hold_steps} steps). "
         f"Scripted experts on the same seeds: {exp_line}. Stage times: {timings.get('total_s', 0) / 60:.1f} min in all. "

@@ -85,6 +85,9 @@ class Task:
     start_wrist = (0.0, 0.0, 0.25)
     default_params: dict = {}  # the training object's physical and visual parameters
     unseen: dict = {}  # variant name -> parameter changes, for generalisation tests
+    # the DART noise (ActionNoise) this task's demonstrations are made with where the caller
+    # asks for the task's own (`tacdex sim demos --task-noise`, the bench); None: no window of its own
+    demo_noise: Optional["ActionNoise"] = None
 
     def __init__(self, **params):
         unknown = set(params) - set(self.default_params)

@@ -24,6 +24,8 @@ def add_sim_commands(sub) -> None:
     p.add_argument("--noise-from-s", type=float, default=0.0, help="the drift starts (from zero) at this episode time (s)")
     p.add_argument("--noise-axes", type=_axes, default=(1.0, 1.0, 1.0), metavar="X,Y,Z",
                    help="scale of the drift on each wrist axis, e.g. 0.3,1,0.3 (default 1,1,1)")
+    p.add_argument("--task-noise", action="store_true",
+                   help="the task's own DART window instead of the --noise-* flags (sort: 5 cm, mostly sideways, 2.7-5.0 s)")
     p.add_argument("--no-progress", action="store_true")
     p.set_defaults(func=_demos)
 
@@ -46,13 +48,21 @@ def _axes(text: str) -> tuple:
 
 
 def _demos(args: argparse.Namespace) -> int:
+    from . import task_class
     from .base import ActionNoise
     from .demos import generate
 
     t0 = time.perf_counter()
-    noise = (ActionNoise(args.noise_wrist_m, args.noise_tau_s, args.noise_until_s, args.noise_fade_s,
-                         args.noise_from_s, args.noise_axes)
-             if args.noise_wrist_m != 0 else None)  # a negative std is refused
+    if args.task_noise:
+        if args.noise_wrist_m != 0:
+            raise ValueError("--task-noise and --noise-wrist-m exclude each other")
+        noise = task_class(args.task).demo_noise
+        if noise is None:
+            raise ValueError(f"--task-noise: task {args.task!r} has no DART window of its own; use the --noise-* flags")
+    else:
+        noise = (ActionNoise(args.noise_wrist_m, args.noise_tau_s, args.noise_until_s, args.noise_fade_s,
+                             args.noise_from_s, args.noise_axes)
+                 if args.noise_wrist_m != 0 else None)  # a negative std is refused
     rows = generate(args.task, args.episodes, args.out, seed=args.seed, progress=not args.no_progress, only_success=args.only_success,
                     noise=noise)
     causes: dict[str, int] = {}

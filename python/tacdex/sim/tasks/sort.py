@@ -52,7 +52,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, Motion, Task, TaskEnv, quat_axis_angle
+from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, quat_axis_angle
 from .grasp import PALM_TO_PINCH_Z
 
 HALF = (0.02, 0.03, 0.035)  # block half-extents: 4 cm deep (x, the pinch), 6 cm wide, 7 cm tall
@@ -106,6 +106,11 @@ class Sort(Task):
     default_params = DEFAULT_PARAMS
     unseen = UNSEEN
     privileged_names = ("heavy", "block_x", "block_y", "block_z")
+    # 5 cm of drift, mostly sideways, from the closed pinch (2.7 s) until the carry (5.0 s): a
+    # policy's own sideways drift before the weighing then lies inside the demonstrations,
+    # which show the way back and then to the side the weight says (results/sort-ydart).
+    # About 7 % of the expert's episodes fail under it; keep the successful ones.
+    demo_noise = ActionNoise(0.05, 1.0, until_s=5.0, from_s=2.7, axes=(0.3, 1.0, 0.3))
 
     # the expert's pinch: the index and middle fingertips bent down onto the block's +x face,
     # the thumb (turned to stand between them, 12 = 1.7) flat on its -x face; the wrist sits
