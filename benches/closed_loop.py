@@ -5,7 +5,7 @@ whole bench: the quick way to compare two settings (e.g. vision pooling) on the 
         --method dp --out out/vision_ss --steps 1500 --episodes 20 --threads 1 --workers 1 \\
         --set 'vision.widths=(16,32,64)' --set vision.pool=spatial_softmax
 
-Starts from the CPU presets' policy settings (`tacdex.bench.config.CPU_POLICY`, which `--set`
+Starts from the CPU presets' policy settings (`tacdex.policy.config.CPU_POLICY`, which `--set`
 overrides), evaluates on the bench's held-out seeds (100000, 100001, ...), and prints the
 training time, the success count with its 95 % interval, the failure causes and how far the
 policy's normalised inputs left the training range.
@@ -38,7 +38,8 @@ def main() -> None:
     p.add_argument("--eval-only", action="store_true")
     a = p.parse_args()
 
-    from tacdex.bench.config import BenchConfig, CPU_POLICY
+    from tacdex.bench.config import BenchConfig
+    from tacdex.policy.config import CPU_POLICY
     from tacdex.bench.rollout import EvalJob, run_jobs
     from tacdex.bench.stats import format_rate
     from tacdex.policy import method_config

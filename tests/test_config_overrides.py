@@ -99,3 +99,36 @@ def test_values():
         apply_overrides(PolicyConfig(), ["train.lr"])
     with pytest.raises(ValueError, match="unknown config key 'optm.lr'; valid keys: model.*, objective.*"):
         apply_overrides(PretrainConfig(), ["optm.lr=1"])
+
+
+def test_train_preset_cpu_without_cuda_and_paper_on_request(capsys, tmp_path):
+    import torch
+
+    argv = ["train", "--data", "unused", "--method", "dp", "--out", "unused", "--print-config"]
+    assert main(argv) == 0
+    auto = json.loads(capsys.readouterr().out)
+    assert main(argv + ["--preset", "paper"]) == 0
+    paper = json.loads(capsys.readouterr().out)
+    assert paper["diffusion"]["prediction_type"] == PolicyConfig().diffusion.prediction_type  # the published default
+    assert main(argv + ["--preset", "cpu", "--set", "train.lr=1e-3"]) == 0
+    cpu = json.loads(capsys.readouterr().out)
+    assert cpu["diffusion"]["prediction_type"] == "sample" and cpu["vision"]["pool"] == "spatial_softmax"
+    assert cpu["train"]["lr"] == 1e-3  # --set comes after the preset
+    assert auto == (paper if torch.cuda.is_available() else {**cpu, "train": {**cpu["train"], "lr": auto["train"]["lr"]}})
+    saved = tmp_path / "config.json"
+    saved.write_text(json.dumps(cpu))
+    assert main(argv + ["--config", str(saved), "--preset", "cpu"]) == 2
+    assert "--preset and --config exclude each other" in capsys.readouterr().err
+
+
+def test_cost_probe_says_once_what_the_rest_costs(capsys):
+    from tacdex.runstate import CostProbe
+
+    probe = CostProbe("train x", total_steps=100, start_step=0, after=2)
+    for s in range(1, 6):
+        probe.step(s)
+    err = capsys.readouterr().err
+    assert err.count("[cost] train x") == 1 and "the 98 steps left take about" in err
+    quiet = CostProbe("train y", total_steps=100, start_step=0, enabled=False, after=2)
+    quiet.step(3)
+    assert "[cost]" not in capsys.readouterr().err

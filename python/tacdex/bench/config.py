@@ -15,7 +15,7 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from ..config_overrides import apply_overrides, set_key, to_plain
-from ..policy.config import EVAL_ABLATIONS  # Table III: evaluation-time ablations of `ours`
+from ..policy.config import CPU_POLICY, EVAL_ABLATIONS  # the CPU scales' policy settings; Table III's ablations
 
 MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
 ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
@@ -36,10 +36,6 @@ PRETRAINING = {
 }
 
 
-#: The policy settings of the CPU presets (demo, small): sample prediction and a small
-#: spatial-softmax vision encoder, which learn in a CPU budget of ~1000-2000 steps.
-CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
-              "train.checkpoint_every=500", "diffusion.prediction_type=sample")
 
 
 @dataclass

@@ -37,6 +37,10 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pretrained", default=None, help="tactile encoder checkpoint from `tacdex pretrain`")
     p.add_argument("--out", required=True, help="output directory (checkpoints, policy.pt, loss curve)")
     p.add_argument("--config", default=None, help="a config.json to start from (e.g. of an earlier run)")
+    p.add_argument("--preset", choices=["cpu", "paper"], default=None,
+                   help="settings to start from: cpu (sample prediction, a small spatial-softmax vision encoder: "
+                        "learns in thousands of steps) or paper (the published settings, a GPU's budget); "
+                        "default: cpu without a CUDA device, else paper")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in OUT (its latest.pt) with the same settings; without it a directory "
                         "holding a run is refused")
@@ -80,11 +84,22 @@ def add_commands(subparsers) -> None:
     i.set_defaults(func=run_import_lerobot)
 
 
+def resolve_preset(preset):
+    """The --preset's name: as given, or cpu where torch sees no CUDA device."""
+    if preset is not None:
+        return preset
+    import torch
+
+    return "paper" if torch.cuda.is_available() else "cpu"
+
+
 def resolve_config(args):
-    from .config import PolicyConfig, apply_overrides
+    from .config import PRESETS, PolicyConfig, apply_overrides
     from .methods import method_config
 
     if args.config:
+        if args.preset is not None:
+            raise InputError("--preset and --config exclude each other: a saved config holds every setting")
         try:
             with open(args.config) as f:
                 base = PolicyConfig.from_dict(json.load(f))
@@ -95,7 +110,7 @@ def resolve_config(args):
         if args.pretrained:
             base.tactile.pretrained = args.pretrained
         return apply_overrides(base, args.overrides)
-    return method_config(args.method, args.overrides, pretrained=args.pretrained)
+    return method_config(args.method, list(PRESETS[resolve_preset(args.preset)]) + args.overrides, pretrained=args.pretrained)
 
 
 def run_train(args) -> int:
@@ -107,6 +122,9 @@ def run_train(args) -> int:
         return 0
     if not 0.0 <= args.val_ratio < 1.0:
         raise InputError(f"--val-ratio {args.val_ratio}: must be in [0, 1)")
+    if args.preset is None and not args.config:
+        chosen = resolve_preset(None)
+        print(f"[preset] {chosen} ({'a CUDA device' if chosen == 'paper' else 'no CUDA device'}; --preset cpu|paper to choose)")
     # checked before any data loads: a missing file should not cost the minutes that loading takes
     if cfg.tactile.pretrained and not Path(cfg.tactile.pretrained).is_file():
         raise InputError(f"--pretrained {cfg.tactile.pretrained}: no such file (make one with `tacdex pretrain --out DIR`: DIR/best.pt)")

@@ -22,6 +22,13 @@ from .net_force_input import NAMES as NET_FORCE_NAMES
 
 #: Evaluation-time ablations of a tactile policy (`Policy(ablation=...)`, Table III).
 EVAL_ABLATIONS = ("spatial", "force")
+
+#: Settings sized for a CPU (`tacdex train --preset cpu`, the bench's demo and small scales):
+#: sample prediction and a small spatial-softmax vision encoder, which learn in a budget of
+#: thousands of steps (docs/bench.md); "paper" keeps the published settings (a GPU's budget).
+CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
+              "train.checkpoint_every=500", "diffusion.prediction_type=sample")
+PRESETS = {"paper": (), "cpu": CPU_POLICY}
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")

@@ -427,6 +427,7 @@ def train(
         return float(np.mean(losses))
 
     bar = tqdm(total=stop, initial=step, desc=f"train {cfg.method}", disable=not (progress and is_main), dynamic_ncols=True)
+    cost = runstate.CostProbe(f"train {cfg.method} ({tc.threads} thread{'s' * (tc.threads != 1)})", stop, step, progress and is_main)
     model.train()
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)
@@ -453,6 +454,7 @@ def train(
                 running, n_running = 0.0, 0
             bar.update(1)
             bar.set_postfix(loss=f"{float(loss.detach()):.4f}", lr=f"{sched.get_last_lr()[0]:.2e}")
+            cost.step(step)
             if step % tc.checkpoint_every == 0 or step == stop:
                 v = validate()
                 if v is not None:

@@ -207,6 +207,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
                 "best": state["best"], "encoder": model.online.state_dict(), "inputs": inputs}
 
     bar = tqdm(total=cfg.steps, initial=state["step"], desc="byol", unit="step", disable=not cfg.progress)
+    cost = runstate.CostProbe("byol", cfg.steps, state["step"], cfg.progress)
     model.train()
     while state["step"] < cfg.steps:
         epoch, pos = divmod(state["step"], spe)
@@ -221,6 +222,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
             model.update_target()
             state["step"] += 1
             bar.update(1)
+            cost.step(state["step"])
             s = state["step"]
             if s % cfg.log_every == 0 or s == cfg.steps:
                 state["history"]["train"].append({"step": s, "loss": float(loss.detach())})

@@ -281,6 +281,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     from tqdm import tqdm
     bar = tqdm(total=stop, initial=state["step"], desc="pretrain", unit="step",
                disable=not cfg.run.progress or rank != 0, dynamic_ncols=True)
+    cost = runstate.CostProbe("pretrain", stop, state["step"], cfg.run.progress and rank == 0)
     model.train()
     t_start, steps_timed = time.perf_counter(), 0
     while state["step"] < stop:
@@ -308,6 +309,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
             agg["nf_loss"] += float(o.nf_loss.detach()) if o.nf_loss is not None else 0.0
             agg["n"] += 1
             bar.update(1)
+            cost.step(state["step"])
             s = state["step"]
             if s % cfg.run.log_every == 0 or s == stop:
                 n = agg["n"]
