@@ -1,11 +1,11 @@
-# Type stub of the compiled extension (crates/tacdex_py). Shapes are in the docstrings: N
-# frames, J joints, T taxels, S sensors, L links. tests/test_stubs.py checks that every
-# public name of the module, and every method and attribute of its classes, is declared here
-# with the keywords the extension accepts.
+# Type stub of the compiled extension (crates/tacdex_py), which `tacdex_core` re-exports
+# whole. Shapes are in the docstrings: N frames, J joints, T taxels, S sensors, L links.
+# tests/test_stubs.py runs mypy's stubtest: every public name of the module, every method and
+# attribute of its classes, is declared here with the parameters the extension accepts.
 from collections.abc import Mapping, Sequence
 from os import PathLike
 from types import TracebackType
-from typing import Any, Literal
+from typing import Any, Literal, final
 
 import numpy as np
 import numpy.typing as npt
@@ -22,6 +22,7 @@ _F64 = npt.NDArray[np.float64]
 _I16 = npt.NDArray[np.int16]
 _I64 = npt.NDArray[np.int64]
 
+@final
 class Robot:
     """A kinematic tree from a URDF (arms, legged robots, hands); meshes are never opened."""
 
@@ -58,6 +59,7 @@ class Robot:
         """Poses of every link (`link_names` order) relative to `base` (default: the root):
         q (N, ndof) -> (N, L, 4, 4) float64, or (ndof,) -> (L, 4, 4)."""
 
+@final
 class Hand:
     """A sensorised hand: its URDF kinematics and the description of its tactile sensors."""
 
@@ -173,11 +175,12 @@ class Hand:
         """Taxel graph as a PyG edge_index (2, E * batch) int64, graph g's nodes offset by
         g * num_taxels."""
 
+@final
 class Gen2Decoder:
     """Incremental GEN2 stream decoder; `push` returns the valid blocks its bytes complete as
     dicts {part, group, status, counts: int16 (15, 3), trailer: bytes}."""
 
-    def __init__(self) -> None: ...
+    def __new__(cls) -> Gen2Decoder: ...
     def push(self, data: bytes | bytearray | memoryview) -> list[dict[str, Any]]: ...
     def flush(self) -> list[dict[str, Any]]:
         """The line is idle: decide a complete block held back for lookahead."""
@@ -188,20 +191,22 @@ class Gen2Decoder:
     def stats(self) -> dict[str, int]:
         """bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length."""
 
+@final
 class Gen3Parser:
     """GEN3 response parser for responses of `taxels` taxels."""
 
-    def __init__(self, taxels: int, trailing_lrc: bool = False) -> None: ...
+    def __new__(cls, taxels: int, trailing_lrc: bool = False) -> Gen3Parser: ...
     def push(self, data: bytes | bytearray | memoryview) -> list[_I16]:
         """The completed responses' counts, each int16 (taxels, 3)."""
     def stats(self) -> dict[str, int]:
         """bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length."""
 
+@final
 class PortReader:
     """Live blocks from one serial port, read by a background thread that keeps the port open
     and reconnects after a pulled cable."""
 
-    def __init__(self, path: _Path, profile: str = "gen2", baud: int | None = None, index: int = 0) -> None: ...
+    def __new__(cls, path: _Path, profile: str = "gen2", baud: int | None = None, index: int = 0) -> PortReader: ...
     def read(self, timeout: float = 1.0) -> list[dict[str, Any]]:
         """Blocks that arrived within `timeout` seconds (maybe []): dicts with port, seq,
         mono_ns, wall_ns, part, group, status, trailer, counts."""
@@ -212,13 +217,14 @@ class PortReader:
     def __enter__(self) -> PortReader: ...
     def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
 
+@final
 class Recorder:
     """MCAP recorder (docs/log_format.md): every write is copied and queued for a background
     thread, so the caller's control loop never blocks on I/O. Timestamps are ns since the
     Unix epoch (t_ns=None: now)."""
 
-    def __init__(
-        self,
+    def __new__(
+        cls,
         path: _Path,
         sensor_names: Sequence[str] | None = None,
         metadata: Mapping[str, str] | None = None,
@@ -229,7 +235,7 @@ class Recorder:
         foxglove_scene: Hand | None = None,
         scene_hz: float = 30.0,
         scene_full_scale: float | None = None,
-    ) -> None:
+    ) -> Recorder:
         """`sensor_taxels` (`Hand.taxels_per_sensor`): taxels of each of `sensor_names`
         (default 15 each, PaXini GEN2). `foxglove_scene`: also write the hand's taxels as a
         Foxglove 3D scene (/foxglove/taxels, at most `scene_hz` per second of log time) and
