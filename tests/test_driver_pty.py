@@ -71,16 +71,20 @@ def start_record(hand: Path, links, out: Path, duration=None, extra=()):
 
 
 def record_until_emulators_done(hand: Path, em_ps: list[subprocess.Popen], links, out: Path, sig=signal.SIGINT,
-                                timeout=60):
+                                timeout=60, extra=()):
     """Record `links` until every emulator exits, then stop the recorder with `sig`; the
-    emulators' summaries (in `em_ps` order) and the recorder's."""
+    emulators' summaries (in `em_ps` order) and the recorder's. `extra`: more record options."""
     for link in links:
         wait_link(link)
-    rec = start_record(hand, links, out)
-    ems = [finish(e, timeout=timeout) for e in em_ps]
+    rec = start_record(hand, links, out, extra=extra)
+    try:
+        ems = [finish(e, timeout=timeout) for e in em_ps]
+    except BaseException:
+        rec.kill()  # an emulator that failed leaves a recorder that would wait forever
+        raise
     time.sleep(0.3)
     rec.send_signal(sig)
-    return ems, finish(rec)
+    return ems, finish(rec, timeout=timeout)
 
 
 def finish(p: subprocess.Popen, timeout=60):

@@ -39,7 +39,7 @@ class Episode:
     forces: np.ndarray                # (N, T, 3) int16 raw counts, sensors' taxels in sensor_names order
     force_valid: np.ndarray           # (N, S) bool
     actions: np.ndarray               # (N, A) float64, NaN where missing
-    images: dict[str, list]           # camera -> N encoded images (bytes) or None
+    images: dict[str, list]           # camera -> N encoded images (bytes) or None (RGB arrays in a live view's pieces)
     image_formats: dict[str, str] = field(default_factory=dict)
     arm_pose: Optional[np.ndarray] = None    # (N, 7) measured wrist pose (/wrist_pose), NaN where missing
     privileged: Optional[np.ndarray] = None  # (N, P) simulator state (/privileged), sim demonstrations only
@@ -243,133 +243,176 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such log file: {path}")
-    meta = read_metadata(path)
-    tactile: dict[str, list] = {}
-    joints_t, joints_v, joint_names = [], [], None
-    act_t, act_v = [], []
-    vectors: dict[str, tuple[list, list]] = {WRIST_POSE_TOPIC: ([], []), PRIVILEGED_TOPIC: ([], [])}
-    imgs: dict[str, list] = {}
-    fmts: dict[str, str] = {}
-    other: dict[str, list] = {}
+    streams = Streams(str(path))
     for topic, _schema, t, msg in read_messages(path):
+        streams.add(topic, t, msg)
+    if tolerance_ms is not None and not (tolerance_ms >= 0):
+        raise ValueError(f"tolerance_ms must be >= 0, got {tolerance_ms}")
+    tol = None if tolerance_ms is None else int(tolerance_ms * 1e6)
+    return streams.align(read_metadata(path), hand, timeline, tol)
+
+
+class Streams:
+    """The decoded messages of a log, per stream, before alignment: `read_episode` fills one
+    from a whole file; a live viewer (`tacdex.view.live`) fills one as a log grows, aligns
+    what has arrived and drops what no later instant can use (`drop_before`)."""
+
+    def __init__(self, name: str):
+        self.name = name  # the log, for error messages
+        self.tactile: dict[str, list] = {}
+        self.joints_t: list = []
+        self.joints_v: list = []
+        self.joint_names: Optional[list[str]] = None
+        self.act_t: list = []
+        self.act_v: list = []
+        self.vectors: dict[str, tuple[list, list]] = {WRIST_POSE_TOPIC: ([], []), PRIVILEGED_TOPIC: ([], [])}
+        self.imgs: dict[str, list] = {}
+        self.fmts: dict[str, str] = {}
+        self.other: dict[str, list] = {}
+
+    def add(self, topic: str, t: int, msg: dict) -> None:
+        """One decoded message (as `read_messages` yields it)."""
         if topic.startswith("/tactile/"):
             c = np.asarray(msg["counts"], dtype=np.int16).reshape(-1, 3)
-            tactile.setdefault(topic[len("/tactile/"):], []).append((t, c))
+            self.tactile.setdefault(topic[len("/tactile/"):], []).append((t, c))
         elif topic == "/joint_states":
             names = list(msg["name"])
-            if joint_names is None:
-                joint_names = names
-            if names != joint_names:
+            if self.joint_names is None:
+                self.joint_names = names
+            if names != self.joint_names:
                 pos = dict(zip(names, msg["position"]))
-                missing = [n for n in joint_names if n not in pos]
+                missing = [n for n in self.joint_names if n not in pos]
                 if missing:
-                    raise ValueError(f"{path}: /joint_states changed its joints (missing {missing})")
-                joints_v.append([pos[n] for n in joint_names])
+                    raise ValueError(f"{self.name}: /joint_states changed its joints (missing {missing})")
+                self.joints_v.append([pos[n] for n in self.joint_names])
             else:
-                joints_v.append(list(msg["position"]))
-            joints_t.append(t)
+                self.joints_v.append(list(msg["position"]))
+            self.joints_t.append(t)
         elif topic == "/action":
-            act_t.append(t)
-            act_v.append(list(msg["values"]))
-        elif topic in vectors:
-            vectors[topic][0].append(t)
-            vectors[topic][1].append(list(msg["values"]))
+            self.act_t.append(t)
+            self.act_v.append(list(msg["values"]))
+        elif topic in self.vectors:
+            self.vectors[topic][0].append(t)
+            self.vectors[topic][1].append(list(msg["values"]))
         elif topic.startswith("/camera/"):
             cam = topic[len("/camera/"):]
-            imgs.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
-            fmts[cam] = msg.get("format", "")
+            self.imgs.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
+            self.fmts[cam] = msg.get("format", "")
         else:
-            other.setdefault(topic, []).append(t)
+            self.other.setdefault(topic, []).append(t)
 
-    rec = meta.get("tacdex.recording", {})
-    sensors, sizes = _sensor_layout(hand, tactile, rec.get("sensors"))
-    unknown = sorted(set(tactile) - set(sensors))
-    if unknown:
-        raise ValueError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
-    for name, size in zip(sensors, sizes):
-        wrong = next((c.shape[0] for _, c in tactile.get(name, []) if c.shape[0] != size), None)
-        if wrong is not None:
-            raise ValueError(f"{path}: /tactile/{name} has a block of {wrong} taxels, expected {size}")
-    for v in tactile.values():
-        v.sort(key=lambda x: x[0])
+    def drop_before(self, t_ns: int) -> None:
+        """Forget every sample older than t_ns (a live reader: instants after t_ns + the
+        tolerance cannot match them)."""
+        for name, blocks in self.tactile.items():
+            self.tactile[name] = [b for b in blocks if b[0] >= t_ns]
+        for ts, vs in ((self.joints_t, self.joints_v), (self.act_t, self.act_v), *self.vectors.values()):
+            keep = [i for i, t in enumerate(ts) if t >= t_ns]
+            ts[:], vs[:] = [ts[i] for i in keep], [vs[i] for i in keep]
+        for cam, lst in self.imgs.items():
+            self.imgs[cam] = [x for x in lst if x[0] >= t_ns]
+        for topic, ts in self.other.items():
+            self.other[topic] = [t for t in ts if t >= t_ns]
 
-    # Timeline.
-    if timeline is None:
-        timeline = "joints" if joints_t else "tactile"
-    if timeline == "joints":
-        if not joints_t:
-            raise ValueError(f"{path}: timeline='joints' but the file has no /joint_states")
-        t_line = np.asarray(joints_t, dtype=np.int64)
-    elif timeline == "tactile":
-        first = next((s for s in sensors if s in tactile), None)
-        if first is None:
-            raise ValueError(f"{path}: no tactile messages to build a timeline from")
-        t_line = np.asarray([t for t, _ in tactile[first]], dtype=np.int64)
-    else:
-        src = {"/joint_states": joints_t, "/action": act_t}.get(timeline)
-        if src is None and timeline.startswith("/tactile/"):
-            src = [t for t, _ in tactile.get(timeline[len("/tactile/"):], [])]
-        if src is None and timeline.startswith("/camera/"):
-            src = [t for t, _ in imgs.get(timeline[len("/camera/"):], [])]
-        if src is None:
-            src = other.get(timeline)
-        if not src:
-            raise ValueError(f"{path}: timeline topic {timeline!r} has no messages")
-        t_line = np.asarray(src, dtype=np.int64)
-    order = np.argsort(t_line, kind="stable")
-    t_line = t_line[order]
-    n = t_line.size
+    def timeline_times(self, timeline: Optional[str], sensors: list[str]) -> tuple[str, np.ndarray]:
+        """(timeline, its instants, sorted) by the module docstring's rule."""
+        if timeline is None:
+            timeline = "joints" if self.joints_t else "tactile"
+        if timeline == "joints":
+            if not self.joints_t:
+                raise ValueError(f"{self.name}: timeline='joints' but the file has no /joint_states")
+            t_line = np.asarray(self.joints_t, dtype=np.int64)
+        elif timeline == "tactile":
+            first = next((s for s in sensors if s in self.tactile), None)
+            if first is None:
+                raise ValueError(f"{self.name}: no tactile messages to build a timeline from")
+            t_line = np.asarray([t for t, _ in self.tactile[first]], dtype=np.int64)
+        else:
+            src = {"/joint_states": self.joints_t, "/action": self.act_t}.get(timeline)
+            if src is None and timeline.startswith("/tactile/"):
+                src = [t for t, _ in self.tactile.get(timeline[len("/tactile/"):], [])]
+            if src is None and timeline.startswith("/camera/"):
+                src = [t for t, _ in self.imgs.get(timeline[len("/camera/"):], [])]
+            if src is None:
+                src = self.other.get(timeline)
+            if not src:
+                raise ValueError(f"{self.name}: timeline topic {timeline!r} has no messages")
+            t_line = np.asarray(src, dtype=np.int64)
+        return timeline, np.sort(t_line, kind="stable")
 
-    if tolerance_ms is None:
-        period = int(np.median(np.diff(t_line))) if n > 1 else 0
-        tol = max(period // 2, 1_000_000)
-    else:
-        if not (tolerance_ms >= 0):
-            raise ValueError(f"tolerance_ms must be >= 0, got {tolerance_ms}")
-        tol = int(tolerance_ms * 1e6)
+    def align(self, meta: dict, hand=None, timeline: Optional[str] = None, tolerance_ns: Optional[int] = None,
+              after_ns: Optional[int] = None, until_ns: Optional[int] = None) -> Episode:
+        """The streams as an aligned :class:`Episode` (`read_episode`'s arguments; the
+        tolerance in ns). `after_ns`, `until_ns`: only the timeline's instants in
+        (after_ns, until_ns]."""
+        path, tactile = self.name, self.tactile
+        rec = meta.get("tacdex.recording", {})
+        sensors, sizes = _sensor_layout(hand, tactile, rec.get("sensors"))
+        unknown = sorted(set(tactile) - set(sensors))
+        if unknown:
+            raise ValueError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
+        for name, size in zip(sensors, sizes):
+            wrong = next((c.shape[0] for _, c in tactile.get(name, []) if c.shape[0] != size), None)
+            if wrong is not None:
+                raise ValueError(f"{path}: /tactile/{name} has a block of {wrong} taxels, expected {size}")
+        for v in tactile.values():
+            v.sort(key=lambda x: x[0])
 
-    s_count = len(sensors)
-    firsts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-    forces = np.zeros((n, int(firsts[-1]), 3), dtype=np.int16)
-    valid = np.zeros((n, s_count), dtype=bool)
-    for si, name in enumerate(sensors):
-        blocks = tactile.get(name, [])
-        if not blocks:
-            continue
-        bt = np.asarray([t for t, _ in blocks], dtype=np.int64)
-        bc = np.stack([c for _, c in blocks])
-        idx = _nearest(bt, t_line, tol)
-        ok = idx >= 0
-        forces[ok, firsts[si]:firsts[si + 1]] = bc[idx[ok]]
-        valid[:, si] = ok
+        timeline, t_line = self.timeline_times(timeline, sensors)
+        if tolerance_ns is None:
+            period = int(np.median(np.diff(t_line))) if t_line.size > 1 else 0
+            tol = max(period // 2, 1_000_000)
+        else:
+            tol = int(tolerance_ns)
+        if after_ns is not None:
+            t_line = t_line[t_line > after_ns]
+        if until_ns is not None:
+            t_line = t_line[t_line <= until_ns]
+        n = t_line.size
 
-    def aligned(ts, vals):
-        width = max((len(v) for v in vals), default=0)
-        out = np.full((n, width), np.nan)
-        if not ts:
+        s_count = len(sensors)
+        firsts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
+        forces = np.zeros((n, int(firsts[-1]), 3), dtype=np.int16)
+        valid = np.zeros((n, s_count), dtype=bool)
+        for si, name in enumerate(sensors):
+            blocks = tactile.get(name, [])
+            if not blocks:
+                continue
+            bt = np.asarray([t for t, _ in blocks], dtype=np.int64)
+            bc = np.stack([c for _, c in blocks])
+            idx = _nearest(bt, t_line, tol)
+            ok = idx >= 0
+            forces[ok, firsts[si]:firsts[si + 1]] = bc[idx[ok]]
+            valid[:, si] = ok
+
+        def aligned(ts, vals):
+            width = max((len(v) for v in vals), default=0)
+            out = np.full((n, width), np.nan)
+            if not ts:
+                return out
+            arr = np.full((len(vals), width), np.nan)
+            for i, v in enumerate(vals):
+                arr[i, :len(v)] = v
+            ts = np.asarray(ts, dtype=np.int64)
+            o = np.argsort(ts, kind="stable")
+            idx = _nearest(ts[o], t_line, tol)
+            ok = idx >= 0
+            out[ok] = arr[o][idx[ok]]
             return out
-        arr = np.full((len(vals), width), np.nan)
-        for i, v in enumerate(vals):
-            arr[i, :len(v)] = v
-        ts = np.asarray(ts, dtype=np.int64)
-        o = np.argsort(ts, kind="stable")
-        idx = _nearest(ts[o], t_line, tol)
-        ok = idx >= 0
-        out[ok] = arr[o][idx[ok]]
-        return out
 
-    joints = aligned(joints_t, joints_v)
-    actions = aligned(act_t, act_v)
-    arm_pose, privileged = (aligned(*vectors[k]) if vectors[k][0] else None for k in (WRIST_POSE_TOPIC, PRIVILEGED_TOPIC))
-    images = {}
-    for cam, lst in imgs.items():
-        lst.sort(key=lambda x: x[0])
-        it = np.asarray([t for t, _ in lst], dtype=np.int64)
-        idx = _nearest(it, t_line, tol)
-        images[cam] = [lst[i][1] if i >= 0 else None for i in idx]
-    return Episode(
-        timestamps=t_line, joint_names=list(joint_names or []), joints=joints,
-        sensor_names=sensors, forces=forces, force_valid=valid, actions=actions,
-        images=images, image_formats=fmts, metadata=meta, timeline=timeline, tolerance_ns=tol,
-        arm_pose=arm_pose, privileged=privileged, sensor_taxels=list(sizes),
-    )
+        joints = aligned(self.joints_t, self.joints_v)
+        actions = aligned(self.act_t, self.act_v)
+        arm_pose, privileged = (aligned(*self.vectors[k]) if self.vectors[k][0] else None
+                                for k in (WRIST_POSE_TOPIC, PRIVILEGED_TOPIC))
+        images = {}
+        for cam, lst in self.imgs.items():
+            lst.sort(key=lambda x: x[0])
+            it = np.asarray([t for t, _ in lst], dtype=np.int64)
+            idx = _nearest(it, t_line, tol)
+            images[cam] = [lst[i][1] if i >= 0 else None for i in idx]
+        return Episode(
+            timestamps=t_line, joint_names=list(self.joint_names or []), joints=joints,
+            sensor_names=sensors, forces=forces, force_valid=valid, actions=actions,
+            images=images, image_formats=dict(self.fmts), metadata=meta, timeline=timeline, tolerance_ns=tol,
+            arm_pose=arm_pose, privileged=privileged, sensor_taxels=list(sizes),
+        )

@@ -21,8 +21,6 @@ import json
 import os
 import re
 import shutil
-import sys
-import time
 from pathlib import Path
 from typing import Any, Callable, Iterable, Mapping, Optional
 
@@ -222,28 +220,4 @@ def announce_resume(ck: Mapping, total_steps: int) -> None:
     step = int(ck["step"])
     tail = "; already finished" if step >= total_steps else f" of {total_steps}"
     print(f"resumed from step {step}{tail}", flush=True)
-
-
-class CostProbe:
-    """Says once, early in a run, what the rest of it will cost on this machine: the wall
-    time of its first `after` steps, data loading included, times the steps left. The
-    progress bar's estimate moves with every step; this line stays in the log."""
-
-    def __init__(self, what: str, total_steps: int, start_step: int, enabled: bool = True, after: int = 20):
-        self.what, self.total, self.start, self.after = what, total_steps, start_step, after
-        self.enabled = enabled and total_steps - start_step > after
-        self.t0 = time.perf_counter()
-
-    def step(self, step: int) -> None:
-        if not self.enabled or step - self.start < self.after:
-            return
-        self.enabled = False
-        per = (time.perf_counter() - self.t0) / (step - self.start)
-        left = (self.total - step) * per
-        took = f"{left / 60:.0f} min" if left < 5400 else f"{left / 3600:.1f} h"
-        msg = (f"[cost] {self.what}: {1000 * per:.0f} ms a step over the first {step - self.start} steps; "
-               f"the {self.total - step} steps left take about {took} here")
-        from tqdm import tqdm
-
-        tqdm.write(msg, file=sys.stderr)
 

@@ -62,6 +62,9 @@ def add_commands(subparsers) -> None:
     d.add_argument("--max-age", type=float, default=None, help="s: the oldest reading allowed (default: one period)")
     d.add_argument("--no-keys", action="store_true",
                    help="do not read stop keys (e, y, d, q) from the terminal (read by default when stdin is one)")
+    from tacdex.view.live import add_view_argument
+
+    add_view_argument(d)
     d.set_defaults(func=run_deploy)
 
 
@@ -116,6 +119,18 @@ def run_collect(args) -> int:
     return 0
 
 
+def _deploy_view(args, rig):
+    """`--view`: the rollout's log (written under its temporary name by this process until
+    the episode ends) followed into the viewer by a child process, off the control loop."""
+    import os
+    from pathlib import Path
+
+    from tacdex.view.live import FollowSpec, follow_in_background
+
+    return follow_in_background(args.view, FollowSpec("file", args.out, writer_pid=os.getpid()), Path(args.out),
+                                rig.hand_model, "tacdex deploy")
+
+
 def run_deploy(args) -> int:
     from .deploy import DeployConfig, deploy
     from .keys import TerminalKeys
@@ -134,7 +149,7 @@ def run_deploy(args) -> int:
     if keys is not None:
         print("deploy: e, y, d or q stops the episode; so do Ctrl-C and SIGTERM (twice: at once)", file=sys.stderr)
     try:
-        with open_cli_rig(args.rig, args.task, args.seed) as rig:
+        with open_cli_rig(args.rig, args.task, args.seed) as rig, _deploy_view(args, rig):
             result = deploy(rig, policy, args.out, config, keys)
     finally:
         if keys is not None:

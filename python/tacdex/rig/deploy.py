@@ -25,6 +25,7 @@ from typing import Optional
 import numpy as np
 
 from tacdex.bench.rollout import policy_obs
+from tacdex.view.source import ChunkTap
 
 from .clock import Pacer
 from .commands import RigAction, send_action
@@ -155,6 +156,8 @@ class DeployLoop:
         self.budget = LatencyBudget()
         self.env = getattr(rig, "env", None)  # a SimRig's task: its success rule
         self.success_held = 0
+        # each chunk `act` samples, for the log (`tacdex view` shows a rollout's predicted chunks)
+        self.chunks = ChunkTap(policy)
 
     def run(self) -> DeployResult:
         rig, config = self.rig, self.config
@@ -203,6 +206,7 @@ class DeployLoop:
         for _ in range(self.config.warmup_acts):
             self.policy.act(rig_policy_obs(first, self.rig))
             self.policy.reset(self.config.seed)
+        self.chunks.take()  # the warm-up's chunks are not the episode's
 
     def _stop_requested(self) -> Optional[str]:
         pressed = self.keys.poll() if self.keys is not None else []
@@ -233,6 +237,9 @@ class DeployLoop:
         t = time.perf_counter_ns()
         self.log.write_step(obs, sent, safe)
         self.log.write_action(POLICY_ACTION_TOPIC, sent.t_ns, raw)
+        chunk = self.chunks.take()
+        if chunk is not None:
+            self.log.write_chunk(sent.t_ns, chunk)
         phase["record"] = time.perf_counter_ns() - t
         self.budget.add(phase, oldest_reading(obs, sent.t_ns)[1])
         _check(self.watchdog)

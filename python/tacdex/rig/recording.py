@@ -9,6 +9,7 @@
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
 | /action | the commanded action as sent (wrist 7 + joints) | when it was sent |
+| /action_chunk | deploy: a chunk the policy sampled (`write_chunk`) | the step's send |
 
 Every stamp is the rig's one clock, shifted once per episode to the Unix epoch (the log
 format's time base), so the streams keep their exact spacing.
@@ -99,6 +100,15 @@ class EpisodeLog:
     def write_action(self, topic: str, t_ns: int, values: np.ndarray) -> None:
         """Another action-shaped stream (tacdex.Action, the action's names) on `topic`."""
         self._rec.write_action(np.asarray(values, float).tolist(), t_ns=self._t(t_ns), names=self.action_names, topic=topic)
+
+    def write_chunk(self, t_ns: int, chunk: np.ndarray) -> None:
+        """A policy's predicted action chunk (steps, action dim), sampled at t_ns, on the
+        viewer's /action_chunk topic (`tacdex.view.source`)."""
+        from tacdex.view.source import ACTION_CHUNK_TOPIC, chunk_names
+
+        chunk = np.asarray(chunk, float)
+        self._rec.write_action(chunk.ravel().tolist(), t_ns=self._t(t_ns), names=chunk_names(self.action_names, len(chunk)),
+                               topic=ACTION_CHUNK_TOPIC)
 
     def flush(self) -> None:
         """Block until every step so far is in a closed chunk on the OS."""

@@ -27,6 +27,8 @@ def add_commands(subparsers) -> None:
     play.add_argument("--width", type=int, default=96)
     play.add_argument("--height", type=int, default=96)
     play.add_argument("--noise", type=float, default=None, help="taxel noise std in counts (default: TaxelConfig's)")
+    play.add_argument("--foxglove-scene", action="store_true",
+                      help="also write the taxels as a Foxglove 3D scene (/foxglove/taxels; docs/foxglove.md)")
     play.add_argument("--no-progress", action="store_true")
     play.set_defaults(func=_play)
 
@@ -34,6 +36,29 @@ def add_commands(subparsers) -> None:
 
     for name in SIM_COMMAND_MODULES:
         importlib.import_module(name).add_sim_commands(sub)
+    for command in ("play", "demos"):
+        if command in sub.choices:
+            _add_live_view(sub.choices[command], f"tacdex sim {command}")
+
+
+def _add_live_view(parser: argparse.ArgumentParser, kind: str) -> None:
+    """`--view [OUT.rrd]` on a sim command that writes its episodes into --out DIR: each
+    episode is shown as soon as it is written (a child process follows DIR; bare --view
+    without a display writes DIR.rrd)."""
+    from pathlib import Path
+
+    from tacdex.view.live import FollowSpec, add_view_argument, follow_in_background
+
+    from .model import SimConfig
+
+    add_view_argument(parser)
+    run = parser.get_default("func")
+
+    def run_viewed(args: argparse.Namespace) -> int:
+        with follow_in_background(args.view, FollowSpec("dir", args.out), Path(args.out), SimConfig().hand, kind):
+            return run(args)
+
+    parser.set_defaults(func=run_viewed)
 
 
 def play_config_from_args(args: argparse.Namespace):
@@ -61,7 +86,8 @@ def _play(args: argparse.Namespace) -> int:
         stats["frames"] += len(ep.t_ns)
         stats["touch_frames"] += int((ep.tactile[:, :, 2] >= 3).any(axis=1).sum())
 
-    paths = generate(args.out, args.episodes, seed=args.seed, cfg=cfg, progress=not args.no_progress, on_episode=count)
+    paths = generate(args.out, args.episodes, seed=args.seed, cfg=cfg, progress=not args.no_progress, on_episode=count,
+                     foxglove_scene=args.foxglove_scene)
     dt = time.perf_counter() - t0
     print(json.dumps({"episodes": len(paths), "out": str(args.out), "frames": stats["frames"],
                       "frames_with_touch": round(stats["touch_frames"] / max(stats["frames"], 1), 3),

@@ -24,11 +24,13 @@ class RecorderWriter:
     """The driver's `tacdex_core.Recorder` behind per-stream methods that take the sim's
     arrays (numpy counts, RGB frames) and convert them to what the Recorder accepts."""
 
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None):
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None, foxglove_scene=None):
         import tacdex_core
 
         meta = {str(k): str(v) for k, v in (metadata or {}).items()}
-        self._rec = tacdex_core.Recorder(str(path), metadata=meta or None)
+        # foxglove_scene (a tacdex_core.Hand): the Recorder also draws the taxels for Foxglove
+        # (/foxglove/taxels, /foxglove/net_force; docs/foxglove.md), as `tacdex-log record` does
+        self._rec = tacdex_core.Recorder(str(path), metadata=meta or None, foxglove_scene=foxglove_scene)
 
     def tactile(self, t_ns: int, sensor: str, counts: np.ndarray) -> None:
         self._rec.write_tactile(sensor, np.asarray(counts, dtype=np.int16).reshape(-1, 3), t_ns=int(t_ns))
@@ -58,6 +60,6 @@ class RecorderWriter:
             self._rec = None
 
 
-def open_writer(path: str | Path, metadata: dict[str, str] | None = None) -> RecorderWriter:
-    """A writer for one log file."""
-    return RecorderWriter(path, metadata)
+def open_writer(path: str | Path, metadata: dict[str, str] | None = None, foxglove_scene=None) -> RecorderWriter:
+    """A writer for one log file (`foxglove_scene`: a Hand whose taxels it also draws)."""
+    return RecorderWriter(path, metadata, foxglove_scene)

@@ -306,12 +306,14 @@ def run_episode(seed: int, cfg: PlayConfig | None = None, index: int = 0) -> Epi
                    np.asarray(frames_i) if frames_i else None, labels, meta)
 
 
-def write_episode(path: str | Path, ep: Episode, joint_names: list[str], sensor_names: list[str]) -> Path:
-    """Write an episode as a tacdex MCAP log (docs/log_format.md), atomically."""
+def write_episode(path: str | Path, ep: Episode, joint_names: list[str], sensor_names: list[str],
+                  foxglove_scene=None) -> Path:
+    """Write an episode as a tacdex MCAP log (docs/log_format.md), atomically; with the
+    taxels drawn for Foxglove where `foxglove_scene` (the hand) is given."""
     from .logwriter import open_writer
 
     def write(tmp: Path) -> None:
-        w = open_writer(tmp, metadata=ep.metadata)
+        w = open_writer(tmp, metadata=ep.metadata, foxglove_scene=foxglove_scene)
         try:
             names = list(joint_names)
             action_names = names + WRIST_ACTION_NAMES
@@ -331,8 +333,10 @@ def write_episode(path: str | Path, ep: Episode, joint_names: list[str], sensor_
 
 
 def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | None = None, progress: bool = True,
-             on_episode: Callable[[int, Episode], None] | None = None) -> list[Path]:
-    """Write `episodes` play episodes to out/episode_XXXX.mcap plus out/play_config.json."""
+             on_episode: Callable[[int, Episode], None] | None = None, foxglove_scene: bool = False) -> list[Path]:
+    """Write `episodes` play episodes to out/episode_XXXX.mcap plus out/play_config.json;
+    `foxglove_scene`: each log also carries the taxels as a Foxglove 3D scene."""
+    from ..tactile import as_hand
     from .model import load_layout
 
     cfg = (cfg or PlayConfig()).validate()
@@ -342,6 +346,7 @@ def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | No
     out.mkdir(parents=True, exist_ok=True)
     layout = load_layout(cfg.sim.hand)
     atomic_write_json({"seed": seed, "episodes": episodes, "play": cfg.to_dict()}, out / "play_config.json")
+    scene_hand = as_hand(cfg.sim.hand) if foxglove_scene else None
     it = range(episodes)
     if progress:
         from tqdm import tqdm
@@ -350,7 +355,7 @@ def generate(out: str | Path, episodes: int, seed: int = 0, cfg: PlayConfig | No
     paths = []
     for i in it:
         ep = run_episode(seed, cfg, i)
-        paths.append(write_episode(out / f"episode_{i:04d}.mcap", ep, layout.joint_names, layout.names))
+        paths.append(write_episode(out / f"episode_{i:04d}.mcap", ep, layout.joint_names, layout.names, scene_hand))
         if on_episode is not None:
             on_episode(i, ep)
     return paths

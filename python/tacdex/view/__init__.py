@@ -2,7 +2,8 @@
 at its measured joints with every taxel coloured by normal force, shear and force arrows,
 the camera, and joints / actions / forces (and a rollout's predicted action chunks) on the
 timeline. `source` reads logs and `scene` turns them into arrays (numpy only); `recording`
-logs them into rerun (imported on use, so `tacdex --help` stays light). docs/view.md.
+logs them into rerun (imported on use, so `tacdex --help` stays light); `live` does the same
+for a capture while it runs (`--view` on the capture commands). docs/view.md.
 """
 from __future__ import annotations
 

@@ -34,18 +34,36 @@ WRIST_XYZ = ("wrist_x", "wrist_y", "wrist_z")
 
 
 def _indexes(src: ViewSource, frames: np.ndarray | None = None) -> list:
+    """The timelines of rows `frames` of `src.episode` (`frame` counts on from
+    `src.first_frame`); rows past the episode's end (a live chunk's future) get no `time`."""
     ep = src.episode
-    frames = np.arange(len(ep)) if frames is None else frames
-    return [rr.TimeColumn("frame", sequence=frames),
-            rr.TimeColumn("time", timestamp=ep.timestamps[frames].astype("datetime64[ns]"))]
+    frames = np.arange(len(ep)) if frames is None else np.asarray(frames)
+    idx = [rr.TimeColumn("frame", sequence=frames + src.first_frame)]
+    if not frames.size or frames.max() < len(ep):
+        idx.append(rr.TimeColumn("time", timestamp=ep.timestamps[frames].astype("datetime64[ns]")))
+    return idx
 
 
-def _log_hand_geometry(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource) -> None:
+def _log_hand_geometry(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource, statics: bool) -> None:
     idx = _indexes(src)
     n = len(src.episode)
     for link, poses in zip(frames.link_names, np.swapaxes(frames.link_poses, 0, 1)):
         rec.send_columns(f"world/hand/links/{link}", indexes=idx,
                          columns=rr.Transform3D.columns(translation=poses[:, :3, 3], mat3x3=poses[:, :3, :3]))
+    segments = skeleton_links(hand)
+    if segments:
+        p = frames.link_poses[:, :, :3, 3]
+        strips = np.stack([p[:, [a for a, _ in segments]], p[:, [b for _, b in segments]]], axis=2)  # (N, E, 2, 3)
+        rec.send_columns("world/hand/skeleton", indexes=idx,
+                         columns=rr.LineStrips3D.columns(strips=strips.reshape(n * len(segments), 2, 3)).partition([len(segments)] * n))
+    if statics:
+        _log_hand_shapes(rec, hand, bool(segments))
+
+
+def _log_hand_shapes(rec: rr.RecordingStream, hand, skeleton: bool) -> None:
+    """What does not move in a link's frame: the URDF's shapes, the skeleton's style."""
+    if skeleton:
+        rec.log("world/hand/skeleton", rr.LineStrips3D.from_fields(radii=[0.002], colors=[[150, 150, 160]]), static=True)
     count: dict[str, int] = {}
     for v in link_shapes(hand):
         k = count.get(v["link"], 0)
@@ -63,58 +81,55 @@ def _log_hand_geometry(rec: rr.RecordingStream, hand, frames: HandFrames, src: V
         else:
             shape = rr.Ellipsoids3D(half_sizes=[[size[0]] * 3], colors=[grey], fill_mode="solid")
         rec.log(path, shape, static=True)
-    segments = skeleton_links(hand)
-    if segments:
-        p = frames.link_poses[:, :, :3, 3]
-        strips = np.stack([p[:, [a for a, _ in segments]], p[:, [b for _, b in segments]]], axis=2)  # (N, E, 2, 3)
-        rec.send_columns("world/hand/skeleton", indexes=idx,
-                         columns=rr.LineStrips3D.columns(strips=strips.reshape(n * len(segments), 2, 3)).partition([len(segments)] * n))
-        rec.log("world/hand/skeleton", rr.LineStrips3D.from_fields(radii=[0.002], colors=[[150, 150, 160]]), static=True)
 
 
-def _log_forces(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource, cfg: ViewConfig) -> None:
+def _log_forces(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource, cfg: ViewConfig, vmax: float,
+                statics: bool) -> None:
     idx = _indexes(src)
     n, t = frames.normal.shape
-    vmax = cfg.normal_max or max(float(np.nanmax(frames.normal, initial=0.0)), 1e-6)
     rec.send_columns("world/hand/taxels", indexes=idx, columns=rr.Points3D.columns(
         positions=frames.taxel_xyz.reshape(-1, 3), colors=colours(frames.normal, vmax).reshape(-1, 3)).partition([t] * n))
-    rec.log("world/hand/taxels", rr.Points3D.from_fields(radii=[cfg.taxel_radius_m]), static=True)
     rec.send_columns("world/hand/shear", indexes=idx, columns=rr.Arrows3D.columns(
         origins=frames.taxel_xyz.reshape(-1, 3), vectors=(frames.shear * cfg.shear_m_per_unit).reshape(-1, 3)).partition([t] * n))
-    rec.log("world/hand/shear", rr.Arrows3D.from_fields(colors=[[255, 140, 0]], radii=[0.0004]), static=True)
     s = hand.num_sensors
     rec.send_columns("world/hand/sensor_force", indexes=idx, columns=rr.Arrows3D.columns(
         origins=frames.sensor_origin.reshape(-1, 3), vectors=(frames.sensor_force * cfg.sensor_m_per_unit).reshape(-1, 3)).partition([s] * n))
-    rec.log("world/hand/sensor_force", rr.Arrows3D.from_fields(colors=[[220, 40, 60]], radii=[0.0012],
-                                                               labels=list(hand.sensor_names), show_labels=False), static=True)
     rec.send_columns("world/hand/net_force", indexes=idx, columns=rr.Arrows3D.columns(
         origins=frames.centre, vectors=frames.net_force * cfg.net_m_per_unit))
-    rec.log("world/hand/net_force", rr.Arrows3D.from_fields(colors=[[30, 120, 255]], radii=[0.002],
-                                                            labels=[f"net force ({frames.units})"]), static=True)
+    if statics:
+        rec.log("world/hand/taxels", rr.Points3D.from_fields(radii=[cfg.taxel_radius_m]), static=True)
+        rec.log("world/hand/shear", rr.Arrows3D.from_fields(colors=[[255, 140, 0]], radii=[0.0004]), static=True)
+        rec.log("world/hand/sensor_force", rr.Arrows3D.from_fields(colors=[[220, 40, 60]], radii=[0.0012],
+                                                                   labels=list(hand.sensor_names), show_labels=False), static=True)
+        rec.log("world/hand/net_force", rr.Arrows3D.from_fields(colors=[[30, 120, 255]], radii=[0.002],
+                                                                labels=[f"net force ({frames.units})"]), static=True)
 
 
-def _series(rec: rr.RecordingStream, path: str, values: np.ndarray, names: list[str], idx) -> None:
-    rec.log(path, rr.SeriesLines(names=names), static=True)
+def _series(rec: rr.RecordingStream, path: str, values: np.ndarray, names: list[str], idx, statics: bool = True) -> None:
+    if statics:
+        rec.log(path, rr.SeriesLines(names=names), static=True)
     rec.send_columns(path, indexes=idx, columns=rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)))
 
 
-def _log_series(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource) -> None:
+def _log_series(rec: rr.RecordingStream, hand, frames: HandFrames, src: ViewSource, statics: bool) -> None:
     ep, idx = src.episode, _indexes(src)
     if ep.joints.shape[1]:
-        _series(rec, "plots/joints", ep.joints, list(ep.joint_names), idx)
+        _series(rec, "plots/joints", ep.joints, list(ep.joint_names), idx, statics)
     if ep.actions.shape[1]:
-        _series(rec, "plots/actions", ep.actions, src.action_names, idx)
+        _series(rec, "plots/actions", ep.actions, src.action_names, idx, statics)
     net = np.concatenate([frames.net_force, np.linalg.norm(frames.net_force, axis=1, keepdims=True)], axis=1)
-    _series(rec, "plots/net_force", net, [f"{a} ({frames.units})" for a in ("x", "y", "z", "|f|")], idx)
-    _series(rec, "plots/sensor_force", np.linalg.norm(frames.sensor_force, axis=2), list(hand.sensor_names), idx)
+    _series(rec, "plots/net_force", net, [f"{a} ({frames.units})" for a in ("x", "y", "z", "|f|")], idx, statics)
+    _series(rec, "plots/sensor_force", np.linalg.norm(frames.sensor_force, axis=2), list(hand.sensor_names), idx, statics)
 
 
 def _log_chunks(rec: rr.RecordingStream, src: ViewSource) -> None:
+    """Chunk k (numbered from `src.first_chunk`) on the frames it was sampled for: cut at the
+    episode's end, except in a live stream, where those frames are still to come."""
     ep = src.episode
     n = len(ep)
     wrist = [src.action_names.index(c) for c in WRIST_XYZ] if set(WRIST_XYZ) <= set(src.action_names) else None
-    for k, (frame, chunk) in enumerate(src.chunks):
-        frames = np.arange(frame, min(frame + len(chunk), n))
+    for k, (frame, chunk) in enumerate(src.chunks, start=src.first_chunk):
+        frames = np.arange(frame, frame + len(chunk) if src.live else min(frame + len(chunk), n))
         if frames.size:
             _series(rec, f"plots/action_chunk/{k}", chunk[: frames.size], [f"{a} (predicted)" for a in src.action_names],
                     _indexes(src, frames))
@@ -146,6 +161,12 @@ def _log_images(rec: rr.RecordingStream, src: ViewSource) -> None:
             continue
         media = {"png": "image/png", "jpeg": "image/jpeg", "jpg": "image/jpeg"}.get(ep.image_formats.get(cam, ""))
         for i in frames:  # one row each: encoded images differ in size
+            if isinstance(images[i], np.ndarray):  # a live frame, RGB as the camera gave it: no encoding on the loop
+                rec.set_time("frame", sequence=int(i) + src.first_frame)
+                rec.set_time("time", timestamp=np.datetime64(int(ep.timestamps[i]), "ns"))
+                rec.log(f"camera/{cam}", rr.Image(images[i]))
+                rec.reset_time()
+                continue
             rec.send_columns(f"camera/{cam}", indexes=_indexes(src, np.asarray([i])),
                              columns=rr.EncodedImage.columns(blob=[images[i]], media_type=[media] if media else None))
 
@@ -211,13 +232,22 @@ def log_source(rec: rr.RecordingStream, src: ViewSource, hand, cfg: Optional[Vie
         f"{src.path.name}: {len(ep)} frames ({src.kind}), hand {hand.name}, forces in {frames.units}"
         + (f"; {int(frames.joints_missing.sum())} frames without joints, drawn at 0" if frames.joints_missing.any() else "")),
         static=True)
+    vmax = cfg.normal_max or max(float(np.nanmax(frames.normal, initial=0.0)), 1e-6)
+    log_frames(rec, src, hand, cfg, frames, vmax, statics=True)
+    return frames
+
+
+def log_frames(rec: rr.RecordingStream, src: ViewSource, hand, cfg: ViewConfig, frames: HandFrames, vmax: float,
+               statics: bool) -> None:
+    """The frames of `src` (drawn as `frames`, normal force `vmax` at the top of the colour
+    map); `statics`: also what does not change per frame (shapes, styles, series names),
+    which a live stream logs with its first frames only."""
     _log_wrist(rec, src)
-    _log_hand_geometry(rec, hand, frames, src)
-    _log_forces(rec, hand, frames, src, cfg)
-    _log_series(rec, hand, frames, src)
+    _log_hand_geometry(rec, hand, frames, src, statics)
+    _log_forces(rec, hand, frames, src, cfg, vmax, statics)
+    _log_series(rec, hand, frames, src, statics)
     _log_chunks(rec, src)
     _log_images(rec, src)
-    return frames
 
 
 def has_display() -> bool:

@@ -27,6 +27,11 @@ class ViewSource:
     action_names: list[str] = field(default_factory=list)
     # (frame index, chunk (steps, action dim)) of every predicted chunk, in time order
     chunks: list[tuple[int, np.ndarray]] = field(default_factory=list)
+    # A live stream comes in pieces (tacdex.view.live): the `frame` number of this piece's
+    # first row and the number of its first chunk; `live` lets chunks reach past its end.
+    first_frame: int = 0
+    first_chunk: int = 0
+    live: bool = False
 
     @property
     def kind(self) -> str:
@@ -69,16 +74,53 @@ def load_source(path: str | Path, hand=None, episode: Optional[int] = None) -> V
             if not names:
                 names = [str(n) for n in msg.get("names") or []]
             continue
-        values = np.asarray(msg["values"], dtype=np.float64)
-        width = sum(str(n).startswith("0/") for n in msg.get("names") or []) or ep.actions.shape[1]
-        if width == 0 or values.size % width:
-            raise InputError(f"{file}: an {ACTION_CHUNK_TOPIC} message has {values.size} values, "
-                             f"not a whole number of {width}-wide actions")
-        chunks.append((_frame_of(ep.timestamps, t), values.reshape(-1, width)))
-    if ep.actions.shape[1] and len(names) != ep.actions.shape[1]:
-        names = [f"a{i}" for i in range(ep.actions.shape[1])]
+        chunks.append((_frame_of(ep.timestamps, t), decode_chunk(msg, ep.actions.shape[1], file)))
+    names = action_names(names, ep.actions.shape[1])
     chunks.sort(key=lambda c: c[0])
     return ViewSource(path=file, episode=ep, action_names=names, chunks=chunks)
+
+
+class ChunkTap:
+    """Takes the place of `policy.predict_chunk` (which a chunking policy's `act` calls when
+    its queue runs out) and keeps the chunk each call returns, for a rollout's log; a policy
+    without `predict_chunk` is left alone and never has a chunk."""
+
+    def __init__(self, policy):
+        self.predict = getattr(policy, "predict_chunk", None)
+        self.chunk: Optional[np.ndarray] = None
+        if self.predict is not None:
+            policy.predict_chunk = self
+
+    def __call__(self, *args, **kwargs):
+        chunk = self.predict(*args, **kwargs)
+        self.chunk = np.asarray(chunk, dtype=np.float64)
+        return chunk
+
+    def take(self) -> Optional[np.ndarray]:
+        """The chunk sampled since the last take, if any."""
+        chunk, self.chunk = self.chunk, None
+        return chunk
+
+
+def action_names(logged: list[str], width: int) -> list[str]:
+    """The names the log gives its actions, or a0, a1, ... where they do not fit its width."""
+    return list(logged) if len(logged) == width or not width else [f"a{i}" for i in range(width)]
+
+
+def chunk_names(action_names: list[str], steps: int) -> list[str]:
+    """The names of a chunk message's values: "<step>/<action name>", row-major."""
+    return [f"{k}/{a}" for k in range(steps) for a in action_names]
+
+
+def decode_chunk(msg: dict, action_width: int, log) -> np.ndarray:
+    """An /action_chunk message as (steps, action dim); its width from its names (see
+    `chunk_names`), else the log's action width."""
+    values = np.asarray(msg["values"], dtype=np.float64)
+    width = sum(str(n).startswith("0/") for n in msg.get("names") or []) or action_width
+    if width == 0 or values.size % width:
+        raise InputError(f"{log}: an {ACTION_CHUNK_TOPIC} message has {values.size} values, "
+                         f"not a whole number of {width}-wide actions")
+    return values.reshape(-1, width)
 
 
 def _frame_of(timestamps: np.ndarray, t: int) -> int:

@@ -32,6 +32,9 @@ def add_commands(subparsers) -> None:
                    help="low-pass alpha on the joint targets, (0, 1]; 1 = none (default)")
     p.add_argument("--rate", type=float, default=30.0, help="control rate, Hz (default 30)")
     p.add_argument("--steps", type=int, help="stop after this many steps (default: when the keypoints end)")
+    from tacdex.view.live import add_view_argument
+
+    add_view_argument(p)
     p.set_defaults(func=run)
 
 
@@ -70,13 +73,26 @@ def run(args: argparse.Namespace) -> int:
     if args.loop and not args.replay:
         raise InputError("--loop goes with --replay")
     config = RetargetConfig(method=args.method, human_hand_length_m=args.hand_length, low_pass_alpha=args.smoothing)
+    target = None
+    if args.view is not None:
+        from tacdex.view.live import view_target
+
+        target = view_target(args.view, None)  # teleop writes no log to put an .rrd beside
     with open_rig(args.rig) as rig:
         commands = TeleopCommands(rig, _keypoint_source(args, rig), LeapRetargeter(rig.hand_model, config),
                                   _wrist(args, rig))
+        view = None
+        if args.view is not None:
+            from ..view import RigView
+
+            view = RigView(rig, target, "tacdex teleop")
         try:
-            result = run_teleop(rig, commands, rate_hz=args.rate, max_steps=args.steps)
+            result = run_teleop(rig, commands, rate_hz=args.rate, max_steps=args.steps,
+                                on_step=None if view is None else lambda action: view.step(rig.read(), action.vector()))
         finally:
             commands.close()
+            if view is not None:
+                view.close()
     print(json.dumps({"steps": result.steps, "seconds": round(result.seconds, 3), "overruns": result.overruns,
                       "retarget_ms": round(result.retarget_ms, 2), "ended": result.ended}))
     if result.overruns:
