@@ -2,11 +2,14 @@
 per method at DDIM 16 steps, at the default U-Net sizes and at diffusion_policy's
 (down_dims 256, 512, 1024).
 
-    .venv/bin/python benches/policy.py [--threads 2] [--batch 64] [--iters 30] [--methods ours,dp]
-                                       [--reference] [--no-train]
+    .venv/bin/python benches/policy.py [--threads 2] [--act-threads 1] [--batch 64] [--iters 30]
+                                       [--methods ours,dp] [--preset default|cpu] [--reference] [--no-train]
 
-Each method also gets a row "(no trace)": the same fast path with the DDIM loop run eagerly
-instead of through its TorchScript trace (`Policy(..., jit=False)` on the same model), interleaved.
+Each method gets two `act` rows measured side by side, call by call on the same weights: the
+compiled DDIM loop (`Policy(model)`, one ONNX Runtime graph) and the eager loop
+(`Policy(model, jit=False)`), with the ratio of their sampling p50s, the compiled policy's
+construction time (the one-off export), and the load average when the row was measured.
+`--preset cpu` adds the bench's CPU policy settings (`tacdex.bench.config.CPU_POLICY`).
 
 `--reference` adds a row "(ref)" per method: `act` through the reference path (the history
 encoded in the sampling call, diffusers' DDIMScheduler.step, the U-Net's plain forward, the
@@ -30,7 +33,9 @@ from tacdex.policy.replay_buffer import PolicyDataset
 from tacdex.policy.synthetic import synthetic_buffer
 from tacdex.policy.train import make_batch, param_groups
 from tacdex.policy.obs_encoder import TactileFeaturizer
+from tacdex.bench.config import CPU_POLICY
 
+TABLE_I = ("ours", "dp", "hato", "tdex", "gnn")
 DP_SIZES = ["unet.down_dims=(256,512,1024)"]
 
 
@@ -72,7 +77,7 @@ class ReferencePolicy(Policy):
     DDIMScheduler.step and the U-Net's plain forward per step, torch's thread setting."""
 
     def __init__(self, model, **kw):
-        super().__init__(model, num_threads=None, **kw)
+        super().__init__(model, num_threads=None, jit=False, **kw)
 
     def _obs_batch(self) -> dict:
         """The history as the model's batched observation (1, To, ...), to be encoded whole."""
@@ -102,14 +107,18 @@ class ReferencePolicy(Policy):
         return self.actions.popleft()
 
 
-def bench_act(method, extra, buf, iters, reference=False):
-    """act latencies of the policy (and, with `reference`, of ReferencePolicy on the same
-    model, the two interleaved call by call so that the machine's load hits both alike)."""
+def bench_act(method, extra, buf, iters, threads=1, reference=False):
+    """act latencies of the compiled and the eager policy (and, with `reference`, of
+    ReferencePolicy) on the same model, interleaved call by call so that the machine's load
+    hits each alike, and the compiled policy's construction time (s)."""
     cfg, model = build(method, extra)
     d = cfg.diffusion
     ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
     model.normalizer.fit(ds.normalizer_data())
-    pols = {"fast": Policy(model, seed=0), "untraced": Policy(model, seed=0, jit=False)}
+    t0 = time.perf_counter()
+    pols = {"compiled": Policy(model, seed=0, num_threads=threads)}
+    build_s = time.perf_counter() - t0
+    pols["eager"] = Policy(model, seed=0, jit=False, num_threads=threads)
     if reference:
         pols["reference"] = ReferencePolicy(model, seed=0)
     ep = buf.get_episode(0)
@@ -130,7 +139,7 @@ def bench_act(method, extra, buf, iters, reference=False):
                 if will_sample:
                     sampling.append(dt)
                     cpu.append(dc)
-    return out
+    return out, build_s
 
 
 def main():
@@ -139,7 +148,10 @@ def main():
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--train-iters", type=int, default=3)
     ap.add_argument("--iters", type=int, default=20, help="sampling calls per method for act latency")
-    ap.add_argument("--methods", default=",".join(METHODS))
+    ap.add_argument("--act-threads", type=int, default=1, help="torch/ONNX Runtime threads of the sampling call")
+    ap.add_argument("--methods", default=",".join(TABLE_I), help=f"any of {', '.join(METHODS)}")
+    ap.add_argument("--preset", choices=("default", "cpu"), default="default",
+                    help="cpu: add the bench's CPU policy settings (tacdex.bench.config.CPU_POLICY)")
     ap.add_argument("--dp-sizes-methods", default="ours,dp")
     ap.add_argument("--reference", action="store_true",
                     help="also time the reference act path (diffusers step, plain forward, torch threads), interleaved")
@@ -151,22 +163,32 @@ def main():
     buf = synthetic_buffer(4, 40, image_size=(96, 96))
     print(f"defaults: U-Net down_dims {method_config('dp').unet.down_dims}, image 96x96 crop 84, horizon 16, "
           f"To=2, Ta=8, DDIM 16 steps; batch {args.batch} for training")
+    preset = list(CPU_POLICY) if args.preset == "cpu" else []
+    print(f"act: {args.act_threads} thread(s), {args.iters} sampling calls per row, preset {args.preset}")
     print()
-    print(f"{'method':14s} {'sizes':16s} {'params':>8s} {'train step ms':>14s} {'act p50 ms':>11s} {'act p99 ms':>11s} "
-          f"{'sample p50':>11s} {'sample p99':>11s} {'sample CPU p50':>15s}")
-    rows = [(m, "default", []) for m in methods] + [(m, "dp 256-512-1024", DP_SIZES) for m in args.dp_sizes_methods.split(",") if m]
+    print(f"{'method':20s} {'sizes':16s} {'params':>7s} {'train ms':>9s} {'build s':>8s} {'act p50':>8s} {'act p99':>8s} "
+          f"{'sample p50':>11s} {'sample p99':>11s} {'CPU p50':>8s} {'eager/compiled':>15s} {'load 1 min':>11s}")
+    rows = [(m, "default", preset) for m in methods] + [(m, "dp 256-512-1024", preset + DP_SIZES)
+                                                       for m in args.dp_sizes_methods.split(",") if m]
     for m, label, extra in rows:
         tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters) if not args.no_train else ([float("nan")], 0)
-        for path, (stream, samp, cpu) in bench_act(m, extra, buf, args.iters, args.reference).items():
-            name = {"fast": m, "untraced": f"{m} (no trace)", "reference": f"{m} (ref)"}[path]
-            print(f"{name:14s} {label:16s} {nparam / 1e6:7.1f}M {np.median(tt) * 1e3:14.0f} {pct(stream, 50):11.1f} {pct(stream, 99):11.1f} "
-                  f"{pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):15.1f}", flush=True)
+        out, build_s = bench_act(m, extra, buf, args.iters, args.act_threads, args.reference)
+        load = os.getloadavg()[0]
+        ratio = np.median(out["eager"][1]) / np.median(out["compiled"][1])
+        for path, (stream, samp, cpu) in out.items():
+            name = m if path == "compiled" else f"{m} ({path})"
+            extra_cols = (f"{build_s:8.1f}" if path == "compiled" else f"{'':8s}",
+                          f"{ratio:14.2f}x" if path == "compiled" else f"{'':15s}")
+            print(f"{name:20s} {label:16s} {nparam / 1e6:6.1f}M {np.median(tt) * 1e3:9.0f} {extra_cols[0]} {pct(stream, 50):8.1f} "
+                  f"{pct(stream, 99):8.1f} {pct(samp, 50):11.1f} {pct(samp, 99):11.1f} {pct(cpu, 50):8.1f} {extra_cols[1]} "
+                  f"{load:11.2f}", flush=True)
     print()
-    print("act p50/p99: over every call (7 of 8 return the held chunk); sample p50/p99: the calls that run the")
-    print("DDIM sampler (the worst case; target <= 50 ms for `ours` at the defaults); sample CPU: the process CPU")
-    print("time of those calls, which excludes waiting for a core on a shared machine (with 1 thread, close to the")
-    print(f"wall time on an idle core). load average after: {os.getloadavg()}")
-
+    print("ms throughout. act p50/p99: over every call (7 of 8 return the held chunk); sample p50/p99: the calls")
+    print("that run the DDIM sampler (the worst case; issue 16's targets: p99 <= 20 ms at 1 thread on a quiet")
+    print("machine, <= 50 ms at load 4); CPU p50: the process CPU time of those calls, which excludes waiting for a")
+    print("core on a shared machine; eager/compiled: the ratio of the two sampling p50s of the row pair; build s:")
+    print("the compiled policy's construction (the one-off export); load 1 min: the load average after the row.")
+    print(f"load average after: {os.getloadavg()}")
 
 if __name__ == "__main__":
     main()

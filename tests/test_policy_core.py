@@ -313,37 +313,6 @@ def test_fast_ddim_sampling_matches_diffusers(extra):
     torch.testing.assert_close(n(fast), n(ref), atol=1e-5, rtol=1e-5)
 
 
-@pytest.mark.parametrize("extra", [(), ("unet.cond_predict_scale=false", "diffusion.prediction_type=sample")])
-def test_traced_sampling_equals_eager_and_follows_weight_updates(extra):
-    """`sample` through the TorchScript trace of its DDIM loop gives the eager loop's
-    actions for the same noise; the trace is made again after a weight update (it holds the
-    weights as constants) and kept otherwise; it leaves the U-Net's train/eval mode alone."""
-    from tacdex.policy.model import SamplingTraces
-
-    model = _tiny_model(extra)
-    cond = torch.randn(1, model.unet.down[0][0].film[1].in_features - 16)
-    traces = SamplingTraces()
-    run = lambda t=traces: model.sample(cond, torch.Generator().manual_seed(5), 4, t)  # noqa: E731  (4 steps: a quick trace)
-    eager = run(None)
-    traced = run()
-    torch.testing.assert_close(traced, eager, atol=1e-6, rtol=1e-6)
-    assert len(traces.cache) == 1
-    first = next(iter(traces.cache.values()))[1]
-    run()
-    assert next(iter(traces.cache.values()))[1] is first  # reused
-    with torch.no_grad():
-        model.unet.final[1].bias.add_(0.5)
-    eager2 = run(None)
-    traced2 = run()
-    assert not torch.allclose(eager2, eager)
-    torch.testing.assert_close(traced2, eager2, atol=1e-6, rtol=1e-6)
-    assert next(iter(traces.cache.values()))[1] is not first  # re-traced
-    model.unet.train()
-    run()
-    assert model.unet.training
-    assert not any("traced" in k or "timesteps" in k for k in model.state_dict())
-
-
 def test_ddim_coefficients_match_diffusers_step():
     from tacdex.policy.model import ddim_coefficients
 
@@ -381,36 +350,6 @@ def test_policy_act_matches_predict_action():
             chunk = np.concatenate([a[None], np.array(pol.actions)])
             np.testing.assert_allclose(chunk, ref, atol=1e-4, rtol=1e-4)
     assert pol.n_inferences == 3
-
-
-def test_policies_sharing_a_model_keep_their_own_sampling_mode(monkeypatch):
-    """Two policies on one model, one traced and one eager (made after it): each samples its
-    own way (the traced one never runs the DDIM loop's Python forward, the eager one always
-    does), both give the same actions to float32 rounding, and the model is left as given."""
-    from tacdex.policy import Policy
-    from tacdex.policy import model as model_module
-
-    model = _tiny_model()
-    attrs = dict(vars(model))
-    state = {k: v.clone() for k, v in model.state_dict().items()}
-    traced, eager = Policy(model, seed=4, jit=True), Policy(model, seed=4, jit=False)
-    eager_forwards = []
-    forward = model_module._DDIMLoop.forward
-    monkeypatch.setattr(model_module._DDIMLoop, "forward", lambda self, x, cond: eager_forwards.append(1) or forward(self, x, cond))
-    rng = np.random.default_rng(2)
-    for _ in range(17):  # three sampling calls each
-        o = {"image": rng.integers(0, 255, (32, 32, 3), dtype=np.uint8), "joints": rng.normal(size=16),
-             "arm_pose": rng.normal(size=7), "raw_force": np.zeros((120, 3))}
-        calls = len(eager_forwards)
-        a = traced.act(o)
-        assert len(eager_forwards) == calls, "the traced policy ran the loop eagerly"
-        b = eager.act(o)
-        np.testing.assert_allclose(a, b, atol=1e-5, rtol=1e-5)
-    assert len(eager_forwards) == eager.n_inferences == traced.n_inferences == 3
-    assert vars(model).keys() == attrs.keys() and all(vars(model)[k] is v for k, v in attrs.items())
-    assert not model.training and not model.unet.training
-    for k, v in model.state_dict().items():
-        torch.testing.assert_close(v, state[k], atol=0, rtol=0)
 
 
 @pytest.mark.parametrize("L", [1, 4, 7, 16])

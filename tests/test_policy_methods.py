@@ -138,6 +138,7 @@ def test_eval_ablations_change_the_tactile_input(ablation, buf):
     model = DiffusionPolicyModel(cfg, rec)
     model.normalizer.fit({"action": buf["action"][:], "proprio": np.concatenate([buf["arm_pose"][:], buf["joints"][:]], -1)})
     p = Policy(model, ablation=ablation)
+    rec = p.model.obs_encoder.tactile  # the policy's own copy of the model is the one fed
     ep = buf.get_episode(0)
     steps = [0, 5, 9]
     for i in steps:

@@ -32,13 +32,19 @@ kept with the frame; the call just before a sampling call computes the features 
 frame. The sampling call runs with `num_threads` torch threads (default 1: at batch 1 the
 U-Net is a chain of small operations, and one thread is the robust choice on a shared CPU,
 where a second thread waiting at every operation's barrier for a busy core costs far more
-than it gains; None keeps torch's setting). With `jit` (default) the DDIM loop runs as a
-TorchScript trace made at construction (~2 s once; ~1.3x faster sampling, the same actions),
-kept by the policy (`SamplingTraces`), so policies that share one model sample each their own way.
+than it gains; None keeps torch's setting). With `jit` (default) the DDIM loop runs as one
+compiled graph on ONNX Runtime (`compiled.CompiledSampling`), exported at construction (a few
+seconds, once per policy), the same actions to float32 rounding; where it cannot be compiled
+the policy warns with the reason and samples eagerly.
+
+The policy works on its own copy of the model it is given (eval mode, on `device`): the
+caller's model is left exactly as it was, free to go on training or to serve other policies
+with other settings.
 """
 from __future__ import annotations
 
 import collections
+import copy
 import os
 from typing import Mapping, Optional
 
@@ -47,7 +53,7 @@ import torch
 
 from . import clock_input, net_force_input
 from .config import ARM_POSE_NAMES, EVAL_ABLATIONS, PolicyConfig
-from .model import SamplingTraces
+from .compiled import CompiledSampling
 from .normalizer import RangeMonitor
 from .obs_encoder import TactileFeaturizer, freeze_pose
 
@@ -58,7 +64,9 @@ class Policy:
                  num_threads: Optional[int] = 1, jit: bool = True):
         if ablation is not None and ablation not in EVAL_ABLATIONS:
             raise ValueError(f"unknown evaluation-time ablation {ablation!r}; choose from {EVAL_ABLATIONS} or None")
-        self.model = model.to(device).eval()
+        # the policy's own copy: its eval mode, device, weight caches and compiled sampler never
+        # reach the caller's model, which may go on training or serve other policies
+        model = self.model = copy.deepcopy(model).to(device).eval()
         self.cfg: PolicyConfig = model.cfg
         if ablation is not None and model.obs_encoder.tactile is None:
             raise ValueError(f"ablation {ablation!r} needs a policy with tactile input (method {self.cfg.method!r} has none)")
@@ -83,11 +91,11 @@ class Policy:
         self._monitored = (["proprio"] + (["privileged"] if self.use_privileged else [])
                            + (["net_force"] if self.net_force is not None else []))
         self.monitor = RangeMonitor([f"{k}.{n}" for k in self._monitored for n in norms[k].names])
-        # this policy's own traces of the DDIM loop: the model is left as given, shareable by policies
-        self.traces = SamplingTraces() if jit else None
-        if self.traces is not None:
+        # the DDIM loop compiled once, here, so that no act() call pays for it
+        self.compiled = CompiledSampling(num_threads) if jit else None
+        if self.compiled is not None:
             with torch.inference_mode(), self._threads():
-                model.prepare_sampling(self.traces, 1, self.num_inference_steps)
+                model.prepare_sampling(self.compiled, 1, self.num_inference_steps)
         self.reset(seed)
 
     # -- loading --------------------------------------------------------------------------
@@ -222,7 +230,7 @@ class Policy:
             frames = list(self.history)
             self._encode(frames)
             cond = torch.cat([f["features"] for f in frames])[None]
-            pred = self.model.sample(cond, self.generator, self.num_inference_steps, self.traces)
+            pred = self.model.sample(cond, self.generator, self.num_inference_steps, self.compiled)
         d = self.cfg.diffusion
         start = d.n_obs_steps - 1
         self.n_inferences += 1
