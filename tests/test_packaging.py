@@ -16,7 +16,8 @@ DISTRIBUTION = {"PIL": "pillow", "torch_geometric": "torch-geometric", "numpy": 
                 "diffusers": "diffusers", "matplotlib": "matplotlib", "tqdm": "tqdm", "mujoco": "mujoco",
                 "mcap": "mcap", "zarr": "zarr", "pyarrow": "pyarrow", "transformers": "transformers",
                 "rerun": "rerun-sdk", "rerun_cli": "rerun-sdk", "av": "av",
-                "dynamixel_sdk": "dynamixel-sdk", "serial": "pyserial", "dex_retargeting": "dex-retargeting"}
+                "dynamixel_sdk": "dynamixel-sdk", "serial": "pyserial", "dex_retargeting": "dex-retargeting",
+                "onnxruntime": "onnxruntime"}
 BUILD_ONLY = {"maturin"}
 
 
