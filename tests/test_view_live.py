@@ -162,3 +162,17 @@ def test_sim_play_can_write_the_foxglove_scene(tmp_path):
     assert got and {schema for _, schema, _, _ in got} == {"foxglove.SceneUpdate"}
     scenes = [m for _, _, _, m in got]
     assert sum(len(e["spheres"]) for e in scenes[-1]["entities"]) == HAND_OBJ.num_taxels
+
+
+def test_the_follower_finds_the_files_each_command_writes(tmp_path):
+    from tacdex.runstate import temp_path
+    from tacdex.view.live import FollowSpec
+
+    split = FollowSpec("split", str(tmp_path / "rec.mcap"))  # tacdex-log record --split-mb / --split-s
+    for i in range(2):
+        (tmp_path / f"rec_{i:03d}.mcap").write_bytes(b"")
+    assert [split.file(i) for i in range(3)] == [tmp_path / "rec_000.mcap", tmp_path / "rec_001.mcap", None]
+    log = FollowSpec("file", str(tmp_path / "r.mcap"), writer_pid=4242)  # deploy: its temporary until the end
+    assert log.file(0) is None
+    temp_path(tmp_path / "r.mcap", pid=4242).write_bytes(b"")
+    assert log.file(0) == tmp_path / ".r.mcap.tmp4242" and log.file(1) is None

@@ -49,12 +49,12 @@ def _add_live_view(parser: argparse.ArgumentParser, kind: str) -> None:
 
     from tacdex.view.live import FollowSpec, add_view_argument, follow_in_background
 
-    from .model import SimConfig
-
     add_view_argument(parser)
     run = parser.get_default("func")
 
     def run_viewed(args: argparse.Namespace) -> int:
+        from .model import SimConfig  # MuJoCo: only when a command runs, not for --help
+
         with follow_in_background(args.view, FollowSpec("dir", args.out), Path(args.out), SimConfig().hand, kind):
             return run(args)
 
