@@ -122,7 +122,7 @@ def test_train_preset_cpu_without_cuda_and_paper_on_request(capsys, tmp_path):
 
 
 def test_cost_probe_says_once_what_the_rest_costs(capsys):
-    from tacdex.runstate import CostProbe
+    from tacdex.runtime import CostProbe
 
     probe = CostProbe("train x", total_steps=100, start_step=0, after=2)
     for s in range(1, 6):

@@ -225,6 +225,10 @@ class PolicyConfig:
         if self.tactile.encoder_cfg.get("hand", self.hand) != self.hand:
             raise ValueError(f"tactile.encoder_cfg.hand={self.tactile.encoder_cfg['hand']!r} is not the policy's "
                              f"hand={self.hand!r}: set `hand` alone (the encoder follows it)")
+        from ..runtime import LR_SCHEDULES
+
+        if self.train.lr_scheduler not in LR_SCHEDULES:
+            raise ValueError(f"train.lr_scheduler must be one of {', '.join(LR_SCHEDULES)}, got {self.train.lr_scheduler!r}")
         d = self.diffusion
         if d.n_obs_steps < 1 or d.n_action_steps < 1:
             raise ValueError("diffusion.n_obs_steps and diffusion.n_action_steps must be >= 1")

@@ -13,9 +13,7 @@ Files written to the output directory:
 """
 from __future__ import annotations
 
-import copy
 import json
-import math
 import os
 import time
 from pathlib import Path
@@ -26,9 +24,9 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from .. import runstate
+from .. import runstate, runtime
 from ..errors import InputError
-from ..runstate import atomic_save, atomic_write_text, save_figure
+from ..runstate import atomic_save, atomic_write_text
 from ..tactile import as_hand
 from . import clock_input, net_force_input
 from .config import PolicyConfig
@@ -46,80 +44,7 @@ TACTILE_CACHE_KEY = "tactile_cache"
 RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every")
 
 
-# -- small utilities -----------------------------------------------------------------------
-def plot_losses(history: list, val_history: list, path: str | os.PathLike, title: str = "") -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
-    if history:
-        s, l = zip(*history)
-        ax.plot(s, l, label="train")
-    if val_history:
-        s, l = zip(*val_history)
-        ax.plot(s, l, "o-", label="validation (EMA)")
-    ax.set_xlabel("step")
-    ax.set_ylabel("diffusion loss (MSE)")
-    ax.set_yscale("log")
-    ax.set_title(title)
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    save_figure(fig, path, dpi=100, bbox_inches="tight")
-    plt.close(fig)
-
-
-class EMA:
-    """Exponential moving average of a model's parameters and buffers with the warm-up
-    schedule decay = 1 - (1 + step / inv_gamma) ** -power (power 0.75 as published)."""
-
-    def __init__(self, model: nn.Module, power: float = 0.75, inv_gamma: float = 1.0, max_decay: float = 0.9999, update_after_step: int = 0):
-        self.model = copy.deepcopy(model).eval()
-        for p in self.model.parameters():
-            p.requires_grad_(False)
-        self.power, self.inv_gamma, self.max_decay, self.after = power, inv_gamma, max_decay, update_after_step
-        self.step = 0
-
-    def decay(self, step: int) -> float:
-        s = max(0, step - self.after - 1)
-        if s <= 0:
-            return 0.0
-        return float(min(self.max_decay, max(0.0, 1 - (1 + s / self.inv_gamma) ** -self.power)))
-
-    @torch.no_grad()
-    def update(self, model: nn.Module) -> None:
-        d = self.decay(self.step)
-        src = model.state_dict()
-        floats, float_src = [], []
-        for k, v in self.model.state_dict().items():
-            if v.dtype.is_floating_point:
-                floats.append(v)
-                float_src.append(src[k].detach())
-            else:
-                v.copy_(src[k])
-        if floats:  # one multi-tensor kernel instead of a loop over hundreds of tensors
-            torch._foreach_mul_(floats, d)
-            torch._foreach_add_(floats, float_src, alpha=1 - d)
-        self.step += 1
-
-
-def _dist_info() -> tuple[int, int, bool]:
-    if dist.is_available() and dist.is_initialized():
-        return dist.get_rank(), dist.get_world_size(), True
-    return 0, 1, False
-
-
-def setup_distributed() -> tuple[int, int, int]:
-    """Initialise the process group under torchrun (WORLD_SIZE > 1); returns (rank, world, local_rank)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world > 1 and not dist.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() else "gloo"
-        dist.init_process_group(backend=backend)
-    rank, world, _ = _dist_info()
-    return rank, world, int(os.environ.get("LOCAL_RANK", "0"))
-
-
+# -- batches of an epoch ---------------------------------------------------------------------
 def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int,
                   weights: Optional[np.ndarray] = None) -> list[list[int]]:
     """The batches of one epoch for one rank: a permutation drawn from (seed, epoch), split
@@ -212,13 +137,6 @@ def param_groups(model, cfg: PolicyConfig) -> list[dict]:
     return groups
 
 
-def make_lr_scheduler(opt, cfg: PolicyConfig):
-    from diffusers.optimization import get_scheduler
-
-    return get_scheduler(cfg.train.lr_scheduler, optimizer=opt, num_warmup_steps=cfg.train.lr_warmup_steps,
-                         num_training_steps=cfg.train.num_steps)
-
-
 def policy_payload(model: nn.Module, cfg: PolicyConfig, step: int) -> dict:
     return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "state_dict": model.state_dict(), "step": step}
 
@@ -273,7 +191,7 @@ def train(
     summary dict."""
     from tqdm.auto import tqdm
 
-    rank, world, local_rank = setup_distributed()
+    rank, world, local_rank = runtime.setup_distributed()
     is_main = rank == 0
     tc = cfg.train
     torch.set_num_threads(max(1, tc.threads))
@@ -327,8 +245,8 @@ def train(
     # fused: one kernel over all parameters; the per-tensor loop was a quarter of a CPU step
     opt = torch.optim.AdamW(param_groups(model, cfg), lr=tc.lr, betas=tuple(tc.betas), eps=tc.eps, weight_decay=tc.weight_decay,
                             fused=device.type in ("cpu", "cuda"))
-    sched = make_lr_scheduler(opt, cfg)
-    ema = EMA(model, tc.ema_power, tc.ema_inv_gamma, tc.ema_max_decay, tc.ema_update_after_step) if tc.ema else None
+    sched = runtime.lr_schedule(opt, tc.lr_scheduler, tc.num_steps, tc.lr_warmup_steps)
+    ema = runtime.EMA(model, tc.ema_power, tc.ema_inv_gamma, tc.ema_max_decay, tc.ema_update_after_step) if tc.ema else None
     step, history, val_history, elapsed = 0, [], [], 0.0
     running, n_running = 0.0, 0  # losses since the last history record
     if ckpt is not None:
@@ -401,7 +319,8 @@ def train(
         }
         atomic_save(state, latest)
         atomic_save(policy_payload(ema.model if ema is not None else model, cfg, step), out / "policy.pt")
-        plot_losses(history, val_history, out / "loss_curve.png", f"{cfg.method}: step {step}")
+        runtime.plot_curves(out / "loss_curve.png", [runtime.Panel("", "diffusion loss (MSE)", [
+            runtime.Curve("train", history), runtime.Curve("validation (EMA)", val_history, "o-")])], f"{cfg.method}: step {step}")
         atomic_write_text(json.dumps({
             "method": cfg.method, "step": step, "num_steps": tc.num_steps, "world_size": world,
             "train_loss_last": history[-1][1] if history else None,
@@ -427,7 +346,7 @@ def train(
         return float(np.mean(losses))
 
     bar = tqdm(total=stop, initial=step, desc=f"train {cfg.method}", disable=not (progress and is_main), dynamic_ncols=True)
-    cost = runstate.CostProbe(f"train {cfg.method} ({tc.threads} thread{'s' * (tc.threads != 1)})", stop, step, progress and is_main)
+    cost = runtime.CostProbe(f"train {cfg.method} ({tc.threads} thread{'s' * (tc.threads != 1)})", stop, step, progress and is_main)
     model.train()
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)

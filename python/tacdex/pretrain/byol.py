@@ -23,7 +23,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from .. import runstate
+from .. import runstate, runtime
 from ..models.encoders import TDexEncoder
 from ..runstate import atomic_write_json
 from .data import PlayCache, batch_indices, steps_per_epoch
@@ -207,7 +207,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
                 "best": state["best"], "encoder": model.online.state_dict(), "inputs": inputs}
 
     bar = tqdm(total=cfg.steps, initial=state["step"], desc="byol", unit="step", disable=not cfg.progress)
-    cost = runstate.CostProbe("byol", cfg.steps, state["step"], cfg.progress)
+    cost = runtime.CostProbe("byol", cfg.steps, state["step"], cfg.progress)
     model.train()
     while state["step"] < cfg.steps:
         epoch, pos = divmod(state["step"], spe)

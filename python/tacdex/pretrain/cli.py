@@ -106,7 +106,8 @@ def run(args: argparse.Namespace) -> int:
         return 0
     import tacdex
 
-    from .train import maybe_init_distributed, pretrain
+    from ..runtime import setup_distributed
+    from .train import pretrain
 
     if args.synthetic is not None and (args.synthetic < 1 or args.synthetic_frames < 1):
         raise InputError(f"--synthetic {args.synthetic} --synthetic-frames {args.synthetic_frames}: "
@@ -115,7 +116,7 @@ def run(args: argparse.Namespace) -> int:
         import torch
         torch.set_num_threads(args.threads)
     if args.method == "force":
-        maybe_init_distributed()
+        setup_distributed("cpu")  # pretraining runs on the CPU (gloo)
     hand = tacdex.load_hand(args.hand) if args.hand else tacdex.load_hand()
     data = args.data
     seed = cfg.seed if args.method == "byol" else cfg.run.seed

@@ -26,7 +26,7 @@ import numpy as np
 import torch
 import torch.distributed as dist
 
-from .. import runstate
+from .. import runstate, runtime
 from ..errors import InputError
 from ..models.official import ours_to_official
 from ..runstate import atomic_save as save_atomic, atomic_write_json
@@ -41,27 +41,6 @@ CKPT_FORMAT = "tacdex-pretrain-v1"
 # it computes (evaluation uses its own generator, so its frequency leaves training alone)
 RESUME_IGNORED = ("run.num_threads", "run.progress", "run.log_every", "run.eval_every", "run.save_every",
                   "data.cache_dir")
-
-
-def _dist_info() -> tuple[int, int]:
-    if dist.is_available() and dist.is_initialized():
-        return dist.get_rank(), dist.get_world_size()
-    return 0, 1
-
-
-def maybe_init_distributed() -> bool:
-    """Initialise a gloo process group when launched by torchrun (WORLD_SIZE > 1)."""
-    if int(os.environ.get("WORLD_SIZE", "1")) > 1 and dist.is_available() and not dist.is_initialized():
-        dist.init_process_group("gloo")
-        return True
-    return False
-
-
-def make_lr_lambda(cfg: PretrainConfig):
-    total, lo = cfg.optim.steps, cfg.optim.lr_min / cfg.optim.lr if cfg.optim.lr > 0 else 0.0
-    if cfg.optim.lr_schedule == "constant":
-        return lambda s: 1.0
-    return lambda s: lo + (1 - lo) * 0.5 * (1 + math.cos(math.pi * min(s, total) / total))
 
 
 def load_batch(cache: PlayCache, idx: np.ndarray, feature: str) -> tuple[torch.Tensor, torch.Tensor]:
@@ -131,36 +110,18 @@ class Evaluator:
 
 
 def plot_curves(history: dict, path: Path) -> None:
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    """The training losses and the validation errors of a pretraining run, side by side."""
+    def curves(rows, keys):
+        return [runtime.Curve(label, [(h["step"], h.get(key)) for h in rows], style, marker)
+                for key, label, style, marker in keys]
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4))
-    tr = history.get("train", [])
-    if tr:
-        steps = [h["step"] for h in tr]
-        for key, label in (("loss", "loss"), ("lf_loss", "local force (MSE)"), ("nf_loss", "net force (MSE)")):
-            vals = [h.get(key) for h in tr]
-            if any(v is not None for v in vals):
-                axes[0].plot(steps, [np.nan if v is None else v for v in vals], label=label)
-        axes[0].set_yscale("log")
-    axes[0].set_xlabel("step"), axes[0].set_title("training loss (feature units)")
-    ev = history.get("eval", [])
-    if ev:
-        steps = [h["step"] for h in ev]
-        for key, label, style in (("lf_rmse_raw", "local force", "-"), ("lf_rmse_raw_taxel_mean", "local: taxel mean", ":"),
-                                  ("nf_rmse_raw", "net force", "-"), ("nf_rmse_raw_train_mean", "net: train mean", ":")):
-            vals = [h.get(key) for h in ev]
-            if any(v is not None for v in vals):
-                axes[1].plot(steps, [np.nan if v is None else v for v in vals], style, label=label, marker=".")
-        axes[1].set_yscale("log")
-    axes[1].set_xlabel("step"), axes[1].set_title("validation RMSE (raw counts)")
-    for ax in axes:
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend()
-    fig.tight_layout()
-    runstate.save_figure(fig, path, format="png", dpi=100)
-    plt.close(fig)
+    runtime.plot_curves(path, [
+        runtime.Panel("training loss (feature units)", curves(history.get("train", []), (
+            ("loss", "loss", "-", None), ("lf_loss", "local force (MSE)", "-", None), ("nf_loss", "net force (MSE)", "-", None)))),
+        runtime.Panel("validation RMSE (raw counts)", curves(history.get("eval", []), (
+            ("lf_rmse_raw", "local force", "-", "."), ("lf_rmse_raw_taxel_mean", "local: taxel mean", ":", "."),
+            ("nf_rmse_raw", "net force", "-", "."), ("nf_rmse_raw_train_mean", "net: train mean", ":", ".")))),
+    ])
 
 
 def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: str | os.PathLike, *,
@@ -170,7 +131,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     ``max_steps`` stops early at that step (the schedule still spans ``cfg.optim.steps``),
     e.g. to simulate a kill in tests. Returns the metrics dict (also written to ``metrics.json``)."""
     cfg.validate()
-    rank, world = _dist_info()
+    rank, world = runtime.dist_info()
     out = Path(out_dir)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -203,7 +164,8 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     model = ForcePretrainer(cfg.model, cfg.objective, edge_index=edge_index, hand=hand)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay,
                            fused=cfg.optim.fused_adam or None)
-    sched = torch.optim.lr_scheduler.LambdaLR(opt, make_lr_lambda(cfg))
+    sched = runtime.lr_schedule(opt, cfg.optim.lr_schedule, cfg.optim.steps,
+                                floor=cfg.optim.lr_min / cfg.optim.lr if cfg.optim.lr > 0 else 0.0)
     gen = torch.Generator().manual_seed(cfg.run.seed * 1000 + rank)
     state = {"step": 0, "history": {"train": [], "eval": []}, "best": None}
     agg = {"loss": 0.0, "lf_loss": 0.0, "nf_loss": 0.0, "n": 0}  # losses since the last history record
@@ -281,7 +243,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     from tqdm import tqdm
     bar = tqdm(total=stop, initial=state["step"], desc="pretrain", unit="step",
                disable=not cfg.run.progress or rank != 0, dynamic_ncols=True)
-    cost = runstate.CostProbe("pretrain", stop, state["step"], cfg.run.progress and rank == 0)
+    cost = runtime.CostProbe("pretrain", stop, state["step"], cfg.run.progress and rank == 0)
     model.train()
     t_start, steps_timed = time.perf_counter(), 0
     while state["step"] < stop:
