@@ -1,7 +1,7 @@
 """`tacdex teleop --view`: what the rig measures on each teleoperation step, shown live with
 the entities of `tacdex view` (`tacdex.view.live.LiveView`). Teleop writes no log to follow,
-so each step's reading goes to the viewer from the loop itself: one frame, logged in a few
-milliseconds (the camera's frame as it is, not encoded)."""
+so each step's reading goes to the viewer from the loop itself, one frame at a time (the
+camera's frame as it is, not encoded); that time is the loop's (it shows in its overruns)."""
 from __future__ import annotations
 
 import time
