@@ -185,7 +185,11 @@ SCALES: dict[str, BenchConfig] = {
     # wrong zone (15/30); with 1 cm it completed 28/30 (docs/bench.md, session 5)
     # the net-force input over 8 frames, at gain 8: the only setting in which a tactile policy
     # was shown to decide sort by touch (results/sort-net-force, session 6)
-    "small": BenchConfig(demo_noise_m=0.01, tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8")),
+    # sort: 1000 demonstrations with its sideways window (Task.demo_noise): with them every
+    # failure of ours was the touch decision itself, none a missed zone (results/sort-ydart);
+    # the decision needs ~8000 steps, which Table I cannot afford here (results/sort-budget)
+    "small": BenchConfig(demo_noise_m=0.01, demos_by_task={"sort": 1000},
+                         tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8")),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
