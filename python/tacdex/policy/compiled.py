@@ -51,7 +51,7 @@ class CompiledSampling:
             graph = _OnnxLoop(loop, x, cond, self.num_threads)
         except Exception as err:  # noqa: BLE001 - compiling costs speed only: the eager loop gives the same actions
             self.failed = f"{type(err).__name__}: {err}"
-            warnings.warn(f"tacdex.policy: sampling with the eager DDIM loop (about 4x slower at batch 1), "
+            warnings.warn(f"tacdex.policy: sampling with the eager DDIM loop (about 2x slower at batch 1), "
                           f"because it could not be compiled: {self.failed}", stacklevel=3)
             return loop
         if len(self.cache) >= self.max_graphs:
