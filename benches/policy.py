@@ -110,7 +110,7 @@ class ReferencePolicy(Policy):
 def bench_act(method, extra, buf, iters, threads=1, reference=False):
     """act latencies of the compiled and the eager policy (and, with `reference`, of
     ReferencePolicy) on the same model, interleaved call by call so that the machine's load
-    hits each alike, and the compiled policy's construction time (s)."""
+    hits each alike; the compiled policy's construction time (s); the model's parameter count."""
     cfg, model = build(method, extra)
     d = cfg.diffusion
     ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
@@ -139,7 +139,7 @@ def bench_act(method, extra, buf, iters, threads=1, reference=False):
                 if will_sample:
                     sampling.append(dt)
                     cpu.append(dc)
-    return out, build_s
+    return out, build_s, sum(p.numel() for p in model.parameters())
 
 
 def main():
@@ -171,8 +171,8 @@ def main():
     rows = [(m, "default", preset) for m in methods] + [(m, "dp 256-512-1024", preset + DP_SIZES)
                                                        for m in args.dp_sizes_methods.split(",") if m]
     for m, label, extra in rows:
-        tt, nparam = bench_train(m, extra, buf, args.batch, args.train_iters) if not args.no_train else ([float("nan")], 0)
-        out, build_s = bench_act(m, extra, buf, args.iters, args.act_threads, args.reference)
+        tt = bench_train(m, extra, buf, args.batch, args.train_iters)[0] if not args.no_train else [float("nan")]
+        out, build_s, nparam = bench_act(m, extra, buf, args.iters, args.act_threads, args.reference)
         load = os.getloadavg()[0]
         ratio = np.median(out["eager"][1]) / np.median(out["compiled"][1])
         for path, (stream, samp, cpu) in out.items():
