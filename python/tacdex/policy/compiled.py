@@ -10,7 +10,7 @@ The graph is exported with autograd on, which sends the U-Net through its plain
 convolutions (`unet.conv1d_tm` takes its im2col form, made for eager batch-1 inference, only
 without grad): in ONNX a convolution is one node, its im2col form a dozen.
 
-`Policy` holds one `CompiledSampling` and passes it to `model.sample` (its `traces`
+`Policy` holds one `CompiledSampling` and passes it to `model.sample` (its `sampler`
 argument). The graph holds the weights as constants: it is exported again when any U-Net
 weight changes, and kept per input shape and schedule. A loop that cannot be compiled
 (no onnxruntime, a device other than the CPU, an export error) warns once with the reason

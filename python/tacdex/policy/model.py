@@ -2,7 +2,6 @@
 diffusers' DDPM scheduler for training and DDIM for inference."""
 from __future__ import annotations
 
-import warnings
 from typing import Mapping, Optional
 
 import torch
@@ -146,15 +145,15 @@ class DiffusionPolicyModel(nn.Module):
     # -- inference ------------------------------------------------------------------------
     @torch.no_grad()
     def sample(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None, num_inference_steps: Optional[int] = None,
-               traces: Optional["SamplingTraces"] = None) -> torch.Tensor:
+               sampler=None) -> torch.Tensor:
         """DDIM from Gaussian noise drawn with `generator`; returns un-normalised (B, horizon, A).
 
         The schedule is known before the first step, so the FiLM terms of every step (step
         embedding + observation part) are computed up front in batched products, and the DDIM
         update (eta 0) runs from precomputed coefficients (`ddim_coefficients`, diffusers'
         DDIMScheduler.step to float rounding; `sample_reference` is the diffusers path). Given
-        `traces` (the caller's `SamplingTraces`), that loop runs as a TorchScript trace kept
-        there; the model itself holds no sampling state."""
+        `sampler` (the caller's `tacdex.policy.compiled.CompiledSampling`), that loop runs as
+        the graph it keeps; the model itself holds no sampling state."""
         B = cond.shape[0]
         d = self.cfg.diffusion
         x = torch.randn((B, d.horizon, self.cfg.action_dim), generator=generator, device=cond.device, dtype=cond.dtype)
@@ -165,16 +164,16 @@ class DiffusionPolicyModel(nn.Module):
             return self.sample_reference(cond, generator, num_inference_steps, x=x)
         clip = float(sched.config.clip_sample_range) if sched.config.clip_sample else None
         loop = _DDIMLoop(self.unet, sched.timesteps, coeffs, sched.config.prediction_type == "epsilon", clip)
-        denoiser = loop if traces is None else traces.denoiser(loop, x, cond)
+        denoiser = loop if sampler is None else sampler.denoiser(loop, x, cond)
         return self.normalizer.unnormalize("action", denoiser(x, cond))
 
-    def prepare_sampling(self, traces: "SamplingTraces", batch: int = 1, num_inference_steps: Optional[int] = None) -> None:
-        """Build the sampling trace for `batch` in `traces` now, so that the first `sample`
-        call at that batch does not pay for it."""
+    def prepare_sampling(self, sampler, batch: int = 1, num_inference_steps: Optional[int] = None) -> None:
+        """Build `sampler`'s graph for `batch` now, so that the first `sample` call at that
+        batch does not pay for it."""
         d = self.cfg.diffusion
         p = next(self.unet.parameters())
         cond = torch.zeros(batch, self.unet.global_cond_dim, dtype=p.dtype, device=p.device)
-        self.sample(cond, torch.Generator(device=p.device).manual_seed(0), num_inference_steps or d.num_inference_steps, traces)
+        self.sample(cond, torch.Generator(device=p.device).manual_seed(0), num_inference_steps or d.num_inference_steps, sampler)
 
     @torch.no_grad()
     def sample_reference(self, cond: torch.Tensor, generator: Optional[torch.Generator] = None,
@@ -204,7 +203,7 @@ class DiffusionPolicyModel(nn.Module):
 
 class _DDIMLoop(nn.Module):
     """The deterministic DDIM loop (eta 0) of `sample` for one schedule: noise x (B, T, A) and
-    the condition (B, G) in, normalised actions out. A module so that it can be traced."""
+    the condition (B, G) in, normalised actions out. A module so that it can be exported."""
 
     def __init__(self, unet: ConditionalUnet1D, timesteps: torch.Tensor, coeffs: list, eps_pred: bool,
                  clip: Optional[float]):
@@ -227,48 +226,3 @@ class _DDIMLoop(nn.Module):
             x = sa_prev * x0 + sb_prev * eps
         return x
 
-
-class SamplingTraces:
-    """TorchScript traces of `DiffusionPolicyModel.sample`'s DDIM loop, owned by whoever
-    samples with them (each `Policy` with ``jit`` has its own): the model is shared freely and
-    holds no sampling state. At batch 1 the sampler is thousands of small operations (a few
-    hundred per U-Net step); the trace runs them without Python between them: the same
-    results to the bit, ~1.3x faster on a 2-core CPU. Tracing takes ~2 s (the 16 unrolled
-    steps), which is why `Policy` traces once at construction and plain `sample` calls do
-    not. Traces are kept per shape and schedule and made again when any U-Net weight changes
-    (a trace may hold derived weights, such as the time-major conv weights, as constants).
-    A loop that cannot be traced warns once and runs eagerly from then on."""
-
-    def __init__(self, max_traces: int = 8):
-        self.max_traces = max_traces
-        self.cache: dict = {}
-        self.failed: Optional[str] = None
-
-    def denoiser(self, loop: _DDIMLoop, x: torch.Tensor, cond: torch.Tensor):
-        """`loop`'s trace for the shapes of `x` and `cond` (made now if missing or stale), or
-        `loop` itself once tracing has failed."""
-        if self.failed is not None:
-            return loop
-        key = (tuple(x.shape), tuple(cond.shape), x.dtype, x.device, loop.signature)
-        version = tuple((id(p), p._version) for p in loop.unet.parameters())
-        hit = self.cache.get(key)
-        if hit is not None and hit[0] == version:
-            return hit[1]
-        was_training = loop.unet.training
-        try:
-            with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
-                # (the tracer warns that shape-dependent branches are fixed at this shape:
-                # they are, and the cache key holds the shape)
-                warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                example = (torch.zeros(x.shape, dtype=x.dtype, device=x.device), cond.clone())
-                traced = torch.jit.trace(loop.eval(), example, check_trace=False)
-        except Exception as err:  # noqa: BLE001 - a failed trace costs speed, never correctness
-            self.failed = f"{type(err).__name__}: {err}"
-            warnings.warn(f"sampling without the TorchScript trace ({self.failed})")
-            return loop
-        finally:
-            loop.unet.train(was_training)
-        if len(self.cache) >= self.max_traces:
-            self.cache.clear()
-        self.cache[key] = (version, traced)
-        return traced
