@@ -35,12 +35,67 @@ const MAX_CHUNK_BYTES: u64 = 1 << 30;
 /// Problems listed in a summary; the rest are counted.
 const MAX_PROBLEMS_LISTED: usize = 50;
 
-fn read_file(path: &Path) -> Result<Vec<u8>> {
-    let buf = std::fs::read(path).map_err(|e| DriverError::io(format!("cannot read {}", path.display()), e))?;
-    if buf.is_empty() {
-        return Err(DriverError::Input(format!("{}: empty file (0 bytes), not an MCAP log", path.display())));
+/// Pages of a mapped log handed back to the OS at a time, once the scan is past them.
+const RELEASE_BYTES: usize = 64 << 20;
+
+/// A log's bytes: a regular file is mapped, so that a long log costs a window of pages
+/// rather than its size in memory; anything else (a pipe, a device) is read whole, as
+/// before. An empty file is not a log.
+pub enum LogBytes {
+    Mapped(memmap2::Mmap),
+    Read(Vec<u8>),
+}
+
+impl LogBytes {
+    pub fn open(path: &Path) -> Result<LogBytes> {
+        let cannot = |e| DriverError::io(format!("cannot read {}", path.display()), e);
+        let file = std::fs::File::open(path).map_err(cannot)?;
+        let regular = file.metadata().map_err(cannot)?.is_file();
+        let bytes = if regular {
+            // SAFETY: the map is only read, and no tacdex writer changes a log's bytes in
+            // place: the recorder appends (pages past the mapped length are never seen) and
+            // `recover` writes a temporary file that it renames. A file cut shorter by
+            // another process while it is being scanned would fault (SIGBUS) instead of
+            // reading as cut; that is the price of not copying the file into memory.
+            let map = unsafe { memmap2::Mmap::map(&file) }.map_err(cannot)?;
+            // The scan reads front to back: ask for read-ahead.
+            let _ = map.advise(memmap2::Advice::Sequential);
+            LogBytes::Mapped(map)
+        } else {
+            let mut buf = Vec::new();
+            (&file).read_to_end(&mut buf).map_err(cannot)?;
+            LogBytes::Read(buf)
+        };
+        if bytes.is_empty() {
+            return Err(DriverError::Input(format!("{}: empty file (0 bytes), not an MCAP log", path.display())));
+        }
+        Ok(bytes)
     }
-    Ok(buf)
+
+    /// The scan will not come back to `range` (whole `RELEASE_BYTES` blocks): drop those
+    /// pages from this process. They stay in the page cache, and a later read would fault
+    /// them in again from the file with the same bytes.
+    fn release(&self, range: std::ops::Range<usize>) -> std::io::Result<()> {
+        #[cfg(unix)]
+        if let LogBytes::Mapped(map) = self {
+            // SAFETY: DontNeed on a read-only shared file mapping discards no data: the
+            // pages are clean, and reading them again reads the file. (It is unsafe in
+            // general only for private writable maps, whose changes it would drop.)
+            return unsafe { map.unchecked_advise_range(memmap2::UncheckedAdvice::DontNeed, range.start, range.len()) };
+        }
+        let _ = range;
+        Ok(())
+    }
+}
+
+impl std::ops::Deref for LogBytes {
+    type Target = [u8];
+    fn deref(&self) -> &[u8] {
+        match self {
+            LogBytes::Mapped(map) => map,
+            LogBytes::Read(buf) => buf,
+        }
+    }
 }
 
 /// Little-endian reads that fail (instead of panicking or allocating) past the end.
@@ -265,10 +320,17 @@ fn open_chunk(h: &ChunkHead) -> std::result::Result<Vec<u8>, String> {
     Ok(out)
 }
 
-/// Scan `buf` (a whole MCAP file), handing every readable schema, channel, message and
-/// metadata record to `sink` in file order. Errors only when `buf` is not an MCAP file
+/// Scan `log` (a whole MCAP file), handing every readable schema, channel, message and
+/// metadata record to `sink` in file order. Errors only when `log` is not an MCAP file
 /// at all, or when `sink` fails; damage is reported in the returned [`ScanReport`].
-pub fn scan(buf: &[u8], what: &str, sink: &mut dyn FnMut(Item<'_>) -> Result<()>) -> Result<ScanReport> {
+pub fn scan(log: &LogBytes, what: &str, sink: &mut dyn FnMut(Item<'_>) -> Result<()>) -> Result<ScanReport> {
+    scan_releasing(log, what, RELEASE_BYTES, sink)
+}
+
+/// [`scan`], handing the mapped pages back `block` bytes (a multiple of the page size) at
+/// a time.
+fn scan_releasing(log: &LogBytes, what: &str, block: usize, sink: &mut dyn FnMut(Item<'_>) -> Result<()>) -> Result<ScanReport> {
+    let buf: &[u8] = log;
     let mut r = ScanReport::default();
     let magic_ok = buf.starts_with(MAGIC);
     if !magic_ok {
@@ -278,13 +340,35 @@ pub fn scan(buf: &[u8], what: &str, sink: &mut dyn FnMut(Item<'_>) -> Result<()>
         }
         r.problem(0, "damaged magic bytes at the start".into());
     }
-    scan_records(buf, MAGIC.len(), true, &mut r, sink)?;
+    // The scan only moves forward (a resynchronisation searches ahead), so every block
+    // behind the current record is done with.
+    let mut released = 0;
+    let progress: &mut dyn FnMut(usize) = &mut |pos| {
+        while pos - released >= block {
+            // Only a hint: where it fails, the pages stay until the map is dropped.
+            let _ = log.release(released..released + block);
+            released += block;
+        }
+    };
+    scan_records(buf, MAGIC.len(), Some(progress), &mut r, sink)?;
     Ok(r)
 }
 
-fn scan_records(buf: &[u8], start: usize, top: bool, r: &mut ScanReport, sink: &mut dyn FnMut(Item<'_>) -> Result<()>) -> Result<()> {
+/// The records of `buf` from `start`: the file's top level when `progress` is given (it is
+/// told each offset the scan has passed), else the inside of a chunk.
+fn scan_records(
+    buf: &[u8],
+    start: usize,
+    mut progress: Option<&mut dyn FnMut(usize)>,
+    r: &mut ScanReport,
+    sink: &mut dyn FnMut(Item<'_>) -> Result<()>,
+) -> Result<()> {
+    let top = progress.is_some();
     let mut pos = start;
     while pos < buf.len() {
+        if let Some(p) = progress.as_mut() {
+            p(pos);
+        }
         if top && r.footer && buf[pos..].starts_with(MAGIC) {
             return Ok(());
         }
@@ -332,7 +416,7 @@ fn scan_records(buf: &[u8], start: usize, top: bool, r: &mut ScanReport, sink: &
                         // A chunk that passes its CRC holds what the writer wrote; anything
                         // unreadable inside it is the writer's, and is skipped the same way.
                         let mut inner = ScanReport::default();
-                        scan_records(&records, 0, false, &mut inner, sink)?;
+                        scan_records(&records, 0, None, &mut inner, sink)?;
                         for p in inner.problems {
                             r.problems.push(Problem { offset: pos as u64, what: format!("inside the chunk: {}", p.what) });
                         }
@@ -387,14 +471,14 @@ pub struct FileInfo {
 }
 
 pub fn info(path: &Path) -> Result<FileInfo> {
-    let buf = read_file(path)?;
+    let log = LogBytes::open(path)?;
     let what = path.display().to_string();
     let mut schemas: HashMap<u16, String> = HashMap::new();
     let mut channels: HashMap<u16, ChannelDef> = HashMap::new();
     let mut times: BTreeMap<String, (String, Vec<u64>)> = BTreeMap::new();
     let mut orphans: Vec<(u16, u64)> = Vec::new();
     let mut metadata = BTreeMap::new();
-    let report = scan(&buf, &what, &mut |item| {
+    let report = scan(&log, &what, &mut |item| {
         match item {
             Item::Schema { id, name, .. } => {
                 schemas.entry(id).or_insert(name);
@@ -549,7 +633,7 @@ impl Rebuild {
 /// complete `output` (written to a temporary file, then renamed; nothing is left behind
 /// on error). Damaged chunks and records are skipped and listed in the summary.
 pub fn recover(input: &Path, output: &Path) -> Result<RecoverSummary> {
-    let buf = read_file(input)?;
+    let log = LogBytes::open(input)?;
     let what = input.display().to_string();
     let mut name = output.file_name().map(|n| n.to_os_string()).unwrap_or_else(|| "recovered.mcap".into());
     name.push(format!(".partial{}", std::process::id()));
@@ -561,7 +645,7 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverSummary> {
         .create(BufWriter::new(f))?;
     let mut s = RecoverSummary::default();
     let mut rb = Rebuild::default();
-    let report = scan(&buf, &what, &mut |item| {
+    let report = scan(&log, &what, &mut |item| {
         match item {
             Item::Schema { id, name, encoding, data } => {
                 rb.schema_defs.entry(id).or_insert_with(|| (name, encoding, data.to_vec()));
@@ -605,4 +689,54 @@ pub fn recover(input: &Path, output: &Path) -> Result<RecoverSummary> {
     file.sync_data().map_err(|e| DriverError::io(format!("cannot write {}", tmp.0.display()), e))?;
     std::fs::rename(&tmp.0, output).map_err(|e| DriverError::io(format!("cannot rename to {}", output.display()), e))?;
     Ok(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::*;
+    use crate::gen2::Part;
+    use crate::recorder::{Msg, Recorder, RecorderOptions, TactileMsg};
+
+    /// (channel, sequence, log time, payload) of every message a scan hands over.
+    fn messages(log: &LogBytes, block: usize) -> Vec<(u16, u32, u64, Vec<u8>)> {
+        let mut out = Vec::new();
+        scan_releasing(log, "test", block, &mut |item| {
+            if let Item::Message { head, data } = item {
+                out.push((head.channel_id, head.sequence, head.log_time, data.to_vec()));
+            }
+            Ok(())
+        })
+        .unwrap();
+        out
+    }
+
+    #[test]
+    fn pages_released_behind_the_scan_read_back_the_same() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("log.mcap");
+        let opts = RecorderOptions { chunk_bytes: 16 << 10, chunk_ms: 60_000, ..Default::default() };
+        let mut rec = Recorder::create(&path, opts).unwrap();
+        let sensor: Arc<str> = Arc::from("thumb_tip");
+        let mut rng = crate::util::Rng::new(3);
+        for i in 0..6000u64 {
+            let counts = (0..45).map(|_| rng.range(0, 200) as i16).collect();
+            let m = TactileMsg { sensor: sensor.clone(), port: 0, seq: i, part: Part::Tip, group: 0, status: 1, mono_ns: i, wall_ns: i + 1, counts, trailer: vec![0, 0] };
+            rec.send(Msg::Tactile(m)).unwrap();
+        }
+        rec.close().unwrap();
+        let read = LogBytes::Read(std::fs::read(&path).unwrap());
+        let mapped = LogBytes::open(&path).unwrap();
+        assert!(matches!(mapped, LogBytes::Mapped(_)));
+        // 64 KiB: a multiple of every page size Linux uses, and many blocks in this file.
+        let block = 64 << 10;
+        assert!(mapped.len() > 4 * block, "{} bytes", mapped.len());
+        mapped.release(0..block).unwrap();
+        let all = messages(&read, RELEASE_BYTES);
+        assert_eq!(all.len(), 6000);
+        assert_eq!(messages(&mapped, block), all);
+        // Released pages are still the file's bytes.
+        assert_eq!(&mapped[..], &read[..]);
+    }
 }
