@@ -356,16 +356,30 @@ def test_sigint_to_a_deploy_process_stops_it_with_the_log_kept(trained_policy, t
                           "--task", TASK, "--max-steps", "100000", "--success-hold", "0", "--policy-deadline", "5",
                           "--read-deadline", "3", "--max-age", "1", "--out", str(out)],
                          stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    import threading
+
+    err_lines: list[str] = []
+    stepping = threading.Event()
+
+    def read_stderr():  # the process says when its warm-up (seconds under load) is over
+        for line in p.stderr:
+            err_lines.append(line)
+            if "warmed up; stepping" in line:
+                stepping.set()
+
+    reader = threading.Thread(target=read_stderr, daemon=True)
+    reader.start()
     try:
-        deadline = time.monotonic() + 120
-        while not list(tmp_path.glob(".run.mcap.tmp*")) and p.poll() is None and time.monotonic() < deadline:
-            time.sleep(0.1)
-        time.sleep(1.5)  # some steps in
+        assert stepping.wait(180) or p.poll() is not None, "deploy never started stepping"
+        time.sleep(1.0)  # some steps in
         p.send_signal(signal.SIGINT)
-        stdout, stderr = p.communicate(timeout=60)
+        p.wait(timeout=60)
+        reader.join(10)
+        stdout = p.stdout.read()  # a few lines: the pipe never filled
     finally:
         if p.poll() is None:
             p.kill()
+    stderr = "".join(err_lines)
     assert p.returncode == 0, stderr
     assert "signal SIGINT" in stdout and "latency budget" in stderr
     ep = read_episode(out)

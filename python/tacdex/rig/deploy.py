@@ -171,6 +171,8 @@ class DeployLoop:
         with StopSignals() as self.signals, DeadlineWatchdog(self.stop) as self.watchdog:
             try:
                 self._warm_up()
+                if config.verbose:  # the warm-up can take seconds: say when control starts
+                    print(f"deploy: warmed up; stepping at {config.hz:g} Hz", file=sys.stderr, flush=True)
                 pacer = Pacer(rig.clock, config.hz)
                 for _ in range(config.max_steps):
                     ended = self._stop_requested() or self._step()
