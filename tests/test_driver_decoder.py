@@ -123,7 +123,7 @@ def test_bad_input_is_value_error(tmp_path):
     r.close()
     with pytest.raises(ValueError, match="closed"):
         r.write_action([1.0])
-    with pytest.raises(OSError, match="nope"):
+    with pytest.raises(FileNotFoundError, match="nope"):  # its directory is missing
         tacdex_core.Recorder(str(tmp_path / "nope" / "x.mcap"))
     with pytest.raises(OSError, match="does-not-exist"):
         tacdex_core.PortReader(str(tmp_path / "does-not-exist"))

@@ -151,8 +151,12 @@ def test_unknown_hand_and_missing_files(tmp_path):
         tacdex.load_hand(tmp_path / "missing.toml")
     with pytest.raises(OSError, match="missing.urdf"):
         tacdex.load_hand(urdf=tmp_path / "missing.urdf")
-    with pytest.raises(OSError, match="missing.urdf"):
+    with pytest.raises(FileNotFoundError, match="missing.urdf"):
         tacdex_core.Robot.from_urdf(str(tmp_path / "missing.urdf"))
+    with pytest.raises(FileNotFoundError, match="missing.toml"):
+        tacdex_core.Hand.from_description(str(tmp_path / "missing.toml"))
+    with pytest.raises(IsADirectoryError):
+        tacdex_core.Robot.from_urdf(str(tmp_path))
 
 
 URDF_ERRORS = [

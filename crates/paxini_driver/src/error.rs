@@ -1,4 +1,5 @@
-//! Typed errors. `Config`/`Input` map to Python `ValueError`, the rest to `OSError`.
+//! Typed errors. `Config`/`Input` are the caller's to fix (Python `ValueError`), the rest are
+//! I/O and port failures (`OSError`); crates/tacdex_py/src/errors.rs does that mapping.
 use thiserror::Error;
 
 #[derive(Debug, Error)]
@@ -18,10 +19,6 @@ pub enum DriverError {
 impl DriverError {
     pub fn io(context: impl Into<String>, source: std::io::Error) -> Self {
         DriverError::Io { context: context.into(), source }
-    }
-    /// True for errors caused by the caller's input (-> ValueError).
-    pub fn is_input(&self) -> bool {
-        matches!(self, DriverError::Config(_) | DriverError::Input(_))
     }
 }
 

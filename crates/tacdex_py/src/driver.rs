@@ -8,7 +8,6 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyOSError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 
@@ -19,8 +18,8 @@ use paxini_driver::hand::Profile;
 use paxini_driver::port::{PortConfig, PortEvent, PortReader as RsPortReader, StampedBlock};
 use paxini_driver::recorder::{ImageData, Msg, Recorder as RsRecorder, RecorderOptions, TactileMsg};
 use paxini_driver::util::{to_json, wall_ns};
-use paxini_driver::DriverError;
 
+use crate::errors::{to_py, value_error};
 use crate::hand::PyHand;
 
 const NAMES: [&str; 6] = ["Gen2Decoder", "Gen3Parser", "gen3_read_request", "PortReader", "Recorder", "log_main"];
@@ -46,14 +45,6 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
         }
     }
     Ok(())
-}
-
-fn to_py(e: DriverError) -> PyErr {
-    if e.is_input() {
-        PyValueError::new_err(e.to_string())
-    } else {
-        PyOSError::new_err(e.to_string())
-    }
 }
 
 fn counts_array<'py>(py: Python<'py>, flat: Vec<i16>) -> PyResult<Bound<'py, PyAny>> {
@@ -107,7 +98,7 @@ impl PyGen2Decoder {
             b.as_bytes().to_vec()
         } else {
             data.extract::<Vec<u8>>().map_err(|_| {
-                PyValueError::new_err(format!("push() needs bytes, bytearray or memoryview, got {}", data.get_type().name().map(|n| n.to_string()).unwrap_or_default()))
+                value_error(format!("push() needs bytes, bytearray or memoryview, got {}", crate::arrays::type_name(data)))
             })?
         };
         self.inner.push(&bytes, &mut self.out);
@@ -149,7 +140,7 @@ impl PyGen3Parser {
     #[pyo3(signature = (taxels, trailing_lrc=false))]
     fn new(taxels: usize, trailing_lrc: bool) -> PyResult<Self> {
         if taxels == 0 || taxels > 21845 {
-            return Err(PyValueError::new_err(format!("taxels must be in 1..=21845, got {taxels}")));
+            return Err(value_error(format!("taxels must be in 1..=21845, got {taxels}")));
         }
         Ok(PyGen3Parser { inner: gen3::Gen3Parser::new(taxels, trailing_lrc) })
     }
@@ -223,7 +214,7 @@ impl PyPortReader {
     #[pyo3(signature = (timeout=1.0))]
     fn read<'py>(&mut self, py: Python<'py>, timeout: f64) -> PyResult<Bound<'py, PyList>> {
         if !(timeout >= 0.0 && timeout.is_finite()) {
-            return Err(PyValueError::new_err(format!("timeout must be a finite number >= 0, got {timeout}")));
+            return Err(value_error(format!("timeout must be a finite number >= 0, got {timeout}")));
         }
         let rx = &self.rx;
         let mut got: Vec<PortEvent> = py.allow_threads(|| {
@@ -288,7 +279,7 @@ fn t_or_now(t_ns: Option<i64>) -> PyResult<u64> {
     match t_ns {
         None => Ok(wall_ns()),
         Some(t) if t >= 0 => Ok(t as u64),
-        Some(t) => Err(PyValueError::new_err(format!("t_ns must be >= 0 (ns since the Unix epoch), got {t}"))),
+        Some(t) => Err(value_error(format!("t_ns must be >= 0 (ns since the Unix epoch), got {t}"))),
     }
 }
 
@@ -296,10 +287,10 @@ fn t_or_now(t_ns: Option<i64>) -> PyResult<u64> {
 fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
     let arr = a
         .downcast::<PyUntypedArray>()
-        .map_err(|_| PyValueError::new_err("counts must be a numpy integer array of shape (taxels, 3)"))?;
+        .map_err(|_| value_error("counts must be a numpy integer array of shape (taxels, 3)"))?;
     let kind = arr.dtype().kind();
     if kind != b'i' && kind != b'u' {
-        return Err(PyValueError::new_err(format!("counts must have an integer dtype (raw sensor counts), got {}", arr.dtype())));
+        return Err(value_error(format!("counts must have an integer dtype (raw sensor counts), got {}", arr.dtype())));
     }
     let shape = arr.shape().to_vec();
     let np = a.py().import("numpy")?;
@@ -307,7 +298,7 @@ fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
     let v: Vec<i64> = flat.extract()?;
     let mut out = Vec::with_capacity(v.len());
     for x in v {
-        out.push(i16::try_from(x).map_err(|_| PyValueError::new_err(format!("count {x} does not fit in int16")))?);
+        out.push(i16::try_from(x).map_err(|_| value_error(format!("count {x} does not fit in int16")))?);
     }
     Ok((out, shape))
 }
@@ -315,7 +306,7 @@ fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
 fn finite(what: &str, v: &[f64], names: Option<&[String]>) -> PyResult<()> {
     if let Some(i) = v.iter().position(|x| !x.is_finite()) {
         let label = names.and_then(|n| n.get(i)).map(|n| format!(" ('{n}')")).unwrap_or_default();
-        return Err(PyValueError::new_err(format!("{what}[{i}]{label} is {} (must be finite)", v[i])));
+        return Err(value_error(format!("{what}[{i}]{label} is {} (must be finite)", v[i])));
     }
     Ok(())
 }
@@ -342,7 +333,7 @@ pub struct PyRecorder {
 
 impl PyRecorder {
     fn rec(&self) -> PyResult<&RsRecorder> {
-        self.inner.as_ref().ok_or_else(|| PyValueError::new_err(format!("recorder for {} is closed", self.path.display())))
+        self.inner.as_ref().ok_or_else(|| value_error(format!("recorder for {} is closed", self.path.display())))
     }
     fn send(&self, m: Msg) -> PyResult<()> {
         self.rec()?.send(m).map_err(to_py)
@@ -374,22 +365,22 @@ impl PyRecorder {
         scene_full_scale: Option<f64>,
     ) -> PyResult<Self> {
         if chunk_ms == 0 {
-            return Err(PyValueError::new_err("chunk_ms must be > 0"));
+            return Err(value_error("chunk_ms must be > 0"));
         }
         if split_seconds.is_some_and(|s| !(s > 0.0)) {
-            return Err(PyValueError::new_err("split_seconds must be > 0"));
+            return Err(value_error("split_seconds must be > 0"));
         }
         let sensor_names = sensor_names.unwrap_or_default();
         let taxels = match sensor_taxels {
             None => vec![gen2::TAXELS; sensor_names.len()],
             Some(t) if t.len() != sensor_names.len() => {
-                return Err(PyValueError::new_err(format!(
+                return Err(value_error(format!(
                     "sensor_taxels has {} counts for {} sensor_names",
                     t.len(),
                     sensor_names.len()
                 )))
             }
-            Some(t) if t.contains(&0) => return Err(PyValueError::new_err("sensor_taxels must all be > 0")),
+            Some(t) if t.contains(&0) => return Err(value_error("sensor_taxels must all be > 0")),
             Some(t) => t,
         };
         let foxglove_scene = foxglove_scene.map(|hand| SceneOptions {
@@ -413,20 +404,20 @@ impl PyRecorder {
         let t = t_or_now(t_ns)?;
         let (flat, shape) = int_counts(counts)?;
         if shape.len() != 2 || shape[1] != 3 {
-            return Err(PyValueError::new_err(format!("counts must have shape (taxels, 3), got {shape:?}")));
+            return Err(value_error(format!("counts must have shape (taxels, 3), got {shape:?}")));
         }
         match sensor {
             Some(name) => {
                 if name.is_empty() || name.contains('/') {
-                    return Err(PyValueError::new_err(format!("sensor name '{name}' must be non-empty and contain no '/'")));
+                    return Err(value_error(format!("sensor name '{name}' must be non-empty and contain no '/'")));
                 }
                 let index = self.sensors.iter().position(|s| **s == *name);
                 if !self.sensors.is_empty() && index.is_none() {
-                    return Err(PyValueError::new_err(format!("unknown sensor '{name}'; sensor_names are {:?}", self.sensors)));
+                    return Err(value_error(format!("unknown sensor '{name}'; sensor_names are {:?}", self.sensors)));
                 }
                 let expected = index.map_or(gen2::TAXELS, |i| self.taxels[i]);
                 if shape[0] != expected {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(value_error(format!(
                         "sensor '{name}' has {expected} taxels: its counts must be ({expected}, 3), got {shape:?}"
                     )));
                 }
@@ -435,11 +426,11 @@ impl PyRecorder {
             None => {
                 let n = self.sensors.len();
                 if n == 0 {
-                    return Err(PyValueError::new_err("writing a whole hand (sensor=None) needs Recorder(..., sensor_names=[...])"));
+                    return Err(value_error("writing a whole hand (sensor=None) needs Recorder(..., sensor_names=[...])"));
                 }
                 let total: usize = self.taxels.iter().sum();
                 if shape[0] != total {
-                    return Err(PyValueError::new_err(format!(
+                    return Err(value_error(format!(
                         "whole-hand counts must be ({total}, 3) for sensors of {:?} taxels, got {shape:?}",
                         self.taxels
                     )));
@@ -469,19 +460,19 @@ impl PyRecorder {
     ) -> PyResult<()> {
         let t = t_or_now(t_ns)?;
         if names.len() != positions.len() {
-            return Err(PyValueError::new_err(format!("{} joint names but {} positions", names.len(), positions.len())));
+            return Err(value_error(format!("{} joint names but {} positions", names.len(), positions.len())));
         }
         finite("positions", &positions, Some(&names))?;
         let velocity = velocity.unwrap_or_default();
         let effort = effort.unwrap_or_default();
         for (what, v) in [("velocity", &velocity), ("effort", &effort)] {
             if !v.is_empty() && v.len() != names.len() {
-                return Err(PyValueError::new_err(format!("{what} has {} values for {} joints", v.len(), names.len())));
+                return Err(value_error(format!("{what} has {} values for {} joints", v.len(), names.len())));
             }
             finite(what, v, Some(&names))?;
         }
         if !topic.starts_with('/') {
-            return Err(PyValueError::new_err(format!("topic '{topic}' must start with '/'")));
+            return Err(value_error(format!("topic '{topic}' must start with '/'")));
         }
         self.send(Msg::Joints { topic: topic.to_string(), t_ns: t, name: names, position: positions, velocity, effort })
     }
@@ -492,11 +483,11 @@ impl PyRecorder {
         let t = t_or_now(t_ns)?;
         let names = names.unwrap_or_default();
         if !names.is_empty() && names.len() != values.len() {
-            return Err(PyValueError::new_err(format!("{} action names for {} values", names.len(), values.len())));
+            return Err(value_error(format!("{} action names for {} values", names.len(), values.len())));
         }
         finite("action", &values, Some(&names))?;
         if !topic.starts_with('/') {
-            return Err(PyValueError::new_err(format!("topic '{topic}' must start with '/'")));
+            return Err(value_error(format!("topic '{topic}' must start with '/'")));
         }
         self.send(Msg::Action { topic: topic.to_string(), t_ns: t, values, names })
     }
@@ -507,7 +498,7 @@ impl PyRecorder {
     fn write_image(&self, camera: &str, image: &Bound<'_, PyAny>, t_ns: Option<i64>) -> PyResult<()> {
         let t = t_or_now(t_ns)?;
         if camera.is_empty() || camera.contains('/') {
-            return Err(PyValueError::new_err(format!("camera name '{camera}' must be non-empty and contain no '/'")));
+            return Err(value_error(format!("camera name '{camera}' must be non-empty and contain no '/'")));
         }
         let data = if let Ok(b) = image.downcast::<PyBytes>() {
             let d = b.as_bytes();
@@ -516,20 +507,20 @@ impl PyRecorder {
             } else if d.starts_with(b"\x89PNG\r\n\x1a\n") {
                 "png"
             } else {
-                return Err(PyValueError::new_err("image bytes are neither JPEG nor PNG (pass encoded bytes or a uint8 (H, W, 3) array)"));
+                return Err(value_error("image bytes are neither JPEG nor PNG (pass encoded bytes or a uint8 (H, W, 3) array)"));
             };
             ImageData::Encoded { format: format.into(), data: d.to_vec() }
         } else if let Ok(arr) = image.downcast::<PyUntypedArray>() {
             let shape = arr.shape().to_vec();
             if arr.dtype().to_string() != "uint8" || shape.len() != 3 || shape[2] != 3 || shape[0] == 0 || shape[1] == 0 {
-                return Err(PyValueError::new_err(format!("image array must be uint8 (H, W, 3), got {} {shape:?}", arr.dtype())));
+                return Err(value_error(format!("image array must be uint8 (H, W, 3), got {} {shape:?}", arr.dtype())));
             }
             let np = image.py().import("numpy")?;
             let c = np.call_method1("ascontiguousarray", (image,))?;
             let pixels: Vec<u8> = c.call_method0("tobytes")?.downcast::<PyBytes>()?.as_bytes().to_vec();
             ImageData::Rgb8 { width: shape[1] as u32, height: shape[0] as u32, pixels }
         } else {
-            return Err(PyValueError::new_err("image must be JPEG/PNG bytes or a uint8 (H, W, 3) numpy array"));
+            return Err(value_error("image must be JPEG/PNG bytes or a uint8 (H, W, 3) numpy array"));
         };
         self.send(Msg::Image { camera: camera.to_string(), t_ns: t, image: data })
     }
@@ -547,7 +538,7 @@ impl PyRecorder {
 
     /// Finish the file (summary, indexes); returns {files, messages, per_topic, first_ns, last_ns}.
     fn close<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let mut r = self.inner.take().ok_or_else(|| PyValueError::new_err(format!("recorder for {} is already closed", self.path.display())))?;
+        let mut r = self.inner.take().ok_or_else(|| value_error(format!("recorder for {} is already closed", self.path.display())))?;
         let s = py.allow_threads(|| r.close()).map_err(to_py)?;
         json_to_py(py, &to_json(&s))
     }

@@ -1,18 +1,66 @@
-//! Rust errors as Python exceptions: I/O problems are OSError, a request too large for
-//! the memory there is MemoryError (never an abort of the interpreter), everything else
-//! the caller can fix is ValueError.
-use pyo3::exceptions::{PyMemoryError, PyOSError, PyValueError};
+//! The one place where errors become Python exceptions. Every Rust error type that crosses
+//! into Python (`TactileError` from the core, `DriverError` from the driver) implements
+//! [`ToPyErr`], and the bindings convert with `.map_err(to_py)`; the bindings' own checks of
+//! their arguments raise through [`value_error`]. The mapping, as DESIGN.md's conventions
+//! state it:
+//!
+//! - a missing file is `FileNotFoundError`, a refused one `PermissionError`, a directory
+//!   where a file belongs `IsADirectoryError`; other I/O and serial-port problems `OSError`;
+//! - a request too large for the memory there is `MemoryError` (never an abort of the
+//!   interpreter);
+//! - everything else the caller can fix (a bad shape, value, name or file content) is
+//!   `ValueError`.
+use std::io::ErrorKind;
+
+use paxini_driver::DriverError;
+use pyo3::exceptions::{PyFileNotFoundError, PyIsADirectoryError, PyMemoryError, PyOSError, PyPermissionError, PyValueError};
 use pyo3::PyErr;
 use tactile_core::TactileError;
 
-pub fn to_py(err: TactileError) -> PyErr {
-    match err {
-        TactileError::Io { .. } => PyOSError::new_err(err.to_string()),
-        TactileError::OutOfMemory { .. } => PyMemoryError::new_err(err.to_string()),
-        _ => PyValueError::new_err(err.to_string()),
+/// A Rust error that can reach Python.
+pub trait ToPyErr {
+    fn to_py_err(self) -> PyErr;
+}
+
+/// For `.map_err(to_py)` on any error type above.
+pub fn to_py(err: impl ToPyErr) -> PyErr {
+    err.to_py_err()
+}
+
+impl ToPyErr for TactileError {
+    fn to_py_err(self) -> PyErr {
+        match &self {
+            TactileError::Io { source, .. } => io_error(source.kind(), self.to_string()),
+            TactileError::OutOfMemory { .. } => PyMemoryError::new_err(self.to_string()),
+            _ => PyValueError::new_err(self.to_string()),
+        }
     }
 }
 
+impl ToPyErr for DriverError {
+    fn to_py_err(self) -> PyErr {
+        match &self {
+            DriverError::Config(_) | DriverError::Input(_) => PyValueError::new_err(self.to_string()),
+            DriverError::Io { source, .. } => io_error(source.kind(), self.to_string()),
+            DriverError::Port { .. } | DriverError::Mcap(_) => PyOSError::new_err(self.to_string()),
+        }
+    }
+}
+
+/// The OSError subclass Python itself would raise for this kind of failure, so that callers
+/// can catch `FileNotFoundError` as they would from `open()`. The message is the Rust one,
+/// which names the file and what was being done with it.
+fn io_error(kind: ErrorKind, message: String) -> PyErr {
+    match kind {
+        ErrorKind::NotFound => PyFileNotFoundError::new_err(message),
+        ErrorKind::PermissionDenied => PyPermissionError::new_err(message),
+        ErrorKind::IsADirectory => PyIsADirectoryError::new_err(message),
+        _ => PyOSError::new_err(message),
+    }
+}
+
+/// A bad argument, found by the bindings' own checks: ValueError with `message`, which names
+/// the argument and what it must be.
 pub fn value_error(message: impl Into<String>) -> PyErr {
     PyValueError::new_err(message.into())
 }

@@ -401,8 +401,8 @@ impl PyHand {
         ))
         .map_err(to_py)?;
         let out = PyDict::new(py);
-        for ((key, data), shape) in FEATURE_KEYS.iter().zip(features.into_arrays()).zip(&shapes) {
-            if set.0[FEATURE_KEYS.iter().position(|k| k == key).expect("known key")] {
+        for (k, ((key, data), shape)) in FEATURE_KEYS.iter().zip(features.into_arrays()).zip(&shapes).enumerate() {
+            if set.0[k] {
                 out.set_item(*key, to_numpy(py, data, &self.shaped(&batch, shape))?)?;
             }
         }

@@ -167,7 +167,7 @@ impl PyRobot {
                     }
                 },
             );
-            Ok(out)
+            Ok::<_, tactile_core::TactileError>(out)
         }).map_err(to_py)?;
         let shape: Vec<usize> = if single { vec![links, 4, 4] } else { vec![frames, links, 4, 4] };
         to_numpy(py, data, &shape)
