@@ -176,3 +176,30 @@ def test_the_follower_finds_the_files_each_command_writes(tmp_path):
     assert log.file(0) is None
     temp_path(tmp_path / "r.mcap", pid=4242).write_bytes(b"")
     assert log.file(0) == tmp_path / ".r.mcap.tmp4242" and log.file(1) is None
+
+
+def test_the_follower_rereads_a_chunk_that_was_open_when_it_read(recorded_live, tmp_path):
+    """The mcap writer puts a placeholder length in an open chunk's header and writes over it
+    when the chunk closes: a follower that read the placeholder must read those bytes again."""
+    import struct
+
+    from tacdex.view.live import McapTail, PieceMaker, feed
+
+    out = recorded_live[0]
+    data = out.read_bytes()
+    pos = 8  # after the magic: walk the records to the first chunk (opcode 0x06)
+    while data[pos] != 0x06:
+        pos += 9 + struct.unpack_from("<Q", data, pos + 1)[0]
+    length = struct.unpack_from("<Q", data, pos + 1)[0]
+    open_chunk = data[:pos + 1] + struct.pack("<Q", McapTail.OPEN_CHUNK_LENGTH) + data[pos + 9:pos + 9 + length // 2]
+    growing = tmp_path / "open.mcap"
+    growing.write_bytes(open_chunk)
+    tail, maker = McapTail(growing), PieceMaker("open.mcap", HAND_OBJ, "test")
+    feed(tail, maker)
+    assert not tail.finished
+    growing.write_bytes(data)  # the chunk closed (its header written over) and the rest followed
+    while not tail.finished and feed(tail, maker):
+        pass
+    assert tail.finished
+    piece = maker.piece(final=True)
+    np.testing.assert_array_equal(piece.episode.timestamps, read_episode(out, hand=HAND_OBJ).timestamps)

@@ -130,10 +130,15 @@ class McapTail:
     """The records of an MCAP file that is still being written, as they become complete
     (a record is taken once all its bytes are in the file; chunks are decompressed)."""
 
+    # the record length the mcap writer puts in an open chunk's header, and writes over (in
+    # place) when the chunk closes
+    OPEN_CHUNK_LENGTH = 2**64 - 1
+
     def __init__(self, path: Path):
         self.path = path
         self.file = open(path, "rb")
         self.buf = b""
+        self.offset = 0  # where self.buf starts in the file
         self.started = False
         self.finished = False  # the footer has been read: the writer closed the file
 
@@ -146,10 +151,18 @@ class McapTail:
         if not self.started:
             if len(self.buf) < 8:
                 return []
-            self.buf, self.started = self.buf[8:], True  # the leading magic
+            self.buf, self.started, self.offset = self.buf[8:], True, 8  # the leading magic
         out, pos = [], 0
         while not self.finished and len(self.buf) - pos >= 9:
             length = struct.unpack_from("<Q", self.buf, pos + 1)[0]
+            if length == self.OPEN_CHUNK_LENGTH:
+                # its header is rewritten when the chunk closes: read those bytes again then
+                # (kept, the placeholder would stall the tail for good: a live test showed
+                # 144 of 150 frames, the last chunk never read)
+                self.offset += pos
+                self.file.seek(self.offset)
+                self.buf = b""
+                return out
             if len(self.buf) - pos < 9 + length:
                 break  # the rest of this record is not written yet
             reader = StreamReader(_io.BytesIO(self.buf[pos:pos + 9 + length]), skip_magic=True)
@@ -161,6 +174,7 @@ class McapTail:
                 pass
             pos += 9 + length
         self.buf = self.buf[pos:]
+        self.offset += pos
         return out
 
     def close(self) -> None:
