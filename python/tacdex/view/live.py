@@ -286,14 +286,9 @@ class FollowSpec:
             return False
 
 
-def follow_log(spec: FollowSpec, view: LiveView, done: threading.Event, kind: str, poll_s: float = 0.1,
-               grace_s: float = 3.0) -> int:
+def follow_log(spec: FollowSpec, view: LiveView, done: threading.Event, kind: str, poll_s: float = 0.1) -> int:
     """Read the files of `spec` into `view` as they are written, until `done` is set (the
-    writer has ended) and all that was written has been read: up to the file's footer, or,
-    in a file without one (a killed writer), until nothing has come for `grace_s` after
-    `done`. (The writer's last bytes can reach the file after `done` under load: a test
-    lost the last 6 of 150 frames at load 8 when the first empty read after `done` ended it.)
-    Returns the files read."""
+    writer has ended) and all that was written has been read. Returns the files read."""
     i = 0
     while True:
         path = spec.file(i)
@@ -303,16 +298,11 @@ def follow_log(spec: FollowSpec, view: LiveView, done: threading.Event, kind: st
             time.sleep(poll_s)
             continue
         tail, maker = McapTail(path), PieceMaker(path.name, view.hand, kind)
-        quiet_since = None  # when reads after `done` started coming back empty
         try:
             while True:
-                ended = done.is_set()
+                ended = done.is_set()  # read before the file: what was written until then is all
                 got = feed(tail, maker)
-                if got or not ended:
-                    quiet_since = None
-                elif quiet_since is None:
-                    quiet_since = time.monotonic()
-                final = tail.finished or (quiet_since is not None and time.monotonic() - quiet_since >= grace_s)
+                final = tail.finished or (ended and not got)
                 piece = maker.piece(final)
                 if piece is not None:
                     view.add(piece)
