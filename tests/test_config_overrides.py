@@ -132,3 +132,26 @@ def test_cost_probe_says_once_what_the_rest_costs(capsys):
     quiet = CostProbe("train y", total_steps=100, start_step=0, enabled=False, after=2)
     quiet.step(3)
     assert "[cost]" not in capsys.readouterr().err
+
+
+def test_runtime_cosine_schedule_has_diffusers_factors():
+    """The policy's schedule moved from diffusers' get_scheduler to runtime.lr_schedule: the
+    same factor at every step (warm-up, then cosine to 0)."""
+    import torch
+    from diffusers.optimization import get_cosine_schedule_with_warmup
+
+    from tacdex.runtime import lr_schedule
+
+    def factors(make):
+        opt = torch.optim.SGD([torch.nn.Parameter(torch.zeros(1))], lr=1.0)
+        sched = make(opt)
+        out = []
+        for _ in range(120):
+            out.append(sched.get_last_lr()[0])
+            opt.step()
+            sched.step()
+        return out
+
+    ours = factors(lambda o: lr_schedule(o, "cosine", 120, 7))
+    theirs = factors(lambda o: get_cosine_schedule_with_warmup(o, 7, 120))
+    assert ours == theirs

@@ -86,7 +86,8 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
     """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force), (N, F) float16.
 
     With the pretrained part frozen, a training step would compute the same features again at
-    every draw of a frame; for the GAT that is a third of a CPU step. float16 halves the
+    every draw of a frame; for the GAT that is about a fifth of ours' CPU step (736 -> 605 ms,
+    results/sort-budget). float16 halves the
     cache (86k frames x 15360 values: 2.6 GB); it rounds the features by about 1e-3 of their
     size, against the float32 the rollouts compute live."""
     was_training = encoder.training
