@@ -295,7 +295,9 @@ struct Costs {
     pub garbage_per_8_bytes: u32,
     /// Garbage, then silence (idle): a pause follows a complete block, not garbage.
     pub idle_after_garbage: u32,
-    /// The stream went idle in the middle of a block.
+    /// The stream went idle in the middle of a block. Above `header_in_payload -
+    /// truncation`: a frame's last block whose payload holds the next valid header, then
+    /// silence, is one coincidence, where the cut reading needs a cut and a pause at once.
     pub pause_in_block: u32,
     pub bad_status: u32,
     /// A whole block whose payload holds a valid header (tag, group, 0x01).
@@ -310,7 +312,7 @@ const COSTS: Costs = Costs {
     garbage_run: 2,
     garbage_per_8_bytes: 4,
     idle_after_garbage: 4,
-    pause_in_block: 4,
+    pause_in_block: 6,
     bad_status: 3,
     header_in_payload: 8,
     broken_header: 6,
@@ -597,6 +599,27 @@ mod tests {
                 assert_eq!(out.len(), 8, "taxel {taxel}");
                 assert_eq!(out[3].counts, c);
             }
+        }
+    }
+
+    /// A frame's last block whose payload holds the valid header that comes next in the
+    /// frame order (`AA EE 01` inside `CC FF`), then silence: the block is whole. Read as
+    /// cut, it would need two faults at once (a cut, and a pause inside the block after
+    /// it) against one coincidence in the payload. The fuzz run found this case.
+    #[test]
+    fn payload_holding_next_valid_header_then_idle_is_kept() {
+        for q in 3..=BLOCK_LEN - 3 {
+            let mut s = frame(3);
+            s[150 + q..150 + q + 3].copy_from_slice(&[TAG_PULP, GROUP_FIRST, STATUS_VALID]);
+            let want = decode_block(s[150..200].try_into().unwrap());
+            let (out, st) = decode_all(&s);
+            assert_eq!((out.len(), st.bad_length), (4, 0), "header at {q}");
+            assert_eq!(out[3], want, "header at {q}");
+            let mut d = Gen2Decoder::new();
+            let mut out = Vec::new();
+            d.push(&s, &mut out);
+            d.flush(&mut out);
+            assert_eq!((out.len(), d.stats().bad_length), (4, 0), "flushed, header at {q}");
         }
     }
 
