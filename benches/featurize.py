@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 import tacdex
+from tacdex.pretrain.synthetic import uniform_frames
 
 
 def best_of(fn, repeats):
@@ -27,14 +28,6 @@ def best_of(fn, repeats):
         fn()
         times.append(time.perf_counter() - start)
     return min(times)
-
-
-def inputs(hand, n, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = np.array(hand.joint_limits).T
-    joints = rng.uniform(lo, hi, size=(n, hand.num_joints))
-    forces = rng.integers(-60, 200, size=(n, hand.num_taxels, 3)).astype(np.int16)
-    return joints, forces
 
 
 def python_preprocessing(hand, model, data, pin, joints, forces, frame_ids, q_index):
@@ -71,7 +64,7 @@ def main():
     args = parser.parse_args()
     hand = tacdex.load_hand()
     n = args.frames
-    joints, forces = inputs(hand, n)
+    joints, forces = uniform_frames(hand, n, counts=(-60, 200))
     print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (other work on the machine skews figures)")
 
     hand.featurize(joints[:1000], forces[:1000])  # warm the thread pool

@@ -7,19 +7,12 @@ import torch
 import tacdex
 import tacdex_core
 from tacdex import tactile
+from tacdex.pretrain.synthetic import uniform_frames
 
 
 @pytest.fixture(scope="module")
 def hand():
     return tacdex.load_hand()
-
-
-def frames(hand, n, seed=0):
-    rng = np.random.default_rng(seed)
-    lo, hi = np.array(hand.joint_limits).T
-    joints = rng.uniform(lo, hi, size=(n, hand.num_joints))
-    forces = rng.integers(-40, 120, size=(n, hand.num_taxels, 3)).astype(np.int16)
-    return joints, forces
 
 
 def test_description_facts(hand):
@@ -34,7 +27,7 @@ def test_description_facts(hand):
 
 
 def test_single_frame_equals_batch_row(hand):
-    joints, forces = frames(hand, 4)
+    joints, forces = uniform_frames(hand, 4)
     batch = hand.featurize(joints, forces)
     single = hand.featurize(joints[2], forces[2])
     for key, value in single.items():
@@ -43,7 +36,7 @@ def test_single_frame_equals_batch_row(hand):
 
 
 def test_dtypes_give_identical_features(hand):
-    joints, forces = frames(hand, 3)
+    joints, forces = uniform_frames(hand, 3)
     reference = hand.featurize(joints, forces.astype(np.float64))
     for variant in [forces, forces.astype(np.float32), forces.astype(np.int64), forces.tolist()]:
         out = hand.featurize(joints, variant)
@@ -57,7 +50,7 @@ def test_dtypes_give_identical_features(hand):
 
 
 def test_outputs_are_zero_copy_into_torch(hand):
-    joints, forces = frames(hand, 2)
+    joints, forces = uniform_frames(hand, 2)
     out = hand.featurize(joints, forces)
     canonical = out["canonical"]
     assert canonical.dtype == np.float32 and canonical.flags["C_CONTIGUOUS"]
@@ -68,7 +61,7 @@ def test_outputs_are_zero_copy_into_torch(hand):
 
 
 def test_keys_subset_and_options(hand):
-    joints, forces = frames(hand, 2)
+    joints, forces = uniform_frames(hand, 2)
     out = hand.featurize(joints, forces, keys=["canonical", "net_force"])
     assert sorted(out) == ["canonical", "net_force"]
     quat = hand.featurize(joints, forces, rotation="quat")["canonical"]
@@ -80,7 +73,7 @@ def test_keys_subset_and_options(hand):
 
 
 def test_base_rotation_rotates_positions_and_forces(hand):
-    joints, forces = frames(hand, 5)
+    joints, forces = uniform_frames(hand, 5)
     angle = 0.7
     rz = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
     plain = hand.featurize(joints, forces)
@@ -91,7 +84,7 @@ def test_base_rotation_rotates_positions_and_forces(hand):
 
 
 def test_tactile_image(hand):
-    joints, forces = frames(hand, 2)
+    joints, forces = uniform_frames(hand, 2)
     image = hand.tactile_image(forces)
     h, w = hand.image_shape
     assert image.shape == (2, 3, h, w) and image.dtype == np.float32
@@ -116,7 +109,7 @@ def test_graph_variants(hand):
 
 
 def test_pyg_batch(hand):
-    joints, forces = frames(hand, 3)
+    joints, forces = uniform_frames(hand, 3)
     out = hand.featurize(joints, forces)
     batch = tactile.to_pyg_batch(hand, out["canonical"], out["net_force"])
     assert batch.num_graphs == 3 and batch.x.shape == (360, 12) and batch.edge_index.shape == (2, 3 * 448)
@@ -209,7 +202,7 @@ def test_description_errors_name_the_problem(tmp_path):
 
 
 def test_featurize_into_preallocated_and_memmap(hand, tmp_path):
-    joints, forces = frames(hand, 200)
+    joints, forces = uniform_frames(hand, 200)
     expected = hand.featurize(joints, forces)
     out = {"canonical": np.empty((200, 120, 12), np.float32), "net_force": np.zeros((200, 3), np.float32)}
     returned = hand.featurize(joints, forces, out=out)
@@ -232,6 +225,6 @@ def test_featurize_into_preallocated_and_memmap(hand, tmp_path):
     ],
 )
 def test_featurize_into_rejects_bad_buffers(hand, out, message):
-    joints, forces = frames(hand, 2)
+    joints, forces = uniform_frames(hand, 2)
     with pytest.raises(ValueError, match=message):
         hand.featurize(joints, forces, out=out)

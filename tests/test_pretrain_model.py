@@ -28,6 +28,16 @@ def data(b=32, seed=0):
     return torch.randn(b, 120, 12, generator=g), torch.randn(b, 3, generator=g)
 
 
+def assert_same_loss_and_gradients(a, b, x, nf, idx, grad_rtol):
+    """Two pretrainers with equal weights give one loss and one gradient on one masked batch."""
+    oa, ob = a(x, nf, mask_index=idx), b(x, nf, mask_index=idx)
+    torch.testing.assert_close(oa.loss, ob.loss, atol=1e-5, rtol=1e-5)
+    ga = torch.autograd.grad(oa.loss, list(a.parameters()))
+    gb = torch.autograd.grad(ob.loss, list(b.parameters()))
+    for u, v in zip(ga, gb):
+        torch.testing.assert_close(u, v, atol=1e-5, rtol=grad_rtol)
+
+
 def test_mask_count_uniqueness_and_uniformity():
     m = make(mask_rate=0.01)
     counts = torch.zeros(64 * 120)
@@ -88,12 +98,7 @@ def test_dense_and_pyg_pretrainers_agree():
     b.load_state_dict(a.state_dict())
     x, nf = data()
     idx = a.sample_mask(32, generator=torch.Generator().manual_seed(3))
-    oa, ob = a(x, nf, mask_index=idx), b(x, nf, mask_index=idx)
-    torch.testing.assert_close(oa.loss, ob.loss, atol=1e-5, rtol=1e-5)
-    ga = torch.autograd.grad(oa.loss, list(a.parameters()))
-    gb = torch.autograd.grad(ob.loss, list(b.parameters()))
-    for u, v in zip(ga, gb):
-        torch.testing.assert_close(u, v, atol=1e-5, rtol=1e-3)
+    assert_same_loss_and_gradients(a, b, x, nf, idx, grad_rtol=1e-3)
 
 
 @pytest.mark.parametrize("objective", ["lf+nf", "lf", "nf"])
@@ -188,9 +193,4 @@ def test_compiled_dense_kernels_match_eager():
     x, nf = data(16)
     for seed in range(3):
         idx = eager.sample_mask(16, generator=torch.Generator().manual_seed(seed))
-        oa, ob = eager(x, nf, mask_index=idx), comp(x, nf, mask_index=idx)
-        torch.testing.assert_close(oa.loss, ob.loss, atol=1e-5, rtol=1e-5)
-        ga = torch.autograd.grad(oa.loss, list(eager.parameters()))
-        gb = torch.autograd.grad(ob.loss, list(comp.parameters()))
-        for u, v in zip(ga, gb):
-            torch.testing.assert_close(u, v, atol=1e-5, rtol=1e-4)
+        assert_same_loss_and_gradients(eager, comp, x, nf, idx, grad_rtol=1e-4)

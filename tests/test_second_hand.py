@@ -43,11 +43,8 @@ def test_the_tiny_hand_is_not_the_shipped_one(hand):
 
 
 def test_featurize_follows_the_hands_sizes_and_layout(hand):
-    rng = np.random.default_rng(0)
-    lo, hi = np.asarray(hand.joint_limits).T
     n, T, S = 5, hand.num_taxels, hand.num_sensors
-    joints = rng.uniform(lo, hi, size=(n, hand.num_joints))
-    raw = rng.integers(-40, 120, size=(n, T, 3)).astype(np.int16)
+    joints, raw = play_synthetic.uniform_frames(hand, n)
     f = hand.featurize(joints, raw)
     layout = hand.feature_layout()
     assert f["canonical"].shape == (n, T, layout["canonical"]["force"].stop)

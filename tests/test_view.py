@@ -15,6 +15,7 @@ from rerun.chunk import RrdReader  # noqa: E402
 import tacdex  # noqa: E402
 from tacdex import cli  # noqa: E402
 from tacdex.io import read_episode  # noqa: E402
+from tacdex.pretrain.synthetic import uniform_frames  # noqa: E402
 from test_driver_pty import HAND, record_until_emulators_done, start_emulator  # noqa: E402
 
 HAND_OBJ = tacdex.load_hand()
@@ -121,10 +122,7 @@ def test_hand_links_follow_the_hands_fk():
     from tacdex.view.scene import hand_frames
 
     hand = HAND_OBJ
-    rng = np.random.default_rng(0)
-    lo, hi = np.array(hand.joint_limits).T
-    q = rng.uniform(lo, hi, size=(4, hand.num_joints))
-    forces = rng.integers(0, 60, size=(4, hand.num_taxels, 3)).astype(np.int16)
+    q, forces = uniform_frames(hand, 4, counts=(0, 60))
     f = hand_frames(hand, list(hand.joint_names), q, forces)
     pose = hand.featurize(q, forces, keys=["sensor_pose"])["sensor_pose"]
     links = list(hand.robot.link_names)

@@ -26,6 +26,18 @@ def joint_limits(hand: HandLike = None) -> tuple[np.ndarray, np.ndarray]:
     return lim[:, 0].copy(), lim[:, 1].copy()
 
 
+def uniform_frames(hand: HandLike, n: int, seed: int = 0, counts: tuple[int, int] = (-40, 120)) -> tuple[np.ndarray, np.ndarray]:
+    """n unrelated frames, (n, J) joints uniform within the limits and (n, T, 3) int16 raw
+    counts uniform in [counts): inputs that reach every joint and sign, for checks and
+    timings of the features (not play-like: no contacts, no smoothness)."""
+    h = as_hand(hand)
+    rng = np.random.default_rng(seed)
+    lo, hi = joint_limits(h)
+    joints = rng.uniform(lo, hi, size=(n, h.num_joints))
+    raw = rng.integers(*counts, size=(n, h.num_taxels, 3)).astype(np.int16)
+    return joints, raw
+
+
 def grid_edge_index(num_sensors: int = NUM_SENSORS, rows: int = ROWS, cols: int = COLS, self_loops: bool = True) -> np.ndarray:
     """A plain 4-neighbour grid graph per sensor (taxel t = row * cols + col), no edges
     between sensors. For tests only: the shipped hand's graph (tacdex_core) differs on the
