@@ -178,6 +178,10 @@ struct Scratch {
     position: Vec<[f32; 3]>,
 }
 
+/// `Hand::frame` at one rotation width.
+type FrameFn<F> =
+    fn(&Hand, &[f64], &[F], Option<&Matrix3<f64>>, &FeatureOptions, &mut Scratch, [&mut [f32]; 8]);
+
 impl Hand {
     /// Per-frame widths of each output (in `FEATURE_KEYS` order).
     pub fn feature_widths(&self, options: &FeatureOptions) -> [usize; 8] {
@@ -281,6 +285,12 @@ impl Hand {
                 force: vec![[0.0; 3]; widest],
                 position: vec![[0.0; 3]; widest],
             };
+            // The rotation width is chosen once per call, not per frame.
+            let frame: FrameFn<F> = match options.rotation.dim() {
+                3 => Self::frame::<3, F>,
+                4 => Self::frame::<4, F>,
+                _ => Self::frame::<6, F>,
+            };
             let run = |scratch: &mut Scratch, mut block: BlockOut| {
                 for i in 0..block.len {
                     let f = block.start + i;
@@ -291,7 +301,8 @@ impl Hand {
                             outs[k] = &mut out[i * widths[k]..(i + 1) * widths[k]];
                         }
                     }
-                    self.frame(
+                    frame(
+                        self,
                         &joints[f * j..(f + 1) * j],
                         &forces[f * t * 3..(f + 1) * t * 3],
                         rot.as_ref(),
@@ -313,25 +324,7 @@ impl Hand {
 
     /// One frame, monomorphised over the rotation width `R` so that every row write has
     /// a length known at compile time.
-    #[inline]
-    fn frame<F: ForceSample>(
-        &self,
-        joints: &[f64],
-        forces: &[F],
-        base_rotation: Option<&Matrix3<f64>>,
-        options: &FeatureOptions,
-        scratch: &mut Scratch,
-        outs: [&mut [f32]; 8],
-    ) {
-        match options.rotation.dim() {
-            3 => self.frame_r::<3, F>(joints, forces, base_rotation, options, scratch, outs),
-            4 => self.frame_r::<4, F>(joints, forces, base_rotation, options, scratch, outs),
-            _ => self.frame_r::<6, F>(joints, forces, base_rotation, options, scratch, outs),
-        }
-    }
-
-    #[inline(always)]
-    fn frame_r<const R: usize, F: ForceSample>(
+    fn frame<const R: usize, F: ForceSample>(
         &self,
         joints: &[f64],
         forces: &[F],
