@@ -697,6 +697,7 @@ mod tests {
 
     use super::*;
     use crate::gen2::Part;
+    use crate::port::StampedBlock;
     use crate::recorder::{Msg, Recorder, RecorderOptions, TactileMsg};
 
     /// (channel, sequence, log time, payload) of every message a scan hands over.
@@ -722,7 +723,8 @@ mod tests {
         let mut rng = crate::util::Rng::new(3);
         for i in 0..6000u64 {
             let counts = (0..45).map(|_| rng.range(0, 200) as i16).collect();
-            let m = TactileMsg { sensor: sensor.clone(), port: 0, seq: i, part: Part::Tip, group: 0, status: 1, mono_ns: i, wall_ns: i + 1, counts, trailer: vec![0, 0] };
+            let block = StampedBlock { seq: i, part: Part::Tip, group: 0, status: 1, mono_ns: i, wall_ns: i + 1, counts, trailer: vec![0, 0] };
+            let m = TactileMsg { sensor: sensor.clone(), port: 0, block };
             rec.send(Msg::Tactile(m)).unwrap();
         }
         rec.close().unwrap();

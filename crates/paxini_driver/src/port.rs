@@ -43,10 +43,9 @@ impl PortConfig {
     }
 }
 
-/// A decoded block with its arrival stamps.
+/// A decoded block with its arrival stamps (the port is its event's: one reader, one port).
 #[derive(Clone, Debug)]
 pub struct StampedBlock {
-    pub port: usize,
     pub seq: u64,
     pub mono_ns: u64,
     pub wall_ns: u64,
@@ -59,18 +58,18 @@ pub struct StampedBlock {
 }
 
 impl StampedBlock {
-    fn from_gen2(port: usize, seq: u64, mono: u64, wall: u64, b: &Gen2Block) -> Self {
+    fn from_gen2(seq: u64, mono: u64, wall: u64, b: &Gen2Block) -> Self {
         let mut counts = Vec::with_capacity(TAXELS * 3);
         for t in &b.counts {
             counts.extend_from_slice(t);
         }
-        StampedBlock { port, seq, mono_ns: mono, wall_ns: wall, part: b.part, group: b.group, status: b.status, counts, trailer: b.trailer.to_vec() }
+        StampedBlock { seq, mono_ns: mono, wall_ns: wall, part: b.part, group: b.group, status: b.status, counts, trailer: b.trailer.to_vec() }
     }
 }
 
 #[derive(Clone, Debug)]
 pub enum PortEvent {
-    Blocks(Vec<StampedBlock>),
+    Blocks { port: usize, blocks: Vec<StampedBlock> },
     /// `kind`: "open", "disconnect", "reconnect", "error".
     Status { port: usize, path: String, kind: &'static str, detail: String, wall_ns: u64 },
 }
@@ -249,7 +248,7 @@ fn read_loop(cfg: PortConfig, port: serialport::TTYPort, stop: Arc<AtomicBool>, 
                     Proto::Gen2(d) => {
                         d.push(&buf[..n], &mut g2out);
                         for b in g2out.drain(..) {
-                            blocks.push(StampedBlock::from_gen2(cfg.index, seq, mono, wall, &b));
+                            blocks.push(StampedBlock::from_gen2(seq, mono, wall, &b));
                             seq += 1;
                         }
                     }
@@ -259,7 +258,7 @@ fn read_loop(cfg: PortConfig, port: serialport::TTYPort, stop: Arc<AtomicBool>, 
                             *sent_at = None;
                             let counts = r.counts.iter().flatten().copied().collect();
                             let _ = module;
-                            blocks.push(StampedBlock { port: cfg.index, seq, mono_ns: mono, wall_ns: wall, part: Part::Tip, group: 0, status: 1, counts, trailer: vec![] });
+                            blocks.push(StampedBlock { seq, mono_ns: mono, wall_ns: wall, part: Part::Tip, group: 0, status: 1, counts, trailer: vec![] });
                             seq += 1;
                         }
                     }
@@ -270,7 +269,7 @@ fn read_loop(cfg: PortConfig, port: serialport::TTYPort, stop: Arc<AtomicBool>, 
                     update_decoder_stats(&mut s, &proto);
                 }
                 if !blocks.is_empty() {
-                    sink(PortEvent::Blocks(blocks));
+                    sink(PortEvent::Blocks { port: cfg.index, blocks });
                 }
             }
             Err(e) if e.kind() == ErrorKind::TimedOut || e.kind() == ErrorKind::WouldBlock || e.kind() == ErrorKind::Interrupted => {
@@ -312,13 +311,13 @@ fn emit_gen2(out: &mut Vec<Gen2Block>, port: usize, seq: &mut u64, stats: &Mutex
         .drain(..)
         .map(|b| {
             *seq += 1;
-            StampedBlock::from_gen2(port, *seq - 1, mono, wall, &b)
+            StampedBlock::from_gen2(*seq - 1, mono, wall, &b)
         })
         .collect();
     if let Ok(mut s) = stats.lock() {
         s.blocks += blocks.len() as u64;
     }
-    sink(PortEvent::Blocks(blocks));
+    sink(PortEvent::Blocks { port, blocks });
 }
 
 fn update_decoder_stats(s: &mut PortStats, proto: &Proto) {

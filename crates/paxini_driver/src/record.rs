@@ -130,12 +130,12 @@ pub fn record(cfg: &RecordConfig, log: &mut dyn FnMut(&str)) -> Result<RecordSum
             max_backoff: Duration::from_millis(500),
         };
         let sink = move |ev: PortEvent| match ev {
-            PortEvent::Blocks(blocks) => {
+            PortEvent::Blocks { port, blocks } => {
                 let mut sh = shared.lock().ok();
                 for b in blocks {
                     let sensor = match wiring.profile {
-                        Profile::Gen2 => wiring.sensor_for(b.port, b.part, b.group),
-                        Profile::Gen3 => Some(b.port).filter(|&p| p < names.len()),
+                        Profile::Gen2 => wiring.sensor_for(port, b.part, b.group),
+                        Profile::Gen3 => Some(port).filter(|&p| p < names.len()),
                     };
                     let Some(si) = sensor else {
                         if let Some(s) = sh.as_mut() {
@@ -149,18 +149,7 @@ pub fn record(cfg: &RecordConfig, log: &mut dyn FnMut(&str)) -> Result<RecordSum
                         s.first_ns = Some(s.first_ns.map_or(b.wall_ns, |f| f.min(b.wall_ns)));
                         s.last_ns = Some(s.last_ns.map_or(b.wall_ns, |l| l.max(b.wall_ns)));
                     }
-                    let _ = tx.send(Msg::Tactile(TactileMsg {
-                        sensor: name,
-                        port: b.port as i32,
-                        seq: b.seq,
-                        part: b.part,
-                        group: b.group,
-                        status: b.status,
-                        mono_ns: b.mono_ns,
-                        wall_ns: b.wall_ns,
-                        counts: b.counts,
-                        trailer: b.trailer,
-                    }));
+                    let _ = tx.send(Msg::Tactile(TactileMsg { sensor: name, port: port as i32, block: b }));
                 }
             }
             PortEvent::Status { port, path, kind, detail, wall_ns } => {

@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::error::{DriverError, Result};
 use crate::foxglove::{self, SceneFrame, SceneOptions, TaxelScene};
-use crate::gen2::Part;
+use crate::port::StampedBlock;
 use crate::util::base64;
 
 pub const SCHEMA_TACTILE: &str = r#"{"$schema":"https://json-schema.org/draft/2020-12/schema","title":"tacdex.TactileBlock","description":"One tactile sensor block: raw counts, 15 taxels x (x,y,z) in layout order","type":"object","properties":{"timestamp":{"type":"object","properties":{"sec":{"type":"integer","minimum":0},"nsec":{"type":"integer","minimum":0}}},"sensor":{"type":"string"},"port":{"type":"integer"},"seq":{"type":"integer"},"part":{"type":"string","enum":["tip","pulp"]},"group":{"type":"integer"},"status":{"type":"integer"},"mono_ns":{"type":"integer"},"wall_ns":{"type":"integer"},"counts":{"type":"array","items":{"type":"integer"},"description":"taxel-major x0,y0,z0,x1,... raw counts"},"trailer":{"type":"array","items":{"type":"integer"}}},"required":["timestamp","sensor","counts"]}"#;
@@ -55,20 +55,13 @@ fn stamp(t: u64) -> Stamp {
     Stamp::from_ns(t)
 }
 
-/// One tactile block to log.
+/// One tactile block to log, under its sensor's name.
 #[derive(Clone, Debug)]
 pub struct TactileMsg {
     pub sensor: Arc<str>,
+    /// The reader's port; -1 for blocks that came through none (pushed from Python).
     pub port: i32,
-    pub seq: u64,
-    pub part: Part,
-    pub group: u8,
-    pub status: u8,
-    pub mono_ns: u64,
-    pub wall_ns: u64,
-    /// Taxel-major `x, y, z` raw counts.
-    pub counts: Vec<i16>,
-    pub trailer: Vec<u8>,
+    pub block: StampedBlock,
 }
 
 #[derive(Clone, Debug)]
@@ -323,7 +316,7 @@ impl FileWriter {
     fn feed_scene(&mut self, m: &Msg) -> Result<()> {
         let Some(scene) = self.scene.as_mut() else { return Ok(()) };
         let t = match m {
-            Msg::Tactile(b) => b.wall_ns,
+            Msg::Tactile(b) => b.block.wall_ns,
             Msg::Joints { topic, t_ns, .. } if topic == JOINT_STATES => *t_ns,
             _ => return Ok(()),
         };
@@ -334,7 +327,7 @@ impl FileWriter {
         let scene = self.scene.as_mut().expect("checked above");
         match m {
             Msg::Tactile(b) => {
-                scene.update_tactile(t, &b.sensor, &b.counts);
+                scene.update_tactile(t, &b.sensor, &b.block.counts);
             }
             Msg::Joints { name, position, .. } => scene.update_joints(t, name, position),
             _ => {}
@@ -368,7 +361,7 @@ impl FileWriter {
     fn write_record(&mut self, m: Msg) -> Result<()> {
         self.scratch.clear();
         let (topic, t, chan) = match m {
-            Msg::Tactile(b) => {
+            Msg::Tactile(TactileMsg { sensor, port, block: b }) => {
                 #[derive(Serialize)]
                 struct J<'a> {
                     timestamp: Stamp,
@@ -383,9 +376,8 @@ impl FileWriter {
                     counts: &'a [i16],
                     trailer: &'a [u8],
                 }
-                let topic = format!("/tactile/{}", b.sensor);
+                let topic = format!("/tactile/{sensor}");
                 let n = b.counts.len() / 3;
-                let sensor = b.sensor.clone();
                 let c = self.channel(&topic, Kind::Tactile, || {
                     BTreeMap::from([
                         ("sensor".to_string(), sensor.to_string()),
@@ -395,8 +387,8 @@ impl FileWriter {
                 })?;
                 let j = J {
                     timestamp: stamp(b.wall_ns),
-                    sensor: &b.sensor,
-                    port: b.port,
+                    sensor: &sensor,
+                    port,
                     seq: b.seq,
                     part: b.part.as_str(),
                     group: b.group,

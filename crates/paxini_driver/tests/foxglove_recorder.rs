@@ -6,6 +6,7 @@ use std::sync::Arc;
 
 use paxini_driver::foxglove::{SceneOptions, NET_FORCE_TOPIC, SCENE_TOPIC};
 use paxini_driver::gen2::Part;
+use paxini_driver::port::StampedBlock;
 use paxini_driver::recorder::{Msg, Recorder, RecorderOptions, TactileMsg};
 
 const T0: u64 = 1_700_000_000_000_000_000;
@@ -14,18 +15,8 @@ const STEP: u64 = 10_000_000; // 100 Hz frames
 fn block(sensor: &str, t: u64, z: i16) -> Msg {
     let mut counts = vec![0i16; 45];
     counts[2] = z;
-    Msg::Tactile(TactileMsg {
-        sensor: Arc::from(sensor),
-        port: -1,
-        seq: 0,
-        part: Part::Tip,
-        group: 0,
-        status: 1,
-        mono_ns: 0,
-        wall_ns: t,
-        counts,
-        trailer: vec![],
-    })
+    let block = StampedBlock { seq: 0, part: Part::Tip, group: 0, status: 1, mono_ns: 0, wall_ns: t, counts, trailer: vec![] };
+    Msg::Tactile(TactileMsg { sensor: Arc::from(sensor), port: -1, block })
 }
 
 #[test]

@@ -10,6 +10,7 @@ use std::time::Duration;
 
 use paxini_driver::gen2::Part;
 use paxini_driver::mcapfile;
+use paxini_driver::port::StampedBlock;
 use paxini_driver::recorder::{Msg, Recorder, RecorderOptions, TactileMsg};
 use paxini_driver::util::Rng;
 
@@ -38,14 +39,16 @@ fn record_original(dir: &Path) -> Original {
         rec.send(Msg::Tactile(TactileMsg {
             sensor: sensors[k].clone(),
             port: 0,
-            seq: i,
-            part: if k % 2 == 0 { Part::Tip } else { Part::Pulp },
-            group: 0,
-            status: 1,
-            mono_ns: i,
-            wall_ns: t,
-            counts,
-            trailer: vec![0, 0],
+            block: StampedBlock {
+                seq: i,
+                part: if k % 2 == 0 { Part::Tip } else { Part::Pulp },
+                group: 0,
+                status: 1,
+                mono_ns: i,
+                wall_ns: t,
+                counts,
+                trailer: vec![0, 0],
+            },
         }))
         .unwrap();
         if i % 10 == 0 {

@@ -39,8 +39,8 @@ fn run(faults: &str, disconnect_at: Vec<u64>, seed: u64) -> (emulator::EmulatorS
     drop(reader);
     let mut trailers = Vec::new();
     for e in rx.iter() {
-        if let PortEvent::Blocks(bs) = e {
-            trailers.extend(bs.into_iter().map(|b| b.trailer));
+        if let PortEvent::Blocks { blocks, .. } = e {
+            trailers.extend(blocks.into_iter().map(|b| b.trailer));
         }
     }
     (summary, trailers, stats.reconnects)

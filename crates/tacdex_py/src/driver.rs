@@ -168,9 +168,9 @@ fn gen3_read_request<'py>(py: Python<'py>, address: u8, taxels: u16) -> Bound<'p
     PyBytes::new(py, &gen3::distributed_force_request(address, taxels))
 }
 
-fn stamped_dict<'py>(py: Python<'py>, b: StampedBlock) -> PyResult<Bound<'py, PyDict>> {
+fn stamped_dict<'py>(py: Python<'py>, port: usize, b: StampedBlock) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("port", b.port)?;
+    d.set_item("port", port)?;
     d.set_item("seq", b.seq)?;
     d.set_item("mono_ns", b.mono_ns)?;
     d.set_item("wall_ns", b.wall_ns)?;
@@ -232,9 +232,9 @@ impl PyPortReader {
         let l = PyList::empty(py);
         for e in got.drain(..) {
             match e {
-                PortEvent::Blocks(bs) => {
-                    for b in bs {
-                        l.append(stamped_dict(py, b)?)?;
+                PortEvent::Blocks { port, blocks } => {
+                    for b in blocks {
+                        l.append(stamped_dict(py, port, b)?)?;
                     }
                 }
                 PortEvent::Status { kind, detail, .. } => self.events.push((kind.to_string(), detail)),
@@ -343,7 +343,8 @@ impl PyRecorder {
         let s = *seq;
         *seq += 1;
         let part = if sensor.ends_with("pulp") { Part::Pulp } else { Part::Tip };
-        self.send(Msg::Tactile(TactileMsg { sensor, port: -1, seq: s, part, group: 0, status: 1, mono_ns: 0, wall_ns: t, counts, trailer: vec![] }))
+        let block = StampedBlock { seq: s, part, group: 0, status: 1, mono_ns: 0, wall_ns: t, counts, trailer: vec![] };
+        self.send(Msg::Tactile(TactileMsg { sensor, port: -1, block }))
     }
 }
 
