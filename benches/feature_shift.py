@@ -25,24 +25,6 @@ import time
 import numpy as np
 
 
-def blocks(model) -> list[tuple[str, int]]:
-    enc = model.obs_encoder
-    out = []
-    if enc.vision is not None:
-        out.append(("camera", int(enc.vision.out_dim)))
-    if enc.tactile is not None:
-        out.append(("tactile encoder", int(enc.tactile.out_dim)))
-    if enc.use_proprio:
-        out.append(("proprio", int(enc.proprio_dim)))
-    if enc.privileged_dim:
-        out.append(("privileged", int(enc.privileged_dim)))
-    if enc.net_force_dim:
-        out.append(("net force", int(enc.net_force_dim)))
-    if enc.clock_dim:
-        out.append(("clock", 1))
-    return out
-
-
 class FeatureTap:
     """The features `Policy` computes for the frames its sampling calls read (the two frames
     of each observation window, not every frame), with the episode step of each: a call
@@ -111,10 +93,10 @@ def main() -> None:
     half = len(demo) // 2
     ref_x, ctl_x, closed_x = np.concatenate(demo[:half]), np.concatenate(demo[half:]), np.concatenate(closed)
 
-    report, start = {}, 0
-    for name, width in blocks(policy.model):
-        r, ctl, c = (x[:, start:start + width] for x in (ref_x, ctl_x, closed_x))
-        start += width
+    report = {}
+    for name, sl in policy.model.obs_encoder.feature_blocks():
+        r, ctl, c = (x[:, sl] for x in (ref_x, ctl_x, closed_x))
+        width = r.shape[1]
         mu, sd = r.mean(0), r.std(0) + 1e-6
         q99 = np.quantile((((r - mu) / sd) ** 2).mean(1), 0.99)
         row = {"dims": width}

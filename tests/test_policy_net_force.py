@@ -155,3 +155,16 @@ def test_the_policy_reads_only_the_chosen_components():
     torch.testing.assert_close(feats[:, 23:], full[:, [2, 3]])
     with pytest.raises(ValueError, match="net_force_components must be distinct names"):
         method_config("dp-proprio", ["tactile.net_force_components=('force.z','force.z')"])
+
+
+def test_feature_blocks_name_where_each_input_lies():
+    model = _fitted_proprio_model("tactile.net_force_components=('force.z','torque.x')")
+    blocks = dict(model.obs_encoder.feature_blocks())
+    assert list(blocks) == ["proprio", "net force"]
+    nf = torch.tensor(np.linspace(-0.5, 0.5, 6, dtype=np.float32)).repeat(2, 1)
+    with torch.no_grad():
+        feats = model.frame_features(None, None, torch.ones(2, 23), net_force=nf)
+        full = model.normalizer.normalize("net_force", nf)
+    assert blocks["net force"].stop == feats.shape[1] == model.obs_encoder.feature_dim
+    torch.testing.assert_close(feats[:, blocks["net force"]], full[:, [2, 3]])
+    torch.testing.assert_close(feats[:, blocks["proprio"]], model.normalizer.normalize("proprio", torch.ones(2, 23)))

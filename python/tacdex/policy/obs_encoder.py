@@ -120,6 +120,20 @@ class ObsEncoder(nn.Module):
             + self.proprio_dim + self.privileged_dim + self.net_force_dim + self.clock_dim
         )
 
+    def feature_blocks(self) -> list[tuple[str, slice]]:
+        """Where each input's features lie in a frame's feature vector, in `forward`'s order
+        (for probes that read or swap one input's block)."""
+        widths = [("camera", self.vision.out_dim if self.vision is not None else 0),
+                  ("tactile encoder", int(self.tactile.out_dim) if self.tactile is not None else 0),
+                  ("proprio", self.proprio_dim), ("privileged", self.privileged_dim),
+                  ("net force", self.net_force_dim), ("clock", self.clock_dim)]
+        out, at = [], 0
+        for name, w in widths:
+            if w:
+                out.append((name, slice(at, at + int(w))))
+                at += int(w)
+        return out
+
     def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
                 privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None,
                 clock_n: Optional[torch.Tensor] = None) -> torch.Tensor:
