@@ -180,7 +180,9 @@ def test_the_watchdog_stops_a_policy_that_misses_its_deadline(rig, tmp_path, mon
 
 def hang_hand_read(rig, monkeypatch, events, on_call=4, seconds=0.8):
     """The hand's read hangs on its `on_call`-th call (call 1 is deploy's first reading,
-    outside the deadlines); `events` gets ("arm stopped", while hanging) for each arm stop."""
+    outside the deadlines); `events` gets ("arm stopped", while hanging) for each arm stop.
+    The tests' read deadline (0.3 s) is well above a loaded CI machine's ordinary read, and
+    the deadline plus the stop timeout (0.2 s) ends inside the hang."""
     real_read, real_stop = rig.hand.read, rig.arm.stop
     calls = []
     hanging = threading.Event()
@@ -207,8 +209,8 @@ def test_the_watchdog_stops_the_arm_while_a_component_hangs(rig, tmp_path, monke
     monkeypatch.setattr(rig, "components_share_state", False)
     events = []
     hang_hand_read(rig, monkeypatch, events)
-    r = deploy(rig, HoldPolicy(), tmp_path / "hang.mcap", config(read_deadline_s=0.1, stop_timeout_s=0.2))
-    assert r.safety_stop and r.cause.startswith("watchdog: read missed its 100 ms deadline")
+    r = deploy(rig, HoldPolicy(), tmp_path / "hang.mcap", config(read_deadline_s=0.3, stop_timeout_s=0.2))
+    assert r.safety_stop and r.cause.startswith("watchdog: read missed its 300 ms deadline")
     assert events[0] == ("arm stopped", True)
     assert any("hand busy" in n for n in r.notes)  # the hung bus was not forced
     assert r.steps == 2 and len(read_episode(r.log)) == 2
@@ -220,7 +222,7 @@ def test_on_a_shared_simulator_the_watchdog_waits_for_the_hung_component(rig, tm
     assert rig.components_share_state
     events = []
     hang_hand_read(rig, monkeypatch, events)
-    r = deploy(rig, HoldPolicy(), tmp_path / "hang.mcap", config(read_deadline_s=0.1, stop_timeout_s=0.2))
+    r = deploy(rig, HoldPolicy(), tmp_path / "hang.mcap", config(read_deadline_s=0.3, stop_timeout_s=0.2))
     assert r.safety_stop and r.cause.startswith("watchdog: read missed")
     assert any("arm busy" in n for n in r.notes) and any("hand busy" in n for n in r.notes)
     assert events and all(not hanging for _, hanging in events)  # stopped, but only after the read
