@@ -78,7 +78,7 @@ def real_rig(tmp_path):
     ur, rs = FakeUrController(), FakeRealSense()
     with DynamixelBusEmulator() as bus:
         clock = MonotonicClock()
-        rig = Rig(DynamixelHand(DynamixelHandConfig(port=bus.path, timeout_ms=250.0), HAND, clock), clock,
+        rig = Rig(DynamixelHand(DynamixelHandConfig(port=bus.path, timeout_ms=1000.0), HAND, clock), clock,
                   arm=UrRtdeArm(UrRtdeArmConfig(port=ur.host), clock, control_sdk=ur.control, receive_sdk=ur.receive),
                   camera=RealSenseCamera(RealSenseCameraConfig(width=96, height=96), clock, sdk=rs),
                   tactile=PaxiniTactile(PaxiniTactileConfig(ports=tuple(map(str, links)), wait_s=0.02), HAND, clock))
@@ -153,16 +153,18 @@ def test_open_rig_from_descriptions(tmp_path):
         assert isinstance(rig, SimRig) and rig.description.name == "leap_paxini_sim"
     with DynamixelBusEmulator() as bus:
         rig_toml = tmp_path / "rig.toml"
-        rig_toml.write_text(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 250\n')
+        rig_toml.write_text(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 1000\n')
         with open_rig(rig_toml) as rig:
             assert type(rig) is Rig and rig.arm is None and rig.camera is None and rig.tactile is None
             assert rig.read().hand.position.shape == (16,)
             assert isinstance(rig.clock, MonotonicClock)
 
 
+# The emulated hands below answer within 1 s (not the rig default): a loaded CI machine can
+# delay the emulator's thread past 250 ms, and these tests are not about timeouts.
 def test_a_component_that_fails_to_open_closes_the_others(tmp_path):
     with DynamixelBusEmulator() as bus:
-        d = parse_rig_description(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 250\n'
+        d = parse_rig_description(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 1000\n'
                                   f'[tactile]\nadapter = "paxini"\nports = ["{tmp_path}/a", "{tmp_path}/b"]\n')
         with pytest.raises(DeviceUnavailable, match="tactile: cannot open PaXini port"):
             open_rig(d)
@@ -172,7 +174,7 @@ def test_a_component_that_fails_to_open_closes_the_others(tmp_path):
 
 def test_the_jaka_arm_has_a_place_and_says_so():
     with DynamixelBusEmulator() as bus:
-        d = parse_rig_description(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 250\n'
+        d = parse_rig_description(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 1000\n'
                                   '[arm]\nadapter = "jaka"\nport = "10.5.5.100"\n')
         with pytest.raises(DeviceUnavailable, match="'jaka' .*not implemented yet: see docs/rig.md"):
             open_rig(d)
@@ -180,7 +182,7 @@ def test_the_jaka_arm_has_a_place_and_says_so():
 
 def test_every_component_shares_the_rig_clock(sim_rig):
     with DynamixelBusEmulator() as bus:
-        hand = DynamixelHand(DynamixelHandConfig(port=bus.path, timeout_ms=250.0), HAND)  # on MONOTONIC
+        hand = DynamixelHand(DynamixelHandConfig(port=bus.path, timeout_ms=1000.0), HAND)  # on MONOTONIC
         with pytest.raises(ValueError, match="share one clock"):
             Rig(hand, sim_rig.clock)
         hand.close()
