@@ -25,6 +25,10 @@ from tacdex.rig.fakes.ur_rtde import FakeUrController
 from tacdex.rig.tactile import PaxiniTactile
 from test_driver_pty import start_emulator, wait_link
 
+# The emulated Dynamixel hands in this file get 1 s to answer (not the rig default): a
+# loaded CI machine can delay the emulator's thread past 250 ms, and these tests are not
+# about timeouts.
+
 HAND = tacdex.load_hand()
 EXAMPLES = tacdex.ASSETS.parent / "rig" / "examples"
 
@@ -160,8 +164,6 @@ def test_open_rig_from_descriptions(tmp_path):
             assert isinstance(rig.clock, MonotonicClock)
 
 
-# The emulated hands below answer within 1 s (not the rig default): a loaded CI machine can
-# delay the emulator's thread past 250 ms, and these tests are not about timeouts.
 def test_a_component_that_fails_to_open_closes_the_others(tmp_path):
     with DynamixelBusEmulator() as bus:
         d = parse_rig_description(f'[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\ntimeout_ms = 1000\n'
