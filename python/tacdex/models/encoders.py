@@ -84,22 +84,46 @@ def gat_node_features(tac: dict, feature: str, layout: Optional[dict] = None) ->
     return tac[GAT_FEATURES[feature][1]]
 
 
+READOUTS = ("flatten", "sensor_mean")
+
+
 class GATTactileEncoder(TactileEncoder):
-    """GAT node embeddings (B, T, 128), flattened and projected to ``proj_dim`` by one
-    Linear (as adaptac-dex does). ``proj_dim=0`` returns the flattened embeddings."""
+    """GAT node embeddings (B, T, 128), read out and projected to ``proj_dim`` by one Linear.
+    ``proj_dim=0`` returns the read-out embeddings.
+
+    ``readout``:
+    * ``flatten`` (the paper's, as adaptac-dex does): all T embeddings side by side, so the
+      projection sees which taxel carries what;
+    * ``sensor_mean``: each sensor pad's taxel embeddings averaged (B, S, 128), then side by
+      side. The projection then sees each pad's contact as a whole, not where on the pad it
+      lies: a 15x narrower projection that cannot tell episodes apart by contact placement."""
 
     def __init__(self, feature: str = "canonical", proj_dim: int = 512, num_layers: int = 3, heads: int = 4,
                  channels: int = 32, edge_index: Optional[torch.Tensor] = None, backend: str = "dense",
-                 num_nodes: Optional[int] = None, name: str = "", hand: HandLike = None):
+                 num_nodes: Optional[int] = None, name: str = "", hand: HandLike = None, readout: str = "flatten"):
         super().__init__()
         _check_feature(feature)
+        if readout not in READOUTS:
+            raise ValueError(f"unknown GAT readout {readout!r}; choose from {list(READOUTS)}")
         hand = as_hand(hand)
         self.layout = hand.feature_layout()
         self.feature, self.input_keys, self.name = feature, GAT_FEATURES[feature][0], name or feature
         self.gat = GATEncoder(in_dim=gat_feature_dim(feature, self.layout), num_layers=num_layers, heads=heads,
                               channels=channels, edge_index=edge_index, num_nodes=num_nodes, backend=backend, hand=hand)
         num_nodes = self.gat.num_nodes
-        flat = num_nodes * self.gat.out_dim
+        self.readout = readout
+        if readout == "sensor_mean":
+            if sum(n for _, n in hand.sensor_taxels) != num_nodes:
+                raise ValueError(f"readout 'sensor_mean': the hand's sensors hold {sum(n for _, n in hand.sensor_taxels)} "
+                                 f"taxels, the graph has {num_nodes} nodes")
+            # (S, T) averaging matrix: row s is 1/n over sensor s's taxels
+            pool = torch.zeros(len(hand.sensor_taxels), num_nodes)
+            for s, (start, n) in enumerate(hand.sensor_taxels):
+                pool[s, start:start + n] = 1.0 / n
+            self.register_buffer("pool", pool, persistent=False)
+            flat = pool.shape[0] * self.gat.out_dim
+        else:
+            flat = num_nodes * self.gat.out_dim
         self.proj = nn.Linear(flat, proj_dim) if proj_dim else nn.Identity()
         self.out_dim = proj_dim or flat
         self.node_dim = self.gat.out_dim
@@ -116,6 +140,8 @@ class GATTactileEncoder(TactileEncoder):
         return self.node_embeddings(tac).flatten(1)
 
     def head(self, z: torch.Tensor) -> torch.Tensor:
+        if self.readout == "sensor_mean":
+            z = (self.pool.to(z.dtype) @ z.reshape(z.shape[0], self.gat.num_nodes, self.node_dim)).flatten(1)
         return self.proj(z)
 
     def forward(self, tac: dict) -> torch.Tensor:
