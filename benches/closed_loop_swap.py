@@ -72,7 +72,8 @@ def main() -> None:
 
     import torch
 
-    from tacdex.bench.rollout import make_env, policy_obs
+    from tacdex.bench.rollout import make_env
+    from tacdex.sim.tasks import policy_obs
     from tacdex.policy.policy import Policy
 
     torch.set_num_threads(1)

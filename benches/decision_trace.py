@@ -45,7 +45,7 @@ def episode(env, seed: int, policy, expert: bool, probe=None) -> dict:
     observations, its actions are not executed) or by the policy. At PROBE_STEPS the policy
     also plans a chunk from its history; the chunk's last wrist y is kept (the side it would
     carry to). `probe(t, policy)`, if given, is called after every step's `act`."""
-    from tacdex.bench.rollout import policy_obs
+    from tacdex.sim.tasks import policy_obs
 
     obs = env.reset(seed)
     policy.reset(seed)

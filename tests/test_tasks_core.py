@@ -9,7 +9,7 @@ import sys
 import numpy as np
 import pytest
 
-from tacdex.sim.tasks import TaskEnv, make_task, run_episode
+from tacdex.sim.tasks import TaskEnv, make_task, policy_obs, run_episode
 from tacdex.sim.tasks.base import quat_axis_angle, quat_mul, quat_yaw
 
 # the fast suite's seeds per task and the full set (slow)
@@ -172,6 +172,9 @@ def test_observation_and_action_format():
     assert not done and env.t == 1
     with pytest.raises(ValueError, match="23"):
         env.step(np.zeros(16))
+    po = policy_obs(obs2, env)  # the keys Policy.act reads
+    assert set(po) == {"joints", "raw_force", "arm_pose", "privileged", "image"}
+    assert np.array_equal(po["arm_pose"], obs2["proprio"][:7]) and po["raw_force"] is obs2["tactile"]
     env.sim.close()
 
 

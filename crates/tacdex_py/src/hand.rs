@@ -6,7 +6,7 @@ use pyo3::prelude::*;
 use numpy::{PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::types::{PyDict, PySlice};
 use tactile_core::{
-    FeatureOptions, FeatureSet, GraphOptions, Hand, Neighbourhood, PoseSource, RotationRepr, FEATURE_KEYS,
+    FeatureOptions, FeatureSet, FrameBatch, GraphOptions, Hand, Neighbourhood, PoseSource, RotationRepr, FEATURE_KEYS,
 };
 
 use crate::arrays::{array_layout, f64_input, to_numpy, Forces};
@@ -338,6 +338,7 @@ impl PyHand {
         };
         let hand = &self.inner;
         let frames = batch.frames;
+        let rotation_ref = rotation_input.as_deref();
         let s = hand.sensors().len();
         let t = hand.num_taxels();
         let shapes: [Vec<usize>; 8] = [
@@ -379,12 +380,8 @@ impl PyHand {
             for (k, writable) in targets.iter_mut() {
                 buffers[*k] = writable.as_slice_mut().map_err(|_| value_error("out arrays must be contiguous"))?;
             }
-            let rotation_ref = rotation_input.as_deref();
             with_forces!(py, forces, |slice| hand.featurize_into(
-                &joints.data,
-                slice,
-                rotation_ref,
-                frames,
+                FrameBatch::new(&joints.data, slice, frames).with_base_rotation(rotation_ref),
                 &options,
                 buffers
             ))
@@ -392,10 +389,7 @@ impl PyHand {
             return Ok(out);
         }
         let features = with_forces!(py, forces, |slice| hand.featurize(
-            &joints.data,
-            slice,
-            rotation_input.as_deref(),
-            frames,
+            FrameBatch::new(&joints.data, slice, frames).with_base_rotation(rotation_ref),
             &options,
             set
         ))

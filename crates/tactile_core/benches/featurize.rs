@@ -1,7 +1,7 @@
 //! Featurisation throughput of the shipped LEAP + PaXini hand: one frame, 1k and 100k
 //! frames (all outputs), and FK alone.
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use tactile_core::{FeatureOptions, FeatureSet, Hand};
+use tactile_core::{FeatureOptions, FeatureSet, FrameBatch, Hand};
 
 fn hand() -> Hand {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/tacdex/assets/hands/leap_paxini.toml");
@@ -25,7 +25,7 @@ fn featurize(c: &mut Criterion) {
             group.sample_size(10);
         }
         group.bench_with_input(BenchmarkId::new("all_outputs", n), &n, |b, &n| {
-            b.iter(|| hand.featurize(&joints, &forces, None, n, &options, FeatureSet::default()).unwrap())
+            b.iter(|| hand.featurize(FrameBatch::new(&joints, &forces, n), &options, FeatureSet::default()).unwrap())
         });
     }
     let (joints, _) = inputs(1);

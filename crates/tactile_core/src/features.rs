@@ -149,6 +149,29 @@ impl Features {
     }
 }
 
+/// One batch of featurize input: `frames` frames of joints (frames, J) in driver order,
+/// raw force counts (frames, T, 3), and optionally a (frames, 3, 3) rotation applied to
+/// the base frame (features are then expressed in the rotated frame).
+#[derive(Debug, Clone, Copy)]
+pub struct FrameBatch<'a, F> {
+    pub joints: &'a [f64],
+    pub forces: &'a [F],
+    pub base_rotation: Option<&'a [f64]>,
+    pub frames: usize,
+}
+
+impl<'a, F> FrameBatch<'a, F> {
+    /// `frames` frames in the base frame itself.
+    pub fn new(joints: &'a [f64], forces: &'a [F], frames: usize) -> Self {
+        FrameBatch { joints, forces, base_rotation: None, frames }
+    }
+
+    /// The same frames, expressed in a rotated base frame ((frames, 3, 3) row-major).
+    pub fn with_base_rotation(self, base_rotation: Option<&'a [f64]>) -> Self {
+        FrameBatch { base_rotation, ..self }
+    }
+}
+
 /// Raw force counts arrive as whatever integer or float type the caller holds;
 /// reading them in place avoids a conversion pass over the largest input.
 pub trait ForceSample: Copy + Send + Sync {
@@ -190,18 +213,14 @@ impl Hand {
         [s * 16, t * 3, t * options.canonical_dim(), t * options.raw_dim(), t * 3, 3, s * 3, 3]
     }
 
-    /// Features of `frames` frames. `joints` is (frames, J) in driver order, `forces`
-    /// (frames, T, 3) raw counts, `base_rotation` an optional (frames, 3, 3) rotation
-    /// applied to the base frame (features are then expressed in the rotated frame).
+    /// Features of a batch, in newly allocated arrays (only the `keys` wanted).
     pub fn featurize<F: ForceSample>(
         &self,
-        joints: &[f64],
-        forces: &[F],
-        base_rotation: Option<&[f64]>,
-        frames: usize,
+        batch: FrameBatch<'_, F>,
         options: &FeatureOptions,
         keys: FeatureSet,
     ) -> Result<Features> {
+        let frames = batch.frames;
         let widths = self.feature_widths(options);
         // All outputs are checked together: the first one alone may fit when all do not.
         let total = (0..8).filter(|&k| keys.0[k]).try_fold(0u64, |acc, k| acc.checked_add(crate::alloc::bytes_of(&[frames, widths[k]], 4)?));
@@ -210,10 +229,7 @@ impl Hand {
         for k in (0..8).filter(|&k| keys.0[k]) {
             buffers[k] = output_buffer(&FEATURE_KEYS[k], frames * widths[k])?;
         }
-        {
-            let outs: [&mut [f32]; 8] = buffers.each_mut().map(|b| b.as_mut_slice());
-            self.featurize_into(joints, forces, base_rotation, frames, options, outs)?;
-        }
+        self.featurize_into(batch, options, buffers.each_mut().map(|b| b.as_mut_slice()))?;
         let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = buffers;
         Ok(Features {
             frames,
@@ -233,13 +249,11 @@ impl Hand {
     /// must hold exactly `frames` rows of `feature_widths`.
     pub fn featurize_into<F: ForceSample>(
         &self,
-        joints: &[f64],
-        forces: &[F],
-        base_rotation: Option<&[f64]>,
-        frames: usize,
+        batch: FrameBatch<'_, F>,
         options: &FeatureOptions,
         mut buffers: [&mut [f32]; 8],
     ) -> Result<()> {
+        let FrameBatch { joints, forces, base_rotation, frames } = batch;
         let j = self.num_joints();
         let t = self.num_taxels();
         expect_len("joints", joints.len(), frames * j, &format!("({frames}, {j})"))?;

@@ -15,7 +15,7 @@ pub mod robot;
 
 pub use description::HandDescription;
 pub use error::{Result, TactileError};
-pub use features::{FeatureOptions, FeatureSet, Features, ForceSample, PoseSource, RotationRepr, FEATURE_KEYS};
+pub use features::{FeatureOptions, FeatureSet, Features, ForceSample, FrameBatch, PoseSource, RotationRepr, FEATURE_KEYS};
 pub use graph::{GraphOptions, Neighbourhood};
 pub use hand::{canonical_coordinates, Hand, Sensor, TaxelLayout};
 pub use pose::Pose;

@@ -1,7 +1,7 @@
 //! Property tests of kinematics and features.
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use proptest::prelude::*;
-use tactile_core::{canonical_coordinates, FeatureOptions, FeatureSet, Hand, Robot};
+use tactile_core::{canonical_coordinates, FeatureOptions, FeatureSet, FrameBatch, Hand, Robot};
 
 fn shipped_hand() -> Hand {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/../../python/tacdex/assets/hands/leap_paxini.toml");
@@ -121,7 +121,7 @@ proptest! {
         let hand = shipped_hand();
         let opts = FeatureOptions::default();
         let keys = FeatureSet::default();
-        let base = hand.featurize(&q, &forces, None, 1, &opts, keys).unwrap();
+        let base = hand.featurize(FrameBatch::new(&q, &forces, 1), &opts, keys).unwrap();
         // Rotate the taxels of every sensor by `shift` places.
         let mut permuted = forces.clone();
         for s in 0..8 {
@@ -131,13 +131,13 @@ proptest! {
                 permuted[to..to + 3].copy_from_slice(&forces[from..from + 3]);
             }
         }
-        let p = hand.featurize(&q, &permuted, None, 1, &opts, keys).unwrap();
+        let p = hand.featurize(FrameBatch::new(&q, &permuted, 1), &opts, keys).unwrap();
         for i in 0..3 {
             prop_assert!((p.net_force[i] - base.net_force[i]).abs() < 1e-3);
         }
         let r: Matrix3<f64> = Rotation3::from_euler_angles(rpy[0], rpy[1], rpy[2]).into_inner();
         let rot: Vec<f64> = (0..9).map(|k| r[(k / 3, k % 3)]).collect();
-        let turned = hand.featurize(&q, &forces, Some(&rot), 1, &opts, keys).unwrap();
+        let turned = hand.featurize(FrameBatch::new(&q, &forces, 1).with_base_rotation(Some(&rot)), &opts, keys).unwrap();
         let f = Vector3::new(base.net_force[0] as f64, base.net_force[1] as f64, base.net_force[2] as f64);
         let expected = r * f;
         for i in 0..3 {
@@ -151,7 +151,7 @@ proptest! {
         let hand = shipped_hand();
         let joints = vec![0.1; nj];
         let forces = vec![1.0f32; nf];
-        let result = hand.featurize(&joints, &forces, None, frames, &FeatureOptions::default(), FeatureSet::default());
+        let result = hand.featurize(FrameBatch::new(&joints, &forces, frames), &FeatureOptions::default(), FeatureSet::default());
         prop_assert_eq!(result.is_ok(), nj == 16 * frames && nf == 360 * frames);
     }
 }
@@ -163,10 +163,10 @@ fn batched_equals_frame_by_frame() {
     let joints: Vec<f64> = (0..n * 16).map(|i| ((i * 37) % 100) as f64 / 100.0).collect();
     let forces: Vec<i16> = (0..n * 360).map(|i| ((i * 11) % 200) as i16 - 50).collect();
     let opts = FeatureOptions::default();
-    let all = hand.featurize(&joints, &forces, None, n, &opts, FeatureSet::default()).unwrap();
+    let all = hand.featurize(FrameBatch::new(&joints, &forces, n), &opts, FeatureSet::default()).unwrap();
     for f in [0, 63, 64, 150, 299] {
         let one = hand
-            .featurize(&joints[f * 16..(f + 1) * 16], &forces[f * 360..(f + 1) * 360], None, 1, &opts, FeatureSet::default())
+            .featurize(FrameBatch::new(&joints[f * 16..(f + 1) * 16], &forces[f * 360..(f + 1) * 360], 1), &opts, FeatureSet::default())
             .unwrap();
         assert_eq!(&all.canonical[f * 1440..(f + 1) * 1440], &one.canonical[..]);
         assert_eq!(&all.net_torque[f * 3..(f + 1) * 3], &one.net_torque[..]);
@@ -196,7 +196,7 @@ fn column_layout_names_what_featurize_writes() {
                 rotation: tactile_core::RotationRepr::parse(rotation).unwrap(),
                 pose: tactile_core::PoseSource::parse(pose).unwrap(),
             };
-            let f = hand.featurize(&joints, &forces, None, 1, &options, FeatureSet::default()).unwrap();
+            let f = hand.featurize(FrameBatch::new(&joints, &forces, 1), &options, FeatureSet::default()).unwrap();
             for (columns, dim) in [
                 (options.canonical_columns().to_vec(), options.canonical_dim()),
                 (options.raw_columns().to_vec(), options.raw_dim()),

@@ -90,20 +90,11 @@ def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):
     return TaskEnv(task, image=True, taxels=True)
 
 
-def policy_obs(obs: dict, env) -> dict:
-    """A task observation in the keys `Policy.act` reads (with the privileged state, which
-    only the privileged baseline reads)."""
-    out = {"joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7],
-           "privileged": np.asarray(env.task.privileged(env.sim, env.init), float)}
-    if "image" in obs:
-        out["image"] = obs["image"]
-    return out
-
-
 def rollout(env, policy, seed: int, hold: int, frames: Optional[list] = None, trace=None) -> EpisodeOutcome:
     """One episode. `frames`, if given, receives each step's `GifFrame` (camera and touch);
     `trace(env, obs, action)` sees every observation with the action taken on it
     (`tacdex.bench.trace` writes them as a log for `tacdex view`)."""
+    from ..sim.tasks import policy_obs  # here: the simulator loads on first use
     from .rollout_gif import GifFrame  # here: `python -m tacdex.bench.rollout_gif` imports this module's package first
 
     t0 = time.perf_counter()

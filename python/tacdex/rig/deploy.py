@@ -4,7 +4,7 @@ recorded (the demos' log format, `recording.EpisodeLog`) and safety built in
 
 Each step: read every component (each under its lock; the watchdog armed with the read
 deadline) -> refuse an observation older than the age limit -> map it to the policy's input
-with the simulator rollouts' mapping (`tacdex.bench.rollout.policy_obs`) -> `policy.act`
+with the simulator rollouts' mapping (`tacdex.sim.tasks.policy_obs`) -> `policy.act`
 (armed with the policy deadline) -> clamp (joint limits and speed, wrist speed and
 workspace box) -> send (armed) -> record -> wait for the next tick. The loop ends at
 `max_steps`, on a SimRig with a task once its success rule has held `success_hold` steps,
@@ -24,7 +24,7 @@ from typing import Optional
 
 import numpy as np
 
-from tacdex.bench.rollout import policy_obs
+from tacdex.sim.tasks import policy_obs
 from tacdex.view.source import ChunkTap
 
 from .clock import Pacer

@@ -11,7 +11,7 @@ use std::collections::HashMap;
 use std::sync::Arc;
 
 use serde::Serialize;
-use tactile_core::{FeatureOptions, FeatureSet, Hand};
+use tactile_core::{FeatureOptions, FeatureSet, FrameBatch, Hand};
 
 use crate::error::{DriverError, Result};
 
@@ -298,7 +298,7 @@ impl TaxelScene {
     pub fn frame(&mut self, t_ns: u64) -> Result<SceneFrame> {
         let hand = self.options.hand.clone();
         let keys = FeatureSet::from_keys(["sensor_pose", "taxel_xyz", "sensor_net_force"]).map_err(core_error)?;
-        let f = hand.featurize(&self.joints, &self.counts, None, 1, &FeatureOptions::default(), keys).map_err(core_error)?;
+        let f = hand.featurize(FrameBatch::new(&self.joints, &self.counts, 1), &FeatureOptions::default(), keys).map_err(core_error)?;
         self.last_ns = Some(t_ns);
         let stamp = Time::from_ns(t_ns);
         let frame_id = hand.base_link.clone();

@@ -15,7 +15,7 @@ import importlib
 _REGISTRY = {"open_box": ("open_box", "OpenBox"), "reorient": ("reorient", "Reorient"), "flip": ("flip", "Flip"),
              "assembly": ("assembly", "Assembly"), "sort": ("sort", "Sort")}
 TASK_NAMES = tuple(_REGISTRY)
-_BASE = ("CONTROL_HZ", "STEP_LIMIT", "EpisodeResult", "Task", "TaskEnv", "run_episode")
+_BASE = ("CONTROL_HZ", "STEP_LIMIT", "EpisodeResult", "Task", "TaskEnv", "run_episode", "policy_obs")
 _CLASSES = {cls: mod for mod, cls in _REGISTRY.values()}
 
 

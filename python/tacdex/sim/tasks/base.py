@@ -7,10 +7,10 @@ at 5 Hz (120 s on the real robot); the simulated tasks are set up closer to the 
 experts finish in under 15 s, so 30 s keeps a >2x margin while keeping episodes cheap.
 
 Observation (the real system's): `image` (H,W,3) uint8 from the diagonal camera (the hand
-occludes the contact, nothing is hidden from the render), `tactile` (120,3) int16 raw
-counts, `proprio` (23,) = wrist position 3 + wxyz quaternion 4 + 16 joints (driver order),
-and `joints` (16,).
-Action (23,): wrist target position 3 + wxyz quaternion 4, then 16 joint targets (driver
+occludes the contact, nothing is hidden from the render), `tactile` (T,3) int16 raw
+counts, `proprio` (7 + J,) = wrist position 3 + wxyz quaternion 4 + the hand's J joints
+(driver order; J = 16 for the LEAP hand), and `joints` (J,).
+Action (7 + J,): wrist target position 3 + wxyz quaternion 4, then J joint targets (driver
 order), the layout `tacdex.policy` uses.
 """
 from __future__ import annotations
@@ -215,8 +215,9 @@ class TaskEnv:
 
     def step(self, action) -> tuple[dict, bool]:
         a = np.asarray(action, float)
-        if a.shape != (23,):
-            raise ValueError(f"action must be (23,) = wrist pos 3 + quat 4 + 16 joint targets, got {a.shape}")
+        width = len(WRIST_ACTION_NAMES) + len(self.sim.joint_names)
+        if a.shape != (width,):
+            raise ValueError(f"action must be ({width},) = wrist pos 3 + quat 4 + {width - 7} joint targets, got {a.shape}")
         self.sim.set_wrist(a[:3], a[3:7])
         self.sim.set_joint_targets(a[7:])
         self.sim.step(self.substeps)
@@ -367,3 +368,13 @@ class Motion:
     def hold(self, seconds: float) -> Iterator[np.ndarray]:
         for _ in range(max(1, int(round(seconds * CONTROL_HZ)))):
             yield self.action()
+
+
+def policy_obs(obs: dict, env) -> dict:
+    """A task observation in the keys `Policy.act` reads (with the privileged state, which
+    only the privileged baseline reads)."""
+    out = {"joints": obs["joints"], "raw_force": obs["tactile"], "arm_pose": obs["proprio"][:7],
+           "privileged": np.asarray(env.task.privileged(env.sim, env.init), float)}
+    if "image" in obs:
+        out["image"] = obs["image"]
+    return out

@@ -26,7 +26,7 @@ def collect(policy_path: str | Path, task_name: str, seeds: list[int], out: str 
     (`Task.labels_usable`), and out/dagger.json with a row per seed."""
     import torch
 
-    from tacdex.bench.rollout import policy_obs
+    from tacdex.sim.tasks import policy_obs
     from tacdex.policy import Policy
 
     torch.set_num_threads(threads)

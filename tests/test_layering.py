@@ -1,0 +1,100 @@
+"""The package reads top-down: each layer imports only the layers below it.
+
+Read from the source (no imports run), so a violation names the module and the line.
+Commands (`cli.py` modules, `demo`, `log_cli`, the DAgger tool) sit above every layer and
+may use anything; no library module may import them.
+"""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "python" / "tacdex"
+
+#: bottom to top; a top-level name is a subpackage or a module of `tacdex`
+LAYERS = [
+    {"tacdex", "errors"},  # the hand loader (tacdex_core's Hand) and the error types
+    {"runstate"},  # atomic writes, run directories
+    {"runtime", "config_overrides"},  # the training runtime, the one --set grammar
+    {"tactile"},  # the hand contract's Python face: dimensions, layouts, force axes
+    {"io"},  # logs
+    {"models", "sim", "view"},  # encoders, the simulator, the log viewer
+    {"pretrain", "policy"},  # learning
+    {"bench", "rig"},  # evaluation and the real rig
+]
+COMMANDS = {"cli", "demo", "log_cli", "sim.tasks.dagger"}
+
+
+def module_name(path: Path) -> str:
+    parts = path.relative_to(PACKAGE).with_suffix("").parts
+    return ".".join(p for p in parts if p != "__init__") or "tacdex"
+
+
+def is_command(module: str) -> bool:
+    return module in COMMANDS or module.split(".")[-1] == "cli"
+
+
+def top(module: str) -> str:
+    return module.split(".")[0]
+
+
+def layer_of(module: str) -> int:
+    for i, names in enumerate(LAYERS):
+        if top(module) in names:
+            return i
+    raise AssertionError(f"tacdex.{module} is in no layer: add its package to LAYERS")
+
+
+def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
+    """(line, module inside tacdex) for every import in the file, functions included."""
+    is_package = path.name == "__init__.py"
+    here = module.split(".") if module != "tacdex" else []
+    found = []
+    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.level == 0:
+            names = [node.module or ""]
+        elif isinstance(node, ast.ImportFrom):
+            base = here if is_package else here[:-1]
+            base = base[: len(base) - (node.level - 1)]
+            if node.module:
+                names = ["tacdex." + ".".join(base + [node.module]) if base or node.module else "tacdex"]
+            else:  # `from . import x`: each name is a module (or an attribute of the package)
+                names = ["tacdex." + ".".join(base + [a.name]) for a in node.names]
+        for name in names:
+            if name == "tacdex":
+                found.append((node.lineno, "tacdex"))
+            elif name.startswith("tacdex."):
+                found.append((node.lineno, name[len("tacdex."):]))
+    return found
+
+
+def test_every_library_module_imports_only_lower_layers():
+    violations = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        module = module_name(path)
+        if is_command(module):
+            continue
+        for line, target in imported_modules(path, module):
+            if target == "tacdex" or top(target) == top(module):
+                continue
+            if is_command(target):
+                violations.append(f"{path.relative_to(PACKAGE)}:{line} imports the command tacdex.{target}")
+            elif layer_of(target) >= layer_of(module):
+                violations.append(f"{path.relative_to(PACKAGE)}:{line}: tacdex.{module} (layer {layer_of(module)}) "
+                                  f"imports tacdex.{target} (layer {layer_of(target)})")
+    assert not violations, "layering broken:\n" + "\n".join(violations)
+
+
+def test_the_checker_sees_a_violation(tmp_path):
+    # the checker itself must be able to fail: a simulator module importing the policy
+    fake = PACKAGE / "sim" / "env.py"
+    found = imported_modules(fake, "sim.env")
+    assert all(top(t) != "policy" for _, t in found)
+    probe = tmp_path / "probe.py"
+    probe.write_text("from ..policy import Policy\nfrom . import taxels\nimport tacdex.bench.rollout\n")
+    names = [t for _, t in imported_modules(probe, "sim.probe")]
+    assert names == ["policy", "sim.taxels", "bench.rollout"]
+    assert layer_of("policy") > layer_of("sim") and layer_of("bench.rollout") > layer_of("sim")
