@@ -80,7 +80,10 @@ def test_parser_drops_a_damaged_packet_and_keeps_the_next():
     assert parser.crc_errors == 1
 
 
-def test_sdk_ping_read_write_against_the_emulator(bus):
+def test_sdk_ping_read_write_against_the_emulator(bus, monkeypatch):
+    # the SDK waits 2 x its latency timer (16 ms) + 2 ms for an answer; on a loaded CI core
+    # the emulator thread can miss that, and this test is about the protocol, not the timing
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 100)
     port = dynamixel_sdk.PortHandler(bus.path)
     assert port.openPort() and port.setBaudRate(4_000_000)
     ph = dynamixel_sdk.PacketHandler(2.0)
