@@ -60,7 +60,7 @@ def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
             base = here if is_package else here[:-1]
             base = base[: len(base) - (node.level - 1)]
             if node.module:
-                names = ["tacdex." + ".".join(base + [node.module]) if base or node.module else "tacdex"]
+                names = ["tacdex." + ".".join(base + [node.module])]
             else:  # `from . import x`: each name is a module (or an attribute of the package)
                 names = ["tacdex." + ".".join(base + [a.name]) for a in node.names]
         for name in names:
@@ -71,30 +71,37 @@ def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
     return found
 
 
+def violations_of(path: Path, module: str) -> list[str]:
+    """The imports of one library module that break the layering, one line each."""
+    found = []
+    for line, target in imported_modules(path, module):
+        if target == "tacdex" or top(target) == top(module):
+            continue
+        if is_command(target):
+            found.append(f"{path.name}:{line} imports the command tacdex.{target}")
+        elif layer_of(target) >= layer_of(module):
+            found.append(f"{path.name}:{line}: tacdex.{module} (layer {layer_of(module)}) "
+                         f"imports tacdex.{target} (layer {layer_of(target)})")
+    return found
+
+
 def test_every_library_module_imports_only_lower_layers():
     violations = []
     for path in sorted(PACKAGE.rglob("*.py")):
         module = module_name(path)
-        if is_command(module):
-            continue
-        for line, target in imported_modules(path, module):
-            if target == "tacdex" or top(target) == top(module):
-                continue
-            if is_command(target):
-                violations.append(f"{path.relative_to(PACKAGE)}:{line} imports the command tacdex.{target}")
-            elif layer_of(target) >= layer_of(module):
-                violations.append(f"{path.relative_to(PACKAGE)}:{line}: tacdex.{module} (layer {layer_of(module)}) "
-                                  f"imports tacdex.{target} (layer {layer_of(target)})")
+        if not is_command(module):
+            violations += [f"{path.parent.relative_to(PACKAGE)}/{v}" for v in violations_of(path, module)]
     assert not violations, "layering broken:\n" + "\n".join(violations)
 
 
 def test_the_checker_sees_a_violation(tmp_path):
-    # the checker itself must be able to fail: a simulator module importing the policy
-    fake = PACKAGE / "sim" / "env.py"
-    found = imported_modules(fake, "sim.env")
-    assert all(top(t) != "policy" for _, t in found)
+    # the checker itself must be able to fail: a simulator module importing the policy,
+    # the bench and a command
     probe = tmp_path / "probe.py"
-    probe.write_text("from ..policy import Policy\nfrom . import taxels\nimport tacdex.bench.rollout\n")
+    probe.write_text("from ..policy import Policy\nfrom . import taxels\nimport tacdex.bench.rollout\n"
+                     "from ..cli import main\n")
     names = [t for _, t in imported_modules(probe, "sim.probe")]
-    assert names == ["policy", "sim.taxels", "bench.rollout"]
-    assert layer_of("policy") > layer_of("sim") and layer_of("bench.rollout") > layer_of("sim")
+    assert names == ["policy", "sim.taxels", "bench.rollout", "cli"]
+    found = violations_of(probe, "sim.probe")
+    assert len(found) == 3 and "tacdex.policy" in found[0] and "tacdex.bench.rollout" in found[1]
+    assert "the command tacdex.cli" in found[2]
