@@ -6,9 +6,11 @@ arithmetic. Here the whole loop (every denoising step, the DDIM updates, the cli
 exported once as one ONNX graph and run by ONNX Runtime's CPU executor: one call per sample,
 no Python between operations, constants folded and each convolution one `Conv` node.
 
-The graph is exported with autograd on, which sends the U-Net through its plain
-convolutions (`unet.conv1d_tm` takes its im2col form, made for eager batch-1 inference, only
-without grad): in ONNX a convolution is one node, its im2col form a dozen.
+The U-Net's short sequences are exported in their time-major form (`unet.conv1d_tm`): each
+convolution is a Gather of whole time rows and one Gemm over a prepacked weight, which ran a
+sample 1.2x faster on ONNX Runtime than one Conv node per convolution
+(benches/sampler_graph.py; at batch 1 a convolution is a matrix times a few columns, and
+Gemm vectorises over the output channels where MLAS's Conv vectorises over those columns).
 
 `Policy` holds one `CompiledSampling` and passes it to `model.sample` (its `sampler`
 argument). The graph holds the weights as constants: it is exported again when any U-Net
@@ -60,6 +62,21 @@ class CompiledSampling:
         return graph
 
 
+def export_onnx(loop: torch.nn.Module, x: torch.Tensor, cond: torch.Tensor) -> bytes:
+    """The DDIM loop `loop` as an ONNX graph (inputs x, cond; output x0) at the shapes of `x` and
+    `cond`."""
+    buf = io.BytesIO()
+    with torch.inference_mode(False), torch.no_grad(), warnings.catch_warnings():
+        # (the exporter's tracer warns that shape-dependent branches are fixed at these
+        # shapes: they are, and the cache key holds the shapes)
+        warnings.simplefilter("ignore")
+        example = (torch.zeros(x.shape, dtype=x.dtype), cond.detach().clone())
+        # (the exporter runs the loop in eval mode and restores the U-Net's mode after)
+        torch.onnx.export(loop, example, buf, dynamo=False, opset_version=18,
+                          input_names=["x", "cond"], output_names=["x0"])
+    return buf.getvalue()
+
+
 class _OnnxLoop:
     """One DDIM loop exported to ONNX and loaded in an ONNX Runtime session: called as the loop
     is, (x, cond) -> x_0."""
@@ -69,22 +86,14 @@ class _OnnxLoop:
             raise RuntimeError(f"the compiled sampler runs on the CPU only, and this policy is on {x.device}")
         import onnxruntime as ort  # the train extra's dependency; a missing one is a reason to fall back
 
-        buf = io.BytesIO()
-        with torch.inference_mode(False), torch.enable_grad(), warnings.catch_warnings():
-            # (the exporter's tracer warns that shape-dependent branches are fixed at these
-            # shapes: they are, and the cache key holds the shapes)
-            warnings.simplefilter("ignore")
-            example = (torch.zeros(x.shape, dtype=x.dtype), cond.detach().clone())
-            # (the exporter runs the loop in eval mode and restores the U-Net's mode after)
-            torch.onnx.export(loop, example, buf, dynamo=False, opset_version=18,
-                              input_names=["x", "cond"], output_names=["x0"])
+        graph = export_onnx(loop, x, cond)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = num_threads or torch.get_num_threads()
         opts.inter_op_num_threads = 1
         opts.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
         # idle threads sleep instead of spinning: on a shared CPU a spinning thread takes a core from others
         opts.add_session_config_entry("session.intra_op.allow_spinning", "0")
-        self.session = ort.InferenceSession(buf.getvalue(), opts, providers=["CPUExecutionProvider"])
+        self.session = ort.InferenceSession(graph, opts, providers=["CPUExecutionProvider"])
 
     def __call__(self, x: torch.Tensor, cond: torch.Tensor) -> torch.Tensor:
         feed = {"x": np.ascontiguousarray(x.numpy()), "cond": np.ascontiguousarray(cond.numpy())}

@@ -48,10 +48,21 @@ def _windows(x: torch.Tensor, k: int, p: int, stride: int = 1) -> torch.Tensor:
     """x (B, C, L) zero-padded by p as windows (B, L_out, k * C), window position then channel:
     views and one copy. No arithmetic on x's shape, which a TorchScript trace would record as
     tensor operations run on every call."""
+    if torch.onnx.is_in_onnx_export():
+        # ONNX has no unfold: the windows are one Gather of whole time rows (contiguous C
+        # floats each; a Gather along the channels-first time axis is a strided copy, 2-3x
+        # slower) at constant indices (L_out, k). Shapes as Python ints and zero rows as
+        # constants keep the graph free of shape arithmetic (F.pad records a dozen nodes)
+        B, C, L = (int(n) for n in x.shape)
+        L_out = (L + 2 * p - k) // stride + 1
+        idx = torch.tensor([[t * stride + j for j in range(k)] for t in range(L_out)])
+        z = torch.zeros(B, p, C, dtype=x.dtype)
+        return torch.cat([z, x.transpose(1, 2), z], 1)[:, idx].reshape(B, L_out, k * C)
     return nn.functional.pad(x, (p, p)).unfold(2, k, stride).permute(0, 2, 3, 1).flatten(2)
 
 
 def _time_major_ok(x: torch.Tensor) -> bool:
+    # (the compiled sampler's ONNX export runs without grad, so it records this form too)
     return x.shape[-1] <= TIME_MAJOR_MAX_LEN and not torch.is_grad_enabled()
 
 
@@ -223,8 +234,10 @@ class ConditionalUnet1D(nn.Module):
         ts = torch.as_tensor(timesteps).reshape(-1)
         S = ts.shape[0]
         emb = self.step_emb(ts.repeat_interleave(batch)).reshape(S, batch, -1)
-        per_block = [b.film_terms(global_cond, emb) for b in self.blocks()]
-        return [[(None if sc is None else sc[i], bi[i]) for sc, bi in per_block] for i in range(S)]
+        def per_step(f):  # (S, B, C, 1) -> S tensors (B, C, 1): in a graph one Split, not S Gathers and Squeezes
+            return [None] * S if f is None else f.flatten(0, 1).split(batch)
+        per_block = [tuple(map(per_step, b.film_terms(global_cond, emb))) for b in self.blocks()]
+        return [[(sc[i], bi[i]) for sc, bi in per_block] for i in range(S)]
 
     def forward_steps(self, sample: torch.Tensor, films: list) -> torch.Tensor:
         """The network at one step, its FiLM terms `films` (one element of `prepare_steps`):
