@@ -3,8 +3,10 @@
 - `Hand.featurize` frames/s on a 100k-frame batch, all outputs and the canonical features only;
 - the cost of one single-frame call from Python;
 - pinocchio FK + all frame placements per frame from Python, on the same URDF;
-- a per-frame Python preprocessing (pinocchio FK + numpy features, the shape of the
-  official pipeline; the official code itself is not available here);
+- a stand-in for the official preprocessing: per-frame Python, pinocchio FK + numpy features,
+  the shape of the official pipeline. The official code itself is not available here; issue
+  16 measured it at 1.42 ms a frame where this stand-in took 0.65, so the stand-in is about
+  2.2x faster than the real thing and the ratio against it understates ours;
 - the memory floor: numpy writing the same output bytes (fresh and reused arrays).
 
 Run: .venv/bin/python benches/featurize.py [--frames 100000]
@@ -99,8 +101,10 @@ def main():
     for name, value in rows:
         print(f"  {name:<52} {value:>14,.0f}")
     print(f"  {'one single-frame call from Python (us)':<52} {t_single * 1e6:>14.1f}")
-    print(f"  {'numpy fill / featurize time, fresh outputs':<52} {t_fill / t_all:>14.2f}")
-    print(f"  {'numpy fill / featurize time, reused outputs':<52} {t_refill / t_reuse:>14.2f}")
+    # the headline: featurize against the memory floor (1.00 is the floor: writing the output
+    # bytes is all the work left)
+    print(f"\nfeaturize time / memory floor (numpy writing the same bytes, same run): "
+          f"{t_all / t_fill:.2f}x into fresh outputs, {t_reuse / t_refill:.2f}x into reused ones")
 
     try:
         import pinocchio as pin
@@ -133,11 +137,12 @@ def main():
     per_frame = t_all / n
     print(f"\npinocchio {pin.__version__} FK + {model.nframes} frame placements, per frame from Python: {t_pin * 1e6:.2f} us")
     print(f"tacdex_core Robot.link_poses, all {len(robot.link_names)} links, batched, per frame: {t_ours_fk * 1e6:.2f} us")
-    print(f"per-frame Python preprocessing (pinocchio + numpy): {t_py * 1e3:.2f} ms/frame ({1 / t_py:,.0f} frames/s)")
+    print(f"stand-in for the official preprocessing (per-frame Python, pinocchio + numpy): {t_py * 1e3:.2f} ms/frame "
+          f"({1 / t_py:,.0f} frames/s)")
     print("\nratios (same run)")
     print(f"  featurize per frame / pinocchio FK-only per frame: {per_frame / t_pin:8.3f}   (target <= 1.0)")
     print(f"  tacdex_core FK per frame / pinocchio FK per frame:  {t_ours_fk / t_pin:8.3f}")
-    print(f"  featurize throughput / Python preprocessing:       {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
+    print(f"  featurize throughput / the stand-in preprocessing: {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
     print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 20 us)")
     print(f"  all outputs: {n / t_all:,.0f} frames/s fresh, {n / t_reuse:,.0f} frames/s into reused buffers (target >= 500,000)")
 

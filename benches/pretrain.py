@@ -20,10 +20,12 @@ decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation
 * ``ours + torch.compile``: ``model.compile``, the layer-by-layer dense path compiled by
   inductor (the fused Function is not compiled: inductor fails on its backward);
 * ``PyG reference``: PyG GATConv message passing with a PyG ``Batch`` collated from a
-  list of ``Data`` every step, full re-encoding, foreach Adam: how the published code runs;
-* ``official``: the published implementation's figure measured on this CPU
-  (../shared/reference/README.md: 168 graphs/s); the published code is not part of this
-  project and is not run here.
+  list of ``Data`` every step, full re-encoding, foreach Adam: the published code's model,
+  step and data path, reimplemented here (the published code is not part of this project).
+  It is the baseline every ratio and the verdict are taken against, measured in the same
+  run. (Issue 16 measured the published code itself on a quiet machine at 242 graphs/s, and
+  this row at 217 beside it: the ratios against this row overstate those against the
+  published code by about 10 %.)
 
 The machine is shared: the load average is printed before and after.
 """
@@ -37,9 +39,6 @@ import time
 
 import numpy as np
 import torch
-
-OFFICIAL_GRAPHS_PER_S = 168.0  # ../shared/reference/README.md, "Measured here"
-
 
 def loadavg() -> str:
     try:
@@ -164,18 +163,18 @@ def main(argv=None) -> int:
     ours = rows[0]["graphs_per_s"]
     pyg = next((r["graphs_per_s"] for r in rows if r["name"].startswith("PyG")), None)
     print("\npretraining step (batch %d, published model size)" % args.batch)
-    print(f"{'path':46s} {'s/step':>8s} {'cpu s':>7s} {'graphs/s':>9s} {'best':>7s} {'vs official':>12s} {'vs PyG ref':>10s}")
+    print(f"{'path':46s} {'s/step':>8s} {'cpu s':>7s} {'graphs/s':>9s} {'best':>7s} {'vs PyG ref':>10s}")
     for r in rows:
         vs_pyg = f"{r['graphs_per_s'] / pyg:9.2f}x" if pyg else "      n/a"
         print(f"{r['name']:46s} {r['s_per_step']:8.3f} {r['cpu_s_per_step']:7.2f} {r['graphs_per_s']:9.0f} "
-              f"{r['best_graphs_per_s']:7.0f} {r['graphs_per_s'] / OFFICIAL_GRAPHS_PER_S:11.2f}x {vs_pyg}")
-    print(f"{'official (README figure, this CPU, not run)':46s} {args.batch / OFFICIAL_GRAPHS_PER_S:8.3f} {'':7s} "
-          f"{OFFICIAL_GRAPHS_PER_S:9.0f} {'':7s} {1.0:11.2f}x")
+              f"{r['best_graphs_per_s']:7.0f} {vs_pyg}")
     print("(cpu s: process CPU seconds per step over all threads; wall s/step much above cpu s / threads means the "
           "process was waiting for cores other work held)")
-    target = 5 * OFFICIAL_GRAPHS_PER_S
-    print(f"target >= {target:.0f} graphs/s (5x official): {'MET' if ours >= target else 'NOT MET'} "
-          f"({ours:.0f} graphs/s, {ours / OFFICIAL_GRAPHS_PER_S:.2f}x)")
+    if pyg:
+        print(f"target: ours >= 5x the PyG reference step, same run: {'MET' if ours >= 5 * pyg else 'NOT MET'} "
+              f"({ours / pyg:.2f}x)")
+    else:
+        print("(no verdict without the PyG reference row: --skip-pyg)")
 
     print("\none-frame inference (median / best of 200, ms)")
     enc = GATEncoder(edge_index=ei).eval()
@@ -189,7 +188,7 @@ def main(argv=None) -> int:
         res.append((f"GAT encoder, PyG, {threads} thread(s)", *bench_infer(lambda: enc(x1, backend="pyg"))))
         res.append((f"'ours' feature (GAT + Linear 15360->512), {threads} thread(s)", *bench_infer(lambda: feat(tac))))
     for name, med, best in res:
-        print(f"{name:60s} {med:7.3f} {best:7.3f}   target <= 2 ms: {'MET' if med <= 2.0 else 'NOT MET'}")
+        print(f"{name:60s} {med:7.3f} {best:7.3f}")
     print(f"\nload average after {loadavg()}")
     return 0
 

@@ -50,7 +50,7 @@ def export(loop, x, cond, time_major: bool) -> bytes:
     saved = unet_mod.TIME_MAJOR_MAX_LEN
     unet_mod.TIME_MAJOR_MAX_LEN = saved if time_major else 0  # 0: every convolution a Conv node
     try:
-        return export_onnx(loop, x, cond)
+        return export_onnx(loop, (x, cond))
     finally:
         unet_mod.TIME_MAJOR_MAX_LEN = saved
 
@@ -105,7 +105,7 @@ def main():
         loop, x, cond = ddim_loop(method)
         with torch.no_grad():
             ref = loop(x, cond).numpy()
-        feed = {"x": x.numpy(), "cond": cond.numpy()}
+        feed = {"in0": x.numpy(), "in1": cond.numpy()}
         graphs = {name: export(loop, x, cond, name == "time-major") for name in ("conv nodes", "time-major")}
         sessions = {name: session(g) for name, g in graphs.items()}
         cpu, wall = collections.defaultdict(list), collections.defaultdict(list)

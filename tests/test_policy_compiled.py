@@ -8,6 +8,7 @@ import pytest
 import torch
 
 from tacdex.policy import Policy, build_model, method_config
+from tacdex.policy import compiled as compiled_mod
 from tacdex.policy.replay_buffer import PolicyDataset
 from tacdex.policy.synthetic import synthetic_buffer
 
@@ -49,6 +50,9 @@ def test_compiled_sampling_gives_the_eager_actions(method, buf):
     assert compiled.compiled.failed is None and len(compiled.compiled.cache) == 1
     a, b = _actions(compiled, buf), _actions(eager, buf)
     assert compiled.n_inferences == eager.n_inferences == 2
+    # the newest frame was encoded by its graph (one, at batch 1), and the model stayed in eval mode
+    assert compiled.compiled.encoder_failed is None and len(compiled.compiled.encoders) == 1
+    assert not any(m.training for m in compiled.model.modules())
     np.testing.assert_allclose(a, b, atol=2e-5, rtol=1e-4)
 
 
@@ -76,6 +80,37 @@ def test_sampling_falls_back_with_a_warning_when_it_cannot_compile(buf, monkeypa
         policy = Policy(model, seed=5)
     assert "onnxruntime" in policy.compiled.failed and not policy.compiled.cache
     np.testing.assert_array_equal(_actions(policy, buf), _actions(Policy(model, seed=5, jit=False), buf))
+
+
+def test_frame_encoder_falls_back_with_a_warning_and_the_eager_actions(buf, monkeypatch):
+    """A frame encoder that cannot be exported (here its forward raises) is encoded eagerly
+    with a warning that says why, and the policy's actions are the eager policy's: the failed
+    export leaves the model in eval mode (the exporter would set a wrapper's training mode
+    back on the model it wraps)."""
+    model = _model("ours", buf)
+
+    def broken(self, *flat):
+        raise TypeError("no graph for this encoder")
+
+    monkeypatch.setattr(compiled_mod._FrameFeatures, "forward", broken)
+    policy = Policy(model, seed=5)
+    with pytest.warns(UserWarning, match="frame encoder could not be compiled.*no graph for this encoder"):
+        got = _actions(policy, buf)
+    assert policy.compiled.failed is None and "no graph" in policy.compiled.encoder_failed
+    assert not any(m.training for m in policy.model.modules())
+    np.testing.assert_allclose(got, _actions(Policy(model, seed=5, jit=False), buf), atol=2e-5, rtol=1e-4)
+
+
+def test_a_graph_that_ignores_an_input_is_refused():
+    """An export that does not read one of its inputs (a step the tracer stored as a constant:
+    here a detour through numpy, as an opaque fused kernel would be) is refused, naming the
+    input, rather than run."""
+    class ThroughNumpy(torch.nn.Module):
+        def forward(self, a, b):
+            return a + torch.from_numpy(b.numpy() * 2)
+
+    with pytest.raises(RuntimeError, match="does not read its input.*in1"):
+        compiled_mod._OnnxGraph(ThroughNumpy(), (torch.ones(2), torch.ones(2)), 1)
 
 
 def _snapshot(model):

@@ -402,7 +402,9 @@ class GATEncoder(nn.Module):
             return h.view(B, self.num_nodes, -1)
         B = x.shape[0]
         G, S = self.graph.groups, self.graph.block
-        if self.fused:
+        # (an ONNX export records the layer-by-layer path: the tracer cannot see inside the fused
+        # autograd.Function, and would store its output as a constant)
+        if self.fused and not torch.onnx.is_in_onnx_export():
             key = (B, x.device)
             ids = self._ids_cache.get(key)
             if ids is None:

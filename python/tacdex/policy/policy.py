@@ -215,7 +215,11 @@ class Policy:
         priv = torch.stack([f["privileged"] for f in todo]).to(self.device) if self.use_privileged else None
         nf = torch.stack([f["net_force"] for f in todo]).to(self.device) if self.net_force is not None else None
         clock = torch.stack([f[clock_input.KEY] for f in todo]).to(self.device) if self.cfg.clock_steps else None
-        feats = self.model.frame_features(image, tac, proprio, priv, nf, clock)
+        inputs = dict(image=image, tactile=tac, proprio=proprio, privileged=priv, net_force=nf, clock=clock)
+        if self.compiled is None:
+            feats = self.model.frame_features(**inputs)
+        else:
+            feats = self.compiled.frame_encoder(self.model, inputs)(inputs)
         for f, x in zip(todo, feats):
             f["features"] = x
 
