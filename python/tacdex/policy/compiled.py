@@ -43,6 +43,7 @@ class CompiledSampling:
         self.max_graphs = max_graphs
         self.cache: dict = {}     # DDIM loops
         self.encoders: dict = {}  # frame encoders
+        self._submodules: dict = {}  # id(module) -> (module, its submodules), for _state
         self.failed: Optional[str] = None          # why the loop cannot be compiled, once it has failed
         self.encoder_failed: Optional[str] = None  # the same for the frame encoder
 
@@ -52,7 +53,7 @@ class CompiledSampling:
         if self.failed is not None:
             return loop
         key = (tuple(x.shape), tuple(cond.shape), x.dtype, x.device, loop.signature)
-        graph = self._graph(self.cache, key, _state(loop.unet), lambda: _OnnxGraph(loop, (x, cond), self.num_threads))
+        graph = self._graph(self.cache, key, self._state(loop.unet), lambda: _OnnxGraph(loop, (x, cond), self.num_threads))
         if isinstance(graph, str):
             self.failed = graph
             warnings.warn(f"tacdex.policy: sampling with the eager DDIM loop (about 2x slower at batch 1), "
@@ -70,7 +71,7 @@ class CompiledSampling:
         layout = _FrameFeatures.layout(inputs)
         flat = _FrameFeatures.flatten(inputs, layout)
         key = (layout, tuple((tuple(t.shape), t.dtype, t.device) for t in flat))
-        graph = self._graph(self.encoders, key, _state(model.obs_encoder) + _state(model.normalizer),
+        graph = self._graph(self.encoders, key, self._state(model.obs_encoder) + self._state(model.normalizer),
                             lambda: _OnnxGraph(_FrameFeatures(model, layout), flat, self.num_threads))
         if isinstance(graph, str):
             self.encoder_failed = graph
@@ -78,6 +79,17 @@ class CompiledSampling:
                           f"compiled: {graph}", stacklevel=3)
             return eager
         return lambda kw: graph(*_FrameFeatures.flatten(kw, layout))
+
+    def _state(self, module: torch.nn.Module) -> list:
+        """(identity, in-place version) of every weight and buffer of `module`: a new or updated
+        one makes a graph holding them as constants stale. Read from each submodule's own
+        dicts, the submodules listed once: `module.parameters()` walks the tree with
+        generators, 3 ms a sampling call for the two graphs, more than the check is worth."""
+        hit = self._submodules.get(id(module))
+        if hit is None or hit[0] is not module:
+            hit = self._submodules[id(module)] = (module, tuple(module.modules()))
+        return [(id(t), t._version) for m in hit[1] for d in (m._parameters, m._buffers) for t in d.values()
+                if t is not None]
 
     def _graph(self, cache: dict, key, state: list, build):
         """The cached graph at `key` if it was built from `state`, else `build()` (cached), or the
@@ -93,12 +105,6 @@ class CompiledSampling:
             cache.clear()
         cache[key] = (state, graph)
         return graph
-
-
-def _state(module: torch.nn.Module) -> list:
-    """(identity, in-place version) of every weight and buffer: a new or updated one makes a
-    graph holding them as constants stale."""
-    return [(id(t), t._version) for t in (*module.parameters(), *module.buffers())]
 
 
 class _FrameFeatures(torch.nn.Module):
