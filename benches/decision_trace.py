@@ -120,11 +120,12 @@ def traces(ep: dict, hand, frames: int, names: tuple) -> dict:
     rows = ep["rows"]
     joints = np.asarray([r[0] for r in rows], float)
     raw = np.asarray([r[1] for r in rows], float)
-    values = net_force_input.frame_values(hand, joints, raw)
+    arm = np.asarray([r[3] for r in rows], float)
+    values = net_force_input.frame_values(hand, joints, raw, arm)
     nf = net_force_input.compress(net_force_input.episode_windowed_mean(values, np.array([len(rows)]), frames))
     priv = np.asarray([r[2] for r in rows], float)
     return {"result": ep["result"], "planned_y": {str(k): v for k, v in ep["planned_y"].items()},
-            "net_force_z": nf[:, 2].tolist(), "block_z": priv[:, names.index("block_z")].tolist(),
+            "net_force_z": nf[:, 2].tolist(), "load_z": nf[:, 6].tolist(), "block_z": priv[:, names.index("block_z")].tolist(),
             "wrist_y": [float(r[3][1]) for r in rows], "command_y": [float(r[4][1]) for r in rows]}
 
 

@@ -51,7 +51,7 @@ def main() -> None:
     episode = np.searchsorted(ends, np.arange(len(joints)), side="right")
     step = np.arange(len(joints)) - starts[episode]
     hand = tacdex.load_hand()
-    values = net_force_input.frame_values(hand, joints, raw)
+    values = net_force_input.frame_values(hand, joints, raw, buf["arm_pose"][:])
 
     print(f"{buf.n_episodes} episodes, heavy {heavy[starts].mean():.2f} of them")
     for lo, hi, name in ((38, 45, "weighing, steps 38-44"), (46, 60, "carry, steps 46-59")):

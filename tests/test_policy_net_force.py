@@ -23,7 +23,7 @@ TINY = ["train.threads=1", "train.batch_size=8", "train.lr_warmup_steps=2", "tra
 
 def test_windowed_mean_is_causal_per_episode_and_matches_the_rollout_history():
     rng = np.random.default_rng(0)
-    x = rng.normal(size=(11, 6))
+    x = rng.normal(size=(11, net_force_input.DIM))
     ends = [4, 11]
     m = net_force_input.episode_windowed_mean(x, ends, 3)
     np.testing.assert_allclose(m[0], x[0], rtol=1e-6)
@@ -42,7 +42,7 @@ def test_windowed_mean_is_causal_per_episode_and_matches_the_rollout_history():
 
 
 def test_compression_is_odd_monotone_and_widens_small_forces():
-    x = np.array([[-15.0, -0.28, -0.05, 0.0, 0.05, 15.0]]).T * np.ones((1, 6))
+    x = np.array([[-15.0, -0.28, -0.05, 0.0, 0.05, 15.0]]).T * np.ones((1, net_force_input.DIM))
     y = net_force_input.compress(x)
     np.testing.assert_allclose(net_force_input.compress(-x), -y, rtol=1e-6)
     assert np.all(np.diff(y[:, 2]) > 0)
@@ -55,11 +55,50 @@ def test_frame_values_are_the_core_net_force_and_torque():
     rng = np.random.default_rng(1)
     joints = rng.uniform(-0.2, 0.8, (5, hand.num_joints))
     raw = rng.integers(0, 300, (5, hand.num_taxels, 3)).astype(np.float64)
-    v = net_force_input.frame_values(hand, joints, raw)
+    arm = np.tile([0.0, 0.0, 0.3, 1.0, 0.0, 0.0, 0.0], (5, 1))
+    v = net_force_input.frame_values(hand, joints, raw, arm)
     f = hand.featurize(joints, raw)
     np.testing.assert_allclose(v[:, :3], f["net_force"], rtol=1e-6)
-    np.testing.assert_allclose(v[:, 3:], f["net_torque"], rtol=1e-6)
+    np.testing.assert_allclose(v[:, 3:6], f["net_torque"], rtol=1e-6)
     assert abs(v[:, :3]).max() > 0.1  # not a trivially zero input
+    # with the wrist level the vertical load is minus the summed palm-frame z of the pads in contact
+    normal = np.stack([raw[:, s:s + n, 2].sum(1) for s, n in hand.sensor_taxels], 1)
+    pad_z = f["sensor_net_force"][..., 2]
+    np.testing.assert_allclose(v[:, 6], -np.where(normal >= net_force_input.CONTACT_COUNTS, pad_z, 0).sum(1), rtol=1e-5)
+    # turned upside down about x, the same forces give the opposite vertical load
+    flipped = net_force_input.frame_values(hand, joints, raw, np.tile([0, 0, 0.3, 0.0, 1.0, 0, 0], (5, 1)))
+    np.testing.assert_allclose(flipped[:, 6], -v[:, 6], rtol=1e-5)
+    np.testing.assert_allclose(flipped[:, :6], v[:, :6], rtol=1e-6)
+
+
+def test_load_is_what_the_sort_expert_weighs_by():
+    """On a sort episode (MuJoCo, started here), the world-frame load from the policy's own
+    inputs (joints, raw counts, measured wrist pose) is the expert's vertical load
+    (sim.tasks.sort.vertical_load, newtons) over NEWTONS_PER_UNIT, at every step, and it
+    tells the heavy block from the light one at the weighing."""
+    pytest.importorskip("mujoco")
+    from tacdex.sim.tasks import make_task
+    from tacdex.sim.tasks.base import TaskEnv
+    from tacdex.sim.tasks.sort import vertical_load
+
+    hand = tacdex.load_hand()
+    weighed = {}
+    for seed in (0, 1):  # seed 0's block is heavy, seed 1's light
+        task = make_task("sort")
+        env = TaskEnv(task, image=False)
+        env.reset(seed)
+        mine, expert = [], []
+        for action in task.expert(env):
+            obs, done = env.step(action)
+            mine.append(net_force_input.frame_values(hand, obs["joints"][None], obs["tactile"][None],
+                                                     obs["proprio"][None, :7])[0, 6])
+            expert.append(vertical_load(env.sim, obs["tactile"]))
+            if done:
+                break
+        np.testing.assert_allclose(np.array(mine) * net_force_input.NEWTONS_PER_UNIT, expert, rtol=2e-3, atol=1e-4)
+        assert max(expert) > 0.3  # the block was lifted and weighed
+        weighed[task.decision["heavy"]] = task.decision["load_n"]
+    assert set(weighed) == {True, False} and weighed[True] > weighed[False] + 0.3
 
 
 def test_policy_trained_with_the_input_reads_it(tmp_path):
@@ -69,7 +108,7 @@ def test_policy_trained_with_the_input_reads_it(tmp_path):
     norm = json.loads((tmp_path / "normalizer.json").read_text())
     assert "net_force" in norm
     pol = Policy.load(tmp_path, jit=False)
-    assert pol.model.obs_encoder.net_force_dim == 6
+    assert pol.model.obs_encoder.net_force_dim == 6  # the six palm-frame components by default
 
     def run(scale):
         pol.reset(seed=0)
@@ -131,7 +170,7 @@ def _fitted_proprio_model(*overrides):
     rng = np.random.default_rng(0)
     model.normalizer.fit({"action": rng.normal(size=(20, 23)).astype(np.float32),
                           "proprio": rng.normal(size=(20, 23)).astype(np.float32),
-                          "net_force": rng.normal(size=(20, 6)).astype(np.float32)})
+                          "net_force": rng.normal(size=(20, net_force_input.DIM)).astype(np.float32)})
     return model
 
 
@@ -140,14 +179,14 @@ def test_the_gain_scales_the_normalised_input_only():
     for gain in (1.0, 3.0):
         model = _fitted_proprio_model(f"tactile.net_force_gain={gain}")
         with torch.no_grad():
-            feats[gain] = model.frame_features(None, None, torch.ones(2, 23), net_force=torch.full((2, 6), 0.7))
+            feats[gain] = model.frame_features(None, None, torch.ones(2, 23), net_force=torch.full((2, net_force_input.DIM), 0.7))
     torch.testing.assert_close(feats[3.0][:, :23], feats[1.0][:, :23])
     torch.testing.assert_close(feats[3.0][:, 23:], 3.0 * feats[1.0][:, 23:])
 
 
 def test_the_policy_reads_only_the_chosen_components():
     model = _fitted_proprio_model("tactile.net_force_components=('force.z','torque.x')")
-    nf = torch.tensor(np.linspace(-0.5, 0.5, 6, dtype=np.float32)).repeat(2, 1)
+    nf = torch.tensor(np.linspace(-0.5, 0.5, net_force_input.DIM, dtype=np.float32)).repeat(2, 1)
     with torch.no_grad():
         feats = model.frame_features(None, None, torch.ones(2, 23), net_force=nf)
         full = model.normalizer.normalize("net_force", nf)
@@ -161,7 +200,7 @@ def test_feature_blocks_name_where_each_input_lies():
     model = _fitted_proprio_model("tactile.net_force_components=('force.z','torque.x')")
     blocks = dict(model.obs_encoder.feature_blocks())
     assert list(blocks) == ["proprio", "net force"]
-    nf = torch.tensor(np.linspace(-0.5, 0.5, 6, dtype=np.float32)).repeat(2, 1)
+    nf = torch.tensor(np.linspace(-0.5, 0.5, net_force_input.DIM, dtype=np.float32)).repeat(2, 1)
     with torch.no_grad():
         feats = model.frame_features(None, None, torch.ones(2, 23), net_force=nf)
         full = model.normalizer.normalize("net_force", nf)

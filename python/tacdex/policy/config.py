@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 from typing import Iterable, Optional
 
 from .. import config_overrides
-from .net_force_input import NAMES as NET_FORCE_NAMES
+from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
 
 #: Evaluation-time ablations of a tactile policy (`Policy(ablation=...)`, Table III).
 EVAL_ABLATIONS = ("spatial", "force")
@@ -119,10 +119,11 @@ class TactileConfig:
     # of its range and the U-Net ignored it (swapping it changed no decision); at 8 it is read
     # (benches/net_force_probe.py)
     net_force_gain: float = 1.0
-    # which of net_force_input.NAMES the policy reads (all six by default). The lateral forces
+    # which of net_force_input.NAMES the policy reads (the six palm-frame ones by default;
+    # 'load.z' is the world-frame vertical load of the pads in contact). The lateral forces
     # and the torques depend on the grasp, which differs every episode: at a high gain they
     # are a way to recall a demonstration, where the vertical force is the weight
-    net_force_components: tuple = NET_FORCE_NAMES
+    net_force_components: tuple = NET_FORCE_DEFAULT
 
 
 @dataclass

@@ -28,6 +28,15 @@ grasp (net force z up to 15 units) while the two masses differ by 0.23 units in 
 failure but one the wrong zone or a missed zone; session 6). After the logarithm the gap is
 about ten times wider.
 
+A seventh component, `load.z`, is the vertical load in the world frame: the pads' summed
+forces rotated by their poses (forward kinematics of the measured joints, then the measured
+wrist orientation from `arm_pose`), with only the pads in contact counted (summed normal
+counts >= CONTACT_COUNTS). That is the quantity the sort task's expert weighs by
+(`sim.tasks.sort.vertical_load`: the same value, in newtons, times NEWTONS_PER_UNIT to
+1e-4). The palm-frame force z mixes the weight with the hand's tilt, and every pad adds its
+clipped noise (a bias of 0.06-0.08 units when summed over all pads, against a 0.2-unit gap
+between the two masses). It is not read by default (`tactile.net_force_components`).
+
 It is an input beside the tactile encoder, not part of the paper's method; every tactile
 method gets it under the same setting, so comparing encoders stays fair (`tacdex bench`
 sets it for all tactile methods through `tactile_overrides`).
@@ -40,11 +49,17 @@ from typing import Sequence
 import numpy as np
 
 KEYS = ("net_force", "net_torque")
-DIM = 6
-NAMES = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z")
-KINDS = ("tactile_force",) * 3 + ("tactile_torque",) * 3
+DIM = 7
+NAMES = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z", "load.z")
+#: what a policy reads unless told otherwise: the palm-frame force and torque
+DEFAULT_COMPONENTS = NAMES[:6]
+KINDS = ("tactile_force",) * 3 + ("tactile_torque",) * 3 + ("tactile_force",)
 #: the signed logarithm's scale per component (feature units; torque: units times metres)
-LOG_SCALE = np.array([0.1] * 3 + [0.005] * 3)
+LOG_SCALE = np.array([0.1] * 3 + [0.005] * 3 + [0.1])
+#: a pad counts towards `load.z` when its taxels' normal counts sum to at least this
+CONTACT_COUNTS = 5.0
+#: newtons per feature unit of `load.z` on the simulated PaXini pads (measured, see above)
+NEWTONS_PER_UNIT = 5.0
 
 
 def compress(values: np.ndarray) -> np.ndarray:
@@ -53,13 +68,34 @@ def compress(values: np.ndarray) -> np.ndarray:
     return (np.sign(v) * np.log1p(np.abs(v) / LOG_SCALE)).astype(np.float32)
 
 
-def frame_values(hand, joints: np.ndarray, raw_force: np.ndarray) -> np.ndarray:
-    """(N, J) joints + (N, T, 3) raw counts -> (N, 6) [net force | net torque] per frame
+def frame_values(hand, joints: np.ndarray, raw_force: np.ndarray, arm_pose: np.ndarray) -> np.ndarray:
+    """(N, J) joints + (N, T, 3) raw counts + (N, 7) wrist poses (position, wxyz quaternion)
+    -> (N, 7) [net force | net torque, palm frame | vertical load, world frame] per frame
     (not compressed: the window averages forces, then `compress` applies)."""
     joints = np.ascontiguousarray(joints, dtype=np.float64)
     raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
-    f = hand.featurize(joints, raw_force, keys=list(KEYS))
-    return np.concatenate([np.asarray(f[k], dtype=np.float32).reshape(len(joints), 3) for k in KEYS], axis=1)
+    arm_pose = np.asarray(arm_pose, dtype=np.float64).reshape(len(joints), 7)
+    f = hand.featurize(joints, raw_force, keys=list(KEYS) + ["sensor_net_force"])
+    n = len(joints)
+    out = np.empty((n, DIM), dtype=np.float32)
+    out[:, :3] = np.asarray(f["net_force"]).reshape(n, 3)
+    out[:, 3:6] = np.asarray(f["net_torque"]).reshape(n, 3)
+    # world z of each pad's force: row 2 of the wrist's rotation applied to the palm-frame force
+    up = quat_matrices(arm_pose[:, 3:7])[:, 2, :]                             # (N, 3)
+    pad_z = np.einsum("nj,nsj->ns", up, np.asarray(f["sensor_net_force"], dtype=np.float64))
+    normal = np.stack([raw_force[:, s:s + k, 2].sum(axis=1) for s, k in hand.sensor_taxels], axis=1)
+    out[:, 6] = -np.where(normal >= CONTACT_COUNTS, pad_z, 0.0).sum(axis=1)
+    return out
+
+
+def quat_matrices(q: np.ndarray) -> np.ndarray:
+    """(N, 4) wxyz quaternions (normalised here) -> (N, 3, 3) rotation matrices."""
+    q = np.asarray(q, dtype=np.float64)
+    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
+    w, x, y, z = q.T
+    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
+                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
+                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int) -> np.ndarray:
@@ -102,13 +138,14 @@ class NetForceHistory:
 
 
 def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarray:
-    """The net-force input of every step of a replay buffer (N, 6): windowed per episode,
+    """The net-force input of every step of a replay buffer (N, 7): windowed per episode,
     then compressed."""
     if hand is None:
         from .obs_encoder import default_hand
 
         hand = default_hand()
-    joints, raw = buffer["joints"], buffer["raw_force"]
+    joints, raw, arm = buffer["joints"], buffer["raw_force"], buffer["arm_pose"]
     n = buffer.n_steps
-    values = np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk]) for i in range(0, n, chunk)]) if n else np.zeros((0, DIM), np.float32)
+    values = (np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk], arm[i : i + chunk])
+                              for i in range(0, n, chunk)]) if n else np.zeros((0, DIM), np.float32))
     return compress(episode_windowed_mean(values, buffer.episode_ends, frames))

@@ -176,10 +176,10 @@ class Policy:
                 raw = np.zeros_like(raw)
         if self.net_force is not None:
             if self._joints_ref is None:
-                self._joints_ref = joints.copy()
+                self._joints_ref = (joints.copy(), arm.copy())
             # the spatial ablation freezes the sensor poses: the net force rotates with the first frame's
-            nf_joints = self._joints_ref if self.ablation == "spatial" else joints
-            value = net_force_input.frame_values(self._hand_source.hand, nf_joints[None], raw)[0]
+            nf_joints, nf_arm = self._joints_ref if self.ablation == "spatial" else (joints, arm)
+            value = net_force_input.frame_values(self._hand_source.hand, nf_joints[None], raw, nf_arm[None])[0]
             frame["net_force"] = torch.from_numpy(self.net_force.push(value))
         if self.cfg.clock_steps:
             frame[clock_input.KEY] = torch.from_numpy(clock_input.value(self.step, self.cfg.clock_steps))
