@@ -132,8 +132,9 @@ def main(argv=None) -> int:
     for _ in range(3):
         a @ w.T
     gflops = 3 * 2 * 512 * 15360 * 960 / (time.perf_counter() - t0) / 1e9
-    print(f"machine state: fp32 matmul 512x15360x960 at {gflops:.0f} GFLOPS now ({args.threads} threads; "
-          f"234-298 measured on a quiet machine here: lower means other work holds the cores)")
+    print(f"machine state: fp32 matmul 512x15360x960 at {gflops:.0f} GFLOPS now ({args.threads} threads; quiet "
+          f"machines gave 234-298 on the Xeon of sessions 5-12 and 125 on the AVX2 EPYC of session 13: lower "
+          f"than the CPU's quiet figure means other work holds the cores)")
     rows = []
 
     def pre(backend="dense", fast=True, compile=False, fused=True):

@@ -67,6 +67,16 @@ def test_short_run_beats_trivial_predictors_on_held_out_episodes(play, tmp_path,
     assert best["masked_nodes"] > 500
 
 
+def test_bf16_on_a_cpu_without_it_warns(play, tmp_path, monkeypatch):
+    """bf16 on a CPU that emulates it (about 20x slower than fp32 on an AVX2 EPYC) says so."""
+    from tacdex import runtime
+
+    monkeypatch.setattr(runtime, "cpu_bf16_native", lambda: False)
+    cfg = small_cfg(**{"optim.steps": 1, "run.eval_every": 1, "run.save_every": 1, "optim.precision": "bf16"})
+    with pytest.warns(RuntimeWarning, match="without native bfloat16.*use fp32"):
+        pretrain(cfg, play, tmp_path, hand=HAND)
+
+
 def test_training_reduces_the_loss(play, tmp_path):
     m = pretrain(small_cfg(**{"optim.steps": 30, "run.eval_every": 30, "run.save_every": 30}), play, tmp_path, hand=HAND)
     tr = m["history"]["train"]

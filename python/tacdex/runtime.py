@@ -44,6 +44,19 @@ def setup_distributed(device: str = "auto") -> tuple[int, int, int]:
 LR_SCHEDULES = ("cosine", "constant")
 
 
+def cpu_bf16_native() -> bool:
+    """Whether this CPU computes bfloat16 natively (AVX512-BF16 or AMX). Elsewhere torch
+    emulates bf16 matrix products: the pretraining step took 20-22 s in bf16 against 0.9-1.6 s
+    in fp32 on an AVX2 EPYC (benches/pretrain.py, session 13). Unknown (no /proc/cpuinfo):
+    True, so that nothing warns on a guess."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = f.read()
+    except OSError:
+        return True
+    return "avx512_bf16" in flags or "amx_bf16" in flags
+
+
 def lr_schedule(opt: torch.optim.Optimizer, name: str, total_steps: int, warmup_steps: int = 0,
                 floor: float = 0.0) -> torch.optim.lr_scheduler.LambdaLR:
     """A linear warm-up over `warmup_steps`, then, for "cosine", a half cosine from the base

@@ -19,6 +19,7 @@ import itertools
 import math
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Optional
 
@@ -195,6 +196,10 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     feature = cfg.model.feature
     stop = min(cfg.optim.steps, max_steps if max_steps is not None else cfg.optim.steps)
     amp = cfg.optim.precision == "bf16"
+    if amp and rank == 0 and not runtime.cpu_bf16_native():
+        warnings.warn("optim.precision=bf16 on a CPU without native bfloat16 (no AVX512-BF16 or AMX): its matrix "
+                      "products are emulated, about 20x slower than fp32 on such a CPU; use fp32", RuntimeWarning,
+                      stacklevel=2)
 
     def checkpoint_dict() -> dict:
         rng = [gen.get_state()]
