@@ -137,7 +137,8 @@ def test_eval_ablations_change_the_tactile_input(ablation, buf):
     rec = _Recorder(("canonical", "raw9"))
     model = DiffusionPolicyModel(cfg, rec)
     model.normalizer.fit({"action": buf["action"][:], "proprio": np.concatenate([buf["arm_pose"][:], buf["joints"][:]], -1)})
-    p = Policy(model, ablation=ablation)
+    # (eager: the recorder must run at every act, and a compiled frame encoder traces it once)
+    p = Policy(model, ablation=ablation, jit=False)
     rec = p.model.obs_encoder.tactile  # the policy's own copy of the model is the one fed
     ep = buf.get_episode(0)
     steps = [0, 5, 9]
