@@ -26,12 +26,13 @@ def buf():
     return synthetic_buffer(1, 12, image_size=(32, 32), seed=3)
 
 
-def _model(method, buf, extra=()):
+def _model(method, buf, extra=(), derived=None):
     cfg = method_config(method, SMALL + list(extra))
     torch.manual_seed(0)
     model = build_model(cfg)
     d = cfg.diffusion
-    model.normalizer.fit(PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps).normalizer_data())
+    data = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps).normalizer_data()
+    model.normalizer.fit({**data, **(derived or {})})  # derived: inputs training computes (net force, clock)
     return model
 
 
@@ -53,6 +54,23 @@ def test_compiled_sampling_gives_the_eager_actions(method, buf):
     # the newest frame was encoded by its graph (one, at batch 1), and the model stayed in eval mode
     assert compiled.compiled.encoder_failed is None and len(compiled.compiled.encoders) == 1
     assert not any(m.training for m in compiled.model.modules())
+    np.testing.assert_allclose(a, b, atol=2e-5, rtol=1e-4)
+
+
+def test_compiled_sampling_with_the_clock_and_net_force_inputs(buf):
+    """The bench's CPU settings (spatial-softmax keypoints, the episode clock, the net-force
+    input with load.z): the frame encoder's graph once answered in float64 (the exporter
+    writes torch.linspace's grid as double constants), which the DDIM loop then refused. The
+    graph now answers in the eager module's dtype, and the actions are the eager ones."""
+    extra = ["vision.pool=spatial_softmax", "clock_steps=12", "tactile.net_force_frames=2", "tactile.net_force_gain=8",
+             "tactile.net_force_components=('force.z','load.z')"]
+    from tacdex.policy import clock_input, net_force_input
+
+    model = _model("ours", buf, extra, derived={"net_force": net_force_input.buffer_input(buf, 2),
+                                                clock_input.KEY: clock_input.buffer_input(buf.episode_ends, 12)})
+    compiled, eager = Policy(model, seed=5), Policy(model, seed=5, jit=False)
+    a, b = _actions(compiled, buf), _actions(eager, buf)
+    assert compiled.compiled.failed is None and compiled.compiled.encoder_failed is None
     np.testing.assert_allclose(a, b, atol=2e-5, rtol=1e-4)
 
 

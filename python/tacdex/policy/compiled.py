@@ -188,7 +188,16 @@ class _OnnxGraph:
             # opaque autograd.Function, a .item()) was stored as a constant, and the graph is wrong
             missing = sorted(set(f"in{i}" for i in range(len(inputs))) - set(self.names))
             raise RuntimeError(f"the exported graph does not read its input(s) {', '.join(missing)}")
+        # the graph answers as the module does on the example, in the module's dtype (a traced
+        # Python scalar can come out as a double constant and promote the graph's output)
+        with torch.no_grad():
+            eager = module(*inputs)
+        self.dtype = eager.dtype
+        got = self(*inputs)
+        if got.shape != eager.shape or not torch.allclose(got, eager, rtol=1e-3, atol=1e-4):
+            diff = (got - eager).abs().max().item() if got.shape == eager.shape else f"shape {tuple(got.shape)}"
+            raise RuntimeError(f"the exported graph differs from the eager module on its example ({diff})")
 
     def __call__(self, *inputs: torch.Tensor) -> torch.Tensor:
         feed = {n: np.ascontiguousarray(t.numpy()) for n, t in zip(self.names, inputs)}
-        return torch.from_numpy(self.session.run(None, feed)[0])
+        return torch.from_numpy(self.session.run(None, feed)[0]).to(self.dtype)
