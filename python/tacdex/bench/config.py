@@ -188,8 +188,12 @@ SCALES: dict[str, BenchConfig] = {
     # sort: 1000 demonstrations with its sideways window (Task.demo_noise): with them every
     # failure of ours was the touch decision itself, none a missed zone (results/sort-ydart);
     # the decision needs ~8000 steps, which Table I cannot afford here (results/sort-budget)
+    # the world-frame vertical load of the pads in contact (load.z), what the sort expert weighs
+    # by: with it ours completed 50/50 and proprio 49/50, against 33/50 and 38/50 with the
+    # palm-frame force z, which mixes the weight with the hand's tilt (results/sort-load)
     "small": BenchConfig(demo_noise_m=0.01, demos_by_task={"sort": 1000},
-                         tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8")),
+                         tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8",
+                                            "tactile.net_force_components=('load.z',)")),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
