@@ -17,6 +17,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
+from .errors import InputError
 from .runstate import save_figure
 
 
@@ -28,13 +29,42 @@ def dist_info() -> tuple[int, int]:
     return 0, 1
 
 
+def resolve_device(name: str = "auto", local_rank: int = 0) -> torch.device:
+    """The torch device a training loop runs on: "auto" is this process's CUDA device where
+    torch sees one (`local_rank` under torchrun), else the CPU; "cpu", "cuda" (the process's
+    own, by `local_rank`) and "cuda:N" name one. A CUDA device that is not there is an
+    `InputError` naming the setting, not a crash on the first tensor."""
+    name = str(name).strip().lower()
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    if name == "cpu":
+        return torch.device("cpu")
+    if name != "cuda" and not (name.startswith("cuda:") and name[5:].isdigit()):
+        raise InputError(f"device {name!r}: use 'auto', 'cpu', 'cuda' or 'cuda:N'")
+    if not torch.cuda.is_available():
+        raise InputError(f"device {name!r}: torch sees no CUDA device here (torch {torch.__version__}, "
+                         f"built with CUDA {torch.version.cuda}); use 'cpu' or 'auto'")
+    index = local_rank if name == "cuda" else int(name[5:])
+    if index >= torch.cuda.device_count():
+        raise InputError(f"device {name!r}: CUDA device {index} asked for, {torch.cuda.device_count()} present")
+    return torch.device("cuda", index)
+
+
+def to_device(t: torch.Tensor, device: torch.device) -> torch.Tensor:
+    """`t` on `device`; a CPU tensor bound for a GPU goes through pinned memory, so that the
+    copy is asynchronous and overlaps the step that runs while it lands."""
+    if device.type == "cuda" and t.device.type == "cpu":
+        return t.pin_memory().to(device, non_blocking=True)
+    return t.to(device)
+
+
 def setup_distributed(device: str = "auto") -> tuple[int, int, int]:
     """Under torchrun (WORLD_SIZE > 1) start the process group: nccl for a loop on CUDA
     (`device` "cuda", or "auto" where CUDA is), gloo otherwise. Returns (rank, world,
     local_rank)."""
     world = int(os.environ.get("WORLD_SIZE", "1"))
     if world > 1 and dist.is_available() and not dist.is_initialized():
-        cuda = device == "cuda" or (device == "auto" and torch.cuda.is_available())
+        cuda = str(device).startswith("cuda") or (device == "auto" and torch.cuda.is_available())
         dist.init_process_group(backend="nccl" if cuda else "gloo")
     rank, world = dist_info()
     return rank, world, int(os.environ.get("LOCAL_RANK", "0"))

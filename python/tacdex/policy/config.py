@@ -156,6 +156,7 @@ class TrainConfig:
     checkpoint_every: int = 500
     log_every: int = 10
     threads: int = 2
+    device: str = "auto"  # "auto" (this process's CUDA device where torch sees one), "cpu", "cuda", "cuda:N"
 
 
 @dataclass

@@ -41,7 +41,7 @@ POLICY_FORMAT = "tacdex.policy/1"
 TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
-RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every")
+RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every", "train.device")
 
 
 # -- batches of an epoch ---------------------------------------------------------------------
@@ -62,22 +62,23 @@ def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, wor
 # -- batches -------------------------------------------------------------------------------
 def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], device: torch.device) -> dict:
     """DataLoader output -> the model's batch {obs: {image, proprio, tactile}, action}."""
-    obs: dict = {"proprio": raw["proprio"].to(device)}
+    put = lambda t: runtime.to_device(t, device)
+    obs: dict = {"proprio": put(raw["proprio"])}
     if "image" in raw:
-        obs["image"] = raw["image"].to(device)
+        obs["image"] = put(raw["image"])
     if "privileged" in raw:
-        obs["privileged"] = raw["privileged"].to(device)
+        obs["privileged"] = put(raw["privileged"])
     for key in ("net_force", clock_input.KEY):
         if key in raw:
-            obs[key] = raw[key].to(device)
+            obs[key] = put(raw[key])
     if TACTILE_CACHE_KEY in raw:
-        obs["tactile"] = raw[TACTILE_CACHE_KEY].float().to(device)
+        obs["tactile"] = put(raw[TACTILE_CACHE_KEY].float())
     elif featurizer is not None:
         B, To = raw["joints"].shape[:2]
         feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy())
-        obs["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]).to(device)
+        obs["tactile"] = {k: put(torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]))
                           for k, v in feats.items() if k in featurizer.keys}
-    return {"obs": obs, "action": raw["action"].to(device)}
+    return {"obs": obs, "action": put(raw["action"])}
 
 
 @torch.no_grad()
@@ -192,11 +193,13 @@ def train(
     summary dict."""
     from tqdm.auto import tqdm
 
-    rank, world, local_rank = runtime.setup_distributed()
-    is_main = rank == 0
     tc = cfg.train
+    device = runtime.resolve_device(tc.device, int(os.environ.get("LOCAL_RANK", "0")))  # before any process group
+    rank, world, _ = runtime.setup_distributed(str(device))
+    is_main = rank == 0
     torch.set_num_threads(max(1, tc.threads))
-    device = torch.device(f"cuda:{local_rank}" if torch.cuda.is_available() else "cpu")
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
     out = Path(out_dir)
     if is_main:
         out.mkdir(parents=True, exist_ok=True)
@@ -280,7 +283,7 @@ def train(
 
     ddp_model = model
     if world > 1:
-        ddp_model = nn.parallel.DistributedDataParallel(model, device_ids=[local_rank] if device.type == "cuda" else None)
+        ddp_model = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
 
     # after a resume too: the weights follow from the data and the (restored) normaliser
     window_weights = None
@@ -352,7 +355,7 @@ def train(
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)
         batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world, window_weights)[pos:]
-        loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)
+        loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)  # make_batch pins
         for raw in loader:
             t0 = time.perf_counter()
             batch = make_batch(raw, featurizer, device)

@@ -30,7 +30,7 @@ from .data import PlayCache, batch_indices, steps_per_epoch
 
 BYOL_FORMAT = "tacdex-byol-v1"
 # what a resumed run may change (see `tacdex.runstate`): how it runs and reports only
-BYOL_RESUME_IGNORED = ("progress", "eval_every", "log_every")
+BYOL_RESUME_IGNORED = ("progress", "eval_every", "log_every", "device")
 
 
 @dataclass
@@ -54,6 +54,7 @@ class BYOLConfig:
     eval_every: int = 200
     log_every: int = 20
     progress: bool = True
+    device: str = "auto"  # as the force pretraining's run.device
 
 
 def random_resized_crop(x: torch.Tensor, p: float, scale=(0.9, 1.0), ratio=(3 / 4, 4 / 3),
@@ -73,7 +74,7 @@ def random_resized_crop(x: torch.Tensor, p: float, scale=(0.9, 1.0), ratio=(3 / 
     cx, cy = torch.where(apply, cx, 0.0), torch.where(apply, cy, 0.0)
     theta = torch.zeros(B, 2, 3)
     theta[:, 0, 0], theta[:, 0, 2], theta[:, 1, 1], theta[:, 1, 2] = w, cx, h, cy
-    grid = F.affine_grid(theta.to(x.dtype), list(x.shape), align_corners=False)
+    grid = F.affine_grid(theta.to(device=x.device, dtype=x.dtype), list(x.shape), align_corners=False)
     return F.grid_sample(x, grid, mode="bilinear", padding_mode="border", align_corners=False)
 
 
@@ -88,7 +89,7 @@ def gaussian_blur3(x: torch.Tensor, p: float, sigma=(1.0, 2.0), generator: Optio
     k = (k1.unsqueeze(2) * k1.unsqueeze(1))  # (B, 3, 3)
     ident = torch.zeros(3, 3)
     ident[1, 1] = 1
-    k = torch.where(apply.view(B, 1, 1), k, ident).to(x.dtype)
+    k = torch.where(apply.view(B, 1, 1), k, ident).to(device=x.device, dtype=x.dtype)
     xp = F.pad(x.reshape(1, B * C, *x.shape[2:]), (1, 1, 1, 1), mode="reflect")
     out = F.conv2d(xp, k.repeat_interleave(C, 0).unsqueeze(1), groups=B * C)
     return out.view_as(x)
@@ -165,6 +166,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
         runstate.check_settings(ck, last, {**asdict(BYOLConfig()), **(ck.get("config") or {})}, asdict(cfg),
                                 BYOL_RESUME_IGNORED, inputs)
     torch.manual_seed(cfg.seed)
+    device = runtime.resolve_device(cfg.device)
     split = cache.split(cfg.val_fraction, cfg.split_seed)
     enc = TDexEncoder(out_dim=cfg.out_dim, weights_path=cfg.weights_path)
     model = BYOL(enc, cfg)
@@ -172,6 +174,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
     imgs = _images(cache, hand, sample)
     model.mean.copy_(imgs.mean((0, 2, 3)))
     model.std.copy_(imgs.std((0, 2, 3)).clamp_min(1e-6))
+    model.to(device)
     params = list(model.online.parameters()) + list(model.projector.parameters()) + list(model.predictor.parameters())
     opt = torch.optim.Adam(params, lr=cfg.lr, weight_decay=cfg.weight_decay)
     gen = torch.Generator().manual_seed(cfg.seed)
@@ -193,7 +196,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
         tot, n = 0.0, 0
         with torch.no_grad():
             for s in range(0, min(len(val), 4 * cfg.batch_size), cfg.batch_size):
-                img = _images(cache, hand, val[s:s + cfg.batch_size])
+                img = runtime.to_device(_images(cache, hand, val[s:s + cfg.batch_size]), device)
                 if img.shape[0] < 2:
                     continue
                 tot += float(model.loss(img, g)) * img.shape[0]
@@ -214,7 +217,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
         for idx in list(batch_indices(split.train_frames, cfg.batch_size, epoch, cfg.seed))[pos:]:
             if state["step"] >= cfg.steps:
                 break
-            img = _images(cache, hand, idx)
+            img = runtime.to_device(_images(cache, hand, idx), device)
             loss = model.loss(img, gen)
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -49,6 +49,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--feature", choices=["canonical", "raw9", "no_cr"], help="model.feature")
     p.add_argument("--eval-every", type=int, help="run.eval_every")
     p.add_argument("--threads", type=int, help="run.num_threads")
+    p.add_argument("--device", help="run.device (byol: device): auto (a CUDA device where torch sees one, else "
+                                     "the CPU), cpu, cuda, cuda:N")
     p.add_argument("--hand", help="hand description (name or .toml path); default: the shipped LEAP + PaXini")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in OUT (its last.pt) with the same settings; without it a directory "
@@ -60,8 +62,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 FLAG_KEYS = {
     "force": (("steps", "optim.steps"), ("batch_size", "optim.batch_size"), ("lr", "optim.lr"),
               ("objective", "objective.objective"), ("feature", "model.feature"), ("eval_every", "run.eval_every"),
-              ("threads", "run.num_threads")),
-    "byol": (("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"), ("eval_every", "eval_every")),
+              ("threads", "run.num_threads"), ("device", "run.device")),
+    "byol": (("steps", "steps"), ("batch_size", "batch_size"), ("lr", "lr"), ("eval_every", "eval_every"),
+             ("device", "device")),
 }
 
 
@@ -116,7 +119,7 @@ def run(args: argparse.Namespace) -> int:
         import torch
         torch.set_num_threads(args.threads)
     if args.method == "force":
-        setup_distributed("cpu")  # pretraining runs on the CPU (gloo)
+        setup_distributed(cfg.run.device)  # nccl on CUDA, gloo on the CPU
     hand = tacdex.load_hand(args.hand) if args.hand else tacdex.load_hand()
     data = args.data
     seed = cfg.seed if args.method == "byol" else cfg.run.seed

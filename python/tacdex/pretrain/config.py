@@ -71,6 +71,7 @@ class RunConfig:
     seed: int = 0
     num_threads: int = 0              # 0: leave torch's default
     progress: bool = True
+    device: str = "auto"              # "auto" (CUDA where torch sees it), "cpu", "cuda", "cuda:N"
 
 
 @dataclass

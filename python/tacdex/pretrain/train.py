@@ -41,10 +41,12 @@ CKPT_FORMAT = "tacdex-pretrain-v1"
 # settings a resumed run may change: they decide how the run executes and reports, not what
 # it computes (evaluation uses its own generator, so its frequency leaves training alone)
 RESUME_IGNORED = ("run.num_threads", "run.progress", "run.log_every", "run.eval_every", "run.save_every",
-                  "data.cache_dir")
+                  "data.cache_dir", "run.device")
 
 
 def load_batch(cache: PlayCache, idx: np.ndarray, feature: str) -> tuple[torch.Tensor, torch.Tensor]:
+    """Node features and net forces of frames `idx`, on the CPU (augmentation draws on the CPU
+    generator; the loop moves the batch to its device after)."""
     x = torch.from_numpy(cache.node_features(idx, feature))
     nf = torch.from_numpy(np.asarray(cache.array("net_force")[idx]))
     return x, nf
@@ -68,8 +70,10 @@ class Evaluator:
     def __call__(self, model: ForcePretrainer) -> dict:
         was_training = model.training
         model.eval()
+        dev = next(model.parameters()).device
         scale = self.cache.force_divisor
-        tscale = torch.from_numpy(self.cache.taxel_force_divisor).float().unsqueeze(-1)  # (T, 1)
+        tscale = torch.from_numpy(self.cache.taxel_force_divisor).float().unsqueeze(-1).to(dev)  # (T, 1)
+        taxel_mean, nf_mean = self.taxel_mean.to(dev), self.nf_mean.to(dev)
         g = torch.Generator().manual_seed(self.cfg.run.seed + 7919)
         bs = min(self.cfg.optim.batch_size, 512)
         acc = dict(lf=0.0, lf_base=0.0, lf_n=0, lf_nz=0.0, lf_nz_n=0, nf=0.0, nf_base=0.0, nf_n=0)
@@ -78,12 +82,12 @@ class Evaluator:
             if self.cfg.run.eval_batches and nbatches >= self.cfg.run.eval_batches:
                 break
             idx = self.frames[s:s + bs]
-            x, nf = load_batch(self.cache, idx, self.cfg.model.feature)
+            x, nf = (runtime.to_device(t, dev) for t in load_batch(self.cache, idx, self.cfg.model.feature))
             out = model(x, nf, generator=g)
             if out.lf_pred is not None and out.lf_pred.numel():
                 node = out.mask_index % model.num_nodes
                 err = (out.lf_pred.float() - out.lf_true) * tscale[node]
-                base = (self.taxel_mean[node] - out.lf_true) * tscale[node]
+                base = (taxel_mean[node] - out.lf_true) * tscale[node]
                 acc["lf"] += float(err.square().sum())
                 acc["lf_base"] += float(base.square().sum())
                 acc["lf_n"] += err.numel()
@@ -93,7 +97,7 @@ class Evaluator:
             if out.nf_pred is not None:
                 err = (out.nf_pred.float() - nf) * scale
                 acc["nf"] += float(err.square().sum())
-                acc["nf_base"] += float(((self.nf_mean - nf) * scale).square().sum())
+                acc["nf_base"] += float(((nf_mean - nf) * scale).square().sum())
                 acc["nf_n"] += err.numel()
             nbatches += 1
         model.train(was_training)
@@ -133,6 +137,9 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     e.g. to simulate a kill in tests. Returns the metrics dict (also written to ``metrics.json``)."""
     cfg.validate()
     rank, world = runtime.dist_info()
+    device = runtime.resolve_device(cfg.run.device, int(os.environ.get("LOCAL_RANK", "0")))
+    if device.type == "cuda":
+        torch.cuda.set_device(device)
     out = Path(out_dir)
     if rank == 0:
         out.mkdir(parents=True, exist_ok=True)
@@ -162,7 +169,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
 
     torch.manual_seed(cfg.run.seed)
     edge_index = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
-    model = ForcePretrainer(cfg.model, cfg.objective, edge_index=edge_index, hand=hand)
+    model = ForcePretrainer(cfg.model, cfg.objective, edge_index=edge_index, hand=hand).to(device)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.optim.lr, weight_decay=cfg.optim.weight_decay,
                            fused=cfg.optim.fused_adam or None)
     sched = runtime.lr_schedule(opt, cfg.optim.lr_schedule, cfg.optim.steps,
@@ -186,7 +193,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     ddp_model = model
     if world > 1:
         from torch.nn.parallel import DistributedDataParallel as DDP
-        ddp_model = DDP(model)
+        ddp_model = DDP(model, device_ids=[device.index] if device.type == "cuda" else None)
     if rank == 0:
         cfg.save(out / "config.json")
 
@@ -196,7 +203,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     feature = cfg.model.feature
     stop = min(cfg.optim.steps, max_steps if max_steps is not None else cfg.optim.steps)
     amp = cfg.optim.precision == "bf16"
-    if amp and rank == 0 and not runtime.cpu_bf16_native():
+    if amp and rank == 0 and device.type == "cpu" and not runtime.cpu_bf16_native():
         warnings.warn("optim.precision=bf16 on a CPU without native bfloat16 (no AVX512-BF16 or AMX): its matrix "
                       "products are emulated, about 20x slower than fp32 on such a CPU; use fp32", RuntimeWarning,
                       stacklevel=2)
@@ -263,8 +270,9 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
             if cfg.augment.rotation:
                 rot = random_rotations(x.shape[0], cfg.augment.rotation_dist, generator=gen)
                 x, nf = rotate_features(x, rot, nf, taxel_positions=(feature == "no_cr"))
+            x, nf = runtime.to_device(x, device), runtime.to_device(nf, device)
             opt.zero_grad(set_to_none=True)
-            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=amp):
+            with torch.autocast(device.type, dtype=torch.bfloat16, enabled=amp):
                 o = ddp_model(x, nf, generator=gen)
             o.loss.backward()
             opt.step()
@@ -292,7 +300,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
                     write_metrics()
     bar.close()
     elapsed = time.perf_counter() - t_start
-    extra = {"train_seconds_this_run": elapsed,
+    extra = {"device": str(device), "train_seconds_this_run": elapsed,
              "graphs_per_s_this_run": steps_timed * bs_rank * world / elapsed if steps_timed else None}
     if world > 1:
         # the replicas must hold identical parameters after every synchronised step
