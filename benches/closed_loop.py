@@ -22,6 +22,8 @@ import numpy as np
 
 
 def main() -> None:
+    from tacdex.policy.config import EVAL_ABLATIONS
+
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", required=True)
     p.add_argument("--data", required=True, help="replay buffer (zarr) or directory of MCAP demonstrations")
@@ -36,6 +38,9 @@ def main() -> None:
     p.add_argument("--pretrained", help="tactile encoder checkpoint for the methods that need one")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.FIELD=VALUE")
     p.add_argument("--eval-only", action="store_true")
+    p.add_argument("--ablation", choices=EVAL_ABLATIONS,
+                   help="evaluate with this evaluation-time ablation (Table III); results go to eval*+ABLATION.json "
+                        "and closed_loop+ABLATION.json beside the plain ones")
     a = p.parse_args()
 
     from tacdex.bench.config import BenchConfig
@@ -54,7 +59,10 @@ def main() -> None:
         print(f"train {a.method}: {r['train_time_s']:.0f} s, {1000 * r['train_time_s'] / a.steps:.0f} ms/step, "
               f"final loss {r['history'][-1][1]:.4f}", flush=True)
     seeds = [BenchConfig().eval_seed + i for i in range(a.episodes)]
-    jobs = [EvalJob(task=a.task, label=a.method, policy=str(out / "policy.pt"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}.json"))
+    tag = f"+{a.ablation}" if a.ablation else ""
+    label = a.method + tag
+    jobs = [EvalJob(task=a.task, label=label, policy=str(out / "policy.pt"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}{tag}.json"),
+                    ablation=a.ablation)
             for i in range(a.workers)]
     t0 = time.perf_counter()
     res = run_jobs(jobs, a.workers, progress=True)
@@ -64,11 +72,11 @@ def main() -> None:
         for k, v in r["causes"].items():
             causes[k] = causes.get(k, 0) + v
     worst = [e["ranges"].get("max_abs", 0.0) for r in res for e in r["episodes"]]
-    print(f"eval {a.method} on {a.task}: {format_rate(succ, n)}, causes {causes}, {time.perf_counter() - t0:.0f} s; "
+    print(f"eval {label} on {a.task}: {format_rate(succ, n)}, causes {causes}, {time.perf_counter() - t0:.0f} s; "
           f"largest normalised input per episode: median {np.median(worst):.2f}, max {np.max(worst):.2f}", flush=True)
-    summary = {"method": a.method, "task": a.task, "successes": succ, "n": n, "causes": causes, "set": a.set, "steps": a.steps,
+    summary = {"method": a.method, "ablation": a.ablation, "task": a.task, "successes": succ, "n": n, "causes": causes, "set": a.set, "steps": a.steps,
                "jobs": [asdict(j) for j in jobs]}
-    (out / "closed_loop.json").write_text(json.dumps(summary, indent=2))
+    (out / f"closed_loop{tag}.json").write_text(json.dumps(summary, indent=2))
 
 
 if __name__ == "__main__":
