@@ -39,7 +39,9 @@ def main() -> None:
     fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(labels), 3.6))
     x = range(len(labels))
     ax.bar(x, rates, color="tab:blue", alpha=0.75)
-    ax.errorbar(x, rates, yerr=[[r - l for r, l in zip(rates, lo)], [h - r for r, h in zip(rates, hi)]], fmt="none", ecolor="k", capsize=4)
+    # max(0, ...): at 0/n or n/n the Wilson bound equals the rate up to float rounding
+    ax.errorbar(x, rates, yerr=[[max(0.0, r - l) for r, l in zip(rates, lo)], [max(0.0, h - r) for r, h in zip(rates, hi)]],
+                fmt="none", ecolor="k", capsize=4)
     ax.set_xticks(list(x), labels, fontsize=8)
     ax.set_ylim(0, 100)
     ax.set_ylabel("success % (95 % interval)")
