@@ -55,6 +55,7 @@ def encoder_features(name: str, ckpt: str, hand, joints: np.ndarray, raw: np.nda
 
     from tacdex.models import build_tactile_encoder
     from tacdex.policy.obs_encoder import TactileFeaturizer
+    from tacdex.tactile import to_torch
 
     torch.manual_seed(0)
     enc = build_tactile_encoder(name, **({"pretrained": ckpt} if ckpt else {})).eval()
@@ -63,7 +64,7 @@ def encoder_features(name: str, ckpt: str, hand, joints: np.ndarray, raw: np.nda
     with torch.inference_mode():
         for s in range(0, len(joints), chunk):
             f = fz(joints[s:s + chunk], raw[s:s + chunk])
-            out.append(enc({k: torch.from_numpy(np.ascontiguousarray(v)).float() for k, v in f.items() if k in fz.keys}).numpy())
+            out.append(enc(to_torch({k: np.ascontiguousarray(f[k], dtype=np.float32) for k in fz.keys})).numpy())
     return np.concatenate(out).astype(np.float64)
 
 

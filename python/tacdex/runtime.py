@@ -29,11 +29,14 @@ def dist_info() -> tuple[int, int]:
     return 0, 1
 
 
-def resolve_device(name: str = "auto", local_rank: int = 0) -> torch.device:
+def resolve_device(name: str = "auto", local_rank: int | None = None) -> torch.device:
     """The torch device a training loop runs on: "auto" is this process's CUDA device where
-    torch sees one (`local_rank` under torchrun), else the CPU; "cpu", "cuda" (the process's
-    own, by `local_rank`) and "cuda:N" name one. A CUDA device that is not there is an
-    `InputError` naming the setting, not a crash on the first tensor."""
+    torch sees one, else the CPU; "cpu", "cuda" (the process's own) and "cuda:N" name one. The
+    process's own is `local_rank`, by default torchrun's LOCAL_RANK (0 outside torchrun). A
+    CUDA device that is not there is an `InputError` naming the setting, not a crash on the
+    first tensor."""
+    if local_rank is None:
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
     name = str(name).strip().lower()
     if name == "auto":
         name = "cuda" if torch.cuda.is_available() else "cpu"

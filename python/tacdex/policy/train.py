@@ -194,7 +194,7 @@ def train(
     from tqdm.auto import tqdm
 
     tc = cfg.train
-    device = runtime.resolve_device(tc.device, int(os.environ.get("LOCAL_RANK", "0")))  # before any process group
+    device = runtime.resolve_device(tc.device)  # before any process group
     rank, world, _ = runtime.setup_distributed(str(device))
     is_main = rank == 0
     torch.set_num_threads(max(1, tc.threads))

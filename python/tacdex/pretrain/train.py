@@ -137,7 +137,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
     e.g. to simulate a kill in tests. Returns the metrics dict (also written to ``metrics.json``)."""
     cfg.validate()
     rank, world = runtime.dist_info()
-    device = runtime.resolve_device(cfg.run.device, int(os.environ.get("LOCAL_RANK", "0")))
+    device = runtime.resolve_device(cfg.run.device)
     if device.type == "cuda":
         torch.cuda.set_device(device)
     out = Path(out_dir)
