@@ -131,3 +131,16 @@ def test_tasks_use_their_own_demo_noise_and_count():
     assert cfg.demo_noise_of("open_box").wrist_m == cfg.demo_noise_m  # no window of its own
     plain = make_config("small", sets=["task_demo_noise=false"])
     assert plain.demo_noise_of("sort").wrist_m == plain.demo_noise_m
+
+
+def test_a_second_run_adds_its_cells_to_the_same_tables(tiny_run):
+    cfg, out, _ = tiny_run
+    more = make_config("tiny", {"methods": ("hato",), "eval_ablations": (), "generalisation_methods": ()})
+    summary = Bench(more, out, progress=False, log=lambda s: None).run()
+    labels = [r["label"] for r in summary["table_I"]]
+    assert "hato" in labels and "ours" in labels and "dp" in labels  # the first run's rows stay
+    assert [r["label"] for r in summary["table_III"]] == ["ours", "ours+spatial", "ours+force"]
+    record = json.loads((out / "bench_config.json").read_text())
+    assert record["methods"] == ["ours", "dp", "hato"]
+    with pytest.raises(ValueError, match="train_seeds"):
+        Bench(make_config("tiny", {"train_seeds": (5,)}), out, progress=False, log=lambda s: None).run()

@@ -79,6 +79,8 @@ class BenchConfig:
     # policy settings for the tactile methods only (every one of them alike, so that the
     # encoders are compared on equal terms)
     tactile_overrides: tuple = ()
+    # policy settings per task, for every method on it alike, e.g. {"sort": ("clock_steps=-1",)}
+    task_overrides: dict = field(default_factory=dict)
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 50  # per training seed; Fisher power to tell 78 % from 53 %: 69 % at 50, >99 % at 150 (3 seeds)
@@ -88,8 +90,10 @@ class BenchConfig:
     generalisation_methods: tuple = ("ours",)
     generalisation_episodes: int = 4
     gif_episodes: int = 1  # rollouts saved as GIFs per (task, method)
-    workers: int = 2  # evaluation processes
-    threads: int = 2  # torch threads for pretraining and policy training
+    # jobs run at once, each in its own process (bench/schedule.py), with `threads` torch
+    # threads each: at batch 32 a second thread adds little, a second job nearly doubles the work
+    workers: int = 2
+    threads: int = 1
 
     def to_dict(self) -> dict:
         return to_plain(self)
@@ -125,6 +129,9 @@ class BenchConfig:
         for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        for t, over in self.task_overrides.items():
+            if t not in self.tasks + self.generalisation_tasks or isinstance(over, str):
+                raise ValueError(f"task_overrides: {t!r}: {over!r} (needs one of the tasks and a tuple of policy settings)")
         for t, n in self.demos_by_task.items():
             if t not in self.tasks + self.generalisation_tasks or int(n) < 1:
                 raise ValueError(f"demos_by_task: {t!r}: {n} (needs one of the tasks and at least 1 demonstration)")
@@ -191,9 +198,15 @@ SCALES: dict[str, BenchConfig] = {
     # the world-frame vertical load of the pads in contact (load.z), what the sort expert weighs
     # by: with it ours completed 50/50 and proprio 49/50, against 33/50 and 38/50 with the
     # palm-frame force z, which mixes the weight with the hand's tilt (results/sort-load)
-    "small": BenchConfig(demo_noise_m=0.01, demos_by_task={"sort": 1000},
+    # the episode clock on sort, for every method: the expert pauses to weigh, and two frames
+    # cannot tell how long a pause has lasted (results/sort-clock); ours' 149/150 had it
+    # Table I and the three baseline rows with one training seed each: what fits 2 hours on 2
+    # cores. Table II and the extra training seeds of ours and DP are a second run into the
+    # same directory, which adds its cells to the tables (docs/bench.md gives the command)
+    "small": BenchConfig(methods=MAIN_METHODS, train_seeds=(0,), demo_noise_m=0.01, demos_by_task={"sort": 1000},
                          tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8",
-                                            "tactile.net_force_components=('load.z',)")),
+                                            "tactile.net_force_components=('load.z',)"),
+                         task_overrides={"sort": ("clock_steps=-1",)}),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,

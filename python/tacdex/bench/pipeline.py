@@ -11,6 +11,12 @@ Stages, in order, each under `<out>/`:
    and the generalisation runs on unseen objects), rollouts as GIFs under `gifs/`;
 6. the tables (`results.md`, `table_*.png`, `results.json`).
 
+The stages are jobs of one dependency graph (`schedule.py`), run `workers` at a time in
+separate processes with `threads` torch threads each: while the sort demonstrations are made,
+the other task's policies train, and an evaluation starts as soon as its policy is saved.
+Each job's output goes to `<out>/logs/<job>.log`; this process prints a line as each job
+starts and ends, and every minute the jobs still running.
+
 A finished stage leaves its marker and is skipped when the command is run again, so a run
 that was killed resumes where it stopped (a policy's training resumes from `latest.pt`).
 """
@@ -24,15 +30,44 @@ from typing import Callable, Optional
 
 from ..runstate import atomic_write_json
 from .config import PRETRAINING, BenchConfig, pretraining_name
-from .rollout import REPLAY_PREFIX, EvalJob, run_jobs
+from .rollout import REPLAY_PREFIX, EvalJob, run_job
+from .schedule import Job, JobResult, run_graph
 
 DONE = "bench_done.json"
+#: settings a later run into the same directory may change: how it executes, and which cells
+#: it adds (another method, Table III's ablations, more training seeds after the same first
+#: one); every setting that changes how a cell is computed must match
+ADDABLE = ("workers", "threads", "gif_episodes", "methods", "baselines", "eval_ablations", "seeded_methods", "train_seeds",
+           "generalisation_methods")
 STAGES = ("pretrain", "demos", "train", "evaluate")
 
 
 def _done(d: Path) -> Optional[dict]:
     f = d / DONE
     return json.loads(f.read_text()) if f.exists() else None
+
+
+#: rough seconds per policy step on one thread of this project's CPU, for ordering jobs only
+_STEP_S = {"dp-proprio": 0.15, "privileged": 0.15, "dp": 0.3, "hato": 0.35, "tdex": 0.4}
+_GAT_STEP_S = 0.5
+
+
+def _job_log_name(name: str) -> str:
+    return "".join(ch if ch.isalnum() or ch in "+-." else "_" for ch in name) + ".log"
+
+
+def run_logged(log_path: Optional[str], fn: Callable, *args):
+    """`fn(*args)` with this process's stdout and stderr going to `log_path` (a job's log in a
+    worker, so that two jobs' progress bars do not interleave on the terminal)."""
+    if log_path is None:
+        return fn(*args)
+    import contextlib
+    import sys
+
+    Path(log_path).parent.mkdir(parents=True, exist_ok=True)
+    with open(log_path, "a", buffering=1) as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        sys.stdout.flush()
+        return fn(*args)
 
 
 class Bench:
@@ -45,28 +80,35 @@ class Bench:
         path = self.out / "timings.json"
         self.timings: dict[str, float] = json.loads(path.read_text()) if path.exists() else {}
 
+    def __getstate__(self):  # a job's worker gets the bench without the caller's log function
+        state = dict(self.__dict__)
+        state["log"] = print
+        return state
+
     # -- bookkeeping ---------------------------------------------------------------------
     def _stage(self, name: str, d: Path, fn: Callable[[], dict]) -> dict:
+        """Run a stage (in a worker) and leave its marker; one already marked is not rerun."""
         found = _done(d)
         if found is not None:
-            self.log(f"[bench] {name}: done before, skipped")
             return found
-        self.log(f"[bench] {name} ...")
         t0 = time.perf_counter()
         d.mkdir(parents=True, exist_ok=True)
         info = fn() or {}
         info["seconds"] = round(time.perf_counter() - t0, 1)
-        self._record_time(name, info["seconds"])
         atomic_write_json(info, d / DONE)
-        self.log(f"[bench] {name}: {info['seconds']:.0f} s")
         return info
 
-    def _record_time(self, name: str, seconds: float) -> None:
-        """Stage times go to timings.json as each stage ends, so a killed run keeps them."""
+    def _record_time(self, name: str, seconds: float, key: str = "stages") -> None:
+        """Times go to timings.json as each job ends (in the parent, so no two processes write
+        it), and a killed run keeps them. `total_s` sums the jobs' own times (core time, as
+        jobs overlap); `wall_s` sums the wall-clock time of the runs that made the results."""
         path = self.out / "timings.json"
         timings = json.loads(path.read_text()) if path.exists() else {}
-        timings[name] = seconds
-        timings["total_s"] = round(sum(v for k, v in timings.items() if k != "total_s"), 1)
+        if key == "wall":
+            timings["wall_s"] = round(timings.get("wall_s", 0.0) + seconds, 1)
+        else:
+            timings[name] = seconds
+        timings["total_s"] = round(sum(v for k, v in timings.items() if k not in ("total_s", "wall_s")), 1)
         atomic_write_json(timings, path)
         self.timings = timings
 
@@ -77,10 +119,14 @@ class Bench:
         mine = self.cfg.to_dict()
         if path.exists():
             old = json.loads(path.read_text())
-            keep = ("workers", "threads")  # how the run executes, not what it computes
-            diff = sorted(k for k in set(old) | set(mine) if k not in keep and old.get(k) != mine.get(k))
+            diff = sorted(k for k in set(old) | set(mine) if k not in ADDABLE and old.get(k) != mine.get(k))
+            if old.get("train_seeds", [None])[:1] != mine.get("train_seeds", [None])[:1]:
+                diff.append("train_seeds (the first one names the unsuffixed policies)")
             if diff:
                 raise ValueError(f"{self.out} holds a run with other settings ({', '.join(diff)}); use another --out or the same settings")
+            for k in ADDABLE:  # the record lists everything the directory's runs covered
+                if isinstance(mine.get(k), list) and isinstance(old.get(k), list):
+                    mine[k] = old[k] + [x for x in mine[k] if x not in old[k]]
         atomic_write_json(mine, path)
 
     # -- stages --------------------------------------------------------------------------
@@ -131,6 +177,10 @@ class Bench:
             return {"best": m.get("best"), "step": m.get("step")}
 
         self._stage(f"pretrain {name}", d, make)
+        return self.pretrained_path(name)
+
+    def pretrained_path(self, name: str) -> Path:
+        d = self.out / "pretrain" / name
         return d / "best.pt" if (d / "best.pt").exists() else d / "last.pt"
 
     def demos(self, task: str) -> Path:
@@ -158,8 +208,15 @@ class Bench:
         for every seed but the first."""
         return method if train_seed == self.cfg.train_seeds[0] else f"{method}-s{train_seed}"
 
-    def train(self, task: str, method: str, data: Path, pretrained: dict[str, Path], train_seed: int) -> Path:
-        d = self.out / "policies" / task / self.policy_name(method, train_seed)
+    def demos_path(self, task: str) -> Path:
+        return self.out / "demos" / f"{task}.zarr"
+
+    def policy_dir(self, task: str, method: str, train_seed: int) -> Path:
+        return self.out / "policies" / task / self.policy_name(method, train_seed)
+
+    def train(self, task: str, method: str, train_seed: int) -> Path:
+        d = self.policy_dir(task, method, train_seed)
+        data = self.demos_path(task)
 
         def make() -> dict:
             from tacdex.policy import METHODS, method_config
@@ -167,11 +224,13 @@ class Bench:
 
             c = self.cfg
             p = PRETRAINING.get(method)
-            ckpt = pretrained.get(pretraining_name(p)) if p is not None else None
+            name = pretraining_name(p) if p is not None else None
+            ckpt = self.pretrained_path(name) if name in c.pretrainings() else None
             overrides = list(c.policy_overrides) + [f"train.num_steps={c.train_steps}", f"train.batch_size={c.train_batch}",
                                                     f"train.threads={c.threads}", f"train.seed={train_seed}"]
             if METHODS[method][0] is not None:  # a tactile method
                 overrides += list(c.tactile_overrides)
+            overrides += list(c.task_overrides.get(task, ()))
             cfg = method_config(method, overrides, pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
@@ -181,6 +240,12 @@ class Bench:
 
         self._stage(f"train {task}/{self.policy_name(method, train_seed)}", d, make)
         return d / "policy.pt"
+
+    def train_cost(self, method: str) -> float:
+        from tacdex.policy import METHODS
+
+        enc = METHODS[method][0]
+        return self.cfg.train_steps * (_GAT_STEP_S if enc in ("ours", "gnn", "no_cr") else _STEP_S.get(method, 0.4))
 
     def eval_jobs(self, policies: dict[tuple[str, str, int], Path], data: dict[str, Path]) -> list[EvalJob]:
         from tacdex.sim.tasks import TASKS
@@ -219,17 +284,6 @@ class Bench:
                         train_seed=first, variant=variant)
         return [j for j in jobs if not Path(j.out).exists()]
 
-    def evaluate(self, policies: dict[tuple[str, str, int], Path], data: dict[str, Path]) -> None:
-        jobs = self.eval_jobs(policies, data)
-        if not jobs:
-            self.log("[bench] evaluation: done before, skipped")
-            return
-        n = sum(len(j.seeds) for j in jobs)
-        self.log(f"[bench] evaluation: {len(jobs)} jobs, {n} episodes, {self.cfg.workers} processes ...")
-        t0 = time.perf_counter()
-        run_jobs(jobs, self.cfg.workers, progress=self.progress)
-        self._record_time("evaluation", round(time.perf_counter() - t0, 1))
-
     def experts(self) -> dict:
         """The scripted experts on the same held-out seeds: what the tasks allow."""
         path = self.out / "eval" / "experts.json"
@@ -243,6 +297,57 @@ class Bench:
         return res
 
     # -- the whole run -------------------------------------------------------------------
+    def plan(self, stop_after: Optional[str] = None) -> list[Job]:
+        """The jobs still to run, with their dependencies; stages already marked done are left
+        out (and logged as skipped)."""
+        c = self.cfg
+        jobs: list[Job] = []
+        logs = self.out / "logs"
+
+        def add(name: str, marker: Path, fn: Callable, args: tuple, deps: tuple, cost: float) -> None:
+            """`marker`: a stage directory (done once it holds DONE) or a result file."""
+            if (marker.suffix == ".json" and marker.exists()) or _done(marker) is not None:
+                self.log(f"[bench] {name}: done before, skipped")
+                return
+            planned = {j.name for j in jobs}
+            log = str(logs / _job_log_name(name)) if c.workers > 1 else None
+            jobs.append(Job(name, run_logged, (log, fn, *args), tuple(d for d in deps if d in planned), cost))
+
+        needs = c.pretrainings()
+        if needs:
+            add("play data", self.out / "play", self.play, (), (), c.play_episodes * c.play_steps * 0.01)
+            for name in needs:
+                steps, batch = (c.byol_steps, c.byol_batch) if name == "byol" else (c.pretrain_steps, c.pretrain_batch)
+                add(f"pretrain {name}", self.out / "pretrain" / name, self.pretrain, (name,), ("play data",), steps * batch * 0.004)
+        if stop_after == "pretrain":
+            return jobs
+        for task in c.tasks:
+            add(f"demos {task}", self.out / "demos" / task, self.demos, (task,), (), c.demos_of(task) * 1.2)
+        if stop_after == "demos":
+            return jobs
+        policies: dict[tuple[str, str, int], Path] = {}
+        trains: dict[Path, str] = {}
+        for task in c.tasks:
+            for method in c.trained_methods():
+                p = PRETRAINING.get(method)
+                pre = (f"pretrain {pretraining_name(p)}",) if p is not None else ()
+                for ts in c.seeds_of(method):
+                    name = f"train {task}/{self.policy_name(method, ts)}"
+                    add(name, self.policy_dir(task, method, ts), self.train, (task, method, ts), (f"demos {task}",) + pre,
+                        self.train_cost(method))
+                    policies[(task, method, ts)] = self.policy_dir(task, method, ts) / "policy.pt"
+                    trains[policies[(task, method, ts)]] = name
+        if stop_after == "train":
+            return jobs
+        data = {task: self.demos_path(task) for task in c.tasks}
+        for ej in self.eval_jobs(policies, data):
+            dep = trains.get(Path(ej.policy), f"demos {ej.task}")
+            label = ej.label + (f"-s{ej.train_seed}" if ej.train_seed not in (None, c.train_seeds[0]) else "")
+            name = f"eval {ej.task}/{label}" + (f" ({ej.variant})" if ej.variant else "")
+            add(name, Path(ej.out), run_job, (ej,), (dep,), len(ej.seeds) * 3.0)
+        add("experts on the evaluation seeds", self.out / "eval" / "experts.json", self.experts, (), (), 2.0 * c.eval_episodes * len(c.tasks))
+        return jobs
+
     def run(self, stop_after: Optional[str] = None) -> Optional[dict]:
         """All stages; `stop_after` one of STAGES ends the run early (e.g. to prepare data)."""
         from .report import write_report
@@ -252,32 +357,25 @@ class Bench:
 
         t0 = time.perf_counter()
         self._check_config()
-        c = self.cfg
-        pretrained: dict[str, Path] = {}
-        needs = c.pretrainings()
-        if needs:
-            self.play()
-            for name in needs:
-                pretrained[name] = self.pretrain(name)
-        if stop_after == "pretrain":
+        jobs = self.plan(stop_after)
+        if jobs:
+            self.log(f"[bench] {len(jobs)} jobs on {self.cfg.workers} worker(s) of {self.cfg.threads} thread(s)"
+                     + (f"; each job's output in {self.out / 'logs'}" if self.cfg.workers > 1 else ""))
+
+        def on_done(r: JobResult) -> None:
+            self._record_time(r.name, round(r.seconds, 1))
+
+        try:
+            run_graph(jobs, self.cfg.workers, on_done=on_done, log=self.log)
+        finally:
+            if jobs:
+                self._record_time("", time.perf_counter() - t0, key="wall")
+        if stop_after is not None:
             return None
-        data = {task: self.demos(task) for task in c.tasks}
-        if stop_after == "demos":
-            return None
-        policies: dict[tuple[str, str, int], Path] = {}
-        for task in c.tasks:
-            for method in c.trained_methods():
-                for ts in c.seeds_of(method):
-                    policies[(task, method, ts)] = self.train(task, method, data[task], pretrained, ts)
-        if stop_after == "train":
-            return None
-        self.evaluate(policies, data)
-        t1 = time.perf_counter()
-        experts = self.experts()
-        self._record_time("experts on the evaluation seeds", round(time.perf_counter() - t1, 1))
-        summary = write_report(self.out, c, experts, self.timings)
+        summary = write_report(self.out, self.cfg, self.experts(), self.timings)
         self.log(f"[bench] done in {(time.perf_counter() - t0) / 60:.1f} min this run "
-                 f"({self.timings['total_s'] / 60:.1f} min of stages in all); tables in {self.out / 'results.md'}")
+                 f"({self.timings.get('wall_s', 0) / 60:.1f} min of wall-clock time in all, {self.timings.get('total_s', 0) / 60:.1f} min "
+                 f"of job time); tables in {self.out / 'results.md'}")
         return summary
 
 

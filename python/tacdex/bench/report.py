@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 
 from ..runstate import atomic_write, atomic_write_json, atomic_write_text, save_figure
-from .config import ABLATION_METHODS, MAIN_METHODS, PAPER_TABLE_I, BenchConfig
+from .config import ABLATION_METHODS, BASELINES, EVAL_ABLATIONS, MAIN_METHODS, PAPER_TABLE_I, BenchConfig
 from .stats import fisher_exact, format_p, format_rate, wilson
 
 LABELS = {
@@ -214,9 +214,11 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     out = Path(out)
     main, gen = load_results(out)
     tasks = list(cfg.tasks)
-    t1, r1 = table([m for m in MAIN_METHODS if m in cfg.methods] + list(cfg.baselines), tasks, main, PAPER_TABLE_I)
-    t2, r2 = table(["ours"] + [m for m in ABLATION_METHODS if m in cfg.methods], tasks, main)
-    t3, r3 = table(["ours"] + [f"ours+{a}" for a in cfg.eval_ablations], tasks, main)
+    # every row with results in the run directory: a second run into it (Table II, more
+    # training seeds) adds its rows to the first one's tables
+    t1, r1 = table(list(MAIN_METHODS) + list(BASELINES), tasks, main, PAPER_TABLE_I)
+    t2, r2 = table(["ours"] + list(ABLATION_METHODS), tasks, main)
+    t3, r3 = table(["ours"] + [f"ours+{a}" for a in EVAL_ABLATIONS], tasks, main)
     tg, rg = generalisation_table(gen, main)
     plot_tables(out, {"scale": cfg.scale, "tasks": tasks, "table_I": r1, "table_II": r2, "table_III": r3}, cfg.eval_episodes)
     exp_line = ", ".join(f"{t} {round(e['success_rate'] * e['episodes'])}/{e['episodes']}" for t, e in experts.items())
