@@ -67,6 +67,13 @@ def test_every_cell_has_its_interval_even_at_zero(drawn):
     assert len(zero) == 2 and all(hi > 10 for _, _, hi in zero)  # 0/20: up to about 16 %, drawn
 
 
+@pytest.mark.parametrize("k, n", [(50, 50), (46, 50), (0, 50), (1, 3)])
+def test_any_count_draws(tmp_path, k, n):
+    # 50/50: Wilson's upper end is 1 up to rounding, which once gave a negative error bar
+    plot_table([_record("ours", [(k, n), (n, n)])], TASKS, "t", tmp_path / "t.png")
+    assert (tmp_path / "t.png").stat().st_size > 0
+
+
 def test_paper_figures_are_marks_at_the_average(drawn):
     fig, _ = drawn
     ax = fig.axes[0]

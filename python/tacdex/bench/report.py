@@ -138,7 +138,9 @@ def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, re
             v = 100 * r["successes"] / max(r["n"], 1)
             lo, hi = wilson(r["successes"], r["n"])
             ax.bar(xi, v, width * 0.9, color=colour, alpha=0.3, lw=0)
-            ax.errorbar(xi, v, yerr=[[v - 100 * lo], [100 * hi - v]], fmt="o", ms=4, color=colour, capsize=3, lw=1.2)
+            # clamped: at 0/n and n/n the interval's end equals the rate up to rounding, and
+            # matplotlib refuses a negative error of -1e-14
+            ax.errorbar(xi, v, yerr=[[max(0.0, v - 100 * lo)], [max(0.0, 100 * hi - v)]], fmt="o", ms=4, color=colour, capsize=3, lw=1.2)
             ax.annotate(f"{r['successes']}/{r['n']}", (xi, 100 * hi), xytext=(0, 2), textcoords="offset points",
                         ha="center", va="bottom", fontsize=6, color=colour)
         if reference and rec["label"] in reference:
@@ -229,7 +231,8 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
         f"Simulated tasks {', '.join(tasks)}; expert demonstrations per task: {', '.join(f'{t} {cfg.demos_of(t)}' for t in tasks)}; policies trained {cfg.train_steps} steps "
         f"at batch {cfg.train_batch}; evaluated on {cfg.eval_episodes} held-out seeds from {cfg.eval_seed} per cell "
         f"(an episode ends at the step limit or once success has held {cfg.success_hold_steps} steps). "
-        f"Scripted experts on the same seeds: {exp_line}. Stage times: {timings.get('total_s', 0) / 60:.1f} min in all. "
+        f"Scripted experts on the same seeds: {exp_line}. Time: {timings.get('wall_s', 0) / 60:.1f} min wall-clock, {timings.get('total_s', 0) / 60:.1f} min of job time "
+        f"({cfg.workers} jobs at a time, {cfg.threads} torch thread(s) each; `timings.json` has each job's). "
         "The exact configuration is in `bench_config.json`.",
         "",
         "How to read a cell: successes/episodes (rate, 95 % Wilson interval); `seeds a/b/c` the rates of the policies "
