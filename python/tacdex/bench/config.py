@@ -211,7 +211,7 @@ SCALES: dict[str, BenchConfig] = {
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
         train_batch=64, policy_overrides=(), eval_episodes=20, generalisation_methods=MAIN_METHODS,
-        generalisation_episodes=10, workers=4, threads=8),
+        generalisation_episodes=10, workers=2, threads=8),  # two jobs share the GPU and 16 cores
 }
 
 

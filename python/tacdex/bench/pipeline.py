@@ -22,6 +22,7 @@ that was killed resumes where it stopped (a policy's training resumes from `late
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -37,8 +38,8 @@ DONE = "bench_done.json"
 #: settings a later run into the same directory may change: how it executes, and which cells
 #: it adds (another method, Table III's ablations, more training seeds after the same first
 #: one); every setting that changes how a cell is computed must match
-ADDABLE = ("workers", "threads", "gif_episodes", "methods", "baselines", "eval_ablations", "seeded_methods", "train_seeds",
-           "generalisation_methods")
+ADDABLE = ("workers", "threads", "gif_episodes", "tasks", "methods", "baselines", "eval_ablations", "seeded_methods", "train_seeds",
+           "generalisation_tasks", "generalisation_methods")
 STAGES = ("pretrain", "demos", "train", "evaluate")
 
 
@@ -112,8 +113,10 @@ class Bench:
         atomic_write_json(timings, path)
         self.timings = timings
 
-    def _check_config(self) -> None:
-        """A run directory belongs to one configuration: resuming with another is refused."""
+    def _check_config(self) -> BenchConfig:
+        """A run directory belongs to one configuration: resuming with another is refused, but
+        for the ADDABLE settings, whose union over the directory's runs is recorded and
+        returned (the tables cover every run's cells)."""
         self.out.mkdir(parents=True, exist_ok=True)
         path = self.out / "bench_config.json"
         mine = self.cfg.to_dict()
@@ -128,6 +131,7 @@ class Bench:
                 if isinstance(mine.get(k), list) and isinstance(old.get(k), list):
                     mine[k] = old[k] + [x for x in mine[k] if x not in old[k]]
         atomic_write_json(mine, path)
+        return dataclasses.replace(self.cfg, **{k: tuple(mine[k]) for k in ADDABLE if isinstance(mine.get(k), list)})
 
     # -- stages --------------------------------------------------------------------------
     def play(self) -> dict:
@@ -284,17 +288,19 @@ class Bench:
                         train_seed=first, variant=variant)
         return [j for j in jobs if not Path(j.out).exists()]
 
-    def experts(self) -> dict:
-        """The scripted experts on the same held-out seeds: what the tasks allow."""
+    def experts(self, tasks: Optional[tuple] = None) -> dict:
+        """The scripted experts on the same held-out seeds: what the tasks allow (each task
+        computed once, kept in eval/experts.json)."""
         path = self.out / "eval" / "experts.json"
-        if path.exists():
-            return json.loads(path.read_text())
-        from tacdex.sim.tasks.evaluate import evaluate
+        res = json.loads(path.read_text()) if path.exists() else {}
+        missing = [t for t in (tasks or self.cfg.tasks) if t not in res]
+        if missing:
+            from tacdex.sim.tasks.evaluate import evaluate
 
-        seeds = [self.cfg.eval_seed + i for i in range(self.cfg.eval_episodes)]
-        res = {t: evaluate(t, seeds) for t in self.cfg.tasks}
-        atomic_write_json(res, path)
-        return res
+            seeds = [self.cfg.eval_seed + i for i in range(self.cfg.eval_episodes)]
+            res.update({t: evaluate(t, seeds) for t in missing})
+            atomic_write_json(res, path)
+        return {t: res[t] for t in (tasks or self.cfg.tasks)}
 
     # -- the whole run -------------------------------------------------------------------
     def plan(self, stop_after: Optional[str] = None) -> list[Job]:
@@ -304,9 +310,8 @@ class Bench:
         jobs: list[Job] = []
         logs = self.out / "logs"
 
-        def add(name: str, marker: Path, fn: Callable, args: tuple, deps: tuple, cost: float) -> None:
-            """`marker`: a stage directory (done once it holds DONE) or a result file."""
-            if (marker.suffix == ".json" and marker.exists()) or _done(marker) is not None:
+        def add(name: str, done: bool, fn: Callable, args: tuple, deps: tuple, cost: float) -> None:
+            if done:
                 self.log(f"[bench] {name}: done before, skipped")
                 return
             planned = {j.name for j in jobs}
@@ -315,14 +320,14 @@ class Bench:
 
         needs = c.pretrainings()
         if needs:
-            add("play data", self.out / "play", self.play, (), (), c.play_episodes * c.play_steps * 0.01)
+            add("play data", _done(self.out / "play") is not None, self.play, (), (), c.play_episodes * c.play_steps * 0.01)
             for name in needs:
                 steps, batch = (c.byol_steps, c.byol_batch) if name == "byol" else (c.pretrain_steps, c.pretrain_batch)
-                add(f"pretrain {name}", self.out / "pretrain" / name, self.pretrain, (name,), ("play data",), steps * batch * 0.004)
+                add(f"pretrain {name}", _done(self.out / "pretrain" / name) is not None, self.pretrain, (name,), ("play data",), steps * batch * 0.004)
         if stop_after == "pretrain":
             return jobs
         for task in c.tasks:
-            add(f"demos {task}", self.out / "demos" / task, self.demos, (task,), (), c.demos_of(task) * 1.2)
+            add(f"demos {task}", _done(self.out / "demos" / task) is not None, self.demos, (task,), (), c.demos_of(task) * 1.2)
         if stop_after == "demos":
             return jobs
         policies: dict[tuple[str, str, int], Path] = {}
@@ -333,7 +338,7 @@ class Bench:
                 pre = (f"pretrain {pretraining_name(p)}",) if p is not None else ()
                 for ts in c.seeds_of(method):
                     name = f"train {task}/{self.policy_name(method, ts)}"
-                    add(name, self.policy_dir(task, method, ts), self.train, (task, method, ts), (f"demos {task}",) + pre,
+                    add(name, _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts), (f"demos {task}",) + pre,
                         self.train_cost(method))
                     policies[(task, method, ts)] = self.policy_dir(task, method, ts) / "policy.pt"
                     trains[policies[(task, method, ts)]] = name
@@ -344,8 +349,10 @@ class Bench:
             dep = trains.get(Path(ej.policy), f"demos {ej.task}")
             label = ej.label + (f"-s{ej.train_seed}" if ej.train_seed not in (None, c.train_seeds[0]) else "")
             name = f"eval {ej.task}/{label}" + (f" ({ej.variant})" if ej.variant else "")
-            add(name, Path(ej.out), run_job, (ej,), (dep,), len(ej.seeds) * 3.0)
-        add("experts on the evaluation seeds", self.out / "eval" / "experts.json", self.experts, (), (), 2.0 * c.eval_episodes * len(c.tasks))
+            add(name, False, run_job, (ej,), (dep,), len(ej.seeds) * 3.0)  # eval_jobs left out the done ones
+        experts = self.out / "eval" / "experts.json"
+        known = json.loads(experts.read_text()) if experts.exists() else {}
+        add("experts on the evaluation seeds", all(t in known for t in c.tasks), self.experts, (), (), 2.0 * c.eval_episodes * len(c.tasks))
         return jobs
 
     def run(self, stop_after: Optional[str] = None) -> Optional[dict]:
@@ -356,7 +363,7 @@ class Bench:
             raise ValueError(f"unknown stage {stop_after!r}; choose from {', '.join(STAGES)}")
 
         t0 = time.perf_counter()
-        self._check_config()
+        covered = self._check_config()
         jobs = self.plan(stop_after)
         if jobs:
             self.log(f"[bench] {len(jobs)} jobs on {self.cfg.workers} worker(s) of {self.cfg.threads} thread(s)"
@@ -372,7 +379,7 @@ class Bench:
                 self._record_time("", time.perf_counter() - t0, key="wall")
         if stop_after is not None:
             return None
-        summary = write_report(self.out, self.cfg, self.experts(), self.timings)
+        summary = write_report(self.out, covered, self.experts(covered.tasks), self.timings)
         self.log(f"[bench] done in {(time.perf_counter() - t0) / 60:.1f} min this run "
                  f"({self.timings.get('wall_s', 0) / 60:.1f} min of wall-clock time in all, {self.timings.get('total_s', 0) / 60:.1f} min "
                  f"of job time); tables in {self.out / 'results.md'}")

@@ -29,6 +29,8 @@ EVAL_ABLATIONS = ("spatial", "force")
 CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
               "train.checkpoint_every=500", "diffusion.prediction_type=sample")
 PRESETS = {"paper": (), "cpu": CPU_POLICY}
+#: Base frames of the tactile features (`TactileConfig.frame`).
+TACTILE_FRAMES = ("hand", "world")
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
@@ -124,6 +126,11 @@ class TactileConfig:
     # and the torques depend on the grasp, which differs every episode: at a high gain they
     # are a way to recall a demonstration, where the vertical force is the weight
     net_force_components: tuple = NET_FORCE_DEFAULT
+    # the base frame of the tactile features: "hand" (the hand's base, as published) or
+    # "world" (the same features turned by the measured wrist orientation, arm_pose, so that
+    # gravity keeps one direction in them whatever the wrist's tilt). The force pretraining's
+    # random base rotations make a pretrained encoder valid in either frame
+    frame: str = "hand"
 
 
 @dataclass
@@ -255,6 +262,8 @@ class PolicyConfig:
             raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
         if v.pool not in ("avg", "spatial_softmax"):
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
+        if self.tactile.frame not in TACTILE_FRAMES:
+            raise ValueError(f"tactile.frame must be one of {', '.join(TACTILE_FRAMES)}, got {self.tactile.frame!r}")
         bad = [c for c in self.tactile.net_force_components if c not in NET_FORCE_NAMES]
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
             raise ValueError(f"tactile.net_force_components must be distinct names among {NET_FORCE_NAMES}, got "

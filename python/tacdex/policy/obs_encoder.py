@@ -59,8 +59,11 @@ class TactileFeaturizer:
     the shipped hand), loaded on first use so that policies without tactile input never
     load one."""
 
-    def __init__(self, keys: Sequence[str], hand: HandLike = None):
+    def __init__(self, keys: Sequence[str], hand: HandLike = None, frame: str = "hand"):
+        if frame not in ("hand", "world"):
+            raise ValueError(f"tactile frame must be 'hand' or 'world', got {frame!r}")
         self.keys = tuple(keys)
+        self.frame = frame
         self._source = hand if not isinstance(hand, tacdex_core.Hand) else None
         self._hand = hand if isinstance(hand, tacdex_core.Hand) else None
 
@@ -77,15 +80,21 @@ class TactileFeaturizer:
 
     def __getstate__(self):  # DataLoader workers / pickling: reload the hand there
         source = self._source if self._hand is None else hand_source(self._hand)
-        return {"keys": self.keys, "_source": source, "_hand": None}
+        return {"keys": self.keys, "frame": self.frame, "_source": source, "_hand": None}
 
-    def __call__(self, joints: np.ndarray, raw_force: np.ndarray) -> dict[str, np.ndarray]:
+    def __setstate__(self, state):
+        state.setdefault("frame", "hand")
+        self.__dict__.update(state)
+
+    def __call__(self, joints: np.ndarray, raw_force: np.ndarray, arm_pose: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
+        """`arm_pose` (N, 7): the measured wrist position and wxyz quaternion, which the
+        "world" frame needs (the "hand" frame ignores it)."""
         joints = np.ascontiguousarray(joints, dtype=np.float64)
         raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
         out: dict[str, np.ndarray] = {}
         need_feat = [k for k in self.keys if k != "tactile_image"]
         if need_feat:
-            feats = self.hand.featurize(joints, raw_force)
+            feats = self.hand.featurize(joints, raw_force, base_rotation=self.base_rotation(arm_pose, len(joints)))
             for k in need_feat:
                 if k not in feats:
                     raise KeyError(f"tactile encoder input {k!r} is not among hand.featurize outputs {sorted(feats)}")
@@ -96,6 +105,18 @@ class TactileFeaturizer:
         if "tactile_image" in self.keys:
             out["tactile_image"] = self.hand.tactile_image(raw_force)
         return out
+
+    def base_rotation(self, arm_pose: Optional[np.ndarray], n: int) -> Optional[np.ndarray]:
+        """The (n, 3, 3) rotation from the hand's base to the world (the wrist orientation),
+        or None in the hand frame."""
+        if self.frame == "hand":
+            return None
+        if arm_pose is None:
+            raise ValueError("world-frame tactile features (tactile.frame='world') need the measured wrist pose, arm_pose")
+        arm = np.asarray(arm_pose, dtype=np.float64).reshape(n, -1)
+        if arm.shape[1] != 7 or not np.isfinite(arm[:, 3:7]).all():
+            raise ValueError(f"arm_pose must be (N, 7) finite [position, wxyz quaternion] rows, got shape {arm.shape}")
+        return net_force_input.quat_matrices(arm[:, 3:7])
 
 
 class ObsEncoder(nn.Module):

@@ -80,7 +80,7 @@ class Policy:
         # the hand the policy was trained for, unless the caller passes it (e.g. with its own URDF)
         hand = self.cfg.hand if hand is None else hand
         self.n_joints = self.cfg.proprio_dim - len(ARM_POSE_NAMES)
-        self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
+        self.featurizer = TactileFeaturizer(enc.tactile_keys, hand, self.cfg.tactile.frame) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
         self.use_privileged = self.cfg.privileged_dim > 0
         k = self.cfg.tactile.net_force_frames
@@ -194,7 +194,7 @@ class Policy:
                 img = img.transpose(1, 2, 0)
             frame["image"] = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
         if self.featurizer is not None:
-            feats = self.featurizer(joints[None], raw)
+            feats = self.featurizer(joints[None], raw, arm[None])  # (the spatial ablation freezes the turned poses)
             if self.ablation == "spatial":
                 if self._pose_ref is None:
                     self._pose_ref = {k: np.array(v, copy=True) for k, v in feats.items()}

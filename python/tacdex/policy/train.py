@@ -29,7 +29,7 @@ from ..errors import InputError
 from ..runstate import atomic_save, atomic_write_text
 from ..tactile import as_hand
 from . import clock_input, net_force_input
-from .config import PolicyConfig
+from .config import ARM_POSE_NAMES, PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
 from .keyframes import keyframe_weights, plot_weights
@@ -75,7 +75,8 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
         obs["tactile"] = put(raw[TACTILE_CACHE_KEY].float())
     elif featurizer is not None:
         B, To = raw["joints"].shape[:2]
-        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy())
+        arm = raw["proprio"][..., :len(ARM_POSE_NAMES)].reshape(B * To, -1).numpy()  # [arm_pose | joints], not normalised
+        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy(), arm)
         obs["tactile"] = {k: put(torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]))
                           for k, v in feats.items() if k in featurizer.keys}
     return {"obs": obs, "action": put(raw["action"])}
@@ -96,7 +97,7 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
     n = len(arrays["joints"])
     out = None
     for s in range(0, n, chunk):
-        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk])
+        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk], arrays["arm_pose"][s : s + chunk])
         tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
         z = encoder.frozen_features(tac).cpu().numpy()
         if out is None:
@@ -117,7 +118,7 @@ def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames
     a = dataset.arrays
     n = a["joints"].shape[0]
     idx = np.sort(np.random.default_rng(seed).choice(n, min(n, max_frames), replace=False))
-    f = featurizer(a["joints"][idx], a["raw_force"][idx])[keys[0]].reshape(len(idx), -1)
+    f = featurizer(a["joints"][idx], a["raw_force"][idx], a["arm_pose"][idx])[keys[0]].reshape(len(idx), -1)
     enc.set_normalizer(torch.from_numpy(f.mean(0)), torch.from_numpy(f.std(0)))
 
 
@@ -234,7 +235,8 @@ def train(
                          f"{ds.arrays['privileged'].shape[-1]} dims")
 
     model = build_model(cfg, load_pretrained=ckpt is None)
-    featurizer = TactileFeaturizer(model.obs_encoder.tactile_keys, hand) if model.obs_encoder.tactile is not None else None
+    featurizer = (TactileFeaturizer(model.obs_encoder.tactile_keys, hand, cfg.tactile.frame)
+                  if model.obs_encoder.tactile is not None else None)
     if ckpt is None:
         model.normalizer.fit(ds.normalizer_data())
         if is_main:
