@@ -97,7 +97,8 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
     n = len(arrays["joints"])
     out = None
     for s in range(0, n, chunk):
-        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk], arrays["arm_pose"][s : s + chunk])
+        arm = arrays["arm_pose"][s : s + chunk] if "arm_pose" in arrays else None  # the hand frame does without
+        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk], arm)
         tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
         z = encoder.frozen_features(tac).cpu().numpy()
         if out is None:
@@ -118,7 +119,7 @@ def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames
     a = dataset.arrays
     n = a["joints"].shape[0]
     idx = np.sort(np.random.default_rng(seed).choice(n, min(n, max_frames), replace=False))
-    f = featurizer(a["joints"][idx], a["raw_force"][idx], a["arm_pose"][idx])[keys[0]].reshape(len(idx), -1)
+    f = featurizer(a["joints"][idx], a["raw_force"][idx], a["arm_pose"][idx] if "arm_pose" in a else None)[keys[0]].reshape(len(idx), -1)
     enc.set_normalizer(torch.from_numpy(f.mean(0)), torch.from_numpy(f.std(0)))
 
 
