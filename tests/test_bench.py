@@ -135,12 +135,17 @@ def test_tasks_use_their_own_demo_noise_and_count():
 
 def test_a_second_run_adds_its_cells_to_the_same_tables(tiny_run):
     cfg, out, _ = tiny_run
-    more = make_config("tiny", {"methods": ("hato",), "eval_ablations": (), "generalisation_methods": ()})
+    more = make_config("tiny", {"tasks": ("open_box",), "methods": ("hato",), "eval_ablations": (), "generalisation_methods": (),
+                                "generalisation_tasks": ()})
     summary = Bench(more, out, progress=False, log=lambda s: None).run()
-    labels = [r["label"] for r in summary["table_I"]]
-    assert "hato" in labels and "ours" in labels and "dp" in labels  # the first run's rows stay
+    rows = {r["label"]: r for r in summary["table_I"]}
+    assert summary["tasks"] == ["flip", "open_box"]
+    assert rows["hato"]["per_task"]["flip"] is None and rows["hato"]["per_task"]["open_box"]["n"] == cfg.eval_episodes
+    assert rows["ours"]["per_task"]["open_box"] is None and rows["ours"]["per_task"]["flip"] is not None  # the first run's rows stay
+    assert rows["privileged"]["per_task"]["open_box"] is not None  # the baseline rows on the added task
     assert [r["label"] for r in summary["table_III"]] == ["ours", "ours+spatial", "ours+force"]
     record = json.loads((out / "bench_config.json").read_text())
-    assert record["methods"] == ["ours", "dp", "hato"]
+    assert record["methods"] == ["ours", "dp", "hato"] and record["tasks"] == ["flip", "open_box"]
+    assert set(json.loads((out / "eval" / "experts.json").read_text())) == {"flip", "open_box"}
     with pytest.raises(ValueError, match="train_seeds"):
         Bench(make_config("tiny", {"train_seeds": (5,)}), out, progress=False, log=lambda s: None).run()

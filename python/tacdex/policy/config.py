@@ -129,7 +129,8 @@ class TactileConfig:
     # the base frame of the tactile features: "hand" (the hand's base, as published) or
     # "world" (the same features turned by the measured wrist orientation, arm_pose, so that
     # gravity keeps one direction in them whatever the wrist's tilt). The force pretraining's
-    # random base rotations make a pretrained encoder valid in either frame
+    # random base rotations make a pretrained encoder valid in either frame. On sort it did
+    # not make ours read the weight from the encoder alone (27/50 against 25/50, results/sort-frame)
     frame: str = "hand"
 
 
