@@ -1,6 +1,6 @@
 """`tacdex bench`: the whole pipeline for every method, side by side, in simulation.
 
-    tacdex bench --scale small --out results/small            # two tasks, every method (~2 h, 2 cores)
+    tacdex bench --scale small --out out/bench_small          # two tasks, Table I + baselines (104 min, 2 cores)
     tacdex bench --scale paper --out runs/paper                # all four tasks, GPU-sized settings
     tacdex bench --scale small --tasks flip --methods ours,dp --set train_steps=1000 --out runs/x
 """
