@@ -92,7 +92,8 @@ def main() -> None:
     episode = np.searchsorted(ends, np.arange(len(joints)), side="right")
     step = np.arange(len(joints)) - starts[episode]
     hand = tacdex.load_hand()
-    values = net_force_input.frame_values(hand, joints, raw, buf["arm_pose"][:])
+    arm = buf["arm_pose"][:]
+    values = net_force_input.frame_values(hand, joints, raw, arm)
 
     print(f"{buf.n_episodes} episodes, heavy {heavy[starts].mean():.2f} of them")
     for lo, hi, name in ((38, 45, "weighing, steps 38-44"), (46, 60, "carry, steps 46-59")):
@@ -109,7 +110,7 @@ def main() -> None:
         }
         for label, enc_name, ckpt in encoders:
             for frame in a.frames.split(","):
-                X = encoder_features(enc_name, ckpt, hand, joints[sel], raw[sel], buf["arm_pose"][:][sel], frame)
+                X = encoder_features(enc_name, ckpt, hand, joints[sel], raw[sel], arm[sel], frame)
                 inputs[f"encoder {label}, {frame} frame ({X.shape[1]})"] = X
         print(f"{name}: {n} frames; ridge read-out accuracy at L2 1 / 0.1 / 0.01")
         for label, X in inputs.items():

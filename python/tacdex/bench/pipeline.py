@@ -31,7 +31,7 @@ from typing import Callable, Optional
 
 from ..runstate import atomic_write_json
 from .config import PRETRAINING, BenchConfig, pretraining_name
-from .rollout import REPLAY_PREFIX, EvalJob, run_job
+from .rollout import REPLAY_PREFIX, EvalJob, run_job_in_worker
 from .schedule import Job, JobResult, run_graph
 
 DONE = "bench_done.json"
@@ -87,7 +87,7 @@ class Bench:
         return state
 
     # -- bookkeeping ---------------------------------------------------------------------
-    def _stage(self, name: str, d: Path, fn: Callable[[], dict]) -> dict:
+    def _stage(self, d: Path, fn: Callable[[], dict]) -> dict:
         """Run a stage (in a worker) and leave its marker; one already marked is not rerun."""
         found = _done(d)
         if found is not None:
@@ -99,16 +99,20 @@ class Bench:
         atomic_write_json(info, d / DONE)
         return info
 
-    def _record_time(self, name: str, seconds: float, key: str = "stages") -> None:
-        """Times go to timings.json as each job ends (in the parent, so no two processes write
-        it), and a killed run keeps them. `total_s` sums the jobs' own times (core time, as
-        jobs overlap); `wall_s` sums the wall-clock time of the runs that made the results."""
+    def _record_time(self, name: str, seconds: float) -> None:
+        """A job's seconds go to timings.json as it ends (in the parent, so no two processes
+        write it), and a killed run keeps them. `total_s` sums the jobs' own times (core
+        time, as jobs overlap)."""
+        self._update_timings(lambda t: t.__setitem__(name, seconds))
+
+    def _record_wall(self, seconds: float) -> None:
+        """`wall_s`: the wall-clock time of the runs that made the results, summed."""
+        self._update_timings(lambda t: t.__setitem__("wall_s", round(t.get("wall_s", 0.0) + seconds, 1)))
+
+    def _update_timings(self, change: Callable[[dict], None]) -> None:
         path = self.out / "timings.json"
         timings = json.loads(path.read_text()) if path.exists() else {}
-        if key == "wall":
-            timings["wall_s"] = round(timings.get("wall_s", 0.0) + seconds, 1)
-        else:
-            timings[name] = seconds
+        change(timings)
         timings["total_s"] = round(sum(v for k, v in timings.items() if k not in ("total_s", "wall_s")), 1)
         atomic_write_json(timings, path)
         self.timings = timings
@@ -142,7 +146,7 @@ class Bench:
                              progress=self.progress)
             return {"episodes": len(paths)}
 
-        return self._stage("play data", self.out / "play", make)
+        return self._stage(self.out / "play", make)
 
     def pretrain(self, name: str) -> Path:
         d = self.out / "pretrain" / name
@@ -180,7 +184,7 @@ class Bench:
             m = pretrain(pc, self.out / "play", d, hand=hand)
             return {"best": m.get("best"), "step": m.get("step")}
 
-        self._stage(f"pretrain {name}", d, make)
+        self._stage(d, make)
         return self.pretrained_path(name)
 
     def pretrained_path(self, name: str) -> Path:
@@ -204,7 +208,7 @@ class Bench:
             buf = load_mcap_dir(d, out=zarr_path, progress=self.progress)
             return {"episodes": len(rows), "steps": int(buf.n_steps), "seeds": [r["seed"] for r in rows]}
 
-        self._stage(f"demos {task}", d, make)
+        self._stage(d, make)
         return zarr_path
 
     def policy_name(self, method: str, train_seed: int) -> str:
@@ -242,7 +246,7 @@ class Bench:
                     "loss_first": hist[0][1] if hist else None, "loss_last": hist[-1][1] if hist else None,
                     "pretrained": str(ckpt) if ckpt is not None else None}
 
-        self._stage(f"train {task}/{self.policy_name(method, train_seed)}", d, make)
+        self._stage(d, make)
         return d / "policy.pt"
 
     def train_cost(self, method: str) -> float:
@@ -349,7 +353,7 @@ class Bench:
             dep = trains.get(Path(ej.policy), f"demos {ej.task}")
             label = ej.label + (f"-s{ej.train_seed}" if ej.train_seed not in (None, c.train_seeds[0]) else "")
             name = f"eval {ej.task}/{label}" + (f" ({ej.variant})" if ej.variant else "")
-            add(name, False, run_job, (ej,), (dep,), len(ej.seeds) * 3.0)  # eval_jobs left out the done ones
+            add(name, False, run_job_in_worker, (ej,), (dep,), len(ej.seeds) * 3.0)  # eval_jobs left out the done ones
         experts = self.out / "eval" / "experts.json"
         known = json.loads(experts.read_text()) if experts.exists() else {}
         add("experts on the evaluation seeds", all(t in known for t in c.tasks), self.experts, (), (), 2.0 * c.eval_episodes * len(c.tasks))
@@ -376,7 +380,7 @@ class Bench:
             run_graph(jobs, self.cfg.workers, on_done=on_done, log=self.log)
         finally:
             if jobs:
-                self._record_time("", time.perf_counter() - t0, key="wall")
+                self._record_wall(time.perf_counter() - t0)
         if stop_after is not None:
             return None
         summary = write_report(self.out, covered, self.experts(covered.tasks), self.timings)

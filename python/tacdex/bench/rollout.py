@@ -156,7 +156,8 @@ def run_job(job: EvalJob) -> dict:
     return result
 
 
-def _worker(job: EvalJob) -> dict:
+def run_job_in_worker(job: EvalJob) -> dict:
+    """`run_job` in a worker process: MuJoCo renders offscreen (EGL) unless told otherwise."""
     os.environ.setdefault("MUJOCO_GL", "egl")
     return run_job(job)
 
@@ -164,6 +165,8 @@ def _worker(job: EvalJob) -> dict:
 def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[dict]:
     """Run the jobs in `workers` processes (spawned: MuJoCo's GL contexts and torch's thread
     pools do not survive fork), longest first; results in the jobs' order."""
+    from .schedule import Job, run_graph
+
     if not jobs:
         return []
     bar = None
@@ -171,30 +174,17 @@ def run_jobs(jobs: list[EvalJob], workers: int, progress: bool = True) -> list[d
         from tqdm.auto import tqdm
 
         bar = tqdm(total=sum(len(j.seeds) for j in jobs), desc="evaluate", unit="ep", dynamic_ncols=True)
-    results: dict[int, dict] = {}
-    try:
-        if workers <= 1:
-            for i, job in enumerate(jobs):
-                results[i] = run_job(job)
-                if bar is not None:
-                    bar.update(len(job.seeds))
-                    bar.set_postfix_str(f"{job.task}/{job.label} {results[i]['successes']}/{results[i]['n']}")
-        else:
-            import multiprocessing as mp
 
-            with mp.get_context("spawn").Pool(workers) as pool:
-                pending = {pool.apply_async(_worker, (job,)): i for i, job in enumerate(jobs)}
-                while pending:
-                    done = [r for r in pending if r.ready()]
-                    for r in done:
-                        i = pending.pop(r)
-                        results[i] = r.get()  # re-raises a worker's exception here
-                        if bar is not None:
-                            bar.update(len(jobs[i].seeds))
-                            bar.set_postfix_str(f"{jobs[i].task}/{jobs[i].label} {results[i]['successes']}/{results[i]['n']}")
-                    if not done:
-                        time.sleep(0.2)
+    def on_done(r) -> None:
+        if bar is not None:
+            job = jobs[int(r.name)]
+            bar.update(len(job.seeds))
+            bar.set_postfix_str(f"{job.task}/{job.label} {r.value['successes']}/{r.value['n']}")
+
+    graph = [Job(str(i), run_job_in_worker if workers > 1 else run_job, (job,), cost=len(job.seeds)) for i, job in enumerate(jobs)]
+    try:
+        done = run_graph(graph, workers, on_done=on_done, log=lambda line: None)
     finally:
         if bar is not None:
             bar.close()
-    return [results[i] for i in range(len(jobs))]
+    return [done[str(i)].value for i in range(len(jobs))]

@@ -24,6 +24,7 @@ import tacdex_core
 
 from ..tactile import HandLike, as_hand, hand_source
 from . import net_force_input
+from .config import TACTILE_FRAMES
 from .vision import build_vision
 
 
@@ -60,8 +61,8 @@ class TactileFeaturizer:
     load one."""
 
     def __init__(self, keys: Sequence[str], hand: HandLike = None, frame: str = "hand"):
-        if frame not in ("hand", "world"):
-            raise ValueError(f"tactile frame must be 'hand' or 'world', got {frame!r}")
+        if frame not in TACTILE_FRAMES:
+            raise ValueError(f"tactile frame must be {' or '.join(map(repr, TACTILE_FRAMES))}, got {frame!r}")
         self.keys = tuple(keys)
         self.frame = frame
         self._source = hand if not isinstance(hand, tacdex_core.Hand) else None
@@ -81,10 +82,6 @@ class TactileFeaturizer:
     def __getstate__(self):  # DataLoader workers / pickling: reload the hand there
         source = self._source if self._hand is None else hand_source(self._hand)
         return {"keys": self.keys, "frame": self.frame, "_source": source, "_hand": None}
-
-    def __setstate__(self, state):
-        state.setdefault("frame", "hand")
-        self.__dict__.update(state)
 
     def __call__(self, joints: np.ndarray, raw_force: np.ndarray, arm_pose: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
         """`arm_pose` (N, 7): the measured wrist position and wxyz quaternion, which the
