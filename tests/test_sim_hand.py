@@ -11,10 +11,11 @@ import pytest
 import tacdex
 import tacdex_core
 from tacdex.sim import HandSim, SimConfig, TaxelConfig, TaxelModel, load_layout
+from tacdex.sim.model import pad_vertices, taxel_normals
 from tacdex.sim.probe import press
 
 NOISELESS = TaxelConfig(noise_counts=0.0)
-STIFF = SimConfig(kp=30.0)  # servos stiff enough that the press lands where it is aimed
+STIFF = SimConfig(kp=30.0)  # stiff servos, which these tests were written with (the probe holds the pressed link itself)
 
 
 @pytest.fixture(scope="module")
@@ -78,6 +79,38 @@ def test_known_press_gives_expected_counts(sensor):
     np.testing.assert_allclose(r.taxel_forces.reshape(8, 15, 3)[s].sum(axis=0), r.pad_forces[s], atol=1e-9)
     assert r.pad_forces[s][0] == pytest.approx(force, rel=0.05)
     r.sim.close()
+
+
+def test_pad_surface_passes_through_every_taxel(layout):
+    """Each taxel's tangent plane has the whole pad on its inner side, so the taxel is on the
+    pad's surface (issue 16: the tips' distal taxels were up to 1.4 mm inside it)."""
+    cfg = SimConfig()
+    for t in sorted(set(layout.types)):
+        taxels = layout.taxels[layout.types.index(t)]
+        verts = pad_vertices(taxels, cfg.pad_margin_m, cfg.pad_depth_m)
+        n = taxel_normals(taxels)
+        assert np.einsum("vkc,kc->vk", verts[:, None, :] - taxels[None], n).max() <= 1e-9, t
+        assert (n[:, 0] < -0.7).all() and np.allclose(np.linalg.norm(n, axis=1), 1.0)
+
+
+@pytest.mark.parametrize("sensor", ["index_pulp", "middle_tip"])
+def test_press_peaks_on_every_pressed_taxel(sensor):
+    """Issue 16: at the default (compliant) servos a press landed 2-3 mm proximally of the
+    aimed taxel and peaked on the one before it. Every taxel of a pulp and a tip, 3 N: the pressed
+    taxel reads strictly the most, the normal counts sum to the press's component along the
+    sensor's normal axis (same tolerance as test_known_press_gives_expected_counts), and the
+    contact carries the press along its axis within 5 %."""
+    force = 3.0
+    for k in range(15):
+        r = press(sensor, force, taxel=k, taxel_config=NOISELESS)
+        s, sim = r.sensor, r.sim
+        normal = r.counts.reshape(8, 15, 3)[s, :, 2]
+        assert normal.argmax() == k and (np.delete(normal, k) < normal[k]).all(), (k, normal)
+        rot = sim.data.xmat[sim.sensor_bodies[s]].reshape(3, 3)
+        axis = rot.T @ -r.normal_world  # link axes; x is the normal count axis
+        assert abs(normal.sum() - force * axis[0] / 0.1) <= 7.5 + 0.05 * force / 0.1, (k, normal.sum())
+        assert r.pad_forces[s] @ axis == pytest.approx(force, rel=0.05), k
+        sim.close()
 
 
 @pytest.mark.parametrize("finger", ["index", "thumb"])

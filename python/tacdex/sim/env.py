@@ -102,7 +102,7 @@ class HandSim:
                 self.hand_bodies.add(b)
         self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
         self._f6 = np.zeros(6)
-        self._scratch: mujoco.MjData | None = None  # fk_taxels' kinematics copy, made on first use
+        self._scratch: mujoco.MjData | None = None  # fk's kinematics copy, made on first use
         self.reset()
 
     # ---- state -----------------------------------------------------------------------
@@ -248,9 +248,10 @@ class HandSim:
         b = self.model.body(name).id
         return self.data.xpos[b].copy(), self.data.xquat[b].copy()
 
-    def fk_taxels(self, wrist_pos, wrist_quat, joints) -> np.ndarray:
-        """World taxel positions (120,3) for a wrist pose and joints (driver order), by
-        kinematics on a scratch copy (the simulation state is untouched)."""
+    def fk(self, wrist_pos, wrist_quat, joints) -> mujoco.MjData:
+        """Kinematics for a wrist pose and joints (driver order) on a scratch copy, which the
+        next call overwrites (the simulation state is untouched). After a step, `data`'s own
+        poses are those of the step's start, a step behind the joints the driver reports."""
         if self._scratch is None:
             self._scratch = mujoco.MjData(self.model)
         d = self._scratch
@@ -259,7 +260,11 @@ class HandSim:
         d.qpos[self.wrist_qpos + 3 : self.wrist_qpos + 7] = np.asarray(wrist_quat, float) / np.linalg.norm(wrist_quat)
         d.qpos[self.joint_qpos] = joints
         mujoco.mj_kinematics(self.model, d)
-        return d.site_xpos[self.taxel_sites].copy()
+        return d
+
+    def fk_taxels(self, wrist_pos, wrist_quat, joints) -> np.ndarray:
+        """World taxel positions (120,3) for a wrist pose and joints (driver order)."""
+        return self.fk(wrist_pos, wrist_quat, joints).site_xpos[self.taxel_sites].copy()
 
     def driver_vector(self, urdf_values: dict[str, float], default: float = 0.0) -> np.ndarray:
         """A (16,) driver-order vector from {URDF joint name: value}."""

@@ -9,6 +9,8 @@ overridable.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import itertools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -46,13 +48,19 @@ class SimConfig:
     # Wrist: a mocap target welded to the palm (the arm's end-effector control).
     wrist_solref: tuple[float, float] = (0.01, 1.0)
     gravity_compensation: bool = True  # the arm and servos hold the hand's own weight
-    # Pads: PaXini elastomer, modelled as a convex shell through the taxel table.
+    # Pads: PaXini elastomer, modelled as a convex shell through the taxel table (every taxel
+    # on its outer surface, see pad_vertices).
     pad_friction: float = 1.0
     pad_solref: tuple[float, float] = (0.008, 1.0)
     pad_solimp: tuple[float, float, float] = (0.9, 0.97, 0.002)
     pad_margin_m: float = 0.0022  # how far the pad reaches past its outermost taxels
     pad_depth_m: float = 0.006  # pad thickness behind the taxel surface (into the link)
     tip_box_trim_m: float = 0.005  # shorten fingertip collision boxes distally by this
+    # A fingertip box that stands out of its pad is sunk this far under it: about as deep as
+    # a 10 N press sinks into the pad (1.3 mm). The index, middle and ring boxes stood 0.7 mm
+    # out by the distal row (taxels 4 and 14) and took over a third of a press there. (Trimming
+    # them further distally instead costs the flip expert: 188/200 at 8 mm.)
+    tip_box_clearance_m: float = 0.0013
     # Camera: the paper's diagonal view of the workspace.
     width: int = 96
     height: int = 96
@@ -116,18 +124,77 @@ def load_layout(hand: str | Path = "leap_paxini") -> SensorLayout:
     )
 
 
+def taxel_normals(taxels: np.ndarray, tol: float = 1e-9) -> np.ndarray:
+    """Outward normals (N,3) of a pad's outer surface at its taxels (sensor frame, unit).
+
+    The outer surface is the convex hull of the taxels seen from -x (the backing closes it
+    towards +x). A taxel's normal is the mean of the distinct hull faces that pass through
+    it: its plane has every taxel on its inner side, so a sphere pressed along it touches
+    the taxel itself, also on the tips' curved distal end, where -x is not the normal."""
+    t = np.asarray(taxels, dtype=np.float64)
+    i, j, k = _triples(len(t))
+    n = np.cross(t[j] - t[i], t[k] - t[i])
+    n *= -np.sign(n[:, :1])  # outward is -x
+    length = np.linalg.norm(n, axis=1)
+    keep = (length > 0) & (-n[:, 0] > 1e-6 * length)  # not degenerate, not a side wall
+    n = n[keep] / length[keep, None]
+    d = np.einsum("fc,fc->f", n, t[i[keep]])
+    faces = (t @ n.T - d <= tol).all(axis=0)  # every taxel on the inner side
+    # coplanar taxels give the same face from several triples: count each plane once
+    planes = np.unique(np.round(np.c_[n[faces], d[faces]], 9), axis=0)
+    through = np.abs(t @ planes[:, :3].T - planes[:, 3]) <= tol  # (N, planes)
+    if not through.any(axis=1).all():
+        raise ValueError(f"taxels {np.flatnonzero(~through.any(axis=1)).tolist()} lie inside their pad's convex outer surface, so no pad can pass through them")
+    m = through @ planes[:, :3]
+    return m / np.linalg.norm(m, axis=1, keepdims=True)
+
+
+@functools.lru_cache(maxsize=None)
+def _triples(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return tuple(np.array(list(itertools.combinations(range(n), 3))).T)
+
+
+def box_proud_of_pad(center: np.ndarray, half: np.ndarray, taxels: np.ndarray) -> float:
+    """How far (m) the -x face of a box (centre and half sizes in the sensor frame) stands out
+    of the pad's outer surface, over the span of the taxels.
+
+    The pad lies inside every taxel's tangent plane, so the planes bound its surface from
+    outside: a positive value is a box that surely breaks through, a negative one a box at
+    most that far under the surface (between and past the taxels the surface can lie deeper
+    than the planes)."""
+    t = np.asarray(taxels, dtype=np.float64)
+    n = taxel_normals(t)
+    lo, hi = center - half, center + half
+    y0, y1 = max(lo[1], t[:, 1].min()), min(hi[1], t[:, 1].max())
+    z = np.unique(t[:, 2])
+    z = z[(z >= lo[2]) & (z <= hi[2])]
+    if y0 > y1 or len(z) == 0:
+        return -np.inf  # the box is not under the taxels
+    y = np.linspace(y0, y1, 200)
+    yz = np.stack(np.meshgrid(y, z), -1).reshape(-1, 2)
+    # each tangent plane's x at (y, z): n . (p - t_k) = 0
+    plane_x = t[None, :, 0] - np.einsum("pkc,kc->pk", yz[:, None, :] - t[None, :, 1:], n[:, 1:]) / n[None, :, 0]
+    return float((plane_x.max(axis=1) - lo[0]).max())
+
+
 def pad_vertices(taxels: np.ndarray, margin: float, depth: float) -> np.ndarray:
     """Vertices (sensor frame) of a convex pad whose outer (-x) surface passes through the
     taxels and reaches `margin` past the outermost ones; `depth` of backing towards +x.
 
     The sensor's outward normal is -x (taxels sit at x ~ -3 mm): the backing goes to +x,
-    into the link."""
-    pts = [taxels]
-    for d in ((0, margin, 0), (0, -margin, 0), (0, 0, margin), (0, 0, -margin)):
-        pts.append(taxels + np.asarray(d))
-    outer = np.concatenate(pts)
+    into the link. The margin points start `margin` away along sensor y and z and sink
+    towards +x until they are under every taxel's tangent plane: on a curved pad (the tips'
+    distal end) a point shifted along y alone stands proud of the surface, and the hull
+    would bury the taxels next to it (up to 1.4 mm deep) and carry the contacts off them."""
+    t = np.asarray(taxels, dtype=np.float64)
+    normals = taxel_normals(t)
+    steps = np.array([(0, margin, 0), (0, -margin, 0), (0, 0, margin), (0, 0, -margin)])
+    rim = (t[:, None, :] + steps[None]).reshape(-1, 3)
+    above = np.einsum("pkc,kc->pk", rim[:, None, :] - t[None], normals)  # > 0: outside taxel k's plane
+    rim[:, 0] += np.maximum(above / -normals[:, 0], 0.0).max(axis=1)
+    outer = np.concatenate([t, rim])
     back = outer.copy()
-    back[:, 0] = taxels[:, 0].max() + depth
+    back[:, 0] = t[:, 0].max() + depth
     return np.concatenate([outer, back])
 
 
@@ -197,12 +264,20 @@ def build_spec(config: SimConfig | None = None, layout: SensorLayout | None = No
         assert joint is not None
 
     # The description's fingertip boxes reach past the tip pads' wrap-around end: shorten
-    # them distally (-y in these links) so the pad is what touches first.
+    # them distally (-y in these links) so the pad is what touches first. Where a box still
+    # stands out of a pad on it (by the distal row of the index, middle and ring tips), sink
+    # its pad side (-x) under that pad.
     for link in {l for l, t in zip(lay.links, lay.types) if t.endswith("tip")}:
+        pads = [s for s, l in enumerate(lay.links) if l == link]
         for g in spec.body(link).geoms:
             if g.type == mujoco.mjtGeom.mjGEOM_BOX:
                 g.size = [g.size[0], g.size[1] - cfg.tip_box_trim_m / 2, g.size[2]]
                 g.pos = [g.pos[0], g.pos[1] + cfg.tip_box_trim_m / 2, g.pos[2]]
+                out = max(box_proud_of_pad(np.asarray(g.pos) - lay.origins[s], np.asarray(g.size), lay.taxels[s]) for s in pads)
+                if out > 0:
+                    sink = out + cfg.tip_box_clearance_m
+                    g.size = [g.size[0] - sink / 2, g.size[1], g.size[2]]
+                    g.pos = [g.pos[0] + sink / 2, g.pos[1], g.pos[2]]
 
     # Pads and taxel sites at the published sensor poses.
     meshes = {}

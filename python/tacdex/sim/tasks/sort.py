@@ -95,7 +95,9 @@ def vertical_load(sim: HandSim, counts: np.ndarray, contact_counts: float = 5.0)
     c = np.asarray(counts, float).reshape(len(lay.names), -1, 3).sum(axis=1)  # per pad, sensor axes
     c[c[:, 2] < contact_counts] = 0.0
     f_link = np.einsum("sij,sj->si", lay.force_axes, c) * lay.newtons_per_count[:, None]
-    rot = sim.data.xmat[sim.sensor_bodies].reshape(-1, 3, 3)
+    # the measured wrist and joints' kinematics, as a policy's featurizer computes it: the
+    # sim's own link poses lag the reported joints by a step (up to 3 mN, 0.4 %, in the grasp)
+    rot = sim.fk(*sim.wrist_pose(), sim.joints()).xmat[sim.sensor_bodies].reshape(-1, 3, 3)
     f_world = np.einsum("sij,sj->si", rot, f_link)  # force the block exerts on each pad
     return float(-f_world[:, 2].sum())
 
