@@ -9,6 +9,10 @@ decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation
 * ``ours``: dense block attention over the fixed hand graph + exact partial re-encoding
   (the defaults of ``tacdex pretrain``), all GAT layers in one fused autograd Function
   (chunked over blocks, hand-written backward);
+* ``ours, torch's BLAS only``: the same with the net-force head's products in torch's BLAS
+  whatever the CPU (``tacdex.models.blas``: at 1 thread each product runs by default on
+  whichever of torch's BLAS and numpy's OpenBLAS measured faster for its shape; on AMD CPUs
+  that is OpenBLAS, MKL being slower there; with more threads it is torch's);
 * ``ours, layer by layer``: the same without the fused Function (``encoder.fused = False``,
   the previous default), the side-by-side baseline for it;
 * ``ours, full re-encode``: the dense path without the partial re-encoding;
@@ -56,8 +60,11 @@ def make_data(hand, n_frames: int):
     return f["canonical"], f["net_force"]
 
 
-def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False, fused=True):
+def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False, fused=True,
+                blas="auto"):
+    from tacdex.models import blas as blas_mod
     from tacdex.pretrain.augment import random_rotations, rotate_features
+    blas_mod.set_backend(blas)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=fused or None)
     gen = torch.Generator().manual_seed(0)
     rng = np.random.default_rng(0)
@@ -83,9 +90,66 @@ def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp3
         if s >= warmup:
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
+    blas_mod.set_backend("auto")
     med = statistics.median(times)
     return {"name": name, "s_per_step": med, "graphs_per_s": batch / med, "best_graphs_per_s": batch / min(times),
             "cpu_s_per_step": statistics.median(cpu)}
+
+
+def gemm_rate(reps: int = 3) -> dict:
+    """GFLOPS of an fp32 matmul at the net-force head's forward shape, the largest and most
+    efficient GEMM of the step, in torch's BLAS and in OpenBLAS as tacdex.models.blas calls it
+    (best of ``reps`` each): the floor is computed at the faster."""
+    from tacdex.models import blas
+    a, w = torch.randn(512, 15360), torch.randn(960, 15360)
+    rates = {}
+    for name in ("torch", "openblas"):
+        blas.set_backend(name)
+        blas.mm(a, w.T)
+        best = float("inf")
+        for _ in range(reps):
+            t0 = time.perf_counter()
+            blas.mm(a, w.T)
+            best = min(best, time.perf_counter() - t0)
+        rates[name] = 2 * 512 * 15360 * 960 / best / 1e9
+    blas.set_backend("auto")
+    return rates
+
+
+def step_gflop(model, x_all, nf_all, batch) -> float:
+    """Matrix-product GFLOP of one training step (forward and backward), as torch's flop
+    counter sees the ATen calls (the fused GAT's hand-written backward included). The
+    elementwise work is left out: this is the floor's numerator."""
+    from torch.utils.flop_counter import FlopCounterMode
+    from tacdex.models import blas
+    x, nf = torch.from_numpy(x_all[:batch]), torch.from_numpy(nf_all[:batch])
+    counter = FlopCounterMode(display=False)
+    blas.set_backend("torch")  # (the counter sees ATen's products only, not OpenBLAS's)
+    with counter:
+        model(x, nf, generator=torch.Generator().manual_seed(0)).loss.backward()
+    blas.set_backend("auto")
+    model.zero_grad(set_to_none=True)
+    return counter.get_total_flops() / 1e9
+
+
+def print_floor(rows, gflop, rate, pyg_s):
+    """Each row against its own floor (its matrix products at the measured GEMM rate), and
+    whether this CPU can reach 5x the reference at all."""
+    print(f"\nfloor: a step's matrix products at the best GEMM rate measured in this run, {rate:.0f} GFLOPS (torch's "
+          "BLAS or OpenBLAS, before or after the rows; the elementwise work and smaller, slower GEMMs on top make it a "
+          "bound no path reaches)")
+    for r in rows:
+        if r["name"] in gflop:
+            floor = gflop[r["name"]] / rate
+            print(f"  {r['name']:46s} {gflop[r['name']]:6.1f} GFLOP  floor {floor:6.3f} s  at {r['s_per_step'] / floor:5.2f}x "
+                  "the floor")
+    ours = rows[0]
+    ours_floor = gflop[ours["name"]] / rate
+    print(f"  ours within 1.5x of its floor: {'MET' if ours['s_per_step'] <= 1.5 * ours_floor else 'NOT MET'} "
+          f"({ours['s_per_step'] / ours_floor:.2f}x)")
+    if pyg_s:
+        print(f"  5x the PyG reference is {pyg_s / 5:.3f} s a step; ours' floor here is {ours_floor:.3f} s, so this CPU "
+              f"allows at most {pyg_s / ours_floor:.2f}x at this GEMM rate")
 
 
 def bench_infer(fn, reps=200):
@@ -126,15 +190,12 @@ def main(argv=None) -> int:
     print(f"torch {torch.__version__}, {args.threads} threads, {os.cpu_count()} CPUs; batch {args.batch}; "
           f"{args.steps} timed steps after {args.warmup} warm-up; load average before {loadavg()}")
 
-    a, w = torch.randn(512, 15360), torch.randn(960, 15360)
-    a @ w.T
-    t0 = time.perf_counter()
-    for _ in range(3):
-        a @ w.T
-    gflops = 3 * 2 * 512 * 15360 * 960 / (time.perf_counter() - t0) / 1e9
-    print(f"machine state: fp32 matmul 512x15360x960 at {gflops:.0f} GFLOPS now ({args.threads} threads; quiet "
-          f"machines gave 234-298 on the Xeon of sessions 5-12 and 125 on the AVX2 EPYC of session 13: lower "
-          f"than the CPU's quiet figure means other work holds the cores)")
+    rates_before = gemm_rate()
+    gflops_before = max(rates_before.values())
+    print(f"machine state: fp32 matmul 512x15360x960 (the net-force head's) at {rates_before['torch']:.0f} GFLOPS "
+          f"in torch's BLAS, {rates_before['openblas']:.0f} in OpenBLAS on one thread, now "
+          f"({args.threads} threads; quiet machines gave 234-298 on the Xeon of sessions 5-12 and 125-150 on the AVX2 "
+          f"EPYC of sessions 13-16: lower than the CPU's quiet figure means other work holds the cores)")
     rows = []
 
     def pre(backend="dense", fast=True, compile=False, fused=True):
@@ -147,6 +208,8 @@ def main(argv=None) -> int:
         return m
 
     rows.append(bench_train("ours (dense + partial re-encode)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup))
+    rows.append(bench_train("ours, torch's BLAS only", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
+                            blas="torch"))
     rows.append(bench_train("ours, layer by layer (not fused)", pre(fused=False), x_all, nf_all, args.batch, args.steps,
                             args.warmup))
     rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
@@ -161,6 +224,9 @@ def main(argv=None) -> int:
     if not args.skip_pyg:
         rows.append(bench_train("PyG reference (GATConv + Batch collation)", pre("pyg", False), x_all, nf_all,
                                 args.batch, max(2, args.steps // 2), 1, collate_pyg=True, fused=False))
+    from tacdex.models import blas as blas_mod
+    print("net-force head products, BLAS measured fastest per shape (M, K, N, a transposed, b transposed; measured at "
+          "1 thread only): " + (", ".join(f"{k}: {v}" for k, v in blas_mod.choices().items()) or "none, torch's BLAS"))
     ours = rows[0]["graphs_per_s"]
     pyg = next((r["graphs_per_s"] for r in rows if r["name"].startswith("PyG")), None)
     print("\npretraining step (batch %d, published model size)" % args.batch)
@@ -176,6 +242,11 @@ def main(argv=None) -> int:
               f"({ours / pyg:.2f}x)")
     else:
         print("(no verdict without the PyG reference row: --skip-pyg)")
+    rate = max(gflops_before, *gemm_rate().values())
+    gflop = {rows[0]["name"]: step_gflop(pre(), x_all, nf_all, args.batch)}
+    if pyg:
+        gflop[rows[-1]["name"]] = step_gflop(pre("pyg", False), x_all, nf_all, args.batch)
+    print_floor(rows, gflop, rate, args.batch / pyg if pyg else None)
 
     print("\none-frame inference (median / best of 200, ms)")
     enc = GATEncoder(edge_index=ei).eval()

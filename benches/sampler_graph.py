@@ -76,6 +76,13 @@ def optimized_node_count(graph: bytes) -> int:
         return len(onnx.load(path).graph.node)
 
 
+def weight_mb(unet: torch.nn.Module) -> float:
+    """MB of the convolution weights one U-Net step reads (the step embedding and the FiLM
+    linears run once a sample, before the loop)."""
+    return sum(m.weight.numel() * m.weight.element_size() for m in unet.modules()
+               if isinstance(m, (torch.nn.Conv1d, torch.nn.ConvTranspose1d))) / 1e6
+
+
 def op_profile(graph: bytes, feed: dict, runs: int = 10) -> list:
     with tempfile.TemporaryDirectory() as d:
         s = session(graph, profile_prefix=os.path.join(d, "prof"))
@@ -123,8 +130,14 @@ def main():
         r = np.median(wall["conv nodes"]) / np.median(wall["time-major"])
         print(f"{method:8s} conv nodes / time-major (wall p50): {r:.2f}x")
         if args.profile:
-            for op, n, ms in op_profile(graphs["time-major"], feed)[:12]:
+            prof = op_profile(graphs["time-major"], feed)
+            for op, n, ms in prof[:12]:
                 print(f"    {op:24s} {n:5d} nodes/run {ms:7.2f} ms/run")
+            products = sum(ms for op, _, ms in prof if op in ("Gemm", "MatMul"))
+            mb = weight_mb(loop.unet) * len(loop.timesteps)
+            print(f"    the matrix products alone (Gemm, MatMul): {products:.1f} ms/run, reading {mb:.0f} MB of U-Net "
+                  f"weights a run ({mb / products:.1f} GB/s): the loop's floor with this engine, whatever the other "
+                  f"{sum(n for op, n, _ in prof if op not in ('Gemm', 'MatMul'))} nodes cost")
     print(f"ms throughout (one DDIM loop of 16 U-Net steps at batch 1); load average after: {os.getloadavg()}")
 
 

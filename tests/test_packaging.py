@@ -17,7 +17,7 @@ DISTRIBUTION = {"PIL": "pillow", "torch_geometric": "torch-geometric", "numpy": 
                 "mcap": "mcap", "zarr": "zarr", "pyarrow": "pyarrow", "transformers": "transformers",
                 "rerun": "rerun-sdk", "rerun_cli": "rerun-sdk", "av": "av",
                 "dynamixel_sdk": "dynamixel-sdk", "serial": "pyserial", "dex_retargeting": "dex-retargeting",
-                "onnxruntime": "onnxruntime"}
+                "onnxruntime": "onnxruntime", "threadpoolctl": "threadpoolctl"}
 BUILD_ONLY = {"maturin"}
 
 

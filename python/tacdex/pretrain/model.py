@@ -28,6 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from ..models.blas import BlasLinear
 from ..models.encoders import gat_feature_dim
 from ..models.gat import GATEncoder
 from ..tactile import HandLike, as_hand
@@ -79,7 +80,8 @@ class ForcePretrainer(nn.Module):
                 self.decoder.compile_dense()
         if self.use_nf:
             hid = num_nodes * d // 16
-            self.nf_head = nn.Sequential(nn.Linear(num_nodes * d, hid), nn.PReLU(), nn.Linear(hid, 3))
+            # (BlasLinear: the step's largest products, on the faster of torch's BLAS and OpenBLAS)
+            self.nf_head = nn.Sequential(BlasLinear(num_nodes * d, hid), nn.PReLU(), nn.Linear(hid, 3))
 
     # ------------------------------------------------------------------ pieces
     def sample_mask(self, batch: int, generator: Optional[torch.Generator] = None, device=None) -> torch.Tensor:

@@ -1,0 +1,139 @@
+"""A float32 Linear whose three products may run on numpy's OpenBLAS instead of torch's BLAS.
+
+The pretraining step's largest products are the net-force head's first Linear (512 x 15360 x
+960, forward and both gradients: 45 of the step's 65 GFLOP). torch's CPU wheels do them in
+MKL, which on AMD CPUs runs well below OpenBLAS: on the AVX2 EPYC of session 16 the three
+ran at 126-151 GFLOPS in MKL against 176-187 in numpy's OpenBLAS (2 threads), 67-77
+against 93-95 at 1 thread.
+
+Only single-threaded runs use OpenBLAS (torch at 1 thread, as the bench's pretraining jobs
+run): there a step ran 1.08-1.09x faster (benches/pretrain.py, same run). With more threads
+torch's BLAS stays. OpenBLAS's own threads spin for a while after each call, and torch's next
+parallel operation then waits for the cores they hold (torch's next GEMM ran 60x slower);
+splitting the rows over Python threads, one single-threaded OpenBLAS call each, avoided that
+but was slower in the step at 2 threads on a loaded machine (0.867 against 0.817 s).
+
+Which BLAS a shape uses is measured once per process and shape (both run the actual product
+a few times, interleaved; the faster is kept), so a CPU where MKL is the faster keeps MKL.
+Only 2-D float32 CPU inputs outside autocast take this path; everything else is
+`nn.Linear`'s.
+"""
+from __future__ import annotations
+
+import time
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+
+BACKENDS = ("auto", "torch", "openblas")
+_backend = "auto"
+_choices: dict = {}   # (M, K, N, a transposed, b transposed) -> "torch" | "openblas"
+
+
+def set_backend(name: str) -> None:
+    """"auto" (measured per shape, the default), or always "torch" / "openblas" (for
+    side-by-side benchmarks and tests)."""
+    global _backend
+    if name not in BACKENDS:
+        raise ValueError(f"BLAS backend must be one of {', '.join(BACKENDS)}, got {name!r}")
+    _backend = name
+
+
+def choices() -> dict:
+    """The measured choice per product shape so far: {(M, K, N, ta, tb): backend}."""
+    return dict(_choices)
+
+
+_UNSET = object()
+_controller = _UNSET
+
+
+def _openblas():
+    """numpy's OpenBLAS as a threadpoolctl controller (None where numpy has no OpenBLAS)."""
+    global _controller
+    if _controller is _UNSET:
+        from threadpoolctl import ThreadpoolController
+        ctl = ThreadpoolController().select(internal_api="openblas")
+        _controller = ctl if ctl.lib_controllers else None
+    return _controller
+
+
+def _openblas_mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a (M, K) @ b (K, N) in OpenBLAS on the calling thread (its own threads held at one)."""
+    out = torch.empty(a.shape[0], b.shape[1], dtype=torch.float32)
+    with _openblas().limit(limits=1):
+        np.matmul(a.detach().numpy(), b.detach().numpy(), out=out.numpy())
+    return out
+
+
+def _choose(a: torch.Tensor, b: torch.Tensor) -> str:
+    key = (a.shape[0], a.shape[1], b.shape[1], a.stride(0) == 1, b.stride(0) == 1)
+    choice = _choices.get(key)
+    if choice is None:
+        if _openblas() is None:
+            choice = "torch"
+        else:
+            # interleaved, best of 3 each: the machine is shared, and a product here is 0.1 s
+            best = {"torch": float("inf"), "openblas": float("inf")}
+            runs = {"torch": lambda: torch.mm(a.detach(), b.detach()), "openblas": lambda: _openblas_mm(a, b)}
+            for _ in range(3):
+                for name, run in runs.items():
+                    t0 = time.perf_counter()
+                    run()
+                    best[name] = min(best[name], time.perf_counter() - t0)
+            choice = min(best, key=best.get)
+        _choices[key] = choice
+    return choice
+
+
+def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
+    """a @ b for 2-D float32 CPU tensors: "auto" takes OpenBLAS for a single-threaded torch
+    where it measured faster for the shape, torch's BLAS otherwise."""
+    if _backend == "auto":
+        backend = _choose(a, b) if torch.get_num_threads() == 1 else "torch"
+    else:
+        backend = _backend
+    if backend == "openblas" and _openblas() is not None:
+        return _openblas_mm(a, b)
+    return torch.mm(a.detach(), b.detach())
+
+
+class _LinearFunction(torch.autograd.Function):
+    @staticmethod
+    def forward(ctx, x, weight, bias):
+        ctx.save_for_backward(x, weight)
+        ctx.has_bias = bias is not None
+        y = mm(x, weight.t())
+        return y.add_(bias) if bias is not None else y
+
+    @staticmethod
+    def backward(ctx, g):
+        x, weight = ctx.saved_tensors
+        g = g.contiguous()
+        gx = mm(g, weight) if ctx.needs_input_grad[0] else None
+        gw = mm(g.t(), x) if ctx.needs_input_grad[1] else None
+        gb = g.sum(0) if ctx.has_bias and ctx.needs_input_grad[2] else None
+        return gx, gw, gb
+
+
+class BlasLinear(nn.Linear):
+    """`nn.Linear` (same parameters and state dict) whose products go through `mm` for 2-D
+    float32 CPU inputs outside autocast; any other input takes `nn.Linear`'s path."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if _takes_blas_path(x, self.weight) and _backend != "torch":
+            return _LinearFunction.apply(x, self.weight, self.bias)
+        return super().forward(x)
+
+
+def _takes_blas_path(x: torch.Tensor, weight: torch.Tensor) -> bool:
+    return (x.dim() == 2 and x.device.type == "cpu" and x.dtype == torch.float32 and weight.dtype == torch.float32
+            and not torch.is_autocast_enabled("cpu"))
+
+
+def backend_of(layer: nn.Module, batch: int) -> Optional[str]:
+    """The BLAS "auto" measured fastest for the forward product of `layer` at `batch` rows
+    (None before a single-threaded step has run it)."""
+    return _choices.get((batch, layer.in_features, layer.out_features, False, True))

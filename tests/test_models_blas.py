@@ -1,0 +1,99 @@
+"""tacdex.models.blas: BlasLinear is nn.Linear whichever BLAS runs its products (the speed is
+measured by benches/pretrain.py, not asserted here)."""
+from __future__ import annotations
+
+import pytest
+import torch
+import torch.nn as nn
+from threadpoolctl import threadpool_info
+
+from tacdex.models import blas
+
+
+@pytest.fixture(autouse=True)
+def auto_backend():
+    yield
+    blas.set_backend("auto")
+
+
+def pair(seed: int = 0, n_in: int = 300, n_out: int = 40):
+    torch.manual_seed(seed)
+    ref = nn.Linear(n_in, n_out)
+    ours = blas.BlasLinear(n_in, n_out)
+    ours.load_state_dict(ref.state_dict())
+    return ref, ours
+
+
+def run(layer, x, g):
+    x = x.clone().requires_grad_(True)
+    y = layer(x)
+    y.backward(g)
+    return y.detach(), x.grad, layer.weight.grad, layer.bias.grad
+
+
+def openblas_threads() -> list:
+    return [i["num_threads"] for i in threadpool_info() if i["internal_api"] == "openblas"]
+
+
+@pytest.mark.parametrize("backend", ["openblas", "torch", "auto"])
+@pytest.mark.parametrize("threads", [1, 2])
+def test_same_values_and_gradients_as_linear(backend, threads):
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        blas.set_backend(backend)
+        ref, ours = pair()
+        x, g = torch.randn(65, 300), torch.randn(65, 40)  # odd rows: the split over threads is uneven
+        for want, got in zip(run(ref, x, g), run(ours, x, g)):
+            torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5)
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_openblas_threads_are_left_as_found():
+    before = openblas_threads()
+    blas.set_backend("openblas")
+    ref, ours = pair()
+    run(ours, torch.randn(8, 300), torch.randn(8, 40))
+    assert openblas_threads() == before
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_auto_measures_single_threaded_products_once(threads):
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        blas.set_backend("auto")
+        n_in = 300 + threads  # shapes no other test used
+        _, ours = pair(n_in=n_in, n_out=41)
+        run(ours, torch.randn(9, n_in), torch.randn(9, 41))
+        mine = {k: v for k, v in blas.choices().items() if n_in in k[:3]}
+        if threads == 1:
+            assert len(mine) == 3 and set(mine.values()) <= {"torch", "openblas"}
+            assert blas.backend_of(ours, 9) == mine[(9, n_in, 41, False, True)]
+        else:  # torch's BLAS with more threads, nothing measured
+            assert mine == {} and blas.backend_of(ours, 9) is None
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_other_inputs_take_linears_path():
+    blas.set_backend("openblas")
+    ref, ours = pair()
+    x = torch.randn(4, 300)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        assert ours(x).dtype == torch.bfloat16  # autocast: nn.Linear's bf16 product
+    x3 = torch.randn(2, 4, 300)  # not 2-D
+    torch.testing.assert_close(ours(x3), ref(x3))
+    ours64, ref64 = ours.double(), ref.double()
+    torch.testing.assert_close(ours64(x.double()), ref64(x.double()))
+
+
+def test_state_dict_is_linears():
+    ref, ours = pair()
+    assert list(ours.state_dict()) == list(ref.state_dict())
+
+
+def test_bad_backend_is_named():
+    with pytest.raises(ValueError, match="one of auto, torch, openblas"):
+        blas.set_backend("mkl")
