@@ -173,6 +173,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="3 timed steps, skip the slow rows' repeats")
     ap.add_argument("--skip-pyg", action="store_true", help="skip the (slow) PyG reference row")
+    ap.add_argument("--skip-bf16", action="store_true",
+                    help="skip the bf16 row (20x slower than fp32 on a CPU without native bfloat16)")
     ap.add_argument("--compile", action="store_true", help="add a row with torch.compile'd GAT kernels (compiles first)")
     args = ap.parse_args(argv)
     if args.quick:
@@ -213,8 +215,9 @@ def main(argv=None) -> int:
     rows.append(bench_train("ours, layer by layer (not fused)", pre(fused=False), x_all, nf_all, args.batch, args.steps,
                             args.warmup))
     rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
-    rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
-                            precision="bf16"))
+    if not args.skip_bf16:
+        rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps,
+                                args.warmup, precision="bf16"))
     if args.compile:
         t0 = time.perf_counter()
         m = pre(compile=True)
