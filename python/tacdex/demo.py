@@ -157,7 +157,9 @@ def run_pipeline(out: Path, seed: int) -> dict:
     return {"bench_dir": str(bench_dir), "success_table_I": t1, "what_it_means": verdict,
             "bench_pictures": [str(p) for p in sorted(bench_dir.glob("table_*.png"))],
             "rollout_gifs": [str(p) for p in sorted((bench_dir / "gifs").glob("*.gif"))],
-            "bench_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
+            # (the bench runs its jobs two at a time: wall-clock and the sum of the jobs' times)
+            "bench_wall_minutes": round(summary["timings"].get("wall_s", 0) / 60, 1),
+            "bench_job_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
 
 
 def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) -> dict:
