@@ -1,7 +1,9 @@
 """A float32 Linear whose three products may run on numpy's OpenBLAS instead of torch's BLAS.
 
 The pretraining step's largest products are the net-force head's first Linear (512 x 15360 x
-960, forward and both gradients: 45 of the step's 65 GFLOP). torch's CPU wheels do them in
+960, forward and both gradients: 45 of the step's 65 GFLOP). (The GAT policies' projection,
+15360 -> 512 at 128 rows, stays an nn.Linear: in their training step at 1 thread OpenBLAS
+made no measurable difference, 939 against 926 ms.) torch's CPU wheels do them in
 MKL, which on AMD CPUs runs well below OpenBLAS: on the AVX2 EPYC of session 16 the three
 ran at 126-151 GFLOPS in MKL against 176-187 in numpy's OpenBLAS (2 threads), 67-77
 against 93-95 at 1 thread.
@@ -129,8 +131,10 @@ class BlasLinear(nn.Linear):
 
 
 def _takes_blas_path(x: torch.Tensor, weight: torch.Tensor) -> bool:
+    # (an ONNX export or a trace records nn.Linear's product: a tracer cannot see into numpy)
     return (x.dim() == 2 and x.device.type == "cpu" and x.dtype == torch.float32 and weight.dtype == torch.float32
-            and not torch.is_autocast_enabled("cpu"))
+            and not torch.is_autocast_enabled("cpu") and not torch.onnx.is_in_onnx_export()
+            and not torch.jit.is_tracing())
 
 
 def backend_of(layer: nn.Module, batch: int) -> Optional[str]:
