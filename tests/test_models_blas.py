@@ -97,3 +97,19 @@ def test_state_dict_is_linears():
 def test_bad_backend_is_named():
     with pytest.raises(ValueError, match="one of auto, torch, openblas"):
         blas.set_backend("mkl")
+
+
+def test_exports_as_linear():
+    """An ONNX export records nn.Linear's product (the tracer cannot see into numpy): the
+    graph runs and answers as the layer does."""
+    import io
+
+    import onnxruntime as ort
+    blas.set_backend("openblas")
+    ref, ours = pair()
+    x = torch.randn(3, 300)
+    buf = io.BytesIO()
+    with torch.no_grad():
+        torch.onnx.export(ours, (x,), buf, dynamo=False, input_names=["x"], output_names=["y"])
+    got = ort.InferenceSession(buf.getvalue(), providers=["CPUExecutionProvider"]).run(None, {"x": x.numpy()})[0]
+    torch.testing.assert_close(torch.from_numpy(got), ref(x).detach(), rtol=1e-5, atol=1e-5)
