@@ -2,6 +2,7 @@
 
     .venv/bin/python benches/pretrain.py            # published size, batch 512
     .venv/bin/python benches/pretrain.py --quick    # fewer steps
+    python benches/pretrain.py --quick --device cuda  # every row on a GPU (benches/device_check.sh)
 
 Rows (the same architecture, losses and optimiser in every row: 3 GAT layers 4 x 32,
 decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation):
@@ -36,6 +37,7 @@ The machine is shared: the load average is printed before and after.
 from __future__ import annotations
 
 import argparse
+import functools
 import os
 import statistics
 import sys
@@ -60,11 +62,19 @@ def make_data(hand, n_frames: int):
     return f["canonical"], f["net_force"]
 
 
+def sync(device: torch.device) -> None:
+    """Wait for the device's queued work, so that a timer reads the work done (CUDA runs
+    asynchronously; the CPU needs nothing)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp32", collate_pyg=False, fused=True,
-                blas="auto"):
+                blas="auto", device=torch.device("cpu")):
     from tacdex.models import blas as blas_mod
     from tacdex.pretrain.augment import random_rotations, rotate_features
     blas_mod.set_backend(blas)
+    model = model.to(device)
     opt = torch.optim.Adam(model.parameters(), lr=1e-3, fused=fused or None)
     gen = torch.Generator().manual_seed(0)
     rng = np.random.default_rng(0)
@@ -77,16 +87,18 @@ def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp3
         nf = torch.from_numpy(nf_all[idx])
         rot = random_rotations(batch, generator=gen)
         x, nf = rotate_features(x, rot, nf)
+        x, nf = x.to(device), nf.to(device)
         if collate_pyg:
             # the published pipeline builds a PyG Batch from per-graph Data objects every step
             from torch_geometric.data import Batch, Data
             b = Batch.from_data_list([Data(x=x[i], edge_index=ei) for i in range(batch)])
             x = b.x.view(batch, -1, x.shape[-1])
         opt.zero_grad(set_to_none=True)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=precision == "bf16"):
+        with torch.autocast(device.type, dtype=torch.bfloat16, enabled=precision == "bf16"):
             out = model(x, nf, generator=gen)
         out.loss.backward()
         opt.step()
+        sync(device)
         if s >= warmup:
             times.append(time.perf_counter() - t0)
             cpu.append(time.process_time() - c0)
@@ -96,33 +108,37 @@ def bench_train(name, model, x_all, nf_all, batch, steps, warmup, precision="fp3
             "cpu_s_per_step": statistics.median(cpu)}
 
 
-def gemm_rate(reps: int = 3) -> dict:
+def gemm_rate(device: torch.device = torch.device("cpu"), reps: int = 3) -> dict:
     """GFLOPS of an fp32 matmul at the net-force head's forward shape, the largest and most
-    efficient GEMM of the step, in torch's BLAS and in OpenBLAS as tacdex.models.blas calls it
-    (best of ``reps`` each): the floor is computed at the faster."""
+    efficient GEMM of the step, in torch's BLAS and (on the CPU) in OpenBLAS as
+    tacdex.models.blas calls it (best of ``reps`` each): the floor is computed at the faster."""
     from tacdex.models import blas
-    a, w = torch.randn(512, 15360), torch.randn(960, 15360)
+    a, w = torch.randn(512, 15360, device=device), torch.randn(960, 15360, device=device)
     rates = {}
-    for name in ("torch", "openblas"):
+    for name in ("torch", "openblas") if device.type == "cpu" else ("torch",):
         blas.set_backend(name)
-        blas.mm(a, w.T)
+        mm = blas.mm if device.type == "cpu" else torch.mm
+        mm(a, w.T)
+        sync(device)
         best = float("inf")
         for _ in range(reps):
             t0 = time.perf_counter()
-            blas.mm(a, w.T)
+            mm(a, w.T)
+            sync(device)
             best = min(best, time.perf_counter() - t0)
         rates[name] = 2 * 512 * 15360 * 960 / best / 1e9
     blas.set_backend("auto")
     return rates
 
 
-def step_gflop(model, x_all, nf_all, batch) -> float:
+def step_gflop(model, x_all, nf_all, batch, device=torch.device("cpu")) -> float:
     """Matrix-product GFLOP of one training step (forward and backward), as torch's flop
     counter sees the ATen calls (the fused GAT's hand-written backward included). The
     elementwise work is left out: this is the floor's numerator."""
     from torch.utils.flop_counter import FlopCounterMode
     from tacdex.models import blas
-    x, nf = torch.from_numpy(x_all[:batch]), torch.from_numpy(nf_all[:batch])
+    x, nf = torch.from_numpy(x_all[:batch]).to(device), torch.from_numpy(nf_all[:batch]).to(device)
+    model = model.to(device)
     counter = FlopCounterMode(display=False)
     blas.set_backend("torch")  # (the counter sees ATen's products only, not OpenBLAS's)
     with counter:
@@ -152,14 +168,16 @@ def print_floor(rows, gflop, rate, pyg_s):
               f"allows at most {pyg_s / ours_floor:.2f}x at this GEMM rate")
 
 
-def bench_infer(fn, reps=200):
+def bench_infer(fn, reps=200, device=torch.device("cpu")):
     with torch.inference_mode():
         for _ in range(20):
             fn()
+        sync(device)
         ts = []
         for _ in range(reps):
             t = time.perf_counter()
             fn()
+            sync(device)
             ts.append(time.perf_counter() - t)
     ts.sort()
     return ts[len(ts) // 2] * 1e3, ts[0] * 1e3
@@ -176,7 +194,11 @@ def main(argv=None) -> int:
     ap.add_argument("--skip-bf16", action="store_true",
                     help="skip the bf16 row (20x slower than fp32 on a CPU without native bfloat16)")
     ap.add_argument("--compile", action="store_true", help="add a row with torch.compile'd GAT kernels (compiles first)")
+    ap.add_argument("--device", default="cpu", help="cpu (default) or cuda[:N]: every row on that device")
     args = ap.parse_args(argv)
+    device = torch.device(args.device)
+    if device.type == "cuda" and not torch.cuda.is_available():
+        ap.error(f"--device {args.device}: torch sees no CUDA device here")
     if args.quick:
         args.steps, args.warmup = 3, 1
     torch.set_num_threads(args.threads)
@@ -189,13 +211,14 @@ def main(argv=None) -> int:
     hand = tacdex.load_hand()
     ei = torch.as_tensor(np.asarray(hand.edge_index(kind="four", self_loops=True)), dtype=torch.long)
     x_all, nf_all = make_data(hand, 4 * args.batch)
-    print(f"torch {torch.__version__}, {args.threads} threads, {os.cpu_count()} CPUs; batch {args.batch}; "
+    where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{os.cpu_count()} CPUs"
+    print(f"torch {torch.__version__}, {args.threads} threads, {where}; batch {args.batch}; "
           f"{args.steps} timed steps after {args.warmup} warm-up; load average before {loadavg()}")
 
-    rates_before = gemm_rate()
+    rates_before = gemm_rate(device)
     gflops_before = max(rates_before.values())
     print(f"machine state: fp32 matmul 512x15360x960 (the net-force head's) at {rates_before['torch']:.0f} GFLOPS "
-          f"in torch's BLAS, {rates_before['openblas']:.0f} in OpenBLAS on one thread, now "
+          f"in torch's BLAS, {rates_before.get('openblas', float('nan')):.0f} in OpenBLAS on one thread, now "
           f"({args.threads} threads; quiet machines gave 234-298 on the Xeon of sessions 5-12 and 125-150 on the AVX2 "
           f"EPYC of sessions 13-16: lower than the CPU's quiet figure means other work holds the cores)")
     rows = []
@@ -209,24 +232,23 @@ def main(argv=None) -> int:
                 enc.fused = False
         return m
 
-    rows.append(bench_train("ours (dense + partial re-encode)", pre(), x_all, nf_all, args.batch, args.steps, args.warmup))
-    rows.append(bench_train("ours, torch's BLAS only", pre(), x_all, nf_all, args.batch, args.steps, args.warmup,
-                            blas="torch"))
-    rows.append(bench_train("ours, layer by layer (not fused)", pre(fused=False), x_all, nf_all, args.batch, args.steps,
-                            args.warmup))
-    rows.append(bench_train("ours, full re-encode", pre(fast=False), x_all, nf_all, args.batch, args.steps, args.warmup))
+    run = functools.partial(bench_train, x_all=x_all, nf_all=nf_all, batch=args.batch, device=device)
+    rows.append(run("ours (dense + partial re-encode)", pre(), steps=args.steps, warmup=args.warmup))
+    if device.type == "cpu":
+        rows.append(run("ours, torch's BLAS only", pre(), steps=args.steps, warmup=args.warmup, blas="torch"))
+    rows.append(run("ours, layer by layer (not fused)", pre(fused=False), steps=args.steps, warmup=args.warmup))
+    rows.append(run("ours, full re-encode", pre(fast=False), steps=args.steps, warmup=args.warmup))
     if not args.skip_bf16:
-        rows.append(bench_train("ours, bf16 autocast (option)", pre(), x_all, nf_all, args.batch, args.steps,
-                                args.warmup, precision="bf16"))
+        rows.append(run("ours, bf16 autocast (option)", pre(), steps=args.steps, warmup=args.warmup, precision="bf16"))
     if args.compile:
         t0 = time.perf_counter()
         m = pre(compile=True)
-        bench_train("compile warm-up", m, x_all, nf_all, args.batch, 1, 2)
+        run("compile warm-up", m, steps=1, warmup=2)
         print(f"(torch.compile warm-up took {time.perf_counter() - t0:.0f} s)")
-        rows.append(bench_train("ours + torch.compile (option)", m, x_all, nf_all, args.batch, args.steps, 1))
+        rows.append(run("ours + torch.compile (option)", m, steps=args.steps, warmup=1))
     if not args.skip_pyg:
-        rows.append(bench_train("PyG reference (GATConv + Batch collation)", pre("pyg", False), x_all, nf_all,
-                                args.batch, max(2, args.steps // 2), 1, collate_pyg=True, fused=False))
+        rows.append(run("PyG reference (GATConv + Batch collation)", pre("pyg", False), steps=max(2, args.steps // 2),
+                        warmup=1, collate_pyg=True, fused=False))
     from tacdex.models import blas as blas_mod
     print("net-force head products, BLAS measured fastest per shape (M, K, N, a transposed, b transposed; measured at "
           "1 thread only): " + (", ".join(f"{k}: {v}" for k, v in blas_mod.choices().items()) or "none, torch's BLAS"))
@@ -245,23 +267,24 @@ def main(argv=None) -> int:
               f"({ours / pyg:.2f}x)")
     else:
         print("(no verdict without the PyG reference row: --skip-pyg)")
-    rate = max(gflops_before, *gemm_rate().values())
-    gflop = {rows[0]["name"]: step_gflop(pre(), x_all, nf_all, args.batch)}
+    rate = max(gflops_before, *gemm_rate(device).values())
+    gflop = {rows[0]["name"]: step_gflop(pre(), x_all, nf_all, args.batch, device)}
     if pyg:
-        gflop[rows[-1]["name"]] = step_gflop(pre("pyg", False), x_all, nf_all, args.batch)
+        gflop[rows[-1]["name"]] = step_gflop(pre("pyg", False), x_all, nf_all, args.batch, device)
     print_floor(rows, gflop, rate, args.batch / pyg if pyg else None)
 
     print("\none-frame inference (median / best of 200, ms)")
-    enc = GATEncoder(edge_index=ei).eval()
-    feat = build_tactile_encoder("ours", edge_index=ei).eval()
-    x1 = torch.from_numpy(x_all[:1].copy())
+    enc = GATEncoder(edge_index=ei).eval().to(device)
+    feat = build_tactile_encoder("ours", edge_index=ei).eval().to(device)
+    x1 = torch.from_numpy(x_all[:1].copy()).to(device)
     tac = {"canonical": x1}
     res = []
-    for threads in (1, args.threads):
+    for threads in (1, args.threads) if device.type == "cpu" else (args.threads,):
         torch.set_num_threads(threads)
-        res.append((f"GAT encoder, dense, {threads} thread(s)", *bench_infer(lambda: enc(x1))))
-        res.append((f"GAT encoder, PyG, {threads} thread(s)", *bench_infer(lambda: enc(x1, backend="pyg"))))
-        res.append((f"'ours' feature (GAT + Linear 15360->512), {threads} thread(s)", *bench_infer(lambda: feat(tac))))
+        where = f"{threads} thread(s)" if device.type == "cpu" else str(device)
+        res.append((f"GAT encoder, dense, {where}", *bench_infer(lambda: enc(x1), device=device)))
+        res.append((f"GAT encoder, PyG, {where}", *bench_infer(lambda: enc(x1, backend="pyg"), device=device)))
+        res.append((f"'ours' feature (GAT + Linear 15360->512), {where}", *bench_infer(lambda: feat(tac), device=device)))
     for name, med, best in res:
         print(f"{name:60s} {med:7.3f} {best:7.3f}")
     print(f"\nload average after {loadavg()}")
