@@ -1,12 +1,12 @@
 """A float32 Linear whose three products may run on numpy's OpenBLAS instead of torch's BLAS.
 
 The pretraining step's largest products are the net-force head's first Linear (512 x 15360 x
-960, forward and both gradients: 45 of the step's 65 GFLOP). (The GAT policies' projection,
-15360 -> 512 at 128 rows, stays an nn.Linear: in their training step at 1 thread OpenBLAS
-made no measurable difference, 939 against 926 ms.) torch's CPU wheels do them in
+960, forward and both gradients: 45 of the step's 65 GFLOP). torch's CPU wheels do them in
 MKL, which on AMD CPUs runs well below OpenBLAS: on the AVX2 EPYC of session 16 the three
 ran at 126-151 GFLOPS in MKL against 176-187 in numpy's OpenBLAS (2 threads), 67-77
-against 93-95 at 1 thread.
+against 93-95 at 1 thread. (The GAT policies' projection, 15360 -> 512 at 128 rows, stays an
+nn.Linear: OpenBLAS made no measurable difference to their 1-thread training step, 939
+against 926 ms.)
 
 Only single-threaded runs use OpenBLAS (torch at 1 thread, as the bench's pretraining jobs
 run): there a step ran 1.08-1.09x faster (benches/pretrain.py, same run). With more threads
