@@ -19,11 +19,13 @@ into the world with the pads' orientation (forward kinematics of the measured wr
 joints, which a policy has too; `vertical_load`). It never reads the mass or the label:
 above `threshold_n` = 0.9 N (92 g) is heavy. It then carries the block over the chosen
 zone (positions from the privileged block pose, as in the other experts), sets it down
-and opens. 86 steps (8.6 s) every episode. Measured on seeds 0-199 (final code): 200/200
-success, every touch decision right (also 100/100 on seeds 200-299); the load reads 0.46 N
-mean (0.10-0.82) for light, 1.45 N (1.00-2.83) for heavy, weight error -0.03 +- 0.18 N,
-d' = 5.2 (one reading alone: +-0.4 N of noise, ~90% right). Unseen variants (seeds
-100-119): 20/20 each.
+and opens. 86 steps (8.6 s) every episode. Measured on seeds 0-199 with the pads of session
+16 (every taxel on the pad's surface, the fingertip boxes sunk under the pads): 200/200
+success, every touch decision right; the load reads 0.46 N mean (0.13-0.85) for light,
+1.44 N (1.06-3.31) for heavy, weight error -0.04 +- 0.19 N, d' = 4.6. (Before that change:
+200/200, also 100/100 on seeds 200-299; 0.46 N (0.10-0.82) and 1.45 N (1.00-2.83), -0.03 +-
+0.18 N, d' = 5.2; one reading alone: +-0.4 N of noise, ~90% right.) Unseen variants (seeds
+100-119): 20/20 each, before the change.
 
 Proprioception. The weight does move the hand: the same grasp on 150 g instead of 50 g
 shifts the block 0-2 mm towards the thumb and tilts it up to ~1.4 deg in the pads, which
