@@ -11,9 +11,8 @@ decoder GAT, net-force MLP 15360-960-3, MSE LF + NF, Adam, rotation augmentation
   (the defaults of ``tacdex pretrain``), all GAT layers in one fused autograd Function
   (chunked over blocks, hand-written backward);
 * ``ours, torch's BLAS only``: the same with the net-force head's products in torch's BLAS
-  whatever the CPU (``tacdex.models.blas``: at 1 thread each product runs by default on
-  whichever of torch's BLAS and numpy's OpenBLAS measured faster for its shape; on AMD CPUs
-  that is OpenBLAS, MKL being slower there; with more threads it is torch's);
+  whatever the CPU (``tacdex.models.blas``: by default, at 1 thread on an AMD CPU, where MKL
+  is slower, the head's large products run on numpy's OpenBLAS; otherwise on torch's BLAS);
 * ``ours, layer by layer``: the same without the fused Function (``encoder.fused = False``,
   the previous default), the side-by-side baseline for it;
 * ``ours, full re-encode``: the dense path without the partial re-encoding;
@@ -250,8 +249,9 @@ def main(argv=None) -> int:
         rows.append(run("PyG reference (GATConv + Batch collation)", pre("pyg", False), steps=max(2, args.steps // 2),
                         warmup=1, collate_pyg=True, fused=False))
     from tacdex.models import blas as blas_mod
-    print("net-force head products, BLAS measured fastest per shape (M, K, N, a transposed, b transposed; measured at "
-          "1 thread only): " + (", ".join(f"{k}: {v}" for k, v in blas_mod.choices().items()) or "none, torch's BLAS"))
+    print(f"the net-force head's forward product ({args.batch} x 15360 x 960) runs on: "
+          f"{blas_mod.backend_for(args.batch, 15360, 960) if device.type == 'cpu' else 'cuda'} "
+          f"(tacdex.models.blas: OpenBLAS at 1 thread on an AMD CPU for products of 1 GFLOP or more)")
     ours = rows[0]["graphs_per_s"]
     pyg = next((r["graphs_per_s"] for r in rows if r["name"].startswith("PyG")), None)
     print("\npretraining step (batch %d, published model size)" % args.batch)

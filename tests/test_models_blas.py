@@ -58,21 +58,20 @@ def test_openblas_threads_are_left_as_found():
     assert openblas_threads() == before
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_auto_measures_single_threaded_products_once(threads):
+@pytest.mark.parametrize("amd", [True, False])
+def test_auto_is_a_rule_of_threads_cpu_and_size(monkeypatch, amd):
+    """OpenBLAS only for a single-threaded torch on an AMD CPU and a product of at least
+    OPENBLAS_MIN_GFLOP, every time alike (a resumed run must compute as the first did)."""
+    monkeypatch.setattr(blas, "amd_cpu", lambda: amd)
     before = torch.get_num_threads()
-    torch.set_num_threads(threads)
     try:
-        blas.set_backend("auto")
-        n_in = 300 + threads  # shapes no other test used
-        _, ours = pair(n_in=n_in, n_out=41)
-        run(ours, torch.randn(9, n_in), torch.randn(9, 41))
-        mine = {k: v for k, v in blas.choices().items() if n_in in k[:3]}
-        if threads == 1:
-            assert len(mine) == 3 and set(mine.values()) <= {"torch", "openblas"}
-            assert blas.backend_of(ours, 9) == mine[(9, n_in, 41, False, True)]
-        else:  # torch's BLAS with more threads, nothing measured
-            assert mine == {} and blas.backend_of(ours, 9) is None
+        torch.set_num_threads(1)
+        big = blas.backend_for(512, 15360, 960)  # the net-force head's forward, 15 GFLOP
+        assert big == ("openblas" if amd else "torch")
+        assert blas.backend_for(32, 3840, 240) == "torch"  # 0.06 GFLOP
+        assert blas.backend_of(nn.Linear(15360, 960), 512) == big
+        torch.set_num_threads(2)
+        assert blas.backend_for(512, 15360, 960) == "torch"
     finally:
         torch.set_num_threads(before)
 

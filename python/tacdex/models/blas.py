@@ -15,14 +15,17 @@ parallel operation then waits for the cores they hold (torch's next GEMM ran 60x
 splitting the rows over Python threads, one single-threaded OpenBLAS call each, avoided that
 but was slower in the step at 2 threads on a loaded machine (0.867 against 0.817 s).
 
-Which BLAS a shape uses is measured once per process and shape (both run the actual product
-a few times, interleaved; the faster is kept), so a CPU where MKL is the faster keeps MKL.
-Only 2-D float32 CPU inputs outside autocast take this path; everything else is
-`nn.Linear`'s.
+Which BLAS a product uses is a rule, not a timing, so that a run gives the same numbers
+whenever it is run or resumed on one machine (a resumed pretraining run must match an
+uninterrupted one bit for bit): OpenBLAS where torch runs on one thread, the CPU is AMD's
+(where MKL was measured slower; on Intel CPUs MKL stays) and the product is at least
+`OPENBLAS_MIN_GFLOP` (the gain was measured on the head's 15 GFLOP products; small ones stay
+in torch's BLAS). Only 2-D float32 CPU inputs outside autocast take this path; everything
+else is `nn.Linear`'s.
 """
 from __future__ import annotations
 
-import time
+from functools import lru_cache
 from typing import Optional
 
 import numpy as np
@@ -30,22 +33,17 @@ import torch
 import torch.nn as nn
 
 BACKENDS = ("auto", "torch", "openblas")
+OPENBLAS_MIN_GFLOP = 1.0
 _backend = "auto"
-_choices: dict = {}   # (M, K, N, a transposed, b transposed) -> "torch" | "openblas"
 
 
 def set_backend(name: str) -> None:
-    """"auto" (measured per shape, the default), or always "torch" / "openblas" (for
+    """"auto" (the rule above, the default), or always "torch" / "openblas" (for
     side-by-side benchmarks and tests)."""
     global _backend
     if name not in BACKENDS:
         raise ValueError(f"BLAS backend must be one of {', '.join(BACKENDS)}, got {name!r}")
     _backend = name
-
-
-def choices() -> dict:
-    """The measured choice per product shape so far: {(M, K, N, ta, tb): backend}."""
-    return dict(_choices)
 
 
 _UNSET = object()
@@ -70,34 +68,29 @@ def _openblas_mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
     return out
 
 
-def _choose(a: torch.Tensor, b: torch.Tensor) -> str:
-    key = (a.shape[0], a.shape[1], b.shape[1], a.stride(0) == 1, b.stride(0) == 1)
-    choice = _choices.get(key)
-    if choice is None:
-        if _openblas() is None:
-            choice = "torch"
-        else:
-            # interleaved, best of 3 each: the machine is shared, and a product here is 0.1 s
-            best = {"torch": float("inf"), "openblas": float("inf")}
-            runs = {"torch": lambda: torch.mm(a.detach(), b.detach()), "openblas": lambda: _openblas_mm(a, b)}
-            for _ in range(3):
-                for name, run in runs.items():
-                    t0 = time.perf_counter()
-                    run()
-                    best[name] = min(best[name], time.perf_counter() - t0)
-            choice = min(best, key=best.get)
-        _choices[key] = choice
-    return choice
+@lru_cache(maxsize=1)
+def amd_cpu() -> bool:
+    """Whether this is an AMD CPU (from /proc/cpuinfo; False where it cannot be read)."""
+    try:
+        with open("/proc/cpuinfo") as f:
+            return any(line.startswith("vendor_id") and "AuthenticAMD" in line for line in f)
+    except OSError:
+        return False
+
+
+def backend_for(m: int, k: int, n: int) -> str:
+    """The BLAS an (m, k) @ (k, n) product runs on now: "openblas" or "torch"."""
+    if _backend != "auto":
+        return _backend if _backend == "torch" or _openblas() is not None else "torch"
+    if (torch.get_num_threads() == 1 and 2 * m * k * n >= OPENBLAS_MIN_GFLOP * 1e9 and amd_cpu()
+            and _openblas() is not None):
+        return "openblas"
+    return "torch"
 
 
 def mm(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-    """a @ b for 2-D float32 CPU tensors: "auto" takes OpenBLAS for a single-threaded torch
-    where it measured faster for the shape, torch's BLAS otherwise."""
-    if _backend == "auto":
-        backend = _choose(a, b) if torch.get_num_threads() == 1 else "torch"
-    else:
-        backend = _backend
-    if backend == "openblas" and _openblas() is not None:
+    """a @ b for 2-D float32 CPU tensors, on the BLAS `backend_for` names."""
+    if backend_for(a.shape[0], a.shape[1], b.shape[1]) == "openblas":
         return _openblas_mm(a, b)
     return torch.mm(a.detach(), b.detach())
 
@@ -137,7 +130,6 @@ def _takes_blas_path(x: torch.Tensor, weight: torch.Tensor) -> bool:
             and not torch.jit.is_tracing())
 
 
-def backend_of(layer: nn.Module, batch: int) -> Optional[str]:
-    """The BLAS "auto" measured fastest for the forward product of `layer` at `batch` rows
-    (None before a single-threaded step has run it)."""
-    return _choices.get((batch, layer.in_features, layer.out_features, False, True))
+def backend_of(layer: nn.Linear, batch: int) -> str:
+    """The BLAS the forward product of `layer` runs on at `batch` rows, now."""
+    return backend_for(batch, layer.in_features, layer.out_features)
