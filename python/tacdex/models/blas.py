@@ -9,7 +9,7 @@ nn.Linear: OpenBLAS made no measurable difference to their 1-thread training ste
 against 926 ms.)
 
 Only single-threaded runs use OpenBLAS (torch at 1 thread, as the bench's pretraining jobs
-run): there a step ran 1.08-1.09x faster (benches/pretrain.py, same run). With more threads
+run): there a step ran 1.08-1.13x faster (benches/pretrain.py and interleaved pairs). With more threads
 torch's BLAS stays. OpenBLAS's own threads spin for a while after each call, and torch's next
 parallel operation then waits for the cores they hold (torch's next GEMM ran 60x slower);
 splitting the rows over Python threads, one single-threaded OpenBLAS call each, avoided that
@@ -114,11 +114,13 @@ class _LinearFunction(torch.autograd.Function):
 
 
 class BlasLinear(nn.Linear):
-    """`nn.Linear` (same parameters and state dict) whose products go through `mm` for 2-D
-    float32 CPU inputs outside autocast; any other input takes `nn.Linear`'s path."""
+    """`nn.Linear` (same parameters and state dict) whose products run on OpenBLAS where
+    `backend_for` names it (2-D float32 CPU inputs outside autocast); everything else takes
+    `nn.Linear`'s own path. The forward and both gradients have the same FLOP count, so the
+    forward's choice is the layer's."""
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        if _takes_blas_path(x, self.weight) and _backend != "torch":
+        if _takes_blas_path(x, self.weight) and backend_of(self, x.shape[0]) == "openblas":
             return _LinearFunction.apply(x, self.weight, self.bias)
         return super().forward(x)
 
