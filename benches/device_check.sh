@@ -22,9 +22,9 @@
 # image's versions of what tacdex uses (torch 2.11.0, numpy 2.5.2, onnxruntime 1.30.0, onnx
 # 1.23.1, onnxscript 0.7.2, torch-geometric 2.8.0.post1, huggingface_hub 1.33.0, safetensors
 # 0.8.0, transformers 5.17.0, wrapt, threadpoolctl, scipy, matplotlib, tqdm, pytest), with that
-# venv's bin first on PATH and OUT=out/device_check: the wheels installed, the device tests passed
-# on the CPU (9), the CPU pretraining bench ran, and the tiny bench ran to its tables (0.6 min on
-# 2 cores); the CUDA steps stopped at "torch sees no CUDA device here", as they must there.
+# venv's bin first on PATH: the wheels installed, the device tests passed on the CPU (9), the
+# CPU pretraining bench ran, and the tiny bench ran to its tables (0.6 min on 2 cores); the CUDA steps
+# stopped at "torch sees no CUDA device here", as they must there.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
