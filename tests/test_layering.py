@@ -20,7 +20,7 @@ LAYERS = [
     {"io"},  # logs
     {"models", "sim", "view"},  # encoders, the simulator, the log viewer
     {"pretrain", "policy"},  # learning
-    {"bench", "rig"},  # evaluation and the real rig
+    {"bench", "rig", "experiments"},  # evaluation, the real rig, research probes
 ]
 COMMANDS = {"cli", "demo", "log_cli", "sim.tasks.dagger"}
 

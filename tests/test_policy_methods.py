@@ -41,8 +41,9 @@ def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
     assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])
     model = r["model"]
     enc = model.obs_encoder.tactile
-    assert (enc is None) == (method in ("dp", "dp-proprio", "privileged"))
-    assert (model.obs_encoder.vision is None) == (method in ("dp-proprio", "privileged"))
+    assert (enc is None) == (method in ("dp", "dp-proprio", "privileged", "proprio-sums"))
+    assert (model.obs_encoder.vision is None) == (method in ("dp-proprio", "privileged", "proprio-sums"))
+    assert (model.cfg.tactile.net_force_frames > 0) == (method == "proprio-sums")
     assert model.cfg.privileged_dim == (3 if method == "privileged" else 0)  # resolved from the data
     p = Policy.load(tmp_path, seed=0)
     ep = buf.get_episode(0)

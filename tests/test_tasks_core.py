@@ -78,6 +78,22 @@ def test_flip_success_detection():
     assert not t.success(sim, env.init) and t.failure(sim, env.init) == "off_table"
 
 
+def test_reorient_shows_its_target_to_the_camera():
+    """The target arrow turns with the drawn target yaw, and the camera sees it turn."""
+    task = make_task("reorient")
+    env = TaskEnv(task, image=True, taxels=False)
+    base = task.sample(np.random.default_rng(0))
+    images = []
+    for target in (0.0, np.pi / 2):
+        task.sample = lambda rng, target=target: dict(base, target_yaw=target)
+        images.append(env.reset(0)["image"].astype(int))
+        arrow = env.sim.model.body_mocapid[env.sim.model.body("target_arrow").id]
+        assert np.allclose(env.sim.data.mocap_quat[arrow], quat_yaw(target))
+    env.sim.close()
+    changed = (np.abs(images[0] - images[1]).max(axis=2) > 30).mean()
+    assert changed > 0.002, f"only {changed:.4f} of the pixels show the target's turn"
+
+
 def test_reorient_success_detection():
     env = _env("reorient")
     env.reset(0)

@@ -20,8 +20,11 @@ from ..policy.config import CPU_POLICY, EVAL_ABLATIONS  # the CPU scales' policy
 MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
 ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
 #: Rows beside Table I that show what a task allows: one demonstration replayed blind (its
-#: actions, open loop), a policy on proprioception only, and one given the privileged state.
+#: actions, open loop), a policy on proprioception only, and one given the privileged state;
+#: `proprio-sums` (proprioception + every summed touch quantity) is one more, for a touch task
+#: decided by where the touch is, not by how much (ridge); not run unless asked for.
 BASELINES = ("replay", "dp-proprio", "privileged")
+OPTIONAL_BASELINES = ("proprio-sums",)
 
 #: The published success rates (real robot, Table I of the paper), shown beside ours.
 PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
@@ -112,8 +115,8 @@ class BenchConfig:
             if m not in METHODS:
                 raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
         for b in self.baselines:
-            if b not in BASELINES:
-                raise ValueError(f"unknown baseline {b!r}; choose from {', '.join(BASELINES)}")
+            if b not in BASELINES + OPTIONAL_BASELINES:
+                raise ValueError(f"unknown baseline {b!r}; choose from {', '.join(BASELINES + OPTIONAL_BASELINES)}")
         if not self.train_seeds or len(set(self.train_seeds)) != len(self.train_seeds):
             raise ValueError(f"train_seeds must be distinct and at least one, got {self.train_seeds}")
         for a in self.eval_ablations:
@@ -228,5 +231,5 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     return cfg
 
 
-__all__ = ["ABLATION_METHODS", "BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
+__all__ = ["ABLATION_METHODS", "BASELINES", "OPTIONAL_BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
            "make_config", "pretraining_name"]

@@ -17,6 +17,9 @@ Baseline rows that show what a task allows without the methods' inputs (not in t
 | `dp-proprio`  | none, and no camera: proprioception only                                   |
 | `privileged`  | none, no camera: proprioception + the simulator's privileged state (object |
 |               | pose, the task's hidden variable); `privileged_dim` is set from the data   |
+| `proprio-sums`| none, no camera: proprioception + every hand-summed touch quantity (net    |
+|               | force and torque in the palm frame, the world-frame load `load.z`), over   |
+|               | 8 frames: what a magnitude alone tells, on a task decided by a pattern     |
 
 Methods whose encoder is defined by its pretraining (`ours`, `ours-no-cr`, `ours-no-nf`,
 `ours-no-lf`) need `--pretrained ENC.pt` (a checkpoint of `tacdex pretrain` run with the
@@ -39,6 +42,7 @@ if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --
 METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
     "dp-proprio": (None, False, None, "diffusion policy on proprioception only (no camera, no touch)"),
     "privileged": (None, False, None, "proprioception + privileged simulator state (no camera, no touch)"),
+    "proprio-sums": (None, False, None, "proprioception + the hand's summed touch: net force, net torque, load.z (no camera, no encoder)"),
     "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
     "dp": (None, False, None, "diffusion policy without tactile input"),
     "hato": ("hato", False, None, "HATO: MLP on flattened normalised forces"),
@@ -55,6 +59,8 @@ METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
 METHOD_SETTINGS: dict[str, tuple[str, ...]] = {
     "dp-proprio": ("vision.backbone=none",),
     "privileged": ("vision.backbone=none", "privileged_dim=-1"),
+    "proprio-sums": ("vision.backbone=none", "tactile.net_force_frames=8", "tactile.net_force_gain=8",
+                     "tactile.net_force_components=('force.x','force.y','force.z','torque.x','torque.y','torque.z','load.z')"),
 }
 
 

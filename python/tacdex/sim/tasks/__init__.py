@@ -1,5 +1,7 @@
-"""The paper's four tasks in simulation, with scripted experts on privileged state, plus
-`sort` (weigh a block by touch and sort it by weight; its expert decides by touch).
+"""The paper's four tasks in simulation, with scripted experts on privileged state, plus two
+touch tasks whose experts decide by touch: `sort` (weigh a block, sort it by weight) and
+`ridge` (feel which way a hidden ridge runs under the thumb, sort by that; the mass is a
+distractor).
 
 `TASKS` maps a name to its class; `TaskEnv(task)` is the environment (observations and
 actions in the real system's format, see `base`), `run_episode(task, seed)` a rollout of the
@@ -13,7 +15,8 @@ import importlib
 
 #: task name -> (module, class): the one list of tasks
 _REGISTRY = {"open_box": ("open_box", "OpenBox"), "reorient": ("reorient", "Reorient"), "flip": ("flip", "Flip"),
-             "assembly": ("assembly", "Assembly"), "sort": ("sort", "Sort")}
+             "assembly": ("assembly", "Assembly"), "sort": ("sort", "Sort"),
+             "ridge": ("ridge", "Ridge")}
 TASK_NAMES = tuple(_REGISTRY)
 _BASE = ("CONTROL_HZ", "STEP_LIMIT", "EpisodeResult", "Task", "TaskEnv", "run_episode", "policy_obs")
 _CLASSES = {cls: mod for mod, cls in _REGISTRY.values()}

@@ -2,6 +2,10 @@
 without toppling it. The bottle (8 cm tall, 4 cm across, 300 g: a filled bottle, friction 1.0) is free; it
 starts at a random position in the 18 x 12 cm area with a random yaw, and the target is
 30-90 degrees away either way. A red label on its side shows its yaw to the camera.
+
+The target is shown to the camera: a painted arrow on the table beside the area (a white
+shaft with a red head, 9 cm long), turned to the target yaw each episode. The bottle is
+done when its label faces the way the arrow points. The arrow is paint: it touches nothing.
 """
 from __future__ import annotations
 
@@ -9,7 +13,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
+from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
 from .grasp import Grasp
 
 RADIUS, HALF_H = 0.02, 0.04
@@ -18,6 +22,9 @@ MASS = 0.3
 #: which the expert leaves out of each turn and then corrects on the measured yaw.
 RELEASE_SPIN = np.deg2rad(21.0)
 AREA = (0.18, 0.12)
+#: where the target arrow lies (its centre), beside the bottle's area on the camera's side
+ARROW_POS = (0.15, -0.11)
+ARROW_HALF = 0.045
 TOL_DEG = 10.0
 UPRIGHT_DEG = 20.0
 
@@ -25,6 +32,10 @@ UPRIGHT_DEG = 20.0
 class Reorient(Task):
     name = "reorient"
     start_wrist = (0.0, 0.0, 0.25)
+    # DART drift (1 cm) on the approach only, fading out before the fingers close: the grasp at the
+    # bottle's top topples it under any drift that lasts into the turn (seeds 0-19: 2/20 succeed
+    # with 1 cm all episode long, 5/20 with 4 mm; 20/20 with this window)
+    demo_noise = ActionNoise(0.01, 1.0, until_s=1.2, fade_s=0.3)
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         b = spec.worldbody.add_body(name="bottle", pos=[0, 0, HALF_H])
@@ -35,6 +46,13 @@ class Reorient(Task):
         label = b.add_geom(name="bottle_label", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.002, 0.008, 0.015],
                            pos=[RADIUS, 0, 0.01], rgba=[0.9, 0.15, 0.1, 1], **PAINT, mass=0.0)
         label.group = 1
+        # the target arrow, turned in place(); the head marks where the label should face. A mocap
+        # body, because the compiler fuses a static body into the world and its pose with it
+        arrow = spec.worldbody.add_body(name="target_arrow", pos=[*ARROW_POS, 0.0006], mocap=True)
+        arrow.add_geom(name="arrow_shaft", type=mujoco.mjtGeom.mjGEOM_BOX, size=[ARROW_HALF, 0.005, 0.0005],
+                       rgba=[0.95, 0.95, 0.95, 1], **PAINT)
+        arrow.add_geom(name="arrow_head", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.012, 0.012, 0.0006],
+                       pos=[ARROW_HALF, 0, 0.0001], quat=quat_yaw(np.pi / 4).tolist(), rgba=[0.9, 0.15, 0.1, 1], **PAINT)
 
     def sample(self, rng: np.random.Generator) -> dict:
         xy = rng.uniform(-0.5, 0.5, 2) * np.asarray(AREA)
@@ -43,6 +61,7 @@ class Reorient(Task):
         return {"bottle_xy": [float(xy[0]), float(xy[1])], "yaw": yaw, "target_yaw": wrap(yaw + delta)}
 
     def place(self, sim: HandSim, init: dict) -> None:
+        sim.data.mocap_quat[sim.model.body_mocapid[sim.model.body("target_arrow").id]] = quat_yaw(init["target_yaw"])
         x, y = init["bottle_xy"]
         self.set_free(sim, "bottle_free", [x, y, HALF_H + 0.0005], quat_yaw(init["yaw"]))
 

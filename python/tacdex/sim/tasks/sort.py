@@ -133,7 +133,8 @@ class Sort(Task):
 
     def __init__(self, **params):
         super().__init__(**params)
-        # the expert's last touch decision: {"heavy", "load_n", "step", "lifted"} (tests, reports, DAgger)
+        # the expert's last touch decision: {"plus_y", "step", "lifted"} and what `decide` found
+        # (sort: "heavy", "load_n"), for tests, reports and DAgger
         self.decision: dict | None = None
 
     def scene(self, spec: mujoco.MjSpec) -> None:
@@ -169,9 +170,13 @@ class Sort(Task):
 
     # ---- privileged state ----------------------------------------------------------
     @staticmethod
-    def in_zone(sim: HandSim, heavy: bool) -> bool:
+    def in_zone(sim: HandSim, plus_y: bool) -> bool:
         p, _ = sim.body_pose("block")
-        return bool(np.all(np.abs(p[:2] - zone_center(heavy)) < ZONE_HALF))
+        return bool(np.all(np.abs(p[:2] - zone_center(plus_y)) < ZONE_HALF))
+
+    def plus_y(self, init: dict) -> bool:
+        """Whether the block of this episode belongs in the +y zone (the hidden variable's answer)."""
+        return bool(init["heavy"])
 
     @staticmethod
     def on_table(sim: HandSim) -> bool:
@@ -193,7 +198,7 @@ class Sort(Task):
         return p[2] < max(HALF) + 0.005 and not self.touching_hand(sim)
 
     def success(self, sim: HandSim, init: dict) -> bool:
-        return self.on_table(sim) and self.resting(sim) and self.in_zone(sim, init["heavy"])
+        return self.on_table(sim) and self.resting(sim) and self.in_zone(sim, self.plus_y(init))
 
     def failure(self, sim: HandSim, init: dict) -> str:
         p, _ = sim.body_pose("block")
@@ -201,7 +206,7 @@ class Sort(Task):
             return "off_table"
         if not self.resting(sim):
             return "still_held"
-        if self.in_zone(sim, not init["heavy"]):
+        if self.in_zone(sim, not self.plus_y(init)):
             return "wrong_zone"
         if np.linalg.norm(p[:2] - np.asarray(init["block_xy"])) < MOVED_M:
             return "not_moved"
@@ -230,6 +235,16 @@ class Sort(Task):
                 "grip": rng.uniform(-V["grip"], V["grip"], 16),
                 "tilt": float(rng.uniform(0, V["tilt"])), "tilt_dir": float(rng.uniform(-np.pi, np.pi))}
 
+    def read_touch(self, sim: HandSim):
+        """One reading during the hold, from the sensors and the measured kinematics only."""
+        return vertical_load(sim, touch_counts(sim))
+
+    def decide(self, sim: HandSim, readings: list) -> tuple[bool, dict]:
+        """The touch decision from the hold's readings: (+y zone?, what was found, for reports)."""
+        load = float(np.mean(readings))
+        heavy = load > self.threshold_n
+        return heavy, {"heavy": bool(heavy), "load_n": round(load, 3)}
+
     def expert(self, env: TaskEnv):
         """Pinch the block, lift it, weigh it on the pads (the decision: touch only), carry
         it over the chosen zone (positions: privileged, as the other experts), set it down,
@@ -249,19 +264,18 @@ class Sort(Task):
         yield from m.move(q=close, seconds=0.8)
         yield from m.move(over + [0, 0, g["lift"]], seconds=0.6)
         yield from m.hold(0.3)  # let the lift's swing die out
-        loads = []
-        for a in m.hold(self.weigh_s):  # weigh: one reading is +-0.4 N of noise, so average 10
+        readings = []
+        for a in m.hold(self.weigh_s):  # feel: one reading is noisy (+-0.4 N of load), so take 10
             yield a
-            loads.append(vertical_load(sim, touch_counts(sim)))
-        load = float(np.mean(loads))
-        heavy = load > self.threshold_n
+            readings.append(self.read_touch(sim))
+        plus_y, found = self.decide(sim, readings)
         # lifted: the block is off the table in the hand (DAgger keeps an episode's labels only then)
         lifted = bool(sim.body_pose("block")[0][2] > HALF[2] + 0.01 and self.touching_hand(sim))
-        self.decision = {"heavy": bool(heavy), "load_n": round(load, 3), "step": env.t, "lifted": lifted}
+        self.decision = found | {"plus_y": bool(plus_y), "step": env.t, "lifted": lifted}
         z = m.pos[2]
         # the block over the zone's centre, from the measured wrist: under DART drift the
         # command and the wrist differ, and the block keeps its place in the hand, not the command
-        goal = zone_center(heavy) + (sim.wrist_pose()[0][:2] - sim.body_pose("block")[0][:2])
+        goal = zone_center(plus_y) + (sim.wrist_pose()[0][:2] - sim.body_pose("block")[0][:2])
         yield from m.move([goal[0], goal[1], z + 0.01], seconds=1.5)
         yield from m.move([goal[0], goal[1], over[2] + 0.003], seconds=0.8)
         yield from m.move(q=v(self.release_q), seconds=0.6)
