@@ -129,3 +129,25 @@ def test_ridge_expert_full_seed_set():
     runs = _run(FULL_SEEDS)
     rate = np.mean([r.success for r, _ in runs])
     assert rate >= RATE, f"ridge expert {rate:.3f} on {len(FULL_SEEDS)} seeds: {[(r.seed, r.cause) for r, _ in runs if not r.success]}"
+
+
+def test_the_readout_reads_the_thumb_pattern_from_a_log_as_the_expert_does():
+    """The offline probe's line ratio (the core's FK of the logged joints, turned by the logged
+    wrist) equals the expert's (the simulator's FK) on the logged frames of the hold."""
+    from tacdex.experiments.touch_readout import thumb_line_ratio
+    from tacdex.policy.obs_encoder import default_hand
+    from tacdex.sim.tasks.ridge import PAD
+
+    task = Ridge()
+    env = TaskEnv(task, image=False, taxels=True)
+    r = run_episode(task, 1, env=env, record=True)
+    hold = r.records[38:44]
+    joints = np.array([x.joints for x in hold])
+    raw = np.array([x.tactile for x in hold])
+    arm = np.array([x.arm_pose for x in hold])
+    got = thumb_line_ratio(default_hand(), joints, raw, arm)
+    s = env.sim.layout.names.index(PAD)
+    want = [line_ratio(c[s * 15:(s + 1) * 15, 2], env.sim.fk_taxels(a[:3], a[3:], j)[s * 15:(s + 1) * 15])
+            for j, c, a in zip(joints, raw, arm)]
+    assert np.allclose(got, want, atol=1e-3), (got, want)
+    assert (got < 0).all()  # seed 1 is a horizontal ridge

@@ -31,6 +31,7 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
+from .base import ActionNoise
 from .sort import HALF, Sort, touch_counts
 
 #: the ridge's centre on the -x face (block frame y, z): the middle of the thumb tip pad's
@@ -80,6 +81,12 @@ class Ridge(Sort):
     # them to keep the mass out of the joints, which here is a distractor anyway, and at 0.12 the
     # thumb's pad rolled onto one end of the ridge or off it (8/40 wrong zones, against 0/40)
     variation = dict(Sort.variation, grip=0.04)
+    # DART drift in the carry only (3 cm, mostly sideways, from just after the decision): sort's
+    # window (from the closed pinch through the weighing) drags the block sideways while the
+    # thumb feels it, and the ridge's direction then shows in the fingers' shear (a linear
+    # readout of the pads' summed counts read it at 0.78 on 100 held-out demonstrations, 0.62
+    # with the hold left clean); with this window the expert succeeds 151/160 (seeds 0-159)
+    demo_noise = ActionNoise(0.03, 1.0, until_s=6.5, from_s=4.6, axes=(0.3, 1.0, 0.3))
     #: between the classes' mean line ratios over the hold (measured, see tests/test_tasks_ridge.py)
     threshold = 0.0
 
