@@ -41,9 +41,10 @@ def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
     assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])
     model = r["model"]
     enc = model.obs_encoder.tactile
-    assert (enc is None) == (method in ("dp", "dp-proprio", "privileged", "proprio-sums"))
-    assert (model.obs_encoder.vision is None) == (method in ("dp-proprio", "privileged", "proprio-sums"))
-    assert (model.cfg.tactile.net_force_frames > 0) == (method == "proprio-sums")
+    assert (enc is None) == (method in ("dp", "dp-proprio", "privileged", "proprio-sums", "proprio-load"))
+    assert (model.obs_encoder.vision is None) == (method in ("dp-proprio", "privileged", "proprio-sums", "proprio-load"))
+    # only the rows labelled for a hand-computed touch input read one
+    assert (model.cfg.tactile.net_force_frames > 0) == (method in ("proprio-sums", "proprio-load", "ours-load"))
     assert model.cfg.privileged_dim == (3 if method == "privileged" else 0)  # resolved from the data
     p = Policy.load(tmp_path, seed=0)
     ep = buf.get_episode(0)

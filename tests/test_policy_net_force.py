@@ -151,13 +151,22 @@ def test_a_policy_without_a_tactile_encoder_can_read_the_net_force(tmp_path):
     assert np.isfinite(pol.act({k: buf[k][0] for k in ("joints", "arm_pose", "raw_force")})).all()
 
 
-def test_bench_gives_the_input_to_tactile_methods_only():
+def test_the_bench_reads_the_load_only_in_rows_labelled_for_it():
+    """Table I as published: the small scale gives no tactile method a hand-computed input;
+    `ours-load` and `proprio-load` are the rows that read `load.z`, and say so."""
     from tacdex.bench.config import make_config
+    from tacdex.bench.report import LABELS
+    from tacdex.policy import method_config
 
-    c = make_config("small")
-    assert "tactile.net_force_frames=8" in c.tactile_overrides
+    assert make_config("small").tactile_overrides == ()
     assert make_config("tiny").tactile_overrides == ("tactile.net_force_frames=2",)  # the tiny bench runs the path
     assert make_config("demo").tactile_overrides == ()
+    for m in ("ours", "tdex", "hato", "gnn"):
+        assert method_config(m, ["tactile.require_pretrained=false"]).tactile.net_force_frames == 0
+    for m in ("ours-load", "proprio-load"):
+        t = method_config(m, ["tactile.require_pretrained=false"]).tactile
+        assert t.net_force_frames == 8 and t.net_force_components == ("load.z",)
+        assert "load.z" in LABELS[m]
 
 
 def _fitted_proprio_model(*overrides):

@@ -21,10 +21,13 @@ MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's 
 ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
 #: Rows beside Table I that show what a task allows: one demonstration replayed blind (its
 #: actions, open loop), a policy on proprioception only, and one given the privileged state;
-#: `proprio-sums` (proprioception + every summed touch quantity) is one more, for a touch task
-#: decided by where the touch is, not by how much (ridge); not run unless asked for.
+#: rows with a hand-computed touch input, run when asked for: `proprio-load` (proprio + the
+#: vertical load: what that one scalar does on sort), `proprio-sums` (proprio + every summed
+#: touch quantity: near chance on a task decided by where the touch is, ridge)
 BASELINES = ("replay", "dp-proprio", "privileged")
-OPTIONAL_BASELINES = ("proprio-sums",)
+OPTIONAL_BASELINES = ("proprio-load", "proprio-sums")
+#: ours with the vertical load beside its encoder: a labelled row beside Table I, not in it
+LOAD_METHODS = ("ours-load",)
 
 #: The published success rates (real robot, Table I of the paper), shown beside ours.
 PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
@@ -35,6 +38,7 @@ PRETRAINING = {
     "ours-no-cr": ("no_cr", "lf+nf"),
     "ours-no-nf": ("canonical", "lf"),
     "ours-no-lf": ("canonical", "nf"),
+    "ours-load": ("canonical", "lf+nf"),
     "tdex": "byol",
 }
 
@@ -193,22 +197,19 @@ SCALES: dict[str, BenchConfig] = {
         train_steps=1000, eval_episodes=20, generalisation_tasks=(), generalisation_methods=(), generalisation_episodes=0),
     # DART noise: without it the privileged policy on sort drifted and followed its drift to the
     # wrong zone (15/30); with 1 cm it completed 28/30 (docs/bench.md, session 5)
-    # the net-force input over 8 frames, at gain 8: the only setting in which a tactile policy
-    # was shown to decide sort by touch (results/sort-net-force, session 6)
     # sort: 1000 demonstrations with its sideways window (Task.demo_noise): with them every
     # failure of ours was the touch decision itself, none a missed zone (results/sort-ydart);
     # the decision needs ~8000 steps, which Table I cannot afford here (results/sort-budget)
-    # the world-frame vertical load of the pads in contact (load.z), what the sort expert weighs
-    # by: with it ours completed 50/50 and proprio 49/50, against 33/50 and 38/50 with the
-    # palm-frame force z, which mixes the weight with the hand's tilt (results/sort-load)
     # the episode clock on sort, for every method: the expert pauses to weigh, and two frames
     # cannot tell how long a pause has lasted (results/sort-clock); ours' 149/150 had it
+    # Table I as published: each tactile method reads touch through its own encoder only. The
+    # hand-computed vertical load that decides sort (load.z) is the labelled rows `ours-load`
+    # and `proprio-load` (--methods ...,ours-load --set "baselines=(...,'proprio-load')");
+    # results/small was made when every tactile method also read it (its README's command)
     # Table I and the three baseline rows with one training seed each: what fits 2 hours on 2
     # cores. Table II and the extra training seeds of ours and DP are a second run into the
     # same directory, which adds its cells to the tables (docs/bench.md gives the command)
     "small": BenchConfig(methods=MAIN_METHODS, train_seeds=(0,), demo_noise_m=0.01, demos_by_task={"sort": 1000},
-                         tactile_overrides=("tactile.net_force_frames=8", "tactile.net_force_gain=8",
-                                            "tactile.net_force_components=('load.z',)"),
                          task_overrides={"sort": ("clock_steps=-1",)}),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
@@ -231,5 +232,5 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     return cfg
 
 
-__all__ = ["ABLATION_METHODS", "BASELINES", "OPTIONAL_BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
+__all__ = ["ABLATION_METHODS", "BASELINES", "LOAD_METHODS", "OPTIONAL_BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
            "make_config", "pretraining_name"]

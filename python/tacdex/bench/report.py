@@ -10,7 +10,7 @@ import os
 from pathlib import Path
 
 from ..runstate import atomic_write, atomic_write_json, atomic_write_text, save_figure
-from .config import ABLATION_METHODS, BASELINES, EVAL_ABLATIONS, MAIN_METHODS, OPTIONAL_BASELINES, PAPER_TABLE_I, BenchConfig
+from .config import ABLATION_METHODS, BASELINES, EVAL_ABLATIONS, LOAD_METHODS, MAIN_METHODS, OPTIONAL_BASELINES, PAPER_TABLE_I, BenchConfig
 from .stats import fisher_exact, format_p, format_rate, wilson
 
 LABELS = {
@@ -28,6 +28,8 @@ LABELS = {
     "replay": "baseline: one demo replayed blind",
     "dp-proprio": "baseline: proprioception only",
     "privileged": "baseline: privileged state (no camera, no touch)",
+    "ours-load": "ours + load.z (hand-computed vertical load beside the encoder)",
+    "proprio-load": "baseline: proprio + load.z (hand-computed vertical load)",
     "proprio-sums": "baseline: proprio + summed touch (net force, net torque, load.z)",
 }
 
@@ -219,7 +221,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     tasks = list(cfg.tasks)
     # every row with results in the run directory: a second run into it (Table II, more
     # training seeds) adds its rows to the first one's tables
-    t1, r1 = table(list(MAIN_METHODS) + list(BASELINES) + list(OPTIONAL_BASELINES), tasks, main, PAPER_TABLE_I)
+    t1, r1 = table(list(MAIN_METHODS) + list(LOAD_METHODS) + list(BASELINES) + list(OPTIONAL_BASELINES), tasks, main, PAPER_TABLE_I)
     t2, r2 = table(["ours"] + list(ABLATION_METHODS), tasks, main)
     t3, r3 = table(["ours"] + [f"ours+{a}" for a in EVAL_ABLATIONS], tasks, main)
     tg, rg = generalisation_table(gen, main)

@@ -17,6 +17,11 @@ Baseline rows that show what a task allows without the methods' inputs (not in t
 | `dp-proprio`  | none, and no camera: proprioception only                                   |
 | `privileged`  | none, no camera: proprioception + the simulator's privileged state (object |
 |               | pose, the task's hidden variable); `privileged_dim` is set from the data   |
+Rows with a hand-computed touch input, labelled as such (not the paper's method):
+
+| `ours-load`   | ours + the world-frame vertical load of the pads in contact (`load.z`,     |
+|               | over 8 frames) beside its encoder                                          |
+| `proprio-load`| none, no camera: proprioception + `load.z`: what that scalar alone does    |
 | `proprio-sums`| none, no camera: proprioception + every hand-summed touch quantity (net    |
 |               | force and torque in the palm frame, the world-frame load `load.z`), over   |
 |               | 8 frames: what a magnitude alone tells, on a task decided by a pattern     |
@@ -42,6 +47,8 @@ if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --
 METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
     "dp-proprio": (None, False, None, "diffusion policy on proprioception only (no camera, no touch)"),
     "privileged": (None, False, None, "proprioception + privileged simulator state (no camera, no touch)"),
+    "ours-load": ("ours", True, "lf+nf", "ours + the hand-computed vertical load load.z beside its encoder"),
+    "proprio-load": (None, False, None, "proprioception + the hand-computed vertical load load.z (no camera, no encoder)"),
     "proprio-sums": (None, False, None, "proprioception + the hand's summed touch: net force, net torque, load.z (no camera, no encoder)"),
     "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
     "dp": (None, False, None, "diffusion policy without tactile input"),
@@ -55,10 +62,15 @@ METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
 }
 
 
+#: the hand-computed vertical load over 8 frames, at the gain at which a policy reads it (results/sort-load)
+LOAD_Z = ("tactile.net_force_frames=8", "tactile.net_force_gain=8", "tactile.net_force_components=('load.z',)")
+
 #: config overrides that define a method beyond its tactile encoder
 METHOD_SETTINGS: dict[str, tuple[str, ...]] = {
     "dp-proprio": ("vision.backbone=none",),
     "privileged": ("vision.backbone=none", "privileged_dim=-1"),
+    "ours-load": LOAD_Z,
+    "proprio-load": ("vision.backbone=none",) + LOAD_Z,
     "proprio-sums": ("vision.backbone=none", "tactile.net_force_frames=8", "tactile.net_force_gain=8",
                      "tactile.net_force_components=('force.x','force.y','force.z','torque.x','torque.y','torque.z','load.z')"),
 }
