@@ -17,7 +17,7 @@ DISTRIBUTION = {"PIL": "pillow", "torch_geometric": "torch-geometric", "numpy": 
                 "mcap": "mcap", "zarr": "zarr", "pyarrow": "pyarrow", "transformers": "transformers",
                 "rerun": "rerun-sdk", "rerun_cli": "rerun-sdk", "av": "av",
                 "dynamixel_sdk": "dynamixel-sdk", "serial": "pyserial", "dex_retargeting": "dex-retargeting",
-                "onnxruntime": "onnxruntime", "threadpoolctl": "threadpoolctl"}
+                "onnxruntime": "onnxruntime", "threadpoolctl": "threadpoolctl", "safetensors": "safetensors"}
 BUILD_ONLY = {"maturin"}
 
 

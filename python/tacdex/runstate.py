@@ -14,11 +14,17 @@ The rule, the same for both commands:
 * Temporary files of an earlier process that was killed while saving are removed first.
 
 A resumed run prints ``resumed from step N``.
+
+Files are read without running anything in them (a policy or a checkpoint may come from
+someone else): checkpoints through `load_torch_file` (``torch.load(weights_only=True)``: tensors,
+plain containers, numbers and strings only), saved models through `read_model_dir` and
+`load_model_weights` (safetensors beside a JSON config, which hold no code).
 """
 from __future__ import annotations
 
 import json
 import os
+import pickle
 import re
 import shutil
 from pathlib import Path
@@ -30,6 +36,8 @@ from .errors import InputError, MissingInputError, RunStateError
 # ".STEM.tmpPID.SUFFIX" where a writer picks the format from the suffix), so that the temporary
 # files of a killed process can be recognised, and their owner checked, afterwards.
 _TEMP_RE = re.compile(r"^\.?.+\.tmp(?P<pid>\d+)(\.[A-Za-z0-9]+)?$")
+# a saved model's directory (`save_model_dir`), named as LeRobot names them
+MODEL_FILE, CONFIG_FILE = "model.safetensors", "config.json"
 
 
 def temp_path(path: str | os.PathLike, keep_suffix: bool = False, pid: int | None = None) -> Path:
@@ -164,17 +172,142 @@ def _show(v) -> str:
     return "(absent)" if type(v) is object else json.dumps(v, default=str)
 
 
-def load_checkpoint(path: Path, fmt: str) -> dict:
+def _legacy_numpy_globals() -> list:
+    """What checkpoints written before plain RNG states (`numpy_rng_state`) hold beyond plain
+    types: numpy's MT19937 key (an ndarray of uint32) and numpy scalars. Rebuilding an array or
+    a scalar from its bytes runs no code of the file's choosing; allowed only so that runs and
+    policies saved before stay usable (new files hold none of these)."""
+    import numpy as np
+
+    try:
+        from numpy._core import multiarray  # numpy 2
+    except ImportError:  # numpy 1
+        from numpy.core import multiarray
+    # the dtypes' own classes too: an array's or a scalar's dtype is rebuilt through them
+    return [multiarray._reconstruct, multiarray.scalar, np.ndarray, np.dtype,
+            *(type(np.dtype(t)) for t in (np.uint32, np.int64, np.float64))]
+
+
+def _what_was_refused(path: str | os.PathLike, err: Exception) -> str:
+    """What made torch refuse `path` under weights_only=True: the functions and classes in
+    its pickle (read from its opcodes, not run), else the one torch's message names."""
     import torch
 
     try:
-        ck = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as err:  # noqa: BLE001 - torch raises RuntimeError, EOFError, UnpicklingError... on a damaged file
-        raise InputError(f"{path}: unreadable checkpoint ({type(err).__name__}: {err}); "
-                         f"move it away to start the run again") from err
+        with torch.serialization.safe_globals(_legacy_numpy_globals()):
+            found = sorted(torch.serialization.get_unsafe_globals_in_checkpoint(os.fspath(path)))
+    except Exception:  # noqa: BLE001 - a file torch cannot scan (not its zip format): its message says
+        found = []
+    if found:
+        return ", ".join(found)
+    m = re.search(r"GLOBAL ([\w.]+)|got <class '([\w.]+)'>", str(err))
+    return (m[1] or m[2]) if m else "an object that is not a tensor or a plain value"
+
+
+def load_torch_file(path: str | os.PathLike, what: str, damaged_hint: str = "") -> Any:
+    """A file written by `torch.save`, read without running anything in it (weights_only=True:
+    tensors, plain containers, numbers and strings). A file holding anything else (a class, a
+    function: what an unpickled object runs) is refused with an InputError naming the file and
+    what it holds, before any of it runs; an unreadable file gets an InputError too, with
+    `damaged_hint` appended."""
+    import torch
+
+    try:
+        with torch.serialization.safe_globals(_legacy_numpy_globals()):
+            return torch.load(os.fspath(path), map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as err:
+        raise InputError(f"{path}: refused to open: a {what} holds only tensors and plain values, this file holds "
+                         f"{_what_was_refused(path, err)} (nothing in it was run)") from None
+    except Exception as err:  # noqa: BLE001 - torch raises RuntimeError, EOFError... on a damaged file
+        first = str(err).strip().splitlines()[0] if str(err).strip() else ""
+        raise InputError(f"{path}: unreadable {what} ({type(err).__name__}: {first}){damaged_hint}") from err
+
+
+def load_checkpoint(path: Path, fmt: str) -> dict:
+    ck = load_torch_file(path, "checkpoint", "; move it away to start the run again")
     if not isinstance(ck, dict) or ck.get("format") != fmt:
         raise InputError(f"{path} is not a {fmt} checkpoint")
     return ck
+
+
+def numpy_rng_state() -> dict:
+    """numpy's global RNG state in plain types (a checkpoint must load with weights_only=True):
+    np.random.get_state's dict form with its MT19937 key as a list of ints."""
+    import numpy as np
+
+    state = np.random.get_state(legacy=False)
+    return {**state, "state": {"key": state["state"]["key"].tolist(), "pos": int(state["state"]["pos"])},
+            "has_gauss": int(state["has_gauss"]), "gauss": float(state["gauss"])}
+
+
+def set_numpy_rng_state(state) -> None:
+    """Restore what `numpy_rng_state` saved (or an older checkpoint's np.random.get_state tuple)."""
+    import numpy as np
+
+    if isinstance(state, dict):
+        state = {**state, "state": {**state["state"], "key": np.asarray(state["state"]["key"], dtype=np.uint32)}}
+    np.random.set_state(state)
+
+
+def save_model_dir(path: str | os.PathLike, module, fmt: str, config: Mapping,
+                   metadata: Optional[Mapping[str, str]] = None) -> None:
+    """A model as LeRobot stores one: directory `path` with ``model.safetensors`` (the weights;
+    `fmt` and `metadata` in its header) beside ``config.json`` (what builds the model). Neither
+    holds code, so opening them runs nothing. Written to a temporary directory first, then put
+    in place (`replace_directory`)."""
+    from safetensors.torch import save_model
+
+    path = Path(path)
+    tmp = temp_path(path)
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    try:
+        save_model(module, str(tmp / MODEL_FILE), metadata={**(metadata or {}), "format": fmt})
+        atomic_write_json(dict(config), tmp / CONFIG_FILE)
+        replace_directory(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def read_model_dir(path: str | os.PathLike, fmt: str) -> tuple[dict, dict]:
+    """(config, header metadata) of a directory `save_model_dir` wrote as `fmt`; InputError
+    naming the file when it is not one."""
+    from safetensors import SafetensorError, safe_open
+
+    path = Path(path)
+    weights, config = path / MODEL_FILE, path / CONFIG_FILE
+    for f in (weights, config):
+        if not f.is_file():
+            raise MissingInputError(f"{path}: no {f.name} (a saved model is a directory with {MODEL_FILE} and {CONFIG_FILE})")
+    try:
+        with safe_open(str(weights), framework="pt") as f:
+            metadata = f.metadata() or {}
+    except (SafetensorError, OSError) as err:
+        raise InputError(f"{weights}: not a safetensors file ({err})") from None
+    if metadata.get("format") != fmt:
+        raise InputError(f"{weights} is not a {fmt} file (format {metadata.get('format')!r})")
+    try:
+        cfg = json.loads(config.read_text())
+    except (OSError, ValueError) as err:
+        raise InputError(f"{config}: unreadable ({err})") from None
+    if not isinstance(cfg, dict):
+        raise InputError(f"{config}: expected a JSON object, found {type(cfg).__name__}")
+    return cfg, metadata
+
+
+def load_model_weights(module, path: str | os.PathLike) -> None:
+    """Load `save_model_dir`'s weights into `module` (built from its config), every tensor
+    matched by name and shape."""
+    from safetensors import SafetensorError
+    from safetensors.torch import load_model
+
+    weights = Path(path) / MODEL_FILE
+    try:
+        load_model(module, str(weights), strict=True)
+    except (RuntimeError, SafetensorError) as err:
+        detail = " ".join(str(err).split())  # load_state_dict's message spans lines; the error is one
+        raise InputError(f"{weights}: does not fit the model its {CONFIG_FILE} builds ({detail})") from None
 
 
 def find_run(out_dir: str | os.PathLike, checkpoint: str, resume: Optional[bool], *, fmt: str,
