@@ -61,7 +61,7 @@ def main() -> None:
     seeds = [BenchConfig().eval_seed + i for i in range(a.episodes)]
     tag = f"+{a.ablation}" if a.ablation else ""
     label = a.method + tag
-    jobs = [EvalJob(task=a.task, label=label, policy=str(out / "policy.pt"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}{tag}.json"),
+    jobs = [EvalJob(task=a.task, label=label, policy=str(out / "policy"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}{tag}.json"),
                     ablation=a.ablation)
             for i in range(a.workers)]
     t0 = time.perf_counter()

@@ -131,7 +131,7 @@ def traces(ep: dict, hand, frames: int, names: tuple) -> dict:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", required=True, help="a training run's folder or its policy.pt")
+    p.add_argument("--policy", required=True, help="a training run's folder or its policy directory")
     p.add_argument("--task", default="sort")
     p.add_argument("--seed", type=int, default=100_000, help="first evaluation seed")
     p.add_argument("--episodes", type=int, default=16)
@@ -148,8 +148,7 @@ def main() -> None:
     from tacdex.policy.policy import Policy
 
     torch.set_num_threads(a.threads)
-    path = a.policy if a.policy.endswith(".pt") else f"{a.policy.rstrip('/')}/policy.pt"
-    policy = Policy.load(path)
+    policy = Policy.load(a.policy)  # a run directory or its policy directory
     frames = int(policy.cfg.tactile.net_force_frames) or 8
     hand = default_hand()
     env = make_env(a.task, None, None)

@@ -24,7 +24,7 @@ def test_every_stage_leaves_its_outputs(tiny_run):
     assert (out / "pretrain" / "canonical-lf+nf" / "best.pt").exists()
     assert (out / "demos" / "flip.zarr").exists()
     for m in cfg.methods:
-        assert (out / "policies" / "flip" / m / "policy.pt").exists()
+        assert (out / "policies" / "flip" / m / "policy" / "model.safetensors").exists()
     # the tactile methods get `tactile_overrides`, the others not
     frames = {m: json.loads((out / "policies" / "flip" / m / "config.json").read_text())["tactile"]["net_force_frames"]
               for m in ("ours", "dp", "privileged")}
@@ -49,7 +49,7 @@ def test_tables_count_every_episode(tiny_run):
         assert 0 <= lo <= r["successes"] / n <= hi <= 1
         assert (t["p_vs_ours"] is None) == (label == "ours")
     assert len(cfg.seeds_of("ours")) == 2 and len(cfg.seeds_of("hato")) == 1
-    assert (out / "policies" / "flip" / "ours-s1" / "policy.pt").exists()
+    assert (out / "policies" / "flip" / "ours-s1" / "policy" / "model.safetensors").exists()
     labels = [r["label"] for r in summary["table_III"]]
     assert labels == ["ours", "ours+spatial", "ours+force"]
     gen = summary["generalisation"]
@@ -76,11 +76,11 @@ def test_rollout_gif_has_the_episode(tiny_run):
 
 def test_rerun_resumes_without_redoing(tiny_run):
     cfg, out, _ = tiny_run
-    before = {p: p.stat().st_mtime_ns for p in out.rglob("policy.pt")}
+    before = {p: p.stat().st_mtime_ns for p in out.rglob("model.safetensors")}
     logs = []
     Bench(cfg, out, progress=False, log=logs.append).run()
     assert all("skipped" in line or "done in" in line for line in logs), logs
-    assert {p: p.stat().st_mtime_ns for p in out.rglob("policy.pt")} == before
+    assert before and {p: p.stat().st_mtime_ns for p in out.rglob("model.safetensors")} == before
 
 
 def test_other_settings_in_the_same_directory_are_refused(tiny_run):

@@ -20,7 +20,7 @@ def test_sim_demos_train_a_policy(tmp_path):
     run = tmp_path / "policy"
     assert cli(["train", "--data", str(demos), "--method", "dp", "--out", str(run), "--no-progress",
                 *as_sets(["train.num_steps=2", "train.batch_size=4", "unet.down_dims=[16,32]"])]) == 0
-    assert (run / "policy.pt").is_file()
+    assert (run / "policy" / "model.safetensors").is_file()
 
 
 def test_demos_log_the_measured_wrist_pose_and_training_reads_it(tmp_path):

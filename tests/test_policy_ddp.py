@@ -41,6 +41,8 @@ def test_ddp_two_processes(tmp_path):
         assert torch.equal(a[k], b[k]), k
     m = json.loads((tmp_path / "run" / "metrics.json").read_text())
     assert m["world_size"] == 2 and m["step"] == 3
+    ck = torch.load(tmp_path / "run" / "latest.pt", weights_only=True)  # every rank's RNG state, in plain types
+    assert len(ck["rng"]) == 2 and ck["rng"][0]["numpy"] != ck["rng"][1]["numpy"]
     from tacdex.policy import Policy
 
     assert Policy.load(tmp_path / "run").cfg.train.num_steps == 3

@@ -52,7 +52,7 @@ def test_frozen_unless_finetuned(dinov2_dir, finetune):
 def test_policy_with_dinov2_trains_and_acts(dinov2_dir, tmp_path):
     buf = synthetic_buffer(2, 12, image_size=(32, 32), seed=1)
     train(_cfg(dinov2_dir, "train.num_steps=2"), buf, tmp_path, progress=False)
-    pol = Policy.load(tmp_path / "policy.pt", seed=0)
+    pol = Policy.load(tmp_path / "policy", seed=0)
     ep = buf.get_episode(0)
     a = pol.act({k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose")})
     assert a.shape == (23,) and np.isfinite(a).all()

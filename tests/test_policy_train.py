@@ -33,7 +33,8 @@ def test_train_writes_artifacts(tmp_path, tiny_buffer):
     r = train(cfg, tiny_buffer, tmp_path, progress=False)
     assert r["step"] == 4 and len(r["history"]) == 4
     assert all(np.isfinite(l) for _, l in r["history"])
-    for f in ("latest.pt", "policy.pt", "loss_curve.png", "metrics.json", "config.json", "normalizer.json"):
+    for f in ("latest.pt", "policy/model.safetensors", "policy/config.json", "loss_curve.png", "metrics.json", "config.json",
+              "normalizer.json"):
         assert (tmp_path / f).is_file(), f
     assert set(json.loads((tmp_path / "normalizer.json").read_text())) == {"action", "proprio"}
     assert (tmp_path / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -65,7 +66,7 @@ def test_checkpoint_round_trip_gives_identical_actions(tmp_path, tiny_buffer):
     r = train(cfg, tiny_buffer, tmp_path, progress=False)
     ep = tiny_buffer.get_episode(0)
     p_mem = Policy(r["model"], seed=123)
-    p_file = Policy.load(tmp_path / "policy.pt", seed=123)
+    p_file = Policy.load(tmp_path / "policy", seed=123)
     p_ckpt = Policy.load(tmp_path / "latest.pt", seed=123)  # the EMA weights of the training checkpoint
     p_other = Policy.load(tmp_path, seed=124)
     a_mem = np.stack([p_mem.act(_obs(ep, i)) for i in range(10)])
@@ -107,7 +108,7 @@ def _overfit(tmp_path, steps, prediction_type):
                                f"diffusion.prediction_type='{prediction_type}'"])
     r = train(cfg, rb, tmp_path, progress=False)
     final = float(np.mean([l for _, l in r["history"][-10:]]))
-    p = Policy.load(tmp_path / "policy.pt")
+    p = Policy.load(tmp_path / "policy")
     err = []
     for e in range(2):
         ep = rb.get_episode(e)

@@ -83,7 +83,7 @@ def test_collected_demos_train_unchanged(demos, tmp_path):
     cfg = method_config("dp", TINY + ["train.num_steps=2", "train.checkpoint_every=2"])
     r = train(cfg, str(out), tmp_path / "run", progress=False)
     assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])
-    assert (tmp_path / "run" / "policy.pt").is_file()
+    assert (tmp_path / "run" / "policy" / "model.safetensors").is_file()
     Policy.load(tmp_path / "run")
 
 

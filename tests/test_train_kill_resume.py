@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from safetensors.torch import load_file
 
 import tacdex
 from tacdex import runstate
@@ -33,7 +34,7 @@ ENV = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
 
 
 def _load(path: Path) -> dict:
-    return torch.load(path, map_location="cpu", weights_only=False)
+    return torch.load(path, map_location="cpu", weights_only=True)  # checkpoints hold only plain values
 
 
 def _kill_after(argv: list[str], out: Path, min_step: int, timeout: float = 240.0) -> int:
@@ -140,7 +141,7 @@ def test_policy_training_killed_and_resumed_matches_an_uninterrupted_run(tmp_pat
     assert a["step"] == b["step"] == total
     for key in ("model", "ema", "optimizer", "lr_scheduler", "rng", "history", "ema_step", "loss_since_log"):
         _assert_same(a[key], b[key], key)
-    _assert_same(_load(full / "policy.pt")["state_dict"], _load(killed / "policy.pt")["state_dict"], "policy")
+    _assert_same(load_file(full / "policy" / "model.safetensors"), load_file(killed / "policy" / "model.safetensors"), "policy")
     assert [s for s, _ in b["history"]] == [*range(4, total, 4), total]
 
 

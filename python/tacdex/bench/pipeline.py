@@ -247,7 +247,7 @@ class Bench:
                     "pretrained": str(ckpt) if ckpt is not None else None}
 
         self._stage(d, make)
-        return d / "policy.pt"
+        return d  # Policy.load reads a run directory (its policy/, or the policy.pt of an earlier run)
 
     def train_cost(self, method: str) -> float:
         from tacdex.policy import METHODS
@@ -344,7 +344,7 @@ class Bench:
                     name = f"train {task}/{self.policy_name(method, ts)}"
                     add(name, _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts), (f"demos {task}",) + pre,
                         self.train_cost(method))
-                    policies[(task, method, ts)] = self.policy_dir(task, method, ts) / "policy.pt"
+                    policies[(task, method, ts)] = self.policy_dir(task, method, ts)
                     trains[policies[(task, method, ts)]] = name
         if stop_after == "train":
             return jobs

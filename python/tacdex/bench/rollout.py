@@ -22,7 +22,7 @@ from ..runstate import atomic_write_json
 class EvalJob:
     task: str
     label: str  # the row of the table: a method, or "ours+spatial" for an evaluation-time ablation
-    policy: str  # path of policy.pt
+    policy: str  # what Policy.load reads: a run directory, or its policy directory
     seeds: list
     out: str  # result JSON
     ablation: Optional[str] = None

@@ -7,7 +7,7 @@ the policy predicted (`/action_chunk`, at the step it was sampled). The bench's 
 are untouched: nothing here runs unless asked.
 
     from tacdex.bench.trace import record_rollout
-    record_rollout("runs/x/flip/ours/policy.pt", "flip", seed=100, out="flip_100.mcap")
+    record_rollout("runs/x/flip/ours/policy", "flip", seed=100, out="flip_100.mcap")
 """
 from __future__ import annotations
 
@@ -109,15 +109,17 @@ def trace_rollout(env, policy, seed: int, out: str | Path, hold: int, metadata: 
 
 def record_rollout(policy: str, task: str, seed: int, out: str | Path, variant: Optional[str] = None,
                    ablation: Optional[str] = None, step_limit: Optional[int] = None) -> dict:
-    """Load a policy (a policy.pt, or `replay:BUFFER`) as the bench does, roll it out once in
-    `task` and write the trace to `out`."""
+    """Load a policy (a policy directory, or `replay:BUFFER`) as the bench does, roll it out once
+    in `task` and write the trace to `out`. The policy loads first: a file that is refused is
+    reported before the simulator starts."""
     from .rollout import EvalJob, load_policy, make_env
 
     job = EvalJob(task=task, label="trace", policy=str(policy), seeds=[int(seed)], out=str(out), ablation=ablation,
                   variant=variant, step_limit=step_limit)
+    loaded = load_policy(job)
     env = make_env(task, variant, step_limit)
     try:
-        return trace_rollout(env, load_policy(job), int(seed), out, job.success_hold_steps,
+        return trace_rollout(env, loaded, int(seed), out, job.success_hold_steps,
                              {"policy": policy, "variant": variant, "ablation": ablation})
     finally:
         env.sim.close()

@@ -1,7 +1,7 @@
 """`tacdex train`: train a policy method on demonstrations; `tacdex export-lerobot` /
 `import-lerobot`: demonstrations to and from a LeRobot dataset.
 
-    tacdex train --data demos/ --method ours --pretrained enc.pt --out runs/ours --set train.num_steps=5000
+    tacdex train --data demos/ --method ours --pretrained runs/pre/encoder --out runs/ours --set train.num_steps=5000
     torchrun --nproc_per_node 2 -m tacdex.policy.cli --data demos/ --method dp --out runs/dp
     tacdex train ... --resume      # continue a killed run (same settings; see tacdex.runstate)
     tacdex export-lerobot --data demos/flip.zarr --out lerobot/flip --task "flip the object"
@@ -34,8 +34,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--data", required=True, help="replay buffer (zarr directory) or a directory of MCAP episodes")
     p.add_argument("--method", required=True, choices=list(METHODS), help="the method configuration")
-    p.add_argument("--pretrained", default=None, help="tactile encoder checkpoint from `tacdex pretrain`")
-    p.add_argument("--out", required=True, help="output directory (checkpoints, policy.pt, loss curve)")
+    p.add_argument("--pretrained", default=None,
+                   help="tactile encoder from `tacdex pretrain --out DIR`: DIR/encoder (or a checkpoint such as DIR/best.pt)")
+    p.add_argument("--out", required=True, help="output directory (checkpoints, the policy directory policy/, loss curve)")
     p.add_argument("--config", default=None, help="a config.json to start from (e.g. of an earlier run)")
     p.add_argument("--preset", choices=["cpu", "paper"], default=None,
                    help="settings to start from: cpu (sample prediction, a small spatial-softmax vision encoder: "
@@ -114,7 +115,7 @@ def resolve_config(args):
 
 
 def run_train(args) -> int:
-    from .train import train
+    from .train import POLICY_DIR, train
 
     cfg = resolve_config(args)
     if args.print_config:
@@ -126,8 +127,9 @@ def run_train(args) -> int:
         chosen = resolve_preset(None)
         print(f"[preset] {chosen} ({'a CUDA device' if chosen == 'paper' else 'no CUDA device'}; --preset cpu|paper to choose)")
     # checked before any data loads: a missing file should not cost the minutes that loading takes
-    if cfg.tactile.pretrained and not Path(cfg.tactile.pretrained).is_file():
-        raise InputError(f"--pretrained {cfg.tactile.pretrained}: no such file (make one with `tacdex pretrain --out DIR`: DIR/best.pt)")
+    if cfg.tactile.pretrained and not Path(cfg.tactile.pretrained).exists():
+        raise InputError(f"--pretrained {cfg.tactile.pretrained}: no such file or directory "
+                         f"(make one with `tacdex pretrain --out DIR`: DIR/encoder)")
     if not Path(args.data).exists():
         raise InputError(f"--data {args.data}: no such file or directory")
     try:
@@ -136,7 +138,7 @@ def run_train(args) -> int:
         raise InputError(f"--data {args.data}: {err.args[0] if err.args else err}") from err
     hist = result["history"]
     print(f"trained {cfg.method} to step {result['step']}; last loss {hist[-1][1] if hist else float('nan'):.4f}; "
-          f"policy in {result['out']}/policy.pt")
+          f"policy in {Path(result['out']) / POLICY_DIR}")
     return 0
 
 

@@ -104,7 +104,8 @@ def load_pretrained_encoder(enc: nn.Module, cfg: PolicyConfig) -> None:
     elif t.require_pretrained:
         raise ValueError(
             f"method {cfg.method!r} uses a pretrained tactile encoder ({t.pretraining_variant} pretraining): "
-            f"pass --pretrained ENC.pt from `tacdex pretrain` (or tactile.require_pretrained=false to train it from scratch)"
+            f"pass --pretrained DIR/encoder from `tacdex pretrain --out DIR` (or tactile.require_pretrained=false to train "
+            f"it from scratch)"
         )
 
 

@@ -1,6 +1,6 @@
 """`Policy`: the trained diffusion policy at control rate.
 
-    policy = Policy.load("runs/ours/policy.pt")            # or ablation="spatial" / "force"
+    policy = Policy.load("runs/ours/policy")               # or ablation="spatial" / "force"
     policy.reset()
     while running:
         action = policy.act({"image": img, "joints": q, "raw_force": f, "arm_pose": pose})
@@ -46,11 +46,14 @@ from __future__ import annotations
 import collections
 import copy
 import os
+from pathlib import Path
 from typing import Mapping, Optional
 
 import numpy as np
 import torch
 
+from .. import runstate
+from ..errors import InputError, MissingInputError
 from . import clock_input, net_force_input
 from .config import ARM_POSE_NAMES, EVAL_ABLATIONS, PolicyConfig
 from .compiled import CompiledSampling
@@ -102,27 +105,30 @@ class Policy:
     @classmethod
     def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu", ablation: Optional[str] = None,
              seed: int = 0, num_inference_steps: Optional[int] = None, hand=None, **kw) -> "Policy":
-        """From a `policy.pt` (EMA weights) or a training checkpoint `latest.pt` (its EMA
-        weights when present), or a directory holding `policy.pt`."""
+        """From a policy directory (`tacdex train`'s OUT/policy: model.safetensors beside
+        config.json), its model.safetensors, or the run directory OUT; or, from earlier runs, a
+        `policy.pt` or a training checkpoint `latest.pt` (its EMA weights when present). Nothing
+        in the file runs: safetensors hold only tensors, and a .pt file is read with
+        weights_only=True (anything but tensors and plain values is refused with an InputError)."""
         from .methods import build_model
         from .train import CHECKPOINT_FORMAT, POLICY_FORMAT
 
-        p = os.fspath(path)
-        if os.path.isdir(p):
-            p = os.path.join(p, "policy.pt")
-        if not os.path.exists(p):
-            raise FileNotFoundError(f"no policy file {p}")
-        ck = torch.load(p, map_location="cpu", weights_only=False)
-        fmt = ck.get("format") if isinstance(ck, dict) else None
-        if fmt == POLICY_FORMAT:
-            state = ck["state_dict"]
-        elif fmt == CHECKPOINT_FORMAT:
-            state = ck["ema"] if ck.get("ema") is not None else ck["model"]
+        p = _policy_path(path)
+        if p.is_dir():
+            config, _ = runstate.read_model_dir(p, POLICY_FORMAT)
+            model = build_model(_policy_config(config, p / runstate.CONFIG_FILE), load_pretrained=False)
+            runstate.load_model_weights(model, p)
         else:
-            raise ValueError(f"{p} is not a tacdex policy (format {fmt!r})")
-        cfg = PolicyConfig.from_dict(ck["config"])
-        model = build_model(cfg, load_pretrained=False)
-        model.load_state_dict(state)
+            ck = runstate.load_torch_file(p, "policy")
+            fmt = ck.get("format") if isinstance(ck, dict) else None
+            if fmt == POLICY_FORMAT:
+                state = ck["state_dict"]
+            elif fmt == CHECKPOINT_FORMAT:
+                state = ck["ema"] if ck.get("ema") is not None else ck["model"]
+            else:
+                raise InputError(f"{p} is not a tacdex policy (format {fmt!r})")
+            model = build_model(_policy_config(ck.get("config"), p), load_pretrained=False)
+            model.load_state_dict(state)
         return cls(model, ablation=ablation, device=device, seed=seed, num_inference_steps=num_inference_steps, hand=hand, **kw)
 
     # -- episode state --------------------------------------------------------------------
@@ -285,6 +291,31 @@ class _Threads:
     def __exit__(self, *exc):
         if self.n is not None and self.n != self.prev:
             torch.set_num_threads(self.prev)
+
+
+def _policy_path(path: str | os.PathLike) -> Path:
+    """The policy directory or .pt file that `path` names (see `Policy.load`)."""
+    from .train import POLICY_DIR
+
+    p = Path(path)
+    if p.name == runstate.MODEL_FILE and p.is_file():
+        return p.parent
+    if not p.exists():
+        raise MissingInputError(f"no policy file {p}")
+    if not p.is_dir() or (p / runstate.MODEL_FILE).exists():
+        return p
+    for inner in (p / POLICY_DIR, p / "policy.pt"):  # a run directory; policy.pt: one of an earlier tacdex
+        if inner.exists():
+            return inner
+    raise MissingInputError(f"{p}: no policy in it (a policy directory holds {runstate.MODEL_FILE} and "
+                            f"{runstate.CONFIG_FILE}; a run directory holds {POLICY_DIR}/)")
+
+
+def _policy_config(d, source: Path) -> PolicyConfig:
+    try:
+        return PolicyConfig.from_dict(d)
+    except (ValueError, TypeError, AttributeError, KeyError) as err:  # not a PolicyConfig's layout
+        raise InputError(f"{source}: not a policy config ({err})") from err
 
 
 def _shaped(obs: Mapping[str, np.ndarray], key: str, shape: tuple) -> np.ndarray:

@@ -5,8 +5,11 @@ checkpoints, a loss-curve PNG, tqdm progress, and data-parallel training under `
 
 Files written to the output directory:
   config.json      the full PolicyConfig
-  latest.pt        everything needed to resume (model, EMA, optimiser, schedule, RNG, losses)
-  policy.pt        the policy for inference (EMA weights, normaliser, config): Policy.load()
+  latest.pt        everything needed to resume (model, EMA, optimiser, schedule, RNG, losses):
+                   tensors and plain values only, so it loads with torch.load(weights_only=True)
+  policy/          the policy for inference, Policy.load(): model.safetensors (EMA weights,
+                   normaliser) beside config.json (the PolicyConfig), LeRobot's layout; no
+                   pickle, so opening a policy someone sent runs nothing
   loss_curve.png   training (and validation) loss
   metrics.json     step, losses, timings
   normalizer.json  which action dims are held constant and which ranges were floored
@@ -36,7 +39,8 @@ from .keyframes import keyframe_weights, plot_weights
 from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
-POLICY_FORMAT = "tacdex.policy/1"
+POLICY_FORMAT = "tacdex.policy/1"  # the policy directory's model.safetensors (and policy.pt of earlier runs)
+POLICY_DIR = "policy"  # OUT/policy: the policy directory a run writes
 # the frozen tactile encoder's features, one row per frame (frozen_tactile_features)
 TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
@@ -141,8 +145,9 @@ def param_groups(model, cfg: PolicyConfig) -> list[dict]:
     return groups
 
 
-def policy_payload(model: nn.Module, cfg: PolicyConfig, step: int) -> dict:
-    return {"format": POLICY_FORMAT, "config": cfg.to_dict(), "state_dict": model.state_dict(), "step": step}
+def save_policy(model: nn.Module, cfg: PolicyConfig, step: int, path: str | os.PathLike) -> None:
+    """The policy directory `Policy.load` reads: the weights as safetensors, the config as JSON."""
+    runstate.save_model_dir(path, model, POLICY_FORMAT, cfg.to_dict(), {"step": str(step)})
 
 
 def resolve_privileged_dim(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
@@ -267,7 +272,7 @@ def train(
         elapsed = ckpt.get("elapsed_s", 0.0)
         rng = ckpt["rng"][rank] if rank < len(ckpt["rng"]) else ckpt["rng"][0]
         torch.set_rng_state(rng["torch"])
-        np.random.set_state(rng["numpy"])
+        runstate.set_numpy_rng_state(rng["numpy"])
         running, n_running = ckpt.get("loss_since_log", (0.0, 0))
         if is_main:
             runstate.announce_resume(ckpt, tc.num_steps)
@@ -306,15 +311,15 @@ def train(
     stop = min(tc.num_steps, max_steps) if max_steps is not None else tc.num_steps
 
     def save_all(final: bool = False) -> None:
+        rng = {"torch": torch.get_rng_state(), "numpy": runstate.numpy_rng_state()}
         if world > 1:  # every rank takes part in gathering the RNG states
-            rng = {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}
             gathered = [None] * world
             dist.all_gather_object(gathered, rng)
             if is_main:
                 _save_with_rng(gathered, final)
             dist.barrier()
         else:
-            _save_with_rng([{"torch": torch.get_rng_state(), "numpy": np.random.get_state()}], final)
+            _save_with_rng([rng], final)
 
     def _save_with_rng(rng_all, final):
         state = {
@@ -325,7 +330,7 @@ def train(
             "inputs": inputs, "loss_since_log": (running, n_running),
         }
         atomic_save(state, latest)
-        atomic_save(policy_payload(ema.model if ema is not None else model, cfg, step), out / "policy.pt")
+        save_policy(ema.model if ema is not None else model, cfg, step, out / POLICY_DIR)
         runtime.plot_curves(out / "loss_curve.png", [runtime.Panel("", "diffusion loss (MSE)", [
             runtime.Curve("train", history), runtime.Curve("validation (EMA)", val_history, "o-")])], f"{cfg.method}: step {step}")
         atomic_write_text(json.dumps({

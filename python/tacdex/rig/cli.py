@@ -47,7 +47,8 @@ def add_commands(subparsers) -> None:
         "SIGINT/SIGTERM; the rollout is logged (the demos' format) up to whatever stopped it, and the loop's "
         "latency budget is printed.")
     add_rig_arguments(d)
-    d.add_argument("--policy", required=True, help="policy.pt, a training checkpoint, or a run directory")
+    d.add_argument("--policy", required=True,
+                   help="a policy directory (a run's OUT/policy), a run directory, or an earlier run's policy.pt")
     d.add_argument("--out", required=True, help="the rollout's .mcap log")
     d.add_argument("--max-steps", type=int, default=300, help="the episode's length in steps")
     d.add_argument("--success-hold", type=int, default=10,

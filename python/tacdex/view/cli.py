@@ -3,7 +3,7 @@
     tacdex view run.mcap                     # writes run.rrd beside the log; opens a viewer where there is a display
     tacdex view out/play --episode 3 --save ep3.rrd
     tacdex view run.mcap --screenshot run.png --frame 40   # headless render (a Vulkan adapter: GPU or Mesa lavapipe)
-    tacdex view --rollout runs/ours/policy.pt --task flip --seed 100 --save flip.rrd
+    tacdex view --rollout runs/ours/policy --task flip --seed 100 --save flip.rrd
 """
 from __future__ import annotations
 
@@ -24,7 +24,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("--screenshot", metavar="OUT.png", help="render the viewer headless at --frame and save it as a PNG")
     p.add_argument("--frame", type=int, help="frame of --screenshot (default: the one with the largest net force)")
     r = p.add_argument_group("policy rollout (instead of LOG): roll a policy out in its sim task, write the trace, view it")
-    r.add_argument("--rollout", metavar="POLICY", help="policy.pt (or replay:BUFFER) to roll out")
+    r.add_argument("--rollout", metavar="POLICY", help="a policy directory (a run's OUT/policy; or replay:BUFFER) to roll out")
     r.add_argument("--task", help="the sim task (with --rollout)")
     r.add_argument("--seed", type=int, default=0, help="episode seed (with --rollout)")
     r.add_argument("--variant", help="an unseen-object variant of the task (with --rollout)")

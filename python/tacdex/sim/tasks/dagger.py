@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     import argparse
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--policy", required=True, help="a trained policy (directory or policy.pt)")
+    p.add_argument("--policy", required=True, help="a trained policy (its directory, or its run's)")
     p.add_argument("--task", required=True)
     p.add_argument("--seeds", required=True, help="'A:B' (half-open range) or a comma list; keep them apart from the demos' and evaluation's")
     p.add_argument("--out", required=True)
