@@ -90,10 +90,11 @@ def test_pretraining_runs_on_the_device_and_matches_the_cpu(play, tmp_path, devi
     cpu_loss = [r["loss"] for r in ref["history"]["train"]]
     np.testing.assert_allclose(dev_loss, cpu_loss, rtol=1e-3)
     # the checkpoint opens on a CPU-only machine, and the policy's encoder loads it
-    ck = torch.load(tmp_path / "dev" / "best.pt", map_location="cpu", weights_only=False)
+    ck = torch.load(tmp_path / "dev" / "best.pt", map_location="cpu", weights_only=True)
     assert all(t.device.type == "cpu" for t in ck["encoder"].values())
-    enc = build_tactile_encoder("ours", pretrained=str(tmp_path / "dev" / "best.pt"), channels=8)
-    assert all(p.device.type == "cpu" for p in enc.parameters())
+    for pretrained in ("best.pt", "encoder"):
+        enc = build_tactile_encoder("ours", pretrained=str(tmp_path / "dev" / pretrained), channels=8)
+        assert all(p.device.type == "cpu" for p in enc.parameters())
 
 
 @pytest.mark.parametrize("device", DEVICES)
@@ -118,7 +119,7 @@ def test_byol_runs_on_the_device(play, tmp_path, device):
                      val_fraction=0.25, device=device)
     m = pretrain_byol(cfg, play, tmp_path / "byol", HAND)
     assert m["step"] == 3 and np.isfinite(m["best"]["val_byol_loss"])
-    ck = torch.load(tmp_path / "byol" / "best.pt", map_location="cpu", weights_only=False)
+    ck = torch.load(tmp_path / "byol" / "best.pt", map_location="cpu", weights_only=True)
     assert all(t.device.type == "cpu" for t in ck["encoder"].values())
 
 
@@ -161,8 +162,8 @@ def test_policy_trains_and_acts_on_the_device(tmp_path, tiny_buffer, device, met
 
     ep = tiny_buffer.get_episode(0)
     obs = {k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose")}
-    on_dev = Policy.load(tmp_path / "dev" / "policy.pt", device=device)
-    on_cpu = Policy.load(tmp_path / "dev" / "policy.pt", device="cpu")
+    on_dev = Policy.load(tmp_path / "dev" / "policy", device=device)
+    on_cpu = Policy.load(tmp_path / "dev" / "policy", device="cpu")
     assert next(on_dev.model.parameters()).device.type == resolve_device(device).type
     a, b = on_dev.act(obs), on_cpu.act(obs)
     assert isinstance(a, np.ndarray) and a.shape == b.shape and np.isfinite(a).all()

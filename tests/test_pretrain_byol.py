@@ -54,8 +54,10 @@ def test_short_byol_run_initialises_the_tdex_encoder(tmp_path):
     for f in ("best.pt", "last.pt", "metrics.json", "loss_curve.png", "config.json"):
         assert (tmp_path / "out" / f).exists(), f
     enc = build_tactile_encoder("tdex", pretrained=str(tmp_path / "out" / "best.pt"))
-    ck = torch.load(tmp_path / "out" / "best.pt", weights_only=False)
+    ck = torch.load(tmp_path / "out" / "best.pt", weights_only=True)
     assert torch.equal(enc.fc.weight, ck["encoder"]["fc.weight"])
+    # the encoder directory (safetensors + config.json) holds the same weights
+    assert torch.equal(build_tactile_encoder("tdex", pretrained=str(tmp_path / "out" / "encoder")).fc.weight, enc.fc.weight)
     img = torch.from_numpy(hand.tactile_image(cache.array("raw_force")[:3].astype("float64")))
     assert enc({"tactile_image": img}).shape == (3, 128)
     # resume: already at the last step, nothing more to do

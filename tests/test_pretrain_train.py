@@ -84,7 +84,7 @@ def test_training_reduces_the_loss(play, tmp_path):
 
 
 def _state(path):
-    return torch.load(path, map_location="cpu", weights_only=False)
+    return torch.load(path, map_location="cpu", weights_only=True)  # checkpoints hold only plain values
 
 
 def test_resume_after_kill_gives_the_same_state(play, tmp_path):
@@ -113,6 +113,15 @@ def test_ablations_and_best_checkpoint_loads_into_the_policy_encoder(play, tmp_p
     ck = _state(tmp_path / "nf" / "best.pt")
     for k, v in ck["encoder"].items():
         assert torch.equal(enc.gat.state_dict()[k], v), k
+    # the encoder directory (safetensors beside config.json), the run directory and its
+    # model.safetensors give the same weights
+    for given in ("nf/encoder", "nf", "nf/encoder/model.safetensors"):
+        from_dir = load_pretrained(build_tactile_encoder("ours", channels=8), tmp_path / given)
+        for k, v in ck["encoder"].items():
+            assert torch.equal(from_dir.gat.state_dict()[k], v), (given, k)
+    assert json.loads((tmp_path / "nf" / "encoder" / "config.json").read_text())["feature"] == "canonical"
+    with pytest.raises(ValueError, match="was pretrained on 'canonical' features"):
+        load_pretrained(build_tactile_encoder("gnn", channels=8), tmp_path / "nf" / "encoder")
     off = load_official_encoder(tmp_path / "nf" / "best_encoder_official.pt")
     x = torch.from_numpy(play.array("canonical")[:4].copy())
     with torch.no_grad():
@@ -126,7 +135,8 @@ def test_cli_writes_outputs(tmp_path):
            "--set", "model.channels=8", "--set", "objective.mask_rate=0.05", "--no-progress"]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr[-2000:]
-    for f in ("config.json", "metrics.json", "loss_curve.png", "last.pt", "best.pt", "best_encoder_official.pt"):
+    for f in ("config.json", "metrics.json", "loss_curve.png", "last.pt", "best.pt", "best_encoder_official.pt",
+              "encoder/model.safetensors", "encoder/config.json"):
         assert (out / f).exists(), f
     assert (out / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     cfg = json.loads((out / "config.json").read_text())

@@ -134,12 +134,15 @@ def test_pretraining_on_the_tiny_hands_logs(hand, pretrained):
     assert metrics["step"] == 3 and metrics["data"]["episodes"] == 3 and metrics["data"]["frames"] == 120
     ev = metrics["last_eval"]
     assert np.isfinite(ev["lf_rmse_raw"]) and np.isfinite(ev["nf_rmse_raw"])
-    ck = torch.load(run / "best.pt", map_location="cpu", weights_only=False)
+    ck = torch.load(run / "best.pt", map_location="cpu", weights_only=True)
     assert ck["edge_index"].max() < hand.num_taxels
     enc = models.build_tactile_encoder("ours", hand=hand)
     models.load_pretrained(enc, run / "best.pt")
     for k, v in ck["encoder"].items():
         assert torch.equal(enc.gat.state_dict()[k], v), k
+    from_dir = models.load_pretrained(models.build_tactile_encoder("ours", hand=hand), run / "encoder")
+    for k, v in ck["encoder"].items():
+        assert torch.equal(from_dir.gat.state_dict()[k], v), k
     f = hand.featurize(np.zeros((2, hand.num_joints)), np.ones((2, hand.num_taxels, 3)))
     out = enc({"canonical": torch.from_numpy(f["canonical"])})
     assert out.shape == (2, enc.out_dim) and torch.isfinite(out).all()

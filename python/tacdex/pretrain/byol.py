@@ -24,6 +24,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from .. import runstate, runtime
+from ..models import ENCODER_DIR, save_encoder
 from ..models.encoders import TDexEncoder
 from ..runstate import atomic_write_json
 from .data import PlayCache, batch_indices, steps_per_epoch
@@ -236,6 +237,7 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
                 if state["best"] is None or v < state["best"]["val_byol_loss"]:
                     state["best"] = {"step": s, "val_byol_loss": v}
                     save_atomic(ckpt(), out / "best.pt")
+                    save_encoder(model.online, out / ENCODER_DIR, None, s, asdict(cfg))
                 save_atomic(ckpt(), last)
                 plot_curves({"train": state["history"]["train"], "eval": []}, out / "loss_curve.png")
                 atomic_write_json({"step": s, "best": state["best"], "history": state["history"], "config": asdict(cfg)},

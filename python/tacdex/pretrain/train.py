@@ -7,7 +7,9 @@ Output directory:
 * ``config.json``: the run's config;
 * ``last.pt``: full state (model, optimiser, schedule, RNG, step, history), for resuming;
 * ``best.pt``: the best evaluation so far (by net-force RMSE; by local-force RMSE for the
-  "lf" ablation); ``best_encoder_official.pt``: its encoder in the published layout;
+  "lf" ablation); ``encoder/``: its encoder as `tacdex train --pretrained` reads it
+  (model.safetensors beside config.json: no pickle, so a shared encoder runs nothing);
+  ``best_encoder_official.pt``: its encoder in the published layout;
 * ``metrics.json``: evaluations, training-loss history, baselines, throughput;
 * ``loss_curve.png``.
 
@@ -29,6 +31,7 @@ import torch.distributed as dist
 
 from .. import runstate, runtime
 from ..errors import InputError
+from ..models import ENCODER_DIR, save_encoder
 from ..models.official import ours_to_official
 from ..runstate import atomic_save as save_atomic, atomic_write_json
 from .augment import random_rotations, rotate_features
@@ -241,6 +244,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
             if key in res and (state["best"] is None or res[key] < state["best"][key]):
                 state["best"] = dict(res)
                 save_atomic(checkpoint_dict() if world == 1 else _rank0_ckpt(), out / "best.pt")
+                save_encoder(model.encoder, out / ENCODER_DIR, feature, state["step"], cfg.to_dict())
                 save_atomic(ours_to_official(model.encoder), out / "best_encoder_official.pt")
         ck = checkpoint_dict()
         if rank == 0:
