@@ -160,7 +160,7 @@ def draw(path: str) -> None:
     arrow((ctl_x + ctl_w, ctl_ys[2] + 0.5), (rec_x, rec_y + 0.3), rad=0.0)
     train_y = mcap_y - 1.25
     arrow((rec_x, train_y + 0.4), (ctl_x + ctl_w, ctl_ys[2] + 0.2), color="#2f7d32", rad=-0.25,
-          label="policy.pt", label_xy=(12.95, ctl_ys[2] - 0.55), ha="center")
+          label="policy/", label_xy=(12.95, ctl_ys[2] - 0.55), ha="center")
 
     fig.tight_layout(pad=0.3)
     save_figure(fig, path, dpi=110)
