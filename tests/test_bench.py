@@ -96,7 +96,7 @@ def test_export_copies_the_report_not_the_checkpoints(tiny_run, tmp_path):
     names = {p.relative_to(dest).as_posix() for p in dest.rglob("*") if p.is_file()}
     assert "results.md" in names and "table_I.png" in names and "gifs/flip_ours.gif" in names
     assert "curves/policy_flip_ours.png" in names
-    assert not any(n.endswith(".pt") or n.endswith(".mcap") for n in names)
+    assert not any(n.endswith((".pt", ".safetensors", ".mcap")) for n in names)
 
 
 @pytest.mark.parametrize("args, message", [
