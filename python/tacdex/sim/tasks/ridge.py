@@ -87,13 +87,14 @@ class Ridge(Sort):
     # readout of the pads' summed counts read it at 0.78 on 100 held-out demonstrations, 0.62
     # with the hold left clean); with this window the expert succeeds 151/160 (seeds 0-159)
     demo_noise = ActionNoise(0.03, 1.0, until_s=6.5, from_s=4.6, axes=(0.3, 1.0, 0.3))
-    #: between the classes' mean line ratios over the hold (measured, see tests/test_tasks_ridge.py)
+    #: the line ratio between the classes (seeds 0-199: horizontal mean -0.48, at most 0.18;
+    #: vertical mean 0.65, at least -0.84; docs/tasks_sim.md)
     threshold = 0.0
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         super().scene(spec)
         block = spec.body("block")
-        # a close-up of the ridge's face for the task's pictures (docs/tasks_ridge.png); the
+        # a close-up of the ridge's face for the task's pictures (docs/tasks_ridge_hidden.png); the
         # policies' camera is the scene's default one, which faces the block's +x side
         z = HALF[2] + RIDGE_CENTER[1]  # sort's scene puts the block on a table at z = 0
         cam = spec.worldbody.add_camera(name=CLOSEUP_CAMERA, pos=[-0.13, -0.05, z], fovy=30.0)

@@ -1,11 +1,11 @@
-"""docs/tasks_ridge.png: what the ridge task hides and what the thumb feels.
+"""docs/tasks_ridge_hidden.png: what the ridge task hides and what the thumb feels.
 
 Top: the ridge's face close up, for each direction (the policies' camera never sees this
 face). Middle: the thumb tip pad's normal counts in the hold, one episode per direction. Bottom:
 over expert episodes, the pattern measure the expert decides by (`line_ratio`) against the
 vertical load the pads carry: the pattern splits the classes, the load does not.
 
-    python -m tacdex.sim.tasks.ridge_figure docs/tasks_ridge.png --seeds 0:100
+    python -m tacdex.sim.tasks.ridge_figure docs/tasks_ridge_hidden.png --seeds 0:100
 """
 from __future__ import annotations
 
@@ -101,7 +101,7 @@ def save(path: str | Path, seeds) -> Path:
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("out", nargs="?", default="docs/tasks_ridge.png")
+    p.add_argument("out", nargs="?", default="docs/tasks_ridge_hidden.png")
     p.add_argument("--seeds", default="0:100", help="expert seeds A:B (half-open)")
     a = p.parse_args()
     lo, hi = (int(x) for x in a.seeds.split(":"))
