@@ -32,7 +32,7 @@ import numpy as np
 
 from ..env import HandSim
 from .base import ActionNoise
-from .sort import HALF, Sort, touch_counts
+from .sort import HALF, START, START_JITTER, Sort, touch_counts
 
 #: the ridge's centre on the -x face (block frame y, z): the middle of the thumb tip pad's
 #: contacts with sort's plain face in the hold (seeds 0-5: y -5..+0.3 mm, z -9..+1.6 mm)
@@ -84,8 +84,8 @@ class Ridge(Sort):
     # DART drift in the carry only (3 cm, mostly sideways, from just after the decision): sort's
     # window (from the closed pinch through the weighing) drags the block sideways while the
     # thumb feels it, and the ridge's direction then shows in the fingers' shear (a linear
-    # readout of the pads' summed counts read it at 0.78 on 100 held-out demonstrations, 0.62
-    # with the hold left clean); with this window the expert succeeds 151/160 (seeds 0-159)
+    # readout of the pads' summed counts read it at 0.78 on 100 held-out demonstrations, 0.53
+    # with the hold left clean; results/ridge); with this window the expert succeeds 151/160 (seeds 0-159)
     demo_noise = ActionNoise(0.03, 1.0, until_s=6.5, from_s=4.6, axes=(0.3, 1.0, 0.3))
     #: the line ratio between the classes (seeds 0-199: horizontal mean -0.48, at most 0.18;
     #: vertical mean 0.65, at least -0.84; docs/tasks_sim.md)
@@ -110,7 +110,7 @@ class Ridge(Sort):
         # the ridge and the mass from separate draws: the mass says nothing of the ridge
         direction = DIRECTIONS[int(rng.integers(2))]
         grams = rng.uniform(*self.params["mass_g"])
-        xy = rng.uniform(-0.01, 0.01, 2)
+        xy = np.asarray(START) + rng.uniform(-START_JITTER, START_JITTER, 2)
         return {"ridge": direction, "mass": round(float(grams) / 1000, 4), "block_xy": [float(xy[0]), float(xy[1])]}
 
     def place(self, sim: HandSim, init: dict) -> None:

@@ -17,7 +17,7 @@ import numpy as np
 from tacdex.runstate import save_figure
 from .base import TaskEnv, run_episode
 from .ridge import CLOSEUP_CAMERA, DIRECTIONS, Ridge
-from .sort import vertical_load
+from .sort import touch_counts, vertical_load
 
 
 def hold_readings(seeds) -> list[dict]:
@@ -34,7 +34,7 @@ def hold_readings(seeds) -> list[dict]:
     read = task.read_touch
 
     def read_and_weigh(sim):
-        held.setdefault("loads", []).append(vertical_load(sim, sim.taxel_model.counts(sim.taxel_forces(), sim.rng)))
+        held.setdefault("loads", []).append(vertical_load(sim, touch_counts(sim)))
         return read(sim)
 
     task.decide, task.read_touch = spy, read_and_weigh
