@@ -64,13 +64,13 @@ def test_flip_success_detection():
     env = _env("flip")
     env.reset(0)
     t, sim = env.task, env.sim
-    from tacdex.sim.tasks.flip import HALF_H, RADIUS
+    from tacdex.sim.tasks.flip import HALF_H, SHORT
 
     assert not t.success(sim, env.init) and t.failure(sim, env.init) == "not_flipped"
     t.set_free(sim, "cap_free", [0.05, 0.0, HALF_H], quat_axis_angle([1, 0, 0], np.pi))  # top down
     sim.step(20)
     assert t.tilt(sim) > 170 and t.success(sim, env.init)
-    t.set_free(sim, "cap_free", [0.05, 0.0, RADIUS], quat_axis_angle([1, 0, 0], np.pi / 2))  # on its rim
+    t.set_free(sim, "cap_free", [0.05, 0.0, SHORT], quat_axis_angle([1, 0, 0], np.pi / 2))  # on its long side
     sim.step(2)
     assert not t.success(sim, env.init) and t.failure(sim, env.init) == "on_edge"
     t.set_free(sim, "cap_free", [0.0, 0.6, -0.7], quat_axis_angle([1, 0, 0], np.pi))  # fell on the floor

@@ -1,13 +1,22 @@
-"""Flip: turn a cap (a short cylinder, 5 cm across, 2.4 cm tall, 50 g, rolling friction 3 mm) upside down.
+"""Flip: turn an oval cap (10 x 4.4 cm, 2.4 cm tall, 50 g, rolling friction 3 mm) upside down.
 
-The cap starts at a fixed position on the table with a random yaw; a red disk marks its
-top. Success: the cap rests on the table with its top facing down (axis within 30 degrees
-of straight down) and the hand no longer holds it. The expert closes the top-down grasp low
-on the cap and lifts: the fingertips under its rim raise one side while the thumb, pressed
-on the top, slips off and flicks the cap over (it lands top down, typically 5-25 cm
-away). If the cap is left on its rim it is tipped over towards its top face with two
-finger pads; if it is left top up the scoop is repeated (up to four tries, all on the
-measured state).
+The cap starts flat, top up, uniform within +-2.5 cm of (0, 0) in x and y, with a yaw
+uniform over the circle; a red stripe along its long axis marks its top and shows its yaw to
+the camera, a yellow mark one end. Its footprint is an ellipse, so its yaw decides which
+grasp flips it (the shape is the same turned by 180 deg: the privileged state gives the
+yaw as cos and sin of twice the angle). Success: the cap rests on the table with its top
+facing down (axis within 30 degrees of straight down) and the hand no longer holds it.
+
+The expert turns the hand to the cap's measured yaw (the long axis `GRASP_YAW` = 115 deg
+from the hand's x, nearly across the fingers' sweep), centres the cap between the index and
+middle fingertips, closes the top-down grasp low on the cap and lifts: the fingertips under
+one long side raise it while the thumb, pressed on the top, slips off. On seeds 0-199 that
+flips the cap outright in 92 episodes (5 s) and leaves it on its long side in 108, where
+the index and middle pads tip it over towards its top face (8.7 s); it lands 7.5-7.9 cm
+from its start. A cap left top up is scooped again (up to four tries, all on the measured
+state). Expert success: 200/200 on seeds 0-199, 50/50 on 100000-100049. Seed 0's
+demonstration replayed blind on 100000-100049 flips 5 of 50 (on the round cap at a fixed
+start that this task had before, 49 of 50): the task cannot be solved without looking.
 """
 from __future__ import annotations
 
@@ -15,12 +24,24 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of
+from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of, yaw_of
 from .grasp import Grasp
 
-RADIUS, HALF_H = 0.025, 0.012
+#: The cap's footprint is an ellipse with these semi-axes (m) along its x (long) and y axes:
+#: 10 x 4.4 cm, so that its yaw decides which grasp flips it (see `GRASP_YAW`).
+LONG, SHORT = 0.05, 0.022
+HALF_H = 0.012
 POS = (0.0, 0.0)
+START_JITTER = 0.025  # the start position is uniform within +-2.5 cm of POS in x and y
 FLIP_DEG = 30.0
+#: The hand's yaw relative to the cap's long axis for the scoop (the long axis 115 deg from
+#: the hand's x, nearly across the fingers' sweep). On the first scoop from rest, the
+#: relative yaws 95-135 deg all flipped the cap and 0-75 deg almost never did (they push
+#: it along without lifting an edge); measured in 5-deg steps, tuned on that scan.
+GRASP_YAW = np.deg2rad(115.0)
+#: The wrist's offset from the cap's centre in the hand frame for the scoop: the cap centred
+#: between the index (hand y +0.7 cm) and middle (-3.9 cm) fingertips, so both lift its long side.
+SCOOP_OFFSET = (0.015, 0.016)
 
 
 #: The cap's physical and visual parameters (the defaults are the training object);
@@ -34,6 +55,19 @@ UNSEEN = {
 }
 
 
+def oval_prism(n: int = 48) -> np.ndarray:
+    """The cap's vertices (2n, 3): the ellipse's outline at the bottom and at the top face."""
+    th = np.linspace(0.0, 2 * np.pi, n, endpoint=False)
+    ring = np.stack([LONG * np.cos(th), SHORT * np.sin(th)], axis=1)
+    return np.concatenate([np.c_[ring, np.full(n, -HALF_H)], np.c_[ring, np.full(n, HALF_H)]])
+
+
+def scoop_yaw(cap_yaw: float) -> float:
+    """The hand's yaw for the scoop: `GRASP_YAW` off the cap's long axis. The oval is the same
+    turned by 180 deg, so of the two such yaws the one nearer the hand's start (0) is taken."""
+    return float((cap_yaw - GRASP_YAW + np.pi / 2) % np.pi - np.pi / 2)
+
+
 class Flip(Task):
     name = "flip"
     start_wrist = (0.0, 0.0, 0.25)
@@ -45,21 +79,25 @@ class Flip(Task):
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         P = self.params
+        # an ellipse's prism is convex, so the mesh collides as it is drawn
+        spec.add_mesh(name="cap_mesh", uservert=oval_prism().ravel().tolist())
         b = spec.worldbody.add_body(name="cap", pos=[POS[0], POS[1], HALF_H])
         b.add_freejoint(name="cap_free")
-        g = b.add_geom(name="cap_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RADIUS, HALF_H, 0], mass=P["mass"],
+        g = b.add_geom(name="cap_geom", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="cap_mesh", mass=P["mass"],
                        rgba=list(P["rgba"]))
         g.friction = [P["friction"], 0.005, P["rolling_friction"]]
         g.condim = 6  # rolling friction: a ribbed cap on its rim doesn't roll away like a wheel
-        mark = b.add_geom(name="cap_top_mark", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.6 * RADIUS, 0.0008, 0],
+        # a red stripe along the long axis marks the top and shows the yaw from above
+        mark = b.add_geom(name="cap_top_mark", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.8 * LONG, 0.35 * SHORT, 0.0008],
                           pos=[0, 0, HALF_H], rgba=[0.9, 0.15, 0.1, 1], **PAINT, mass=0.0)
         mark.group = 1
         side = b.add_geom(name="cap_side_mark", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.002, 0.006, 0.6 * HALF_H],
-                          pos=[RADIUS, 0, 0], rgba=[0.95, 0.9, 0.2, 1], **PAINT, mass=0.0)
+                          pos=[LONG, 0, 0], rgba=[0.95, 0.9, 0.2, 1], **PAINT, mass=0.0)
         side.group = 1
 
     def sample(self, rng: np.random.Generator) -> dict:
-        return {"cap_xy": list(POS), "yaw": float(rng.uniform(-np.pi, np.pi))}
+        xy = np.asarray(POS) + rng.uniform(-START_JITTER, START_JITTER, 2)
+        return {"cap_xy": [float(v) for v in xy], "yaw": float(rng.uniform(-np.pi, np.pi))}
 
     def place(self, sim: HandSim, init: dict) -> None:
         self.set_free(sim, "cap_free", [*init["cap_xy"], HALF_H + 0.0005], quat_yaw(init["yaw"]))
@@ -72,7 +110,7 @@ class Flip(Task):
     @staticmethod
     def resting(sim: HandSim) -> bool:
         p, _ = sim.body_pose("cap")
-        return p[2] < RADIUS + 0.005
+        return p[2] < LONG + 0.005  # standing on an end is the highest it rests
 
     def success(self, sim: HandSim, init: dict) -> bool:
         p, _ = sim.body_pose("cap")
@@ -99,10 +137,13 @@ class Flip(Task):
         p, _ = sim.body_pose("cap")
         return {"tilt_deg": round(self.tilt(sim), 1), "cap_xyz": [round(float(v), 3) for v in p]}
 
-    privileged_names = ("cap_x", "cap_y", "cap_z", "cap_cos_yaw", "cap_sin_yaw", "cap_up_z")
+    # the oval is the same turned by 180 deg: its yaw as cos and sin of twice the angle
+    privileged_names = ("cap_x", "cap_y", "cap_z", "cap_cos_2yaw", "cap_sin_2yaw", "cap_up_z")
 
     def privileged(self, sim: HandSim, init: dict) -> np.ndarray:
-        return np.array(self.body_state(sim, "cap") + [float(up_of(sim.body_pose("cap")[1])[2])])
+        p, q = sim.body_pose("cap")
+        yaw = yaw_of(q)
+        return np.array([*map(float, p), np.cos(2 * yaw), np.sin(2 * yaw), float(up_of(q)[2])])
 
     def expert(self, env: TaskEnv):
         """Stand the cap on its rim by closing the grasp on it, then tip it over towards its
@@ -110,7 +151,7 @@ class Flip(Task):
         sim = env.sim
         m = Motion(env)
         v = sim.driver_vector
-        grasp = Grasp(env, "cap", height=HALF_H * self.scoop_height)
+        grasp = Grasp(env, "cap", height=HALF_H * self.scoop_height, offset=SCOOP_OFFSET)
         grasp.close_q = v(self.scoop_close)
         pusher_q = v({"0": 1.57, "4": 1.57, "12": 0.0})
         names = sim.sensor_names
@@ -118,8 +159,8 @@ class Flip(Task):
             t = self.tilt(sim)
             if t > 180 - FLIP_DEG or not self.on_table(sim):
                 break
-            if t < 45:  # flat, top up: scoop it onto its rim
-                yield from grasp.pick(m, 0.0, lift=0.06)
+            if t < 45:  # flat, top up: scoop it over, the hand turned to the cap's measured yaw
+                yield from grasp.pick(m, scoop_yaw(yaw_of(sim.body_pose("cap")[1])), lift=0.06)
                 yield from m.move(q=grasp.open_q, seconds=0.4)
                 yield from m.move(m.pos + [0, 0, 0.08], seconds=0.6)
                 yield from m.hold(0.3)
@@ -134,7 +175,8 @@ class Flip(Task):
             tips = np.concatenate([pads[names.index("index_tip")], pads[names.index("middle_tip")]])
             face = tips.mean(axis=0)
             face = face - u * max(0.0, float(np.max((tips - face) @ u)))  # the pads' surface
-            start = c - u * (HALF_H + 0.015) + [0, 0, 0.6 * RADIUS - c[2] + RADIUS]
+            # the pads' height: 0.8 of the way up the standing cap (its centre is half way)
+            start = c - u * (HALF_H + 0.015) + [0, 0, 0.6 * c[2]]
             yield from m.move(start - face + [0, 0, 0.06], hq, pusher_q, 1.0)
             yield from m.move(start - face, hq, pusher_q, 0.6)
             yield from m.move(start - face + u * 0.05, hq, pusher_q, 1.0)
