@@ -36,8 +36,10 @@ START_JITTER = 0.025  # the start position is uniform within +-2.5 cm of POS in 
 FLIP_DEG = 30.0
 #: The hand's yaw relative to the cap's long axis for the scoop (the long axis 115 deg from
 #: the hand's x, nearly across the fingers' sweep). On the first scoop from rest, the
-#: relative yaws 95-135 deg all flipped the cap and 0-75 deg almost never did (they push
-#: it along without lifting an edge); measured in 5-deg steps, tuned on that scan.
+#: relative yaws 95-135 deg all flipped the cap and of 0-75 deg 3 in 16 did (the fingers
+#: push it along its long axis without lifting an edge); measured in 5-deg steps with
+#: `SCOOP_OFFSET`, and the size and this yaw were chosen on that scan (10 x 4 cm and
+#: 9 x 4 cm ovals had narrower windows).
 GRASP_YAW = np.deg2rad(115.0)
 #: The wrist's offset from the cap's centre in the hand frame for the scoop: the cap centred
 #: between the index (hand y +0.7 cm) and middle (-3.9 cm) fingertips, so both lift its long side.
