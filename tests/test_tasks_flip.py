@@ -87,7 +87,8 @@ def _replay(env, actions, init) -> bool:
 
 def test_flip_blind_replay_fails_where_the_cap_lies_otherwise():
     """Seed 0's demonstration, replayed blind: at its own start it flips the cap, on the same
-    spot turned by 30-150 deg and on the bench's held-out starts it mostly does not."""
+    spot turned by 30-120 deg and on the bench's held-out starts it mostly does not. (Turned
+    by 150 deg, the same as -30, the cap lies inside the scoop's window and flips.)"""
     task = Flip()
     env = _env(task)
     demo = run_episode(task, 0, env=env, record=True)
@@ -95,7 +96,7 @@ def test_flip_blind_replay_fails_where_the_cap_lies_otherwise():
     actions = [r.action for r in demo.records]
     draw = Flip().sample
     assert _replay(env, actions, demo.init)  # the replay itself is faithful
-    turned = [_replay(env, actions, dict(demo.init, yaw=demo.init["yaw"] + np.deg2rad(d))) for d in (30, 60, 90, 120, 150)]
+    turned = [_replay(env, actions, dict(demo.init, yaw=demo.init["yaw"] + np.deg2rad(d))) for d in (30, 60, 90, 120)]
     assert sum(turned) <= 1, turned
     held_out = [_replay(env, actions, draw(np.random.default_rng(s))) for s in range(100000, 100020)]
     assert np.mean(held_out) <= 0.3, held_out
