@@ -80,6 +80,18 @@ def test_sensor_mean_readout_averages_each_pads_node_embeddings():
         build("ours", readout="max")
 
 
+def test_sensor_max_readout_keeps_each_pads_strongest_response():
+    import tacdex
+    hand = tacdex.load_hand()
+    enc = build("ours", readout="sensor_max", proj_dim=32)
+    tac = fake_tac(2)
+    nodes = enc.node_embeddings(tac)
+    pads = torch.stack([nodes[:, s:s + n].amax(1) for s, n in hand.sensor_taxels], dim=1)
+    torch.testing.assert_close(enc(tac), enc.proj(pads.flatten(1)))
+    assert not torch.allclose(pads, torch.stack([nodes[:, s:s + n].mean(1) for s, n in hand.sensor_taxels], dim=1))
+    torch.testing.assert_close(enc.head(enc.frozen_features(tac)), enc(tac))
+
+
 def test_hato_normalizer():
     enc = build("hato")
     tac = fake_tac()

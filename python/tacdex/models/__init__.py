@@ -54,7 +54,7 @@ def build_tactile_encoder(name: str, **cfg) -> TactileEncoder:
     """Build a tactile encoder by name (see the module docstring).
 
     GAT encoders ("ours", "gnn", "no_cr") take ``proj_dim`` (512; 0 = no projection),
-    ``readout`` ("flatten" | "sensor_mean"), ``num_layers`` (3), ``heads`` (4), ``channels`` (32), ``edge_index`` (default: the
+    ``readout`` ("flatten" | "sensor_mean" | "sensor_max"), ``num_layers`` (3), ``heads`` (4), ``channels`` (32), ``edge_index`` (default: the
     shipped hand's graph), ``backend`` ("dense" | "pyg") and ``pretrained`` (a checkpoint
     path loaded with :func:`load_pretrained`). "hato" takes ``hidden`` ((256, 64)),
     "tdex" takes ``channels``, ``out_dim`` (128), ``weights_path`` and ``pretrained``.

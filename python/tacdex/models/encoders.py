@@ -84,7 +84,7 @@ def gat_node_features(tac: dict, feature: str, layout: Optional[dict] = None) ->
     return tac[GAT_FEATURES[feature][1]]
 
 
-READOUTS = ("flatten", "sensor_mean")
+READOUTS = ("flatten", "sensor_mean", "sensor_max")
 
 
 class GATTactileEncoder(TactileEncoder):
@@ -96,7 +96,9 @@ class GATTactileEncoder(TactileEncoder):
       projection sees which taxel carries what;
     * ``sensor_mean``: each sensor pad's taxel embeddings averaged (B, S, 128), then side by
       side. The projection then sees each pad's contact as a whole, not where on the pad it
-      lies: a 15x narrower projection that cannot tell episodes apart by contact placement."""
+      lies: a 15x narrower projection that cannot tell episodes apart by contact placement;
+    * ``sensor_max``: the same with each pad's element-wise maximum, which keeps a pad's
+      strongest local response (a ridge under the thumb) however few taxels carry it."""
 
     def __init__(self, feature: str = "canonical", proj_dim: int = 512, num_layers: int = 3, heads: int = 4,
                  channels: int = 32, edge_index: Optional[torch.Tensor] = None, backend: str = "dense",
@@ -112,15 +114,16 @@ class GATTactileEncoder(TactileEncoder):
                               channels=channels, edge_index=edge_index, num_nodes=num_nodes, backend=backend, hand=hand)
         num_nodes = self.gat.num_nodes
         self.readout = readout
-        if readout == "sensor_mean":
+        if readout != "flatten":
             if sum(n for _, n in hand.sensor_taxels) != num_nodes:
-                raise ValueError(f"readout 'sensor_mean': the hand's sensors hold {sum(n for _, n in hand.sensor_taxels)} "
+                raise ValueError(f"readout {readout!r}: the hand's sensors hold {sum(n for _, n in hand.sensor_taxels)} "
                                  f"taxels, the graph has {num_nodes} nodes")
             # (S, T) averaging matrix: row s is 1/n over sensor s's taxels
             pool = torch.zeros(len(hand.sensor_taxels), num_nodes)
             for s, (start, n) in enumerate(hand.sensor_taxels):
                 pool[s, start:start + n] = 1.0 / n
             self.register_buffer("pool", pool, persistent=False)
+            self.sensor_slices = [(start, n) for start, n in hand.sensor_taxels]
             flat = pool.shape[0] * self.gat.out_dim
         else:
             flat = num_nodes * self.gat.out_dim
@@ -142,6 +145,9 @@ class GATTactileEncoder(TactileEncoder):
     def head(self, z: torch.Tensor) -> torch.Tensor:
         if self.readout == "sensor_mean":
             z = (self.pool.to(z.dtype) @ z.reshape(z.shape[0], self.gat.num_nodes, self.node_dim)).flatten(1)
+        elif self.readout == "sensor_max":
+            nodes = z.reshape(z.shape[0], self.gat.num_nodes, self.node_dim)
+            z = torch.stack([nodes[:, s:s + n].amax(1) for s, n in self.sensor_slices], dim=1).flatten(1)
         return self.proj(z)
 
     def forward(self, tac: dict) -> torch.Tensor:
