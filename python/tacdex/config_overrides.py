@@ -16,6 +16,11 @@ every command:
 
 Saved configs (``config.json``) load through the same conversion (`from_dict`), so a value
 has the same type whether it came from the command line or from a file.
+
+A config class may list the keys it no longer has in ``RETIRED`` (key -> `Retired`): a saved
+config or an override that holds one at the value that stayed is accepted without it, any
+other value is refused by a `RetiredOptionError` naming the key, the value and the
+``results/`` README that says why the option went.
 """
 from __future__ import annotations
 
@@ -25,7 +30,9 @@ import dataclasses
 import functools
 import types
 import typing
-from typing import Any, Iterable, Mapping, TypeVar
+from typing import Any, Iterable, Mapping, NamedTuple, TypeVar
+
+from .errors import InputError
 
 C = TypeVar("C")
 _NONE = ("none", "null")
@@ -43,6 +50,29 @@ def parse_value(text: str) -> Any:
         return ast.literal_eval(text.strip())
     except (ValueError, SyntaxError, MemoryError, RecursionError):
         return text
+
+
+class Retired(NamedTuple):
+    """A key that earlier configs had: `default` is its value whose behaviour stayed, `record`
+    the results/ README that says why it went."""
+    default: Any
+    record: str
+
+
+class RetiredOptionError(InputError):
+    """A saved config or an override sets a retired option to other than its default."""
+
+
+def drop_retired(cfg_cls, key: str, value: Any) -> bool:
+    """True where `key` is one of `cfg_cls.RETIRED` held at its default (the caller drops it);
+    a RetiredOptionError where it holds another value; False for any other key."""
+    retired = getattr(cfg_cls, "RETIRED", {}).get(key)
+    if retired is None:
+        return False
+    if value == retired.default:
+        return True
+    raise RetiredOptionError(f"{key}={value!r}: this option was retired in session 20 (see {retired.record}); "
+                             f"a config may hold it only at its default, {retired.default!r}")
 
 
 def split_override(item: str) -> tuple[str, str]:
@@ -137,6 +167,8 @@ def _unknown(key: str, node, prefix: str) -> ValueError:
 def set_key(cfg, key: str, value: Any, text: str | None = None) -> None:
     """Set the field at dotted `key` of `cfg` (in place) to `value` as its declared type. A key
     that goes on past a dict field sets an entry of that dict (encoder options)."""
+    if drop_retired(type(cfg), key, value):
+        return
     parts = key.split(".")
     node, prefix = cfg, ""
     for i, name in enumerate(parts):
@@ -188,22 +220,25 @@ def to_plain(x: Any) -> Any:
 
 def from_dict(cls: type[C], d: Mapping | None) -> C:
     """A `cls` from its `to_plain` form (a saved config.json), every value converted as an
-    override's is; fields it lacks keep their defaults, unknown ones are refused."""
+    override's is; fields it lacks keep their defaults, retired ones at their default are
+    dropped, unknown ones are refused."""
     cfg = cls()
-    _update(cfg, d or {}, "")
+    _update(cfg, d or {}, "", cls)
     return cfg
 
 
-def _update(node, d: Mapping, prefix: str) -> None:
+def _update(node, d: Mapping, prefix: str, root: type) -> None:
     if not isinstance(d, Mapping):
         raise ValueError(f"{prefix[:-1] or 'the config'} must be a mapping of keys, got {type(d).__name__}")
     names = {f.name for f in dataclasses.fields(node)}
     for k, v in d.items():
         key = prefix + k
         if k not in names:
+            if drop_retired(root, key, v):
+                continue
             raise _unknown(key, node, prefix)
         cur = getattr(node, k)
         if dataclasses.is_dataclass(cur):
-            _update(cur, v, key + ".")
+            _update(cur, v, key + ".", root)
         else:
             setattr(node, k, coerce(_hints(type(node))[k], v, key))
