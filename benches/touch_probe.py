@@ -17,7 +17,7 @@ frames at fixed episode steps around the weighing and the carry, a ridge read-ou
 
     python benches/touch_probe.py --data out/exp/sort100_dart.zarr
     python benches/touch_probe.py --data out/exp/sort1000_ydart.zarr \
-        --encoder ours=ours:out/s13/pre_sort/best.pt --encoder no-pre=ours: [--frames hand,world]
+        --encoder ours=ours:out/s13/pre_sort/best.pt --encoder no-pre=ours:
 
 Prints accuracies (the share of frames whose class the read-out gets right; the majority
 class is printed beside them).
@@ -49,10 +49,8 @@ def parse_encoder(spec: str) -> tuple[str, str, str]:
     return label, name, ckpt
 
 
-def encoder_features(name: str, ckpt: str, hand, joints: np.ndarray, raw: np.ndarray, arm: np.ndarray, frame: str = "hand",
-                     chunk: int = 512) -> np.ndarray:
-    """The encoder's output (N, F) on these frames, its input features in `frame` (the
-    policy's `tactile.frame`), in eval mode (seed 0 for an untrained one)."""
+def encoder_features(name: str, ckpt: str, hand, joints: np.ndarray, raw: np.ndarray, chunk: int = 512) -> np.ndarray:
+    """The encoder's output (N, F) on these frames, in eval mode (seed 0 for an untrained one)."""
     import torch
 
     from tacdex.models import build_tactile_encoder
@@ -61,11 +59,11 @@ def encoder_features(name: str, ckpt: str, hand, joints: np.ndarray, raw: np.nda
 
     torch.manual_seed(0)
     enc = build_tactile_encoder(name, **({"pretrained": ckpt} if ckpt else {})).eval()
-    fz = TactileFeaturizer(enc.input_keys, hand, frame)
+    fz = TactileFeaturizer(enc.input_keys, hand)
     out = []
     with torch.inference_mode():
         for s in range(0, len(joints), chunk):
-            f = fz(joints[s:s + chunk], raw[s:s + chunk], arm[s:s + chunk])
+            f = fz(joints[s:s + chunk], raw[s:s + chunk])
             out.append(enc(to_torch({k: np.ascontiguousarray(f[k], dtype=np.float32) for k in fz.keys})).numpy())
     return np.concatenate(out).astype(np.float64)
 
@@ -76,7 +74,6 @@ def main() -> None:
     p.add_argument("--windows", default="1,2,4,8,16")
     p.add_argument("--encoder", action="append", default=[], metavar="LABEL=NAME:CHECKPOINT",
                    help="add a tactile encoder's features as a read-out (empty CHECKPOINT: untrained)")
-    p.add_argument("--frames", default="hand", help="comma list of the encoders' input frames (tactile.frame): hand, world")
     a = p.parse_args()
     encoders = [parse_encoder(e) for e in a.encoder]
 
@@ -109,9 +106,8 @@ def main() -> None:
             "load.z, world frame (1)": values[sel, 6:7],
         }
         for label, enc_name, ckpt in encoders:
-            for frame in a.frames.split(","):
-                X = encoder_features(enc_name, ckpt, hand, joints[sel], raw[sel], arm[sel], frame)
-                inputs[f"encoder {label}, {frame} frame ({X.shape[1]})"] = X
+            X = encoder_features(enc_name, ckpt, hand, joints[sel], raw[sel])
+            inputs[f"encoder {label} ({X.shape[1]})"] = X
         print(f"{name}: {n} frames; ridge read-out accuracy at L2 1 / 0.1 / 0.01")
         for label, X in inputs.items():
             accs = " ".join(f"{ridge_accuracy(X, heavy[sel], episode[sel], lam):.3f}" for lam in (1.0, 0.1, 0.01))

@@ -1,4 +1,6 @@
 """Policy building blocks: U-Net, normaliser, replay buffer and sampling, config, vision."""
+import re
+
 import numpy as np
 import pytest
 import torch
@@ -400,39 +402,41 @@ def test_vision_options_build_and_keep_shapes():
         method_config("dp", ["vision.pool=max"])
 
 
-def test_proprio_noise_is_drawn_in_training_only():
-    model = _tiny_model(["train.proprio_noise=0.5"])
-    img = torch.randint(0, 255, (3, 3, 32, 32), dtype=torch.uint8)
-    proprio = torch.randn(3, 23)
-    with torch.no_grad():
-        a, b = model.frame_features(img, None, proprio), model.frame_features(img, None, proprio)
-        torch.testing.assert_close(a, b)  # eval: no noise
-        model.train()
-        c = model.frame_features(img, None, proprio)
-        model.eval()
-    width = model.obs_encoder.proprio_dim
-    delta = (c - a)[:, -width:]
-    assert 0.3 < float(delta.std()) < 0.7  # the noise is on the proprio part, at its std
-    with pytest.raises(ValueError, match="proprio_noise must be >= 0"):
-        _tiny_model(["train.proprio_noise=-1"])
+# (option, a value it was run with, the results/ folder that says what it gave)
+RETIRED_POLICY = [("train.keyframe_boost", 2.0, "sort-budget"), ("train.proprio_noise", 0.1, "sort-clock"),
+                  ("train.feature_dropout", 0.3, "sort-decision"), ("tactile.frame", "world", "sort-frame")]
 
 
-def test_feature_dropout_acts_on_the_encoders_in_training_only():
-    model = _tiny_model(["train.feature_dropout=0.5"])
-    img = torch.randint(0, 255, (4, 3, 32, 32), dtype=torch.uint8)
-    proprio = torch.randn(4, 23)
-    vis = model.obs_encoder.vision.out_dim
-    with torch.no_grad():
-        a = model.frame_features(img, None, proprio)
-        assert (a[:, :vis] != 0).float().mean() > 0.9  # eval: nothing dropped
-        model.train()
-        torch.manual_seed(0)
-        c = model.frame_features(img, None, proprio)
-        model.eval()
-    assert 0.3 < float((c[:, :vis] == 0).float().mean()) < 0.7  # about half the vision features dropped
-    torch.testing.assert_close(c[:, vis:], a[:, vis:])  # proprio untouched
-    with pytest.raises(ValueError, match="feature_dropout must be in"):
-        _tiny_model(["train.feature_dropout=1"])
+def _saved_before_session_20(**values) -> dict:
+    """A PolicyConfig as a config.json of an earlier version holds it: the retired options at
+    their defaults unless `values` (key with '__' for '.') sets one."""
+    d = PolicyConfig().to_dict()
+    d["train"].update(keyframe_boost=0.0, proprio_noise=0.0, feature_dropout=0.0)
+    d["tactile"]["frame"] = "hand"
+    for key, value in values.items():
+        section, name = key.split("__")
+        d[section][name] = value
+    return d
+
+
+def test_retired_options_at_their_defaults_are_dropped():
+    assert PolicyConfig.from_dict(_saved_before_session_20()) == PolicyConfig()
+    assert apply_overrides(PolicyConfig(), ["train.feature_dropout=0", "tactile.frame=hand"]) == PolicyConfig()
+    assert not {"keyframe_boost", "proprio_noise", "feature_dropout"} & set(PolicyConfig().to_dict()["train"])
+    assert "frame" not in PolicyConfig().to_dict()["tactile"]
+
+
+@pytest.mark.parametrize("key, value, record", RETIRED_POLICY)
+def test_retired_options_set_otherwise_are_refused_in_one_line(key, value, record):
+    from tacdex.config_overrides import RetiredOptionError
+
+    message = (rf"^{re.escape(key)}={re.escape(repr(value))}: this option was retired in session 20 "
+               rf"\(see results/{record}/README.md\); a config may hold it only at its default, ")
+    with pytest.raises(RetiredOptionError, match=message) as err:
+        PolicyConfig.from_dict(_saved_before_session_20(**{key.replace(".", "__"): value}))
+    assert "\n" not in str(err.value)
+    with pytest.raises(RetiredOptionError, match=message):
+        apply_overrides(PolicyConfig(), [f"{key}={value}"])
 
 
 def test_policy_names_the_observation_keys_it_reads():

@@ -61,6 +61,35 @@ def test_resume_continues_exactly(tmp_path, tiny_buffer):
         train(cfg, tiny_buffer, tmp_path / "nothing", progress=False, resume=True)
 
 
+def test_a_run_saved_with_retired_options_loads_or_names_them(tmp_path, tiny_buffer):
+    # a policy directory and a training checkpoint of an earlier version hold the retired
+    # options: at their defaults they load and resume; set otherwise they are refused by name
+    from tacdex.config_overrides import RetiredOptionError
+
+    cfg = method_config("dp", TINY + ["train.num_steps=4", "train.checkpoint_every=2"])
+    train(cfg, tiny_buffer, tmp_path, progress=False, max_steps=2)
+    saved = tmp_path / "policy" / "config.json"
+    old = json.loads(saved.read_text())
+    old["train"].update(keyframe_boost=0.0, proprio_noise=0.0, feature_dropout=0.0)
+    old["tactile"]["frame"] = "hand"
+    saved.write_text(json.dumps(old))
+    assert Policy.load(tmp_path / "policy").cfg == cfg
+    old["tactile"]["frame"] = "world"
+    saved.write_text(json.dumps(old))
+    with pytest.raises(RetiredOptionError, match=r"config.json: tactile.frame='world': this option was retired in session 20 "
+                                                 r"\(see results/sort-frame/README.md\)"):
+        Policy.load(tmp_path / "policy")
+    ckpt = torch.load(tmp_path / "latest.pt", weights_only=True)
+    ckpt["config"]["train"].update(keyframe_boost=0.0, proprio_noise=0.0, feature_dropout=0.0)
+    torch.save(ckpt, tmp_path / "latest.pt")
+    assert train(cfg, tiny_buffer, tmp_path, progress=False, resume=True)["step"] == 4
+    ckpt = torch.load(tmp_path / "latest.pt", weights_only=True)
+    ckpt["config"]["train"]["keyframe_boost"] = 2.0
+    torch.save(ckpt, tmp_path / "latest.pt")
+    with pytest.raises(RetiredOptionError, match=r"^train.keyframe_boost=2.0: this option was retired"):
+        train(cfg, tiny_buffer, tmp_path, progress=False, resume=True)
+
+
 def test_checkpoint_round_trip_gives_identical_actions(tmp_path, tiny_buffer):
     cfg = method_config("dp", TINY + ["train.num_steps=3"])
     r = train(cfg, tiny_buffer, tmp_path, progress=False)

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import Iterable, Optional
+from typing import ClassVar, Iterable, Optional
 
 from .. import config_overrides
 from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
@@ -29,8 +29,6 @@ EVAL_ABLATIONS = ("spatial", "force")
 CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
               "train.checkpoint_every=500", "diffusion.prediction_type=sample")
 PRESETS = {"paper": (), "cpu": CPU_POLICY}
-#: Base frames of the tactile features (`TactileConfig.frame`).
-TACTILE_FRAMES = ("hand", "world")
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
@@ -117,21 +115,13 @@ class TactileConfig:
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
-    # the normalised net-force input is multiplied by this: at 1 the two masses differ by 0.26
-    # of its range and the U-Net ignored it (swapping it changed no decision); at 8 it is read
-    # (benches/net_force_probe.py)
+    # the normalised net-force input is multiplied by this (on sort a policy ignored it at 1
+    # and read it at 8: results/sort-net-force)
     net_force_gain: float = 1.0
     # which of net_force_input.NAMES the policy reads (the six palm-frame ones by default;
-    # 'load.z' is the world-frame vertical load of the pads in contact). The lateral forces
-    # and the torques depend on the grasp, which differs every episode: at a high gain they
-    # are a way to recall a demonstration, where the vertical force is the weight
+    # 'load.z' is the world-frame vertical load of the pads in contact, what sort's weight
+    # decision needs: results/sort-load)
     net_force_components: tuple = NET_FORCE_DEFAULT
-    # the base frame of the tactile features: "hand" (the hand's base, as published) or
-    # "world" (the same features turned by the measured wrist orientation, arm_pose, so that
-    # gravity keeps one direction in them whatever the wrist's tilt). The force pretraining's
-    # random base rotations make a pretrained encoder valid in either frame. On sort it did
-    # not make ours read the weight from the encoder alone (27/50 against 25/50, results/sort-frame)
-    frame: str = "hand"
 
 
 @dataclass
@@ -150,15 +140,6 @@ class TrainConfig:
     ema_max_decay: float = 0.9999
     ema_update_after_step: int = 0
     grad_clip: Optional[float] = None
-    # keyframe weighting (policy/keyframes.py): windows where a proprio-only copycat predictor
-    # errs are drawn up to 1 + boost times as often; 0 = uniform windows (the published setting)
-    keyframe_boost: float = 0.0
-    # std of Gaussian noise added to the normalised proprioception in training (0: none):
-    # blurs the small per-episode differences a policy can otherwise memorise an episode by
-    proprio_noise: float = 0.0
-    # dropout on the vision and tactile encoders' features in training (0: none): makes
-    # recalling a demonstration from high-dimensional inputs harder than reading the cue
-    feature_dropout: float = 0.0
     seed: int = 42
     num_workers: int = 0
     checkpoint_every: int = 500
@@ -169,6 +150,13 @@ class TrainConfig:
 
 @dataclass
 class PolicyConfig:
+    #: options of earlier versions whose results closed them (`config_overrides.Retired`)
+    RETIRED: ClassVar[dict] = {
+        "train.keyframe_boost": config_overrides.Retired(0.0, "results/sort-budget/README.md"),
+        "train.proprio_noise": config_overrides.Retired(0.0, "results/sort-clock/README.md"),
+        "train.feature_dropout": config_overrides.Retired(0.0, "results/sort-decision/README.md"),
+        "tactile.frame": config_overrides.Retired("hand", "results/sort-frame/README.md"),
+    }
     method: str = "ours"
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
@@ -263,18 +251,12 @@ class PolicyConfig:
             raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
         if v.pool not in ("avg", "spatial_softmax"):
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
-        if self.tactile.frame not in TACTILE_FRAMES:
-            raise ValueError(f"tactile.frame must be one of {', '.join(TACTILE_FRAMES)}, got {self.tactile.frame!r}")
         bad = [c for c in self.tactile.net_force_components if c not in NET_FORCE_NAMES]
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
             raise ValueError(f"tactile.net_force_components must be distinct names among {NET_FORCE_NAMES}, got "
                              f"{tuple(self.tactile.net_force_components)}")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
-        if not 0 <= self.train.feature_dropout < 1:
-            raise ValueError(f"train.feature_dropout must be in [0, 1), got {self.train.feature_dropout}")
-        if self.train.proprio_noise < 0:
-            raise ValueError(f"train.proprio_noise must be >= 0, got {self.train.proprio_noise}")
         if self.clock_steps < -1:
             raise ValueError(f"clock_steps must be >= 0 (0: off; -1: the longest demonstration), got {self.clock_steps}")
         if self.privileged_dim < -1:

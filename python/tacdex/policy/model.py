@@ -89,8 +89,6 @@ class DiffusionPolicyModel(nn.Module):
         """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,P_dim),
         privileged (N,P), net_force (N,6) and clock (N,1) un-normalised. Returns (N, F)."""
         proprio_n = self.normalizer.normalize("proprio", proprio) if self.obs_encoder.use_proprio else None
-        if proprio_n is not None and self.training and self.cfg.train.proprio_noise:
-            proprio_n = proprio_n + self.cfg.train.proprio_noise * torch.randn_like(proprio_n)
         priv_n = nf_n = clock_n = None
         if self.cfg.privileged_dim:
             if privileged is None:

@@ -24,7 +24,6 @@ import tacdex_core
 
 from ..tactile import HandLike, as_hand, hand_source
 from . import net_force_input
-from .config import TACTILE_FRAMES
 from .vision import build_vision
 
 
@@ -60,11 +59,8 @@ class TactileFeaturizer:
     the shipped hand), loaded on first use so that policies without tactile input never
     load one."""
 
-    def __init__(self, keys: Sequence[str], hand: HandLike = None, frame: str = "hand"):
-        if frame not in TACTILE_FRAMES:
-            raise ValueError(f"tactile frame must be {' or '.join(map(repr, TACTILE_FRAMES))}, got {frame!r}")
+    def __init__(self, keys: Sequence[str], hand: HandLike = None):
         self.keys = tuple(keys)
-        self.frame = frame
         self._source = hand if not isinstance(hand, tacdex_core.Hand) else None
         self._hand = hand if isinstance(hand, tacdex_core.Hand) else None
 
@@ -81,17 +77,15 @@ class TactileFeaturizer:
 
     def __getstate__(self):  # DataLoader workers / pickling: reload the hand there
         source = self._source if self._hand is None else hand_source(self._hand)
-        return {"keys": self.keys, "frame": self.frame, "_source": source, "_hand": None}
+        return {"keys": self.keys, "_source": source, "_hand": None}
 
-    def __call__(self, joints: np.ndarray, raw_force: np.ndarray, arm_pose: Optional[np.ndarray] = None) -> dict[str, np.ndarray]:
-        """`arm_pose` (N, 7): the measured wrist position and wxyz quaternion, which the
-        "world" frame needs (the "hand" frame ignores it)."""
+    def __call__(self, joints: np.ndarray, raw_force: np.ndarray) -> dict[str, np.ndarray]:
         joints = np.ascontiguousarray(joints, dtype=np.float64)
         raw_force = np.ascontiguousarray(raw_force, dtype=np.float64)
         out: dict[str, np.ndarray] = {}
         need_feat = [k for k in self.keys if k != "tactile_image"]
         if need_feat:
-            feats = self.hand.featurize(joints, raw_force, base_rotation=self.base_rotation(arm_pose, len(joints)))
+            feats = self.hand.featurize(joints, raw_force)
             for k in need_feat:
                 if k not in feats:
                     raise KeyError(f"tactile encoder input {k!r} is not among hand.featurize outputs {sorted(feats)}")
@@ -102,18 +96,6 @@ class TactileFeaturizer:
         if "tactile_image" in self.keys:
             out["tactile_image"] = self.hand.tactile_image(raw_force)
         return out
-
-    def base_rotation(self, arm_pose: Optional[np.ndarray], n: int) -> Optional[np.ndarray]:
-        """The (n, 3, 3) rotation from the hand's base to the world (the wrist orientation),
-        or None in the hand frame."""
-        if self.frame == "hand":
-            return None
-        if arm_pose is None:
-            raise ValueError("world-frame tactile features (tactile.frame='world') need the measured wrist pose, arm_pose")
-        arm = np.asarray(arm_pose, dtype=np.float64).reshape(n, -1)
-        if arm.shape[1] != 7 or not np.isfinite(arm[:, 3:7]).all():
-            raise ValueError(f"arm_pose must be (N, 7) finite [position, wxyz quaternion] rows, got shape {arm.shape}")
-        return net_force_input.quat_matrices(arm[:, 3:7])
 
 
 class ObsEncoder(nn.Module):
@@ -127,7 +109,6 @@ class ObsEncoder(nn.Module):
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
         self.privileged_dim = int(cfg.privileged_dim)
-        self.dropout = nn.Dropout(cfg.train.feature_dropout) if cfg.train.feature_dropout else nn.Identity()
         # the components of the net-force input the policy reads (the normaliser keeps all six)
         self.net_force_index = [net_force_input.NAMES.index(c) for c in cfg.tactile.net_force_components]
         self.net_force_dim = len(self.net_force_index) if cfg.tactile.net_force_frames else 0
@@ -162,14 +143,14 @@ class ObsEncoder(nn.Module):
         if self.vision is not None:
             if image is None:
                 raise ValueError("this policy has a vision backbone: the observation needs an 'image'")
-            parts.append(self.dropout(self.vision(image)))
+            parts.append(self.vision(image))
         if self.tactile is not None:
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
             if isinstance(tactile, torch.Tensor):  # frozen_features computed once (training a frozen encoder)
-                parts.append(self.dropout(self.tactile.head(tactile)))
+                parts.append(self.tactile.head(tactile))
             else:
-                parts.append(self.dropout(self.tactile({k: tactile[k] for k in self.tactile_keys})))
+                parts.append(self.tactile({k: tactile[k] for k in self.tactile_keys}))
         if self.use_proprio:
             parts.append(proprio_n)
         if self.privileged_dim:

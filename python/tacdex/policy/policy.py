@@ -53,6 +53,7 @@ import numpy as np
 import torch
 
 from .. import runstate
+from ..config_overrides import RetiredOptionError
 from ..errors import InputError, MissingInputError
 from . import clock_input, net_force_input
 from .config import ARM_POSE_NAMES, EVAL_ABLATIONS, PolicyConfig
@@ -83,7 +84,7 @@ class Policy:
         # the hand the policy was trained for, unless the caller passes it (e.g. with its own URDF)
         hand = self.cfg.hand if hand is None else hand
         self.n_joints = self.cfg.proprio_dim - len(ARM_POSE_NAMES)
-        self.featurizer = TactileFeaturizer(enc.tactile_keys, hand, self.cfg.tactile.frame) if enc.tactile is not None else None
+        self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
         self.use_image = enc.vision is not None
         self.use_privileged = self.cfg.privileged_dim > 0
         k = self.cfg.tactile.net_force_frames
@@ -200,7 +201,7 @@ class Policy:
                 img = img.transpose(1, 2, 0)
             frame["image"] = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
         if self.featurizer is not None:
-            feats = self.featurizer(joints[None], raw, arm[None])  # (the spatial ablation freezes the turned poses)
+            feats = self.featurizer(joints[None], raw)
             if self.ablation == "spatial":
                 if self._pose_ref is None:
                     self._pose_ref = {k: np.array(v, copy=True) for k, v in feats.items()}
@@ -314,6 +315,8 @@ def _policy_path(path: str | os.PathLike) -> Path:
 def _policy_config(d, source: Path) -> PolicyConfig:
     try:
         return PolicyConfig.from_dict(d)
+    except RetiredOptionError as err:  # a PolicyConfig of an earlier version
+        raise RetiredOptionError(f"{source}: {err}") from None
     except (ValueError, TypeError, AttributeError, KeyError) as err:  # not a PolicyConfig's layout
         raise InputError(f"{source}: not a policy config ({err})") from err
 

@@ -32,10 +32,9 @@ from ..errors import InputError
 from ..runstate import atomic_save, atomic_write_text
 from ..tactile import as_hand
 from . import clock_input, net_force_input
-from .config import ARM_POSE_NAMES, PolicyConfig
+from .config import PolicyConfig
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
-from .keyframes import keyframe_weights, plot_weights
 from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
@@ -49,13 +48,10 @@ RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "trai
 
 
 # -- batches of an epoch ---------------------------------------------------------------------
-def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int,
-                  weights: Optional[np.ndarray] = None) -> list[list[int]]:
+def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, world: int) -> list[list[int]]:
     """The batches of one epoch for one rank: a permutation drawn from (seed, epoch), split
-    evenly over ranks (the remainder dropped so every rank runs the same number of steps).
-    With `weights` (keyframe weighting), n windows drawn with replacement in proportion to them."""
-    g = np.random.default_rng([seed, epoch])
-    perm = g.permutation(n) if weights is None else g.choice(n, size=n, replace=True, p=weights / weights.sum())
+    evenly over ranks (the remainder dropped so every rank runs the same number of steps)."""
+    perm = np.random.default_rng([seed, epoch]).permutation(n)
     per_rank = n // world
     shard = perm[rank * per_rank : (rank + 1) * per_rank]
     bs = min(batch_size, per_rank)
@@ -79,8 +75,7 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
         obs["tactile"] = put(raw[TACTILE_CACHE_KEY].float())
     elif featurizer is not None:
         B, To = raw["joints"].shape[:2]
-        arm = raw["proprio"][..., :len(ARM_POSE_NAMES)].reshape(B * To, -1).numpy()  # [arm_pose | joints], not normalised
-        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy(), arm)
+        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy())
         obs["tactile"] = {k: put(torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]))
                           for k, v in feats.items() if k in featurizer.keys}
     return {"obs": obs, "action": put(raw["action"])}
@@ -101,8 +96,7 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
     n = len(arrays["joints"])
     out = None
     for s in range(0, n, chunk):
-        arm = arrays["arm_pose"][s : s + chunk] if "arm_pose" in arrays else None  # the hand frame does without
-        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk], arm)
+        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk])
         tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
         z = encoder.frozen_features(tac).cpu().numpy()
         if out is None:
@@ -123,7 +117,7 @@ def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames
     a = dataset.arrays
     n = a["joints"].shape[0]
     idx = np.sort(np.random.default_rng(seed).choice(n, min(n, max_frames), replace=False))
-    f = featurizer(a["joints"][idx], a["raw_force"][idx], a["arm_pose"][idx] if "arm_pose" in a else None)[keys[0]].reshape(len(idx), -1)
+    f = featurizer(a["joints"][idx], a["raw_force"][idx])[keys[0]].reshape(len(idx), -1)
     enc.set_normalizer(torch.from_numpy(f.mean(0)), torch.from_numpy(f.std(0)))
 
 
@@ -241,7 +235,7 @@ def train(
                          f"{ds.arrays['privileged'].shape[-1]} dims")
 
     model = build_model(cfg, load_pretrained=ckpt is None)
-    featurizer = (TactileFeaturizer(model.obs_encoder.tactile_keys, hand, cfg.tactile.frame)
+    featurizer = (TactileFeaturizer(model.obs_encoder.tactile_keys, hand)
                   if model.obs_encoder.tactile is not None else None)
     if ckpt is None:
         model.normalizer.fit(ds.normalizer_data())
@@ -293,18 +287,7 @@ def train(
     if world > 1:
         ddp_model = nn.parallel.DistributedDataParallel(model, device_ids=[device.index] if device.type == "cuda" else None)
 
-    # after a resume too: the weights follow from the data and the (restored) normaliser
-    window_weights = None
-    if tc.keyframe_boost > 0:
-        kw = keyframe_weights(ds, model.normalizer, tc.keyframe_boost)
-        window_weights = kw.weights
-        if is_main:
-            summary = kw.summary()
-            atomic_write_text(json.dumps(summary, indent=2), out / "keyframes.json")
-            plot_weights(kw, out / "keyframe_weights.png", f"{cfg.method}: keyframe weights (boost {tc.keyframe_boost:g})")
-            if progress:
-                print(f"[keyframes] {summary}")
-    n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world, window_weights))
+    n_per_epoch = len(epoch_batches(len(ds), tc.batch_size, 0, tc.seed, rank, world))
     if n_per_epoch == 0:
         raise InputError(f"{data if not isinstance(data, ReplayBuffer) else 'the replay buffer'}: "
                          f"{len(ds)} training windows are too few for {world} processes")
@@ -362,7 +345,7 @@ def train(
     model.train()
     while step < stop:
         epoch, pos = divmod(step, n_per_epoch)
-        batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world, window_weights)[pos:]
+        batches = epoch_batches(len(ds), tc.batch_size, epoch, tc.seed, rank, world)[pos:]
         loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)  # make_batch pins
         for raw in loader:
             t0 = time.perf_counter()
