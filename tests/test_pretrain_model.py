@@ -2,7 +2,9 @@
 ablations, and the rotation augmentation."""
 from __future__ import annotations
 
+import json
 import math
+import re
 
 import numpy as np
 import pytest
@@ -66,14 +68,7 @@ def test_mask_sets_only_force_columns_to_minus_one():
     assert torch.equal(xm[keep], flat[keep])
 
 
-def test_token_mask_is_learned():
-    m = make(mask_mode="token")
-    x, nf = data()
-    m(x, nf).loss.backward()
-    assert m.mask_token.grad is not None and m.mask_token.grad.abs().sum() > 0
-
-
-@pytest.mark.parametrize("ocfg", [{}, {"remask": True}, {"mask_mode": "token", "replace_rate": 0.2}, {"mask_rate": 0.2}])
+@pytest.mark.parametrize("ocfg", [{}, {"mask_rate": 0.2}])
 def test_fast_reencode_equals_full_reencode(ocfg):
     torch.manual_seed(0)
     m = make(**ocfg)
@@ -137,6 +132,28 @@ def test_config_overrides_and_validation(tmp_path):
     assert (d.objective.mask_rate, d.objective.mask_value, d.optim.lr, d.optim.batch_size) == (0.01, -1.0, 1e-3, 512)
 
 
+def test_retired_options_in_a_saved_config(tmp_path):
+    # a config.json (or a checkpoint's config) of an earlier version holds the four options no
+    # run used: at their defaults they are dropped, set otherwise the load is refused in one line
+    from tacdex.config_overrides import RetiredOptionError
+
+    old = PretrainConfig().to_dict()
+    old["objective"].update(mask_mode="value", remask=False, replace_rate=0.0)
+    old["augment"]["rotation_dist"] = "euler"
+    (tmp_path / "old.json").write_text(json.dumps(old))
+    assert PretrainConfig.load(tmp_path / "old.json") == PretrainConfig()
+    for section, name, value in [("objective", "mask_mode", "token"), ("objective", "remask", True),
+                                 ("objective", "replace_rate", 0.2), ("augment", "rotation_dist", "haar")]:
+        bad = json.loads(json.dumps(old))
+        bad[section][name] = value
+        message = (rf"^{section}\.{name}={re.escape(repr(value))}: this option was retired in session 20 "
+                   r"\(see results/sort-pretrain/README.md\); a config may hold it only at its default, ")
+        with pytest.raises(RetiredOptionError, match=message):
+            PretrainConfig.from_dict(bad)
+        with pytest.raises(RetiredOptionError, match=message):
+            PretrainConfig().override([f"{section}.{name}={value}"])
+
+
 # ----------------------------------------------------------------------------- rotation
 
 def test_euler_round_trip_and_rotation_properties():
@@ -144,10 +161,9 @@ def test_euler_round_trip_and_rotation_properties():
     e = (torch.rand(500, 3, generator=g, dtype=torch.float64) - 0.5) * torch.tensor([2 * math.pi, 0.98 * math.pi, 2 * math.pi], dtype=torch.float64)
     r = euler_xyz_to_matrix(e)
     torch.testing.assert_close(matrix_to_euler_xyz(r), e)
-    for dist in ("euler", "haar"):
-        rot = random_rotations(100, dist, generator=g)
-        torch.testing.assert_close(rot @ rot.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(100, 3, 3))
-        torch.testing.assert_close(torch.linalg.det(rot), torch.ones(100, dtype=torch.float64))
+    rot = random_rotations(100, generator=g)
+    torch.testing.assert_close(rot @ rot.transpose(1, 2), torch.eye(3, dtype=torch.float64).expand(100, 3, 3))
+    torch.testing.assert_close(torch.linalg.det(rot), torch.ones(100, dtype=torch.float64))
 
 
 def test_rotation_on_golden_features(reference_dir):

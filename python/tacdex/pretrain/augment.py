@@ -32,25 +32,11 @@ def matrix_to_euler_xyz(r: torch.Tensor) -> torch.Tensor:
     return torch.stack([a, b, c], dim=-1)
 
 
-def random_rotations(n: int, dist: str = "euler", generator: torch.Generator | None = None,
-                     device=None) -> torch.Tensor:
-    """(n, 3, 3) float64. ``"euler"``: Euler angles uniform in [0, 2pi) (the published
-    augmentation; not uniform on SO(3)); ``"haar"``: uniform on SO(3) (random unit
-    quaternions)."""
-    if dist == "euler":
-        e = torch.rand(n, 3, generator=generator, dtype=torch.float64) * (2 * math.pi)
-        return euler_xyz_to_matrix(e).to(device)
-    if dist == "haar":
-        q = torch.randn(n, 4, generator=generator, dtype=torch.float64)
-        q = q / q.norm(dim=-1, keepdim=True)
-        w, x, y, z = q.unbind(-1)
-        r = torch.stack([
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-        ], dim=-1)
-        return r.reshape(n, 3, 3).to(device)
-    raise ValueError(f"rotation dist must be 'euler' or 'haar', got {dist!r}")
+def random_rotations(n: int, generator: torch.Generator | None = None, device=None) -> torch.Tensor:
+    """(n, 3, 3) float64: Euler angles uniform in [0, 2pi) (the published augmentation; not
+    uniform on SO(3))."""
+    e = torch.rand(n, 3, generator=generator, dtype=torch.float64) * (2 * math.pi)
+    return euler_xyz_to_matrix(e).to(device)
 
 
 def rotate_features(x: torch.Tensor, rot: torch.Tensor, net_force: torch.Tensor | None = None,

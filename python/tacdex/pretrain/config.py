@@ -6,7 +6,7 @@ import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
-from typing import Iterable, Optional
+from typing import ClassVar, Iterable, Optional
 
 from .. import config_overrides
 from ..runstate import atomic_write_json
@@ -29,18 +29,14 @@ class ObjectiveConfig:
     lf_weight: float = 1.0
     nf_weight: float = 1.0
     mask_rate: float = 0.01           # of all nodes in a batch
-    mask_mode: str = "value"          # "value": force columns set to mask_value (published) | "token": learnable token
-    mask_value: float = -1.0
-    remask: bool = False              # GraphMAE re-mask: zero the masked nodes' codes before the decoder
-    replace_rate: float = 0.0         # GraphMAE: fraction of masked nodes given another node's forces instead
+    mask_value: float = -1.0          # the masked nodes' force columns are set to this (published)
     fast_reencode: bool = True        # re-encode only the sensor blocks the substitution changed (exact)
     detach_substitution: bool = False # stop the net-force gradient at the substituted reconstructions (published: flows)
 
 
 @dataclass
 class AugmentConfig:
-    rotation: bool = True             # one random base rotation per training sample
-    rotation_dist: str = "euler"      # "euler": xyz Euler angles uniform in [0, 2pi) (published) | "haar": uniform on SO(3)
+    rotation: bool = True             # one random base rotation per training sample (xyz Euler angles uniform in [0, 2pi), published)
 
 
 @dataclass
@@ -76,6 +72,13 @@ class RunConfig:
 
 @dataclass
 class PretrainConfig:
+    #: options of earlier versions that no run used (`config_overrides.Retired`)
+    RETIRED: ClassVar[dict] = {
+        "objective.mask_mode": config_overrides.Retired("value", "results/sort-pretrain/README.md"),
+        "objective.remask": config_overrides.Retired(False, "results/sort-pretrain/README.md"),
+        "objective.replace_rate": config_overrides.Retired(0.0, "results/sort-pretrain/README.md"),
+        "augment.rotation_dist": config_overrides.Retired("euler", "results/sort-pretrain/README.md"),
+    }
     model: ModelConfig = field(default_factory=ModelConfig)
     objective: ObjectiveConfig = field(default_factory=ObjectiveConfig)
     augment: AugmentConfig = field(default_factory=AugmentConfig)
@@ -112,8 +115,6 @@ class PretrainConfig:
         o, m = self.objective, self.model
         if o.objective not in ("lf+nf", "lf", "nf"):
             raise ValueError(f"objective.objective must be 'lf+nf', 'lf' or 'nf', got {o.objective!r}")
-        if o.mask_mode not in ("value", "token"):
-            raise ValueError(f"objective.mask_mode must be 'value' or 'token', got {o.mask_mode!r}")
         if not 0.0 <= o.mask_rate < 1.0:
             raise ValueError(f"objective.mask_rate must be in [0, 1), got {o.mask_rate}")
         if o.objective != "nf" and o.mask_rate <= 0:
@@ -122,8 +123,6 @@ class PretrainConfig:
             raise ValueError(f"model.feature must be 'canonical', 'raw9' or 'no_cr', got {m.feature!r}")
         if m.backend not in ("dense", "pyg"):
             raise ValueError(f"model.backend must be 'dense' or 'pyg', got {m.backend!r}")
-        if self.augment.rotation_dist not in ("euler", "haar"):
-            raise ValueError(f"augment.rotation_dist must be 'euler' or 'haar', got {self.augment.rotation_dist!r}")
         if self.optim.precision not in ("fp32", "bf16"):
             raise ValueError(f"optim.precision must be 'fp32' or 'bf16', got {self.optim.precision!r}")
         if self.optim.lr_schedule not in ("cosine", "constant"):

@@ -4,10 +4,10 @@ One training step on a batch of node features x (B, N, F) with force columns ``f
 (the last three) and the net-force target (B, 3):
 
 1. mask ``int(mask_rate * B * N)`` nodes of the batch (uniform without replacement); their
-   force columns are set to -1 (published) or a learnable token;
-2. encode, map with ``encoder_to_decoder`` (Linear 128 -> 128, no bias), optionally
-   re-mask (GraphMAE), decode with one GAT layer to F; local-force loss = MSE between the
-   decoded and true force columns of the masked nodes;
+   force columns are set to ``mask_value`` (-1, published);
+2. encode, map with ``encoder_to_decoder`` (Linear 128 -> 128, no bias), decode with one
+   GAT layer to F; local-force loss = MSE between the decoded and true force columns of the
+   masked nodes;
 3. substitute the decoded forces for the masked nodes' forces in the *unmasked* input,
    re-encode, flatten (N x 128) and predict the net force with Linear(N*128, N*128/16) -
    PReLU - Linear(., 3); net-force loss = MSE;
@@ -72,8 +72,6 @@ class ForcePretrainer(nn.Module):
                                       backend=model.backend, last_activation=False)
             # (with decoder_heads > 1 the heads are concatenated and the force columns are
             # read from the first head, as the published indexing does)
-            if objective.mask_mode == "token":
-                self.mask_token = nn.Parameter(torch.zeros(3))
         if model.compile and model.backend == "dense":
             self.encoder.compile_dense()
             if self.use_lf:
@@ -89,21 +87,10 @@ class ForcePretrainer(nn.Module):
         m = int(self.ocfg.mask_rate * total)
         return torch.randperm(total, generator=generator)[:m].to(device)
 
-    def apply_mask(self, x: torch.Tensor, idx: torch.Tensor, generator: Optional[torch.Generator] = None) -> torch.Tensor:
+    def apply_mask(self, x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
         B, N, Fd = x.shape
         flat = x.reshape(B * N, Fd).clone()
-        fc = self.force_cols
-        tok_idx = idx
-        if self.ocfg.replace_rate > 0 and idx.numel():
-            n_noise = int(self.ocfg.replace_rate * idx.numel())
-            perm = torch.randperm(idx.numel(), generator=generator).to(idx.device)
-            noise_idx, tok_idx = idx[perm[:n_noise]], idx[perm[n_noise:]]
-            donors = torch.randint(0, B * N, (n_noise,), generator=generator).to(idx.device)
-            flat[noise_idx, fc] = x.reshape(B * N, Fd)[donors, fc]
-        if self.ocfg.mask_mode == "token":
-            flat[tok_idx, fc] = self.mask_token.to(flat.dtype).expand(tok_idx.numel(), 3)
-        else:
-            flat[tok_idx, fc] = self.ocfg.mask_value
+        flat[idx, self.force_cols] = self.ocfg.mask_value
         return flat.view(B, N, Fd)
 
     def _blocks_of(self, idx: torch.Tensor) -> torch.Tensor:
@@ -119,23 +106,11 @@ class ForcePretrainer(nn.Module):
             blocks = self._blocks_of(idx)
             zb = z.reshape(-1, S, D)[blocks]
             rep = self.encoder_to_decoder(zb)
-            if self.ocfg.remask:
-                local = self._local_mask(idx, blocks, S)
-                rep = rep.masked_fill(local.unsqueeze(-1), 0.0)
             rec = self.decoder.forward_blocks(rep, blocks % self.encoder.graph.groups)  # (K, S, F)
             pos = torch.searchsorted(blocks, idx // S) * S + idx % S
             return rec.reshape(-1, rec.shape[-1])[pos, self.force_cols]
-        rep = self.encoder_to_decoder(z)
-        if self.ocfg.remask:
-            rep = rep.reshape(B * N, D).index_fill(0, idx, 0.0).view(B, N, D)
-        rec = self.decoder(rep)
+        rec = self.decoder(self.encoder_to_decoder(z))
         return rec.reshape(B * N, -1)[idx, self.force_cols]
-
-    @staticmethod
-    def _local_mask(idx: torch.Tensor, blocks: torch.Tensor, S: int) -> torch.Tensor:
-        local = torch.zeros(blocks.numel() * S, dtype=torch.bool, device=idx.device)
-        local[torch.searchsorted(blocks, idx // S) * S + idx % S] = True
-        return local.view(-1, S)
 
     def reencode(self, x: torch.Tensor, z_masked: torch.Tensor, idx: torch.Tensor, forces: torch.Tensor,
                  fast: bool) -> torch.Tensor:
@@ -147,8 +122,8 @@ class ForcePretrainer(nn.Module):
         x2 = torch.cat([flat[:, :fc.start], full_force, flat[:, fc.stop:]], dim=1)
         if not (fast and self.mcfg.backend == "dense"):
             return self.encoder(x2.view(B, N, Fd))
-        # the masked input differs from x2 only at the masked nodes (token, -1 or a donor's
-        # forces), so every block without a masked node has the same embedding in both
+        # the masked input differs from x2 only at the masked nodes (their forces set to
+        # mask_value), so every block without a masked node has the same embedding in both
         S, G = self.encoder.graph.block, self.encoder.graph.groups
         blocks = self._blocks_of(idx)
         zb = self.encoder.forward_blocks(x2.view(-1, S, Fd)[blocks], blocks % G)
@@ -166,7 +141,7 @@ class ForcePretrainer(nn.Module):
         lf_loss = nf_loss = lf_pred = lf_true = nf_pred = idx = None
         if self.use_lf:
             idx = mask_index if mask_index is not None else self.sample_mask(B, generator, x.device)
-            xm = self.apply_mask(x, idx, generator)
+            xm = self.apply_mask(x, idx)
             z = self.encoder(xm)
             lf_pred = self.decode(z, idx, fast)
             lf_true = x.reshape(-1, self.in_dim)[idx, self.force_cols]

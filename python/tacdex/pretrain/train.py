@@ -272,7 +272,7 @@ def pretrain(cfg: PretrainConfig, data: str | os.PathLike | PlayCache, out_dir: 
                 break
             x, nf = load_batch(cache, idx, feature)
             if cfg.augment.rotation:
-                rot = random_rotations(x.shape[0], cfg.augment.rotation_dist, generator=gen)
+                rot = random_rotations(x.shape[0], generator=gen)
                 x, nf = rotate_features(x, rot, nf, taxel_positions=(feature == "no_cr"))
             x, nf = runtime.to_device(x, device), runtime.to_device(nf, device)
             opt.zero_grad(set_to_none=True)
