@@ -1,11 +1,34 @@
-"""Reorientation: turn a bottle standing on the table to a target yaw (within 10 degrees)
-without toppling it. The bottle (8 cm tall, 4 cm across, 300 g: a filled bottle, friction 1.0) is free; it
-starts at a random position in the 18 x 12 cm area with a random yaw, and the target is
-30-90 degrees away either way. A red label on its side shows its yaw to the camera.
+"""Reorientation: turn a squat bottle standing on the table to a target yaw (within 10
+degrees) without toppling it.
+
+The bottle is 7 cm across and 5 cm tall, 300 g (a filled jar), friction 1.0, free. It starts
+at a random position in the 18 x 12 cm area with a random yaw, and the target is 30-90
+degrees away either way. A red label on its side and a red stripe on its lid (from the
+centre towards the label) show its yaw to the camera.
 
 The target is shown to the camera: a painted arrow on the table beside the area (a white
 shaft with a red head, 9 cm long), turned to the target yaw each episode. The bottle is
-done when its label faces the way the arrow points. The arrow is paint: it touches nothing.
+done when its label faces the way the arrow points, standing (tilt under 20 deg: it rests
+at 0, so only a bottle leaning on the hand or knocked over fails it). The arrow is paint:
+it touches nothing.
+
+Why this bottle and this grasp (issue 30): an 8 x 4 cm bottle grasped with the experts'
+full top-down close succeeded on every clean seed, but under 1 cm of DART drift all episode
+long (a stand-in for a cloned policy's errors) it toppled on 49 of seeds 0-49. The full
+close curls the fingertips under the bottle and lifts the thumb up its side: a few mm off,
+that scoops the bottle up and tilts it, and released tilted it rolls on its rim and falls.
+Here the fingers close only `CLOSE_FRACTION` of the way, so the pads meet the sides moving
+sideways, and the bottle is squat (a side push at its half height slides it instead of
+tipping it). Under 1 cm of drift all episode (seeds 0-49): 48/50; the same expert on the
+8 x 4 cm bottle 15/50, the full close on this bottle 18/50.
+
+The expert (privileged state): grasp the bottle where it stands, turn the wrist about its
+axis by the measured error, let go, and repeat on the measured yaw until within 5 deg.
+Clean, it takes one grasp (62 steps on average, at most 74): 200/200 on seeds 0-199, 50/50
+on the bench's held-out seeds 100000-100049. Under DART drift all episode long on seeds
+0-49: 50/50 at 5 mm, 48/50 at 1 cm (50/50 on 100000-100049), 35/50 at 1.5 cm, 18/50 at
+2 cm. Seed 0's demonstration replayed blind on 100000-100049 succeeds on 1 of 50 (seed 1's
+on 3): the target and the start must be seen.
 """
 from __future__ import annotations
 
@@ -14,28 +37,41 @@ import numpy as np
 
 from ..env import HandSim
 from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
-from .grasp import Grasp
+from .grasp import PALM_TO_PINCH_Z, Grasp
 
-RADIUS, HALF_H = 0.02, 0.04
+RADIUS, HALF_H = 0.035, 0.025  # 7 cm across, 5 cm tall (why: the module docstring)
 MASS = 0.3
-#: Yaw the bottle turns by as the hand lets go of it (measured: +19..+24 deg on seeds 0-5),
-#: which the expert leaves out of each turn and then corrects on the measured yaw.
-RELEASE_SPIN = np.deg2rad(21.0)
 AREA = (0.18, 0.12)
 #: where the target arrow lies (its centre), beside the bottle's area on the camera's side
 ARROW_POS = (0.15, -0.11)
 ARROW_HALF = 0.045
 TOL_DEG = 10.0
 UPRIGHT_DEG = 20.0
+#: How far the fingers close: this fraction of the way from the open hand to the experts'
+#: full top-down grasp (`Grasp.close_q`). The full close curls the fingertips under the
+#: bottle and the thumb up its side, which lifts and tilts it whenever the wrist is a few
+#: mm off; stopped at 0.6 the pads meet the sides moving sideways. Under 1 cm of drift all
+#: episode, seeds 0-49: 0.6 48/50, 0.65 48/50, 0.7 43/50, the full close 18/50 (0.55: 45/50
+#: with 0.8 s moves); seeds 50-99: 0.6 49/50, 0.65 46/50. Clean, 0.6 is the quicker (62
+#: steps on average on seeds 0-49 against 78: fewer second grasps).
+CLOSE_FRACTION = 0.6
+#: the expert stops turning once the measured error is below this (half the tolerance)
+DONE_DEG = 0.5 * TOL_DEG
+#: an attempt (grasp, turn, release) takes 4-7 s: none is started in the last 5 s
+LAST_START_STEPS = 50
+APPROACH_S = 1.0  # from the start pose to above the bottle
+MOVE_S = 0.6  # each of: back over the bottle, down, close, open, up
+RETREAT_M = 0.06  # how far the hand rises after letting go (and comes down from)
+TURN_S_PER_RAD, MIN_TURN_S, SETTLE_S = 1.5, 0.6, 0.3
 
 
 class Reorient(Task):
     name = "reorient"
     start_wrist = (0.0, 0.0, 0.25)
-    # DART drift (1 cm) on the approach only, fading out before the fingers close: the grasp at the
-    # bottle's top topples it under any drift that lasts into the turn (seeds 0-19: 2/20 succeed
-    # with 1 cm all episode long, 5/20 with 4 mm; 20/20 with this window)
-    demo_noise = ActionNoise(0.01, 1.0, until_s=1.2, fade_s=0.3)
+    # DART drift of 1 cm all episode long: the expert still succeeds on 48 of seeds 0-49 (the
+    # bench keeps only the successful demonstrations), so every phase, the grasp, the turn and
+    # the release, is shown off the clean path with the commands that follow from there
+    demo_noise = ActionNoise(0.01, 1.0)
 
     def scene(self, spec: mujoco.MjSpec) -> None:
         b = spec.worldbody.add_body(name="bottle", pos=[0, 0, HALF_H])
@@ -43,9 +79,12 @@ class Reorient(Task):
         g = b.add_geom(name="bottle_geom", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[RADIUS, HALF_H, 0], mass=MASS,
                        rgba=[0.3, 0.7, 0.4, 1])
         g.friction = [1.0, 0.005, 0.0001]
-        label = b.add_geom(name="bottle_label", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.002, 0.008, 0.015],
-                           pos=[RADIUS, 0, 0.01], rgba=[0.9, 0.15, 0.1, 1], **PAINT, mass=0.0)
-        label.group = 1
+        # the label on the side and a stripe on the lid from the centre to it show the yaw
+        for name, size, pos in (("bottle_label", [0.002, 0.008, 0.015], [RADIUS, 0, 0.0]),
+                                ("bottle_lid_mark", [0.5 * RADIUS, 0.004, 0.0008], [0.5 * RADIUS, 0, HALF_H])):
+            mark = b.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, rgba=[0.9, 0.15, 0.1, 1],
+                              **PAINT, mass=0.0)
+            mark.group = 1
         # the target arrow, turned in place(); the head marks where the label should face. A mocap
         # body, because the compiler fuses a static body into the world and its pose with it
         arrow = spec.worldbody.add_body(name="target_arrow", pos=[*ARROW_POS, 0.0006], mocap=True)
@@ -97,24 +136,30 @@ class Reorient(Task):
         return np.array(self.body_state(sim, "bottle") + [float(np.cos(t)), float(np.sin(t))])
 
     def expert(self, env: TaskEnv):
-        """Grasp the bottle where it stands (no lift: the table carries its weight), turn
-        the wrist about its axis by the measured error less the release spin, let go, and
-        repeat on the measured yaw until within half the tolerance (at most 4 turns)."""
+        """Grasp the bottle where it stands (no lift: the table carries its weight), turn the
+        wrist about its axis by the measured error, let go, and repeat on the measured yaw
+        until within `DONE_DEG`."""
         sim, init = env.sim, env.init
         m = Motion(env)
-        grasp = Grasp(env, "bottle", height=2 * HALF_H * 0.5)
-        for _attempt in range(4):
-            err = wrap(init["target_yaw"] - yaw_of(sim.body_pose("bottle")[1]))
-            if abs(np.rad2deg(err)) < 0.5 * TOL_DEG or not self.standing(sim):
-                break
-            yield from grasp.pick(m, 0.0, lift=0.0)
+        grasp = Grasp(env, "bottle", height=HALF_H)
+        grasp.close_q = grasp.open_q + CLOSE_FRACTION * (grasp.close_q - grasp.open_q)
+        z = grasp.table + HALF_H + PALM_TO_PINCH_Z  # the wrist's height for the grasp
+        first = True
+        while self.standing(sim) and self.yaw_error(sim, init) >= DONE_DEG and env.t < self.step_limit - LAST_START_STEPS:
+            w, quat = grasp.wrist_over(0.0, z + RETREAT_M)
+            yield from m.move(w, quat, grasp.open_q, APPROACH_S if first else MOVE_S)
+            first = False
+            w, quat = grasp.wrist_over(0.0, z)
+            yield from m.move(w, quat, grasp.open_q, MOVE_S)
+            yield from m.move(q=grasp.close_q, seconds=MOVE_S)
             for _ in range(2):  # the grasp itself turns the bottle a little: measure again
-                left = wrap(init["target_yaw"] - yaw_of(sim.body_pose("bottle")[1]) - RELEASE_SPIN)
+                left = wrap(init["target_yaw"] - yaw_of(sim.body_pose("bottle")[1]))
                 if abs(left) < np.deg2rad(2):
                     break
-                yield from grasp.turn(m, left, seconds=max(0.6, 1.5 * abs(left)))
-                yield from m.hold(0.3)
-            yield from m.move(q=grasp.open_q, seconds=0.8)
-            yield from m.move(m.pos + [0, 0, 0.08], seconds=0.8)
-            yield from m.hold(0.3)
+                yield from grasp.turn(m, left, seconds=max(MIN_TURN_S, TURN_S_PER_RAD * abs(left)))
+                yield from m.hold(SETTLE_S)
+            # letting go turns the bottle by -5..+5 deg on clean runs, by up to 30 deg either way
+            # under drift, at random: the next attempt corrects it on the measured yaw
+            yield from m.move(q=grasp.open_q, seconds=MOVE_S)
+            yield from m.move(m.pos + [0, 0, RETREAT_M], seconds=MOVE_S)
         yield from m.hold(0.5)
