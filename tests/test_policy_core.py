@@ -449,3 +449,21 @@ def test_policy_names_the_observation_keys_it_reads():
     assert policy.observation_keys == ("joints", "arm_pose")
     with pytest.raises(KeyError, match="observation lacks 'arm_pose'"):
         policy.act({"joints": np.zeros(16)})
+
+
+def test_tactile_feature_norm_puts_the_encoders_block_at_unit_scale():
+    from tacdex.policy import method_config
+    from tacdex.policy.methods import build_model
+
+    small = ["unet.down_dims=(8,16)", "diffusion.horizon=8", "diffusion.n_action_steps=4", "vision.backbone=none"]
+    enc = build_model(method_config("hato", small + ["tactile.feature_norm=layer"])).obs_encoder
+    plain = build_model(method_config("hato", small)).obs_encoder
+    tac = {k: torch.randn(5, *shape) * 0.01 for k, shape in [("flat_force", (360,))] if k in enc.tactile_keys}
+    assert tac, enc.tactile_keys
+    block = dict(enc.feature_blocks())["tactile encoder"]
+    z = enc(None, tac, torch.zeros(5, enc.proprio_dim))[:, block]
+    torch.testing.assert_close(z.mean(1), torch.zeros(5), atol=1e-4, rtol=0)
+    torch.testing.assert_close(z.std(1, unbiased=False), torch.ones(5), atol=1e-2, rtol=0)
+    assert isinstance(plain.tactile_norm, torch.nn.Identity)
+    with pytest.raises(ValueError, match="tactile.feature_norm must be one of none, layer"):
+        method_config("hato", small + ["tactile.feature_norm=batch"])

@@ -162,6 +162,33 @@ def run_pipeline(out: Path, seed: int) -> dict:
             "bench_job_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
 
 
+#: the committed bench run on the touch task that needs where the contact is (issue 31)
+TOUCH_RESULT = Path(__file__).resolve().parents[2] / "results" / "ridge" / "results.json"
+
+
+def touch_status(path: Path = TOUCH_RESULT) -> str:
+    """What the committed touch bench shows, since the demo trains no tactile policy (a touch
+    task's bench takes about half an hour on 2 cores): the best tactile row against DP."""
+    from tacdex.bench.stats import fisher_exact, format_p
+
+    if not path.exists():
+        return ("touch: the demo trains no tactile policy; the touch bench's results are in the repository's "
+                "results/ridge (not found beside this install)")
+    rows = {r["label"]: r for r in json.loads(path.read_text())["table_I"]}
+    tactile = [rows[m] for m in ("ours", "tdex", "hato", "gnn") if m in rows]
+    if "dp" not in rows or not tactile:
+        return f"touch: {path} has no DP row or no tactile row to compare"
+    dp, best = rows["dp"], max(tactile, key=lambda r: r["successes"] / r["n"])
+    p = fisher_exact(best["successes"], best["n"], dp["successes"], dp["n"])
+    beats = p < 0.05 and best["successes"] / best["n"] > dp["successes"] / dp["n"]
+    cells = ", ".join(f"{r['label']} {r['successes']}/{r['n']}" for r in [*tactile, dp]
+                      + [rows[b] for b in ("dp-proprio", "privileged") if b in rows])
+    verdict = (f"{best['label']} beats DP (Fisher {format_p(p)})" if beats
+               else f"no tactile encoder beats DP yet (best {best['label']}, Fisher {format_p(p)})")
+    return (f"touch (the demo trains no tactile policy; the committed bench on ridge, the task that needs where the "
+            f"contact is): {verdict}: {cells}; {path.parent.name} README in results/")
+
+
 def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) -> dict:
     import matplotlib
 
@@ -200,6 +227,7 @@ def run(out: Path, frames: int = 100_000, seed: int = 0, pipeline: bool = True) 
     }
     if pipeline:
         summary.update(run_pipeline(out, seed))
+    summary["touch"] = touch_status()
     atomic_write_json(summary, out / "summary.json")
     print("\nsummary")
     for key, value in summary.items():

@@ -101,6 +101,9 @@ class VisionConfig:
     dinov2_finetune: bool = False
 
 
+TACTILE_FEATURE_NORMS = ("none", "layer")
+
+
 @dataclass
 class TactileConfig:
     encoder: Optional[str] = "ours"  # a name of tacdex.models.build_tactile_encoder, or None
@@ -112,6 +115,10 @@ class TactileConfig:
     # is not trained; training then computes its output once per frame (train.py)
     freeze: bool = False
     lr: Optional[float] = None  # None: 1e-5 with a pretrained encoder (adaptac-dex), else train.lr
+    # "layer": a LayerNorm on the encoder's output, so that its block of the U-Net's condition
+    # has the scale of the others (a trained projection's outputs had std 0.07 against
+    # proprio's ~0.5: results/ridge); "none": the published policy
+    feature_norm: str = "none"
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -255,6 +262,8 @@ class PolicyConfig:
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
             raise ValueError(f"tactile.net_force_components must be distinct names among {NET_FORCE_NAMES}, got "
                              f"{tuple(self.tactile.net_force_components)}")
+        if self.tactile.feature_norm not in TACTILE_FEATURE_NORMS:
+            raise ValueError(f"tactile.feature_norm must be one of {', '.join(TACTILE_FEATURE_NORMS)}, got {self.tactile.feature_norm!r}")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

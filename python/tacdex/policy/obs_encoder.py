@@ -108,6 +108,8 @@ class ObsEncoder(nn.Module):
         self.use_proprio = cfg.use_proprio
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
+        use_norm = tactile_encoder is not None and cfg.tactile.feature_norm == "layer"
+        self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if use_norm else nn.Identity()
         self.privileged_dim = int(cfg.privileged_dim)
         # the components of the net-force input the policy reads (the normaliser keeps all six)
         self.net_force_index = [net_force_input.NAMES.index(c) for c in cfg.tactile.net_force_components]
@@ -148,9 +150,10 @@ class ObsEncoder(nn.Module):
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
             if isinstance(tactile, torch.Tensor):  # frozen_features computed once (training a frozen encoder)
-                parts.append(self.tactile.head(tactile))
+                z = self.tactile.head(tactile)
             else:
-                parts.append(self.tactile({k: tactile[k] for k in self.tactile_keys}))
+                z = self.tactile({k: tactile[k] for k in self.tactile_keys})
+            parts.append(self.tactile_norm(z))
         if self.use_proprio:
             parts.append(proprio_n)
         if self.privileged_dim:
