@@ -26,9 +26,11 @@ The expert (privileged state): grasp the bottle where it stands, turn the wrist 
 axis by the measured error, let go, and repeat on the measured yaw until within 5 deg.
 Clean, it takes one grasp (62 steps on average, at most 74): 200/200 on seeds 0-199, 50/50
 on the bench's held-out seeds 100000-100049. Under DART drift all episode long on seeds
-0-49: 50/50 at 5 mm, 48/50 at 1 cm (50/50 on 100000-100049), 35/50 at 1.5 cm, 18/50 at
-2 cm. Seed 0's demonstration replayed blind on 100000-100049 succeeds on 1 of 50 (seed 1's
-on 3): the target and the start must be seen.
+0-49: 50/50 at 5 mm, 48/50 at 1 cm (49/50 on 50-99, 50/50 on 100000-100049), 35/50 at
+1.5 cm, 18/50 at 2 cm. (A flatter, 7 x 4 cm bottle: 85/100 on seeds 0-99 at 1.5 cm against
+73/100, 96/100 at 1 cm against 97/100, slower clean; the 5 cm one was kept.) Seed 0's
+demonstration replayed blind on 100000-100049 succeeds on 1 of 50 (seed 1's on 3): the
+target and the start must be seen.
 """
 from __future__ import annotations
 
