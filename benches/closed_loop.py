@@ -41,6 +41,8 @@ def main() -> None:
     p.add_argument("--ablation", choices=EVAL_ABLATIONS,
                    help="evaluate with this evaluation-time ablation (Table III); results go to eval*+ABLATION.json "
                         "and closed_loop+ABLATION.json beside the plain ones")
+    p.add_argument("--eval-seed", type=int, help="first evaluation seed (default: the bench's held-out 100000); "
+                   "e.g. 0 judges the policy on its own demonstrations' seeds: eval*@0.json, closed_loop@0.json")
     a = p.parse_args()
 
     from tacdex.bench.config import BenchConfig
@@ -58,8 +60,9 @@ def main() -> None:
         r = train(cfg, a.data, out, progress=True)
         print(f"train {a.method}: {r['train_time_s']:.0f} s, {1000 * r['train_time_s'] / a.steps:.0f} ms/step, "
               f"final loss {r['history'][-1][1]:.4f}", flush=True)
-    seeds = [BenchConfig().eval_seed + i for i in range(a.episodes)]
-    tag = f"+{a.ablation}" if a.ablation else ""
+    first = BenchConfig().eval_seed if a.eval_seed is None else a.eval_seed
+    seeds = [first + i for i in range(a.episodes)]
+    tag = (f"+{a.ablation}" if a.ablation else "") + (f"@{first}" if a.eval_seed is not None else "")
     label = a.method + tag
     jobs = [EvalJob(task=a.task, label=label, policy=str(out / "policy"), seeds=seeds[i::a.workers], out=str(out / f"eval{i}{tag}.json"),
                     ablation=a.ablation)
