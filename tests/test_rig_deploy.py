@@ -112,7 +112,7 @@ def test_joint_limit_and_speed_clamps(rig, tmp_path):
     def far(first):  # every joint 2 rad past its upper limit
         return np.concatenate([first[:7], upper + 2.0])
 
-    r = deploy(rig, HoldPolicy(target=far), tmp_path / "clamp.mcap", config(steps=15, max_joint_speed=2.0))
+    r = deploy(rig, HoldPolicy(target=far), tmp_path / "clamp.mcap", config(steps=15, max_joint_speed=2.0, approach=False))
     sent = actions(r.log)[:, 7:]
     asked = actions(r.log, POLICY_ACTION_TOPIC)[:, 7:]
     assert (asked > upper).all()
@@ -120,7 +120,9 @@ def test_joint_limit_and_speed_clamps(rig, tmp_path):
     ep = read_episode(r.log)
     steps = np.abs(np.diff(np.vstack([ep.joints[:1], sent]), axis=0))
     assert steps.max() <= 2.0 * 0.1 + 1e-9  # 2 rad/s at 10 Hz, from where the hand was
-    np.testing.assert_allclose(sent[-1], upper)  # and it gets there
+    # and it gets there, or, where a finger is blocked (curled into the palm), waits one tick ahead of it
+    there = np.isclose(sent[-1], upper) | np.isclose(sent[-1] - ep.joints[-1], 2.0 * 0.1)
+    assert there.all() and np.isclose(sent[-1], upper).sum() >= 8
     assert r.clamps.joint_speed > 0 and r.clamps.joint_limit > 0 and not r.safety_stop
 
 
@@ -130,12 +132,12 @@ def test_the_workspace_box_clamps_wrist_targets(rig, tmp_path):
         a[:3] = [2.0, 0.0, 0.2]
         return a
 
-    r = deploy(rig, HoldPolicy(target=away), tmp_path / "box.mcap", config(steps=10, max_wrist_speed=50.0))
+    r = deploy(rig, HoldPolicy(target=away), tmp_path / "box.mcap", config(steps=10, max_wrist_speed=50.0, approach=False))
     sent = actions(r.log)[:, :3]
     np.testing.assert_allclose(sent[:, 0], BOX.hi[0])
     assert r.clamps.workspace == 10 and not r.safety_stop
     # a slow wrist: the speed clamp first, 0.05 m/s at 10 Hz = 5 mm a step
-    r = deploy(rig, HoldPolicy(target=away), tmp_path / "slow.mcap", config(steps=5, max_wrist_speed=0.05))
+    r = deploy(rig, HoldPolicy(target=away), tmp_path / "slow.mcap", config(steps=5, max_wrist_speed=0.05, approach=False))
     np.testing.assert_allclose(np.diff(actions(r.log)[:, 0]), 0.005, atol=1e-9)
 
 
@@ -382,7 +384,7 @@ def test_sigint_to_a_deploy_process_stops_it_with_the_log_kept(trained_policy, t
         if p.poll() is None:
             p.kill()
     stderr = "".join(err_lines)
-    assert p.returncode == 0, stderr
+    assert p.returncode == 130, stderr  # docs/rig.md's exit codes: 128 + SIGINT
     assert "signal SIGINT" in stdout and "latency budget" in stderr
     ep = read_episode(out)
     assert len(ep) > 0 and ep.metadata["episode"]["cause"] == "signal SIGINT"

@@ -5,17 +5,38 @@ rig), on the robot (`--rig rig.toml`) or the simulator (`--rig sim`).
     tacdex collect --rig sim --task sort --source replay:demos/sort/episode_0000.mcap --out demos/replayed
     tacdex train --data demos/assembly --method dp --out runs/assembly
     tacdex deploy --policy runs/assembly --rig sim --task assembly --out rollouts/assembly_0.mcap
-    tacdex deploy --policy runs/assembly --rig rig.toml --workspace -0.3,-0.3,0.05,0.3,0.3,0.4 --out r.mcap
+    tacdex deploy --policy runs/assembly --rig rig.toml --workspace=-0.3,-0.3,0.05,0.3,0.3,0.4 --out r.mcap
 
 Parsers only here: the rig, MuJoCo and torch are imported when a command runs."""
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 
 SOURCES_HELP = ("what drives the rig: 'expert' (the sim task's scripted expert), 'replay:LOG.mcap' (a log's "
                 "actions, open loop), 'teleop:KEYPOINTS' (a keypoint file retargeted by tacdex.rig.teleop, "
                 "wrist held); live trackers plug in as a tacdex.rig.commands.CommandSource")
+
+
+def reporting_stops(func):
+    """A command's `func(args)` with a safety stop or a device fault as one line on stderr
+    and its exit code (`tacdex.rig.exits`; the CLI's own handler gives 2 for other user errors)."""
+
+    @functools.wraps(func)
+    def run(args) -> int:
+        from tacdex.cli import error_line
+
+        from .errors import DeviceError, SafetyFault
+        from .exits import exit_code_of
+
+        try:
+            return int(func(args) or 0)
+        except (SafetyFault, DeviceError) as e:
+            print(error_line(e), file=sys.stderr)
+            return int(exit_code_of(e))
+
+    return run
 
 
 def add_rig_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,7 +59,7 @@ def add_commands(subparsers) -> None:
     c.add_argument("--max-steps", type=int, default=600, help="an episode ends here")
     c.add_argument("--auto", action="store_true", help="no keys: start each episode at once")
     c.add_argument("--out", required=True, help="directory for episode_NNNN.mcap and demos.json")
-    c.set_defaults(func=run_collect)
+    c.set_defaults(func=reporting_stops(run_collect))
 
     d = subparsers.add_parser(
         "deploy", help="run a trained policy on a rig with safety limits, recording the rollout",
@@ -58,6 +79,10 @@ def add_commands(subparsers) -> None:
     d.add_argument("--workspace-margin", type=float, default=0.03, help="m (default 0.03)")
     d.add_argument("--max-joint-speed", type=float, default=4.0, help="rad/s (default 4)")
     d.add_argument("--max-wrist-speed", type=float, default=0.25, help="m/s (default 0.25)")
+    d.add_argument("--max-wrist-turn-speed", type=float, default=1.0,
+                   help="rad/s: the angle between consecutive wrist targets (default 1)")
+    d.add_argument("--no-approach", action="store_true",
+                   help="no slow move to the first target (default: 1 rad/s, 0.05 m/s, 0.25 rad/s)")
     d.add_argument("--policy-deadline", type=float, default=None, help="s per act() call (default: one period)")
     d.add_argument("--read-deadline", type=float, default=None, help="s to read every component (default: one period)")
     d.add_argument("--max-age", type=float, default=None, help="s: the oldest reading allowed (default: one period)")
@@ -66,7 +91,7 @@ def add_commands(subparsers) -> None:
     from tacdex.view.live import add_view_argument
 
     add_view_argument(d)
-    d.set_defaults(func=run_deploy)
+    d.set_defaults(func=reporting_stops(run_deploy))
 
 
 def open_cli_rig(rig: str, task: str, seed: int):
@@ -140,6 +165,7 @@ def run_deploy(args) -> int:
     from tacdex.policy import Policy
 
     safety = SafetyConfig(max_joint_speed=args.max_joint_speed, max_wrist_speed=args.max_wrist_speed,
+                          max_wrist_turn_speed=args.max_wrist_turn_speed, approach=not args.no_approach,
                           workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None,
                           workspace_margin=args.workspace_margin, read_deadline_s=args.read_deadline,
                           policy_deadline_s=args.policy_deadline, max_observation_age_s=args.max_age)
@@ -156,4 +182,4 @@ def run_deploy(args) -> int:
         if keys is not None:
             keys.close()
     print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}")
-    return 1 if result.safety_stop else 0
+    return result.exit_code

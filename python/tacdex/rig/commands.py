@@ -9,11 +9,13 @@ position (3, m) and wxyz quaternion (4), then the hand's joint targets in driver
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Optional, Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import UnsafeAction
 from .rig import Rig
 from .states import ArmCommand, HandCommand, RigObservation
 
@@ -36,6 +38,29 @@ class RigAction:
             raise ValueError(f"an action is ({7 + n_joints},) = wrist position 3 + wxyz quaternion 4 + {n_joints} joint "
                              f"targets, got shape {a.shape}")
         return cls(a[:3].copy(), a[3:7].copy(), a[7:].copy())
+
+    @classmethod
+    def checked(cls, a, joint_names: Sequence[str]) -> "RigAction":
+        """An action (a RigAction, a TeleopAction or a (7 + J,) vector) that may be sent:
+        `UnsafeAction` for a wrong shape or a NaN or infinite value, naming the part."""
+        if hasattr(a, "vector"):
+            a = a.vector()
+        try:
+            v = np.asarray(a, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise UnsafeAction(f"the action is not an array of numbers ({e})") from e
+        n = len(joint_names)
+        if v.shape != (7 + n,):
+            raise UnsafeAction(f"the action has shape {v.shape}, not ({7 + n},) = wrist position 3 + wxyz "
+                               f"quaternion 4 + {n} joint targets: nothing sent")
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            parts = [ACTION_NAMES_WRIST[i] if i < 7 else f"joint {joint_names[i - 7]!r}" for i in bad]
+            raise UnsafeAction(f"the action has non-finite values ({', '.join(f'{p} = {v[i]}' for p, i in zip(parts, bad))}): "
+                               "nothing sent")
+        if np.linalg.norm(v[3:7]) < 1e-9:
+            raise UnsafeAction("the action's wrist quaternion has zero length: nothing sent")
+        return cls(v[:3].copy(), v[3:7].copy(), v[7:].copy())
 
     def vector(self) -> np.ndarray:
         return np.concatenate([self.wrist_position, self.wrist_quaternion, self.hand])
@@ -62,6 +87,9 @@ class SentAction:
 
 
 def send_action(rig: Rig, action: RigAction) -> SentAction:
+    """Send the hand's and the arm's targets, both checked first (`RigAction.checked`): a
+    bad action reaches neither."""
+    action = RigAction.checked(action, rig.hand.joint_names)
     hand = rig.hand.command(action.hand)
     arm = rig.arm.command(action.wrist_position, action.wrist_quaternion) if rig.arm is not None else None
     return SentAction(hand, arm)

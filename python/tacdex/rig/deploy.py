@@ -28,14 +28,15 @@ from tacdex.sim.tasks import policy_obs
 from tacdex.view.source import ChunkTap
 
 from .clock import Pacer
-from .commands import RigAction, send_action
-from .errors import DeviceError
+from .commands import RigAction, SentAction, send_action
+from .errors import DeviceError, SafetyFault
+from .exits import ExitCode, exit_code_of
 from .keys import EpisodeKey, KeySource
 from .latency import LatencyBudget
 from .recording import EpisodeLog
 from .rig import Rig
-from .safety import (ActionClamp, ClampCounts, DeadlineWatchdog, DeviceLocks, SafeStop, SafetyConfig, StopSignals,
-                     workspace_from_policy)
+from .safety import (ClampCounts, DeadlineWatchdog, DeviceLocks, MotionGuard, SafeStop, SafetyConfig, StopSignals,
+                     approach, workspace_from_policy)
 from .states import RigObservation
 
 POLICY_ACTION_TOPIC = "/policy_action"  # what the policy asked for, before the clamps (/action: what was sent)
@@ -66,10 +67,8 @@ class DeployResult:
     clamps: ClampCounts = field(default_factory=ClampCounts)
     latency: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)  # what the safe stop could not do
-
-
-class SafetyFault(Exception):
-    """A safety rule ended the loop (the message says which)."""
+    exit_code: int = 0  # the CLI's exit status for this cause (`tacdex.rig.exits.ExitCode`)
+    approach_steps: int = 0  # ticks of the slow move to the first target, before step 0
 
 
 class _NoSimulator:
@@ -152,7 +151,7 @@ class DeployLoop:
         self.max_age_ns = int(safety.max_age_s(self.period_s) * 1e9)
         self.locks = DeviceLocks.for_rig(rig)
         self.stop = SafeStop(rig, self.locks, safety.stop_timeout_s)
-        self.clamp = ActionClamp(rig.hand.lower, rig.hand.upper, self.box, self.period_s, safety)
+        self.guard = MotionGuard(rig, self.box, self.period_s, safety)
         self.budget = LatencyBudget()
         self.env = getattr(rig, "env", None)  # a SimRig's task: its success rule
         self.success_held = 0
@@ -167,22 +166,28 @@ class DeployLoop:
         self.log = EpisodeLog(self.out, rig, {
             "source": "tacdex deploy", "task": task, "seed": str(config.seed), "control_hz": str(config.hz),
             "workspace": json.dumps({"lo": self.box.lo, "hi": self.box.hi})})
-        cause, fault = "step limit", False
+        cause, code = "step limit", ExitCode.DONE
+        self.approach_steps = 0
         with StopSignals() as self.signals, DeadlineWatchdog(self.stop) as self.watchdog:
             try:
-                self._warm_up()
-                if config.verbose:  # the warm-up can take seconds: say when control starts
-                    print(f"deploy: warmed up; stepping at {config.hz:g} Hz", file=sys.stderr, flush=True)
+                first, target = self._warm_up()
                 pacer = Pacer(rig.clock, config.hz)
+                if config.safety.approach:
+                    self.approach_steps = approach(self.guard, target, first, lambda: self._observe({}),
+                                                   lambda a: self._send(a, {}), lambda: self._wait(pacer))
+                if config.verbose:  # the warm-up can take seconds: say when control starts
+                    print(f"deploy: warmed up; stepping at {config.hz:g} Hz (after {self.approach_steps} ticks of "
+                          "approach)", file=sys.stderr, flush=True)
                 for _ in range(config.max_steps):
                     ended = self._stop_requested() or self._step()
                     if ended:
                         cause = ended
+                        if self.signals.received:
+                            code = ExitCode[self.signals.received]
                         break
-                    with self.locks.clock:
-                        self.budget.late += pacer.wait() > 0
+                    self._wait(pacer)
             except (SafetyFault, DeviceError) as e:
-                cause, fault = str(e) if isinstance(e, SafetyFault) else f"{type(e).__name__}: {e}", True
+                cause, code = str(e) if isinstance(e, SafetyFault) else f"{type(e).__name__}: {e}", exit_code_of(e)
             except BaseException as e:  # a bug or an interrupt: stop safely, keep the log, then raise
                 self.stop("error")
                 self.log.finish(True, self._metadata(f"error: {type(e).__name__}: {e}"))
@@ -191,24 +196,40 @@ class DeployLoop:
                 self.stop("end of episode")
         self.log.finish(True, self._metadata(cause))
         success = None if self.env is None else bool(self.env.success())
-        result = DeployResult(str(self.out), self.log.steps, cause, fault, success, self.clamp.counts,
-                              self.budget.summary(), list(self.stop.notes))
+        result = DeployResult(str(self.out), self.log.steps, cause, code in (ExitCode.SAFETY_STOP, ExitCode.DEVICE_FAULT),
+                              success, self.guard.counts, self.budget.summary(), list(self.stop.notes), int(code),
+                              self.approach_steps)
         if config.verbose:
             self._report(result)
         return result
 
-    def _warm_up(self) -> None:
+    def _warm_up(self) -> tuple[RigObservation, np.ndarray]:
+        """The first reading and the policy's first action on it (the approach's target)."""
         # a first reading outside the deadlines: a camera's first frame, a renderer's
         # context, a bus's first answer all take longer than the steady state
         first = read_locked(self.rig, self.locks)
         self.stop.hold_position = first.hand.position
-        self.clamp.start(first.hand.position, first.arm.position)
+        self.guard.start(first)
         # so do a policy's first sampling calls (allocations, the TorchScript trace's first runs)
         self.policy.reset(self.config.seed)
-        for _ in range(self.config.warmup_acts):
-            self.policy.act(rig_policy_obs(first, self.rig))
+        target = None
+        for _ in range(max(1, self.config.warmup_acts)):
+            target = np.asarray(self.policy.act(rig_policy_obs(first, self.rig)), dtype=np.float64)
             self.policy.reset(self.config.seed)
         self.chunks.take()  # the warm-up's chunks are not the episode's
+        return first, target
+
+    def _wait(self, pacer: Pacer) -> None:
+        with self.locks.clock:
+            self.budget.late += pacer.wait() > 0
+
+    def _send(self, safe: RigAction, phase: dict) -> SentAction:
+        """Send a guarded action under the command deadline."""
+        self.watchdog.arm("command", self.deadlines["command"])
+        with self.locks.arm, self.locks.hand:  # the safe stop's order
+            sent = send_action(self.rig, safe)
+        phase["command"] = self.watchdog.disarm()
+        return sent
 
     def _stop_requested(self) -> Optional[str]:
         pressed = self.keys.poll() if self.keys is not None else []
@@ -226,16 +247,14 @@ class DeployLoop:
         pobs = rig_policy_obs(obs, self.rig)
         phase["map"] = time.perf_counter_ns() - t
         self.watchdog.arm("policy", self.deadlines["policy"])
-        raw = np.asarray(self.policy.act(pobs), dtype=np.float64)
+        raw = self.policy.act(pobs)
         phase["policy"] = self.watchdog.disarm()
         _check(self.watchdog)  # a late action is never sent
         t = time.perf_counter_ns()
-        safe = self.clamp.apply(RigAction.from_vector(raw, len(self.rig.hand.joint_names)))
+        safe = self.guard.apply(raw, obs)  # UnsafeAction (NaN, inf, a wrong shape) before anything is sent
+        raw = np.asarray(raw, dtype=np.float64)
         phase["clamp"] = time.perf_counter_ns() - t
-        self.watchdog.arm("command", self.deadlines["command"])
-        with self.locks.arm, self.locks.hand:  # the safe stop's order
-            sent = send_action(self.rig, safe)
-        phase["command"] = self.watchdog.disarm()
+        sent = self._send(safe, phase)
         t = time.perf_counter_ns()
         self.log.write_step(obs, sent, safe)
         self.log.write_action(POLICY_ACTION_TOPIC, sent.t_ns, raw)

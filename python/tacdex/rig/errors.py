@@ -49,3 +49,13 @@ class ServoNotResponding(DeviceError):
 
 class CommunicationError(DeviceError):
     """Packets that came back damaged or with an error status, after the retries."""
+
+
+class SafetyFault(TacdexError):
+    """A safety rule stopped the motion (the message says which): a deadline missed, a stale
+    reading, the wrist out of its workspace, an action that must not be sent."""
+
+
+class UnsafeAction(SafetyFault):
+    """An action refused before any of it was sent: a wrong shape, or a NaN or infinite
+    value (the message names the part: wrist position, wrist quaternion, or the joint)."""

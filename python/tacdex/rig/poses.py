@@ -57,3 +57,22 @@ def rpy_to_quat(rpy) -> np.ndarray:
     cr, sr, cp, sp, cy, sy = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
     return unit_quaternion([cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
                             cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
+
+
+def quat_angle(a, b) -> float:
+    """The angle (rad, 0..pi) of the rotation that takes orientation a to orientation b."""
+    d = abs(float(np.dot(unit_quaternion(a), unit_quaternion(b))))
+    return 2.0 * float(np.arccos(min(1.0, d)))
+
+
+def quat_toward(a, b, max_angle: float) -> np.ndarray:
+    """Orientation b, or the one `max_angle` rad from a on the shortest way to b when b is
+    farther (spherical interpolation)."""
+    a, b = unit_quaternion(a), unit_quaternion(b)
+    if np.dot(a, b) < 0:
+        b = -b
+    angle = quat_angle(a, b)
+    if angle <= max_angle:
+        return unit_quaternion(b)
+    t, half = max_angle / angle, angle / 2
+    return unit_quaternion((np.sin((1 - t) * half) * a + np.sin(t * half) * b) / np.sin(half))

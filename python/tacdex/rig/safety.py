@@ -1,10 +1,12 @@
 """Safety of a deployed policy on a rig: clamps on what it may command, a watchdog on the
 loop's deadlines, the safe stop, and stopping on a signal.
 
-- `ActionClamp`: joint targets inside the joint limits, joint targets moving at most
-  `max_joint_speed` from the last target, the wrist target inside a `WorkspaceBox` and
-  moving at most `max_wrist_speed`. Clamping (not refusing) keeps the robot moving the way
-  the policy means, only slower or shorter; every clamp is counted.
+- `MotionGuard`: the one layer every command that moves the robot passes (deploy, teleop,
+  collect): a bad action refused before anything is sent; joint targets inside the limits,
+  moving at most `max_joint_speed` from the last target and leading the measured joints by
+  at most one tick of it; the wrist inside a `WorkspaceBox`, moving at most
+  `max_wrist_speed` and turning at most `max_wrist_turn_speed`; `approach` to a first
+  target at the approach speeds.
 - `DeadlineWatchdog`: the loop arms it for each phase (read, policy, command) with the
   phase's deadline; a thread trips it the moment a phase overruns, even when the phase
   never returns (a hung servo bus, a stuck inference), and calls the safe stop from there.
@@ -25,7 +27,9 @@ from typing import Callable, Optional
 import numpy as np
 
 from .commands import RigAction
+from .poses import quat_angle, quat_toward, unit_quaternion
 from .rig import Rig
+from .states import RigObservation
 
 
 @dataclass(frozen=True)
@@ -65,14 +69,27 @@ class WorkspaceBox:
 @dataclass(frozen=True)
 class SafetyConfig:
     max_joint_speed: float = 4.0  # rad/s between consecutive joint targets (the LEAP servos do ~5)
+    max_joint_lead: float = 0.0  # rad a joint target may lead the measured joint; 0: one tick at max_joint_speed
     max_wrist_speed: float = 0.25  # m/s between consecutive wrist targets
+    max_wrist_turn_speed: float = 1.0  # rad/s: the angle of the rotation between consecutive wrist targets
     workspace: Optional[WorkspaceBox] = None  # None: the policy's training range of wrist targets + margin
     workspace_margin: float = 0.03  # m around the training range; also how far the measured wrist may stray
+    approach: bool = True  # move to the first target at the approach speeds before the first step
+    approach_joint_speed: float = 1.0  # rad/s
+    approach_wrist_speed: float = 0.05  # m/s
+    approach_turn_speed: float = 0.25  # rad/s
     read_deadline_s: Optional[float] = None  # reading every component; None: one control period
     policy_deadline_s: Optional[float] = None  # one act() call (a sampling one included); None: one period
     command_deadline_s: Optional[float] = None  # sending the hand's and the arm's targets; None: half a period
     max_observation_age_s: Optional[float] = None  # the oldest component's reading, when read; None: one period
     stop_timeout_s: float = 0.5  # the safe stop waits this long for a busy component
+
+    def __post_init__(self):
+        speeds = {k: getattr(self, k) for k in ("max_joint_speed", "max_wrist_speed", "max_wrist_turn_speed",
+                                                 "approach_joint_speed", "approach_wrist_speed", "approach_turn_speed")}
+        bad = [f"{k} = {v}" for k, v in speeds.items() if not (np.isfinite(v) and v > 0)]
+        if bad or not (np.isfinite(self.max_joint_lead) and self.max_joint_lead >= 0):
+            raise ValueError(f"safety limits must be finite and positive: {', '.join(bad) or f'max_joint_lead = {self.max_joint_lead}'}")
 
     def deadlines(self, period_s: float) -> dict[str, float]:
         return {"read": self.read_deadline_s or period_s, "policy": self.policy_deadline_s or period_s,
@@ -84,52 +101,114 @@ class SafetyConfig:
 
 @dataclass
 class ClampCounts:
-    """Steps on which each clamp changed the policy's action."""
+    """Steps on which each clamp changed the commanded action."""
 
     joint_limit: int = 0
     joint_speed: int = 0
+    joint_lead: int = 0  # a target held to within max_joint_lead of the measured joint
     wrist_speed: int = 0
+    wrist_turn: int = 0
     workspace: int = 0
 
 
-class ActionClamp:
-    def __init__(self, lower: np.ndarray, upper: np.ndarray, box: WorkspaceBox, period_s: float, config: SafetyConfig):
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+class MotionGuard:
+    """The one safety layer between a command (a policy's, a teleoperator's, a replayed
+    log's) and the robot. `check` refuses a bad action (`UnsafeAction`: shape, NaN, inf)
+    before anything is sent; `apply` limits what may be sent, against the last target and
+    the measured pose: each joint target moves at most `max_joint_speed` a tick from the
+    last target, leads the *measured* joint by at most `max_joint_lead` (a blocked finger's
+    target waits for the finger instead of running away and jumping when it comes free) and
+    stays inside the joint limits; the wrist target moves at most `max_wrist_speed` and
+    turns at most `max_wrist_turn_speed` a tick and stays inside the workspace box.
+    `approach_path` is the slow move from where the robot is to a first target. Clamping
+    (not refusing) keeps the robot moving the way it is asked, only slower or shorter;
+    every clamp is counted."""
+
+    def __init__(self, rig: Rig, box: WorkspaceBox, period_s: float, config: SafetyConfig):
+        self.joint_names = list(rig.hand.joint_names)
+        self.lower, self.upper = np.asarray(rig.hand.lower, float), np.asarray(rig.hand.upper, float)
+        self.has_arm = rig.arm is not None
         self.box = box
+        self.period_s = period_s
+        self.config = config
         self.max_joint_step = config.max_joint_speed * period_s
+        self.max_lead = config.max_joint_lead or self.max_joint_step
         self.max_wrist_step = config.max_wrist_speed * period_s
+        self.max_turn_step = config.max_wrist_turn_speed * period_s
         self.counts = ClampCounts()
-        self.last_hand: Optional[np.ndarray] = None
-        self.last_wrist: Optional[np.ndarray] = None
+        self.last: Optional[RigAction] = None
 
-    def start(self, hand_position: np.ndarray, wrist_position: Optional[np.ndarray]) -> None:
+    def check(self, action) -> RigAction:
+        return RigAction.checked(action, self.joint_names)
+
+    def start(self, obs: RigObservation) -> None:
         """The first target may move this far from where the robot is."""
-        self.last_hand = np.asarray(hand_position, float).copy()
-        self.last_wrist = None if wrist_position is None else np.asarray(wrist_position, float).copy()
+        self.last = RigAction(*self._measured(obs))
 
-    def apply(self, action: RigAction) -> RigAction:
-        q = np.asarray(action.hand, float)
-        step = np.clip(q - self.last_hand, -self.max_joint_step, self.max_joint_step)
-        if not np.allclose(step, q - self.last_hand):
-            self.counts.joint_speed += 1
-        q = self.last_hand + step
-        inside = np.clip(q, self.lower, self.upper)
-        if not np.array_equal(inside, q):
-            self.counts.joint_limit += 1
-        q = inside
-        p = np.asarray(action.wrist_position, float)
-        if self.last_wrist is not None:
-            d = p - self.last_wrist
+    def _measured(self, obs: RigObservation) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        if obs.arm is None:
+            return np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]), np.asarray(obs.hand.position, float).copy()
+        return (np.asarray(obs.arm.position, float).copy(), unit_quaternion(obs.arm.quaternion),
+                np.asarray(obs.hand.position, float).copy())
+
+    def apply(self, action, obs: RigObservation) -> RigAction:
+        """`action` checked, then limited; `obs` is this step's measurement."""
+        a = self.check(action)
+        if self.last is None:
+            self.start(obs)
+        q = self._count("joint_speed", self.last.hand + np.clip(a.hand - self.last.hand, -self.max_joint_step,
+                                                                 self.max_joint_step), a.hand)
+        measured = np.asarray(obs.hand.position, float)
+        q = self._count("joint_lead", np.clip(q, measured - self.max_lead, measured + self.max_lead), q)
+        q = self._count("joint_limit", np.clip(q, self.lower, self.upper), q)
+        p, r = a.wrist_position, unit_quaternion(a.wrist_quaternion)
+        if self.has_arm:
+            d = p - self.last.wrist_position
             n = float(np.linalg.norm(d))
             if n > self.max_wrist_step:
-                self.counts.wrist_speed += 1
-                p = self.last_wrist + d * (self.max_wrist_step / n)
-        boxed = self.box.clip(p)
-        if not np.array_equal(boxed, p):
-            self.counts.workspace += 1
-        p = boxed
-        self.last_hand, self.last_wrist = q.copy(), p.copy()
-        return RigAction(p, np.asarray(action.wrist_quaternion, float), q)
+                p = self._count("wrist_speed", self.last.wrist_position + d * (self.max_wrist_step / n), p)
+            p = self._count("workspace", self.box.clip(p), p)
+            r = self._count("wrist_turn", quat_toward(self.last.wrist_quaternion, r, self.max_turn_step), r)
+        self.last = RigAction(p.copy(), r.copy(), q.copy())
+        return self.last
+
+    def _count(self, clamp: str, limited: np.ndarray, asked: np.ndarray) -> np.ndarray:
+        if not np.allclose(limited, asked, rtol=0, atol=1e-12):
+            setattr(self.counts, clamp, getattr(self.counts, clamp) + 1)
+        return limited
+
+    def approach_path(self, target, obs: RigObservation) -> list[RigAction]:
+        """Targets, one a tick, from the measured pose to `target` (checked, inside the
+        joint limits and the box) at the approach speeds; [] when it is already there."""
+        a = self.check(target)
+        p0, r0, q0 = self._measured(obs)
+        q1 = np.clip(a.hand, self.lower, self.upper)
+        p1 = self.box.clip(a.wrist_position) if self.has_arm else p0
+        r1 = unit_quaternion(a.wrist_quaternion) if self.has_arm else r0
+        c = self.config
+        angle = quat_angle(r0, r1)
+        seconds = max(float(np.abs(q1 - q0).max()) / c.approach_joint_speed,
+                      float(np.linalg.norm(p1 - p0)) / c.approach_wrist_speed, angle / c.approach_turn_speed)
+        n = int(np.ceil(seconds / self.period_s - 1e-9))
+        path = []
+        for i in range(1, n + 1):
+            t = i / n
+            r = r1 if i == n else quat_toward(r0, r1, angle * t)
+            path.append(RigAction(p0 + (p1 - p0) * t, r, q0 + (q1 - q0) * t))
+        return path
+
+
+def approach(guard: MotionGuard, target, obs: RigObservation, read: Callable[[], RigObservation],
+             send: Callable[[RigAction], object], wait: Callable[[], object]) -> int:
+    """Move the robot from where `obs` measured it to `target` along the guard's approach
+    path, one tick at a time (`read` the robot, `send` the guarded target, `wait` for the
+    next tick); returns the number of ticks. The guard's limits apply on every tick."""
+    path = guard.approach_path(target, obs)
+    guard.start(obs)
+    for step in path:
+        send(guard.apply(step, read()))
+        wait()
+    return len(path)
 
 
 def workspace_from_policy(policy, margin: float) -> Optional[WorkspaceBox]:

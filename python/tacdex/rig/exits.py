@@ -1,0 +1,35 @@
+"""The exit status of every rig command that moves the robot (`tacdex deploy`, `tacdex
+teleop`, `tacdex collect`), one per stop cause; docs/rig.md's "Exit codes" table lists the
+same (a test keeps the two equal)."""
+from __future__ import annotations
+
+import signal
+from enum import IntEnum
+
+from .errors import DeviceError, SafetyFault
+
+
+class ExitCode(IntEnum):
+    DONE = 0  # the run ended as asked: step limit, success, a stop key, the source finished
+    SAFETY_STOP = 1  # a safety rule: a bad action, a deadline, a stale reading, the wrist out of its box
+    USAGE = 2  # a bad flag, file or description (nothing moved)
+    DEVICE_FAULT = 3  # a component failed: a servo not answering or in a hardware error, a camera gone
+    CANNOT_KEEP_RATE = 4  # refused at start: this machine cannot keep the control rate (nothing moved)
+    SIGINT = 128 + signal.SIGINT  # stopped by Ctrl-C (the shells' 128 + signal number)
+    SIGTERM = 128 + signal.SIGTERM
+
+
+class CannotKeepRate(SafetyFault):
+    """Refused at start: a phase of the loop takes longer on this machine than its deadline."""
+
+
+def exit_code_of(error: BaseException) -> ExitCode:
+    """The exit status for a run that `error` ended."""
+    if isinstance(error, CannotKeepRate):
+        return ExitCode.CANNOT_KEEP_RATE
+    if isinstance(error, SafetyFault):
+        return ExitCode.SAFETY_STOP
+    if isinstance(error, DeviceError):
+        return ExitCode.DEVICE_FAULT
+    return ExitCode.USAGE
+

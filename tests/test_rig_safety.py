@@ -1,0 +1,197 @@
+"""The one safety layer between a command and the robot (`tacdex.rig.safety.MotionGuard`),
+on SimRig through `deploy`: a bad action (NaN, inf, a wrong shape) stops the run before
+any of it is sent; the wrist's turn is limited per tick as its position is; joint targets
+may lead the *measured* joints by one tick's motion at most (a blocked finger's target does
+not run away); the first target is reached by a slow approach move; and every stop cause
+has its exit code, the one docs/rig.md's table gives (issue 33, findings 1 to 3)."""
+from __future__ import annotations
+
+import dataclasses
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tacdex.rig import SimRig
+from tacdex.rig.configs import SimRigConfig
+from tacdex.rig.deploy import DeployConfig, deploy
+from tacdex.rig.poses import quat_angle
+from test_rig_deploy import CALM, TASK, HoldPolicy, actions
+
+PERIOD = 0.1  # the tests' control period (10 Hz)
+
+
+def config(steps=12, warmup_acts=2, **safety) -> DeployConfig:
+    return DeployConfig(max_steps=steps, success_hold=0, verbose=False, warmup_acts=warmup_acts,
+                        safety=dataclasses.replace(CALM, **safety))
+
+
+@pytest.fixture(scope="module")
+def rig():
+    with SimRig(SimRigConfig(task=TASK)) as r:
+        yield r
+
+
+class SpySends:
+    """Every hand and arm target that reached a device's `_send` (after `command()`'s checks)."""
+
+    def __init__(self, rig, monkeypatch):
+        self.hand, self.arm = [], []
+        real_hand, real_arm = rig.hand._send, rig.arm._send
+
+        def hand(q):
+            self.hand.append(np.array(q))
+            real_hand(q)
+
+        def arm(p, q):
+            self.arm.append((np.array(p), np.array(q)))
+            real_arm(p, q)
+
+        monkeypatch.setattr(rig.hand, "_send", hand)
+        monkeypatch.setattr(rig.arm, "_send", arm)
+
+
+def turn_z(quaternion, angle):
+    """wxyz `quaternion` followed by a turn of `angle` about the base z axis."""
+    w, x, y, z = quaternion
+    c, s = np.cos(angle / 2), np.sin(angle / 2)
+    return np.array([c * w - s * z, c * x - s * y, c * y + s * x, c * z + s * w])
+
+
+# ---- finding 1: the wrist's orientation ----------------------------------------------------
+def test_the_wrist_turn_is_limited_per_tick(rig, tmp_path):
+    def half_turn(first):  # the wrist turned 180 degrees at once
+        a = first.copy()
+        a[3:7] = turn_z(first[3:7], np.pi)
+        return a
+
+    r = deploy(rig, HoldPolicy(target=half_turn), tmp_path / "turn.mcap",
+               config(steps=8, max_wrist_turn_speed=1.0, approach=False))
+    sent = actions(r.log)[:, 3:7]
+    turns = [quat_angle(a, b) for a, b in zip(sent[:-1], sent[1:])]
+    assert max(turns) <= 1.0 * PERIOD + 1e-9  # 1 rad/s at 10 Hz
+    assert turns[-1] == pytest.approx(0.1, abs=1e-6)  # and it keeps turning the way it was asked
+    assert r.clamps.wrist_turn == 8 and not r.safety_stop
+
+
+# ---- finding 2: bad actions ---------------------------------------------------------------
+@pytest.mark.parametrize("what", ["nan wrist", "inf joint", "short"])
+def test_a_bad_action_is_a_safety_stop_with_nothing_of_it_sent(rig, tmp_path, monkeypatch, what):
+    sends = SpySends(rig, monkeypatch)
+
+    class Bad(HoldPolicy):
+        def act(self, obs):
+            a = super().act(obs)
+            if self.step - 1 == 3:  # the fourth call of the episode (after the warm-up's resets)
+                a[7:] += 0.05  # a recognisable hand target
+                if what == "nan wrist":
+                    a[1] = np.nan
+                elif what == "inf joint":
+                    a[7 + 2] = np.inf
+                else:
+                    a = a[:-1]
+            return a
+
+    r = deploy(rig, Bad(), tmp_path / "bad.mcap", config(warmup_acts=0))
+    assert r.safety_stop and r.steps == 3 and r.exit_code == 1
+    assert {"nan wrist": "non-finite", "inf joint": "non-finite", "short": "shape"}[what] in r.cause
+    if what == "inf joint":
+        assert f"joint '{rig.hand.joint_names[2]}'" in r.cause
+    moved = [q for q in sends.hand if np.abs(q - sends.hand[0]).max() > 0.02]
+    assert moved == []  # neither half of the bad action reached a device
+
+
+def test_the_cli_exits_1_on_a_safety_stop(rig, tmp_path, monkeypatch, capsys):
+    from tacdex import cli
+    from tacdex.policy import Policy
+
+    class NanPolicy(HoldPolicy):
+        def act(self, obs):
+            a = super().act(obs)
+            if self.step > 3:
+                a[0] = np.nan
+            return a
+
+    monkeypatch.setattr(Policy, "load", staticmethod(lambda *a, **k: NanPolicy()))
+    code = cli.main(["deploy", "--policy", "unused", "--rig", "sim", "--task", TASK, "--max-steps", "10",
+                     "--workspace=-0.3,-0.3,0.05,0.3,0.3,0.4", "--policy-deadline", "5", "--read-deadline", "3",
+                     "--max-age", "1", "--no-keys", "--out", str(tmp_path / "r.mcap")])
+    assert code == 1
+    assert "non-finite" in capsys.readouterr().out
+
+
+# ---- finding 3: speed limits against the measured joints ----------------------------------
+def test_a_blocked_fingers_target_does_not_run_ahead(rig, tmp_path, monkeypatch):
+    real_read = rig.hand.read
+    stuck = {}
+
+    def blocked():  # joint 5 is held by an obstacle at where it started
+        s = real_read()
+        stuck.setdefault("q", float(s.position[5]))
+        s.position[5] = stuck["q"]
+        return s
+
+    monkeypatch.setattr(rig.hand, "read", blocked)
+
+    def close(first):  # the policy keeps asking joint 5 to close by 1.2 rad
+        a = first.copy()
+        a[7 + 5] += 1.2
+        return a
+
+    r = deploy(rig, HoldPolicy(target=close), tmp_path / "blocked.mcap",
+               config(steps=10, max_joint_speed=2.0, approach=False))
+    sent = actions(r.log)[:, 7 + 5]
+    lead = sent - stuck["q"]
+    assert lead.max() <= 2.0 * PERIOD + 1e-9  # one tick at 2 rad/s ahead of the finger, never more
+    assert r.clamps.joint_lead > 0 and not r.safety_stop
+
+
+def test_joint_targets_are_clipped_to_the_limits_from_the_measured_pose(rig, tmp_path):
+    upper = rig.hand.upper
+
+    def far(first):
+        return np.concatenate([first[:7], upper + 2.0])
+
+    r = deploy(rig, HoldPolicy(target=far), tmp_path / "far.mcap", config(steps=6, approach=False))
+    assert (actions(r.log)[:, 7:] <= upper + 1e-12).all() and r.clamps.joint_limit > 0
+
+
+# ---- the approach move ---------------------------------------------------------------------
+def test_the_first_target_is_approached_slowly(rig, tmp_path, monkeypatch):
+    sends = SpySends(rig, monkeypatch)
+    start = {}
+
+    def far(first):  # 0.6 rad on every joint (inside the limits), 8 cm and a quarter turn of the wrist
+        if "pose" not in start:  # from where the robot was at the start
+            start["pose"] = first.copy()
+        base = start["pose"]
+        a = base.copy()
+        a[7:] = np.clip(base[7:] + 0.6, rig.hand.lower, rig.hand.upper)
+        a[0] += 0.08
+        a[3:7] = turn_z(base[3:7], np.pi / 2)
+        return a
+
+    r = deploy(rig, HoldPolicy(target=far), tmp_path / "approach.mcap",
+               config(steps=3, approach_joint_speed=1.0, approach_wrist_speed=0.1, approach_turn_speed=0.5))
+    n = r.approach_steps
+    assert n >= 16  # 0.6 rad at 1 rad/s, 8 cm at 0.1 m/s, 90 degrees at 0.5 rad/s (32 steps)
+    hand = np.array(sends.hand[:n])
+    assert np.abs(np.diff(np.vstack([start["pose"][7:], hand]), axis=0)).max() <= 1.0 * PERIOD + 1e-9
+    wrist = np.array([p for p, _ in sends.arm[:n]])
+    assert np.linalg.norm(np.diff(wrist, axis=0), axis=1).max() <= 0.1 * PERIOD + 1e-9
+    turns = [quat_angle(a, b) for (_, a), (_, b) in zip(sends.arm[:n - 1], sends.arm[1:n])]
+    assert max(turns) <= 0.5 * PERIOD + 1e-9
+    np.testing.assert_allclose(actions(r.log)[0], far(None), atol=1e-6)  # step 0 sends the target itself
+    assert r.steps == 3 and not r.safety_stop
+
+
+# ---- exit codes ----------------------------------------------------------------------------
+def test_every_stop_cause_has_the_exit_code_the_docs_give():
+    from tacdex.rig.exits import ExitCode
+
+    doc = (Path(__file__).parents[1] / "docs" / "rig.md").read_text()
+    table = doc.split("### Exit codes", 1)[1].split("\n#", 1)[0]
+    rows = {int(m.group(1)): m.group(2) for m in re.finditer(r"^\| (\d+) \| `(\w+)` \|", table, re.M)}
+    assert rows == {int(c): c.name for c in ExitCode}
+    assert ExitCode.SAFETY_STOP == 1 and ExitCode.USAGE == 2
