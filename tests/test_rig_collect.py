@@ -16,6 +16,7 @@ from tacdex.rig.collect import CollectConfig, collect
 from tacdex.rig.commands import ACTION_NAMES_WRIST, LogActionSource, SimExpertSource
 from tacdex.rig.configs import SimRigConfig
 from tacdex.rig.keys import AutoKeys, EpisodeKey, ScriptedKeys, TerminalKeys
+from tacdex.rig.safety import SafetyConfig
 
 K = EpisodeKey
 TASK = "assembly"  # the shortest expert (about 44 steps)
@@ -113,7 +114,11 @@ def test_step_limit_and_quit_while_recording(rig, tmp_path):
 def test_replayed_log_as_the_command_source(demos, rig, tmp_path):
     out, _ = demos
     source = LogActionSource(out / "episode_0000.mcap")
-    r = collect(rig, source, AutoKeys(), tmp_path, CollectConfig(episodes=1, verbose=False, source_name="replay"))
+    # the expert moves the wrist at up to 0.33 m/s, past the safety layer's default 0.25: allow it here
+    # (tests/test_rig_safety.py shows the replay limited)
+    safety = SafetyConfig(max_wrist_speed=0.5)
+    r = collect(rig, source, AutoKeys(), tmp_path, CollectConfig(episodes=1, verbose=False, source_name="replay",
+                                                                 safety=safety))
     assert r[0].cause == "source finished" and r[0].steps == len(source.actions)
     replayed = read_episode(tmp_path / "episode_0000.mcap")
     np.testing.assert_allclose(replayed.actions, source.actions, atol=1e-12)

@@ -17,6 +17,7 @@ from tacdex.rig import SimRig
 from tacdex.rig.configs import SimRigConfig
 from tacdex.rig.deploy import DeployConfig, deploy
 from tacdex.rig.poses import quat_angle
+from tacdex.rig.safety import WorkspaceBox
 from test_rig_deploy import CALM, TASK, HoldPolicy, actions
 
 PERIOD = 0.1  # the tests' control period (10 Hz)
@@ -195,3 +196,106 @@ def test_every_stop_cause_has_the_exit_code_the_docs_give():
     rows = {int(m.group(1)): m.group(2) for m in re.finditer(r"^\| (\d+) \| `(\w+)` \|", table, re.M)}
     assert rows == {int(c): c.name for c in ExitCode}
     assert ExitCode.SAFETY_STOP == 1 and ExitCode.USAGE == 2
+
+
+# ---- finding 9: teleop and collect --source replay: on the robot ---------------------------
+class ScriptedTeleop:
+    """A stand-in for `TeleopCommands`: `targets(step, start_action)` gives each action;
+    `stall_at` makes one call take `stall_s` of the rig's time (a slow retargeting)."""
+
+    def __init__(self, rig, targets, stall_at=None, stall_s=0.0):
+        self.rig, self.targets, self.stall_at, self.stall_s = rig, targets, stall_at, stall_s
+        self.retarget_s, self.calls, self.start = 0.0, 0, None
+
+    def __call__(self):
+        from tacdex.rig.teleop import TeleopAction
+
+        if self.start is None:
+            obs = self.rig.read()
+            self.start = np.concatenate([obs.arm.pose7, obs.hand.position])
+        if self.calls == self.stall_at:
+            self.rig.clock.sleep_until(self.rig.clock.now_ns() + int(self.stall_s * 1e9))
+        a = self.targets(self.calls, self.start.copy())
+        self.calls += 1
+        return TeleopAction(a[:3], a[3:7], a[7:], self.rig.clock.now_ns())
+
+
+def send_times(rig, monkeypatch):
+    times = []
+    real = rig.hand._send
+
+    def spy(q):
+        times.append(rig.clock.now_ns())
+        real(q)
+
+    monkeypatch.setattr(rig.hand, "_send", spy)
+    return times
+
+
+def test_teleop_does_not_burst_to_catch_up_after_a_stall(rig, monkeypatch):
+    from tacdex.rig.teleop import run_teleop
+
+    rig.begin_episode(0)
+    times = send_times(rig, monkeypatch)
+    run = run_teleop(rig, ScriptedTeleop(rig, lambda k, a: a, stall_at=3, stall_s=0.5), rate_hz=10, max_steps=10)
+    gaps = np.diff(times) / 1e9
+    assert gaps.min() >= 0.1 - 1e-3  # every command a period after the last, the stall's included
+    assert run.overruns == 1
+
+
+def test_teleop_targets_are_limited_boxed_and_approached(rig, monkeypatch):
+    from tacdex.rig.teleop import run_teleop
+
+    rig.begin_episode(0)
+    start = rig.read().hand.position
+    sends = SpySends(rig, monkeypatch)
+
+    def wild(k, a):  # 0.5 rad from the start on every joint, then the wrist flung 0.6 m away
+        a[7:] = np.clip(a[7:] + 0.5, rig.hand.lower, rig.hand.upper)
+        if k >= 2:
+            a[0] += 0.6
+        return a
+
+    run = run_teleop(rig, ScriptedTeleop(rig, wild), rate_hz=10, max_steps=12,
+                     safety=dataclasses.replace(CALM, workspace=None))
+    hand = np.vstack([start, sends.hand])
+    assert np.abs(np.diff(hand, axis=0)).max() <= 4.0 * PERIOD + 1e-9  # the joint speed limit
+    assert np.abs(np.diff(hand[:5], axis=0)).max() <= 1.0 * PERIOD + 1e-9  # the approach: 0.5 rad at 1 rad/s
+    wrist = np.array([p for p, _ in sends.arm])
+    assert np.linalg.norm(np.diff(wrist, axis=0), axis=1).max() <= 0.25 * PERIOD + 1e-9
+    assert np.abs(wrist - wrist[0]).max() <= 0.2 + 1e-9  # teleop's box: 0.2 m around where the wrist started
+    assert run.clamps.workspace > 0 and run.approach_steps >= 4
+
+
+def test_collect_replay_is_limited_boxed_and_approached(rig, tmp_path, monkeypatch):
+    from tacdex.rig.collect import CollectConfig, collect
+    from tacdex.rig.commands import LogActionSource, RigAction
+    from tacdex.rig.keys import AutoKeys
+
+    class Hold:  # a short recording to replay
+        def begin(self, rig, seed):
+            self.k = 0
+
+        def next(self, obs):
+            self.k += 1
+            return None if self.k > 8 else RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+
+    quiet = CollectConfig(episodes=1, verbose=False)
+    collect(rig, Hold(), AutoKeys(), tmp_path / "rec", quiet)
+    source = LogActionSource(tmp_path / "rec" / "episode_0000.mcap")
+    source.actions[:, 7:] = np.clip(source.actions[:, 7:] + 0.5, rig.hand.lower, rig.hand.upper)  # a far start
+    source.actions[4:, 0] += 0.5  # a jump of the wrist, out of the recording's range
+    rig.begin_episode(0)  # the scene collect's episode starts from
+    start = rig.read().hand.position
+    sends = SpySends(rig, monkeypatch)
+    x0 = float(source.actions[0, 0])
+    box = WorkspaceBox((x0 - 0.3, -0.3, 0.05), (x0 + 0.06, 0.3, 0.4))
+    r = collect(rig, source, AutoKeys(), tmp_path / "replayed",
+                dataclasses.replace(quiet, safety=dataclasses.replace(CALM, workspace=box)))
+    hand = np.vstack([start, sends.hand])
+    assert np.abs(np.diff(hand[:5], axis=0)).max() <= 1.0 * PERIOD + 1e-9  # approached slowly
+    wrist = np.array([p for p, _ in sends.arm])
+    assert np.linalg.norm(np.diff(wrist, axis=0), axis=1).max() <= 0.25 * PERIOD + 1e-9
+    assert wrist[:, 0].max() == pytest.approx(x0 + 0.06)  # clipped to the box
+    assert source.workspace(0.03).hi[0] == pytest.approx(x0 + 0.5 + 0.03)  # by default: the log's range + 3 cm
+    assert r[0].steps == 8  # the approach is not recorded: the episode is the replay

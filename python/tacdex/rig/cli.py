@@ -39,6 +39,18 @@ def reporting_stops(func):
     return run
 
 
+def add_workspace_argument(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--workspace", default=None, metavar="X0,Y0,Z0,X1,Y1,Z1",
+                   help=f"the wrist's box, m, written with '=' (--workspace=-0.3,...) ({default})")
+
+
+def workspace_safety(args):
+    """The safety layer's defaults with the command's --workspace, if given."""
+    from .safety import SafetyConfig, WorkspaceBox
+
+    return SafetyConfig(workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None)
+
+
 def add_rig_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--rig", required=True, help="a rig description (.toml) or 'sim' (the simulated rig)")
     p.add_argument("--task", default="", help="the simulated task's scene ([sim] task of the description)")
@@ -59,6 +71,7 @@ def add_commands(subparsers) -> None:
     c.add_argument("--max-steps", type=int, default=600, help="an episode ends here")
     c.add_argument("--auto", action="store_true", help="no keys: start each episode at once")
     c.add_argument("--out", required=True, help="directory for episode_NNNN.mcap and demos.json")
+    add_workspace_argument(c, "default: a replayed log's range of wrist targets + 3 cm; else 0.2 m around the start")
     c.set_defaults(func=reporting_stops(run_collect))
 
     d = subparsers.add_parser(
@@ -74,8 +87,7 @@ def add_commands(subparsers) -> None:
     d.add_argument("--max-steps", type=int, default=300, help="the episode's length in steps")
     d.add_argument("--success-hold", type=int, default=10,
                    help="sim with a task: stop once its success rule held this many steps (0: never)")
-    d.add_argument("--workspace", default=None, metavar="X0,Y0,Z0,X1,Y1,Z1",
-                   help="the wrist's box, m (default: the policy's training range + --workspace-margin)")
+    add_workspace_argument(d, "default: the policy's training range + --workspace-margin")
     d.add_argument("--workspace-margin", type=float, default=0.03, help="m (default 0.03)")
     d.add_argument("--max-joint-speed", type=float, default=4.0, help="rad/s (default 4)")
     d.add_argument("--max-wrist-speed", type=float, default=0.25, help="m/s (default 0.25)")
@@ -137,7 +149,7 @@ def run_collect(args) -> int:
     if not isinstance(keys, AutoKeys):
         print(f"collect: {key_help()}", file=sys.stderr)
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
-                           source_name=args.source.split(":")[0])
+                           source_name=args.source.split(":")[0], safety=workspace_safety(args))
     with open_cli_rig(args.rig, args.task, args.seed) as rig:
         results = collect(rig, source, keys, args.out, config)
     kept = [r for r in results if r.kept]

@@ -42,8 +42,9 @@ MONOTONIC = MonotonicClock()
 class Pacer:
     """Ticks at a fixed period on a rig's clock: `wait()` sleeps until the next tick and
     returns how late the loop was for it (ns, 0 when on time). A loop that overran its
-    period starts its next step at once, from now, rather than bursting to catch up (a
-    burst of commands is what a servo loop must never see)."""
+    period skips the missed ticks: its next step starts one full period after the late one
+    ended, never at once, so two commands are never closer than a period (a burst of
+    commands to catch up is what a servo loop must never see)."""
 
     def __init__(self, clock: Clock, hz: float):
         if not hz > 0:
@@ -59,8 +60,7 @@ class Pacer:
         now = self.clock.now_ns()
         late = max(0, now - self.next_ns)
         if late:
-            self.next_ns = now
-        else:
-            self.clock.sleep_until(self.next_ns)
+            self.next_ns = now + self.period_ns
+        self.clock.sleep_until(self.next_ns)
         self.next_ns += self.period_ns
         return late

@@ -27,6 +27,7 @@ from .commands import CommandSource, send_action
 from .keys import EpisodeKey, KeySource
 from .recording import EpisodeLog
 from .rig import Rig
+from .safety import GuardedMotion, SafetyConfig
 
 ENDING_KEYS = (EpisodeKey.SUCCESS, EpisodeKey.STOP, EpisodeKey.DISCARD, EpisodeKey.QUIT)
 
@@ -38,6 +39,10 @@ class CollectConfig:
     max_steps: int = 600  # an episode ends here (60 s at 10 Hz)
     seed: int = 0  # episode i (counting discarded ones) begins with seed + i
     source_name: str = ""  # what drove the rig, for the logs' metadata ("teleop", "expert", "replay")
+    # the safety layer on every source's actions (not on a source with `guarded = False`: the
+    # simulator's scripted expert); the workspace box: this one's, else the source's
+    # `workspace(margin)` (a replayed log's range), else 0.2 m around where the wrist starts
+    safety: Optional[SafetyConfig] = SafetyConfig()
     verbose: bool = True  # one line per episode on stderr
 
 
@@ -74,6 +79,7 @@ def collect(rig: Rig, source: CommandSource, keys: KeySource, out: str | Path,
     results: list[CollectedEpisode] = []
     attempts = 0
     log: Optional[EpisodeLog] = None
+    motion: Optional[GuardedMotion] = None
     seed = config.seed
 
     def finish(cause: str, keep: bool, success: bool) -> None:
@@ -107,6 +113,7 @@ def collect(rig: Rig, source: CommandSource, keys: KeySource, out: str | Path,
                 log = EpisodeLog(out / f"episode_{index:04d}.mcap", rig, {
                     "source": "tacdex collect", "commands": config.source_name, "task": task, "seed": str(seed),
                     "control_hz": str(config.hz), "rig": rig_name})
+                motion = guarded_motion(rig, source, config)
                 pacer.restart()
             ending = next((k for k in pressed if k in ENDING_KEYS), None)
             if ending is not None:
@@ -119,7 +126,12 @@ def collect(rig: Rig, source: CommandSource, keys: KeySource, out: str | Path,
             if action is None:
                 finish("source finished", keep=True, success=bool(sim_success(rig)))
                 continue
-            sent = send_action(rig, action)
+            if motion is None:
+                sent = send_action(rig, action)
+            else:
+                if motion.prepare(action, obs, pacer.wait):  # the approach to the first target
+                    obs = rig.read()
+                _, sent = motion.send(action, obs)
             log.write_step(obs, sent, action)
             if log.steps >= config.max_steps:
                 finish("step limit", keep=True, success=bool(sim_success(rig)))
@@ -133,6 +145,16 @@ def collect(rig: Rig, source: CommandSource, keys: KeySource, out: str | Path,
         keys.close()
         write_index(out, results)
     return results
+
+
+def guarded_motion(rig: Rig, source: CommandSource, config: CollectConfig) -> Optional[GuardedMotion]:
+    """An episode's safety layer, or None for no guard (no config, or a source that asks for none)."""
+    if config.safety is None or not getattr(source, "guarded", True):
+        return None
+    box = None
+    if config.safety.workspace is None and hasattr(source, "workspace"):
+        box = source.workspace(config.safety.workspace_margin)
+    return GuardedMotion(rig, config.safety, 1.0 / config.hz, box)
 
 
 def write_index(out: Path, results: list[CollectedEpisode]) -> None:

@@ -108,7 +108,11 @@ class CommandSource(Protocol):
 
 class SimExpertSource:
     """The simulated task's scripted expert (`make_task(name).expert(env)`) on a `SimRig`
-    opened with that task: the demonstrations `tacdex sim demos` writes, through the rig."""
+    opened with that task: the demonstrations `tacdex sim demos` writes, through the rig.
+    It runs on the simulator only, so its actions are sent as they are (`guarded`): its
+    demos stay step for step those of `tacdex sim demos`."""
+
+    guarded = False
 
     def __init__(self):
         self.expert = None
@@ -149,6 +153,12 @@ class LogActionSource:
     def begin(self, rig: Rig, seed: int) -> None:
         self.n_joints = len(rig.hand.joint_names)
         self.k = 0
+
+    def workspace(self, margin: float):
+        """The box of the log's wrist targets grown by `margin` (m): the replay's workspace."""
+        from .safety import workspace_of_targets
+
+        return workspace_of_targets(self.actions[:, :3], margin)
 
     def next(self, obs: RigObservation) -> Optional[RigAction]:
         if self.k >= len(self.actions):

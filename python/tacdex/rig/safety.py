@@ -26,7 +26,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
-from .commands import RigAction
+from .commands import RigAction, send_action
 from .poses import quat_angle, quat_toward, unit_quaternion
 from .rig import Rig
 from .states import RigObservation
@@ -178,8 +178,9 @@ class MotionGuard:
         return limited
 
     def approach_path(self, target, obs: RigObservation) -> list[RigAction]:
-        """Targets, one a tick, from the measured pose to `target` (checked, inside the
-        joint limits and the box) at the approach speeds; [] when it is already there."""
+        """Targets, one a tick, from the measured pose towards `target` (checked, inside the
+        joint limits and the box) at the approach speeds, up to one tick from it (the first
+        step then sends the target); [] when it is that close already."""
         a = self.check(target)
         p0, r0, q0 = self._measured(obs)
         q1 = np.clip(a.hand, self.lower, self.upper)
@@ -191,11 +192,52 @@ class MotionGuard:
                       float(np.linalg.norm(p1 - p0)) / c.approach_wrist_speed, angle / c.approach_turn_speed)
         n = int(np.ceil(seconds / self.period_s - 1e-9))
         path = []
-        for i in range(1, n + 1):
+        for i in range(1, n):  # the last tick's target is the first step's own action
             t = i / n
-            r = r1 if i == n else quat_toward(r0, r1, angle * t)
-            path.append(RigAction(p0 + (p1 - p0) * t, r, q0 + (q1 - q0) * t))
+            path.append(RigAction(p0 + (p1 - p0) * t, quat_toward(r0, r1, angle * t), q0 + (q1 - q0) * t))
         return path
+
+
+def read_motion(rig: Rig) -> RigObservation:
+    """The hand and the arm only: what the guard needs in a loop that reads nothing else."""
+    return RigObservation(hand=rig.hand.read(), arm=rig.arm.read() if rig.arm is not None else None,
+                          t_ns=rig.clock.now_ns())
+
+
+class GuardedMotion:
+    """The guard in teleop's and collect's loops (deploy adds its watchdog and locks): the
+    first action is approached, each one limited against this step's measurement, then sent."""
+
+    def __init__(self, rig: Rig, config: SafetyConfig, period_s: float, box: Optional[WorkspaceBox] = None):
+        self.rig, self.config, self.period_s, self.box = rig, config, period_s, box
+        self.guard: Optional[MotionGuard] = None
+        self.approach_steps = 0
+
+    @property
+    def counts(self) -> ClampCounts:
+        return self.guard.counts if self.guard is not None else ClampCounts()
+
+    def prepare(self, action, obs: RigObservation, wait: Callable[[], object]) -> bool:
+        """Before an episode's first action: make the guard (the box: the config's, the
+        one given, or 0.2 m around the measured wrist) and approach `action` slowly (`wait`
+        paces the ticks). Returns whether the robot moved (the caller then reads it again);
+        a later call does nothing."""
+        if self.guard is not None:
+            return False
+        box = self.config.workspace or self.box or workspace_around(
+            obs.arm.position if obs.arm is not None else np.zeros(3), TELEOP_BOX_HALF_M)
+        self.guard = MotionGuard(self.rig, box, self.period_s, self.config)
+        self.guard.start(obs)
+        if self.config.approach:
+            self.approach_steps = approach(self.guard, action, obs, lambda: read_motion(self.rig),
+                                           lambda a: send_action(self.rig, a), wait)
+        return self.approach_steps > 0
+
+    def send(self, action, obs: RigObservation):
+        """`action` checked, limited against `obs` (this step's measurement), sent; returns
+        (the guarded RigAction, the SentAction)."""
+        safe = self.guard.apply(action, obs)
+        return safe, send_action(self.rig, safe)
 
 
 def approach(guard: MotionGuard, target, obs: RigObservation, read: Callable[[], RigObservation],
@@ -211,6 +253,21 @@ def approach(guard: MotionGuard, target, obs: RigObservation, read: Callable[[],
     return len(path)
 
 
+#: teleop's wrist box when none is given: this far (m) each way from where the wrist starts
+TELEOP_BOX_HALF_M = 0.2
+
+
+def workspace_around(position, half: float) -> WorkspaceBox:
+    p = np.asarray(position, float)
+    return WorkspaceBox(tuple(p - half), tuple(p + half))
+
+
+def workspace_of_targets(positions, margin: float) -> WorkspaceBox:
+    """The box of wrist target positions (N, 3), grown by `margin` (m)."""
+    p = np.asarray(positions, float).reshape(-1, 3)
+    return WorkspaceBox(tuple(p.min(axis=0) - margin), tuple(p.max(axis=0) + margin))
+
+
 def workspace_from_policy(policy, margin: float) -> Optional[WorkspaceBox]:
     """The box of wrist targets the policy was trained on (its action normaliser's range of
     the first three dims), grown by `margin`; None for a policy without one."""
@@ -224,8 +281,7 @@ def workspace_from_policy(policy, margin: float) -> Optional[WorkspaceBox]:
             hi = norm.unnormalize("action", torch.ones(dim)).numpy()[:3]
     except (AttributeError, KeyError, ImportError):
         return None
-    lo, hi = np.minimum(lo, hi) - margin, np.maximum(lo, hi) + margin
-    return WorkspaceBox(tuple(lo), tuple(hi))
+    return workspace_of_targets(np.stack([lo, hi]), margin)
 
 
 @dataclass

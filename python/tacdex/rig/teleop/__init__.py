@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from .errors import HandNotTracked, KeypointError, KeypointFileError, KeypointsEnded, RetargetingUnavailable
 from .keypoints import HandKeypoints, keypoints_from_tracker, wrist_frame
-from .loop import TeleopAction, TeleopCommands, TeleopRun, run_teleop, send
+from .loop import TeleopAction, TeleopCommands, TeleopRun, run_teleop
 from .retarget import LeapRetargeter, RetargetConfig
 from .sequence import KeypointSequence, load_keypoints, save_keypoints
 from .sources import KeypointFileSource, KeypointSource, ReplayKeypointSource, TrackerSource
@@ -26,4 +26,4 @@ __all__ = ["HandKeypoints", "HandNotTracked", "HoldWrist", "KeypointError", "Key
            "KeypointSequence", "KeypointSource", "KeypointsEnded", "LeapRetargeter", "ReplayKeypointSource",
            "RetargetConfig", "RetargetingUnavailable", "SpaceMouseWrist", "TeleopAction", "TeleopCommands",
            "TeleopRun", "TrackedWrist", "TrackerSource", "WristSource", "keypoints_from_tracker", "load_keypoints",
-           "run_teleop", "save_keypoints", "send", "wrist_frame"]
+           "run_teleop", "save_keypoints", "wrist_frame"]

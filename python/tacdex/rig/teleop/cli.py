@@ -10,6 +10,7 @@ a tracker such as HaMeR plugs in through tacdex.rig.teleop.TrackerSource."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 
@@ -32,10 +33,13 @@ def add_commands(subparsers) -> None:
                    help="low-pass alpha on the joint targets, (0, 1]; 1 = none (default)")
     p.add_argument("--rate", type=float, default=30.0, help="control rate, Hz (default 30)")
     p.add_argument("--steps", type=int, help="stop after this many steps (default: when the keypoints end)")
+    from ..cli import add_workspace_argument, reporting_stops
+
+    add_workspace_argument(p, "default: 0.2 m around where the wrist starts")
     from tacdex.view.live import add_view_argument
 
     add_view_argument(p)
-    p.set_defaults(func=run)
+    p.set_defaults(func=reporting_stops(run))
 
 
 def _keypoint_source(args, rig):
@@ -66,6 +70,7 @@ def _wrist(args, rig):
 def run(args: argparse.Namespace) -> int:
     from tacdex.errors import InputError
 
+    from ..cli import workspace_safety
     from ..open import open_rig
     from .loop import TeleopCommands, run_teleop
     from .retarget import LeapRetargeter, RetargetConfig
@@ -87,14 +92,15 @@ def run(args: argparse.Namespace) -> int:
 
             view = RigView(rig, target, "tacdex teleop")
         try:
-            result = run_teleop(rig, commands, rate_hz=args.rate, max_steps=args.steps,
+            result = run_teleop(rig, commands, rate_hz=args.rate, max_steps=args.steps, safety=workspace_safety(args),
                                 on_step=None if view is None else lambda action: view.step(rig.read(), action.vector()))
         finally:
             commands.close()
             if view is not None:
                 view.close()
     print(json.dumps({"steps": result.steps, "seconds": round(result.seconds, 3), "overruns": result.overruns,
-                      "retarget_ms": round(result.retarget_ms, 2), "ended": result.ended}))
+                      "retarget_ms": round(result.retarget_ms, 2), "ended": result.ended,
+                      "approach_steps": result.approach_steps, "clamps": dataclasses.asdict(result.clamps)}))
     if result.overruns:
         print(f"tacdex teleop: {result.overruns} of {result.steps} steps missed their {1e3 / args.rate:.1f} ms deadline",
               file=sys.stderr)

@@ -7,12 +7,14 @@ sent to a `Rig` (SimRig or the robot) at a fixed rate on the rig's clock.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
 
+from ..clock import Pacer
 from ..rig import Rig
+from ..safety import ClampCounts, GuardedMotion, SafetyConfig, read_motion
 from .errors import KeypointsEnded
 from .retarget import LeapRetargeter
 from .sources import KeypointSource
@@ -116,25 +118,26 @@ class TeleopCommands:
 class TeleopRun:
     steps: int
     seconds: float  # rig-clock time from the first step to the last deadline
-    overruns: int  # steps that finished after their deadline
+    overruns: int  # steps that finished after their deadline (the next one then skips the missed tick)
     retarget_ms: float  # mean optimiser time per step
     ended: str  # why it stopped: "steps", "keypoints ended"
-
-
-def send(rig: Rig, action: TeleopAction) -> None:
-    """Command the hand (and the arm, if the rig has one) to `action`."""
-    rig.hand.command(action.hand)
-    if rig.arm is not None:
-        rig.arm.command(action.wrist_position, action.wrist_quaternion)
+    clamps: ClampCounts = field(default_factory=ClampCounts)  # what the safety layer changed
+    approach_steps: int = 0  # ticks of the slow move to the first target
 
 
 def run_teleop(rig: Rig, commands: TeleopCommands, rate_hz: float = 30.0, max_steps: Optional[int] = None,
-               on_step: Optional[Callable[[TeleopAction], None]] = None) -> TeleopRun:
-    """Send `commands` to `rig` every 1/rate_hz s until the keypoints end or `max_steps`."""
+               on_step: Optional[Callable[[TeleopAction], None]] = None,
+               safety: Optional[SafetyConfig] = None) -> TeleopRun:
+    """Send `commands` to `rig` every 1/rate_hz s until the keypoints end or `max_steps`,
+    each through the safety layer (`tacdex.rig.safety.MotionGuard`: the approach to the
+    first target, joint and wrist speed, the wrist's turn, the workspace box, by default
+    0.2 m around where the wrist starts). A step that overruns its period is followed by
+    one a full period later, never by a burst to catch up."""
     if rate_hz <= 0:
         raise ValueError(f"teleop rate must be positive, got {rate_hz} Hz")
-    period_ns = int(round(1e9 / rate_hz))
-    start = deadline = rig.clock.now_ns()
+    pacer = Pacer(rig.clock, rate_hz)
+    motion = GuardedMotion(rig, safety or SafetyConfig(), 1.0 / rate_hz)
+    start = rig.clock.now_ns()
     steps = overruns = 0
     ended = "steps"
     while max_steps is None or steps < max_steps:
@@ -143,16 +146,16 @@ def run_teleop(rig: Rig, commands: TeleopCommands, rate_hz: float = 30.0, max_st
         except KeypointsEnded:
             ended = "keypoints ended"
             break
-        send(rig, action)
+        obs = read_motion(rig)
+        if motion.prepare(action, obs, pacer.wait):
+            obs = read_motion(rig)
+        motion.send(action, obs)
         if on_step is not None:
             on_step(action)
         steps += 1
-        deadline += period_ns
-        if rig.clock.now_ns() > deadline:
-            overruns += 1
-        rig.clock.sleep_until(deadline)
+        overruns += pacer.wait() > 0
     return TeleopRun(steps, (rig.clock.now_ns() - start) / 1e9, overruns,
-                     1e3 * commands.retarget_s / max(steps, 1), ended)
+                     1e3 * commands.retarget_s / max(steps, 1), ended, motion.counts, motion.approach_steps)
 
 
 class KeypointFileTeleop:
