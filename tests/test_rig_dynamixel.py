@@ -88,7 +88,7 @@ def test_sdk_ping_read_write_against_the_emulator(bus, monkeypatch):
     assert port.openPort() and port.setBaudRate(4_000_000)
     ph = dynamixel_sdk.PacketHandler(2.0)
     model, result, error = ph.ping(port, 7)
-    assert (model, result, error) == (p.XC330_M288_MODEL_NUMBER, dynamixel_sdk.COMM_SUCCESS, 0)
+    assert (model, result, error) == (1240, dynamixel_sdk.COMM_SUCCESS, 0)  # the e-Manual's XC330-M288 (the LEAP hand's)
     assert ph.write2ByteTxRx(port, 7, X.POSITION_P_GAIN.address, 640)[0] == dynamixel_sdk.COMM_SUCCESS
     assert ph.read2ByteTxRx(port, 7, X.POSITION_P_GAIN.address)[:2] == (640, dynamixel_sdk.COMM_SUCCESS)
     # EEPROM with torque on: the access error, and the value stays
@@ -143,8 +143,25 @@ def test_velocity_and_current_in_si_units_and_the_current_limit_holds(bus, leap)
     bus.servo(4).load_ma = -5000  # pushing harder than the limit
     s = leap.read()
     assert s.velocity[2] == pytest.approx(-10 * p.VELOCITY_RAD_S_PER_UNIT)
-    assert s.current_ma[3] == pytest.approx(200 * 1.34)
-    assert s.current_ma[4] == pytest.approx(-350 * 1.34)  # the goal current caps it
+    # the XC330's control table: Present Current and Goal Current in 1.0 mA a unit (e-Manual)
+    assert s.current_ma[3] == pytest.approx(200.0)
+    assert s.current_ma[4] == pytest.approx(-350.0)  # the goal current caps it: the 350 limit is 350 mA
+    assert leap.current_ma_per_unit == 1.0 and leap.models == {i: 1240 for i in range(16)}
+
+
+@pytest.mark.parametrize("model", [1200, 1220, 1240])  # XL330-M288, XC330-T288, XC330-M288: all 1.0 mA
+def test_current_units_come_from_the_servos_model(model):
+    with DynamixelBusEmulator(range(16), model_number=model) as b:
+        hand = DynamixelHand(leap_config(b), HAND)
+        b.servo(3).load_ma = 120
+        assert hand.read().current_ma[3] == pytest.approx(120.0) and hand.current_limit_ma == 350.0
+        hand.close()
+
+
+def test_an_unknown_servo_model_is_refused_by_name():
+    with DynamixelBusEmulator(range(16), model_number=1020) as b:  # an XM430-W350: another current unit
+        with pytest.raises(CommunicationError, match=r"model 1020, .*current_ma_per_unit"):
+            DynamixelHand(leap_config(b), HAND)
 
 
 def test_a_servo_that_stops_answering_is_named_and_does_not_hang(bus, leap):

@@ -25,7 +25,7 @@ class DynamixelHandConfig:
     side_joint_ids: tuple[int, ...] = (0, 4, 8)
     side_gain_scale: float = 0.75
     current_limit: int = 350  # Goal Current register units
-    current_ma_per_unit: float = 1.34  # LEAP_Hand_API's present-current scale
+    current_ma_per_unit: float = 0.0  # 0: the servos' own control table's unit (X330: 1.0 mA, e-Manual)
     zero_offset_rad: float = math.pi  # LEAP: 3.14 rad is the flat hand, the URDF's zero
     retries: int = 1  # extra tries of a damaged read before it is an error
     timeout_ms: float = 0.0  # wait for an answer this long; 0: dynamixel-sdk's estimate (about 34 ms + transfer)
@@ -33,7 +33,8 @@ class DynamixelHandConfig:
 
     @property
     def current_limit_ma(self) -> float:
-        return self.current_limit * self.current_ma_per_unit
+        """The current limit in mA, for the LEAP hand's XC330 servos unless a unit is set."""
+        return self.current_limit * (self.current_ma_per_unit or 1.0)
 
 
 @dataclass(frozen=True)

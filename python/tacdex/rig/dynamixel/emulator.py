@@ -101,7 +101,9 @@ class DynamixelBusEmulator:
             s.set(X.GOAL_POSITION, 2048)  # 3.14 rad: the LEAP hand flat
             s.set(X.PRESENT_POSITION, 2048)
             s.set(X.POSITION_P_GAIN, 800)
-            s.set(X.GOAL_CURRENT, 1750)
+            limit = p.FACTORY_CURRENT_LIMIT.get(model_number, 1750)
+            s.set(X.CURRENT_LIMIT, limit)
+            s.set(X.GOAL_CURRENT, limit)
             self.servos[i] = s
         self.baud = baud
         self.stats: Counter[str] = Counter()

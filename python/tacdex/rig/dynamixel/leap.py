@@ -51,6 +51,7 @@ class DynamixelHand(HandDevice):
         self._writer = GroupSyncWrite(self.port, self.packets, X.GOAL_POSITION.address, X.GOAL_POSITION.size)
         for i in self.ids:
             self._reader.addParam(i)
+        self.models: dict[int, int] = {}  # servo id -> Model Number, as each last answered a probe
         try:
             self._configure()
         except BaseException:
@@ -61,6 +62,8 @@ class DynamixelHand(HandDevice):
     def _configure(self) -> None:
         c = self.config
         self._require_answers(self.ids, "the first contact")
+        self.current_ma_per_unit = c.current_ma_per_unit or self._current_unit(self.models)
+        self.current_limit_ma = c.current_limit * self.current_ma_per_unit
         # Operating mode is EEPROM: writable only with torque off (X-series rule).
         self._sync_write_all(X.TORQUE_ENABLE, 0)
         self._sync_write_all(X.OPERATING_MODE, p.OPERATING_MODE_CURRENT_BASED_POSITION)
@@ -82,6 +85,19 @@ class DynamixelHand(HandDevice):
         self._sync_write({i: c.ki for i in self.ids}, X.POSITION_I_GAIN)
         self._sync_write({i: scaled(c.kd, i) for i in self.ids}, X.POSITION_D_GAIN)
         self._sync_write_all(X.GOAL_CURRENT, c.current_limit)
+
+    def _current_unit(self, models: dict[int, int]) -> float:
+        """mA a unit of Present/Goal Current, from the servos' model numbers (`p.CURRENT_MA_PER_UNIT`)."""
+        unknown = {i: m for i, m in models.items() if m not in p.CURRENT_MA_PER_UNIT}
+        if unknown:
+            i, m = next(iter(unknown.items()))
+            raise CommunicationError("hand", f"servo {i} on {self.config.port} is model {m}, whose current unit is not "
+                                             f"known here (known: {sorted(p.CURRENT_MA_PER_UNIT)}): set "
+                                             "[hand] current_ma_per_unit from its control table")
+        units = {p.CURRENT_MA_PER_UNIT[m] for m in models.values()}
+        if len(units) > 1:
+            raise CommunicationError("hand", f"servos of different current units on {self.config.port}: {models}")
+        return units.pop()
 
     # ---- the control-loop calls ---------------------------------------------------------
     def read(self) -> HandState:
@@ -121,7 +137,7 @@ class DynamixelHand(HandDevice):
 
         position = field(X.PRESENT_POSITION) * p.POSITION_RAD_PER_TICK - self.config.zero_offset_rad
         velocity = field(X.PRESENT_VELOCITY) * p.VELOCITY_RAD_S_PER_UNIT
-        current = field(X.PRESENT_CURRENT) * self.config.current_ma_per_unit
+        current = field(X.PRESENT_CURRENT) * self.current_ma_per_unit
         return HandState(t_ns, position, velocity, current.astype(np.float64))
 
     # ---- bus helpers --------------------------------------------------------------------
@@ -170,8 +186,13 @@ class DynamixelHand(HandDevice):
 
     def _answers(self, servo_id: int) -> bool:
         """Whether the servo answers a read of its model number, in one of PROBE_TRIES tries:
-        one lost packet is line noise, not a dead servo."""
-        return any(self._exchange_read(servo_id, X.MODEL_NUMBER)[1] == COMM_SUCCESS for _ in range(PROBE_TRIES))
+        one lost packet is line noise, not a dead servo. Keeps the model number it answers."""
+        for _ in range(PROBE_TRIES):
+            model, result, _ = self._exchange_read(servo_id, X.MODEL_NUMBER)
+            if result == COMM_SUCCESS:
+                self.models[servo_id] = model
+                return True
+        return False
 
     def _require_answers(self, ids: list[int], during: str) -> None:
         """Raise ServoNotResponding naming those of `ids` that do not answer."""

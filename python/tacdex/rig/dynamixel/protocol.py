@@ -66,7 +66,15 @@ class XSeries:
 OPERATING_MODE_CURRENT_BASED_POSITION = 5
 #: Baud Rate register value -> bits per second (X-series)
 BAUD_RATE_VALUES = {0: 9600, 1: 57_600, 2: 115_200, 3: 1_000_000, 4: 2_000_000, 5: 3_000_000, 6: 4_000_000, 7: 4_500_000}
-XC330_M288_MODEL_NUMBER = 1200
+#: Model Number (address 0) of the X330 servos, from their e-Manual control tables
+XL330_M288_MODEL_NUMBER = 1200
+XC330_T288_MODEL_NUMBER = 1220
+XC330_M288_MODEL_NUMBER = 1240  # the LEAP hand's servo (XC330-M288-T)
+#: Present Current (126) and Goal Current (102) units, mA a unit, by model number: the
+#: e-Manual gives 1.0 [mA] for each of these (LEAP_Hand_API's 1.34 is the XH series' figure)
+CURRENT_MA_PER_UNIT = {XL330_M288_MODEL_NUMBER: 1.0, XC330_T288_MODEL_NUMBER: 1.0, XC330_M288_MODEL_NUMBER: 1.0}
+#: Current Limit (38) at the factory, by model number (the Goal Current may not exceed it)
+FACTORY_CURRENT_LIMIT = {XL330_M288_MODEL_NUMBER: 1750, XC330_T288_MODEL_NUMBER: 910, XC330_M288_MODEL_NUMBER: 2352}
 
 #: Units of the X-series registers
 POSITION_RAD_PER_TICK = 2 * 3.141592653589793 / 4096
