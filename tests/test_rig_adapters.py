@@ -3,6 +3,7 @@ PaXini emulator: the calls and units each SDK expects, the readings converted ba
 faults (unreachable, unplugged, stopped) as DeviceErrors that name the component."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 
@@ -223,7 +224,7 @@ def test_paxini_gen2_fills_every_sensor_in_description_order(tmp_path):
     before = time.monotonic_ns()
     frame = read_until(tactile, lambda f: (f.sensor_t_ns > before).all())
     assert frame.counts.shape == (HAND.num_taxels, 3) and frame.counts.dtype == np.int16
-    assert frame.t_ns == frame.sensor_t_ns.max() <= time.monotonic_ns()  # the driver's stamps: the rig's clock
+    assert frame.t_ns == frame.sensor_t_ns.min() <= time.monotonic_ns()  # the driver's stamps: the rig's clock
     assert np.abs(frame.counts).sum() > 0
     tactile.close()
     for e in ems:
@@ -297,3 +298,64 @@ def test_paxini_gen3_one_module_per_port(tmp_path):
     for e in ems:
         e.kill()
         e.wait()
+
+
+class FakePortReader:
+    """A stand-in for tacdex_core.PortReader: GEN2 blocks of every pad on its port, stamped
+    now, except `silent` pads (never a block) and `stale` pads (one block, `stale_s` ago)."""
+
+    silent: set = set()
+    stale: dict = {}
+
+    def __init__(self, path, profile, baud, index):
+        self.path, self.sent_stale = path, set()
+        self.index = index
+
+    def read(self, wait_s):
+        now = time.monotonic_ns()
+        blocks = []
+        for k, name in enumerate(HAND.wiring["ports"][self.index]):  # first pulp, first tip, second pulp, second tip
+            if name in self.silent or name in self.sent_stale:
+                continue
+            t = now
+            if name in self.stale:
+                self.sent_stale.add(name)
+                t = now - int(self.stale[name] * 1e9)
+            n = dict(zip(HAND.sensor_names, [c for _, c in HAND.sensor_taxels]))[name]
+            blocks.append({"counts": np.ones((n, 3), np.int16), "mono_ns": t, "group": k // 2,
+                           "part": "tip" if k % 2 else "pulp"})
+        return blocks
+
+    def events(self):
+        return []
+
+    def close(self):
+        pass
+
+
+def fake_pads(monkeypatch, silent=(), stale=None):
+    monkeypatch.setattr(FakePortReader, "silent", set(silent))
+    monkeypatch.setattr(FakePortReader, "stale", dict(stale or {}))
+    return PaxiniTactileConfig(ports=("/dev/fake0", "/dev/fake1"), start_timeout_s=0.3)
+
+
+def test_a_pad_that_never_answers_is_named_at_start(monkeypatch):
+    config = fake_pads(monkeypatch, silent={"index_tip"})
+    with pytest.raises(DeviceUnavailable, match=r"PaXini pad 'index_tip' on /dev/fake0 sent nothing"):
+        PaxiniTactile(config, HAND, reader=FakePortReader)
+
+
+def test_one_stale_pad_stops_the_read_by_name(monkeypatch):
+    config = fake_pads(monkeypatch, stale={"ring_pulp": 5.0})  # its one block is 5 s old; the other pads are live
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    with pytest.raises(DeviceUnavailable, match=r"PaXini pad 'ring_pulp' on /dev/fake1: .*5\.\d+ s old"):
+        tactile.read()
+    tactile.close()
+
+
+def test_a_frames_stamp_is_its_oldest_pads(monkeypatch):
+    config = dataclasses.replace(fake_pads(monkeypatch, stale={"thumb_tip": 0.2}), stale_s=1.0)
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    frame = tactile.read()
+    assert frame.t_ns == frame.sensor_t_ns.min() < frame.sensor_t_ns.max() - 100_000_000
+    tactile.close()

@@ -103,7 +103,8 @@ class PaxiniTactileConfig:
 
     ports: tuple[str, ...]
     wait_s: float = 0.0  # read(): wait this long for a block from each port (0: newest so far)
-    stale_s: float = 0.5  # a port silent this long (cable pulled) makes read() an error; 0: never
+    stale_s: float = 0.5  # a pad (or port) silent this long makes read() an error naming it; 0: never
+    start_timeout_s: float = 2.0  # at open, every wired pad must send a block within this; 0: no check
 
 
 @dataclass(frozen=True)

@@ -57,8 +57,9 @@ class CameraFrame:
 
 @dataclass(frozen=True)
 class TactileFrame:
-    """The newest counts of every sensor. `t_ns` is the newest block's stamp; a sensor that
-    has sent nothing yet has zero counts and `sensor_t_ns` 0."""
+    """The newest counts of every sensor. `t_ns` is the oldest wired sensor's newest block
+    (the frame is as fresh as its stalest pad); a sensor that has sent nothing yet has zero
+    counts and `sensor_t_ns` 0."""
 
     t_ns: int
     counts: np.ndarray  # (T, 3) int16 raw counts, sensors' taxels in description order

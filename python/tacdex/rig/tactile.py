@@ -6,10 +6,15 @@ per port, the blocks of two fingers' pulp and tip; GEN3, one module per port, po
 feeding sensor i. The driver stamps on CLOCK_MONOTONIC, so this adapter runs on the real
 rig's `MonotonicClock` only.
 
-`read()` keeps the newest block of each sensor. A port that reports a disconnect, or sends
-nothing for `stale_s`, makes `read()` raise `DeviceUnavailable` naming it: the control
-loop must stop rather than act on old touch."""
+`read()` keeps the newest block of each sensor. At open every pad the wiring names must send
+a block within `start_timeout_s`; after that a port that reports a disconnect, or a pad
+whose newest block is older than `stale_s` (one dead pad among live ones on its port
+included), makes `read()` raise `DeviceUnavailable` naming the pad and its port: the control
+loop must stop rather than act on old touch. A frame's `t_ns` is its *oldest* wired pad's
+stamp, so a control loop's observation-age check sees the stalest pad."""
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import tacdex_core
@@ -22,7 +27,9 @@ from .states import TactileFrame
 
 
 class PaxiniTactile(TactileDevice):
-    def __init__(self, config: PaxiniTactileConfig, hand: tacdex_core.Hand, clock: Clock = MONOTONIC):
+    def __init__(self, config: PaxiniTactileConfig, hand: tacdex_core.Hand, clock: Clock = MONOTONIC,
+                 reader=None):
+        """`reader`: the PortReader class (a stand-in in tests; tacdex_core.PortReader by default)."""
         super().__init__(hand, clock)
         if not isinstance(clock, MonotonicClock):
             raise ValueError("PaXini blocks are stamped on CLOCK_MONOTONIC: the tactile adapter needs the MonotonicClock")
@@ -47,18 +54,46 @@ class PaxiniTactile(TactileDevice):
         self._stamps = np.zeros(len(self.sensor_names), dtype=np.int64)
         self._opened_ns = clock.now_ns()
         self._port_last_ns = [0] * len(config.ports)
+        self.wired = sorted({i for sensors in self.port_sensors for i in sensors})
+        self._port_of = {i: port for port, sensors in enumerate(self.port_sensors) for i in sensors}
+        open_reader = reader or tacdex_core.PortReader
         self.readers: list[tacdex_core.PortReader] = []
         try:
             for i, path in enumerate(config.ports):
                 try:
-                    self.readers.append(tacdex_core.PortReader(path, self.profile, wiring["baud"], i))
+                    self.readers.append(open_reader(path, self.profile, wiring["baud"], i))
                 except OSError as e:
                     raise DeviceUnavailable("tactile", f"cannot open PaXini port {path}: {e}") from e
+            self._wait_for_every_pad()
         except BaseException:
             self._close()
             raise
 
+    def _wait_for_every_pad(self) -> None:
+        """Every wired pad sends a block within `start_timeout_s`, or DeviceUnavailable names those that did not."""
+        if self.config.start_timeout_s <= 0:
+            return
+        deadline = time.monotonic() + self.config.start_timeout_s
+        while True:
+            self._take_blocks()
+            silent = [i for i in self.wired if self._stamps[i] == 0]
+            if not silent:
+                return
+            if time.monotonic() > deadline:
+                raise DeviceUnavailable("tactile", "; ".join(
+                    f"PaXini pad {self.sensor_names[i]!r} on {self.config.ports[self._port_of[i]]} sent nothing within "
+                    f"{self.config.start_timeout_s:g} s of opening" for i in silent) + ": is its cable seated?")
+            time.sleep(0.01)
+
     def read(self) -> TactileFrame:
+        self._take_blocks()
+        for port, reader in enumerate(self.readers):
+            self._check_alive(port, reader)
+        self._check_pads()
+        oldest = int(self._stamps[self.wired].min()) if self.wired else 0
+        return TactileFrame(oldest, self._counts.copy(), self._stamps.copy())
+
+    def _take_blocks(self) -> None:
         for port, reader in enumerate(self.readers):
             for block in reader.read(self.config.wait_s):
                 sensor = self._sensor_of(port, block)
@@ -70,8 +105,18 @@ class PaxiniTactile(TactileDevice):
                 self._counts[where] = counts
                 self._stamps[sensor] = block["mono_ns"]
                 self._port_last_ns[port] = max(self._port_last_ns[port], int(block["mono_ns"]))
-            self._check_alive(port, reader)
-        return TactileFrame(int(self._stamps.max()), self._counts.copy(), self._stamps.copy())
+
+    def _check_pads(self) -> None:
+        """A pad whose newest block is older than `stale_s` (one dead pad on a live port)."""
+        if self.config.stale_s <= 0:
+            return
+        now = self.clock.now_ns()
+        stale = [(i, (now - (int(self._stamps[i]) or self._opened_ns)) / 1e9) for i in self.wired]
+        stale = [(i, age) for i, age in stale if age > self.config.stale_s]
+        if stale:
+            raise DeviceUnavailable("tactile", "; ".join(
+                f"PaXini pad {self.sensor_names[i]!r} on {self.config.ports[self._port_of[i]]}: its newest block is "
+                f"{age:.2f} s old" for i, age in stale) + f" (stale_s = {self.config.stale_s}): is the pad connected?")
 
     def _sensor_of(self, port: int, block: dict) -> int:
         sensors = self.port_sensors[port]
