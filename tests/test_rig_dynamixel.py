@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 import tacdex
 from tacdex.rig import CommunicationError, DeviceUnavailable, ServoNotResponding
+from tacdex.rig.errors import ServoHardwareError
 from tacdex.rig.configs import DynamixelHandConfig
 from tacdex.rig.dynamixel import protocol as p
 from tacdex.rig.dynamixel.emulator import DynamixelBusEmulator
@@ -238,3 +239,57 @@ def test_read_write_cycle_time(bus, leap):
     assert (after["sync_read"] - before["sync_read"], after["sync_write"] - before["sync_write"]) == (n, n)
     assert after.get("read", 0) == before.get("read", 0)
     assert ms < TIMEOUT_MS  # no cycle waits out a timeout (about 2 ms here on a quiet machine)
+
+
+# ---- hardware errors: the alert bit, the Hardware Error Status register, a reboot ----------
+def test_a_servo_in_overload_is_named_with_its_cause_and_rebooted(bus, leap):
+    leap.read()
+    bus.fault(6, p.HW_ERROR_OVERLOAD)  # the servo shuts its torque off, as its Shutdown register says
+    assert not bus.servo(6).torque_enabled
+    with pytest.raises(ServoHardwareError, match=rf"servo id 6 \(joint '{HAND.joint_names[6]}'\) on .* overload") as e:
+        leap.read()
+    assert e.value.ids == [6] and e.value.causes == {6: ["overload"]} and "reboot" in str(e.value)
+    assert isinstance(e.value, OSError)
+    leap.reboot([6])
+    bus.settle()
+    assert bus.snapshot()["reboot"] == 1
+    assert bus.servo(6).get(X.HARDWARE_ERROR_STATUS) == 0 and bus.servo(6).torque_enabled
+    q = leap.read().position.copy()
+    q[6] = 0.5
+    leap.command(q)
+    bus.settle()
+    assert leap.read().position[6] == pytest.approx(0.5, abs=TICK)  # it moves again
+
+
+def test_a_servo_already_in_error_at_connect_is_named(bus):
+    bus.fault(2, p.HW_ERROR_OVERHEATING | p.HW_ERROR_INPUT_VOLTAGE)
+    with pytest.raises(ServoHardwareError, match=r"first contact: servo id 2 .*input voltage, overheating"):
+        DynamixelHand(leap_config(bus), HAND)
+
+
+def test_broadcast_ping_and_a_crc_error_reply(bus, monkeypatch):
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 100)
+    port = dynamixel_sdk.PortHandler(bus.path)
+    assert port.openPort() and port.setBaudRate(4_000_000)
+    ph = dynamixel_sdk.PacketHandler(2.0)
+    found, result = ph.broadcastPing(port)
+    assert result == dynamixel_sdk.COMM_SUCCESS
+    assert found == {i: [1240, 52] for i in range(16)}  # model number and firmware of each
+    bad = bytearray(p.build_packet(3, p.READ, bytes([126, 0, 2, 0])))
+    bad[-1] ^= 0xFF
+    port.writePort(list(bad))
+    bus.settle()
+    assert bus.snapshot()["crc_error_replies"] == 1  # servo 3 answered with the CRC error
+    port.closePort()
+
+
+def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_path):
+    from tacdex import cli
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'hand_description = "leap_paxini"\n[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\n'
+                   f"timeout_ms = {TIMEOUT_MS}\n")
+    bus.fault(6, p.HW_ERROR_OVERLOAD)
+    assert cli.main(["reboot-servos", "--rig", str(rig), "--ids", "6"]) == 0
+    assert bus.servo(6).hardware_error == 0
+    DynamixelHand(leap_config(bus), HAND).close()  # opens again

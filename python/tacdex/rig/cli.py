@@ -105,6 +105,14 @@ def add_commands(subparsers) -> None:
     add_view_argument(d)
     d.set_defaults(func=reporting_stops(run_deploy))
 
+    r = subparsers.add_parser("reboot-servos", help="reboot the LEAP hand's Dynamixel servos (clears a hardware error)",
+                              description="Send Protocol 2.0 REBOOT to servos on the hand's bus, without setting the "
+                              "hand up: a servo in a hardware error (overload, overheating) keeps its torque off until "
+                              "rebooted. Fix the cause first.")
+    r.add_argument("--rig", required=True, help="a rig description (.toml) with [hand] adapter = \"dynamixel\"")
+    r.add_argument("--ids", required=True, help="servo ids, comma-separated (e.g. 6 or 6,7)")
+    r.set_defaults(func=reporting_stops(run_reboot_servos))
+
 
 def open_cli_rig(rig: str, task: str, seed: int):
     from dataclasses import replace
@@ -195,3 +203,22 @@ def run_deploy(args) -> int:
             keys.close()
     print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}")
     return result.exit_code
+
+
+def run_reboot_servos(args) -> int:
+    from .configs import DynamixelHandConfig
+    from .description import load_rig_description
+    from .errors import RigConfigError
+
+    description = load_rig_description(args.rig)
+    if not isinstance(description.hand.config, DynamixelHandConfig):
+        raise RigConfigError(f"{args.rig}: [hand] is not a Dynamixel hand; nothing to reboot")
+    try:
+        ids = [int(v) for v in args.ids.split(",")]
+    except ValueError:
+        raise RigConfigError(f"--ids {args.ids!r}: give servo ids as numbers, comma-separated") from None
+    from .dynamixel.leap import reboot_servos
+
+    reboot_servos(description.hand.config, ids)
+    print(f"reboot-servos: rebooted {ids} on {description.hand.config.port}")
+    return 0

@@ -47,6 +47,23 @@ class ServoNotResponding(DeviceError):
         self.port = port
 
 
+class ServoHardwareError(DeviceError):
+    """Dynamixel servos whose Hardware Error Status is set (the status packets' alert bit):
+    `causes` maps each bus id to its errors ("overload", "overheating", ...). Most turn the
+    servo's torque off until a reboot (`DynamixelHand.reboot(ids)`, `tacdex reboot-servos`)."""
+
+    def __init__(self, component: str, port: str, causes: dict[int, list[str]], joint_names: Sequence[str],
+                 during: str):
+        names = "; ".join(f"servo id {i} (joint {n!r}) on {port}: {', '.join(c)}"
+                          for (i, c), n in zip(causes.items(), joint_names))
+        ids = ",".join(str(i) for i in causes)
+        super().__init__(component, f"hardware error during {during}: {names}. The torque is off until a reboot: "
+                                    f"fix the cause (load, heat, supply), then `tacdex reboot-servos --rig RIG --ids {ids}`")
+        self.ids = list(causes)
+        self.causes = dict(causes)
+        self.port = port
+
+
 class CommunicationError(DeviceError):
     """Packets that came back damaged or with an error status, after the retries."""
 

@@ -12,10 +12,16 @@ rules that matter to a driver:
   (the emulator has no dynamics) and its present current is its external `load_ma`, clipped
   to the goal current: the current limit is visible from outside;
 - the line's speed must be the servos' baud rate (4 Mbaud for the LEAP hand); packets sent
-  at another speed are garbage to a real servo, so they go unanswered (and counted).
+  at another speed are garbage to a real servo, so they go unanswered (and counted);
+- PING answers model number and firmware (to the broadcast id, every servo in id order);
+  REBOOT clears a hardware error; a packet whose CRC fails is answered with the CRC error
+  by the servo it names.
 
 Faults: `silence(id)` makes a servo stop answering (unplugged or browned out);
-`corrupt_next_status(id)` damages the CRC of its next status packet. `stats` counts every
+`corrupt_next_status(id)` damages the CRC of its next status packet; `fault(id, bits)` sets
+its Hardware Error Status: every status packet then carries the alert bit, and an error
+its Shutdown register names (overload, overheating, electrical shock) turns the torque off
+and keeps it off until a REBOOT. `stats` counts every
 instruction, status packet and damaged or wrong-speed packet, so tests can demand exact
 numbers."""
 from __future__ import annotations
@@ -57,6 +63,10 @@ class EmulatedServo:
     def torque_enabled(self) -> bool:
         return bool(self.get(X.TORQUE_ENABLE))
 
+    @property
+    def hardware_error(self) -> int:
+        return self.get(X.HARDWARE_ERROR_STATUS)
+
     def update(self) -> None:
         """The servo's response to its registers (instantaneous)."""
         if self.torque_enabled and self.get(X.OPERATING_MODE) == p.OPERATING_MODE_CURRENT_BASED_POSITION:
@@ -72,6 +82,8 @@ class EmulatedServo:
             return p.ERR_DATA_LENGTH
         if address < X.EEPROM_END and self.torque_enabled:
             return p.ERR_ACCESS
+        if address == X.TORQUE_ENABLE.address and data[0] and self.hardware_error & self.get(X.SHUTDOWN):
+            return p.ERR_RESULT_FAIL  # in shutdown: torque stays off until a reboot
         self.table[address:address + len(data)] = data
         self.update()
         return 0
@@ -97,6 +109,7 @@ class DynamixelBusEmulator:
             s.set(X.FIRMWARE_VERSION, firmware)
             s.set(X.ID, i)
             s.set(X.BAUD_RATE, _BAUD_REGISTER[baud])
+            s.set(X.SHUTDOWN, p.SHUTDOWN_DEFAULT)
             s.set(X.OPERATING_MODE, 3)  # factory default: position control
             s.set(X.GOAL_POSITION, 2048)  # 3.14 rad: the LEAP hand flat
             s.set(X.PRESENT_POSITION, 2048)
@@ -127,6 +140,14 @@ class DynamixelBusEmulator:
     def corrupt_next_status(self, servo_id: int) -> None:
         with self._lock:
             self.servos[servo_id].corrupt_next = True
+
+    def fault(self, servo_id: int, bits: int) -> None:
+        """A hardware error (`p.HW_ERROR_*` bits) on one servo, as its firmware raises one."""
+        with self._lock:
+            s = self.servos[servo_id]
+            s.set(X.HARDWARE_ERROR_STATUS, bits)
+            if bits & s.get(X.SHUTDOWN):
+                s.set(X.TORQUE_ENABLE, 0)
 
     def settle(self, timeout: float = 2.0) -> None:
         """Wait until every byte sent so far has been handled. Sync writes get no reply, so a
@@ -191,29 +212,44 @@ class DynamixelBusEmulator:
             before = self._parser.crc_errors
             packets = self._parser.push(data)
             self.stats["crc_errors"] += self._parser.crc_errors - before
-            reply = b"".join(self._handle(pk) for pk in packets)
+            reply = b"".join(self._crc_error_reply(i) for i in self._parser.bad_packet_ids[before:])
+            reply += b"".join(self._handle(pk) for pk in packets)
             if reply:
                 self.stats["bytes_out"] += len(reply)
         if reply:
             os.write(self._master, reply)
+
+    def _crc_error_reply(self, servo_id: int) -> bytes:
+        s = self.servos.get(servo_id)
+        if s is None or not s.answering or self.line_speed() != self.baud:
+            return b""
+        self.stats["crc_error_replies"] += 1
+        return self._status(s, p.ERR_CRC)
 
     def _handle(self, pk: p.Packet) -> bytes:
         if self.line_speed() != self.baud:
             self.stats["wrong_speed_packets"] += 1  # a real servo would see noise
             return b""
         name = {p.PING: "ping", p.READ: "read", p.WRITE: "write", p.SYNC_READ: "sync_read",
-                p.SYNC_WRITE: "sync_write"}.get(pk.instruction)
+                p.SYNC_WRITE: "sync_write", p.REBOOT: "reboot"}.get(pk.instruction)
         if name is None:
             self.stats["unknown_instructions"] += 1
             return b""
         self.stats[name] += 1
         if pk.instruction in (p.SYNC_READ, p.SYNC_WRITE):
             return self._sync(pk)
+        if pk.instruction == p.PING and pk.servo_id == p.BROADCAST_ID:
+            return b"".join(self._ping(s) for _, s in sorted(self.servos.items()) if s.answering)
         s = self.servos.get(pk.servo_id)
         if s is None or not s.answering:
             return b""
         if pk.instruction == p.PING:
-            return self._status(s, 0, s.read(X.MODEL_NUMBER.address, 3))
+            return self._ping(s)
+        if pk.instruction == p.REBOOT:  # the firmware restarts: no error, torque off, holding where it is
+            s.set(X.HARDWARE_ERROR_STATUS, 0)
+            s.set(X.TORQUE_ENABLE, 0)
+            s.set(X.GOAL_POSITION, s.get(X.PRESENT_POSITION, signed=True))
+            return self._status(s, 0)
         if len(pk.params) < 2:
             return self._status(s, p.ERR_DATA_LENGTH)
         address = pk.params[0] | (pk.params[1] << 8)
@@ -242,8 +278,13 @@ class DynamixelBusEmulator:
                     self.stats["sync_write_rejected"] += 1
         return out
 
+    def _ping(self, s: EmulatedServo) -> bytes:
+        return self._status(s, 0, s.read(X.MODEL_NUMBER.address, 2) + s.read(X.FIRMWARE_VERSION.address, 1))
+
     def _status(self, s: EmulatedServo, error: int, params: bytes = b"") -> bytes:
         self.stats["status_sent"] += 1
+        if s.hardware_error:
+            error |= p.ERR_ALERT
         pkt = p.status_packet(s.servo_id, error, params)
         if s.corrupt_next:
             s.corrupt_next = False

@@ -10,8 +10,14 @@ turn and read 3.14 rad with the hand flat, where the description (the URDF) read
 A servo that stops answering makes `read()` raise `ServoNotResponding` naming it (each
 servo is probed with a read of its model number), within a few packet timeouts (the SDK's
 estimate, about 35 ms at 4 Mbaud, or `timeout_ms`), never a hang. A sync write has no
-reply, so a dead servo is found by the next read."""
+reply, so a dead servo is found by the next read. A servo in a hardware error (overload,
+overheating, ...: the alert bit of its status packets, which the SDK's GroupSyncRead drops,
+so the sync read's replies are taken here) makes `read()`, or the open, raise
+`ServoHardwareError` naming it and the causes its Hardware Error Status register gives;
+`reboot(ids)` restarts those servos and sets the hand up again."""
 from __future__ import annotations
+
+import time
 
 import numpy as np
 import tacdex_core
@@ -20,13 +26,14 @@ from dynamixel_sdk import COMM_SUCCESS, GroupSyncRead, GroupSyncWrite, PacketHan
 from ..clock import MONOTONIC, Clock
 from ..configs import DynamixelHandConfig
 from ..devices import HandDevice
-from ..errors import CommunicationError, DeviceUnavailable, ServoNotResponding
+from ..errors import CommunicationError, DeviceUnavailable, ServoHardwareError, ServoNotResponding
 from ..states import HandState
 from . import protocol as p
 from .protocol import XSeries as X
 
 PROTOCOL_VERSION = 2.0
 PROBE_TRIES = 2
+REBOOT_WAIT_S = 2.0  # a rebooted servo answers again within this
 
 
 class DynamixelHand(HandDevice):
@@ -52,6 +59,8 @@ class DynamixelHand(HandDevice):
         for i in self.ids:
             self._reader.addParam(i)
         self.models: dict[int, int] = {}  # servo id -> Model Number, as each last answered a probe
+        self._alerts: set[int] = set()  # servos whose last probe answer carried the alert bit
+        self._data: dict[int, bytes] = {}  # the last sync read's bytes per servo
         try:
             self._configure()
         except BaseException:
@@ -62,6 +71,7 @@ class DynamixelHand(HandDevice):
     def _configure(self) -> None:
         c = self.config
         self._require_answers(self.ids, "the first contact")
+        self._raise_hardware_errors(sorted(self._alerts), "the first contact")
         self.current_ma_per_unit = c.current_ma_per_unit or self._current_unit(self.models)
         self.current_limit_ma = c.current_limit * self.current_ma_per_unit
         # Operating mode is EEPROM: writable only with torque off (X-series rule).
@@ -107,13 +117,39 @@ class DynamixelHand(HandDevice):
             result = self._reader.txPacket()
             if result == COMM_SUCCESS:
                 self._override_timeout()
-                result = self._reader.rxPacket()
+                result = self._sync_read_replies()
             if result == COMM_SUCCESS:
                 return self._state(t_ns)
             self._require_answers(self.ids, "a sync read of present current, velocity and position")
         tries = 1 + max(0, self.config.retries)
         raise CommunicationError("hand", f"sync read on {self.config.port} failed on {tries} "
                                          f"{'try' if tries == 1 else 'tries'}: {self.packets.getTxRxResult(result)}")
+
+    def _sync_read_replies(self) -> int:
+        """Each servo's status packet of the sync read, in the order asked (GroupSyncRead.rxPacket
+        drops their error byte): ServoHardwareError for those with the alert bit."""
+        alerts = []
+        for i in self.ids:
+            data, result, error = self.packets.readRx(self.port, i, X.PRESENT_CURRENT_VELOCITY_POSITION.size)
+            if result != COMM_SUCCESS:
+                return result
+            self._data[i] = bytes(data)
+            if error & p.ERR_ALERT:
+                alerts.append(i)
+        self._raise_hardware_errors(alerts, "a sync read of present current, velocity and position")
+        return COMM_SUCCESS
+
+    def reboot(self, ids=None) -> None:
+        """Reboot servos `ids` (all by default; the Protocol 2.0 REBOOT clears a hardware
+        error: fix its cause first), wait until they answer, then set the hand up again as at
+        open (torque off, mode, hold where it is, torque on, gains, current limit)."""
+        ids = list(self.ids if ids is None else ids)
+        send_reboots(self.packets, self.port, self.config.port, ids)
+        deadline = time.monotonic() + REBOOT_WAIT_S
+        while not all(self._answers(i) for i in ids) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        self._alerts.difference_update(ids)
+        self._configure()
 
     def _send(self, position: np.ndarray) -> None:
         self._write_goal_ticks(self._ticks(position))
@@ -130,8 +166,11 @@ class DynamixelHand(HandDevice):
         return np.round((position + self.config.zero_offset_rad) / p.POSITION_RAD_PER_TICK).astype(np.int64)
 
     def _state(self, t_ns: int) -> HandState:
+        start = X.PRESENT_CURRENT_VELOCITY_POSITION.address
+
         def field(f: p.Field) -> np.ndarray:
-            raw = np.array([self._reader.getData(i, f.address, f.size) for i in self.ids], dtype=np.int64)
+            at = f.address - start
+            raw = np.array([int.from_bytes(self._data[i][at:at + f.size], "little") for i in self.ids], dtype=np.int64)
             sign = 1 << (8 * f.size - 1)
             return (raw ^ sign) - sign  # two's complement of f.size bytes
 
@@ -180,17 +219,28 @@ class DynamixelHand(HandDevice):
             value, result, error = self._exchange_read(servo_id, f)  # it answers: one more try
         if result != COMM_SUCCESS:
             raise CommunicationError("hand", f"read of address {f.address} from servo {servo_id}: {self.packets.getTxRxResult(result)}")
-        if error:
+        if error & ~p.ERR_ALERT:  # the alert bit is a hardware error, read from its own register
             raise CommunicationError("hand", f"servo {servo_id} reports {self.packets.getRxPacketError(error)}")
         return value
+
+    def _raise_hardware_errors(self, ids: list[int], during: str) -> None:
+        """ServoHardwareError naming `ids` (servos whose answers carried the alert bit) and
+        the causes in their Hardware Error Status registers."""
+        if not ids:
+            return
+        causes = {i: p.hardware_error_names(self._read_register(i, X.HARDWARE_ERROR_STATUS)) for i in ids}
+        raise ServoHardwareError("hand", self.config.port, causes, [self.joint_names[self.ids.index(i)] for i in ids],
+                                 during)
 
     def _answers(self, servo_id: int) -> bool:
         """Whether the servo answers a read of its model number, in one of PROBE_TRIES tries:
         one lost packet is line noise, not a dead servo. Keeps the model number it answers."""
         for _ in range(PROBE_TRIES):
-            model, result, _ = self._exchange_read(servo_id, X.MODEL_NUMBER)
+            model, result, error = self._exchange_read(servo_id, X.MODEL_NUMBER)
             if result == COMM_SUCCESS:
                 self.models[servo_id] = model
+                if error & p.ERR_ALERT:
+                    self._alerts.add(servo_id)
                 return True
         return False
 
@@ -200,3 +250,29 @@ class DynamixelHand(HandDevice):
         if silent:
             names = [self.joint_names[self.ids.index(i)] for i in silent]
             raise ServoNotResponding("hand", self.config.port, silent, names, during)
+
+
+def send_reboots(packets, port, port_name: str, ids: list[int]) -> None:
+    """The Protocol 2.0 REBOOT to each of `ids`; CommunicationError naming one that does not take it."""
+    for i in ids:
+        result, _ = packets.reboot(port, i)
+        if result != COMM_SUCCESS:
+            raise CommunicationError("hand", f"reboot of servo {i} on {port_name}: {packets.getTxRxResult(result)}")
+
+
+def reboot_servos(config: DynamixelHandConfig, ids: list[int]) -> None:
+    """Reboot servos on the hand's bus without setting the hand up (`tacdex reboot-servos`:
+    a hand whose servo is in a hardware error cannot be opened until it is rebooted)."""
+    port = PortHandler(config.port)
+    try:
+        opened = port.openPort() and port.setBaudRate(config.baud)
+    except Exception as e:
+        raise DeviceUnavailable("hand", f"cannot open {config.port} ({e})") from e
+    if not opened:
+        raise DeviceUnavailable("hand", f"cannot set {config.port} to {config.baud} baud")
+    try:
+        if config.timeout_ms > 0:
+            port.setPacketTimeoutMillis(config.timeout_ms)
+        send_reboots(PacketHandler(PROTOCOL_VERSION), port, config.port, ids)
+    finally:
+        port.closePort()

@@ -17,6 +17,7 @@ MAX_ID = 0xFC
 PING = 0x01
 READ = 0x02
 WRITE = 0x03
+REBOOT = 0x08
 SYNC_READ = 0x82
 SYNC_WRITE = 0x83
 STATUS = 0x55
@@ -29,6 +30,24 @@ ERR_DATA_RANGE = 0x04
 ERR_DATA_LENGTH = 0x05
 ERR_DATA_LIMIT = 0x06
 ERR_ACCESS = 0x07
+ERR_ALERT = 0x80  # set in every status packet while the servo's Hardware Error Status is not 0
+
+# Hardware Error Status (address 70) bits, as the X-series e-Manual lists them
+HW_ERROR_INPUT_VOLTAGE = 0x01
+HW_ERROR_OVERHEATING = 0x04
+HW_ERROR_MOTOR_ENCODER = 0x08
+HW_ERROR_ELECTRICAL_SHOCK = 0x10
+HW_ERROR_OVERLOAD = 0x20
+HW_ERROR_NAMES = {HW_ERROR_INPUT_VOLTAGE: "input voltage", HW_ERROR_OVERHEATING: "overheating",
+                  HW_ERROR_MOTOR_ENCODER: "motor encoder", HW_ERROR_ELECTRICAL_SHOCK: "electrical shock",
+                  HW_ERROR_OVERLOAD: "overload"}
+#: the Shutdown register's (63) factory value: these errors turn the torque off
+SHUTDOWN_DEFAULT = HW_ERROR_OVERHEATING | HW_ERROR_ELECTRICAL_SHOCK | HW_ERROR_OVERLOAD
+
+
+def hardware_error_names(bits: int) -> list[str]:
+    """The causes in a Hardware Error Status value, in bit order."""
+    return [name for bit, name in HW_ERROR_NAMES.items() if bits & bit] or [f"unknown bits {bits:#04x}"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +66,7 @@ class XSeries:
     RETURN_DELAY_TIME = Field(9, 1)
     OPERATING_MODE = Field(11, 1)
     CURRENT_LIMIT = Field(38, 2)
+    SHUTDOWN = Field(63, 1)
     TORQUE_ENABLE = Field(64, 1)  # EEPROM (addresses below) is writable only while this is 0
     HARDWARE_ERROR_STATUS = Field(70, 1)
     POSITION_D_GAIN = Field(80, 2)
@@ -152,6 +172,7 @@ class PacketParser:
         self.buffer = bytearray()
         self.crc_errors = 0
         self.bytes_skipped = 0
+        self.bad_packet_ids: list[int] = []  # the id of each packet whose CRC failed, in order
 
     def push(self, data: bytes) -> list[Packet]:
         self.buffer += data
@@ -175,6 +196,7 @@ class PacketParser:
             raw = bytes(self.buffer[:total])
             if length < 3 or crc16(raw[:-2]) != (raw[-2] | (raw[-1] << 8)):
                 self.crc_errors += 1
+                self.bad_packet_ids.append(raw[4])
                 del self.buffer[:4]  # resync past this header
                 continue
             del self.buffer[:total]
