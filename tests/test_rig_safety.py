@@ -299,3 +299,46 @@ def test_collect_replay_is_limited_boxed_and_approached(rig, tmp_path, monkeypat
     assert wrist[:, 0].max() == pytest.approx(x0 + 0.06)  # clipped to the box
     assert source.workspace(0.03).hi[0] == pytest.approx(x0 + 0.5 + 0.03)  # by default: the log's range + 3 cm
     assert r[0].steps == 8  # the approach is not recorded: the episode is the replay
+
+
+# ---- finding 4: camera frames as the policy was trained -----------------------------------
+def test_camera_frames_are_fitted_to_the_policys_image_size(tmp_path):
+    from types import SimpleNamespace
+
+    from tacdex.rig.configs import SimCameraConfig
+
+    seen = []
+
+    class Sighted(HoldPolicy):
+        use_image = True
+        cfg = SimpleNamespace(vision=SimpleNamespace(image_size=(96, 96), crop_size=(84, 84)))
+
+        def act(self, obs):
+            seen.append(obs["image"].shape)
+            return super().act(obs)
+
+    with SimRig(SimRigConfig(task=TASK), camera=SimCameraConfig(width=128, height=96)) as wide:  # a 4:3 camera
+        assert wide.read().camera.color.shape == (96, 128, 3)
+        with pytest.warns(UserWarning, match=r"128x96 .*aspect 1\.33.* policy's 96x96 .*aspect 1\.00"):
+            r = deploy(wide, Sighted(), tmp_path / "cam.mcap", config(steps=3))
+    assert set(seen) == {(96, 96, 3)} and r.steps == 3
+
+
+def test_fitting_a_frame_crops_the_centre_then_resizes():
+    from tacdex.rig.frames import FrameFit
+
+    frame = np.zeros((480, 640, 3), np.uint8)
+    frame[:, 80:560] = 200  # the centre 480 x 480 square bright, the sides dark
+    with pytest.warns(UserWarning, match="aspect"):
+        out = FrameFit((96, 96)).apply(frame)
+    assert out.shape == (96, 96, 3) and out.dtype == np.uint8 and (out == 200).all()
+    assert FrameFit((48, 64)).apply(frame).shape == (48, 64, 3)  # the same aspect: resized only, no warning
+
+
+def test_a_trained_policy_records_its_data_image_size():
+    from tacdex.policy import method_config
+    from tacdex.policy.synthetic import synthetic_buffer
+    from tacdex.policy.train import resolve_image_size
+
+    cfg = method_config("dp", [])
+    assert tuple(resolve_image_size(cfg, synthetic_buffer(n=1, length=4, image_size=(90, 120))).vision.image_size) == (90, 120)

@@ -16,6 +16,7 @@ Files written to the output directory:
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import time
@@ -154,6 +155,18 @@ def resolve_privileged_dim(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyCon
     return cfg.replace(privileged_dim=int(buffer[PRIVILEGED_KEY].shape[-1]))
 
 
+def resolve_image_size(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
+    """`vision.image_size` becomes the (H, W) of the data's camera frames, so that the policy
+    records what it was trained on (a rig fits its camera's frames to it)."""
+    if cfg.vision.backbone == "none" or "image" not in buffer.keys():
+        return cfg
+    shape = tuple(buffer["image"].shape[1:])
+    size = shape[:2] if shape[-1] == 3 else shape[1:3]  # (H, W, 3) or (3, H, W)
+    if tuple(cfg.vision.image_size) == size:
+        return cfg
+    return cfg.replace(vision=dataclasses.replace(cfg.vision, image_size=tuple(int(v) for v in size)))
+
+
 def resolve_clock_steps(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
     """`clock_steps=-1` becomes the last step of the data's longest episode."""
     if cfg.clock_steps >= 0:
@@ -211,7 +224,7 @@ def train(
     # forces and featurises the data
     hand = cfg.hand if hand is None else hand
     buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main, hand=hand)
-    cfg = resolve_clock_steps(resolve_privileged_dim(cfg, buffer), buffer)
+    cfg = resolve_image_size(resolve_clock_steps(resolve_privileged_dim(cfg, buffer), buffer), buffer)
     inputs = {"episodes": buffer.n_episodes, "steps": buffer.n_steps, "val_ratio": val_ratio, "world_size": world}
     if ckpt is not None:
         runstate.check_settings(ckpt, latest, PolicyConfig.from_dict(ckpt["config"]).to_dict(), cfg.to_dict(),

@@ -31,6 +31,7 @@ from .clock import Pacer
 from .commands import RigAction, SentAction, send_action
 from .errors import DeviceError, SafetyFault
 from .exits import ExitCode, exit_code_of
+from .frames import FrameFit, frame_fit_for
 from .keys import EpisodeKey, KeySource
 from .latency import LatencyBudget
 from .recording import EpisodeLog
@@ -97,14 +98,15 @@ def check_rig_for(rig: Rig, policy) -> None:
                           "(add the component to the rig description)")
 
 
-def rig_policy_obs(obs: RigObservation, rig: Rig) -> dict:
+def rig_policy_obs(obs: RigObservation, rig: Rig, fit: Optional[FrameFit] = None) -> dict:
     """A rig observation as the sim task's observation, then the rollouts' mapping to the
-    policy's keys: one mapping for the simulator's evaluations and the rig."""
+    policy's keys: one mapping for the simulator's evaluations and the rig. `fit` makes the
+    camera frame the size the policy was trained on (`tacdex.rig.frames`)."""
     counts = obs.tactile.counts if obs.tactile is not None else np.zeros((int(rig.hand_model.num_taxels), 3), np.int16)
     task_obs = {"joints": obs.hand.position, "tactile": counts,
                 "proprio": np.concatenate([obs.arm.pose7, obs.hand.position])}
     if obs.camera is not None:
-        task_obs["image"] = obs.camera.color
+        task_obs["image"] = obs.camera.color if fit is None else fit.apply(obs.camera.color)
     return policy_obs(task_obs, getattr(rig, "env", None) or _NoSimulator)
 
 
@@ -152,6 +154,7 @@ class DeployLoop:
         self.locks = DeviceLocks.for_rig(rig)
         self.stop = SafeStop(rig, self.locks, safety.stop_timeout_s)
         self.guard = MotionGuard(rig, self.box, self.period_s, safety)
+        self.fit = frame_fit_for(policy)  # camera frames at the policy's training size
         self.budget = LatencyBudget()
         self.env = getattr(rig, "env", None)  # a SimRig's task: its success rule
         self.success_held = 0
@@ -214,7 +217,7 @@ class DeployLoop:
         self.policy.reset(self.config.seed)
         target = None
         for _ in range(max(1, self.config.warmup_acts)):
-            target = np.asarray(self.policy.act(rig_policy_obs(first, self.rig)), dtype=np.float64)
+            target = np.asarray(self.policy.act(rig_policy_obs(first, self.rig, self.fit)), dtype=np.float64)
             self.policy.reset(self.config.seed)
         self.chunks.take()  # the warm-up's chunks are not the episode's
         return first, target
@@ -244,7 +247,7 @@ class DeployLoop:
         phase = {}
         obs = self._observe(phase)
         t = time.perf_counter_ns()
-        pobs = rig_policy_obs(obs, self.rig)
+        pobs = rig_policy_obs(obs, self.rig, self.fit)
         phase["map"] = time.perf_counter_ns() - t
         self.watchdog.arm("policy", self.deadlines["policy"])
         raw = self.policy.act(pobs)
