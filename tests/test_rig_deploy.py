@@ -351,6 +351,22 @@ def test_the_cli_collects_and_deploys(trained_policy, tmp_path, capsys):
                      "--out", str(tmp_path / "bad.mcap")]) == 2
 
 
+@pytest.mark.filterwarnings("ignore:normalised observation far outside")
+def test_the_docs_deploy_command_runs_to_the_end_or_refuses_at_start(trained_policy, tmp_path, capsys):
+    """docs/rig.md's command, default deadlines: on a machine that keeps 10 Hz it runs to its
+    end (the step limit, or success); on one that cannot it refuses before anything moves."""
+    from tacdex import cli
+
+    code = cli.main(["deploy", "--policy", str(trained_policy), "--rig", "sim", "--task", TASK, "--no-keys",
+                     "--out", str(tmp_path / "a0.mcap")])
+    out = capsys.readouterr()
+    assert code in (0, 4), out.out + out.err
+    if code == 4:
+        assert "cannot keep the rate" in out.out and "deploy: 0 steps" in out.out
+    else:
+        assert "step limit" in out.out or "success" in out.out
+
+
 def test_sigint_to_a_deploy_process_stops_it_with_the_log_kept(trained_policy, tmp_path):
     import subprocess
     import sys

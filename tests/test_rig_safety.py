@@ -342,3 +342,19 @@ def test_a_trained_policy_records_its_data_image_size():
 
     cfg = method_config("dp", [])
     assert tuple(resolve_image_size(cfg, synthetic_buffer(n=1, length=4, image_size=(90, 120))).vision.image_size) == (90, 120)
+
+
+# ---- finding 11: a machine that cannot keep the rate is refused at start --------------------
+def test_a_policy_too_slow_for_the_rate_is_refused_before_anything_moves(rig, tmp_path, monkeypatch):
+    import time
+
+    sends = SpySends(rig, monkeypatch)
+
+    class Slow(HoldPolicy):
+        def act(self, obs):
+            time.sleep(0.12)
+            return super().act(obs)
+
+    r = deploy(rig, Slow(), tmp_path / "slow.mcap", config(steps=5, policy_deadline_s=0.1))
+    assert r.exit_code == 4 and r.steps == 0 and "cannot keep the rate" in r.cause
+    assert sends.arm == [] and len(sends.hand) <= 1  # nothing sent but the safe stop's hold

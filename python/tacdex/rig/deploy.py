@@ -30,7 +30,7 @@ from tacdex.view.source import ChunkTap
 from .clock import Pacer
 from .commands import RigAction, SentAction, send_action
 from .errors import DeviceError, SafetyFault
-from .exits import ExitCode, exit_code_of
+from .exits import CannotKeepRate, ExitCode, exit_code_of
 from .frames import FrameFit, frame_fit_for
 from .keys import EpisodeKey, KeySource
 from .latency import LatencyBudget
@@ -53,7 +53,10 @@ class DeployConfig:
     max_steps: int = 300
     seed: int = 0  # the episode's scene (SimRig) and the policy's sampling noise
     success_hold: int = 10  # SimRig with a task: stop once its success rule held this many steps; 0: never
-    warmup_acts: int = 2  # act() calls on the first reading before the episode (the first inferences are slow)
+    warmup_acts: int = 3  # act() calls on the first reading before the episode (the first inferences are slow)
+    # refuse at start (exit 4) when a warmed-up act() (each warm-up call samples a chunk: the
+    # slowest kind) takes more than this share of the policy deadline: this machine cannot keep the rate
+    rate_margin: float = 0.8
     safety: SafetyConfig = SafetyConfig()
     verbose: bool = True  # the latency budget and the outcome on stderr
 
@@ -215,12 +218,27 @@ class DeployLoop:
         self.guard.start(first)
         # so do a policy's first sampling calls (allocations, the TorchScript trace's first runs)
         self.policy.reset(self.config.seed)
-        target = None
+        target, seconds = None, []
         for _ in range(max(1, self.config.warmup_acts)):
+            t = time.perf_counter()
             target = np.asarray(self.policy.act(rig_policy_obs(first, self.rig, self.fit)), dtype=np.float64)
+            seconds.append(time.perf_counter() - t)
             self.policy.reset(self.config.seed)
         self.chunks.take()  # the warm-up's chunks are not the episode's
+        self._check_rate(seconds)
         return first, target
+
+    def _check_rate(self, act_seconds: list[float]) -> None:
+        """CannotKeepRate when a warmed-up act() (not the first call: allocations, traces)
+        would miss its deadline: refused before anything moves, not stopped mid-episode."""
+        warm = act_seconds[1:]
+        deadline = self.deadlines["policy"]
+        if warm and max(warm) > self.config.rate_margin * deadline:
+            raise CannotKeepRate(
+                f"this machine cannot keep the rate: policy.act takes {max(warm) * 1e3:.0f} ms here (a warmed-up "
+                f"sampling call), past {self.config.rate_margin:.0%} of its {deadline * 1e3:.0f} ms deadline at "
+                f"{self.config.hz:g} Hz; lower --hz, use a faster machine or fewer sampling steps, or (on the "
+                "simulator only, whose clock waits for the policy) raise --policy-deadline")
 
     def _wait(self, pacer: Pacer) -> None:
         with self.locks.clock:
