@@ -358,3 +358,34 @@ def test_a_policy_too_slow_for_the_rate_is_refused_before_anything_moves(rig, tm
     r = deploy(rig, Slow(), tmp_path / "slow.mcap", config(steps=5, policy_deadline_s=0.1))
     assert r.exit_code == 4 and r.steps == 0 and "cannot keep the rate" in r.cause
     assert sends.arm == [] and len(sends.hand) <= 1  # nothing sent but the safe stop's hold
+
+
+def test_a_simulator_that_charges_compute_time_shows_timing_faults(tmp_path):
+    """`[sim] charge_compute = true`: the host's time between the loop's waits passes on the
+    simulated clock too, so observation age and overruns read as on the robot."""
+    import time
+
+    from tacdex.rig.teleop import run_teleop
+
+    with SimRig(SimRigConfig(task=TASK, charge_compute=True)) as r:
+        class Thinking(HoldPolicy):
+            def act(self, obs):
+                time.sleep(0.03)
+                return super().act(obs)
+
+        res = deploy(r, Thinking(), tmp_path / "age.mcap", config(steps=4))
+        assert res.latency["age"]["median"] >= 30.0  # ms: the policy's 30 ms passed on the rig's clock
+        t0 = r.clock.now_ns()
+        time.sleep(0.02)
+        assert r.clock.now_ns() - t0 >= 20_000_000  # the clock moves with the host between waits
+        stalls = ScriptedTeleop(r, lambda k, a: a)
+        real_call = stalls.__call__
+
+        def slow_call():
+            if stalls.calls == 2:
+                time.sleep(0.15)  # a slow retargeting step, past the 100 ms period
+            return real_call()
+
+        stalls_fn = type("Slow", (), {"__call__": lambda self: slow_call(), "retarget_s": 0.0})()
+        run = run_teleop(r, stalls_fn, rate_hz=10, max_steps=5)
+        assert run.overruns >= 1

@@ -136,4 +136,7 @@ class SimRigConfig:
     task: str = ""  # a tacdex.sim.tasks name for its scene; "" = the hand alone
     seed: int = 0
     realtime: bool = False  # sleep_until also waits for wall time (a person in the loop)
+    # the host's time between the loop's waits (reading, the policy, retargeting) passes on the
+    # simulated clock too, as it does on the robot: observation age and overruns show
+    charge_compute: bool = False
     image: bool = True  # render the camera (turn off for blind loops)

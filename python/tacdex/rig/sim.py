@@ -24,34 +24,45 @@ from .states import ArmState, CameraFrame, HandState, TactileFrame
 
 
 class SimClock:
-    """Simulated time in ns; never decreases, across resets of the simulation too."""
+    """Simulated time in ns; never decreases, across resets of the simulation too. With
+    `charge_compute`, the host's time since the last wait is added (the loop's computing
+    takes time on the rig's clock, as on the robot), and the next wait simulates it."""
 
-    def __init__(self, sim, realtime: bool = False):
+    def __init__(self, sim, realtime: bool = False, charge_compute: bool = False):
         self.sim = sim
         self.realtime = realtime
+        self.charge_compute = charge_compute
         self._base_ns = time.monotonic_ns()
         self._wall_at_base = self._base_ns
+        self._wall_mark = self._base_ns  # host time when the last wait ended
+
+    def _simulated_ns(self) -> int:
+        return self._base_ns + int(round(self.sim.data.time * 1e9))
 
     def now_ns(self) -> int:
-        return self._base_ns + int(round(self.sim.data.time * 1e9))
+        if self.charge_compute:
+            return self._simulated_ns() + time.monotonic_ns() - self._wall_mark
+        return self._simulated_ns()
 
     def sleep_until(self, t_ns: int) -> None:
         dt_ns = self.sim.control_dt * 1e9
-        steps = math.ceil((t_ns - self.now_ns()) / dt_ns - 1e-9)
+        target = max(t_ns, self.now_ns())  # the computing since the last wait is simulated too
+        steps = math.ceil((target - self._simulated_ns()) / dt_ns - 1e-9)
         if steps > 0:
             self.sim.step(steps)
         if self.realtime:
-            wait = self._wall_at_base + (self.now_ns() - self._base_ns) - time.monotonic_ns()
+            wait = self._wall_at_base + (self._simulated_ns() - self._base_ns) - time.monotonic_ns()
             if wait > 0:
                 time.sleep(wait / 1e9)
+        self._wall_mark = time.monotonic_ns()
 
     def before_reset(self) -> None:
         """Called before the simulation's time goes back to 0: keep the clock where it is."""
         self._base_ns = self.now_ns()
-        self._wall_at_base = time.monotonic_ns()
+        self._wall_at_base = self._wall_mark = time.monotonic_ns()
 
     def __repr__(self) -> str:
-        return f"SimClock(realtime={self.realtime})"
+        return f"SimClock(realtime={self.realtime}, charge_compute={self.charge_compute})"
 
 
 class SimHand(HandDevice):
@@ -133,7 +144,7 @@ class SimRig(Rig):
         else:
             self.sim = HandSim(taxels=bool(tactile), seed=config.seed)
         hand_model = tacdex.load_hand(self.sim.config.hand)
-        clock = SimClock(self.sim, realtime=config.realtime)
+        clock = SimClock(self.sim, realtime=config.realtime, charge_compute=config.charge_compute)
         camera_config = camera if isinstance(camera, SimCameraConfig) else SimCameraConfig()
         tactile_config = tactile if isinstance(tactile, SimTactileConfig) else SimTactileConfig()
         super().__init__(
