@@ -62,7 +62,7 @@ HAND = '[hand]\nadapter = "dynamixel"\nport = "/dev/ttyUSB0"\n'
     (HAND + "[tactile]\nadapter = 'paxini'\nports = 3.5\n", r"\[tactile\] \(adapter 'paxini'\) ports\[0\] must be a string"),
     (HAND + "[arm]\nadapter = 'sim'\n", r"\[arm\] adapter is \"sim\" but \[hand\] adapter is 'dynamixel'"),
     (HAND + "[sim]\nseed = 1\n", r"a \[sim\] table, but no component has adapter = \"sim\""),
-    ("[hand]\nadapter = 'sim'\n[sim]\nsed = 1\n", r"\[sim\] unknown key 'sed'; valid keys: task, seed, realtime, image"),
+    ("[hand]\nadapter = 'sim'\n[sim]\nsed = 1\n", r"\[sim\] unknown key 'sed'; valid keys: task, seed, realtime, charge_compute, image"),
     ("hand_description = 'no_such_hand'\n" + HAND, r"hand_description: unknown hand 'no_such_hand'"),
     ("hand_description = 'missing.toml'\n" + HAND, r"hand_description: .*missing.toml does not exist"),
     ("camera = 3\n" + HAND, r"camera must be a table"),
