@@ -293,3 +293,19 @@ def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_pa
     assert cli.main(["reboot-servos", "--rig", str(rig), "--ids", "6"]) == 0
     assert bus.servo(6).hardware_error == 0
     DynamixelHand(leap_config(bus), HAND).close()  # opens again
+
+
+def test_torque_on_holds_a_finger_curled_past_its_limit_where_it_is(bus):
+    """The description's PIP limit is 1.3 rad; LEAP's own URDF allows 1.885. A finger found at
+    1.7 rad is held there when torque comes on (no 0.4 rad snap), with a warning naming it."""
+    ticks = int(round((1.7 + np.pi) / TICK))
+    bus.servo(2).set(X.PRESENT_POSITION, ticks)
+    with pytest.warns(UserWarning, match=r"joint '2' .*1\.70 rad.*upper limit 1\.30"):
+        hand = DynamixelHand(leap_config(bus), HAND)
+    bus.settle()
+    assert bus.servo(2).get(X.GOAL_POSITION, signed=True) == ticks
+    assert hand.upper[2] == pytest.approx(ticks * TICK - np.pi)  # may stay where it was found, no further
+    q = hand.read().position.copy()
+    q[2] = 1.6
+    assert hand.command(q).position[2] == pytest.approx(1.6)  # on its way back: not snapped to 1.3
+    hand.close()

@@ -18,6 +18,7 @@ so the sync read's replies are taken here) makes `read()`, or the open, raise
 from __future__ import annotations
 
 import time
+import warnings
 
 import numpy as np
 import tacdex_core
@@ -82,9 +83,11 @@ class DynamixelHand(HandDevice):
         if wrong:
             raise CommunicationError("hand", f"servos kept operating modes {wrong} after the write of "
                                              f"{p.OPERATING_MODE_CURRENT_BASED_POSITION} (current-based position)")
-        # Hold where the hand is, so enabling torque does not jump.
+        # Hold where the hand is, so enabling torque does not jump, even for a joint found past
+        # the description's limits (its range then reaches to where it was found)
         state = self.read()
-        self._write_goal_ticks(self._ticks(np.clip(state.position, self.lower, self.upper)))
+        self._widen_limits_to(state.position)
+        self._write_goal_ticks(self._ticks(state.position))
         self._sync_write_all(X.TORQUE_ENABLE, 1)
         side = set(c.side_joint_ids)
 
@@ -95,6 +98,17 @@ class DynamixelHand(HandDevice):
         self._sync_write({i: c.ki for i in self.ids}, X.POSITION_I_GAIN)
         self._sync_write({i: scaled(c.kd, i) for i in self.ids}, X.POSITION_D_GAIN)
         self._sync_write_all(X.GOAL_CURRENT, c.current_limit)
+
+    def _widen_limits_to(self, position: np.ndarray) -> None:
+        """A joint measured outside its description's limits keeps its place: the limit moves
+        to it (with a warning), so that torque-on and the next targets never snap it back."""
+        for side, limit, outside in (("lower", self.lower, position < self.lower),
+                                     ("upper", self.upper, position > self.upper)):
+            for j in np.flatnonzero(outside):
+                warnings.warn(f"hand: joint {self.joint_names[j]!r} is at {position[j]:.2f} rad, past its {side} limit "
+                              f"{limit[j]:.2f} in the hand description: held there, its range reaching to it (check the "
+                              "description's limits against the hand's URDF)", UserWarning, stacklevel=3)
+                limit[j] = position[j]
 
     def _current_unit(self, models: dict[int, int]) -> float:
         """mA a unit of Present/Goal Current, from the servos' model numbers (`p.CURRENT_MA_PER_UNIT`)."""
