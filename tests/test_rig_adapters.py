@@ -306,6 +306,7 @@ class FakePortReader:
 
     silent: set = set()
     stale: dict = {}
+    burst: int = 1  # blocks of each live pad per call, 10 ms apart (the pads outrun a 10 Hz loop)
 
     def __init__(self, path, profile, baud, index):
         self.path, self.sent_stale = path, set()
@@ -317,13 +318,13 @@ class FakePortReader:
         for k, name in enumerate(HAND.wiring["ports"][self.index]):  # first pulp, first tip, second pulp, second tip
             if name in self.silent or name in self.sent_stale:
                 continue
-            t = now
+            stamps = [now - 10_000_000 * j for j in reversed(range(self.burst))]
             if name in self.stale:
                 self.sent_stale.add(name)
-                t = now - int(self.stale[name] * 1e9)
+                stamps = [now - int(self.stale[name] * 1e9)]
             n = dict(zip(HAND.sensor_names, [c for _, c in HAND.sensor_taxels]))[name]
-            blocks.append({"counts": np.ones((n, 3), np.int16), "mono_ns": t, "group": k // 2,
-                           "part": "tip" if k % 2 else "pulp"})
+            blocks += [{"counts": np.full((n, 3), j + 1, np.int16), "mono_ns": t, "group": k // 2,
+                        "part": "tip" if k % 2 else "pulp"} for j, t in enumerate(stamps)]
         return blocks
 
     def events(self):
@@ -358,4 +359,32 @@ def test_a_frames_stamp_is_its_oldest_pads(monkeypatch):
     tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
     frame = tactile.read()
     assert frame.t_ns == frame.sensor_t_ns.min() < frame.sensor_t_ns.max() - 100_000_000
+    tactile.close()
+
+
+def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_path):
+    from tacdex.io import read_messages
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import RigObservation
+
+    config = fake_pads(monkeypatch)
+    monkeypatch.setattr(FakePortReader, "burst", 3)  # three blocks a pad between two steps
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        log = EpisodeLog(tmp_path / "touch.mcap", rig, {"source": "test"})
+        for _ in range(2):
+            frame = tactile.read()
+            assert len(frame.blocks) == 3 * len(HAND.sensor_names)  # the policy still sees one frame
+            obs = RigObservation(hand=rig.hand.read(), arm=rig.arm.read(), tactile=frame)
+            a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+            log.write_step(obs, send_action(rig, a), a)
+            time.sleep(0.05)
+        log.finish(True)
+    msgs = [(t, m) for _, _, t, m in read_messages(tmp_path / "touch.mcap", ["/tactile/thumb_pulp"])]
+    assert len(msgs) == 6  # 3 a step, not 1
+    times = [t for t, _ in msgs]
+    assert times == sorted(times) and len(set(times)) == 6
     tactile.close()

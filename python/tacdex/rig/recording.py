@@ -5,7 +5,7 @@
 | topic | what | stamp |
 |---|---|---|
 | /joint_states | measured joints (driver order), velocity, current (mA) as effort | the hand's reading |
-| /tactile/<sensor> | raw counts, one message per sensor | the sensor's newest block |
+| /tactile/<sensor> | raw counts: every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
 | /action | the commanded action as sent (wrist 7 + joints) | when it was sent |
@@ -34,7 +34,7 @@ from tacdex.runstate import publish, temp_path
 
 from .commands import ACTION_NAMES_WRIST, RigAction, SentAction
 from .rig import Rig
-from .states import RigObservation
+from .states import RigObservation, TactileBlock
 
 
 def camera_name(rig: Rig) -> str:
@@ -83,12 +83,15 @@ class EpisodeLog:
         rec.write_joints(self.joint_names, h.position.tolist(), t_ns=self._t(h.t_ns), velocity=h.velocity.tolist(),
                          effort=h.current_ma.tolist())
         if obs.tactile is not None:
-            blocks = np.split(obs.tactile.counts, self._taxel_splits)
-            for i, (name, block) in enumerate(zip(self.sensor_names, blocks)):
-                t = int(obs.tactile.sensor_t_ns[i])
-                if t > 0 and t != self._sensor_last[i]:  # a sensor with no new block adds nothing
-                    rec.write_tactile(name, block, t_ns=self._t(t))
-                    self._sensor_last[i] = t
+            # every block the adapter received since the last step (the pads' full rate), else
+            # each sensor's newest
+            blocks = obs.tactile.blocks or [
+                TactileBlock(i, int(t), c) for i, (t, c) in
+                enumerate(zip(obs.tactile.sensor_t_ns, np.split(obs.tactile.counts, self._taxel_splits)))]
+            for b in blocks:
+                if b.t_ns > 0 and b.t_ns > self._sensor_last[b.sensor]:  # a sensor with no new block adds nothing
+                    rec.write_tactile(self.sensor_names[b.sensor], b.counts, t_ns=self._t(b.t_ns))
+                    self._sensor_last[b.sensor] = b.t_ns
         if obs.arm is not None:
             rec.write_action(obs.arm.pose7.tolist(), t_ns=self._t(obs.arm.t_ns), names=list(ACTION_NAMES_WRIST),
                              topic=WRIST_POSE_TOPIC)

@@ -56,6 +56,15 @@ class CameraFrame:
 
 
 @dataclass(frozen=True)
+class TactileBlock:
+    """One sensor's reading as its driver received it."""
+
+    sensor: int  # index in the description's sensor order
+    t_ns: int  # the driver's stamp (the rig's clock)
+    counts: np.ndarray  # (taxels of the sensor, 3) int16 raw
+
+
+@dataclass(frozen=True)
 class TactileFrame:
     """The newest counts of every sensor. `t_ns` is the oldest wired sensor's newest block
     (the frame is as fresh as its stalest pad); a sensor that has sent nothing yet has zero
@@ -64,6 +73,10 @@ class TactileFrame:
     t_ns: int
     counts: np.ndarray  # (T, 3) int16 raw counts, sensors' taxels in description order
     sensor_t_ns: np.ndarray  # (S,) int64 stamp of each sensor's newest block
+    # every block received since the previous read, in arrival order (the PaXini pads send
+    # about 30 a second, a 10 Hz loop reads a third of them: the log keeps them all); () where
+    # the adapter has only the newest (the simulator)
+    blocks: tuple[TactileBlock, ...] = ()
 
 
 @dataclass(frozen=True)

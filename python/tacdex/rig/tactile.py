@@ -23,7 +23,7 @@ from .clock import MONOTONIC, Clock, MonotonicClock
 from .configs import PaxiniTactileConfig
 from .devices import TactileDevice
 from .errors import CommunicationError, DeviceUnavailable, RigConfigError
-from .states import TactileFrame
+from .states import TactileBlock, TactileFrame
 
 
 class PaxiniTactile(TactileDevice):
@@ -57,6 +57,7 @@ class PaxiniTactile(TactileDevice):
         self.wired = sorted({i for sensors in self.port_sensors for i in sensors})
         self._port_of = {i: port for port, sensors in enumerate(self.port_sensors) for i in sensors}
         open_reader = reader or tacdex_core.PortReader
+        self._pending: list[TactileBlock] = []  # every block since the last read, in arrival order
         self.readers: list[tacdex_core.PortReader] = []
         try:
             for i, path in enumerate(config.ports):
@@ -65,6 +66,7 @@ class PaxiniTactile(TactileDevice):
                 except OSError as e:
                     raise DeviceUnavailable("tactile", f"cannot open PaXini port {path}: {e}") from e
             self._wait_for_every_pad()
+            self._pending.clear()  # the start's blocks are not the first read's
         except BaseException:
             self._close()
             raise
@@ -91,7 +93,8 @@ class PaxiniTactile(TactileDevice):
             self._check_alive(port, reader)
         self._check_pads()
         oldest = int(self._stamps[self.wired].min()) if self.wired else 0
-        return TactileFrame(oldest, self._counts.copy(), self._stamps.copy())
+        blocks, self._pending = tuple(self._pending), []
+        return TactileFrame(oldest, self._counts.copy(), self._stamps.copy(), blocks)
 
     def _take_blocks(self) -> None:
         for port, reader in enumerate(self.readers):
@@ -104,6 +107,7 @@ class PaxiniTactile(TactileDevice):
                                                         f"description gives {where.stop - where.start}")
                 self._counts[where] = counts
                 self._stamps[sensor] = block["mono_ns"]
+                self._pending.append(TactileBlock(sensor, int(block["mono_ns"]), np.array(counts, np.int16)))
                 self._port_last_ns[port] = max(self._port_last_ns[port], int(block["mono_ns"]))
 
     def _check_pads(self) -> None:
