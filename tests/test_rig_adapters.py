@@ -141,6 +141,8 @@ def test_realsense_colour_depth_and_unplug():
     rs = FakeRealSense()
     clock = ManualClock()
     cam = RealSenseCamera(RealSenseCameraConfig(port="123456789", width=64, height=48, fps=30, depth=True), clock, sdk=rs)
+    i = cam.intrinsics  # the colour stream's, as the SDK reports them (the episode logs record them)
+    assert (i.width, i.height, i.cx, i.cy, i.model) == (64, 48, 32.0, 24.0, "distortion.brown_conrady")
     assert rs.calls[0] == ("start", "123456789", {"color": (64, 48, "rgb8", 30), "depth": (64, 48, "z16", 30)})
     f = cam.read()
     assert f.t_ns == clock.t and f.color.shape == (48, 64, 3) and f.color.dtype == np.uint8
@@ -388,3 +390,24 @@ def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_pat
     times = [t for t, _ in msgs]
     assert times == sorted(times) and len(set(times)) == 6
     tactile.close()
+
+
+def test_the_cameras_intrinsics_are_in_the_episode_metadata(tmp_path, monkeypatch):
+    import json
+
+    from tacdex.io import read_episode
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import CameraIntrinsics
+
+    with SimRig(SimRigConfig()) as rig:
+        monkeypatch.setattr(rig.camera, "intrinsics", CameraIntrinsics(96, 96, 80.0, 80.0, 48.0, 48.0), raising=False)
+        log = EpisodeLog(tmp_path / "k.mcap", rig, {"source": "test"})
+        obs = rig.read()
+        a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+        log.write_step(obs, send_action(rig, a), a)
+        log.finish(True)
+    meta = json.loads(read_episode(tmp_path / "k.mcap").metadata["episode"]["camera_intrinsics"])
+    assert meta["fx"] == 80.0 and meta["width"] == 96

@@ -13,7 +13,7 @@ from .configs import OpenCVCameraConfig, RealSenseCameraConfig, ReplayCameraConf
 from .devices import CameraDevice
 from .errors import DeviceUnavailable, RigConfigError
 from .sdk import import_sdk
-from .states import CameraFrame
+from .states import CameraFrame, CameraIntrinsics
 
 
 class RealSenseCamera(CameraDevice):
@@ -39,6 +39,9 @@ class RealSenseCamera(CameraDevice):
                                               f"{config.fps} fps: {e}") from e
         self._align = rs.align(rs.stream.color) if config.depth else None
         self._depth_scale = profile.get_device().first_depth_sensor().get_depth_scale() if config.depth else 0.0
+        i = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
+        self.intrinsics = CameraIntrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.ppx),
+                                           float(i.ppy), str(i.model), tuple(float(c) for c in i.coeffs))
 
     def read(self) -> CameraFrame:
         try:

@@ -9,13 +9,14 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from typing import Optional
 
 import numpy as np
 import tacdex_core
 
 from .clock import Clock
 from .poses import unit_quaternion
-from .states import ArmCommand, ArmState, CameraFrame, HandCommand, HandState, TactileFrame
+from .states import ArmCommand, ArmState, CameraFrame, CameraIntrinsics, HandCommand, HandState, TactileFrame
 
 
 class Device(ABC):
@@ -106,6 +107,8 @@ class ArmDevice(Device):
 
 class CameraDevice(Device):
     component = "camera"
+    #: the colour stream's pinhole model where the SDK reports one (recorded in the logs)
+    intrinsics: Optional[CameraIntrinsics] = None
 
     @abstractmethod
     def read(self) -> CameraFrame:

@@ -22,6 +22,8 @@ is always a finished episode, a fault that reaches `finish` keeps everything up 
 a killed process leaves a temporary file readable up to its last chunk."""
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import time
 from pathlib import Path
@@ -51,6 +53,13 @@ def camera_name(rig: Rig) -> str:
     return type(cam).__name__.removesuffix("Camera").lower() or "camera"
 
 
+def camera_metadata(rig: Rig) -> dict[str, str]:
+    """The camera's intrinsics (JSON), where its SDK reports them: what a lab needs to relate
+    the logged frames to the scene."""
+    intrinsics = getattr(rig.camera, "intrinsics", None)
+    return {} if intrinsics is None else {"camera_intrinsics": json.dumps(dataclasses.asdict(intrinsics))}
+
+
 class EpisodeLog:
     def __init__(self, path: str | os.PathLike, rig: Rig, metadata: dict[str, str]):
         import tacdex_core
@@ -66,7 +75,7 @@ class EpisodeLog:
         # rig clock -> Unix epoch, once: the streams keep their spacing on the one clock
         self.epoch_offset_ns = time.time_ns() - rig.clock.now_ns()
         self.metadata = {"hand": self.hand.name, "sensors": ",".join(self.sensor_names),
-                         **{str(k): str(v) for k, v in metadata.items()}}
+                         **camera_metadata(rig), **{str(k): str(v) for k, v in metadata.items()}}
         self._sensor_last = np.zeros(len(self.sensor_names), dtype=np.int64)
         self.steps = 0
         self._rec = tacdex_core.Recorder(str(self.tmp), sensor_names=self.sensor_names,

@@ -48,6 +48,20 @@ class ArmCommand:
 
 
 @dataclass(frozen=True)
+class CameraIntrinsics:
+    """A camera's pinhole model for its colour frames, as its SDK reports it (pixels)."""
+
+    width: int
+    height: int
+    fx: float
+    fy: float
+    cx: float
+    cy: float
+    model: str = "none"  # the SDK's distortion model name
+    coeffs: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
 class CameraFrame:
     t_ns: int  # when the frame reached the host (the rig's clock)
     color: np.ndarray  # (H, W, 3) uint8 RGB

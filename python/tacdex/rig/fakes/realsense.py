@@ -1,6 +1,6 @@
 """A fake of the pyrealsense2 calls the camera adapter makes: pipeline / config /
 enable_device / enable_stream / start / wait_for_frames / align / frames' get_data and
-get_timestamp (ms), and a depth sensor's scale. Frames are generated (a counter painted
+get_timestamp (ms), a depth sensor's scale and the colour stream's intrinsics. Frames are generated (a counter painted
 into the image) so a test can tell them apart; `unplug()` makes wait_for_frames raise
 RuntimeError after its timeout, as the SDK does."""
 from __future__ import annotations
@@ -44,7 +44,12 @@ class FakeRealSense:
                 self.cfg = cfg
                 depth_sensor = SimpleNamespace(get_depth_scale=lambda: fake.DEPTH_SCALE)
                 device = SimpleNamespace(first_depth_sensor=lambda: depth_sensor)
-                return SimpleNamespace(get_device=lambda: device)
+                w, h = cfg.streams["color"][:2]
+                intrinsics = SimpleNamespace(width=w, height=h, fx=0.95 * w, fy=0.95 * w, ppx=w / 2, ppy=h / 2,
+                                             model="distortion.brown_conrady", coeffs=[0.0] * 5)
+                video = SimpleNamespace(get_intrinsics=lambda: intrinsics)
+                stream = SimpleNamespace(as_video_stream_profile=lambda: video)
+                return SimpleNamespace(get_device=lambda: device, get_stream=lambda kind: stream)
 
             def wait_for_frames(self, timeout_ms=5000):
                 if not fake.plugged:
