@@ -3,6 +3,7 @@ PaXini emulator: the calls and units each SDK expects, the readings converted ba
 faults (unreachable, unplugged, stopped) as DeviceErrors that name the component."""
 from __future__ import annotations
 
+import dataclasses
 import sys
 import time
 
@@ -140,6 +141,8 @@ def test_realsense_colour_depth_and_unplug():
     rs = FakeRealSense()
     clock = ManualClock()
     cam = RealSenseCamera(RealSenseCameraConfig(port="123456789", width=64, height=48, fps=30, depth=True), clock, sdk=rs)
+    i = cam.intrinsics  # the colour stream's, as the SDK reports them (the episode logs record them)
+    assert (i.width, i.height, i.cx, i.cy, i.model) == (64, 48, 32.0, 24.0, "distortion.brown_conrady")
     assert rs.calls[0] == ("start", "123456789", {"color": (64, 48, "rgb8", 30), "depth": (64, 48, "z16", 30)})
     f = cam.read()
     assert f.t_ns == clock.t and f.color.shape == (48, 64, 3) and f.color.dtype == np.uint8
@@ -223,7 +226,7 @@ def test_paxini_gen2_fills_every_sensor_in_description_order(tmp_path):
     before = time.monotonic_ns()
     frame = read_until(tactile, lambda f: (f.sensor_t_ns > before).all())
     assert frame.counts.shape == (HAND.num_taxels, 3) and frame.counts.dtype == np.int16
-    assert frame.t_ns == frame.sensor_t_ns.max() <= time.monotonic_ns()  # the driver's stamps: the rig's clock
+    assert frame.t_ns == frame.sensor_t_ns.min() <= time.monotonic_ns()  # the driver's stamps: the rig's clock
     assert np.abs(frame.counts).sum() > 0
     tactile.close()
     for e in ems:
@@ -297,3 +300,114 @@ def test_paxini_gen3_one_module_per_port(tmp_path):
     for e in ems:
         e.kill()
         e.wait()
+
+
+class FakePortReader:
+    """A stand-in for tacdex_core.PortReader: GEN2 blocks of every pad on its port, stamped
+    now, except `silent` pads (never a block) and `stale` pads (one block, `stale_s` ago)."""
+
+    silent: set = set()
+    stale: dict = {}
+    burst: int = 1  # blocks of each live pad per call, 10 ms apart (the pads outrun a 10 Hz loop)
+
+    def __init__(self, path, profile, baud, index):
+        self.path, self.sent_stale = path, set()
+        self.index = index
+
+    def read(self, wait_s):
+        now = time.monotonic_ns()
+        blocks = []
+        for k, name in enumerate(HAND.wiring["ports"][self.index]):  # first pulp, first tip, second pulp, second tip
+            if name in self.silent or name in self.sent_stale:
+                continue
+            stamps = [now - 10_000_000 * j for j in reversed(range(self.burst))]
+            if name in self.stale:
+                self.sent_stale.add(name)
+                stamps = [now - int(self.stale[name] * 1e9)]
+            n = dict(zip(HAND.sensor_names, [c for _, c in HAND.sensor_taxels]))[name]
+            blocks += [{"counts": np.full((n, 3), j + 1, np.int16), "mono_ns": t, "group": k // 2,
+                        "part": "tip" if k % 2 else "pulp"} for j, t in enumerate(stamps)]
+        return blocks
+
+    def events(self):
+        return []
+
+    def close(self):
+        pass
+
+
+def fake_pads(monkeypatch, silent=(), stale=None):
+    monkeypatch.setattr(FakePortReader, "silent", set(silent))
+    monkeypatch.setattr(FakePortReader, "stale", dict(stale or {}))
+    return PaxiniTactileConfig(ports=("/dev/fake0", "/dev/fake1"), start_timeout_s=0.3)
+
+
+def test_a_pad_that_never_answers_is_named_at_start(monkeypatch):
+    config = fake_pads(monkeypatch, silent={"index_tip"})
+    with pytest.raises(DeviceUnavailable, match=r"PaXini pad 'index_tip' on /dev/fake0 sent nothing"):
+        PaxiniTactile(config, HAND, reader=FakePortReader)
+
+
+def test_one_stale_pad_stops_the_read_by_name(monkeypatch):
+    config = fake_pads(monkeypatch, stale={"ring_pulp": 5.0})  # its one block is 5 s old; the other pads are live
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    with pytest.raises(DeviceUnavailable, match=r"PaXini pad 'ring_pulp' on /dev/fake1: .*5\.\d+ s old"):
+        tactile.read()
+    tactile.close()
+
+
+def test_a_frames_stamp_is_its_oldest_pads(monkeypatch):
+    config = dataclasses.replace(fake_pads(monkeypatch, stale={"thumb_tip": 0.2}), stale_s=1.0)
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    frame = tactile.read()
+    assert frame.t_ns == frame.sensor_t_ns.min() < frame.sensor_t_ns.max() - 100_000_000
+    tactile.close()
+
+
+def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_path):
+    from tacdex.io import read_messages
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import RigObservation
+
+    config = fake_pads(monkeypatch)
+    monkeypatch.setattr(FakePortReader, "burst", 3)  # three blocks a pad between two steps
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        log = EpisodeLog(tmp_path / "touch.mcap", rig, {"source": "test"})
+        for _ in range(2):
+            frame = tactile.read()
+            assert len(frame.blocks) == 3 * len(HAND.sensor_names)  # the policy still sees one frame
+            obs = RigObservation(hand=rig.hand.read(), arm=rig.arm.read(), tactile=frame)
+            a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+            log.write_step(obs, send_action(rig, a), a)
+            time.sleep(0.05)
+        log.finish(True)
+    msgs = [(t, m) for _, _, t, m in read_messages(tmp_path / "touch.mcap", ["/tactile/thumb_pulp"])]
+    assert len(msgs) == 6  # 3 a step, not 1
+    times = [t for t, _ in msgs]
+    assert times == sorted(times) and len(set(times)) == 6
+    tactile.close()
+
+
+def test_the_cameras_intrinsics_are_in_the_episode_metadata(tmp_path, monkeypatch):
+    import json
+
+    from tacdex.io import read_episode
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import CameraIntrinsics
+
+    with SimRig(SimRigConfig()) as rig:
+        monkeypatch.setattr(rig.camera, "intrinsics", CameraIntrinsics(96, 96, 80.0, 80.0, 48.0, 48.0), raising=False)
+        log = EpisodeLog(tmp_path / "k.mcap", rig, {"source": "test"})
+        obs = rig.read()
+        a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+        log.write_step(obs, send_action(rig, a), a)
+        log.finish(True)
+    meta = json.loads(read_episode(tmp_path / "k.mcap").metadata["episode"]["camera_intrinsics"])
+    assert meta["fx"] == 80.0 and meta["width"] == 96

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 
 import tacdex
 from tacdex.rig import CommunicationError, DeviceUnavailable, ServoNotResponding
+from tacdex.rig.errors import ServoHardwareError
 from tacdex.rig.configs import DynamixelHandConfig
 from tacdex.rig.dynamixel import protocol as p
 from tacdex.rig.dynamixel.emulator import DynamixelBusEmulator
@@ -88,7 +89,7 @@ def test_sdk_ping_read_write_against_the_emulator(bus, monkeypatch):
     assert port.openPort() and port.setBaudRate(4_000_000)
     ph = dynamixel_sdk.PacketHandler(2.0)
     model, result, error = ph.ping(port, 7)
-    assert (model, result, error) == (p.XC330_M288_MODEL_NUMBER, dynamixel_sdk.COMM_SUCCESS, 0)
+    assert (model, result, error) == (1240, dynamixel_sdk.COMM_SUCCESS, 0)  # the e-Manual's XC330-M288 (the LEAP hand's)
     assert ph.write2ByteTxRx(port, 7, X.POSITION_P_GAIN.address, 640)[0] == dynamixel_sdk.COMM_SUCCESS
     assert ph.read2ByteTxRx(port, 7, X.POSITION_P_GAIN.address)[:2] == (640, dynamixel_sdk.COMM_SUCCESS)
     # EEPROM with torque on: the access error, and the value stays
@@ -143,8 +144,25 @@ def test_velocity_and_current_in_si_units_and_the_current_limit_holds(bus, leap)
     bus.servo(4).load_ma = -5000  # pushing harder than the limit
     s = leap.read()
     assert s.velocity[2] == pytest.approx(-10 * p.VELOCITY_RAD_S_PER_UNIT)
-    assert s.current_ma[3] == pytest.approx(200 * 1.34)
-    assert s.current_ma[4] == pytest.approx(-350 * 1.34)  # the goal current caps it
+    # the XC330's control table: Present Current and Goal Current in 1.0 mA a unit (e-Manual)
+    assert s.current_ma[3] == pytest.approx(200.0)
+    assert s.current_ma[4] == pytest.approx(-350.0)  # the goal current caps it: the 350 limit is 350 mA
+    assert leap.current_ma_per_unit == 1.0 and leap.models == {i: 1240 for i in range(16)}
+
+
+@pytest.mark.parametrize("model", [1200, 1220, 1240])  # XL330-M288, XC330-T288, XC330-M288: all 1.0 mA
+def test_current_units_come_from_the_servos_model(model):
+    with DynamixelBusEmulator(range(16), model_number=model) as b:
+        hand = DynamixelHand(leap_config(b), HAND)
+        b.servo(3).load_ma = 120
+        assert hand.read().current_ma[3] == pytest.approx(120.0) and hand.current_limit_ma == 350.0
+        hand.close()
+
+
+def test_an_unknown_servo_model_is_refused_by_name():
+    with DynamixelBusEmulator(range(16), model_number=1020) as b:  # an XM430-W350: another current unit
+        with pytest.raises(CommunicationError, match=r"model 1020, .*current_ma_per_unit"):
+            DynamixelHand(leap_config(b), HAND)
 
 
 def test_a_servo_that_stops_answering_is_named_and_does_not_hang(bus, leap):
@@ -221,3 +239,73 @@ def test_read_write_cycle_time(bus, leap):
     assert (after["sync_read"] - before["sync_read"], after["sync_write"] - before["sync_write"]) == (n, n)
     assert after.get("read", 0) == before.get("read", 0)
     assert ms < TIMEOUT_MS  # no cycle waits out a timeout (about 2 ms here on a quiet machine)
+
+
+# ---- hardware errors: the alert bit, the Hardware Error Status register, a reboot ----------
+def test_a_servo_in_overload_is_named_with_its_cause_and_rebooted(bus, leap):
+    leap.read()
+    bus.fault(6, p.HW_ERROR_OVERLOAD)  # the servo shuts its torque off, as its Shutdown register says
+    assert not bus.servo(6).torque_enabled
+    with pytest.raises(ServoHardwareError, match=rf"servo id 6 \(joint '{HAND.joint_names[6]}'\) on .* overload") as e:
+        leap.read()
+    assert e.value.ids == [6] and e.value.causes == {6: ["overload"]} and "reboot" in str(e.value)
+    assert isinstance(e.value, OSError)
+    leap.reboot([6])
+    bus.settle()
+    assert bus.snapshot()["reboot"] == 1
+    assert bus.servo(6).get(X.HARDWARE_ERROR_STATUS) == 0 and bus.servo(6).torque_enabled
+    q = leap.read().position.copy()
+    q[6] = 0.5
+    leap.command(q)
+    bus.settle()
+    assert leap.read().position[6] == pytest.approx(0.5, abs=TICK)  # it moves again
+
+
+def test_a_servo_already_in_error_at_connect_is_named(bus):
+    bus.fault(2, p.HW_ERROR_OVERHEATING | p.HW_ERROR_INPUT_VOLTAGE)
+    with pytest.raises(ServoHardwareError, match=r"first contact: servo id 2 .*input voltage, overheating"):
+        DynamixelHand(leap_config(bus), HAND)
+
+
+def test_broadcast_ping_and_a_crc_error_reply(bus, monkeypatch):
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 100)
+    port = dynamixel_sdk.PortHandler(bus.path)
+    assert port.openPort() and port.setBaudRate(4_000_000)
+    ph = dynamixel_sdk.PacketHandler(2.0)
+    found, result = ph.broadcastPing(port)
+    assert result == dynamixel_sdk.COMM_SUCCESS
+    assert found == {i: [1240, 52] for i in range(16)}  # model number and firmware of each
+    bad = bytearray(p.build_packet(3, p.READ, bytes([126, 0, 2, 0])))
+    bad[-1] ^= 0xFF
+    port.writePort(list(bad))
+    bus.settle()
+    assert bus.snapshot()["crc_error_replies"] == 1  # servo 3 answered with the CRC error
+    port.closePort()
+
+
+def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_path):
+    from tacdex import cli
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'hand_description = "leap_paxini"\n[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\n'
+                   f"timeout_ms = {TIMEOUT_MS}\n")
+    bus.fault(6, p.HW_ERROR_OVERLOAD)
+    assert cli.main(["reboot-servos", "--rig", str(rig), "--ids", "6"]) == 0
+    assert bus.servo(6).hardware_error == 0
+    DynamixelHand(leap_config(bus), HAND).close()  # opens again
+
+
+def test_torque_on_holds_a_finger_curled_past_its_limit_where_it_is(bus):
+    """The description's PIP limit is 1.3 rad; LEAP's own URDF allows 1.885. A finger found at
+    1.7 rad is held there when torque comes on (no 0.4 rad snap), with a warning naming it."""
+    ticks = int(round((1.7 + np.pi) / TICK))
+    bus.servo(2).set(X.PRESENT_POSITION, ticks)
+    with pytest.warns(UserWarning, match=r"joint '2' .*1\.70 rad.*upper limit 1\.30"):
+        hand = DynamixelHand(leap_config(bus), HAND)
+    bus.settle()
+    assert bus.servo(2).get(X.GOAL_POSITION, signed=True) == ticks
+    assert hand.upper[2] == pytest.approx(ticks * TICK - np.pi)  # may stay where it was found, no further
+    q = hand.read().position.copy()
+    q[2] = 1.6
+    assert hand.command(q).position[2] == pytest.approx(1.6)  # on its way back: not snapped to 1.3
+    hand.close()

@@ -5,17 +5,50 @@ rig), on the robot (`--rig rig.toml`) or the simulator (`--rig sim`).
     tacdex collect --rig sim --task sort --source replay:demos/sort/episode_0000.mcap --out demos/replayed
     tacdex train --data demos/assembly --method dp --out runs/assembly
     tacdex deploy --policy runs/assembly --rig sim --task assembly --out rollouts/assembly_0.mcap
-    tacdex deploy --policy runs/assembly --rig rig.toml --workspace -0.3,-0.3,0.05,0.3,0.3,0.4 --out r.mcap
+    tacdex deploy --policy runs/assembly --rig rig.toml --workspace=-0.3,-0.3,0.05,0.3,0.3,0.4 --out r.mcap
 
 Parsers only here: the rig, MuJoCo and torch are imported when a command runs."""
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
 
 SOURCES_HELP = ("what drives the rig: 'expert' (the sim task's scripted expert), 'replay:LOG.mcap' (a log's "
                 "actions, open loop), 'teleop:KEYPOINTS' (a keypoint file retargeted by tacdex.rig.teleop, "
                 "wrist held); live trackers plug in as a tacdex.rig.commands.CommandSource")
+
+
+def reporting_stops(func):
+    """A command's `func(args)` with a safety stop or a device fault as one line on stderr
+    and its exit code (`tacdex.rig.exits`; the CLI's own handler gives 2 for other user errors)."""
+
+    @functools.wraps(func)
+    def run(args) -> int:
+        from tacdex.cli import error_line
+
+        from .errors import DeviceError, SafetyFault
+        from .exits import exit_code_of
+
+        try:
+            return int(func(args) or 0)
+        except (SafetyFault, DeviceError) as e:
+            print(error_line(e), file=sys.stderr)
+            return int(exit_code_of(e))
+
+    return run
+
+
+def add_workspace_argument(p: argparse.ArgumentParser, default: str) -> None:
+    p.add_argument("--workspace", default=None, metavar="X0,Y0,Z0,X1,Y1,Z1",
+                   help=f"the wrist's box, m, written with '=' (--workspace=-0.3,...) ({default})")
+
+
+def workspace_safety(args):
+    """The safety layer's defaults with the command's --workspace, if given."""
+    from .safety import SafetyConfig, WorkspaceBox
+
+    return SafetyConfig(workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None)
 
 
 def add_rig_arguments(p: argparse.ArgumentParser) -> None:
@@ -38,7 +71,8 @@ def add_commands(subparsers) -> None:
     c.add_argument("--max-steps", type=int, default=600, help="an episode ends here")
     c.add_argument("--auto", action="store_true", help="no keys: start each episode at once")
     c.add_argument("--out", required=True, help="directory for episode_NNNN.mcap and demos.json")
-    c.set_defaults(func=run_collect)
+    add_workspace_argument(c, "default: a replayed log's range of wrist targets + 3 cm; else 0.2 m around the start")
+    c.set_defaults(func=reporting_stops(run_collect))
 
     d = subparsers.add_parser(
         "deploy", help="run a trained policy on a rig with safety limits, recording the rollout",
@@ -53,11 +87,14 @@ def add_commands(subparsers) -> None:
     d.add_argument("--max-steps", type=int, default=300, help="the episode's length in steps")
     d.add_argument("--success-hold", type=int, default=10,
                    help="sim with a task: stop once its success rule held this many steps (0: never)")
-    d.add_argument("--workspace", default=None, metavar="X0,Y0,Z0,X1,Y1,Z1",
-                   help="the wrist's box, m (default: the policy's training range + --workspace-margin)")
+    add_workspace_argument(d, "default: the policy's training range + --workspace-margin")
     d.add_argument("--workspace-margin", type=float, default=0.03, help="m (default 0.03)")
     d.add_argument("--max-joint-speed", type=float, default=4.0, help="rad/s (default 4)")
     d.add_argument("--max-wrist-speed", type=float, default=0.25, help="m/s (default 0.25)")
+    d.add_argument("--max-wrist-turn-speed", type=float, default=1.0,
+                   help="rad/s: the angle between consecutive wrist targets (default 1)")
+    d.add_argument("--no-approach", action="store_true",
+                   help="no slow move to the first target (default: 1 rad/s, 0.05 m/s, 0.25 rad/s)")
     d.add_argument("--policy-deadline", type=float, default=None, help="s per act() call (default: one period)")
     d.add_argument("--read-deadline", type=float, default=None, help="s to read every component (default: one period)")
     d.add_argument("--max-age", type=float, default=None, help="s: the oldest reading allowed (default: one period)")
@@ -66,7 +103,15 @@ def add_commands(subparsers) -> None:
     from tacdex.view.live import add_view_argument
 
     add_view_argument(d)
-    d.set_defaults(func=run_deploy)
+    d.set_defaults(func=reporting_stops(run_deploy))
+
+    r = subparsers.add_parser("reboot-servos", help="reboot the LEAP hand's Dynamixel servos (clears a hardware error)",
+                              description="Send Protocol 2.0 REBOOT to servos on the hand's bus, without setting the "
+                              "hand up: a servo in a hardware error (overload, overheating) keeps its torque off until "
+                              "rebooted. Fix the cause first.")
+    r.add_argument("--rig", required=True, help="a rig description (.toml) with [hand] adapter = \"dynamixel\"")
+    r.add_argument("--ids", required=True, help="servo ids, comma-separated (e.g. 6 or 6,7)")
+    r.set_defaults(func=reporting_stops(run_reboot_servos))
 
 
 def open_cli_rig(rig: str, task: str, seed: int):
@@ -112,7 +157,7 @@ def run_collect(args) -> int:
     if not isinstance(keys, AutoKeys):
         print(f"collect: {key_help()}", file=sys.stderr)
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
-                           source_name=args.source.split(":")[0])
+                           source_name=args.source.split(":")[0], safety=workspace_safety(args))
     with open_cli_rig(args.rig, args.task, args.seed) as rig:
         results = collect(rig, source, keys, args.out, config)
     kept = [r for r in results if r.kept]
@@ -140,6 +185,7 @@ def run_deploy(args) -> int:
     from tacdex.policy import Policy
 
     safety = SafetyConfig(max_joint_speed=args.max_joint_speed, max_wrist_speed=args.max_wrist_speed,
+                          max_wrist_turn_speed=args.max_wrist_turn_speed, approach=not args.no_approach,
                           workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None,
                           workspace_margin=args.workspace_margin, read_deadline_s=args.read_deadline,
                           policy_deadline_s=args.policy_deadline, max_observation_age_s=args.max_age)
@@ -156,4 +202,23 @@ def run_deploy(args) -> int:
         if keys is not None:
             keys.close()
     print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}")
-    return 1 if result.safety_stop else 0
+    return result.exit_code
+
+
+def run_reboot_servos(args) -> int:
+    from .configs import DynamixelHandConfig
+    from .description import load_rig_description
+    from .errors import RigConfigError
+
+    description = load_rig_description(args.rig)
+    if not isinstance(description.hand.config, DynamixelHandConfig):
+        raise RigConfigError(f"{args.rig}: [hand] is not a Dynamixel hand; nothing to reboot")
+    try:
+        ids = [int(v) for v in args.ids.split(",")]
+    except ValueError:
+        raise RigConfigError(f"--ids {args.ids!r}: give servo ids as numbers, comma-separated") from None
+    from .dynamixel.leap import reboot_servos
+
+    reboot_servos(description.hand.config, ids)
+    print(f"reboot-servos: rebooted {ids} on {description.hand.config.port}")
+    return 0

@@ -9,11 +9,13 @@ position (3, m) and wxyz quaternion (4), then the hand's joint targets in driver
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Optional, Protocol, runtime_checkable
 
 import numpy as np
 
+from .errors import UnsafeAction
 from .rig import Rig
 from .states import ArmCommand, HandCommand, RigObservation
 
@@ -36,6 +38,29 @@ class RigAction:
             raise ValueError(f"an action is ({7 + n_joints},) = wrist position 3 + wxyz quaternion 4 + {n_joints} joint "
                              f"targets, got shape {a.shape}")
         return cls(a[:3].copy(), a[3:7].copy(), a[7:].copy())
+
+    @classmethod
+    def checked(cls, a, joint_names: Sequence[str]) -> "RigAction":
+        """An action (a RigAction, a TeleopAction or a (7 + J,) vector) that may be sent:
+        `UnsafeAction` for a wrong shape or a NaN or infinite value, naming the part."""
+        if hasattr(a, "vector"):
+            a = a.vector()
+        try:
+            v = np.asarray(a, dtype=np.float64)
+        except (TypeError, ValueError) as e:
+            raise UnsafeAction(f"the action is not an array of numbers ({e})") from e
+        n = len(joint_names)
+        if v.shape != (7 + n,):
+            raise UnsafeAction(f"the action has shape {v.shape}, not ({7 + n},) = wrist position 3 + wxyz "
+                               f"quaternion 4 + {n} joint targets: nothing sent")
+        bad = np.flatnonzero(~np.isfinite(v))
+        if bad.size:
+            parts = [ACTION_NAMES_WRIST[i] if i < 7 else f"joint {joint_names[i - 7]!r}" for i in bad]
+            raise UnsafeAction(f"the action has non-finite values ({', '.join(f'{p} = {v[i]}' for p, i in zip(parts, bad))}): "
+                               "nothing sent")
+        if np.linalg.norm(v[3:7]) < 1e-9:
+            raise UnsafeAction("the action's wrist quaternion has zero length: nothing sent")
+        return cls(v[:3].copy(), v[3:7].copy(), v[7:].copy())
 
     def vector(self) -> np.ndarray:
         return np.concatenate([self.wrist_position, self.wrist_quaternion, self.hand])
@@ -62,6 +87,9 @@ class SentAction:
 
 
 def send_action(rig: Rig, action: RigAction) -> SentAction:
+    """Send the hand's and the arm's targets, both checked first (`RigAction.checked`): a
+    bad action reaches neither."""
+    action = RigAction.checked(action, rig.hand.joint_names)
     hand = rig.hand.command(action.hand)
     arm = rig.arm.command(action.wrist_position, action.wrist_quaternion) if rig.arm is not None else None
     return SentAction(hand, arm)
@@ -80,7 +108,11 @@ class CommandSource(Protocol):
 
 class SimExpertSource:
     """The simulated task's scripted expert (`make_task(name).expert(env)`) on a `SimRig`
-    opened with that task: the demonstrations `tacdex sim demos` writes, through the rig."""
+    opened with that task: the demonstrations `tacdex sim demos` writes, through the rig.
+    It runs on the simulator only, so its actions are sent as they are (`guarded`): its
+    demos stay step for step those of `tacdex sim demos`."""
+
+    guarded = False
 
     def __init__(self):
         self.expert = None
@@ -121,6 +153,12 @@ class LogActionSource:
     def begin(self, rig: Rig, seed: int) -> None:
         self.n_joints = len(rig.hand.joint_names)
         self.k = 0
+
+    def workspace(self, margin: float):
+        """The box of the log's wrist targets grown by `margin` (m): the replay's workspace."""
+        from .safety import workspace_of_targets
+
+        return workspace_of_targets(self.actions[:, :3], margin)
 
     def next(self, obs: RigObservation) -> Optional[RigAction]:
         if self.k >= len(self.actions):

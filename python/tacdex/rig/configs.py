@@ -25,7 +25,7 @@ class DynamixelHandConfig:
     side_joint_ids: tuple[int, ...] = (0, 4, 8)
     side_gain_scale: float = 0.75
     current_limit: int = 350  # Goal Current register units
-    current_ma_per_unit: float = 1.34  # LEAP_Hand_API's present-current scale
+    current_ma_per_unit: float = 0.0  # 0: the servos' own control table's unit (X330: 1.0 mA, e-Manual)
     zero_offset_rad: float = math.pi  # LEAP: 3.14 rad is the flat hand, the URDF's zero
     retries: int = 1  # extra tries of a damaged read before it is an error
     timeout_ms: float = 0.0  # wait for an answer this long; 0: dynamixel-sdk's estimate (about 34 ms + transfer)
@@ -33,7 +33,8 @@ class DynamixelHandConfig:
 
     @property
     def current_limit_ma(self) -> float:
-        return self.current_limit * self.current_ma_per_unit
+        """The current limit in mA, for the LEAP hand's XC330 servos unless a unit is set."""
+        return self.current_limit * (self.current_ma_per_unit or 1.0)
 
 
 @dataclass(frozen=True)
@@ -102,7 +103,8 @@ class PaxiniTactileConfig:
 
     ports: tuple[str, ...]
     wait_s: float = 0.0  # read(): wait this long for a block from each port (0: newest so far)
-    stale_s: float = 0.5  # a port silent this long (cable pulled) makes read() an error; 0: never
+    stale_s: float = 0.5  # a pad (or port) silent this long makes read() an error naming it; 0: never
+    start_timeout_s: float = 2.0  # at open, every wired pad must send a block within this; 0: no check
 
 
 @dataclass(frozen=True)
@@ -134,4 +136,7 @@ class SimRigConfig:
     task: str = ""  # a tacdex.sim.tasks name for its scene; "" = the hand alone
     seed: int = 0
     realtime: bool = False  # sleep_until also waits for wall time (a person in the loop)
+    # the host's time between the loop's waits (reading, the policy, retargeting) passes on the
+    # simulated clock too, as it does on the robot: observation age and overruns show
+    charge_compute: bool = False
     image: bool = True  # render the camera (turn off for blind loops)

@@ -5,7 +5,7 @@
 | topic | what | stamp |
 |---|---|---|
 | /joint_states | measured joints (driver order), velocity, current (mA) as effort | the hand's reading |
-| /tactile/<sensor> | raw counts, one message per sensor | the sensor's newest block |
+| /tactile/<sensor> | raw counts: every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
 | /action | the commanded action as sent (wrist 7 + joints) | when it was sent |
@@ -22,6 +22,8 @@ is always a finished episode, a fault that reaches `finish` keeps everything up 
 a killed process leaves a temporary file readable up to its last chunk."""
 from __future__ import annotations
 
+import dataclasses
+import json
 import os
 import time
 from pathlib import Path
@@ -34,7 +36,7 @@ from tacdex.runstate import publish, temp_path
 
 from .commands import ACTION_NAMES_WRIST, RigAction, SentAction
 from .rig import Rig
-from .states import RigObservation
+from .states import RigObservation, TactileBlock
 
 
 def camera_name(rig: Rig) -> str:
@@ -49,6 +51,13 @@ def camera_name(rig: Rig) -> str:
 
         return config.camera or DEFAULT_CAMERA
     return type(cam).__name__.removesuffix("Camera").lower() or "camera"
+
+
+def camera_metadata(rig: Rig) -> dict[str, str]:
+    """The camera's intrinsics (JSON), where its SDK reports them: what a lab needs to relate
+    the logged frames to the scene."""
+    intrinsics = getattr(rig.camera, "intrinsics", None)
+    return {} if intrinsics is None else {"camera_intrinsics": json.dumps(dataclasses.asdict(intrinsics))}
 
 
 class EpisodeLog:
@@ -66,7 +75,7 @@ class EpisodeLog:
         # rig clock -> Unix epoch, once: the streams keep their spacing on the one clock
         self.epoch_offset_ns = time.time_ns() - rig.clock.now_ns()
         self.metadata = {"hand": self.hand.name, "sensors": ",".join(self.sensor_names),
-                         **{str(k): str(v) for k, v in metadata.items()}}
+                         **camera_metadata(rig), **{str(k): str(v) for k, v in metadata.items()}}
         self._sensor_last = np.zeros(len(self.sensor_names), dtype=np.int64)
         self.steps = 0
         self._rec = tacdex_core.Recorder(str(self.tmp), sensor_names=self.sensor_names,
@@ -83,12 +92,15 @@ class EpisodeLog:
         rec.write_joints(self.joint_names, h.position.tolist(), t_ns=self._t(h.t_ns), velocity=h.velocity.tolist(),
                          effort=h.current_ma.tolist())
         if obs.tactile is not None:
-            blocks = np.split(obs.tactile.counts, self._taxel_splits)
-            for i, (name, block) in enumerate(zip(self.sensor_names, blocks)):
-                t = int(obs.tactile.sensor_t_ns[i])
-                if t > 0 and t != self._sensor_last[i]:  # a sensor with no new block adds nothing
-                    rec.write_tactile(name, block, t_ns=self._t(t))
-                    self._sensor_last[i] = t
+            # every block the adapter received since the last step (the pads' full rate), else
+            # each sensor's newest
+            blocks = obs.tactile.blocks or [
+                TactileBlock(i, int(t), c) for i, (t, c) in
+                enumerate(zip(obs.tactile.sensor_t_ns, np.split(obs.tactile.counts, self._taxel_splits)))]
+            for b in blocks:
+                if b.t_ns > 0 and b.t_ns > self._sensor_last[b.sensor]:  # a sensor with no new block adds nothing
+                    rec.write_tactile(self.sensor_names[b.sensor], b.counts, t_ns=self._t(b.t_ns))
+                    self._sensor_last[b.sensor] = b.t_ns
         if obs.arm is not None:
             rec.write_action(obs.arm.pose7.tolist(), t_ns=self._t(obs.arm.t_ns), names=list(ACTION_NAMES_WRIST),
                              topic=WRIST_POSE_TOPIC)
