@@ -467,3 +467,21 @@ def test_tactile_feature_norm_puts_the_encoders_block_at_unit_scale():
     assert isinstance(plain.tactile_norm, torch.nn.Identity)
     with pytest.raises(ValueError, match="tactile.feature_norm must be one of none, layer"):
         method_config("hato", small + ["tactile.feature_norm=batch"])
+
+
+def test_action_regression_adds_a_head_trained_on_the_chunk_and_only_when_asked():
+    from tacdex.policy import method_config
+    from tacdex.policy.methods import build_model
+
+    small = ["unet.down_dims=(8,16)", "diffusion.horizon=8", "diffusion.n_action_steps=4", "vision.backbone=none",
+             "proprio_dim=23", "action_dim=23"]
+    plain = build_model(method_config("dp-proprio", small))
+    model = build_model(method_config("dp-proprio", small + ["train.action_regression=1.0"]))
+    assert plain.action_head is None and not any(k.startswith("action_head") for k in plain.state_dict())
+    batch = {"obs": {"proprio": torch.randn(4, 2, 23)}, "action": torch.randn(4, 8, 23)}
+    torch.manual_seed(0)
+    with_head = model.compute_loss(batch)
+    with_head.backward()
+    assert model.action_head[0].weight.grad is not None and model.action_head[0].weight.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="train.action_regression must be >= 0"):
+        method_config("dp-proprio", small + ["train.action_regression=-1"])

@@ -147,6 +147,13 @@ class TrainConfig:
     ema_max_decay: float = 0.9999
     ema_update_after_step: int = 0
     grad_clip: Optional[float] = None
+    # > 0: an auxiliary head regresses the (normalised) action chunk from the observation
+    # features by MSE, added to the diffusion loss at this weight. The diffusion loss pays
+    # little for choosing between two modes (at high noise the condition hardly matters, at
+    # low noise the noisy chunk gives the mode away), so a cue that picks the mode, such as the
+    # touch on ridge, is learnt slowly; the regression pays for it at every step. The head is
+    # not used to act.
+    action_regression: float = 0.0
     seed: int = 42
     num_workers: int = 0
     checkpoint_every: int = 500
@@ -262,6 +269,8 @@ class PolicyConfig:
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
             raise ValueError(f"tactile.net_force_components must be distinct names among {NET_FORCE_NAMES}, got "
                              f"{tuple(self.tactile.net_force_components)}")
+        if self.train.action_regression < 0:
+            raise ValueError(f"train.action_regression must be >= 0 (0: off), got {self.train.action_regression}")
         if self.tactile.feature_norm not in TACTILE_FEATURE_NORMS:
             raise ValueError(f"tactile.feature_norm must be one of {', '.join(TACTILE_FEATURE_NORMS)}, got {self.tactile.feature_norm!r}")
         if self.tactile.net_force_frames < 0:

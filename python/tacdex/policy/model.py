@@ -76,6 +76,10 @@ class DiffusionPolicyModel(nn.Module):
             diffusion_step_embed_dim=cfg.unet.diffusion_step_embed_dim,
             cond_predict_scale=cfg.unet.cond_predict_scale,
         )
+        # (built only when used, so that the default policy's weights are the published model's)
+        self.action_head = (nn.Sequential(nn.Linear(self.obs_encoder.feature_dim * d.n_obs_steps, 256), nn.Mish(),
+                                          nn.Linear(256, d.horizon * cfg.action_dim))
+                            if cfg.train.action_regression > 0 else None)
         self.noise_scheduler = DDPMScheduler(
             num_train_timesteps=d.num_train_timesteps,
             beta_schedule=d.beta_schedule,
@@ -135,7 +139,10 @@ class DiffusionPolicyModel(nn.Module):
             target = action
         else:
             raise ValueError(f"unsupported prediction_type {self.cfg.diffusion.prediction_type!r}")
-        return F.mse_loss(pred, target)
+        loss = F.mse_loss(pred, target)
+        if self.action_head is not None:
+            loss = loss + self.cfg.train.action_regression * F.mse_loss(self.action_head(cond).view_as(action), action)
+        return loss
 
     def forward(self, batch):  # DistributedDataParallel calls forward: the training loss
         return self.compute_loss(batch)
