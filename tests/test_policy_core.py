@@ -478,6 +478,7 @@ def test_action_regression_adds_a_head_trained_on_the_chunk_and_only_when_asked(
     plain = build_model(method_config("dp-proprio", small))
     model = build_model(method_config("dp-proprio", small + ["train.action_regression=1.0"]))
     assert plain.action_head is None and not any(k.startswith("action_head") for k in plain.state_dict())
+    model.normalizer.fit({k: np.random.default_rng(0).normal(size=(50, 23)) for k in model.normalizer.norms})
     batch = {"obs": {"proprio": torch.randn(4, 2, 23)}, "action": torch.randn(4, 8, 23)}
     torch.manual_seed(0)
     with_head = model.compute_loss(batch)
