@@ -7,13 +7,22 @@
   the shape of the official pipeline. The official code itself is not available here; issue
   16 measured it at 1.42 ms a frame where this stand-in took 0.65, so the stand-in is about
   2.2x faster than the real thing and the ratio against it understates ours;
-- the memory floor: numpy writing the same output bytes (fresh and reused arrays).
+- the memory floor: numpy writing the same output bytes (fresh and reused arrays);
+- what bounds the batch: its compute rate (featurize into reused buffers that stay in
+  cache) against that memory floor;
+- one-frame featurize (all outputs and canonical only), with `--old PATH` an older build of
+  the extension (a copy of python/tacdex_core/_native.abi3.so) timed alternately with this
+  one in the same run. Issue 34 measured 124-133 us (41 us canonical only) when every call
+  read /proc/meminfo about ten times, 7.4-7.85 us before that, on a quiet machine.
 
-Run: .venv/bin/python benches/featurize.py [--frames 100000]
+Every figure is printed beside the CPU's features and the load average.
+
+Run: .venv/bin/python benches/featurize.py [--frames 100000] [--old /path/_native_old.so] [--single-only]
 """
 from __future__ import annotations
 
 import argparse
+import importlib.util
 import os
 import time
 
@@ -30,6 +39,74 @@ def best_of(fn, repeats):
         fn()
         times.append(time.perf_counter() - start)
     return min(times)
+
+
+def cpu_features() -> str:
+    """Model, cores, L3 and the SIMD extensions that matter here, from /proc/cpuinfo and sysfs."""
+    model, flags = "unknown CPU", set()
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("model name") and model == "unknown CPU":
+                    model = line.split(":", 1)[1].strip()
+                elif line.startswith("flags") and not flags:
+                    flags = set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    wanted = ["avx2", "fma", "avx512f", "avx512_vnni", "avx_vnni", "avx512_bf16", "amx_bf16"]
+    simd = [f for f in wanted if f in flags] or ["none of " + "/".join(wanted)]
+    l3 = "?"
+    try:
+        for index in sorted(os.listdir("/sys/devices/system/cpu/cpu0/cache")):
+            base = f"/sys/devices/system/cpu/cpu0/cache/{index}"
+            with open(f"{base}/level") as f:
+                if f.read().strip() == "3":
+                    with open(f"{base}/size") as g:
+                        l3 = g.read().strip()
+    except OSError:
+        pass
+    return f"{model}, {os.cpu_count()} cores, L3 {l3}, {' '.join(simd)}"
+
+
+def load_text() -> str:
+    return "load average " + " ".join(f"{x:.2f}" for x in os.getloadavg())
+
+
+def load_old_extension(path: str):
+    """An older build of tacdex_core's extension, imported beside this one (its own module
+    object: both keep their own state)."""
+    spec = importlib.util.spec_from_file_location("tacdex_core_old._native", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def single_frame_figures(hand, joints, forces, old_path: str | None, calls: int = 2000, rounds: int = 5):
+    """Microseconds a one-frame call, best of `rounds` rounds of `calls` calls, this build and
+    (with `old_path`) the old one alternated round by round, all outputs and canonical only."""
+    hands = {"new": hand}
+    if old_path:
+        old = load_old_extension(old_path)
+        hands["old"] = old.Hand.from_description(str(hand.description_path))
+    best = {(name, keys): float("inf") for name in hands for keys in ("all", "canonical")}
+    for _ in range(rounds):
+        for name, h in hands.items():
+            for keys, arg in (("all", None), ("canonical", ["canonical"])):
+                start = time.perf_counter()
+                for i in range(calls):
+                    h.featurize(joints[i], forces[i], keys=arg)
+                best[name, keys] = min(best[name, keys], (time.perf_counter() - start) / calls)
+    print(f"\none-frame featurize from Python, best of {rounds} rounds of {calls:,} calls ({load_text()}; {cpu_features()})")
+    for keys in ("all", "canonical"):
+        line = f"  {'all outputs' if keys == 'all' else 'canonical only':<16} new {best['new', keys] * 1e6:7.2f} us"
+        if "old" in hands:
+            line += f"   old {best['old', keys] * 1e6:7.2f} us   old/new {best['old', keys] / best['new', keys]:5.1f}x"
+        print(line)
+    if "old" not in hands:
+        print("  (no --old build given: issue 34 measured 124-133 us all outputs, 41 us canonical only, "
+              "on a quiet machine; 7.4-7.85 us before the regression)")
+    print(f"  target: all outputs <= 10 us: {'met' if best['new', 'all'] <= 10e-6 else 'NOT met'}")
+    return best["new", "all"]
 
 
 def python_preprocessing(hand, model, data, pin, joints, forces, frame_ids, q_index):
@@ -63,11 +140,16 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--frames", type=int, default=100_000)
     parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--old", help="an older build of the extension (_native.abi3.so) to time one-frame calls against")
+    parser.add_argument("--single-only", action="store_true", help="only the one-frame figures")
     args = parser.parse_args()
     hand = tacdex.load_hand()
     n = args.frames
     joints, forces = uniform_frames(hand, n, counts=(-60, 200))
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} (other work on the machine skews figures)")
+    print(f"machine: {cpu_features()}; {load_text()} (other work on the machine skews figures)")
+    t_single = single_frame_figures(hand, joints, forces, args.old)
+    if args.single_only:
+        return
 
     hand.featurize(joints[:1000], forces[:1000])  # warm the thread pool
     t_all = best_of(lambda: hand.featurize(joints, forces), args.repeats)
@@ -81,13 +163,18 @@ def main():
     scratch = np.empty(out_bytes // 4, dtype=np.float32)
     t_refill = best_of(lambda: scratch.fill(1.0), args.repeats)
 
+    # Compute alone: into reused buffers small enough to stay in cache (no page faults, no
+    # trips to memory), on the same threads.
+    cached = min(n, 1024)
+    small_out = hand.featurize(joints[:cached], forces[:cached])
+    passes = max(1, n // cached // 4)
+
+    def cached_calls():
+        for _ in range(passes):
+            hand.featurize(joints[:cached], forces[:cached], out=small_out)
+
+    t_compute = best_of(cached_calls, args.repeats) / (passes * cached) * n
     single = 2000
-
-    def single_calls():
-        for i in range(single):
-            hand.featurize(joints[i], forces[i])
-
-    t_single = best_of(single_calls, 3) / single
 
     rows = [
         ("featurize, all outputs (frames/s)", n / t_all),
@@ -96,6 +183,7 @@ def main():
         ("featurize, all outputs into reused buffers (frames/s)", n / t_reuse),
         ("numpy writing the same bytes, fresh array (frames/s)", n / t_fill),
         ("numpy writing the same bytes, reused array (frames/s)", n / t_refill),
+        (f"featurize compute alone, {cached} frames in cache (frames/s)", n / t_compute),
     ]
     print(f"\nbatch of {n:,} frames, {out_bytes / n / 1024:.1f} KiB of outputs per frame")
     for name, value in rows:
@@ -105,6 +193,12 @@ def main():
     # bytes is all the work left)
     print(f"\nfeaturize time / memory floor (numpy writing the same bytes, same run): "
           f"{t_all / t_fill:.2f}x into fresh outputs, {t_reuse / t_refill:.2f}x into reused ones")
+    # The bound: the slower of computing the features (in cache) and writing their bytes into
+    # fresh memory; the batch cannot beat it.
+    bound, t_bound = ("compute", t_compute) if t_compute > t_fill else ("memory", t_fill)
+    print(f"what bounds the batch: {bound} ({n / t_bound:,.0f} frames/s: compute alone {n / t_compute:,.0f}, "
+          f"numpy's fresh writes {n / t_fill:,.0f}); the batch runs at {n / t_all:,.0f} frames/s, "
+          f"{t_all / t_bound:.2f}x the bound (target <= 1.25x) ({load_text()})")
 
     try:
         import pinocchio as pin
@@ -143,7 +237,7 @@ def main():
     print(f"  featurize per frame / pinocchio FK-only per frame: {per_frame / t_pin:8.3f}   (target <= 1.0)")
     print(f"  tacdex_core FK per frame / pinocchio FK per frame:  {t_ours_fk / t_pin:8.3f}")
     print(f"  featurize throughput / the stand-in preprocessing: {t_py / per_frame:8,.0f}x  (target >= 1,600x)")
-    print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 20 us)")
+    print(f"  single-frame call: {t_single * 1e6:.1f} us (target <= 10 us, issue 34)")
     print(f"  all outputs: {n / t_all:,.0f} frames/s fresh, {n / t_reuse:,.0f} frames/s into reused buffers (target >= 500,000)")
 
 

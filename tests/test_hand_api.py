@@ -49,15 +49,36 @@ def test_dtypes_give_identical_features(hand):
     np.testing.assert_array_equal(hand.featurize(joints, strided)["raw9"], reference["raw9"])
 
 
-def test_outputs_are_zero_copy_into_torch(hand):
-    joints, forces = uniform_frames(hand, 2)
+@pytest.mark.parametrize("frames", [2, 200])
+def test_outputs_are_zero_copy_into_torch(hand, frames):
+    # Small outputs are numpy's own arrays, written in place; large ones views on the
+    # Rust-owned buffer. Neither is copied on the way out.
+    joints, forces = uniform_frames(hand, frames)
     out = hand.featurize(joints, forces)
     canonical = out["canonical"]
-    assert canonical.dtype == np.float32 and canonical.flags["C_CONTIGUOUS"]
-    assert canonical.base is not None  # a view on the Rust-owned buffer, not a copy
+    assert canonical.dtype == np.float32 and canonical.flags["C_CONTIGUOUS"] and canonical.flags["WRITEABLE"]
+    assert (canonical.base is None) == (frames == 2), canonical.base
     tensor = torch.from_numpy(canonical)
     tensor[0, 0, 0] = 123.0
     assert canonical[0, 0, 0] == 123.0
+
+
+@pytest.mark.parametrize("options", [{}, {"rotation": "rot6d", "pose": "taxel"}, {"keys": ["raw9", "net_torque"]}])
+def test_small_and_large_outputs_agree(hand, options):
+    # Up to 256 KiB of outputs (about 75 frames) featurize writes numpy arrays in place,
+    # beyond that it hands Rust buffers over: the same features either way.
+    joints, forces = uniform_frames(hand, 300, counts=(-60, 200))
+    large = hand.featurize(joints, forces, **options)
+    assert large["net_force" if "keys" not in options else "raw9"].base is not None  # the Rust path
+    for k in [0, 7, 299]:
+        single = hand.featurize(joints[k], forces[k], **options)
+        assert single.keys() == large.keys()
+        for key, value in single.items():
+            assert value.base is None, key  # the numpy path
+            np.testing.assert_array_equal(value, large[key][k], err_msg=key)
+    few = hand.featurize(joints[10:14], forces[10:14], **options)
+    for key, value in few.items():
+        np.testing.assert_array_equal(value, large[key][10:14], err_msg=key)
 
 
 def test_keys_subset_and_options(hand):

@@ -9,6 +9,7 @@ import pytest
 
 import tacdex
 import tacdex_core
+from tacdex.pretrain.synthetic import uniform_frames
 
 
 def _available_bytes() -> int:
@@ -27,7 +28,7 @@ def hand():
 
 
 def test_featurize_of_ten_million_frames_is_a_memory_error(hand):
-    # ~3.4 kB of float32 outputs a frame
+    # ~13.6 kB of float32 outputs a frame
     n = _frames_beyond_memory(3000)
     joints = np.broadcast_to(np.zeros((1, hand.num_joints)), (n, hand.num_joints))
     raw = np.broadcast_to(np.zeros((1, hand.num_taxels, 3), np.int16), (n, hand.num_taxels, 3))
@@ -36,6 +37,38 @@ def test_featurize_of_ten_million_frames_is_a_memory_error(hand):
     # The interpreter is still fine, and so is a normal call.
     f = hand.featurize(np.zeros((2, hand.num_joints)), np.zeros((2, hand.num_taxels, 3), np.int16))
     assert f["canonical"].shape[0] == 2
+
+
+def test_small_featurize_calls_do_not_ask_the_kernel(hand):
+    # Reading /proc/meminfo costs about 10 us, more than a whole one-frame call (issue 34):
+    # only requests above 64 MiB ask, and a call asks at most once for all its outputs.
+    joints, raw = uniform_frames(hand, 1000)
+    before = tacdex_core._memory_queries()
+    for k in range(50):
+        hand.featurize(joints[k], raw[k])
+        hand.featurize(joints[k], raw[k], keys=["canonical"])
+    hand.featurize(joints, raw)  # 13.6 MB of outputs: still small
+    hand.featurize(joints, raw.astype(np.float64), rotation="rot6d", pose="taxel")
+    hand.featurize(joints, raw, out=hand.featurize(joints, raw))
+    assert tacdex_core._memory_queries() == before
+
+
+def test_large_featurize_calls_ask_the_kernel_once(hand):
+    n = 6_000  # 82 MB of outputs (13.6 kB a frame), above the 64 MiB threshold
+    joints, raw = uniform_frames(hand, n)
+    before = tacdex_core._memory_queries()
+    out = hand.featurize(joints, raw)
+    assert out["canonical"].shape[0] == n
+    assert tacdex_core._memory_queries() == before + 1
+    del out
+    # A request beyond the memory there is: MemoryError naming it, after one query.
+    n = _frames_beyond_memory(3000)
+    joints = np.broadcast_to(np.zeros((1, hand.num_joints)), (n, hand.num_joints))
+    raw = np.broadcast_to(np.zeros((1, hand.num_taxels, 3), np.int16), (n, hand.num_taxels, 3))
+    before = tacdex_core._memory_queries()
+    with pytest.raises(MemoryError, match=rf"featurize of {n} frames.*bytes"):
+        hand.featurize(joints, raw, keys=["net_force", "canonical"])
+    assert tacdex_core._memory_queries() == before + 1
 
 
 def test_edge_index_of_a_huge_batch_is_a_memory_error(hand):

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
+__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "_memory_queries", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
 
 FEATURE_KEYS: list[str]
 """Every key `Hand.featurize` can return, in the order it computes them."""
@@ -267,6 +267,10 @@ class Recorder:
         """Finish the file; returns {files, messages, per_topic, first_ns, last_ns}."""
     def __enter__(self) -> Recorder: ...
     def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
+
+def _memory_queries() -> int:
+    """How many times this process has read the kernel's memory figure (/proc/meminfo) for
+    the MemoryError checks; only requests above 64 MiB read it. For tests."""
 
 def gen3_read_request(address: int, taxels: int) -> bytes:
     """GEN3 distributed-force read request (with LRC) for module `address`."""

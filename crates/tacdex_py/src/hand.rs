@@ -13,6 +13,10 @@ use crate::arrays::{array_layout, f64_input, to_numpy, Forces};
 use crate::errors::{ensure_memory, to_py, value_error};
 use crate::with_forces;
 
+/// `featurize` outputs up to this size are numpy's own arrays, written in place; larger ones
+/// are Rust buffers (huge pages, page faults spread over the worker threads) handed over.
+const NUMPY_OUTPUT_BYTES: u64 = 256 << 10;
+
 #[pyclass(name = "Hand", module = "tacdex_core", frozen)]
 pub struct PyHand {
     inner: Arc<Hand>,
@@ -40,7 +44,8 @@ impl PyHand {
     }
 
     /// MemoryError, before any input is copied, when the copies and outputs of a
-    /// `featurize` call cannot fit (shapes are checked properly later).
+    /// `featurize` call cannot fit (shapes are checked properly later). Returns whether
+    /// it checked (raw_force a numpy array), so that the outputs need no second check.
     fn check_featurize_memory(
         &self,
         joints: &Bound<'_, PyAny>,
@@ -48,8 +53,8 @@ impl PyHand {
         options: &FeatureOptions,
         set: FeatureSet,
         outputs: bool,
-    ) -> PyResult<()> {
-        let Some((fs, f_contiguous)) = array_layout(raw_force) else { return Ok(()) };
+    ) -> PyResult<bool> {
+        let Some((fs, f_contiguous)) = array_layout(raw_force) else { return Ok(false) };
         let frames = if fs.len() == 3 { fs[0] } else { 1 };
         let hand = &self.inner;
         let per_frame_out: usize = if outputs {
@@ -63,7 +68,8 @@ impl PyHand {
         let bytes = [(joint_copy, 8), (force_copy, 8), (frames.saturating_mul(per_frame_out), 4)]
             .iter()
             .try_fold(0u64, |acc, &(n, size)| acc.checked_add((n as u64).checked_mul(size)?));
-        ensure_memory(&format!("featurize of {frames} frames"), bytes)
+        ensure_memory(&format!("featurize of {frames} frames"), bytes)?;
+        Ok(true)
     }
 
     fn shaped(&self, batch: &Batch, per_frame: &[usize]) -> Vec<usize> {
@@ -312,7 +318,7 @@ impl PyHand {
             Some(keys) => FeatureSet::from_keys(keys.iter().map(String::as_str)).map_err(to_py)?,
             None => FeatureSet::default(),
         };
-        self.check_featurize_memory(joints, raw_force, &options, set, out.is_none())?;
+        let checked = self.check_featurize_memory(joints, raw_force, &options, set, out.is_none())?;
         let joints = f64_input(joints, "joints")?;
         let forces = Forces::extract(raw_force)?;
         let batch = self.force_batch(&forces.shape())?;
@@ -388,11 +394,42 @@ impl PyHand {
             .map_err(to_py)?;
             return Ok(out);
         }
-        let features = with_forces!(py, forces, |slice| hand.featurize(
-            FrameBatch::new(&joints.data, slice, frames).with_base_rotation(rotation_ref),
-            &options,
-            set
-        ))
+        // Small outputs (one frame at control rate) go straight into numpy's own arrays: a
+        // Rust buffer handed to numpy costs an extra owner object and more per array.
+        if hand.output_bytes(frames, &options, set).is_some_and(|b| b <= NUMPY_OUTPUT_BYTES) {
+            let mut arrays = Vec::with_capacity(8);
+            for k in (0..8).filter(|&k| set.0[k]) {
+                let dims = numpy::ndarray::IxDyn(&self.shaped(&batch, &shapes[k]));
+                arrays.push((k, numpy::PyArrayDyn::<f32>::zeros(py, dims, false)));
+            }
+            let mut buffers: [&mut [f32]; 8] = Default::default();
+            for (k, array) in &arrays {
+                // SAFETY: each array was just made here, C-contiguous, and nothing else
+                // holds it (none is returned or stored yet) while the slices are written.
+                buffers[*k] = unsafe { array.as_slice_mut() }.map_err(|_| value_error("internal: non-contiguous output"))?;
+            }
+            with_forces!(py, forces, |slice| hand.featurize_into(
+                FrameBatch::new(&joints.data, slice, frames).with_base_rotation(rotation_ref),
+                &options,
+                buffers
+            ))
+            .map_err(to_py)?;
+            let out = PyDict::new(py);
+            for (k, array) in arrays {
+                out.set_item(FEATURE_KEYS[k], array)?;
+            }
+            return Ok(out);
+        }
+        // Checked already (outputs and input copies together): not asked again, so a call
+        // reads the kernel's memory figure at most once, and only for a large one.
+        let features = with_forces!(py, forces, |slice| {
+            let batch = FrameBatch::new(&joints.data, slice, frames).with_base_rotation(rotation_ref);
+            if checked {
+                hand.featurize_prechecked(batch, &options, set)
+            } else {
+                hand.featurize(batch, &options, set)
+            }
+        })
         .map_err(to_py)?;
         let out = PyDict::new(py);
         for (k, ((key, data), shape)) in FEATURE_KEYS.iter().zip(features.into_arrays()).zip(&shapes).enumerate() {

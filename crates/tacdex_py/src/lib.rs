@@ -8,6 +8,13 @@ mod errors;
 mod hand;
 mod robot;
 
+/// How many times this process has read the kernel's memory figure (/proc/meminfo) for the
+/// MemoryError checks: only requests above 64 MiB read it. For tests.
+#[pyfunction]
+fn _memory_queries() -> u64 {
+    tactile_core::alloc::memory_queries()
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -15,6 +22,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<robot::PyRobot>()?;
     m.add_class::<hand::PyHand>()?;
     m.add("FEATURE_KEYS", tactile_core::FEATURE_KEYS.to_vec())?;
+    m.add_function(wrap_pyfunction!(_memory_queries, m)?)?;
     // [driver-register] paxini_driver bindings are registered here.
     driver::register(m)?;
     Ok(())

@@ -213,6 +213,14 @@ impl Hand {
         [s * 16, t * 3, t * options.canonical_dim(), t * options.raw_dim(), t * 3, 3, s * 3, 3]
     }
 
+    /// Bytes of the `keys` outputs of `frames` frames (`None`: more than 64 bits count).
+    pub fn output_bytes(&self, frames: usize, options: &FeatureOptions, keys: FeatureSet) -> Option<u64> {
+        let widths = self.feature_widths(options);
+        (0..8)
+            .filter(|&k| keys.0[k])
+            .try_fold(0u64, |acc, k| acc.checked_add(crate::alloc::bytes_of(&[frames, widths[k]], 4)?))
+    }
+
     /// Features of a batch, in newly allocated arrays (only the `keys` wanted).
     pub fn featurize<F: ForceSample>(
         &self,
@@ -220,14 +228,33 @@ impl Hand {
         options: &FeatureOptions,
         keys: FeatureSet,
     ) -> Result<Features> {
+        // All outputs are checked together: the first one alone may fit when all do not.
+        let frames = batch.frames;
+        crate::alloc::ensure(&format!("featurize of {frames} frames (outputs)"), self.output_bytes(frames, options, keys))?;
+        self.featurize_prechecked(batch, options, keys)
+    }
+
+    /// `featurize` for a caller that has already passed at least
+    /// [`output_bytes`](Self::output_bytes) to [`crate::alloc::ensure`] (the Python
+    /// bindings check the outputs together with their input copies): the memory is not
+    /// checked again, so a call asks the kernel at most once. A failed allocation is still
+    /// an error, and a size that overflows is refused.
+    pub fn featurize_prechecked<F: ForceSample>(
+        &self,
+        batch: FrameBatch<'_, F>,
+        options: &FeatureOptions,
+        keys: FeatureSet,
+    ) -> Result<Features> {
         let frames = batch.frames;
         let widths = self.feature_widths(options);
-        // All outputs are checked together: the first one alone may fit when all do not.
-        let total = (0..8).filter(|&k| keys.0[k]).try_fold(0u64, |acc, k| acc.checked_add(crate::alloc::bytes_of(&[frames, widths[k]], 4)?));
-        crate::alloc::ensure(&format!("featurize of {frames} frames (outputs)"), total)?;
         let mut buffers: [Vec<f32>; 8] = Default::default();
         for k in (0..8).filter(|&k| keys.0[k]) {
-            buffers[k] = output_buffer(&FEATURE_KEYS[k], frames * widths[k])?;
+            let len = frames.checked_mul(widths[k]).ok_or_else(|| TactileError::OutOfMemory {
+                what: format!("featurize output '{}' of {frames} frames", FEATURE_KEYS[k]),
+                bytes: None,
+                available: None,
+            })?;
+            buffers[k] = output_buffer(FEATURE_KEYS[k], len)?;
         }
         self.featurize_into(batch, options, buffers.each_mut().map(|b| b.as_mut_slice()))?;
         let [sensor_pose, taxel_xyz, canonical, raw9, flat_force, net_force, sensor_net_force, net_torque] = buffers;
@@ -489,8 +516,9 @@ impl Hand {
 /// A zeroed output buffer. Large ones are fresh mmap'd zero pages; asking for huge pages
 /// before the first touch turns thousands of page faults (each also zeroing 4 KiB, and
 /// serialising the worker threads on the page-table lock) into a few.
+/// The caller has checked the memory for all outputs together (`alloc::ensure`).
 fn output_buffer(key: &str, len: usize) -> Result<Vec<f32>> {
-    let buffer = crate::alloc::zeroed::<f32>(&format!("featurize output '{key}'"), len)?;
+    let buffer = crate::alloc::zeroed_prechecked::<f32>(&format!("featurize output '{key}'"), len)?;
     #[cfg(target_os = "linux")]
     {
         const HUGE: usize = 2 << 20;
