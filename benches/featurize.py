@@ -199,6 +199,10 @@ def main():
     print(f"what bounds the batch: {bound} ({n / t_bound:,.0f} frames/s: compute alone {n / t_compute:,.0f}, "
           f"numpy's fresh writes {n / t_fill:,.0f}); the batch runs at {n / t_all:,.0f} frames/s, "
           f"{t_all / t_bound:.2f}x the bound (target <= 1.25x) ({load_text()})")
+    # When every core is busy computing, the page faults and writes of fresh outputs cannot
+    # overlap the compute: they add. This is the rate if they simply add.
+    print(f"  compute and numpy's fresh writes added (no overlap): {n / (t_compute + t_fill):,.0f} frames/s "
+          f"(the batch runs at {(t_compute + t_fill) / t_all:.2f}x that rate)")
 
     try:
         import pinocchio as pin
