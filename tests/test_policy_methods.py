@@ -109,6 +109,28 @@ def test_frozen_encoder_trains_its_head_on_cached_features(buf, gat_ckpt, tmp_pa
     torch.testing.assert_close(cached, live, rtol=2e-2, atol=2e-3 * float(live.abs().max()))
 
 
+def test_data_feature_norm_standardises_the_frozen_features_alike_in_training_and_rollouts(buf, gat_ckpt, tmp_path):
+    """tactile.feature_norm=data: the frozen GAT's output is standardised by the training
+    frames' statistics, stored in the weights, and a saved policy applies the same at act time."""
+    from tacdex.policy import Policy
+    from tacdex.policy.train import column_mean_std, frozen_tactile_features
+
+    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
+                                        "tactile.feature_norm=data"], pretrained=str(gat_ckpt[0]))
+    r = train(cfg, buf, tmp_path, progress=False)
+    obs_enc = r["model"].obs_encoder
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    cache = frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays, torch.device("cpu"))
+    mean, std = column_mean_std(cache)
+    torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean))
+    torch.testing.assert_close(obs_enc.frozen_std, torch.from_numpy(std))
+    assert float(obs_enc.frozen_std.min()) > 0 and not torch.all(obs_enc.frozen_mean == 0)
+    policy = Policy.load(tmp_path / "policy")
+    torch.testing.assert_close(policy.model.obs_encoder.frozen_mean, obs_enc.frozen_mean)
+    with pytest.raises(ValueError, match="needs tactile.freeze=true"):
+        method_config("ours", TINY + ["tactile.feature_norm=data"])
+
+
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
     r = train(method_config("hato", TINY + ["train.num_steps=1"]), buf, tmp_path, progress=False)
     enc = r["model"].obs_encoder.tactile

@@ -41,6 +41,11 @@ class TactileEncoder(nn.Module):
         """The rest of the encoder on `frozen_features`' output: (B, F) -> (B, out_dim)."""
         return z
 
+    @property
+    def frozen_dim(self) -> int:
+        """F, the width of `frozen_features`' output."""
+        return int(self.out_dim)
+
     def _check(self, tac: dict) -> None:
         missing = [k for k in self.input_keys if k not in tac]
         if missing:
@@ -141,6 +146,10 @@ class GATTactileEncoder(TactileEncoder):
 
     def frozen_features(self, tac: dict) -> torch.Tensor:
         return self.node_embeddings(tac).flatten(1)
+
+    @property
+    def frozen_dim(self) -> int:
+        return int(self.gat.num_nodes * self.node_dim)
 
     def head(self, z: torch.Tensor) -> torch.Tensor:
         if self.readout == "sensor_mean":

@@ -101,7 +101,7 @@ class VisionConfig:
     dinov2_finetune: bool = False
 
 
-TACTILE_FEATURE_NORMS = ("none", "layer")
+TACTILE_FEATURE_NORMS = ("none", "layer", "data")
 
 
 @dataclass
@@ -115,9 +115,10 @@ class TactileConfig:
     # is not trained; training then computes its output once per frame (train.py)
     freeze: bool = False
     lr: Optional[float] = None  # None: 1e-5 with a pretrained encoder (adaptac-dex), else train.lr
-    # "layer": a LayerNorm on the encoder's output, so that its block of the U-Net's condition
-    # has the scale of the others (a trained projection's outputs had std 0.07 against
-    # proprio's ~0.5: results/ridge); "none": the published policy
+    # "layer": a LayerNorm on the encoder's output; "data" (with `freeze`): the frozen part's
+    # output standardised per feature by the training data's mean and std before the rest of
+    # the encoder (a trained projection's output varied by 0.04 from episode to episode around
+    # a constant, LayerNorm or not: results/ridge); "none": the published policy
     feature_norm: str = "none"
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
@@ -273,6 +274,8 @@ class PolicyConfig:
             raise ValueError(f"train.action_regression must be >= 0 (0: off), got {self.train.action_regression}")
         if self.tactile.feature_norm not in TACTILE_FEATURE_NORMS:
             raise ValueError(f"tactile.feature_norm must be one of {', '.join(TACTILE_FEATURE_NORMS)}, got {self.tactile.feature_norm!r}")
+        if self.tactile.feature_norm == "data" and not self.tactile.freeze:
+            raise ValueError("tactile.feature_norm='data' standardises the frozen part's output: it needs tactile.freeze=true")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

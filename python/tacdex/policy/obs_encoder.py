@@ -108,8 +108,12 @@ class ObsEncoder(nn.Module):
         self.use_proprio = cfg.use_proprio
         self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
-        use_norm = tactile_encoder is not None and cfg.tactile.feature_norm == "layer"
-        self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if use_norm else nn.Identity()
+        norm = cfg.tactile.feature_norm if tactile_encoder is not None else "none"
+        self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if norm == "layer" else nn.Identity()
+        self.standardise_frozen = norm == "data"
+        if self.standardise_frozen:  # filled from the training data (train.py), kept in the weights
+            self.register_buffer("frozen_mean", torch.zeros(tactile_encoder.frozen_dim))
+            self.register_buffer("frozen_std", torch.ones(tactile_encoder.frozen_dim))
         self.privileged_dim = int(cfg.privileged_dim)
         # the components of the net-force input the policy reads (the normaliser keeps all six)
         self.net_force_index = [net_force_input.NAMES.index(c) for c in cfg.tactile.net_force_components]
@@ -150,9 +154,17 @@ class ObsEncoder(nn.Module):
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
             if isinstance(tactile, torch.Tensor):  # frozen_features computed once (training a frozen encoder)
-                z = self.tactile.head(tactile)
+                frozen = tactile.float()
+            elif self.standardise_frozen:
+                frozen = self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
             else:
+                frozen = None
+            if frozen is None:
                 z = self.tactile({k: tactile[k] for k in self.tactile_keys})
+            else:
+                if self.standardise_frozen:
+                    frozen = (frozen - self.frozen_mean) / self.frozen_std
+                z = self.tactile.head(frozen)
             parts.append(self.tactile_norm(z))
         if self.use_proprio:
             parts.append(proprio_n)

@@ -107,6 +107,21 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
     return out
 
 
+def column_mean_std(x: np.ndarray, chunk: int = 8192, floor: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column mean and std of a (N, F) float16 cache, accumulated in float64 by chunks;
+    the std floored at `floor` times its median, so that a feature that never moves (a taxel
+    that is never touched) is not blown up."""
+    s = np.zeros(x.shape[1]); s2 = np.zeros(x.shape[1])
+    for a in range(0, len(x), chunk):
+        b = x[a:a + chunk].astype(np.float64)
+        s += b.sum(0)
+        s2 += (b * b).sum(0)
+    mean = s / len(x)
+    std = np.sqrt(np.maximum(s2 / len(x) - mean * mean, 0.0))
+    std = np.maximum(std, floor * max(float(np.median(std)), 1e-12))
+    return mean.astype(np.float32), std.astype(np.float32)
+
+
 def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames: int = 4096, seed: int = 0) -> None:
     """Encoders with dataset statistics (HATO's `set_normalizer(mean, std)` over flat_force)."""
     enc = model.obs_encoder.tactile
@@ -286,6 +301,10 @@ def train(
     if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
         t0 = time.perf_counter()
         cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device)
+        if model.obs_encoder.standardise_frozen:
+            mean, std = column_mean_std(cache)
+            model.obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
+            model.obs_encoder.frozen_std.copy_(torch.from_numpy(std))
         for d_ in (ds, val_ds):
             if d_ is not None:
                 d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
