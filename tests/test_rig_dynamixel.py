@@ -242,7 +242,8 @@ def test_read_write_cycle_time(bus, leap):
 
 
 # ---- hardware errors: the alert bit, the Hardware Error Status register, a reboot ----------
-def test_a_servo_in_overload_is_named_with_its_cause_and_rebooted(bus, leap):
+def test_a_servo_in_overload_is_named_with_its_cause_and_rebooted(bus, leap, monkeypatch):
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 100)  # the REBOOT's reply window, as below
     leap.read()
     bus.fault(6, p.HW_ERROR_OVERLOAD)  # the servo shuts its torque off, as its Shutdown register says
     assert not bus.servo(6).torque_enabled
@@ -283,8 +284,12 @@ def test_broadcast_ping_and_a_crc_error_reply(bus, monkeypatch):
     port.closePort()
 
 
-def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_path):
+def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_path, monkeypatch):
     from tacdex import cli
+
+    # the SDK's REBOOT waits 2 x its latency timer for the status packet (as in the ping test
+    # above): on a loaded core the emulator thread missed it once (make test beside a training run)
+    monkeypatch.setattr(dynamixel_sdk.port_handler, "LATENCY_TIMER", 100)
 
     rig = tmp_path / "rig.toml"
     rig.write_text(f'hand_description = "leap_paxini"\n[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\n'
