@@ -82,3 +82,30 @@ def test_each_extra_is_self_contained():
     # every extra resolves (no reference to an extra that does not exist)
     for extra in PYPROJECT["optional-dependencies"]:
         assert closure(extra)
+
+
+def test_every_optional_module_names_an_extra_that_installs_it():
+    from tacdex.extras import MODULE_EXTRA
+
+    for module, (dist, extra) in MODULE_EXTRA.items():
+        assert extra in PYPROJECT["optional-dependencies"], (module, extra)
+        assert dist in closure(extra), f"{module}: tacdex[{extra}] does not install {dist}"
+    third_party = set(imported_modules()) - FIRST_PARTY - set(sys.stdlib_module_names) - {"numpy"}
+    assert not third_party - set(MODULE_EXTRA), f"imports without an extra in tacdex.extras: {third_party - set(MODULE_EXTRA)}"
+
+
+def test_a_missing_extra_ends_in_one_line_and_a_bug_keeps_its_traceback(capsys):
+    import pytest
+
+    from tacdex.cli import run_reporting_errors
+
+    def needs(name):
+        def func(args):
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+        return func
+
+    assert run_reporting_errors(needs("mujoco"), None) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == 'tacdex: error: this command needs mujoco, which is not installed: pip install "tacdex[sim]" (or "tacdex[all]")'
+    with pytest.raises(ModuleNotFoundError):
+        run_reporting_errors(needs("tacdex.no_such_module"), None)

@@ -9,6 +9,7 @@ import os
 import sys
 
 from .errors import TacdexError
+from .extras import missing_extra_message
 
 # Modules that contribute subcommands. Every one is part of the package: one that fails to
 # import is a bug, so its ImportError propagates instead of the subcommand vanishing.
@@ -48,6 +49,12 @@ def run_reporting_errors(func, args) -> int:
     """func(args) as an exit status; a user error becomes one line on stderr and status 2."""
     try:
         return int(func(args) or 0)
+    except ModuleNotFoundError as err:
+        line = missing_extra_message(err)
+        if line is None or os.environ.get("TACDEX_TRACEBACK"):
+            raise
+        print(error_line(line), file=sys.stderr)
+        return 2
     except USER_ERRORS as err:
         if os.environ.get("TACDEX_TRACEBACK"):
             raise
