@@ -69,6 +69,17 @@ def test_pretraining_on_bad_inputs(tmp_path, capsys, mcap):
     assert not (out / "last.pt").exists()
 
 
+def test_pretraining_with_a_zero_step_count_is_refused_in_one_line(tmp_path, capsys, mcap):
+    # (it ended in a ZeroDivisionError traceback at the first step: issue 35)
+    d = tmp_path / "play"
+    d.mkdir()
+    (d / "play.mcap").write_bytes(mcap.read_bytes())
+    for method in ("force", "byol"):
+        err = error_of(capsys, "pretrain", "--method", method, "--data", d, "--out", tmp_path / method, "--steps", "2",
+                       "--batch-size", "8", "--threads", "1", "--eval-every", "0", "--no-progress")
+        assert "eval_every must be >= 1 (a step count), got 0" in err, err
+
+
 def test_pretraining_on_a_log_cut_mid_file_never_tracebacks(tmp_path, capsys, mcap):
     """A log cut in the middle may be read up to its last complete chunk (with a warning) or
     refused; either way no traceback, and a refusal names the file."""

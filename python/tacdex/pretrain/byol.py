@@ -154,6 +154,9 @@ def pretrain_byol(cfg: BYOLConfig, cache: PlayCache, out_dir: str | os.PathLike,
                   resume: Optional[bool] = None) -> dict:
     """BYOL pretraining into `out_dir`; `resume` as in `tacdex.runstate` (None: continue a run
     with the same settings if the directory holds one)."""
+    for name in ("eval_every", "log_every"):
+        if getattr(cfg, name) < 1:
+            raise ValueError(f"{name} must be >= 1 (a step count), got {getattr(cfg, name)}")
     from tqdm import tqdm
 
     from .train import plot_curves, save_atomic

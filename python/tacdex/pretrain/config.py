@@ -129,4 +129,7 @@ class PretrainConfig:
             raise ValueError(f"optim.lr_schedule must be 'cosine' or 'constant', got {self.optim.lr_schedule!r}")
         if self.optim.batch_size < 1 or self.optim.steps < 1:
             raise ValueError("optim.batch_size and optim.steps must be >= 1")
+        for name in ("eval_every", "log_every", "save_every"):
+            if getattr(self.run, name) < 1:
+                raise ValueError(f"run.{name} must be >= 1 (a step count), got {getattr(self.run, name)}")
 
