@@ -28,17 +28,7 @@ import argparse
 
 import numpy as np
 
-
-def ridge_accuracy(X: np.ndarray, y: np.ndarray, episode: np.ndarray, lam: float, folds: int = 5) -> float:
-    acc = []
-    for k in range(folds):
-        te = episode % folds == k
-        tr = ~te
-        mu, sd = X[tr].mean(0), X[tr].std(0) + 1e-8
-        Z = np.c_[(X - mu) / sd, np.ones(len(X))]
-        w = np.linalg.solve(Z[tr].T @ Z[tr] + lam * tr.sum() * np.eye(Z.shape[1]), Z[tr].T @ (2.0 * y[tr] - 1))
-        acc.append(np.mean((Z[te] @ w > 0) == y[te]))
-    return float(np.mean(acc))
+from tacdex.experiments.decision_probe import ridge_accuracy
 
 
 def parse_encoder(spec: str) -> tuple[str, str, str]:

@@ -65,31 +65,21 @@ def test_gat_node_embeddings_and_no_cr_uses_raw_positions():
     assert not torch.allclose(ours(tac), no_cr(tac))
 
 
-def test_sensor_mean_readout_averages_each_pads_node_embeddings():
+@pytest.mark.parametrize("readout, pool, other", [("sensor_mean", "mean", "amax"), ("sensor_max", "amax", "mean")])
+def test_pad_readouts_pool_each_pads_node_embeddings(readout, pool, other):
     import tacdex
     hand = tacdex.load_hand()
-    enc = build("ours", readout="sensor_mean", proj_dim=32)
+    enc = build("ours", readout=readout, proj_dim=32)
     tac = fake_tac(2)
     nodes = enc.node_embeddings(tac)
-    pads = torch.stack([nodes[:, s:s + n].mean(1) for s, n in hand.sensor_taxels], dim=1)
+    pads = torch.stack([getattr(nodes[:, s:s + n], pool)(1) for s, n in hand.sensor_taxels], dim=1)
     torch.testing.assert_close(enc(tac), enc.proj(pads.flatten(1)))
     assert enc.proj.in_features == len(hand.sensor_taxels) * enc.node_dim
+    assert not torch.allclose(pads, torch.stack([getattr(nodes[:, s:s + n], other)(1) for s, n in hand.sensor_taxels], dim=1))
     # the frozen-feature split (what training caches) gives the same output
     torch.testing.assert_close(enc.head(enc.frozen_features(tac)), enc(tac))
     with pytest.raises(ValueError, match="readout"):
         build("ours", readout="max")
-
-
-def test_sensor_max_readout_keeps_each_pads_strongest_response():
-    import tacdex
-    hand = tacdex.load_hand()
-    enc = build("ours", readout="sensor_max", proj_dim=32)
-    tac = fake_tac(2)
-    nodes = enc.node_embeddings(tac)
-    pads = torch.stack([nodes[:, s:s + n].amax(1) for s, n in hand.sensor_taxels], dim=1)
-    torch.testing.assert_close(enc(tac), enc.proj(pads.flatten(1)))
-    assert not torch.allclose(pads, torch.stack([nodes[:, s:s + n].mean(1) for s, n in hand.sensor_taxels], dim=1))
-    torch.testing.assert_close(enc.head(enc.frozen_features(tac)), enc(tac))
 
 
 def test_hato_normalizer():

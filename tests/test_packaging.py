@@ -8,16 +8,13 @@ import sys
 import tomllib
 from pathlib import Path
 
+from tacdex.extras import MODULE_EXTRA
+
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]
 FIRST_PARTY = {"tacdex", "tacdex_core"}
 # import name -> distribution name, where they differ or the import is third-party
-DISTRIBUTION = {"PIL": "pillow", "torch_geometric": "torch-geometric", "numpy": "numpy", "torch": "torch",
-                "diffusers": "diffusers", "matplotlib": "matplotlib", "tqdm": "tqdm", "mujoco": "mujoco",
-                "mcap": "mcap", "zarr": "zarr", "pyarrow": "pyarrow", "transformers": "transformers",
-                "rerun": "rerun-sdk", "rerun_cli": "rerun-sdk", "av": "av",
-                "dynamixel_sdk": "dynamixel-sdk", "serial": "pyserial", "dex_retargeting": "dex-retargeting",
-                "onnxruntime": "onnxruntime", "threadpoolctl": "threadpoolctl", "safetensors": "safetensors"}
+DISTRIBUTION = {"numpy": "numpy", **{module: dist for module, (dist, _) in MODULE_EXTRA.items()}}
 BUILD_ONLY = {"maturin"}
 
 
@@ -85,8 +82,6 @@ def test_each_extra_is_self_contained():
 
 
 def test_every_optional_module_names_an_extra_that_installs_it():
-    from tacdex.extras import MODULE_EXTRA
-
     for module, (dist, extra) in MODULE_EXTRA.items():
         assert extra in PYPROJECT["optional-dependencies"], (module, extra)
         assert dist in closure(extra), f"{module}: tacdex[{extra}] does not install {dist}"

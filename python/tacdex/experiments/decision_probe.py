@@ -87,7 +87,7 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
         n = len(nodes)
         inputs = {"node embeddings, flattened": nodes.reshape(n, -1),
                   "node embeddings, each pad's max": np.concatenate([nodes[:, a:a + k].max(1) for a, k in hand.sensor_taxels], 1),
-                  f"node embeddings, {hand.sensor_names[0]} pad": nodes[:, slice(*_span(hand.sensor_taxels[0]))].reshape(n, -1),
+                  f"node embeddings, {hand.sensor_names[0]} pad": nodes[:, hand.sensor_taxels[0][0]:sum(hand.sensor_taxels[0])].reshape(n, -1),
                   "raw counts (flat)": raw[sel].reshape(n, -1)}
         block_std = None
         if policy is not None and policy.featurizer is not None:
@@ -104,10 +104,6 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
                          "by_l2": dict(zip(map(float, l2s), accs)),
                          **({"block_std": block_std} if name == "the policy's tactile block" else {})})
     return rows
-
-
-def _span(start_n: tuple[int, int]) -> tuple[int, int]:
-    return start_n[0], start_n[0] + start_n[1]
 
 
 def teacher_forced(policy, buf, episodes, step: int) -> dict:

@@ -128,7 +128,7 @@ class GATTactileEncoder(TactileEncoder):
             for s, (start, n) in enumerate(hand.sensor_taxels):
                 pool[s, start:start + n] = 1.0 / n
             self.register_buffer("pool", pool, persistent=False)
-            self.sensor_slices = [(start, n) for start, n in hand.sensor_taxels]
+            self.sensor_slices = list(hand.sensor_taxels)
             flat = pool.shape[0] * self.gat.out_dim
         else:
             flat = num_nodes * self.gat.out_dim

@@ -153,18 +153,14 @@ class ObsEncoder(nn.Module):
         if self.tactile is not None:
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
-            if isinstance(tactile, torch.Tensor):  # frozen_features computed once (training a frozen encoder)
-                frozen = tactile.float()
-            elif self.standardise_frozen:
-                frozen = self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
-            else:
-                frozen = None
-            if frozen is None:
-                z = self.tactile({k: tactile[k] for k in self.tactile_keys})
-            else:
+            cached = isinstance(tactile, torch.Tensor)  # frozen_features computed once (training a frozen encoder)
+            if cached or self.standardise_frozen:
+                frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
                 if self.standardise_frozen:
                     frozen = (frozen - self.frozen_mean) / self.frozen_std
                 z = self.tactile.head(frozen)
+            else:
+                z = self.tactile({k: tactile[k] for k in self.tactile_keys})
             parts.append(self.tactile_norm(z))
         if self.use_proprio:
             parts.append(proprio_n)
