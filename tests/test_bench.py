@@ -2,6 +2,7 @@
 written, a second run resumes without redoing anything, and bad settings are refused."""
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import pytest
@@ -108,11 +109,29 @@ def test_export_copies_the_report_not_the_checkpoints(tiny_run, tmp_path):
     (["--seeds", "5:5"], "must be 'A:B' with B > A"),
     (["--set", "eval_seed=3"], "may overlap the demonstration seeds"),
     (["--set", "demos_by_task={'juggle': 3}"], "demos_by_task: 'juggle'"),
+    # a policy setting inside a tuple is read before any stage runs, not when its job starts
+    (["--set", "tactile_overrides=('tactile.net_force_fames=8',)"],
+     "tactile_overrides: unknown config key 'tactile.net_force_fames'; valid keys in tactile:"),
+    (["--set", "task_overrides={'flip': ('clok_steps=-1',)}"], "task_overrides['flip']: unknown config key 'clok_steps'"),
+    (["--methods", "dp", "--ablations", "", "--set", "generalisation_methods=()", "--set", "tactile_overrides=('tactile.net_force_fames=8',)"],
+     "unknown config key 'tactile.net_force_fames'"),  # even where no method reads it
+    (["--set", "tactile_overrides=('tactile.net_force_frames=-1',)"],
+     "the policy settings of flip/ours: tactile.net_force_frames must be >= 0"),  # each job's whole config is validated
 ])
 def test_bad_settings_name_the_problem(tmp_path, capsys, args, message):
     assert cli(["bench", "--scale", "tiny", "--out", str(tmp_path / "x")] + args) == 2
     assert message in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
+
+
+def test_a_misspelt_key_inside_a_scale_is_refused(monkeypatch):
+    from tacdex.bench import config
+
+    for scale in config.SCALES:  # every shipped scale's policy settings read as PolicyConfig keys
+        make_config(scale)
+    monkeypatch.setitem(config.SCALES, "small", dataclasses.replace(config.SCALES["small"], task_overrides={"sort": ("clok_steps=-1",)}))
+    with pytest.raises(ValueError, match=r"task_overrides\['sort'\]: unknown config key 'clok_steps'"):
+        make_config("small")
 
 
 def test_print_config_resolves_overrides(capsys):

@@ -137,13 +137,46 @@ class BenchConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
         for t, over in self.task_overrides.items():
-            if t not in self.tasks + self.generalisation_tasks or isinstance(over, str):
+            if t not in self.tasks + self.generalisation_tasks or not isinstance(over, (tuple, list)):
                 raise ValueError(f"task_overrides: {t!r}: {over!r} (needs one of the tasks and a tuple of policy settings)")
         for t, n in self.demos_by_task.items():
             if t not in self.tasks + self.generalisation_tasks or int(n) < 1:
                 raise ValueError(f"demos_by_task: {t!r}: {n} (needs one of the tasks and at least 1 demonstration)")
         if self.eval_seed < self.seed + 10 * max([self.demos, *self.demos_by_task.values()]):
             raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
+        self._check_policy_settings()
+
+    def _check_policy_settings(self) -> None:
+        """Read every policy setting this config holds now rather than when the job that uses
+        it starts, which may be an hour into the run: each tuple on its own against
+        PolicyConfig's keys and types (so a misspelt key is refused even where no job reads
+        it), then each training job's whole list as `policy_settings` gives it, validated."""
+        from tacdex.policy import PolicyConfig, method_config
+
+        held = {"policy_overrides": self.policy_overrides, "tactile_overrides": self.tactile_overrides,
+                **{f"task_overrides[{t!r}]": over for t, over in self.task_overrides.items()}}
+        for name, items in held.items():
+            try:
+                apply_overrides(PolicyConfig(), items)
+            except ValueError as err:
+                raise ValueError(f"{name}: {err}") from err
+        for task in self.tasks:
+            for method in self.trained_methods():
+                try:
+                    method_config(method, self.policy_settings(task, method, self.train_seeds[0]))
+                except ValueError as err:
+                    raise ValueError(f"the policy settings of {task}/{method}: {err}") from err
+
+    def policy_settings(self, task: str, method: str, train_seed: int) -> list[str]:
+        """The overrides of the policy that `method` trains on `task`, in the order they
+        apply: the scale's, the run's size and seed, the tactile methods' and the task's."""
+        from tacdex.policy import METHODS
+
+        settings = list(self.policy_overrides) + [f"train.num_steps={self.train_steps}", f"train.batch_size={self.train_batch}",
+                                                  f"train.threads={self.threads}", f"train.seed={train_seed}"]
+        if METHODS[method][0] is not None:  # a tactile method
+            settings += list(self.tactile_overrides)
+        return settings + list(self.task_overrides.get(task, ()))
 
     def demos_of(self, task: str) -> int:
         return int(self.demos_by_task.get(task, self.demos))

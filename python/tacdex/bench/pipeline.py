@@ -227,19 +227,14 @@ class Bench:
         data = self.demos_path(task)
 
         def make() -> dict:
-            from tacdex.policy import METHODS, method_config
+            from tacdex.policy import method_config
             from tacdex.policy.train import train
 
             c = self.cfg
             p = PRETRAINING.get(method)
             name = pretraining_name(p) if p is not None else None
             ckpt = self.pretrained_path(name) if name in c.pretrainings() else None
-            overrides = list(c.policy_overrides) + [f"train.num_steps={c.train_steps}", f"train.batch_size={c.train_batch}",
-                                                    f"train.threads={c.threads}", f"train.seed={train_seed}"]
-            if METHODS[method][0] is not None:  # a tactile method
-                overrides += list(c.tactile_overrides)
-            overrides += list(c.task_overrides.get(task, ()))
-            cfg = method_config(method, overrides, pretrained=str(ckpt) if ckpt is not None else None)
+            cfg = method_config(method, c.policy_settings(task, method, train_seed), pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
             return {"steps": summary["step"], "train_time_s": round(summary["train_time_s"], 1),
