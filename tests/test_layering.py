@@ -7,6 +7,7 @@ may use anything; no library module may import them.
 from __future__ import annotations
 
 import ast
+import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "tacdex"
@@ -105,3 +106,34 @@ def test_the_checker_sees_a_violation(tmp_path):
     found = violations_of(probe, "sim.probe")
     assert len(found) == 3 and "tacdex.policy" in found[0] and "tacdex.bench.rollout" in found[1]
     assert "the command tacdex.cli" in found[2]
+
+
+def documented_layers(text: str) -> tuple[list[set[str]], set[str]]:
+    """The layer table of docs/architecture.md: the modules (in backticks) of each numbered
+    row, bottom to top, and those of its `commands` row."""
+    layers, commands = [], set()
+    for line in text.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) < 2:
+            continue
+        names = set(re.findall(r"`([\w.]+)`", cells[1]))
+        if cells[0].isdigit():
+            assert int(cells[0]) == len(layers), f"docs/architecture.md: layer {cells[0]} is out of order"
+            layers.append(names)
+        elif cells[0] == "commands":
+            commands = names
+    return layers, commands
+
+
+def test_the_architecture_page_lists_the_layers():
+    # the page is the map a newcomer reads; LAYERS is what the checker enforces: they must agree
+    doc = PACKAGE.parents[1] / "docs" / "architecture.md"
+    layers, commands = documented_layers(doc.read_text())
+    assert layers == LAYERS, f"{doc}'s layer table differs from LAYERS in tests/test_layering.py"
+    assert commands == COMMANDS, f"{doc}'s commands row differs from COMMANDS in tests/test_layering.py"
+
+
+def test_the_page_check_sees_a_difference():
+    table = "| 0 | `tacdex`, `errors` | x |\n| 1 | `runstate` | x |\n| commands | `cli` (and any `cli`) | x |\n"
+    assert documented_layers(table) == ([{"tacdex", "errors"}, {"runstate"}], {"cli"})
+    assert documented_layers(table.replace("`runstate`", "`runstate`, `io`"))[0] != LAYERS[:2]
