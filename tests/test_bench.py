@@ -134,6 +134,15 @@ def test_a_misspelt_key_inside_a_scale_is_refused(monkeypatch):
         make_config("small")
 
 
+def test_a_scales_settings_for_a_task_the_run_does_not_have_are_kept_and_a_misspelt_task_is_refused():
+    # the small scale carries sort's clock; a run of open_box alone (results/small-open_box) must still start
+    cfg = make_config("small", sets=["tasks=('open_box',)", "generalisation_tasks=()"])
+    assert cfg.tasks == ("open_box",) or list(cfg.tasks) == ["open_box"]
+    for key in ("task_overrides={'sortt': ('clock_steps=-1',)}", "demos_by_task={'sortt': 3}"):
+        with pytest.raises(ValueError, match="'sortt'.*needs a task name"):
+            make_config("small", sets=[key])
+
+
 def test_print_config_resolves_overrides(capsys):
     assert cli(["bench", "--scale", "small", "--out", "unused", "--tasks", "sort", "--set", "train_steps=7", "--print-config"]) == 0
     cfg = json.loads(capsys.readouterr().out)

@@ -136,12 +136,14 @@ class BenchConfig:
         for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        # an entry for a task this run does not have is kept (a scale's sort settings on an
+        # open_box run), one for a task that does not exist is refused (a misspelling)
         for t, over in self.task_overrides.items():
-            if t not in self.tasks + self.generalisation_tasks or not isinstance(over, (tuple, list)):
-                raise ValueError(f"task_overrides: {t!r}: {over!r} (needs one of the tasks and a tuple of policy settings)")
+            if t not in TASK_NAMES or not isinstance(over, (tuple, list)):
+                raise ValueError(f"task_overrides: {t!r}: {over!r} (needs a task name and a tuple of policy settings)")
         for t, n in self.demos_by_task.items():
-            if t not in self.tasks + self.generalisation_tasks or int(n) < 1:
-                raise ValueError(f"demos_by_task: {t!r}: {n} (needs one of the tasks and at least 1 demonstration)")
+            if t not in TASK_NAMES or int(n) < 1:
+                raise ValueError(f"demos_by_task: {t!r}: {n} (needs a task name and at least 1 demonstration)")
         if self.eval_seed < self.seed + 10 * max([self.demos, *self.demos_by_task.values()]):
             raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
         self._check_policy_settings()
