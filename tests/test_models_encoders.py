@@ -33,7 +33,7 @@ def build(name, **kw):
 
 @pytest.mark.parametrize("name,out_dim,keys", [
     ("ours", 512, ("canonical",)), ("gnn", 512, ("raw9",)), ("no_cr", 512, ("canonical", "taxel_xyz")),
-    ("hato", 64, ("flat_force",)), ("tdex", 128, ("tactile_image",)),
+    ("hato", 64, ("flat_force",)), ("tdex", 128, ("tactile_image",)), ("moments", 512, ("canonical", "taxel_xyz")),
 ])
 def test_shapes_keys_and_gradients(name, out_dim, keys):
     enc = build(name)
@@ -49,7 +49,7 @@ def test_shapes_keys_and_gradients(name, out_dim, keys):
 
 
 def test_names_are_exactly_the_contract():
-    assert set(ENCODER_NAMES) == {"ours", "gnn", "hato", "tdex", "no_cr"}
+    assert set(ENCODER_NAMES) == {"ours", "gnn", "hato", "tdex", "no_cr", "moments"}
     with pytest.raises(ValueError, match="choose from"):
         build_tactile_encoder("resnet")
 
@@ -106,3 +106,42 @@ def test_load_pretrained_from_official_layout_and_feature_check(tmp_path):
     with pytest.raises(ValueError, match="does not fit"):
         torch.save({"encoder": build("gnn").gat.state_dict()}, tmp_path / "gnn.pt")
         load_pretrained(build("ours"), tmp_path / "gnn.pt")
+
+
+def test_contact_moments_read_a_pads_shape_apart_from_how_hard_it_is_pressed():
+    """A line of pressure along x and one along z on the same pad: their second moments tell
+    them apart, the centre is where the pressure is, and pressing twice as hard changes only the
+    log total."""
+    from tacdex.models.encoders import MOMENT_FEATURES, contact_moments
+
+    xs = torch.tensor([-1.0, 0.0, 1.0])
+    grid = torch.stack(torch.meshgrid(xs, xs, indexing="ij"), -1).reshape(9, 2)  # (x, z) on a 3x3 pad
+    xyz = torch.stack([grid[:, 0], torch.zeros(9), grid[:, 1]], -1).unsqueeze(0)  # (1, 9, 3)
+    along_x = (grid[:, 1] == 0).float().unsqueeze(0)  # the middle row
+    along_z = (grid[:, 0] == 1).float().unsqueeze(0)  # the right column
+    size = torch.ones(1)
+    mx, mz = contact_moments(along_x, xyz, [(0, 9)], size)[0], contact_moments(along_z, xyz, [(0, 9)], size)[0]
+    assert mx.shape == (MOMENT_FEATURES,)
+    # layout: centre (x, y, z), upper triangle (xx, xy, xz, yy, yz, zz), log total
+    xx, zz = 3, 8
+    assert mx[xx] > 0.5 and mx[zz] < 1e-6 and mz[zz] > 0.5 and mz[xx] < 1e-6
+    torch.testing.assert_close(mz[:3], torch.tensor([1.0, 0.0, 0.0]), atol=1e-5, rtol=0)
+    hard = contact_moments(2 * along_x, xyz, [(0, 9)], size)[0]
+    torch.testing.assert_close(hard[:-1], mx[:-1], atol=1e-5, rtol=0)
+    assert hard[-1] > mx[-1] + 0.6
+
+
+def test_the_contact_moments_readout_reads_positions_and_splits_like_the_others():
+    import tacdex
+    hand = tacdex.load_hand()
+    enc = build("ours", readout="contact_moments", proj_dim=32)
+    assert enc.input_keys == ("canonical", "taxel_xyz")
+    tac = fake_tac(2)
+    assert enc.frozen_features(tac).shape == (2, enc.frozen_dim)
+    torch.testing.assert_close(enc.head(enc.frozen_features(tac)), enc(tac))
+    # the moments move with the taxel positions, the embeddings do not
+    moved = dict(tac, taxel_xyz=tac["taxel_xyz"] * torch.linspace(0.5, 1.5, 120).view(1, 120, 1))
+    assert not torch.allclose(enc(moved), enc(tac))
+    with pytest.raises(KeyError, match="taxel_xyz"):
+        enc({k: v for k, v in tac.items() if k != "taxel_xyz"})
+    assert enc.proj.in_features == len(hand.sensor_taxels) * (enc.node_dim + 10)

@@ -23,9 +23,10 @@ ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # 
 #: actions, open loop), a policy on proprioception only, and one given the privileged state;
 #: rows with a hand-computed touch input, run when asked for: `proprio-load` (proprio + the
 #: vertical load: what that one scalar does on sort), `proprio-sums` (proprio + every summed
-#: touch quantity: near chance on a task decided by where the touch is, ridge)
+#: touch quantity: near chance on a task decided by where the touch is, ridge), `dp-moments`
+#: (DP + each pad's contact moments: what the shape of the contact alone does, without an encoder)
 BASELINES = ("replay", "dp-proprio", "privileged")
-OPTIONAL_BASELINES = ("proprio-load", "proprio-sums")
+OPTIONAL_BASELINES = ("proprio-load", "proprio-sums", "dp-moments")
 #: ours with the vertical load beside its encoder: a labelled row beside Table I, not in it
 LOAD_METHODS = ("ours-load",)
 

@@ -49,7 +49,7 @@ def _done(d: Path) -> Optional[dict]:
 
 
 #: rough seconds per policy step on one thread of this project's CPU, for ordering jobs only
-_STEP_S = {"dp-proprio": 0.15, "privileged": 0.15, "proprio-sums": 0.15, "proprio-load": 0.15, "dp": 0.3, "hato": 0.35, "tdex": 0.4}
+_STEP_S = {"dp-proprio": 0.15, "privileged": 0.15, "proprio-sums": 0.15, "proprio-load": 0.15, "dp": 0.3, "dp-moments": 0.3, "hato": 0.35, "tdex": 0.4}
 _GAT_STEP_S = 0.5
 
 

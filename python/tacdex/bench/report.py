@@ -31,6 +31,7 @@ LABELS = {
     "ours-load": "ours + load.z (hand-computed vertical load beside the encoder)",
     "proprio-load": "baseline: proprio + load.z (hand-computed vertical load)",
     "proprio-sums": "baseline: proprio + summed touch (net force, net torque, load.z)",
+    "dp-moments": "DP + contact moments (hand-computed pressure moments of each pad, no encoder)",
 }
 
 

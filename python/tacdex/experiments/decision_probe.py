@@ -4,10 +4,12 @@ A policy that goes to a zone at chance on a touch task may fail at any of three 
 subcommand measures one, on a replay buffer of the task's demonstrations (the label is the first
 entry of the privileged vector: ridge's horizontal ridge, sort's heavy block):
 
-- `features`: a linear read-out (ridge regression, standardised inputs, 5 folds by episode) of the
-  encoder's node embeddings at each step, flattened and per pad, and of a trained policy's
-  tactile block (what its U-Net is given), with that block's scale. Says whether the
-  information survives the encoder and the policy's projection.
+- `features`: two linear read-outs (5 folds by episode) of the encoder's node embeddings at each
+  step, flattened and per pad, of each pad's contact moments, and of a trained policy's tactile
+  block (what its U-Net is given), with that block's scale: a ridge regression (standardised
+  inputs; whether the information is there at all) and the nearest class mean (whether a
+  gradient finds it first). Says whether the information survives the encoder and the
+  policy's projection, and in what form.
 - `teacher-forced`: the policy is fed a demonstration's own observations up to step S and the
   side its chunk planned at S heads to (the sign of its y drift) is compared with the label. On
   training demonstrations this says whether the policy learnt the decision at all, apart from the
@@ -46,6 +48,23 @@ def ridge_accuracy(X: np.ndarray, y: np.ndarray, group: np.ndarray, l2: float, f
     return float(np.mean(acc))
 
 
+def class_means_accuracy(X: np.ndarray, y: np.ndarray, group: np.ndarray, folds: int = 5) -> float:
+    """Held-out accuracy of the nearest-class-mean read-out of standardised X (the direction
+    between the two classes' means, threshold half-way), folds by `group`. It is what a gradient
+    finds first: a label the class means do not separate is read only through the features'
+    covariance, which a policy trained end to end learns slowly, or never before it memorises."""
+    acc = []
+    for k in range(folds):
+        te = group % folds == k
+        tr = ~te
+        if not te.any() or not tr.any() or y[tr].all() or not y[tr].any():
+            continue
+        Z = (X - X[tr].mean(0)) / (X[tr].std(0) + 1e-8)
+        m1, m0 = Z[tr][y[tr]].mean(0), Z[tr][~y[tr]].mean(0)
+        acc.append(float(np.mean((Z[te] @ (m1 - m0) > 0.5 * (m1 + m0) @ (m1 - m0)) == y[te])))
+    return float(np.mean(acc))
+
+
 def _episode_steps(buf) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ends = np.asarray(buf.episode_ends)
     starts = np.r_[0, ends[:-1]]
@@ -68,7 +87,7 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
     joints, raw = np.asarray(buf["joints"], np.float64), np.asarray(buf["raw_force"], np.float64)
     label = np.asarray(buf["privileged"])[:, 0] > 0.5
     torch.manual_seed(0)
-    enc = build_tactile_encoder("ours", **({"pretrained": pretrained} if pretrained else {})).eval()
+    enc = build_tactile_encoder("ours", readout="contact_moments", **({"pretrained": pretrained} if pretrained else {})).eval()
     fz = TactileFeaturizer(enc.input_keys, hand)
     policy = None
     if policy_dir:
@@ -83,9 +102,11 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
         feats = fz(joints[sel], raw[sel])
         tac = to_torch({k: np.ascontiguousarray(feats[k], dtype=np.float32) for k in fz.keys})
         with torch.inference_mode():
-            nodes = enc.node_embeddings(tac).numpy().astype(np.float64)
-        n = len(nodes)
+            frozen = enc.frozen_features(tac).numpy().astype(np.float64)
+        n = len(frozen)
+        nodes = frozen[:, :enc.gat.num_nodes * enc.node_dim].reshape(n, enc.gat.num_nodes, enc.node_dim)
         inputs = {"node embeddings, flattened": nodes.reshape(n, -1),
+                  "each pad's contact moments": frozen[:, nodes.size // n:],
                   "node embeddings, each pad's max": np.concatenate([nodes[:, a:a + k].max(1) for a, k in hand.sensor_taxels], 1),
                   f"node embeddings, {hand.sensor_names[0]} pad": nodes[:, hand.sensor_taxels[0][0]:sum(hand.sensor_taxels[0])].reshape(n, -1),
                   "raw counts (flat)": raw[sel].reshape(n, -1)}
@@ -102,6 +123,7 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
             accs = [ridge_accuracy(X, label[sel], episode[sel], l2) for l2 in l2s]
             rows.append({"step": int(s), "input": name, "width": int(X.shape[1]), "best": max(accs),
                          "by_l2": dict(zip(map(float, l2s), accs)),
+                         "class_means": class_means_accuracy(X, label[sel], episode[sel]),
                          **({"block_std": block_std} if name == "the policy's tactile block" else {})})
     return rows
 
@@ -148,8 +170,8 @@ def main(argv=None) -> None:
     if a.cmd == "features":
         for r in feature_readouts(buf, [int(s) for s in a.steps.split(",")], a.pretrained, a.policy):
             extra = f", block std {r['block_std']:.3f}" if "block_std" in r else ""
-            print(f"step {r['step']:3d}  {r['input']:34s} ({r['width']:5d}): {r['best']:.2f} "
-                  f"(L2 {' / '.join(f'{v:.2f}' for v in r['by_l2'].values())}){extra}")
+            print(f"step {r['step']:3d}  {r['input']:34s} ({r['width']:5d}): ridge {r['best']:.2f} "
+                  f"(L2 {' / '.join(f'{v:.2f}' for v in r['by_l2'].values())}), class means {r['class_means']:.2f}{extra}")
     else:
         from tacdex.policy import Policy
 

@@ -19,7 +19,10 @@ gnn        GAT on the raw 9-D features, same projection              raw9       
 no_cr      GAT on 12-D with raw taxel positions for canonical xyz    canonical,taxel_xyz 512
 hato       MLP [256, 64] ELU on the flattened forces                 flat_force          64
 tdex       small CNN on the whole-hand tactile image                 tactile_image       128
+moments    no encoder: each pad's contact moments, Linear(S*10, 512) canonical,taxel_xyz 512
 =========  =======================================================  ==================  =======
+
+``moments`` is a hand-computed touch input (the `dp-moments` row), not a learned encoder.
 
 GAT encoders also expose ``node_embeddings(tac) -> (B, T, 128)`` and the node encoder
 itself as ``.gat`` (a :class:`GATEncoder`).
@@ -34,12 +37,12 @@ import torch
 
 from .. import runstate
 from ..errors import InputError, MissingInputError
-from .encoders import (GAT_FEATURES, GATTactileEncoder, HATOEncoder, TactileEncoder, TDexEncoder, gat_feature_dim,
-                       gat_node_features)
+from .encoders import (GAT_FEATURES, ContactMomentsEncoder, GATTactileEncoder, HATOEncoder, TactileEncoder, TDexEncoder,
+                       gat_feature_dim, gat_node_features)
 from .gat import BlockGraph, GATEncoder, GATLayer, batch_edge_index, canonical_width, hand_edge_index
 from .official import load_official_encoder, official_to_ours, ours_to_official, save_official
 
-ENCODER_NAMES = ("ours", "gnn", "hato", "tdex", "no_cr")
+ENCODER_NAMES = ("ours", "gnn", "hato", "tdex", "no_cr", "moments")
 
 __all__ = [
     "ENCODER_NAMES", "TactileEncoder", "GATTactileEncoder", "HATOEncoder", "TDexEncoder", "GATEncoder", "GATLayer",
@@ -54,7 +57,7 @@ def build_tactile_encoder(name: str, **cfg) -> TactileEncoder:
     """Build a tactile encoder by name (see the module docstring).
 
     GAT encoders ("ours", "gnn", "no_cr") take ``proj_dim`` (512; 0 = no projection),
-    ``readout`` ("flatten" | "sensor_mean" | "sensor_max"), ``num_layers`` (3), ``heads`` (4), ``channels`` (32), ``edge_index`` (default: the
+    ``readout`` ("flatten" | "sensor_mean" | "sensor_max" | "contact_moments"), ``num_layers`` (3), ``heads`` (4), ``channels`` (32), ``edge_index`` (default: the
     shipped hand's graph), ``backend`` ("dense" | "pyg") and ``pretrained`` (a checkpoint
     path loaded with :func:`load_pretrained`). "hato" takes ``hidden`` ((256, 64)),
     "tdex" takes ``channels``, ``out_dim`` (128), ``weights_path`` and ``pretrained``.
@@ -73,6 +76,8 @@ def build_tactile_encoder(name: str, **cfg) -> TactileEncoder:
         enc = HATOEncoder(hand=hand, **cfg)
     elif name == "tdex":
         enc = TDexEncoder(**cfg)
+    elif name == "moments":
+        enc = ContactMomentsEncoder(hand=hand, **cfg)
     else:
         raise ValueError(f"unknown tactile encoder {name!r}; choose from {list(ENCODER_NAMES)}")
     if pretrained:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 from typing import Optional, Sequence
 
+import numpy as np
+
 import torch
 import torch.nn as nn
 
@@ -89,7 +91,45 @@ def gat_node_features(tac: dict, feature: str, layout: Optional[dict] = None) ->
     return tac[GAT_FEATURES[feature][1]]
 
 
-READOUTS = ("flatten", "sensor_mean", "sensor_max")
+READOUTS = ("flatten", "sensor_mean", "sensor_max", "contact_moments")
+#: per pad of the contact_moments readout: centre (3), second central moments (6), log total pressure (1)
+MOMENT_FEATURES = 10
+
+
+def pad_sizes(hand) -> torch.Tensor:
+    """(S,) each pad's size at the hand's rest pose: the RMS distance of its taxels from their
+    centre (metres), the unit of `contact_moments`, so that its features are of order one on any hand."""
+    rest = torch.as_tensor(hand.featurize(np.zeros((1, hand.num_joints)), np.zeros((1, hand.num_taxels, 3)),
+                                          keys=["taxel_xyz"])["taxel_xyz"][0], dtype=torch.float32)
+    size = [(rest[a:a + n] - rest[a:a + n].mean(0)).pow(2).sum(1).mean().sqrt() for a, n in hand.sensor_taxels]
+    return torch.stack(size).clamp_min(1e-6)
+
+
+def contact_moments(pressure: torch.Tensor, xyz: torch.Tensor, sensor_taxels, pad_size: torch.Tensor) -> torch.Tensor:
+    """Each pad's contact as a shape: the pressure-weighted centre of its taxels' palm-frame
+    positions and their weighted second central moments, relative to the pad's centre and in
+    units of its size (`pad_size` (S,)), and the log of its total pressure. pressure (B, T) >= 0,
+    xyz (B, T, 3) -> (B, S * MOMENT_FEATURES).
+
+    Why: a contact's shape (a line along one axis or the other, an edge, a point) is a product of
+    where the pressure is and where the taxels are, normalised by how hard the pad is pressed.
+    On ridge the two shapes differ in the class means of the flattened GAT embeddings by
+    almost nothing (a nearest-class-mean read-out: 0.46-0.52, standardised; a ridge regression
+    that inverts their covariance: 0.86), and a policy's gradient follows class means first: in
+    3000-12000 steps it memorised episodes instead. The weighted moments are 0.94 apart by class
+    means (results/ridge, session 21): the tactile counterpart of the camera's spatial softmax."""
+    iu = torch.triu_indices(3, 3, device=xyz.device)
+    out = []
+    for s, (a, n) in enumerate(sensor_taxels):
+        w, p = pressure[:, a:a + n], xyz[:, a:a + n]
+        rel = (p - p.mean(1, keepdim=True)) / pad_size[s]
+        total = w.sum(1, keepdim=True)
+        w = w / (total + 1e-6)
+        centre = torch.einsum("bn,bni->bi", w, rel)
+        d = rel - centre.unsqueeze(1)
+        second = torch.einsum("bn,bni,bnj->bij", w, d, d)[:, iu[0], iu[1]]
+        out.append(torch.cat([centre, second, torch.log(total + 1e-3)], -1))
+    return torch.cat(out, 1)
 
 
 class GATTactileEncoder(TactileEncoder):
@@ -103,7 +143,10 @@ class GATTactileEncoder(TactileEncoder):
       side. The projection then sees each pad's contact as a whole, not where on the pad it
       lies: a 15x narrower projection that cannot tell episodes apart by contact placement;
     * ``sensor_max``: the same with each pad's element-wise maximum, which keeps a pad's
-      strongest local response (a ridge under the thumb) however few taxels carry it."""
+      strongest local response (a ridge under the thumb) however few taxels carry it;
+    * ``contact_moments``: each pad's mean embedding beside :func:`contact_moments` of the
+      pressure on its taxels (the force columns' norm, which the GAT reads) over their
+      palm-frame positions (``taxel_xyz``, which it then reads too)."""
 
     def __init__(self, feature: str = "canonical", proj_dim: int = 512, num_layers: int = 3, heads: int = 4,
                  channels: int = 32, edge_index: Optional[torch.Tensor] = None, backend: str = "dense",
@@ -119,6 +162,9 @@ class GATTactileEncoder(TactileEncoder):
                               channels=channels, edge_index=edge_index, num_nodes=num_nodes, backend=backend, hand=hand)
         num_nodes = self.gat.num_nodes
         self.readout = readout
+        self.force_cols = self.layout[GAT_FEATURES[feature][1]]["force"]
+        if readout == "contact_moments" and "taxel_xyz" not in self.input_keys:
+            self.input_keys = self.input_keys + ("taxel_xyz",)
         if readout != "flatten":
             if sum(n for _, n in hand.sensor_taxels) != num_nodes:
                 raise ValueError(f"readout {readout!r}: the hand's sensors hold {sum(n for _, n in hand.sensor_taxels)} "
@@ -130,6 +176,9 @@ class GATTactileEncoder(TactileEncoder):
             self.register_buffer("pool", pool, persistent=False)
             self.sensor_slices = list(hand.sensor_taxels)
             flat = pool.shape[0] * self.gat.out_dim
+            if readout == "contact_moments":
+                self.register_buffer("pad_size", pad_sizes(hand), persistent=False)
+                flat += len(self.sensor_slices) * MOMENT_FEATURES
         else:
             flat = num_nodes * self.gat.out_dim
         self.proj = nn.Linear(flat, proj_dim) if proj_dim else nn.Identity()
@@ -145,18 +194,65 @@ class GATTactileEncoder(TactileEncoder):
         return self.gat(gat_node_features(tac, self.feature, self.layout))
 
     def frozen_features(self, tac: dict) -> torch.Tensor:
-        return self.node_embeddings(tac).flatten(1)
+        z = self.node_embeddings(tac).flatten(1)
+        if self.readout == "contact_moments":  # computed here: they depend on the input alone
+            x = gat_node_features(tac, self.feature, self.layout)
+            pressure = x[..., self.force_cols].norm(dim=-1)
+            z = torch.cat([z, contact_moments(pressure, tac["taxel_xyz"].to(z.dtype), self.sensor_slices, self.pad_size)], 1)
+        return z
 
     @property
     def frozen_dim(self) -> int:
-        return int(self.gat.num_nodes * self.node_dim)
+        return int(self.gat.num_nodes * self.node_dim + (len(self.sensor_slices) * MOMENT_FEATURES
+                                                          if self.readout == "contact_moments" else 0))
 
     def head(self, z: torch.Tensor) -> torch.Tensor:
-        if self.readout == "sensor_mean":
+        if self.readout == "contact_moments":
+            T, D = self.gat.num_nodes, self.node_dim
+            pooled = self.pool.to(z.dtype) @ z[:, :T * D].reshape(z.shape[0], T, D)
+            z = torch.cat([pooled.flatten(1), z[:, T * D:]], 1)
+        elif self.readout == "sensor_mean":
             z = (self.pool.to(z.dtype) @ z.reshape(z.shape[0], self.gat.num_nodes, self.node_dim)).flatten(1)
         elif self.readout == "sensor_max":
             nodes = z.reshape(z.shape[0], self.gat.num_nodes, self.node_dim)
             z = torch.stack([nodes[:, s:s + n].amax(1) for s, n in self.sensor_slices], dim=1).flatten(1)
+        return self.proj(z)
+
+    def forward(self, tac: dict) -> torch.Tensor:
+        return self.head(self.frozen_features(tac))
+
+
+class ContactMomentsEncoder(TactileEncoder):
+    """No learned encoder: each pad's :func:`contact_moments` (the pressure being the norm of
+    the canonical layout's force columns, the positions ``taxel_xyz``) through one Linear to
+    ``proj_dim``. A hand-computed touch input, for the rows that show what the moments alone
+    do (the `dp-moments` method), beside the GAT readout that carries them with its embeddings."""
+
+    input_keys = ("canonical", "taxel_xyz")
+
+    def __init__(self, proj_dim: int = 512, hand: HandLike = None):
+        super().__init__()
+        hand = as_hand(hand)
+        self.sensor_slices = list(hand.sensor_taxels)
+        self.force_cols = hand.feature_layout()["canonical"]["force"]
+        self.register_buffer("pad_size", pad_sizes(hand), persistent=False)
+        self.proj = nn.Linear(len(self.sensor_slices) * MOMENT_FEATURES, proj_dim)
+        self.out_dim = proj_dim
+        self.name = "moments"
+
+    def pretrained_part(self) -> nn.Module:
+        return nn.Module()  # nothing is pretrained; "freeze" then caches the moments
+
+    def frozen_features(self, tac: dict) -> torch.Tensor:
+        self._check(tac)
+        pressure = tac["canonical"][..., self.force_cols].norm(dim=-1)
+        return contact_moments(pressure, tac["taxel_xyz"].to(pressure.dtype), self.sensor_slices, self.pad_size)
+
+    @property
+    def frozen_dim(self) -> int:
+        return len(self.sensor_slices) * MOMENT_FEATURES
+
+    def head(self, z: torch.Tensor) -> torch.Tensor:
         return self.proj(z)
 
     def forward(self, tac: dict) -> torch.Tensor:

@@ -33,7 +33,7 @@ PRESETS = {"paper": (), "cpu": CPU_POLICY}
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
 #: Encoders sized by the hand (taxel count, feature columns): they are built for `PolicyConfig.hand`.
-HAND_SIZED_ENCODERS = ("ours", "gnn", "no_cr", "hato")
+HAND_SIZED_ENCODERS = ("ours", "gnn", "no_cr", "hato", "moments")
 
 
 def arm_hand_dim(hand) -> int:

@@ -22,6 +22,8 @@ Rows with a hand-computed touch input, labelled as such (not the paper's method)
 | `ours-load`   | ours + the world-frame vertical load of the pads in contact (`load.z`,     |
 |               | over 8 frames) beside its encoder                                          |
 | `proprio-load`| none, no camera: proprioception + `load.z`: what that scalar alone does    |
+| `dp-moments`  | DP + each pad's contact moments (pressure-weighted centre and spread of    |
+|               | its taxels' palm-frame positions, log total pressure): no learned encoder  |
 | `proprio-sums`| none, no camera: proprioception + every hand-summed touch quantity (net    |
 |               | force and torque in the palm frame, the world-frame load `load.z`), over   |
 |               | 8 frames: what a magnitude alone tells, on a task decided by a pattern     |
@@ -50,6 +52,7 @@ METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
     "ours-load": ("ours", True, "lf+nf", "ours + the hand-computed vertical load load.z beside its encoder"),
     "proprio-load": (None, False, None, "proprioception + the hand-computed vertical load load.z (no camera, no encoder)"),
     "proprio-sums": (None, False, None, "proprioception + the hand's summed touch: net force, net torque, load.z (no camera, no encoder)"),
+    "dp-moments": ("moments", False, None, "DP + each pad's hand-computed contact moments (no learned tactile encoder)"),
     "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
     "dp": (None, False, None, "diffusion policy without tactile input"),
     "hato": ("hato", False, None, "HATO: MLP on flattened normalised forces"),
@@ -92,7 +95,7 @@ def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: 
     if pretrained is not None:
         if enc is None:
             raise ValueError(f"method {name!r} has no tactile encoder: --pretrained does not apply")
-        if name in ("ours-no-pre", "gnn", "hato"):
+        if name in ("ours-no-pre", "gnn", "hato", "dp-moments"):
             raise ValueError(f"method {name!r} is defined without pretraining: drop --pretrained")
         cfg.tactile.pretrained = str(pretrained)
     cfg = apply_overrides(cfg, overrides or [])
