@@ -115,8 +115,7 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
             pf = policy.featurizer(joints[sel], raw[sel])
             ptac = to_torch({k: np.ascontiguousarray(pf[k], dtype=np.float32) for k in policy.featurizer.keys})
             with torch.inference_mode():
-                enc_p = policy.model.obs_encoder
-                z = enc_p.tactile_norm(enc_p.tactile(ptac)).numpy().astype(np.float64)
+                z = policy.model.obs_encoder.tactile_block(ptac).numpy().astype(np.float64)
             inputs["the policy's tactile block"] = z
             block_std = float(z.std(0).mean())
         for name, X in inputs.items():

@@ -139,6 +139,19 @@ class ObsEncoder(nn.Module):
                 at += int(w)
         return out
 
+    def tactile_block(self, tactile) -> torch.Tensor:
+        """The tactile encoder's features as the U-Net gets them: from {key: (N,...)} or from the
+        encoder's `frozen_features` (N,F) computed beforehand (training a frozen encoder)."""
+        cached = isinstance(tactile, torch.Tensor)
+        if cached or self.standardise_frozen:
+            frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
+            if self.standardise_frozen:
+                frozen = (frozen - self.frozen_mean) / self.frozen_std
+            z = self.tactile.head(frozen)
+        else:
+            z = self.tactile({k: tactile[k] for k in self.tactile_keys})
+        return self.tactile_norm(z)
+
     def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
                 privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None,
                 clock_n: Optional[torch.Tensor] = None) -> torch.Tensor:
@@ -153,15 +166,7 @@ class ObsEncoder(nn.Module):
         if self.tactile is not None:
             if tactile is None:
                 raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
-            cached = isinstance(tactile, torch.Tensor)  # frozen_features computed once (training a frozen encoder)
-            if cached or self.standardise_frozen:
-                frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
-                if self.standardise_frozen:
-                    frozen = (frozen - self.frozen_mean) / self.frozen_std
-                z = self.tactile.head(frozen)
-            else:
-                z = self.tactile({k: tactile[k] for k in self.tactile_keys})
-            parts.append(self.tactile_norm(z))
+            parts.append(self.tactile_block(tactile))
         if self.use_proprio:
             parts.append(proprio_n)
         if self.privileged_dim:
