@@ -1,0 +1,78 @@
+"""One picture of closed-loop rows: each row's success rate with its 95 % interval, and Fisher's
+p against a reference row, from `benches/closed_loop.py` summaries (closed_loop*.json).
+
+    python -m tacdex.experiments.rows_figure --out results/ridge/session21.png --against ours \\
+        "ours=out/s21/C1600/closed_loop.json" "DP=out/s21/DP1600/closed_loop.json" ...
+
+A row is LABEL=PATH; the label is what the row reads (the picture's only legend)."""
+from __future__ import annotations
+
+import argparse
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..bench.stats import fisher_exact, format_p, wilson
+
+
+@dataclass(frozen=True)
+class Row:
+    label: str
+    successes: int
+    n: int
+
+
+def read_row(spec: str) -> Row:
+    label, sep, path = spec.partition("=")
+    if not sep or not label or not path:
+        raise ValueError(f"a row is LABEL=PATH to a closed_loop*.json, got {spec!r}")
+    d = json.loads(Path(path).read_text())
+    return Row(label, int(d["successes"]), int(d["n"]))
+
+
+def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None = None) -> list[str]:
+    """Writes the picture; returns one text line per row (rate, interval, p against `against`)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    ref = next((r for r in rows if r.label == against), None)
+    if against is not None and ref is None:
+        raise ValueError(f"--against {against!r} is not among the rows' labels {[r.label for r in rows]}")
+    lines, ys = [], range(len(rows))
+    fig, ax = plt.subplots(figsize=(8, 0.45 * len(rows) + 1.2))
+    for y, r in zip(ys, rows):
+        lo, hi = wilson(r.successes, r.n)
+        rate = r.successes / r.n
+        ax.barh(y, rate * 100, color="tab:orange" if r is ref else "tab:blue", alpha=0.8)
+        ax.plot([lo * 100, hi * 100], [y, y], color="black", lw=1.5)
+        p = "" if ref is None or r is ref else f", p = {format_p(fisher_exact(ref.successes, ref.n, r.successes, r.n))}"
+        ax.text(101, y, f"{r.successes}/{r.n}{p}", va="center", fontsize=8)
+        lines.append(f"{r.label}: {r.successes}/{r.n} ({rate:.0%}, 95 % {lo:.0%}-{hi:.0%}){p}")
+    ax.set_yticks(list(ys), [r.label for r in rows], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlim(0, 130)
+    ax.set_xticks(range(0, 101, 20))
+    ax.set_xlabel("success (%), 95 % interval")
+    ax.set_title(title, fontsize=9)
+    fig.tight_layout()
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return lines
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("rows", nargs="+", help="LABEL=PATH to a closed_loop*.json")
+    p.add_argument("--out", required=True)
+    p.add_argument("--title", default="")
+    p.add_argument("--against", help="the label of the row the p-values compare with")
+    a = p.parse_args(argv)
+    for line in plot_rows([read_row(s) for s in a.rows], a.out, a.title, a.against):
+        print(line)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,30 @@
+"""The closed-loop rows picture: rates, intervals and p-values from closed_loop.json summaries."""
+import json
+
+import pytest
+
+from tacdex.experiments.rows_figure import main, read_row
+
+
+def _summary(tmp_path, name, k, n=50):
+    p = tmp_path / f"{name}.json"
+    p.write_text(json.dumps({"successes": k, "n": n, "method": name}))
+    return p
+
+
+def test_rows_figure_writes_a_picture_and_one_line_per_row(tmp_path, capsys):
+    a, b = _summary(tmp_path, "a", 41), _summary(tmp_path, "b", 25)
+    out = tmp_path / "rows.png"
+    main([f"ours={a}", f"DP={b}", "--out", str(out), "--against", "ours"])
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert out.stat().st_size > 1000
+    assert lines[0].startswith("ours: 41/50 (82%") and "p =" not in lines[0]
+    assert lines[1].startswith("DP: 25/50") and "p = " in lines[1]
+
+
+def test_a_row_without_a_label_or_an_unknown_reference_is_refused(tmp_path):
+    a = _summary(tmp_path, "a", 3)
+    with pytest.raises(ValueError, match="LABEL=PATH"):
+        read_row(str(a))
+    with pytest.raises(ValueError, match="--against 'x'"):
+        main([f"ours={a}", "--out", str(tmp_path / "r.png"), "--against", "x"])
