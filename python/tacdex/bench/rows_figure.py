@@ -1,7 +1,7 @@
 """One picture of closed-loop rows: each row's success rate with its 95 % interval, and Fisher's
 p against a reference row, from `benches/closed_loop.py` summaries (closed_loop*.json).
 
-    python -m tacdex.experiments.rows_figure --out results/ridge/session21.png --against ours \\
+    python -m tacdex.bench.rows_figure --out results/ridge/session21.png --against ours \\
         "ours=out/s21/C1600/closed_loop.json" "DP=out/s21/DP1600/closed_loop.json" ...
 
 A row is LABEL=PATH; the label is what the row reads (the picture's only legend)."""
@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..bench.stats import fisher_exact, format_p, wilson
+from .stats import fisher_exact, format_p, wilson
 
 
 @dataclass(frozen=True)

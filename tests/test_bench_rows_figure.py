@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from tacdex.experiments.rows_figure import main, read_row
+from tacdex.bench.rows_figure import main, read_row
 
 
 def _summary(tmp_path, name, k, n=50):
