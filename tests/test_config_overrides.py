@@ -24,7 +24,7 @@ COMMANDS = {
     "byol": (["pretrain", "--method", "byol", "--synthetic", "1", "--out", "unused"],
              {"float": "lr", "bool": "progress", "none": "weights_path", "tuple": "crop_scale"}),
     "bench": (["bench", "--scale", "tiny", "--out", "unused"],
-              {"none": "eval_step_limit", "tuple": "train_seeds", "int": "train_steps"}),
+              {"none": "eval_step_limit", "int tuple": "train_seeds", "int": "train_steps"}),
 }
 # override text -> the value every command must end up with, per kind of field
 TEXTS = {
@@ -33,6 +33,8 @@ TEXTS = {
     "bool": [("false", False), ("True", True)],
     "none": [("none", None), ("null", None)],
     "tuple": [("(0.5,1)", [0.5, 1]), ("[0.5,1]", [0.5, 1]), ("0.5,1", [0.5, 1])],
+    # (the bench validates each job's policy at once: a training seed must be an int)
+    "int tuple": [("(3,1)", [3, 1]), ("[3,1]", [3, 1]), ("3,1", [3, 1])],
 }
 CASES = [(cmd, kind, text, want) for cmd, (_, keys) in COMMANDS.items() for kind in keys for text, want in TEXTS[kind]]
 
