@@ -18,8 +18,8 @@ def test_rows_figure_writes_a_picture_and_one_line_per_row(tmp_path, capsys):
     main([f"ours={a}", f"DP={b}", "--out", str(out), "--against", "ours"])
     lines = capsys.readouterr().out.strip().splitlines()
     assert out.stat().st_size > 1000
-    assert lines[0].startswith("ours: 41/50 (82%") and "p =" not in lines[0]
-    assert lines[1].startswith("DP: 25/50") and "p = " in lines[1]
+    assert lines[0].startswith("ours: 41/50 (82%") and "p=" not in lines[0]
+    assert lines[1].startswith("DP: 25/50") and "p=" in lines[1]
 
 
 def test_a_row_without_a_label_or_an_unknown_reference_is_refused(tmp_path):

@@ -37,14 +37,14 @@ def test_one_worker_runs_dependencies_first_and_the_longest_path_first():
 
 
 def test_two_workers_overlap_and_respect_dependencies():
-    jobs = [Job("a", _sleep_and_stamp, ("a", 1.0), cost=1), Job("b", _sleep_and_stamp, ("b", 1.0), cost=1),
+    # (the jobs' own clocks say whether they overlapped; a bound on the wall-clock time failed
+    # on a loaded machine, where starting a worker process alone can take seconds)
+    jobs = [Job("a", _sleep_and_stamp, ("a", 3.0), cost=1), Job("b", _sleep_and_stamp, ("b", 3.0), cost=1),
             Job("c", _sleep_and_stamp, ("c", 0.1), deps=("a", "b"), cost=1)]
-    t0 = time.time()
     done = run_graph(jobs, 2, log=lambda s: None)
     (_, a0, a1), (_, b0, b1), (_, c0, _) = (done[k].value for k in "abc")
     assert a0 < b1 and b0 < a1  # a and b ran at the same time
     assert c0 >= max(a1, b1)
-    assert time.time() - t0 < 1.9 + 4.0  # two 1 s jobs side by side (plus process start-up), not one after another
 
 
 @pytest.mark.parametrize("workers", [1, 2])

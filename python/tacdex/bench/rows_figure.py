@@ -47,7 +47,7 @@ def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None
         rate = r.successes / r.n
         ax.barh(y, rate * 100, color="tab:orange" if r is ref else "tab:blue", alpha=0.8)
         ax.plot([lo * 100, hi * 100], [y, y], color="black", lw=1.5)
-        p = "" if ref is None or r is ref else f", p = {format_p(fisher_exact(ref.successes, ref.n, r.successes, r.n))}"
+        p = "" if ref is None or r is ref else f", {format_p(fisher_exact(ref.successes, ref.n, r.successes, r.n))}"
         ax.text(101, y, f"{r.successes}/{r.n}{p}", va="center", fontsize=8)
         lines.append(f"{r.label}: {r.successes}/{r.n} ({rate:.0%}, 95 % {lo:.0%}-{hi:.0%}){p}")
     ax.set_yticks(list(ys), [r.label for r in rows], fontsize=8)
