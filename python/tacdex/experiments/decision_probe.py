@@ -103,10 +103,10 @@ def feature_readouts(buf, steps, pretrained: Optional[str] = None, policy_dir: O
         tac = to_torch({k: np.ascontiguousarray(feats[k], dtype=np.float32) for k in fz.keys})
         with torch.inference_mode():
             frozen = enc.frozen_features(tac).numpy().astype(np.float64)
-        n = len(frozen)
-        nodes = frozen[:, :enc.gat.num_nodes * enc.node_dim].reshape(n, enc.gat.num_nodes, enc.node_dim)
+        n, width = len(frozen), enc.gat.num_nodes * enc.node_dim  # [embeddings | moments]
+        nodes = frozen[:, :width].reshape(n, enc.gat.num_nodes, enc.node_dim)
         inputs = {"node embeddings, flattened": nodes.reshape(n, -1),
-                  "each pad's contact moments": frozen[:, nodes.size // n:],
+                  "each pad's contact moments": frozen[:, width:],
                   "node embeddings, each pad's max": np.concatenate([nodes[:, a:a + k].max(1) for a, k in hand.sensor_taxels], 1),
                   f"node embeddings, {hand.sensor_names[0]} pad": nodes[:, hand.sensor_taxels[0][0]:sum(hand.sensor_taxels[0])].reshape(n, -1),
                   "raw counts (flat)": raw[sel].reshape(n, -1)}

@@ -105,6 +105,13 @@ def pad_sizes(hand) -> torch.Tensor:
     return torch.stack(size).clamp_min(1e-6)
 
 
+def pressure_moments(x: torch.Tensor, force_cols: slice, xyz: torch.Tensor, sensor_taxels, pad_size: torch.Tensor) -> torch.Tensor:
+    """`contact_moments` with the pressure on each taxel taken as the norm of node features x
+    (B, T, F)'s force columns."""
+    pressure = x[..., force_cols].norm(dim=-1)
+    return contact_moments(pressure, xyz.to(pressure.dtype), sensor_taxels, pad_size)
+
+
 def contact_moments(pressure: torch.Tensor, xyz: torch.Tensor, sensor_taxels, pad_size: torch.Tensor) -> torch.Tensor:
     """Each pad's contact as a shape: the pressure-weighted centre of its taxels' palm-frame
     positions and their weighted second central moments, relative to the pad's centre and in
@@ -116,8 +123,9 @@ def contact_moments(pressure: torch.Tensor, xyz: torch.Tensor, sensor_taxels, pa
     On ridge the two shapes differ in the class means of the flattened GAT embeddings by
     almost nothing (a nearest-class-mean read-out: 0.46-0.52, standardised; a ridge regression
     that inverts their covariance: 0.86), and a policy's gradient follows class means first: in
-    3000-12000 steps it memorised episodes instead. The weighted moments are 0.94 apart by class
-    means (results/ridge, session 21): the tactile counterpart of the camera's spatial softmax."""
+    3000-12000 steps it memorised episodes instead. The weighted moments read it at 0.89 by class
+    means (results/ridge/decision_probe_features_s21.txt). They are a hand-computed statistic of
+    the taxels, not something an encoder learnt: rows that read them are labelled for it."""
     iu = torch.triu_indices(3, 3, device=xyz.device)
     out = []
     for s, (a, n) in enumerate(sensor_taxels):
@@ -146,7 +154,8 @@ class GATTactileEncoder(TactileEncoder):
       strongest local response (a ridge under the thumb) however few taxels carry it;
     * ``contact_moments``: each pad's mean embedding beside :func:`contact_moments` of the
       pressure on its taxels (the force columns' norm, which the GAT reads) over their
-      palm-frame positions (``taxel_xyz``, which it then reads too)."""
+      palm-frame positions (``taxel_xyz``, which it then reads too). The moments are computed
+      by hand, not learnt: a policy with this readout is not the published one."""
 
     def __init__(self, feature: str = "canonical", proj_dim: int = 512, num_layers: int = 3, heads: int = 4,
                  channels: int = 32, edge_index: Optional[torch.Tensor] = None, backend: str = "dense",
@@ -197,8 +206,7 @@ class GATTactileEncoder(TactileEncoder):
         z = self.node_embeddings(tac).flatten(1)
         if self.readout == "contact_moments":  # computed here: they depend on the input alone
             x = gat_node_features(tac, self.feature, self.layout)
-            pressure = x[..., self.force_cols].norm(dim=-1)
-            z = torch.cat([z, contact_moments(pressure, tac["taxel_xyz"].to(z.dtype), self.sensor_slices, self.pad_size)], 1)
+            z = torch.cat([z, pressure_moments(x, self.force_cols, tac["taxel_xyz"], self.sensor_slices, self.pad_size)], 1)
         return z
 
     @property
@@ -245,8 +253,7 @@ class ContactMomentsEncoder(TactileEncoder):
 
     def frozen_features(self, tac: dict) -> torch.Tensor:
         self._check(tac)
-        pressure = tac["canonical"][..., self.force_cols].norm(dim=-1)
-        return contact_moments(pressure, tac["taxel_xyz"].to(pressure.dtype), self.sensor_slices, self.pad_size)
+        return pressure_moments(tac["canonical"], self.force_cols, tac["taxel_xyz"], self.sensor_slices, self.pad_size)
 
     @property
     def frozen_dim(self) -> int:
