@@ -296,3 +296,18 @@ def test_noisy_demonstrations_record_the_clean_action():
     # the expert's plan (its first 10 commands, before anything depends on touch) is the same
     first = lambda res: np.array([r.action for r in res.records[:10]])  # noqa: E731
     assert np.allclose(first(clean), first(noisy))
+
+
+def test_a_task_frames_its_own_view():
+    """A task's camera fields override the scene's default view, whatever config the caller
+    passes, and leave the rest of that config alone."""
+    from tacdex.sim.model import SimConfig
+
+    task = make_task("flip")
+    assert task.camera, "flip frames its cap closer than the default view"
+    env = TaskEnv(task, SimConfig(width=64, height=48), image=True, taxels=False)
+    cfg = env.sim.config
+    assert tuple(cfg.camera_pos) == tuple(task.camera["camera_pos"]) and (cfg.width, cfg.height) == (64, 48)
+    assert env.reset(0)["image"].shape == (48, 64, 3)
+    env.sim.close()
+    assert tuple(TaskEnv(make_task("open_box"), image=False, taxels=False).sim.config.camera_pos) == SimConfig().camera_pos

@@ -15,7 +15,7 @@ order), the layout `tacdex.policy` uses.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Iterator, Optional
 
 import mujoco
@@ -88,6 +88,10 @@ class Task:
     # the DART noise (ActionNoise) this task's demonstrations are made with where the caller
     # asks for the task's own (`tacdex sim demos --task-noise`, the bench); None: no window of its own
     demo_noise: Optional["ActionNoise"] = None
+    # SimConfig camera fields (camera_pos, camera_lookat, camera_fovy) of this task's own view:
+    # a task whose decision is a small object's yaw frames its area closer than the scene's
+    # default diagonal view, so that the yaw covers enough of the 96 x 96 image to be learnt
+    camera: dict = {}
 
     def __init__(self, **params):
         unknown = set(params) - set(self.default_params)
@@ -179,6 +183,8 @@ class TaskEnv:
     def __init__(self, task: Task, config: SimConfig | None = None, taxel_config: TaxelConfig | None = None,
                  *, image: bool = True, taxels: bool = True):
         self.task = task
+        # the task owns its view; the caller's config sets everything else
+        config = replace(config or SimConfig(), **task.camera) if task.camera else config
         self.sim = HandSim(config, taxel_config, scene=task.scene, taxels=taxels)
         self.image = image
         self.substeps = max(1, int(round(1.0 / CONTROL_HZ / self.sim.config.timestep)))

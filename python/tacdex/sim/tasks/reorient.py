@@ -70,6 +70,9 @@ TURN_S_PER_RAD, MIN_TURN_S, SETTLE_S = 1.5, 0.6, 0.3
 class Reorient(Task):
     name = "reorient"
     start_wrist = (0.0, 0.0, 0.25)
+    # the area and the arrow framed 1.5x closer than the default view (session 22: at the
+    # default view the bottle's yaw covered 0.2-0.35 % of the image and vision DP reached 10/50)
+    camera = dict(camera_pos=(0.32, -0.28, 0.32), camera_lookat=(0.02, -0.02, 0.0))
     # DART drift of 1 cm all episode long: the expert still succeeds on 48 of seeds 0-49 (the
     # bench keeps only the successful demonstrations), so every phase, the grasp, the turn and
     # the release, is shown off the clean path with the commands that follow from there
@@ -82,8 +85,8 @@ class Reorient(Task):
                        rgba=[0.3, 0.7, 0.4, 1])
         g.friction = [1.0, 0.005, 0.0001]
         # the label on the side and a stripe on the lid from the centre to it show the yaw
-        for name, size, pos in (("bottle_label", [0.002, 0.008, 0.015], [RADIUS, 0, 0.0]),
-                                ("bottle_lid_mark", [0.5 * RADIUS, 0.004, 0.0008], [0.5 * RADIUS, 0, HALF_H])):
+        for name, size, pos in (("bottle_label", [0.002, 0.014, 0.015], [RADIUS, 0, 0.0]),
+                                ("bottle_lid_mark", [0.5 * RADIUS, 0.006, 0.0008], [0.5 * RADIUS, 0, HALF_H])):
             mark = b.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, size=size, pos=pos, rgba=[0.9, 0.15, 0.1, 1],
                               **PAINT, mass=0.0)
             mark.group = 1
