@@ -131,6 +131,31 @@ def test_data_feature_norm_standardises_the_frozen_features_alike_in_training_an
         method_config("ours", TINY + ["tactile.feature_norm=data"])
 
 
+def test_whiten_feature_norm_decorrelates_the_frozen_features_and_is_kept_in_the_weights(buf, gat_ckpt, tmp_path):
+    """tactile.feature_norm=whiten: the standardised frozen features, times the stored basis,
+    have unit variance and no correlation on the training frames, and a saved policy keeps it."""
+    from tacdex.policy import Policy
+    from tacdex.policy.train import frozen_tactile_features
+
+    k = 6
+    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
+                                        "tactile.feature_norm=whiten", f"tactile.whiten_dim={k}"], pretrained=str(gat_ckpt[0]))
+    r = train(cfg, buf, tmp_path, progress=False)
+    obs_enc = r["model"].obs_encoder
+    assert obs_enc.whiten_basis.shape == (obs_enc.tactile.frozen_dim, k) and obs_enc.whiten_head.in_features == k
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    cache = torch.from_numpy(frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays,
+                                                     torch.device("cpu"))).float()
+    w = ((cache - obs_enc.frozen_mean) / obs_enc.frozen_std) @ obs_enc.whiten_basis
+    cov = torch.cov(w.T)
+    torch.testing.assert_close(cov, torch.eye(k), atol=0.05, rtol=0.0)
+    assert obs_enc.tactile_block(cache).shape == (len(cache), obs_enc.tactile.out_dim)
+    policy = Policy.load(tmp_path / "policy")
+    torch.testing.assert_close(policy.model.obs_encoder.whiten_basis, obs_enc.whiten_basis)
+    with pytest.raises(ValueError, match="needs tactile.freeze=true"):
+        method_config("ours", TINY + ["tactile.feature_norm=whiten"])
+
+
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
     r = train(method_config("hato", TINY + ["train.num_steps=1"]), buf, tmp_path, progress=False)
     enc = r["model"].obs_encoder.tactile

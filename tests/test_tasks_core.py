@@ -303,8 +303,8 @@ def test_a_task_frames_its_own_view():
     passes, and leave the rest of that config alone."""
     from tacdex.sim.model import SimConfig
 
-    task = make_task("flip")
-    assert task.camera, "flip frames its cap closer than the default view"
+    task = make_task("reorient")
+    assert task.camera, "reorient frames its area closer than the default view"
     env = TaskEnv(task, SimConfig(width=64, height=48), image=True, taxels=False)
     cfg = env.sim.config
     assert tuple(cfg.camera_pos) == tuple(task.camera["camera_pos"]) and (cfg.width, cfg.height) == (64, 48)

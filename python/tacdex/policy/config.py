@@ -101,7 +101,7 @@ class VisionConfig:
     dinov2_finetune: bool = False
 
 
-TACTILE_FEATURE_NORMS = ("none", "layer", "data")
+TACTILE_FEATURE_NORMS = ("none", "layer", "data", "whiten")
 
 
 @dataclass
@@ -118,8 +118,14 @@ class TactileConfig:
     # "layer": a LayerNorm on the encoder's output; "data" (with `freeze`): the frozen part's
     # output standardised per feature by the training data's mean and std before the rest of
     # the encoder (a trained projection's output varied by 0.04 from episode to episode around
-    # a constant, LayerNorm or not: results/ridge); "none": the published policy
+    # a constant, LayerNorm or not: results/ridge); "whiten" (with `freeze`): standardised,
+    # then projected on the training data's top `whiten_dim` principal components, each scaled
+    # to unit variance, and a new Linear takes them in place of the encoder's own head (so the
+    # projection's gradient is not dominated by the features' shared variation: on ridge the
+    # ridge lies in the embeddings' covariance, not in their class means: results/ridge);
+    # "none": the published policy
     feature_norm: str = "none"
+    whiten_dim: int = 256
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -274,8 +280,10 @@ class PolicyConfig:
             raise ValueError(f"train.action_regression must be >= 0 (0: off), got {self.train.action_regression}")
         if self.tactile.feature_norm not in TACTILE_FEATURE_NORMS:
             raise ValueError(f"tactile.feature_norm must be one of {', '.join(TACTILE_FEATURE_NORMS)}, got {self.tactile.feature_norm!r}")
-        if self.tactile.feature_norm == "data" and not self.tactile.freeze:
-            raise ValueError("tactile.feature_norm='data' standardises the frozen part's output: it needs tactile.freeze=true")
+        if self.tactile.feature_norm in ("data", "whiten") and not self.tactile.freeze:
+            raise ValueError(f"tactile.feature_norm={self.tactile.feature_norm!r} normalises the frozen part's output: it needs tactile.freeze=true")
+        if self.tactile.whiten_dim < 1:
+            raise ValueError(f"tactile.whiten_dim must be at least 1, got {self.tactile.whiten_dim}")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

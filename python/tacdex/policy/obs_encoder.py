@@ -110,10 +110,14 @@ class ObsEncoder(nn.Module):
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
         norm = cfg.tactile.feature_norm if tactile_encoder is not None else "none"
         self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if norm == "layer" else nn.Identity()
-        self.standardise_frozen = norm == "data"
+        self.standardise_frozen = norm in ("data", "whiten")
         if self.standardise_frozen:  # filled from the training data (train.py), kept in the weights
             self.register_buffer("frozen_mean", torch.zeros(tactile_encoder.frozen_dim))
             self.register_buffer("frozen_std", torch.ones(tactile_encoder.frozen_dim))
+        self.whiten_dim = min(int(cfg.tactile.whiten_dim), int(tactile_encoder.frozen_dim)) if norm == "whiten" else 0
+        if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
+            self.register_buffer("whiten_basis", torch.zeros(tactile_encoder.frozen_dim, self.whiten_dim))
+            self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
         self.privileged_dim = int(cfg.privileged_dim)
         # the components of the net-force input the policy reads (the normaliser keeps all six)
         self.net_force_index = [net_force_input.NAMES.index(c) for c in cfg.tactile.net_force_components]
@@ -147,7 +151,7 @@ class ObsEncoder(nn.Module):
             frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
             if self.standardise_frozen:
                 frozen = (frozen - self.frozen_mean) / self.frozen_std
-            z = self.tactile.head(frozen)
+            z = self.whiten_head(frozen @ self.whiten_basis) if self.whiten_dim else self.tactile.head(frozen)
         else:
             z = self.tactile({k: tactile[k] for k in self.tactile_keys})
         return self.tactile_norm(z)

@@ -122,6 +122,18 @@ def column_mean_std(x: np.ndarray, chunk: int = 8192, floor: float = 0.1) -> tup
     return mean.astype(np.float32), std.astype(np.float32)
 
 
+def whitening_basis(x: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int, max_rows: int = 16384, seed: int = 0) -> torch.Tensor:
+    """(F, k): the top-k principal directions of a (N, F) cache standardised by (mean, std), each
+    divided by its standard deviation, from at most `max_rows` frames drawn at random: what
+    `tactile.feature_norm='whiten'` multiplies the standardised frozen features by."""
+    rows = np.sort(np.random.default_rng(seed).choice(len(x), min(len(x), max_rows), replace=False))
+    z = torch.from_numpy((x[rows].astype(np.float32) - mean) / std)
+    z = z - z.mean(0)
+    _, s, v = torch.svd_lowrank(z, q=min(k + 10, *z.shape), niter=4)
+    sd = s[:k] / max(len(z) - 1, 1) ** 0.5
+    return (v[:, :k] / sd.clamp_min(1e-4 * float(sd[0]))).float()
+
+
 def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames: int = 4096, seed: int = 0) -> None:
     """Encoders with dataset statistics (HATO's `set_normalizer(mean, std)` over flat_force)."""
     enc = model.obs_encoder.tactile
@@ -305,6 +317,8 @@ def train(
             mean, std = column_mean_std(cache)
             model.obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
             model.obs_encoder.frozen_std.copy_(torch.from_numpy(std))
+            if model.obs_encoder.whiten_dim:
+                model.obs_encoder.whiten_basis.copy_(whitening_basis(cache, mean, std, model.obs_encoder.whiten_dim, seed=cfg.train.seed))
         for d_ in (ds, val_ds):
             if d_ is not None:
                 d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)

@@ -76,9 +76,6 @@ def scoop_yaw(cap_yaw: float) -> float:
 class Flip(Task):
     name = "flip"
     start_wrist = (0.0, 0.0, 0.25)
-    # the cap's area framed 2x closer than the default view: the scoop's yaw window is 40 deg,
-    # so the cap's yaw must be read to +-20 deg from the image (session 20 at the default: DP 11/50)
-    camera = dict(camera_pos=(0.24, -0.22, 0.26), camera_lookat=(0.0, 0.0, 0.0))
     scoop_close = {"12": 1.4, "0": 1.6, "2": 0.6, "3": 0.3, "4": 1.6, "6": 0.6, "7": 0.3, "14": 0.7, "15": 0.7}
     scoop_height = 0.8  # of the cap's half-height: where the fingers close (tuned on seeds 0-7)
 
