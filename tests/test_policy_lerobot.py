@@ -214,7 +214,8 @@ def test_cli(exported, tmp_path, capsys):
     (tmp_path / "plain").mkdir()
     assert cli.main(["export-lerobot", "--data", str(tmp_path / "plain"), "--out", str(tmp_path / "ds")]) == 2
     err = capsys.readouterr().err
-    assert "tacdex: error:" in err and "not a replay buffer" in err and "Traceback" not in err
+    # an empty directory is read as train reads it: a directory of MCAP episodes, with none
+    assert "tacdex: error:" in err and "no .mcap episodes under" in err and "Traceback" not in err
     argv = ["export-lerobot", "--data", str(root / "flip.zarr"), "--out", str(tmp_path / "ds"), "--fps", "20",
             "--task", "flip the cube", "--robot-type", "leap"]
     assert cli.main(argv) == 0

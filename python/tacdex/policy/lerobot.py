@@ -1,13 +1,16 @@
-"""Export a demonstration replay buffer as a LeRobot dataset: codebase version "v3.0" (what
-the lerobot release on PyPI reads, 0.4 on) by default, or "v2.1" (lerobot 0.3.x).
+"""Export demonstrations as a LeRobot dataset: codebase version "v3.0" (what the lerobot
+release on PyPI reads, 0.4 on) by default, or "v2.1" (lerobot 0.3.x). The input is what
+`tacdex train --data` reads (`replay_buffer.open_data`): a zarr replay buffer, or a directory
+of MCAP episodes (`tacdex sim demos`, `tacdex collect`).
 
     from tacdex.policy.lerobot import export_lerobot
     summary = export_lerobot("demos/flip.zarr", "lerobot/flip", fps=10, task="flip the object")
-    summary = export_lerobot("demos/flip.zarr", "lerobot/flip21", format="v2.1")
+    summary = export_lerobot("data/demos/sort", "lerobot/sort21", format="v2.1")
 
 Buffer keys map to LeRobot names: ``image`` -> ``observation.image``, ``arm_pose`` + ``joints``
 -> ``observation.state``, ``raw_force`` -> ``observation.tactile.raw_force`` (flattened),
-``action`` -> ``action``; any other key goes along as ``observation.<key>`` (see `EXTRA_NAMES`).
+``action`` -> ``action``; any other key goes along as ``observation.<key>`` (see `EXTRA_NAMES`),
+except the simulator's privileged state, which only ``include_privileged=True`` exports.
 v3.0 stores the episodes together (``data/chunk-000/file-000.parquet``, camera frames as MP4
 under ``videos/<key>/``, ``meta/episodes/``, ``meta/tasks.parquet``, ``meta/stats.json``; written
 by `lerobot_v3`); v2.1 one parquet file per episode with the images inside as PNG. This module
@@ -22,6 +25,7 @@ import json
 import math
 import os
 import shutil
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -31,7 +35,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from ..runstate import atomic_write, atomic_write_text, replace_directory
-from .replay_buffer import ReplayBuffer
+from .replay_buffer import PRIVILEGED_KEY, ReplayBuffer, open_data
 
 FORMATS = ("v3.0", "v2.1")  # the first is the default
 CHUNK_SIZE = 1000  # files per chunk directory (v3.0), episodes per chunk directory (v2.1)
@@ -70,6 +74,7 @@ class ExportSummary:
     features: dict[str, dict] = field(default_factory=dict)  # as written to meta/info.json
     format: str = FORMATS[0]  # LeRobot codebase version
     videos: int = 0  # video files written
+    privileged_left_out: bool = False  # the data held privileged state and it was not exported
 
 
 # -- feature layout -----------------------------------------------------------------------
@@ -92,8 +97,10 @@ def _value_dtype(dtype: np.dtype) -> str:
     return "float32"
 
 
-def plan_features(buffer: ReplayBuffer) -> list[Feature]:
-    """The LeRobot features of `buffer`, checked: raises ValueError naming what is wrong."""
+def plan_features(buffer: ReplayBuffer, include_privileged: bool = False) -> list[Feature]:
+    """The LeRobot features of `buffer`, checked: raises ValueError naming what is wrong. The
+    privileged state (simulator state a policy is not given on the robot) is left out unless
+    `include_privileged`."""
     keys = buffer.keys()
     missing = [k for k in REQUIRED_KEYS if k not in keys]
     if missing:
@@ -123,7 +130,7 @@ def plan_features(buffer: ReplayBuffer) -> list[Feature]:
         Feature("action", "float32", (n_action,), action_names, ("action",)),
     ]
     for k in keys:
-        if k in REQUIRED_KEYS:
+        if k in REQUIRED_KEYS or (k == PRIVILEGED_KEY and not include_privileged):
             continue
         if _is_image(shapes[k], dtypes[k]):
             features.append(Feature(f"observation.images.{k}", "image", shapes[k], ["height", "width", "channel"], (k,)))
@@ -304,16 +311,15 @@ class ExportJob:
     progress: bool
 
 
-def _open_buffer(data: str | os.PathLike | ReplayBuffer) -> tuple[ReplayBuffer, str, str]:
+def _open_buffer(data: str | os.PathLike | ReplayBuffer, progress: bool) -> tuple[ReplayBuffer, str, str]:
     """(buffer, default task, how to name it in errors)."""
     if isinstance(data, ReplayBuffer):
         buffer, default_task, where = data, "tacdex demonstration", "the replay buffer"
     else:
         where = str(data)
-        try:
-            buffer = ReplayBuffer.open(data)
-        except ValueError as err:  # data/ and meta/ folders, but not a zarr group
-            raise FileNotFoundError(f"{data} is not a replay buffer (not a zarr group: {err})") from err
+        # the loader of `tacdex train --data`, so that whatever trains also exports; a zarr
+        # buffer stays on disk, as the export reads each step once
+        buffer = open_data(data, progress=progress, in_memory=False)
         default_task = Path(data).resolve().stem
     if "episode_ends" not in buffer.meta:
         raise FileNotFoundError(f"{where} is not a replay buffer: no meta/episode_ends")
@@ -327,29 +333,42 @@ def _open_buffer(data: str | os.PathLike | ReplayBuffer) -> tuple[ReplayBuffer, 
 
 def export_lerobot(data: str | os.PathLike | ReplayBuffer, out: str | os.PathLike, fps: int = 10,
                    task: Optional[str] = None, robot_type: Optional[str] = None, overwrite: bool = False,
-                   progress: bool = True, format: str = FORMATS[0], videos: Optional[bool] = None) -> ExportSummary:
-    """Write the replay buffer `data` (a zarr directory or an open buffer) to `out` as a LeRobot
+                   progress: bool = True, format: str = FORMATS[0], videos: Optional[bool] = None,
+                   include_privileged: bool = False) -> ExportSummary:
+    """Write the demonstrations `data` (what `tacdex train --data` reads: a zarr replay buffer,
+    a directory of MCAP episodes or one .mcap file; or an open buffer) to `out` as a LeRobot
     dataset of codebase version `format` ("v3.0" or "v2.1"), every episode labelled with `task`
-    (default: the buffer directory's name). `videos` (v3.0 only; default on) stores the camera
+    (default: the directory's name). `videos` (v3.0 only; default on) stores the camera
     frames as MP4, as LeRobot records them; off, they go into the parquet as PNG.
+    `include_privileged` adds the simulator's privileged state as ``observation.privileged``,
+    with a warning: it is what a policy should find by touch (on `sort`, the heavy block), so a
+    policy trained on it learns from an input the robot does not have.
 
     Built in ``<out>.partial`` and renamed into place when complete, so an interrupted export
-    never leaves something at `out` that looks finished. Raises FileNotFoundError (not a replay
-    buffer), ValueError (missing keys, bad shapes, empty buffer, bad fps or format) or
-    FileExistsError."""
+    never leaves something at `out` that looks finished. Raises FileNotFoundError (neither a
+    replay buffer nor MCAP episodes), ValueError (missing keys, bad shapes, empty buffer, bad
+    fps or format) or FileExistsError."""
     if format not in FORMATS:
         raise ValueError(f"format {format!r}: LeRobot codebase versions written are {list(FORMATS)}")
     if videos is None:
         videos = format == "v3.0"
     if videos and format != "v3.0":
         raise ValueError("videos are written for format v3.0 only; the v2.1 export stores the frames as PNG")
-    buffer, default_task, _ = _open_buffer(data)
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps <= 0:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
-    task = default_task if task is None else task
-    if not task.strip():
+    if task is not None and not task.strip():
         raise ValueError("task must be a non-empty text")
-    features = plan_features(buffer)
+    out = Path(os.path.abspath(out))  # "." or "x/" still name a sibling for the .partial folder
+    # before the data load: decoding a directory of MCAP episodes takes a while
+    _clear_target(out, overwrite)
+    buffer, default_task, where = _open_buffer(data, progress)
+    task = default_task if task is None else task
+    features = plan_features(buffer, include_privileged)
+    has_privileged = PRIVILEGED_KEY in buffer.keys()
+    if include_privileged and has_privileged:
+        warnings.warn(f"{where}: exporting the simulator's privileged state as observation.{PRIVILEGED_KEY} "
+                      "(hidden state a policy should find by touch; a policy trained on it reads what the robot "
+                      "does not have)", UserWarning, stacklevel=2)
     if videos:
         from .lerobot_video import check_frame_size
 
@@ -358,8 +377,6 @@ def export_lerobot(data: str | os.PathLike | ReplayBuffer, out: str | os.PathLik
                 check_frame_size(f.shape[0], f.shape[1], f"{f.name} ({', '.join(f.sources)})")
     job = ExportJob(buffer, features, int(fps), task, robot_type, progress)
 
-    out = Path(os.path.abspath(out))  # "." or "x/" still name a sibling for the .partial folder
-    _clear_target(out, overwrite)
     partial = out.with_name(out.name + ".partial")
     if partial.exists():  # left by an export that was killed
         shutil.rmtree(partial)
@@ -379,7 +396,8 @@ def export_lerobot(data: str | os.PathLike | ReplayBuffer, out: str | os.PathLik
     chunks = info.get("total_chunks") or len({p.parent for p in (out / "data").glob("chunk-*/*.parquet")})
     return ExportSummary(out=out, episodes=info["total_episodes"], frames=info["total_frames"], chunks=chunks,
                          fps=job.fps, task=task, features=info["features"], format=format,
-                         videos=len(list((out / "videos").rglob("*.mp4"))) if videos else 0)
+                         videos=len(list((out / "videos").rglob("*.mp4"))) if videos else 0,
+                         privileged_left_out=has_privileged and not include_privileged)
 
 
 def _write_v21(partial: Path, job: ExportJob) -> dict:

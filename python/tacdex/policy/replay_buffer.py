@@ -294,13 +294,16 @@ def log_arrays(ep) -> Mapping:
     return arrays
 
 
-def open_data(path: str | os.PathLike, progress: bool = True, hand=None) -> ReplayBuffer:
+def open_data(path: str | os.PathLike, progress: bool = True, hand=None, in_memory: bool = True) -> ReplayBuffer:
     """A replay buffer from a zarr directory (`*.zarr` or one with meta/episode_ends) or a
     directory (or single file) of MCAP episodes, whose forces are laid out as `hand`'s (see
-    `load_mcap_dir`); returned in memory."""
+    `load_mcap_dir`): what `tacdex train --data` and `tacdex export-lerobot --data` read.
+    Returned in memory; `in_memory=False` leaves a zarr buffer on disk (read as it is used:
+    an export reads each step once, where training samples windows at random)."""
     p = Path(path)
     if p.is_dir() and (p / "meta").exists() and (p / "data").exists():
-        return ReplayBuffer.open(p).copy_to_memory()
+        rb = ReplayBuffer.open(p)
+        return rb.copy_to_memory() if in_memory else rb
     if p.is_file() and p.suffix == ".mcap":
         from tacdex.io import read_episode
 
