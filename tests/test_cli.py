@@ -12,6 +12,19 @@ def test_every_area_contributes_its_commands():
     assert {"demo", "pretrain", "train", "sim", "bench", "export-lerobot", "view"} <= set(sub.choices)
 
 
+def test_version_is_the_packages(capsys):
+    import tomllib
+    from pathlib import Path
+
+    import tacdex
+
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0
+    pyproject = tomllib.loads((Path(__file__).resolve().parents[1] / "pyproject.toml").read_text())
+    assert capsys.readouterr().out.strip() == f"tacdex {tacdex.__version__}" == f"tacdex {pyproject['project']['version']}"
+
+
 def test_a_module_that_fails_to_import_is_an_error(monkeypatch):
     monkeypatch.setattr(cli, "COMMAND_MODULES", cli.COMMAND_MODULES + ("tacdex.no_such_area",))
     with pytest.raises(ModuleNotFoundError, match="tacdex.no_such_area"):

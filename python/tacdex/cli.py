@@ -8,6 +8,7 @@ import importlib
 import os
 import sys
 
+from . import __version__
 from .errors import TacdexError
 from .extras import missing_extra_message
 
@@ -27,6 +28,8 @@ COMMAND_MODULES = (
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="tacdex", description="3D tactile representation, pretraining and policies")
+    # tacdex.__version__ is the extension's (the Cargo workspace version, which pyproject.toml repeats)
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(name).add_commands(subparsers)
