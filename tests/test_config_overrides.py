@@ -59,6 +59,33 @@ def test_the_same_text_gives_the_same_value_in_every_command(capsys, command, ki
     assert got == want and type(got) is type(want), f"{command}: --set {key}={text} gave {got!r}"
 
 
+# The flags that stand for a key (train has them as pretrain does): (flag, text, key, value).
+FLAGS = {
+    "train": [("--steps", "7", "train.num_steps", 7), ("--batch-size", "5", "train.batch_size", 5),
+              ("--device", "cpu", "train.device", "cpu")],
+    "pretrain": [("--steps", "7", "optim.steps", 7), ("--batch-size", "5", "optim.batch_size", 5),
+                 ("--device", "cpu", "run.device", "cpu")],
+    "byol": [("--steps", "7", "steps", 7), ("--batch-size", "5", "batch_size", 5), ("--device", "cpu", "device", "cpu")],
+}
+
+
+@pytest.mark.parametrize("command", FLAGS)
+def test_flags_set_their_keys_as_set_does(capsys, command):
+    argv, _ = COMMANDS[command]
+    flags = [word for flag, text, _, _ in FLAGS[command] for word in (flag, text)]
+    capsys.readouterr()
+    assert main(argv + flags + ["--print-config"]) == 0
+    by_flags = json.loads(capsys.readouterr().out)
+    assert [lookup(by_flags, key) for _, _, key, _ in FLAGS[command]] == [want for *_, want in FLAGS[command]]
+    assert by_flags == printed_config(capsys, command, *(f"{key}={text}" for _, text, key, _ in FLAGS[command]))
+    # a --set of the same key agreeing with the flag is fine; disagreeing, it is one line naming both
+    flag, text, key, _ = FLAGS[command][0]
+    assert main(argv + [flag, text, "--set", f"{key}={text}", "--print-config"]) == 0
+    capsys.readouterr()
+    assert main(argv + [flag, text, "--set", f"{key}=9", "--print-config"]) == 2
+    assert capsys.readouterr().err.strip() == f"tacdex: error: {flag} {text} and --set {key}=9 disagree; give one of them"
+
+
 @pytest.mark.parametrize("command", COMMANDS)
 def test_unknown_key_is_one_line_naming_it_and_the_valid_ones(capsys, command):
     argv, keys = COMMANDS[command]

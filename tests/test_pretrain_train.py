@@ -166,8 +166,9 @@ def test_ddp_two_cpu_processes_gloo(tmp_path):
     ck = _state(out / "last.pt")
     assert ck["world_size"] == 2 and len(ck["rng"]) == 2
     # a finished DDP run: refused without --resume, or with other settings; resumed with its own
-    r2 = subprocess.run(cmd + ["--resume", "--set", "optim.steps=8"], capture_output=True, text=True,
-                        timeout=600, env=env, cwd=ROOT)
+    # (--steps 8 in place of 6: a --set optim.steps=8 beside --steps 6 is refused before the run is looked at)
+    longer = ["8" if before == "--steps" else word for before, word in zip([None, *cmd], cmd)]
+    r2 = subprocess.run(longer + ["--resume"], capture_output=True, text=True, timeout=600, env=env, cwd=ROOT)
     # each rank exits with status 2 and the one-line error; torchrun itself then reports the
     # failed child its own way (status 1, its traceback)
     assert r2.returncode != 0 and "tacdex: error:" in r2.stderr and "optim.steps: 6 saved, 8 now" in r2.stderr, \

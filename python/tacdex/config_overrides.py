@@ -207,6 +207,34 @@ def apply_overrides(cfg: C, items: Iterable[str], root: str | None = None) -> C:
     return new
 
 
+# -- flags that stand for a key --------------------------------------------------------------
+def add_run_flags(parser, steps: str, batch_size: str, device: str) -> None:
+    """--steps, --batch-size and --device: the flags `tacdex pretrain` and `tacdex train` share for
+    their most-set keys. Each help text names the key its flag sets (as `--set` would); pair the
+    flags with their keys in `apply_flags`."""
+    parser.add_argument("--steps", type=int, help=steps)
+    parser.add_argument("--batch-size", type=int, help=batch_size)
+    parser.add_argument("--device", help=f"{device}: auto (a CUDA device where torch sees one, else the CPU), cpu, "
+                                         "cuda, cuda:N")
+
+
+def apply_flags(cfg: C, args, flag_keys: Iterable[tuple[str, str]], overrides: Iterable[str]) -> C:
+    """`cfg` (changed in place) with each flag of `args` that stands for a config key set:
+    `flag_keys` pairs the flag's argparse dest with its key; a flag not given is None. A `--set`
+    (in `overrides`) of the same key to another value is refused: which should win is not for
+    the code to guess."""
+    sets = dict(split_override(item) for item in overrides)  # the last --set of a key is the one applied
+    for dest, key in flag_keys:
+        value = getattr(args, dest)
+        if value is None:
+            continue
+        text = sets.get(key)
+        if text is not None and parse_value(text) != value and text.strip() != str(value):
+            raise InputError(f"--{dest.replace('_', '-')} {value} and --set {key}={text.strip()} disagree; give one of them")
+        set_key(cfg, key, value)
+    return cfg
+
+
 def to_plain(x: Any) -> Any:
     """A config (or part of one) as JSON types: dataclasses as dicts, tuples as lists."""
     if dataclasses.is_dataclass(x) and not isinstance(x, type):

@@ -1,7 +1,7 @@
 """`tacdex train`: train a policy method on demonstrations; `tacdex export-lerobot` /
 `import-lerobot`: demonstrations to and from a LeRobot dataset.
 
-    tacdex train --data demos/ --method ours --pretrained runs/pre/encoder --out runs/ours --set train.num_steps=5000
+    tacdex train --data demos/ --method ours --pretrained runs/pre/encoder --out runs/ours --steps 5000
     torchrun --nproc_per_node 2 -m tacdex.policy.cli --data demos/ --method dp --out runs/dp
     tacdex train ... --resume      # continue a killed run (same settings; see tacdex.runstate)
     tacdex export-lerobot --data demos/flip.zarr --out lerobot/flip --task "flip the object"
@@ -15,7 +15,11 @@ import json
 import sys
 from pathlib import Path
 
+from ..config_overrides import add_run_flags, apply_flags
 from ..errors import InputError
+
+# The flags that stand for a config key: (flag's dest, key), as `tacdex pretrain` has them.
+FLAG_KEYS = (("steps", "train.num_steps"), ("batch_size", "train.batch_size"), ("device", "train.device"))
 
 
 def train_parser_kw() -> dict:
@@ -23,7 +27,7 @@ def train_parser_kw() -> dict:
 
     return dict(
         description="Train a diffusion policy (methods: " + ", ".join(METHODS) + ") on demonstrations. "
-        "Overrides are --set section.field=value, e.g. --set train.num_steps=5000 --set unet.down_dims=[256,512,1024] "
+        "Overrides are --set section.field=value, e.g. --set train.lr=3e-4 --set unet.down_dims=[256,512,1024] "
         "(keys as --print-config shows them); each run saves its resolved config as OUT/config.json.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
         epilog="\n".join(f"  {k:12s} {v[3]}" for k, v in METHODS.items()),
@@ -50,7 +54,9 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
-                   help="override one config value, e.g. --set train.num_steps=5000 (repeatable)")
+                   help="override one config value, e.g. --set train.lr=3e-4 (repeatable)")
+    add_run_flags(p, steps="train.num_steps", batch_size="train.batch_size (per process under torchrun)",
+                  device="train.device")
     p.set_defaults(func=run_train)
 
 
@@ -101,6 +107,15 @@ def resolve_preset(preset):
 
 
 def resolve_config(args):
+    """The run's config: --config or the --preset, then --steps/--batch-size/--device and the
+    --set overrides (a flag and a --set of the same key must agree), validated."""
+    cfg = _base_config(args)
+    apply_flags(cfg, args, FLAG_KEYS, args.overrides)
+    cfg.validate()
+    return cfg
+
+
+def _base_config(args):
     from .config import PRESETS, PolicyConfig, apply_overrides
     from .methods import method_config
 

@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from ..config_overrides import apply_overrides, from_dict, set_key, to_plain
+from ..config_overrides import add_run_flags, apply_flags, apply_overrides, from_dict, to_plain
 from ..errors import InputError
 from .config import PretrainConfig
 
@@ -42,15 +42,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="override one config value, e.g. --set objective.mask_rate=0.05 (repeatable; keys as "
                         "--print-config shows them)")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
-    p.add_argument("--steps", type=int, help="optim.steps")
-    p.add_argument("--batch-size", type=int, help="optim.batch_size (global, split over DDP ranks)")
+    add_run_flags(p, steps="optim.steps", batch_size="optim.batch_size (global, split over DDP ranks)",
+                  device="run.device (byol: device)")
     p.add_argument("--lr", type=float, help="optim.lr")
     p.add_argument("--objective", choices=["lf+nf", "lf", "nf"], help="objective.objective (ablations: lf, nf)")
     p.add_argument("--feature", choices=["canonical", "raw9", "no_cr"], help="model.feature")
     p.add_argument("--eval-every", type=int, help="run.eval_every")
     p.add_argument("--threads", type=int, help="run.num_threads")
-    p.add_argument("--device", help="run.device (byol: device): auto (a CUDA device where torch sees one, else "
-                                     "the CPU), cpu, cuda, cuda:N")
     p.add_argument("--hand", help="hand description (name or .toml path); default: the shipped LEAP + PaXini")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in OUT (its last.pt) with the same settings; without it a directory "
@@ -69,13 +67,10 @@ FLAG_KEYS = {
 
 
 def _with_flags(cfg, args: argparse.Namespace):
-    for dest, key in FLAG_KEYS[args.method]:
-        if getattr(args, dest) is not None:
-            set_key(cfg, key, getattr(args, dest))
     for dest in ("objective", "feature"):
         if args.method == "byol" and getattr(args, dest) is not None:
             raise InputError(f"--{dest} applies to --method force only")
-    return cfg
+    return apply_flags(cfg, args, FLAG_KEYS[args.method], args.overrides)
 
 
 def build_config(args: argparse.Namespace) -> PretrainConfig:
