@@ -59,6 +59,15 @@ def test_requires_python_matches_the_code():
     assert sys.version_info >= (3, 11)
 
 
+def test_the_extensions_stable_abi_is_requires_python():
+    # abi3-pyXY is the oldest Python the extension's wheel says it loads on: older than
+    # requires-python, pip would offer the wheel to Pythons the package refuses
+    pyo3 = tomllib.loads((ROOT / "crates" / "tacdex_py" / "Cargo.toml").read_text())["dependencies"]["pyo3"]
+    abi3 = [f for f in pyo3["features"] if f.startswith("abi3-py")]
+    minimum = re.fullmatch(r">=(\d+)\.(\d+)", PYPROJECT["requires-python"])
+    assert abi3 == [f"abi3-py{minimum[1]}{minimum[2]}"], (abi3, PYPROJECT["requires-python"])
+
+
 def test_every_import_comes_with_an_extra():
     third_party = {m: f for m, f in imported_modules().items()
                    if m not in sys.stdlib_module_names and m not in FIRST_PARTY}
