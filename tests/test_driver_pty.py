@@ -161,6 +161,44 @@ def test_pulled_cable_counts_one_reconnect(tmp_path):
     assert kinds[:3] == ["open", "disconnect", "reconnect"]
 
 
+def test_one_port_recording_reads_without_hand(tmp_path):
+    """`tacdex-log record` with one port of the 2-port hand: the recording names all 8
+    sensors, 4 have messages; read_episode sizes the other 4 from the hand it names."""
+    import warnings
+
+    import numpy as np
+
+    import tacdex
+    from tacdex import io
+
+    link = tmp_path / "pax0"
+    em_p = start_emulator(link, 50, 500, seed=7)
+    out = tmp_path / "one_port.mcap"
+    record_until_emulators_done(HAND, [em_p], [link], out)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the recording's own (shipped) hand: nothing to warn about
+        ep = io.read_episode(out)
+    names = ep.sensor_names
+    assert names == list(io.DEFAULT_SENSORS) and ep.forces.shape[1] == 120
+    on_port = [names.index(n) for n in PORT_SENSORS[0]]
+    off_port = [names.index(n) for n in PORT_SENSORS[1]]
+    assert ep.force_valid[:, on_port].any(axis=0).all() and not ep.force_valid[:, off_port].any()
+    assert not ep.forces[:, 60:].any()  # the unrecorded port's taxels: zero counts, flagged missing
+
+    # A lab's own description with the shipped sensors, under another name: the shipped
+    # hand's sizes, with a warning that says so.
+    lab = tmp_path / "lab_hand.toml"
+    lab.write_text(HAND.read_text().replace('name = "leap_paxini"', 'name = "lab_hand"', 1))
+    link = tmp_path / "pax1"
+    em_p = start_emulator(link, 20, 500, seed=8)
+    out = tmp_path / "lab.mcap"
+    record_until_emulators_done(lab, [em_p], [link], out)
+    with pytest.warns(UserWarning, match="hand 'lab_hand', which is not shipped.*'leap_paxini'.*pass hand="):
+        ep = io.read_episode(out)
+    assert ep.forces.shape[1] == 120 and ep.force_valid[:, on_port].any()
+    assert np.array_equal(io.read_episode(out, hand=tacdex.load_hand()).forces, ep.forces)
+
+
 def blocks_per_port(got: dict) -> dict:
     """port -> its messages (of every sensor) in the reader's order (`seq`)."""
     ports: dict[int, list] = {}

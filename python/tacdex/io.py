@@ -72,11 +72,12 @@ def __getattr__(name: str):
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
-def _sensor_layout(hand, blocks: dict[str, list], recorded: Optional[str]) -> tuple[list[str], list[int]]:
+def _sensor_layout(hand, blocks: dict[str, list], recording: dict[str, str], log: str) -> tuple[list[str], list[int]]:
     """(sensor names in force order, taxels of each). `hand` (a Hand, a shipped name or a
     description path) fixes both; a list of names fixes the order, and each sensor's size is
-    that of its logged blocks; without either: the recording's sensors, else the shipped
-    hand's when the log's sensors are among them, else the logged sensors sorted."""
+    that of its logged blocks; without either: the recording's sensors (`recording`: its
+    tacdex.recording metadata), else the shipped hand's when the log's sensors are among
+    them, else the logged sensors sorted."""
     import tacdex_core
 
     from .tactile import as_hand
@@ -89,8 +90,14 @@ def _sensor_layout(hand, blocks: dict[str, list], recorded: Optional[str]) -> tu
         names = [str(n) for n in hand]
     elif hand is not None:
         raise ValueError("hand must be a tacdex_core.Hand, a hand name or description path, or a list of sensor names")
-    elif recorded:
-        names = [s for s in recorded.split(",") if s]
+    elif recording.get("sensors"):
+        names = [s for s in recording["sensors"].split(",") if s]
+        if any(n not in blocks for n in names):
+            # A recording of some of the hand's ports (`tacdex-log record` with one --port of
+            # a 2-port hand) names every sensor but logs only its ports' pads.
+            sizes = _described_sizes(names, recording.get("hand"), log)
+            if sizes is not None:
+                return names, sizes
     else:
         shipped = as_hand()
         if set(blocks) <= set(shipped.sensor_names):
@@ -101,6 +108,29 @@ def _sensor_layout(hand, blocks: dict[str, list], recorded: Optional[str]) -> tu
         raise ValueError(f"sensors {unsized} have no messages, so their taxel counts are unknown: pass hand= "
                          f"(a tacdex_core.Hand or its description) to read_episode")
     return names, [int(blocks[n][0][1].shape[0]) for n in names]
+
+
+def _described_sizes(names: list[str], hand_name: Optional[str], log: str) -> Optional[list[int]]:
+    """Taxels of each of `names` from a shipped description: the hand the recording names,
+    else the default shipped hand (with a warning: the recording's own hand is not here);
+    None when neither has all of them."""
+    import warnings
+
+    from .tactile import as_hand
+
+    try:
+        recorded = as_hand(hand_name) if hand_name else None
+    except (ValueError, OSError):  # a lab's own description, not shipped
+        recorded = None
+    for h in (recorded, as_hand()):
+        sizes = dict(zip(h.sensor_names, (int(k) for k in h.taxels_per_sensor))) if h is not None else {}
+        if all(n in sizes for n in names):
+            if h is not recorded:
+                warnings.warn(f"{log}: recorded with hand {hand_name!r}, which is not shipped: the taxel counts of its "
+                              f"sensors without messages are the shipped hand {h.name!r}'s; pass hand= to read_episode "
+                              f"for the recording's own description", stacklevel=5)
+            return [sizes[n] for n in names]
+    return None
 
 
 def _nearest(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
@@ -236,7 +266,9 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
 
     hand: a ``tacdex_core.Hand``, a shipped hand's name or a description TOML path (fixing
     the force order and each sensor's size), or a list of sensor names (sizes from the log);
-    default: the recording's ``tacdex.recording`` sensors, else the shipped hand's order.
+    default: the recording's ``tacdex.recording`` sensors (a sensor without messages, e.g. of
+    a port that was not recorded, sized by the hand the recording names: a shipped one, else
+    the shipped default with a warning), else the shipped hand's order.
     timeline: "joints", "tactile", or a topic; default joints if present, else tactile.
     tolerance_ms: nearest-sample tolerance (see the module docstring).
     """
@@ -346,8 +378,7 @@ class Streams:
         tolerance in ns). `after_ns`, `until_ns`: only the timeline's instants in
         (after_ns, until_ns]."""
         path, tactile = self.name, self.tactile
-        rec = meta.get("tacdex.recording", {})
-        sensors, sizes = _sensor_layout(hand, tactile, rec.get("sensors"))
+        sensors, sizes = _sensor_layout(hand, tactile, meta.get("tacdex.recording", {}), path)
         unknown = sorted(set(tactile) - set(sensors))
         if unknown:
             raise ValueError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
