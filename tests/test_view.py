@@ -184,14 +184,68 @@ def test_bench_rollout_trace(tmp_path):
         np.testing.assert_allclose(rows[0]["Scalars:scalars"], ep.actions[at], rtol=1e-6)
 
 
-def test_no_display_writes_an_rrd_beside_the_log(recorded, tmp_path, monkeypatch, capsys):
+def test_no_display_writes_the_rrd_here_not_beside_the_log(recorded, tmp_path, monkeypatch, capsys):
     monkeypatch.delenv("DISPLAY", raising=False)
     monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    log = tmp_path / "rec.mcap"
+    data, here = tmp_path / "data", tmp_path / "here"
+    data.mkdir()
+    here.mkdir()
+    log = data / "rec.mcap"
     log.write_bytes(recorded.read_bytes())
+    monkeypatch.chdir(here)
     assert cli.main(["view", str(log), "--spawn"]) == 0
     assert "no display" in capsys.readouterr().err
-    assert (tmp_path / "rec.rrd").stat().st_size > 0
+    assert (here / "rec.rrd").stat().st_size > 0
+    # a directory of logs: named after both, and nothing is written into the data
+    assert cli.main(["view", str(data)]) == 0
+    assert (here / "data_rec.rrd").stat().st_size > 0
+    assert sorted(p.name for p in data.iterdir()) == ["rec.mcap"]
+
+
+def failing_viewer(tmp_path: Path) -> Path:
+    """A stand-in for the rerun binary that fails as rerun does where DISPLAY names no X server."""
+    fake = tmp_path / "fake_rerun"
+    fake.write_text("#!/bin/sh\necho 'INFO starting' >&2\n"
+                    "echo 'Error: winit EventLoopError: os error: Failed to open connection to X server' >&2\nexit 1\n")
+    fake.chmod(0o755)
+    return fake
+
+
+def test_a_viewer_that_cannot_start_is_a_one_line_error(recorded, tmp_path, monkeypatch, capfd):
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setenv("RERUN_CLI_PATH", str(failing_viewer(tmp_path)))
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["view", str(recorded), "--spawn"]) == 2
+    err = capfd.readouterr().err.strip()
+    assert "\n" not in err and "Traceback" not in err
+    assert "the rerun viewer exited as it started" in err and "Failed to open connection to X server" in err
+    assert "the recording is in rec.rrd" in err and (tmp_path / "rec.rrd").stat().st_size > 0
+
+
+def test_a_live_viewer_that_cannot_start_writes_the_rrd_and_fails(tmp_path, monkeypatch, capfd):
+    """bare --view where the viewer cannot start: one line, the stream in LOG.rrd (the
+    documented no-display fallback), and a non-zero exit after the capture."""
+    monkeypatch.setenv("DISPLAY", ":99")
+    monkeypatch.setenv("RERUN_CLI_PATH", str(failing_viewer(tmp_path)))
+    out = tmp_path / "play"
+    code = cli.main(["sim", "play", "--episodes", "1", "--steps", "6", "--no-progress", "--out", str(out), "--view"])
+    err = capfd.readouterr().err  # the follower is a child process: its stderr is the fd's
+    assert code == 1
+    assert "Traceback" not in err
+    errors = [line for line in err.splitlines() if "error" in line.lower()]
+    assert len(errors) == 1 and errors[0].startswith("--view: error: the rerun viewer exited as it started")
+    assert f"writing the live stream to {out}.rrd instead" in errors[0]
+    check_hand(read_rrd(tmp_path / "play.rrd"), 6)
+    assert len(read_episode(out / "episode_0000.mcap")) == 6  # the capture itself is whole
+
+
+def test_screenshot_without_a_vulkan_driver_is_a_one_line_error(play_dir, tmp_path, monkeypatch, capfd):
+    for name in ("VK_DRIVER_FILES", "VK_ICD_FILENAMES"):
+        monkeypatch.setenv(name, str(tmp_path / "no_such_icd.json"))
+    code = cli.main(["view", str(play_dir), "--save", str(tmp_path / "p.rrd"), "--screenshot", str(tmp_path / "s.png")])
+    err = capfd.readouterr().err.strip()
+    assert code == 2 and "\n" not in err
+    assert err.startswith("tacdex: error: --screenshot: no Vulkan driver") and "mesa-vulkan-drivers" in err
 
 
 def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
@@ -206,11 +260,11 @@ def test_bad_arguments_are_one_line_errors(tmp_path, capsys):
 @pytest.mark.slow
 def test_headless_screenshot(play_dir, tmp_path):
     """The viewer renders offscreen (a Vulkan adapter: a GPU, or Mesa's lavapipe on a CPU)."""
-    import glob
-
     from PIL import Image
 
-    if not glob.glob("/usr/share/vulkan/icd.d/*.json") and not glob.glob("/etc/vulkan/icd.d/*.json"):
+    from tacdex.view.recording import vulkan_missing
+
+    if vulkan_missing():
         pytest.skip("no Vulkan driver (apt-get install mesa-vulkan-drivers gives lavapipe)")
     png = tmp_path / "shot.png"
     assert cli.main(["view", str(play_dir), "--save", str(tmp_path / "p.rrd"), "--screenshot", str(png), "--frame", "4"]) == 0

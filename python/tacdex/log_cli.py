@@ -43,7 +43,7 @@ def _record_spec(args: list[str]):
     p.add_argument("--split-mb")
     p.add_argument("--split-s")
     known, _ = p.parse_known_args(args)
-    if not known.out or not known.hand:
+    if not known.out or not known.hand or {"-h", "--help"} & set(args):  # clap prints the help: nothing to follow
         return None, None
     kind = "split" if known.split_mb or known.split_s else "file"
     return FollowSpec(kind, known.out), known.hand
@@ -56,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
     args, view = split_view_option(args) if args[:1] == ["record"] else (args, None)
     spec, hand = _record_spec(args[1:]) if view is not None else (None, None)
     sys.stdout.flush()
-    if spec is None:  # no --view (or no --out / --hand: clap names what is missing)
+    if spec is None:  # no --view (or no --out / --hand: clap names what is missing; or --help)
         return int(log_main(["tacdex-log", *args]))
     from .errors import InputError
     from .view.live import follow_in_background
@@ -68,7 +68,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     with follower:
         code = int(log_main(["tacdex-log", *args]))
-    return code
+    return code or follower.status  # a view that failed (the follower said why) fails the command too
 
 
 if __name__ == "__main__":

@@ -55,8 +55,9 @@ def _add_live_view(parser: argparse.ArgumentParser, kind: str) -> None:
     def run_viewed(args: argparse.Namespace) -> int:
         from .model import SimConfig  # MuJoCo: only when a command runs, not for --help
 
-        with follow_in_background(args.view, FollowSpec("dir", args.out), Path(args.out), SimConfig().hand, kind):
-            return run(args)
+        with follow_in_background(args.view, FollowSpec("dir", args.out), Path(args.out), SimConfig().hand, kind) as view:
+            code = run(args)
+        return code or view.status  # a view that failed (the follower said why) fails the command too
 
     parser.set_defaults(func=run_viewed)
 

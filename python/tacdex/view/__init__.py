@@ -7,16 +7,26 @@ for a capture while it runs (`--view` on the capture commands). docs/view.md.
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 from .scene import HandFrames, ViewConfig, hand_frames
 from .source import ACTION_CHUNK_TOPIC, ViewSource, load_source, resolve_log
 
-__all__ = ["ACTION_CHUNK_TOPIC", "HandFrames", "ViewConfig", "ViewSource", "hand_frames", "load_source", "resolve_log", "view_log"]
+__all__ = ["ACTION_CHUNK_TOPIC", "HandFrames", "ViewConfig", "ViewSource", "default_rrd", "hand_frames", "load_source", "resolve_log", "view_log"]
+
+
+def default_rrd(log, file: Path) -> Path:
+    """Where `tacdex view LOG` writes its .rrd without --save: the current directory, never
+    beside the log (a data directory may be shared, read-only, or read whole by training).
+    A log of a directory is named after both: play_episode_0003.rrd."""
+    log = Path(log)
+    return Path(f"{log.resolve().name}_{file.stem}.rrd" if log.is_dir() else f"{file.stem}.rrd")
 
 
 def view_log(log, save=None, spawn: bool = False, hand=None, episode=None, cfg: ViewConfig | None = None,
              screenshot=None, frame: int | None = None) -> dict:
     """Read LOG (an MCAP file or a directory of them), write it as an .rrd with its layout
-    (`save`, default: beside the log), and open it in a viewer (`spawn`) and/or render it
+    (`save`, default: `default_rrd`), and open it in a viewer (`spawn`) and/or render it
     headless to a PNG (`screenshot`, at `frame`, default: the frame of the largest net
     force). `hand`: the hand that made the log (a Hand, a shipped name or a description
     path; default: the shipped hand): it sizes every sensor and draws the hand.
@@ -28,11 +38,14 @@ def view_log(log, save=None, spawn: bool = False, hand=None, episode=None, cfg: 
 
     h = as_hand(hand)
     src = load_source(log, hand=h, episode=episode)
-    rrd = save if save is not None else src.path.with_suffix(".rrd")
+    rrd = save if save is not None else default_rrd(log, src.path)
     drawn = recording.write_rrd(src, h, rrd, cfg)
     out = {"rrd": str(rrd), "frames": len(src.episode), "viewer_pid": None, "screenshot": None, "frame": None}
     if spawn:
-        out["viewer_pid"] = recording.open_viewer(rrd)
+        try:
+            out["viewer_pid"] = recording.open_viewer(rrd)
+        except OSError as e:
+            raise OSError(f"{e}; the recording is in {rrd} (open it where there is a display: rerun {rrd})") from e
     if screenshot is not None:
         if frame is None:
             frame = int(np.argmax(np.linalg.norm(drawn.net_force, axis=1)))

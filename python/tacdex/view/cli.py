@@ -1,6 +1,6 @@
 """`tacdex view LOG`: a tacdex log (or a policy rollout) in the rerun viewer.
 
-    tacdex view run.mcap                     # writes run.rrd beside the log; opens a viewer where there is a display
+    tacdex view run.mcap                     # writes run.rrd here (not beside the log); opens a viewer where there is a display
     tacdex view out/play --episode 3 --save ep3.rrd
     tacdex view run.mcap --screenshot run.png --frame 40   # headless render (a Vulkan adapter: GPU or Mesa lavapipe)
     tacdex view --rollout runs/ours/policy --task flip --seed 100 --save flip.rrd
@@ -19,7 +19,7 @@ def add_commands(subparsers) -> None:
     p.add_argument("log", nargs="?", help="an MCAP log (tacdex-log record, sim play/demos, a rollout trace) or a directory of them")
     p.add_argument("--episode", type=int, help="which log of a directory (name order, from 0; default 0)")
     p.add_argument("--hand", help="hand description (shipped name or .toml; default: the shipped hand)")
-    p.add_argument("--save", metavar="OUT.rrd", help="write the recording (with its layout) to this .rrd file")
+    p.add_argument("--save", metavar="OUT.rrd", help="write the recording (with its layout) to this .rrd file (default: LOG's name .rrd in the current directory)")
     p.add_argument("--spawn", action="store_true", help="open a rerun viewer (needs a display; the default where there is one and no --save)")
     p.add_argument("--screenshot", metavar="OUT.png", help="render the viewer headless at --frame and save it as a PNG")
     p.add_argument("--frame", type=int, help="frame of --screenshot (default: the one with the largest net force)")

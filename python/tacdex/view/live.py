@@ -14,7 +14,9 @@ Two ways in:
 
 One grammar for every command: `--view` opens a viewer (it needs a display; without one the
 stream is written beside the command's log as LOG.rrd, and a note says so), `--view OUT.rrd`
-writes the stream to OUT.rrd (read while it grows, or `rerun OUT.rrd` afterwards).
+writes the stream to OUT.rrd (read while it grows, or `rerun OUT.rrd` afterwards). A viewer
+that cannot start (no viewer binary, a display it cannot open) is a one-line error: the
+stream goes to LOG.rrd instead, and the command exits non-zero once its capture is done.
 
 The normal-force colour map tops out at the largest force seen so far (or
 `ViewConfig.normal_max`), so early frames keep the colours they were drawn with.
@@ -47,6 +49,12 @@ def add_view_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--view", nargs="?", const="", default=None, metavar="OUT.rrd", help=VIEW_HELP)
 
 
+def beside_rrd(beside: Optional[Path]) -> Optional[Path]:
+    """LOG.rrd beside the command's log (None: the command writes no log): where a bare
+    `--view` writes the stream when no viewer can show it."""
+    return None if beside is None else Path(beside).with_suffix(".rrd")
+
+
 def view_target(view: str, beside: Optional[Path]) -> Optional[Path]:
     """Where a `--view [OUT.rrd]` goes: an .rrd path, or None for a viewer window."""
     from .recording import has_display
@@ -57,9 +65,9 @@ def view_target(view: str, beside: Optional[Path]) -> Optional[Path]:
         return Path(view)
     if has_display():
         return None
-    if beside is None:
+    out = beside_rrd(beside)
+    if out is None:
         raise InputError("--view: no display (DISPLAY / WAYLAND_DISPLAY unset): give --view OUT.rrd to write the stream")
-    out = Path(beside).with_suffix(".rrd")
     print(f"--view: no display (DISPLAY / WAYLAND_DISPLAY unset): writing the live stream to {out} "
           f"(open it with: rerun {out})", file=sys.stderr)
     return out
@@ -67,9 +75,11 @@ def view_target(view: str, beside: Optional[Path]) -> Optional[Path]:
 
 class LiveView:
     """A live rerun recording of one command's stream, to a viewer (`target` None) or an
-    .rrd file (written as it comes, like the log it shows: a kill leaves what had arrived)."""
+    .rrd file (written as it comes, like the log it shows: a kill leaves what had arrived).
+    `fallback`: the .rrd to write instead when the viewer cannot start (None: an OSError);
+    `failed` then says so."""
 
-    def __init__(self, hand, target: Optional[Path], name: str, cfg=None):
+    def __init__(self, hand, target: Optional[Path], name: str, cfg=None, fallback: Optional[Path] = None):
         import rerun as rr
 
         from ..tactile import as_hand
@@ -77,7 +87,8 @@ class LiveView:
         from .scene import ViewConfig
 
         self.hand = as_hand(hand)
-        self.target, self.name = target, name
+        self.target, self.name, self.fallback = target, name, fallback
+        self.failed = False
         self.cfg = cfg or ViewConfig()
         self.rec = rr.RecordingStream(APP_ID, recording_id=f"{name}-live-{time.time_ns()}")
         self.frames = 0  # frames logged so far: the next piece's first `frame`
@@ -106,12 +117,19 @@ class LiveView:
         """The sink and the layout, from the first piece (its cameras, plots, where to look)."""
         import rerun as rr
 
-        from .recording import blueprint
+        from .recording import blueprint, live_viewer_url
 
         layout = blueprint(piece, drawn)
         if self.target is None:
-            self.rec.spawn(default_blueprint=layout)
-        else:
+            try:
+                self.rec.connect_grpc(live_viewer_url(), default_blueprint=layout)
+            except OSError as e:
+                if self.fallback is None:
+                    raise
+                print(f"--view: error: {e}; writing the live stream to {self.fallback} instead "
+                      f"(open it with: rerun {self.fallback})", file=sys.stderr)
+                self.target, self.failed = self.fallback, True
+        if self.target is not None:
             self.target.parent.mkdir(parents=True, exist_ok=True)
             self.rec.save(str(self.target), default_blueprint=layout)
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
@@ -120,7 +138,11 @@ class LiveView:
 
     def close(self) -> None:
         if self.frames:  # a stream that never got a frame has no sink to flush (and waits on none)
-            self.rec.flush()
+            try:
+                self.rec.flush()
+            except RuntimeError as e:  # rerun's gRPC sink: e.g. a viewer that went away, the stream undelivered
+                print(f"--view: error: {e}", file=sys.stderr)
+                self.failed = True
             self.rec.disconnect()
 
 
@@ -321,13 +343,15 @@ def follow_log(spec: FollowSpec, view: LiveView, done: threading.Event, kind: st
 
 class BackgroundFollower:
     """`python -m tacdex.view.live` following `spec` beside the command writing it; `finish()`
-    when the writer is done (closing its stdin tells it so) waits for it to read the rest."""
+    when the writer is done (closing its stdin tells it so) waits for it to read the rest,
+    and returns its exit status (non-zero: the view failed, and the child said why)."""
 
-    def __init__(self, spec: FollowSpec, target: Optional[Path], hand, kind: str):
+    def __init__(self, spec: FollowSpec, target: Optional[Path], hand, kind: str, fallback: Optional[Path] = None):
         # the child loads the hand again, from its description (a Hand object is made of Rust state)
         hand_arg = hand if isinstance(hand, (str, Path)) else hand.description_path
         cmd = [sys.executable, "-m", "tacdex.view.live", "--spec", json.dumps(spec.__dict__), "--hand", str(hand_arg),
                "--kind", kind] + (["--save", str(target)] if target is not None else [])
+        cmd += ["--fallback", str(fallback)] if fallback is not None else []
         self.proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, start_new_session=True)
 
     def finish(self, timeout_s: float = 120.0) -> int:
@@ -340,21 +364,26 @@ class BackgroundFollower:
 
 
 class follow_in_background:
-    """`with follow_in_background(view_arg, spec, beside, hand, kind): run the writer` (a no-op
-    where `view_arg` is None: no --view given)."""
+    """`with follow_in_background(view_arg, spec, beside, hand, kind) as view: run the writer`
+    (a no-op where `view_arg` is None: no --view given); after it, `view.status` is the
+    follower's exit status, for the command's own: a view that failed (its one-line error
+    printed by the follower) is a non-zero exit even when the capture itself went well."""
 
     def __init__(self, view_arg: Optional[str], spec: FollowSpec, beside: Optional[Path], hand, kind: str):
         self.follower = None
+        self.status = 0
         if view_arg is not None:
             spec.since_ns = spec.since_ns or time.time_ns()
-            self.follower = BackgroundFollower(spec, view_target(view_arg, beside), hand, kind)
+            target = view_target(view_arg, beside)
+            fallback = beside_rrd(beside) if target is None else None
+            self.follower = BackgroundFollower(spec, target, hand, kind, fallback)
 
     def __enter__(self):
         return self
 
     def __exit__(self, *exc) -> None:
         if self.follower is not None:
-            self.follower.finish()
+            self.status = self.follower.finish()
 
 
 def _stdin_closed(done: threading.Event) -> None:
@@ -373,6 +402,7 @@ def main(argv: Optional[list[str]] = None) -> int:
     p.add_argument("--hand", default="leap_paxini")
     p.add_argument("--kind", default="log")
     p.add_argument("--save", help="an .rrd to write (default: a viewer window)")
+    p.add_argument("--fallback", help="the .rrd to write instead when the viewer window cannot start")
     args = p.parse_args(argv)
     # The writer's Ctrl-C reaches this process group too: the follower keeps reading until the
     # writer has closed its files (its stdin closes), so the view ends where the log ends.
@@ -381,17 +411,20 @@ def main(argv: Optional[list[str]] = None) -> int:
     spec = FollowSpec(**json.loads(args.spec))
     done = threading.Event()
     threading.Thread(target=_stdin_closed, args=(done,), daemon=True).start()
-    view = LiveView(args.hand, Path(args.save) if args.save else None, Path(spec.path).stem)
+    view = None
     try:
+        view = LiveView(args.hand, Path(args.save) if args.save else None, Path(spec.path).stem,
+                        fallback=Path(args.fallback) if args.fallback else None)
         files = follow_log(spec, view, done, args.kind)
-    except (ValueError, OSError) as e:  # e.g. a log of another hand than --hand: the capture goes on, unviewed
+    except (ValueError, OSError) as e:  # e.g. a --hand it cannot load, a log of another hand: the capture goes on, unviewed
         print(f"--view: error: {e}", file=sys.stderr)
         return 1
     finally:
-        view.close()
+        if view is not None:
+            view.close()
     print(f"--view: {view.frames} frames of {files} log(s) shown live"
-          + (f", in {args.save}" if args.save else ""), file=sys.stderr)
-    return 0
+          + (f", in {view.target}" if view.target else ""), file=sys.stderr)
+    return 1 if view.failed else 0
 
 
 if __name__ == "__main__":

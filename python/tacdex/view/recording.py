@@ -291,13 +291,48 @@ def write_rrd(src: ViewSource, hand, path: str | Path, cfg: Optional[ViewConfig]
     return frames
 
 
+#: The port of rerun's viewer: a live stream goes to the viewer already open there, if any
+#: (as rerun's own `spawn` does), else to one started on it.
+VIEWER_PORT = 9876
+
+
+def start_viewer(args: list[str], wait_s: float = 2.0) -> int:
+    """Start a rerun viewer window (a detached process) with `args` and give it `wait_s` to
+    fail, as it does at once where it cannot open the display; its pid. OSError naming the
+    cause (the viewer's own last error line) when it exits in that time."""
+    import re
+    import subprocess
+    import tempfile
+
+    # A file, not a pipe: a viewer that lives on must never block on a full pipe.
+    err = tempfile.TemporaryFile()
+    proc = subprocess.Popen([viewer_executable(), *args], start_new_session=True, stdout=subprocess.DEVNULL, stderr=err)
+    try:
+        status = proc.wait(timeout=wait_s)
+    except subprocess.TimeoutExpired:
+        return proc.pid
+    err.seek(0)
+    lines = [re.sub(r"\x1b\[[0-9;]*m", "", line).strip() for line in err.read().decode(errors="replace").splitlines()]
+    lines = [line for line in lines if line]
+    cause = next((line for line in reversed(lines) if line.startswith("Error")), lines[-1] if lines else "no message")
+    raise OSError(f"the rerun viewer exited as it started (status {status}; a display it cannot open?): {cause}")
+
+
 def open_viewer(rrd: str | Path) -> int:
     """Open `rrd` in a rerun viewer window (a detached process); its pid."""
-    import subprocess
+    return start_viewer([str(rrd)])
 
-    proc = subprocess.Popen([viewer_executable(), str(rrd)], start_new_session=True,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    return proc.pid
+
+def live_viewer_url() -> str:
+    """The gRPC address of a viewer window for a live stream: the one open on VIEWER_PORT,
+    else a new one started there (OSError when it cannot start)."""
+    import socket
+
+    with socket.socket() as s:
+        listening = s.connect_ex(("127.0.0.1", VIEWER_PORT)) == 0
+    if not listening:
+        start_viewer(["--port", str(VIEWER_PORT), "--expect-data-soon"])
+    return f"rerun+http://127.0.0.1:{VIEWER_PORT}/proxy"
 
 
 def _free_port() -> int:
@@ -308,6 +343,25 @@ def _free_port() -> int:
         return int(s.getsockname()[1])
 
 
+def vulkan_missing() -> bool:
+    """True where the Vulkan loader would find no driver manifest (ICD file): none that
+    VK_DRIVER_FILES (or the older VK_ICD_FILENAMES) names, else none in the folders it
+    searches. rerun's headless viewer then fails with a bare "transport error". Linux only:
+    elsewhere (macOS, Windows) drivers are not files to look for."""
+    import glob
+    import os
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        return False
+    named = os.environ.get("VK_DRIVER_FILES") or os.environ.get("VK_ICD_FILENAMES")
+    if named:
+        return not any(Path(f).exists() for f in named.split(os.pathsep))
+    data = os.environ.get("XDG_DATA_DIRS") or "/usr/local/share:/usr/share"
+    folders = ["/etc/xdg", "/etc", os.path.expanduser("~/.local/share"), *data.split(os.pathsep)]
+    return not any(glob.glob(os.path.join(d, "vulkan", "icd.d", "*.json")) for d in folders if d)
+
+
 def screenshot(rrd: str | Path, png: str | Path, frame: int, size: tuple[int, int] = (1600, 900),
                settle_s: float = 10.0) -> Path:
     """Render `rrd` at `frame` in a headless viewer (no window, no display; it needs a Vulkan
@@ -315,6 +369,10 @@ def screenshot(rrd: str | Path, png: str | Path, frame: int, size: tuple[int, in
     how long the viewer gets to load and draw before the picture is taken."""
     import time
 
+    if vulkan_missing():
+        raise OSError("--screenshot: no Vulkan driver (no ICD manifest in /etc/vulkan/icd.d, /usr/share/vulkan/icd.d, "
+                      "... or VK_DRIVER_FILES), which rerun's headless viewer needs: a GPU's, or Mesa's lavapipe on a "
+                      "CPU (apt-get install mesa-vulkan-drivers)")
     viewer = rr.Viewer.spawn(headless=True, port=_free_port(), hide_welcome_screen=True,
                              executable_path=viewer_executable(), extra_args=["--window-size", f"{size[0]}x{size[1]}"])
     try:
