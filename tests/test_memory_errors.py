@@ -100,3 +100,18 @@ def test_link_poses_on_a_huge_input_is_a_memory_error():
     with pytest.raises(MemoryError, match=rf"link_poses of {n} frames x 2000 links.*bytes"):
         robot.link_poses(q)
     assert robot.link_poses(np.zeros((3, dof))).shape == (3, 2000, 4, 4)
+
+
+def test_a_request_of_nearly_all_the_available_memory_is_refused():
+    # issue 35: link_poses of 10M frames (21.5 GiB) passed the check on a 23 GiB machine
+    # (it compared with all of MemAvailable) and would have been killed while written. A
+    # request keeps a margin: here 97% of what is available, sized on this machine.
+    available, usable = tacdex_core._memory_figures()
+    # Without the margin the request below would be attempted: check it first.
+    assert usable == available - max(available // 8, 512 << 20)
+    robot = tacdex_core.Robot.from_urdf_string(_chain_urdf(2000))
+    dof = len(robot.joint_names)
+    n = int(0.97 * available) // (2000 * 128 + dof * 8)
+    q = np.broadcast_to(np.zeros((1, dof)), (n, dof))
+    with pytest.raises(MemoryError, match=rf"link_poses of {n} frames x 2000 links.*GiB may be taken .*less a margin"):
+        robot.link_poses(q)

@@ -11,7 +11,7 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "_memory_queries", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
+__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "_memory_queries", "_memory_figures", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
 
 FEATURE_KEYS: list[str]
 """Every key `Hand.featurize` can return, in the order it computes them."""
@@ -271,6 +271,11 @@ class Recorder:
 def _memory_queries() -> int:
     """How many times this process has read the kernel's memory figure (/proc/meminfo) for
     the MemoryError checks; only requests above 64 MiB read it. For tests."""
+
+def _memory_figures() -> tuple[int, int] | None:
+    """(available, usable) bytes: the memory the MemoryError checks see (MemAvailable +
+    SwapFree, capped by the cgroup's room) and what one request may take of it (less a
+    margin: an eighth, at least 512 MiB); None where the kernel does not say. For tests."""
 
 def gen3_read_request(address: int, taxels: int) -> bytes:
     """GEN3 distributed-force read request (with LRC) for module `address`."""

@@ -15,6 +15,14 @@ fn _memory_queries() -> u64 {
     tactile_core::alloc::memory_queries()
 }
 
+/// (available, usable): the memory the MemoryError checks see (MemAvailable + SwapFree,
+/// capped by the cgroup's room) and what one request may take of it (less the margin), in
+/// bytes; None where the kernel does not say. For tests. Reads the kernel's figure.
+#[pyfunction]
+fn _memory_figures() -> Option<(u64, u64)> {
+    tactile_core::alloc::available_bytes().map(|a| (a, tactile_core::alloc::usable_bytes(a)))
+}
+
 #[pymodule]
 fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("__version__", env!("CARGO_PKG_VERSION"))?;
@@ -23,6 +31,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<hand::PyHand>()?;
     m.add("FEATURE_KEYS", tactile_core::FEATURE_KEYS.to_vec())?;
     m.add_function(wrap_pyfunction!(_memory_queries, m)?)?;
+    m.add_function(wrap_pyfunction!(_memory_figures, m)?)?;
     // [driver-register] paxini_driver bindings are registered here.
     driver::register(m)?;
     Ok(())

@@ -71,7 +71,11 @@ fn fmt_bytes(b: Option<u64>) -> String {
 
 fn fmt_available(a: Option<u64>) -> String {
     match a {
-        Some(a) => format!("and {:.1} GiB are available", a as f64 / (1u64 << 30) as f64),
+        Some(a) => {
+            let gib = |b: u64| b as f64 / (1u64 << 30) as f64;
+            // what `alloc::ensure` compares with: the available memory less its margin
+            format!("and {:.1} GiB may be taken ({:.1} GiB available, less a margin)", gib(crate::alloc::usable_bytes(a)), gib(a))
+        }
         None => "which cannot be allocated".into(),
     }
 }
