@@ -102,6 +102,17 @@ def test_link_poses_on_a_huge_input_is_a_memory_error():
     assert robot.link_poses(np.zeros((3, dof))).shape == (3, 2000, 4, 4)
 
 
+def test_tactile_image_of_a_huge_strided_input_is_a_memory_error(hand):
+    # issue 35: a strided (here zero-stride) input is copied to f64 first; numpy's failed
+    # copy came out as "raw_force must be a numeric array". Now it is checked before, as
+    # featurize's inputs are.
+    n = _frames_beyond_memory(hand.num_taxels * 3 * 8)
+    raw = np.broadcast_to(np.zeros((1, hand.num_taxels, 3), np.int16), (n, hand.num_taxels, 3))
+    with pytest.raises(MemoryError, match=rf"tactile_image of {n} frames.*bytes"):
+        hand.tactile_image(raw)
+    assert hand.tactile_image(raw[:2]).shape == (2, 3, *hand.image_shape)
+
+
 def test_a_request_of_nearly_all_the_available_memory_is_refused():
     # issue 35: link_poses of 10M frames (21.5 GiB) passed the check on a 23 GiB machine
     # (it compared with all of MemAvailable) and would have been killed while written. A

@@ -19,9 +19,7 @@ pub fn array_layout(obj: &Bound<'_, PyAny>) -> Option<(Vec<usize>, bool)> {
 
 /// Floats as f64, converting any numeric dtype once.
 pub fn f64_input(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Input<f64>> {
-    let array: PyArrayLikeDyn<'_, f64, numpy::AllowTypeChange> = obj
-        .extract()
-        .map_err(|_| value_error(format!("{what} must be a numeric array, got {}", type_name(obj))))?;
+    let array: PyArrayLikeDyn<'_, f64, numpy::AllowTypeChange> = obj.extract().map_err(|e| not_numeric(obj, what, e))?;
     let shape = array.shape().to_vec();
     // `as_slice` also accepts Fortran order, which would scramble rows: only C order is
     // read in place; `iter` walks logical (C) order for everything else.
@@ -31,6 +29,15 @@ pub fn f64_input(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<Input<f64>> {
         array.as_array().iter().copied().collect()
     };
     Ok(Input { data, shape })
+}
+
+/// "`what` must be a numeric array" for an input numpy could not convert, except numpy's own
+/// MemoryError (a conversion too large for the memory), which stays what it is.
+fn not_numeric(obj: &Bound<'_, PyAny>, what: &str, err: PyErr) -> PyErr {
+    if err.is_instance_of::<pyo3::exceptions::PyMemoryError>(obj.py()) {
+        return err;
+    }
+    value_error(format!("{what} must be a numeric array, got {}", type_name(obj)))
 }
 
 /// Raw force counts of any integer or float dtype, read in place when contiguous.
@@ -76,7 +83,7 @@ impl<'py> Forces<'py> {
         // Anything else (f64, lists, strided views, other dtypes) becomes contiguous f64.
         let array = obj
             .extract::<PyArrayLikeDyn<'py, f64, numpy::AllowTypeChange>>()
-            .map_err(|_| value_error(format!("raw_force must be a numeric array, got {}", type_name(obj))))?;
+            .map_err(|e| not_numeric(obj, "raw_force", e))?;
         if array.is_c_contiguous() {
             return Ok(Forces::F64((*array).clone()));
         }

@@ -22,6 +22,11 @@ pub struct PyHand {
     inner: Arc<Hand>,
 }
 
+/// Bytes of (count, element size) parts together; None past a 64-bit size.
+fn total_bytes(parts: &[(usize, u64)]) -> Option<u64> {
+    parts.iter().try_fold(0u64, |acc, &(n, size)| acc.checked_add((n as u64).checked_mul(size)?))
+}
+
 /// Frames in a call and whether the caller passed a single frame (no batch axis).
 struct Batch {
     frames: usize,
@@ -54,22 +59,27 @@ impl PyHand {
         set: FeatureSet,
         outputs: bool,
     ) -> PyResult<bool> {
-        let Some((fs, f_contiguous)) = array_layout(raw_force) else { return Ok(false) };
-        let frames = if fs.len() == 3 { fs[0] } else { 1 };
+        let Some((frames, force_copy)) = self.force_input(raw_force) else { return Ok(false) };
         let hand = &self.inner;
         let per_frame_out: usize = if outputs {
             hand.feature_widths(options).iter().zip(set.0).filter(|(_, on)| *on).map(|(w, _)| w).sum()
         } else {
             0
         };
-        // joints are always copied to f64; raw forces only when not C-contiguous.
+        // joints are always copied to f64
         let joint_copy = array_layout(joints).map_or(0, |(js, _)| js.iter().product::<usize>());
-        let force_copy = if f_contiguous { 0 } else { frames.saturating_mul(hand.num_taxels() * 3) };
-        let bytes = [(joint_copy, 8), (force_copy, 8), (frames.saturating_mul(per_frame_out), 4)]
-            .iter()
-            .try_fold(0u64, |acc, &(n, size)| acc.checked_add((n as u64).checked_mul(size)?));
+        let bytes = total_bytes(&[(joint_copy, 8), (force_copy, 8), (frames.saturating_mul(per_frame_out), 4)]);
         ensure_memory(&format!("featurize of {frames} frames"), bytes)?;
         Ok(true)
+    }
+
+    /// Frames of a raw_force numpy array and the values `Forces::extract` copies it into (as
+    /// f64; only where it is not C-contiguous), from its layout alone, so that a huge input is
+    /// checked before it is copied; None where it is not a numpy array.
+    fn force_input(&self, raw_force: &Bound<'_, PyAny>) -> Option<(usize, usize)> {
+        let (shape, contiguous) = array_layout(raw_force)?;
+        let frames = if shape.len() == 3 { shape[0] } else { 1 };
+        Some((frames, if contiguous { 0 } else { frames.saturating_mul(self.inner.num_taxels() * 3) }))
     }
 
     fn shaped(&self, batch: &Batch, per_frame: &[usize]) -> Vec<usize> {
@@ -443,12 +453,18 @@ impl PyHand {
     /// Whole-hand tactile image for T-DEX: raw_force (N, T, 3) -> (N, 3, H, W) float32,
     /// each sensor's grid a block of pixels, channels = force axes (raw / divisor).
     fn tactile_image<'py>(&self, py: Python<'py>, raw_force: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let hand = &self.inner;
+        let [h, w] = hand.image_shape();
+        // Before raw_force is copied, as featurize does: a huge batch is a MemoryError that
+        // names its size (issue 35: numpy's failed copy came out as "must be a numeric array").
+        if let Some((frames, copy)) = self.force_input(raw_force) {
+            let bytes = total_bytes(&[(copy, 8), (frames.saturating_mul(3 * h * w), 4)]);
+            ensure_memory(&format!("tactile_image of {frames} frames"), bytes)?;
+        }
         let forces = Forces::extract(raw_force)?;
         let batch = self.force_batch(&forces.shape())?;
-        let hand = &self.inner;
         let frames = batch.frames;
         let image = with_forces!(py, forces, |slice| hand.tactile_image(slice, frames)).map_err(to_py)?;
-        let [h, w] = hand.image_shape();
         to_numpy(py, image, &self.shaped(&batch, &[3, h, w]))
     }
 
