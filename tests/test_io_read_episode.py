@@ -177,3 +177,44 @@ def test_corrupt_chunk_names_the_fix(tmp_path):
     p.write_bytes(bytes(data))
     with pytest.raises(ValueError, match="tacdex-log recover"):
         io.read_episode(p)
+
+
+def _zero_chunk_index_entry(data: bytes, k: int) -> bytes:
+    """`data` with the body of the k-th ChunkIndex record of its summary zeroed (opcode and
+    length kept: the summary still parses, and the entry indexes nothing)."""
+    import struct
+
+    pos = struct.unpack_from("<Q", data, len(data) - 8 - 20)[0]  # the footer's summary_start
+    seen = 0
+    while data[pos] != 0x02:  # up to the footer
+        n = struct.unpack_from("<Q", data, pos + 1)[0]
+        if data[pos] == 0x08:
+            if seen == k:
+                return data[:pos + 9] + bytes(n) + data[pos + 9 + n:]
+            seen += 1
+        pos += 9 + n
+    raise AssertionError(f"the summary has {seen} chunk index records, not {k + 1}")
+
+
+def test_a_zeroed_chunk_index_entry_falls_back_to_a_linear_read(tmp_path):
+    """Issue 35, item 7: every data chunk intact, one entry of the summary's chunk index
+    zeroed: the indexed read misses that chunk's messages, so read_episode reads the file
+    again linearly (with a warning naming the counts) instead of returning fewer frames."""
+    p = tmp_path / "ep.mcap"
+    r = tacdex_core.Recorder(str(p), sensor_names=SENSORS)
+    for k in range(20):
+        _write_frames(r, 25 * k, 25)
+        r.flush()  # twenty chunks of 25 frames
+    _write_frames(r, 500, 1)
+    r.close()
+    assert len(io.read_episode(p)) == 501
+    bad = tmp_path / "bad_index.mcap"
+    bad.write_bytes(_zero_chunk_index_entry(p.read_bytes(), 3))
+    with pytest.warns(UserWarning, match=r"index led to \d+ of the \d+ messages its statistics count.*linear scan"):
+        ep = io.read_episode(bad)
+    assert len(ep) == 501
+    np.testing.assert_allclose(ep.joints[:, 0], np.arange(501))
+    assert ep.force_valid.all()
+    # read_messages cannot take back what it yielded: it ends with the counts and the fix.
+    with pytest.raises(ValueError, match=r"of the \d+ messages its statistics count.*tacdex-log recover"):
+        list(io.read_messages(bad))

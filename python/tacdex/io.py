@@ -154,24 +154,53 @@ class DamagedLogError(ValueError):
     """The log cannot be read as it is (see :data:`RECOVER_HINT`)."""
 
 
-def _finished(path) -> bool:
-    """True when the file ends in a readable summary and footer (the writer finished it)."""
+class _ShortRead(DamagedLogError):
+    """The summary's index led to fewer messages than its statistics count (a damaged index
+    entry): the messages read are not the file's."""
+
+    def __init__(self, path, read: int, counted: int):
+        self.read, self.counted = read, counted
+        super().__init__(f"{path}: its index led to {read} of the {counted} messages its statistics count; {RECOVER_HINT}")
+
+
+def _summary(path):
+    """The file's summary (its index and statistics), or None: the writer did not finish the
+    file, or the summary is unreadable."""
     from mcap.reader import make_reader
 
     try:
         with open(path, "rb") as f:
-            return make_reader(f).get_summary() is not None
+            return make_reader(f).get_summary()
     except Exception:
-        return False
+        return None
 
 
-def _stream_records(path):
+def _finished(path) -> bool:
+    """True when the file ends in a readable summary and footer (the writer finished it)."""
+    return _summary(path) is not None
+
+
+def _counted(summary, topics) -> Optional[int]:
+    """Messages the summary's statistics count (on `topics` only, when given); None without
+    statistics."""
+    stats = summary.statistics
+    if stats is None:
+        return None
+    if topics is None:
+        return stats.message_count
+    on = {cid for cid, c in summary.channels.items() if c.topic in topics}
+    return sum(n for cid, n in stats.channel_message_counts.items() if cid in on)
+
+
+def _stream_records(path, finished: bool = False):
     """Records of an unfinished file (a killed recorder's, or one cut short), in file order,
-    up to its last complete chunk; warns once if the file stops short of its end."""
+    up to its last complete chunk; warns once if the file stops short of its end. Of a
+    `finished` file (read linearly, past a damaged index): up to its DataEnd record, as the
+    summary after it only repeats definitions and indexes them."""
     import warnings
 
     from mcap.exceptions import EndOfFile
-    from mcap.records import Footer
+    from mcap.records import DataEnd, Footer
     from mcap.stream_reader import StreamReader
 
     size = Path(path).stat().st_size
@@ -180,7 +209,7 @@ def _stream_records(path):
     with open(path, "rb") as f:
         try:
             for record in StreamReader(f, validate_crcs=True).records:
-                if isinstance(record, Footer):
+                if isinstance(record, Footer) or finished and isinstance(record, DataEnd):
                     return
                 yield record
         except (EndOfFile, struct.error) as e:
@@ -196,44 +225,86 @@ def _stream_records(path):
     )
 
 
-def _messages(path, topics=None):
+def _messages(path, topics=None, linear: bool = False):
     """(schema_name, topic, log_time, data) for every message (of `topics` only, when
-    given), in file order."""
+    given), in file order: through the summary's index when the file has one, unless
+    `linear`. An indexed read that ends with fewer messages than the statistics count raises
+    `_ShortRead` (what it yielded cannot be taken back); a linear one warns, naming both."""
+    import warnings
+
     from mcap.records import Channel, Message, Schema
 
     topics = None if topics is None else set(topics)
-    if _finished(path):
+    summary = _summary(path)
+    counted = None if summary is None else _counted(summary, topics)
+    n = 0
+    if summary is not None and not linear:
         from mcap.reader import make_reader
 
         try:
             with open(path, "rb") as f:
                 reader = make_reader(f, validate_crcs=True)
                 for schema, channel, message in reader.iter_messages(topics=topics, log_time_order=False):
+                    n += 1
                     yield (schema.name if schema else ""), channel.topic, message.log_time, message.data
         except Exception as e:
             raise DamagedLogError(f"{path}: damaged MCAP log ({type(e).__name__}: {e}); {RECOVER_HINT}") from e
+        # A damaged chunk-index entry reads as an index to nothing: the reader skips its chunk.
+        if counted is not None and n < counted:
+            raise _ShortRead(path, n, counted)
         return
     schemas, channels = {}, {}
-    for r in _stream_records(path):
+    for r in _stream_records(path, finished=summary is not None):
         if isinstance(r, Schema):
             schemas[r.id] = r.name
         elif isinstance(r, Channel):
             channels[r.id] = (schemas.get(r.schema_id, ""), r.topic)
         elif isinstance(r, Message) and r.channel_id in channels:
             if topics is None or channels[r.channel_id][1] in topics:
+                n += 1
                 yield (*channels[r.channel_id], r.log_time, r.data)
+    if counted is not None and n < counted:
+        warnings.warn(f"{path}: read {n} of the {counted} messages its statistics count, every chunk's CRC "
+                      f"checking; {RECOVER_HINT}", stacklevel=3)
 
 
 def read_messages(path, topics: Optional[Sequence[str]] = None):
     """Yield (topic, schema_name, log_time_ns, decoded_json) for every message, in file order;
     `topics`: only those topics' messages (the others are not decoded). An unfinished file is
-    read up to its last complete chunk, with a warning."""
-    for schema, topic, log_time, data in _messages(path, topics):
+    read up to its last complete chunk, with a warning; a finished file whose index leads to
+    fewer messages than its statistics count raises DamagedLogError naming both counts, after
+    the messages it found (read_episode reads such a file again, linearly)."""
+    yield from _decoded(path, _messages(path, topics))
+
+
+def _decoded(path, messages):
+    """`messages` (as `_messages` yields them) with their JSON decoded, as `read_messages`."""
+    for schema, topic, log_time, data in messages:
         try:
             decoded = json.loads(data)
         except ValueError as e:
             raise DamagedLogError(f"{path}: a {topic} message is not valid JSON ({e}); {RECOVER_HINT}") from e
         yield topic, schema, log_time, decoded
+
+
+def _read_streams(path) -> "Streams":
+    """Every message of the log, per stream: through the summary's index, or, where that
+    leads to fewer messages than the statistics count (a damaged index entry, every chunk
+    intact), again by a linear scan of the file's records, with a warning naming the counts."""
+    import warnings
+
+    def fill(linear: bool) -> Streams:
+        streams = Streams(str(path))
+        for topic, _schema, t, msg in _decoded(path, _messages(path, linear=linear)):
+            streams.add(topic, t, msg)
+        return streams
+
+    try:
+        return fill(linear=False)
+    except _ShortRead as e:
+        warnings.warn(f"{path}: its index led to {e.read} of the {e.counted} messages its statistics count: "
+                      f"read by a linear scan of its records instead; {RECOVER_HINT}", stacklevel=3)
+        return fill(linear=True)
 
 
 def read_metadata(path) -> dict[str, dict[str, str]]:
@@ -275,9 +346,7 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
     path = Path(path)
     if not path.exists():
         raise FileNotFoundError(f"no such log file: {path}")
-    streams = Streams(str(path))
-    for topic, _schema, t, msg in read_messages(path):
-        streams.add(topic, t, msg)
+    streams = _read_streams(path)
     if tolerance_ms is not None and not (tolerance_ms >= 0):
         raise ValueError(f"tolerance_ms must be >= 0, got {tolerance_ms}")
     tol = None if tolerance_ms is None else int(tolerance_ms * 1e6)

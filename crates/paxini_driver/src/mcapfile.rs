@@ -3,9 +3,13 @@
 //! Both read the file with one scanner of their own rather than the `mcap` crate's
 //! readers: those stop at the first bad record (or loop on it), trust length fields
 //! enough to allocate what a flipped bit asks for, and never check chunk CRCs. The
-//! scanner checks every length against the bytes that are there, every chunk's CRC and
-//! decompressed size, and after a bad record resynchronises on the next offset where a
-//! well-formed record starts and is followed by another (or by the end of the file).
+//! scanner trusts no length it has not checked: a record's length must agree with the
+//! lengths inside it (or, for a message, another record must follow it), and a chunk is
+//! delimited by its own fields and proven by its CRC and decompressed size. After damage
+//! it resynchronises byte by byte, from just after the damaged record's opcode, on the
+//! next offset where a chunk proves itself or a record checks and is followed by another.
+//! Neither the magic at the start nor the summary is required; the summary's chunk index,
+//! where it is readable, counts the chunks lost in skipped bytes.
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::{BufWriter, Read};
 use std::path::{Path, PathBuf};
@@ -23,7 +27,14 @@ mod op {
     pub const CHANNEL: u8 = 0x04;
     pub const MESSAGE: u8 = 0x05;
     pub const CHUNK: u8 = 0x06;
+    pub const MESSAGE_INDEX: u8 = 0x07;
+    pub const CHUNK_INDEX: u8 = 0x08;
+    pub const ATTACHMENT: u8 = 0x09;
+    pub const ATTACHMENT_INDEX: u8 = 0x0A;
+    pub const STATISTICS: u8 = 0x0B;
     pub const METADATA: u8 = 0x0C;
+    pub const METADATA_INDEX: u8 = 0x0D;
+    pub const SUMMARY_OFFSET: u8 = 0x0E;
     pub const DATA_END: u8 = 0x0F;
     /// The highest opcode the MCAP spec defines.
     pub const LAST: u8 = 0x0F;
@@ -139,6 +150,28 @@ impl<'a> Cur<'a> {
         }
         Some(m)
     }
+    /// A string's bytes, checked as UTF-8 but not copied (layout checks, see `layout`).
+    fn skip_string(&mut self) -> Option<()> {
+        let n = self.u32()?;
+        std::str::from_utf8(self.take(n as u64)?).ok().map(|_| ())
+    }
+    fn skip_map(&mut self) -> Option<()> {
+        let n = self.u32()?;
+        let mut inner = Cur::new(self.take(n as u64)?);
+        while inner.pos < inner.b.len() {
+            inner.skip_string()?;
+            inner.skip_string()?;
+        }
+        Some(())
+    }
+    /// An array of fixed-size entries, prefixed by its length in bytes.
+    fn array(&mut self, entry: u32) -> Option<()> {
+        let n = self.u32()?;
+        if n % entry != 0 {
+            return None;
+        }
+        self.take(n as u64).map(|_| ())
+    }
     fn rest(&mut self) -> &'a [u8] {
         let s = &self.b[self.pos..];
         self.pos = self.b.len();
@@ -189,6 +222,12 @@ pub struct ScanReport {
     pub footer: bool,
     /// The footer points to a summary section.
     pub summary: bool,
+    /// Top-level records whose lengths checked (a chunk counts as one, its data readable or
+    /// not): none at all, and no magic either, is not an MCAP file.
+    pub records_found: u64,
+    /// Chunk index records read in the summary, and the offset of the first.
+    pub indexed_chunks: u64,
+    pub chunk_index_at: Option<usize>,
     pub problems: Vec<Problem>,
 }
 
@@ -219,27 +258,113 @@ fn frame_at(b: &[u8], pos: usize) -> Option<(u8, &[u8], usize)> {
     Some((op, b.get(start..end)?, end))
 }
 
-/// True where a well-formed record starts at `pos` and is followed by another record
-/// start, the closing magic, or the end of `b`: random bytes pass this with a chance of
-/// about 2^-40 (the high bytes of the length must be zero), so resynchronisation is safe.
-fn plausible_at(b: &[u8], pos: usize) -> bool {
-    let Some((op, body, end)) = frame_at(b, pos) else { return false };
-    if !body_parses(op, body) {
-        return false;
-    }
-    end == b.len() || b[end..].starts_with(MAGIC) || frame_at(b, end).is_some()
+/// How a record's body matches the field layout of its opcode.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Fit {
+    /// The fields take the body exactly: the record's length field agrees with the lengths
+    /// inside it, which is what proves it.
+    Exact,
+    /// The fields parse and bytes are left over: a message's payload (any length fits), or
+    /// fields a later MCAP version appended. Only the record that follows proves the length.
+    Prefix,
+    /// The fields do not parse (a length inside runs past the body, a string is not UTF-8).
+    No,
 }
 
-fn body_parses(op: u8, body: &[u8]) -> bool {
+/// Walk the fields of record `op` (the MCAP spec's layouts) without copying them.
+fn layout(op: u8, c: &mut Cur) -> Option<()> {
     match op {
-        op::SCHEMA => parse_schema(body).is_some(),
-        op::CHANNEL => parse_channel(body).is_some(),
-        op::MESSAGE => parse_message(body).is_some(),
-        op::CHUNK => parse_chunk_header(body).is_some(),
-        op::METADATA => parse_metadata(body).is_some(),
-        op::FOOTER => body.len() == 20,
-        _ => true,
+        op::HEADER => {
+            c.skip_string()?;
+            c.skip_string()?;
+        }
+        op::FOOTER => {
+            c.take(20)?;
+        }
+        op::SCHEMA => {
+            c.u16()?;
+            c.skip_string()?;
+            c.skip_string()?;
+            let n = c.u32()?;
+            c.take(n as u64)?;
+        }
+        op::CHANNEL => {
+            c.take(4)?;
+            c.skip_string()?;
+            c.skip_string()?;
+            c.skip_map()?;
+        }
+        op::MESSAGE => {
+            c.take(22)?;
+            c.rest();
+        }
+        op::CHUNK => {
+            chunk_head(c)?;
+        }
+        op::MESSAGE_INDEX => {
+            c.u16()?;
+            c.array(16)?;
+        }
+        op::CHUNK_INDEX => {
+            c.take(32)?;
+            c.array(10)?;
+            c.u64()?;
+            c.skip_string()?;
+            c.take(16)?;
+        }
+        op::ATTACHMENT => {
+            c.take(16)?;
+            c.skip_string()?;
+            c.skip_string()?;
+            let n = c.u64()?;
+            c.take(n)?;
+            c.u32()?;
+        }
+        op::ATTACHMENT_INDEX => {
+            c.take(40)?;
+            c.skip_string()?;
+            c.skip_string()?;
+        }
+        op::STATISTICS => {
+            c.take(42)?;
+            c.array(10)?;
+        }
+        op::METADATA => {
+            c.skip_string()?;
+            c.skip_map()?;
+        }
+        op::METADATA_INDEX => {
+            c.take(16)?;
+            c.skip_string()?;
+        }
+        op::SUMMARY_OFFSET => {
+            c.take(17)?;
+        }
+        op::DATA_END => {
+            c.u32()?;
+        }
+        _ => return None,
     }
+    Some(())
+}
+
+fn body_fit(op: u8, body: &[u8]) -> Fit {
+    let mut c = Cur::new(body);
+    match layout(op, &mut c) {
+        None => Fit::No,
+        // A message's payload is the rest of its body: nothing inside bounds it.
+        Some(()) if op == op::MESSAGE || c.pos < body.len() => Fit::Prefix,
+        Some(()) => Fit::Exact,
+    }
+}
+
+/// True where `end` is the end of `b`, the closing magic, or the start of a record whose
+/// fields parse (its own length unproven: this is evidence for the record before it).
+fn record_follows(b: &[u8], end: usize) -> bool {
+    end == b.len()
+        || b[end..].starts_with(MAGIC)
+        || chunk_at(b, end).is_some()
+        || frame_at(b, end).is_some_and(|(op, body, _)| body_fit(op, body) != Fit::No)
 }
 
 fn parse_schema(body: &[u8]) -> Option<Item<'_>> {
@@ -271,20 +396,50 @@ fn parse_metadata(body: &[u8]) -> Option<(String, BTreeMap<String, String>)> {
 struct ChunkHead<'a> {
     uncompressed_size: u64,
     uncompressed_crc: u32,
-    compression: String,
+    compression: &'a str,
     data: &'a [u8],
 }
 
-fn parse_chunk_header(body: &[u8]) -> Option<ChunkHead<'_>> {
-    let mut c = Cur::new(body);
+/// Compression names are short ("zstd", "lz4"); a longer one is a damaged field (and is
+/// not copied or checked, which a resynchronisation would do at every 0x06 byte).
+const MAX_COMPRESSION_NAME: u32 = 64;
+
+fn chunk_head<'a>(c: &mut Cur<'a>) -> Option<ChunkHead<'a>> {
     let _start = c.u64()?;
     let _end = c.u64()?;
     let uncompressed_size = c.u64()?;
     let uncompressed_crc = c.u32()?;
-    let compression = c.string()?;
+    let n = c.u32()?;
+    if n > MAX_COMPRESSION_NAME {
+        return None;
+    }
+    let compression = std::str::from_utf8(c.take(n as u64)?).ok()?;
     let n = c.u64()?;
     let data = c.take(n)?;
     Some(ChunkHead { uncompressed_size, uncompressed_crc, compression, data })
+}
+
+/// A chunk record at `pos`, its fields read from the bytes after its opcode and length
+/// rather than from the body its length field claims, so that a damaged length field does
+/// not hide an intact chunk. `end`: where its fields say it ends; `claimed_end`: where its
+/// length field says (None: past the end of the file).
+struct ChunkAt<'a> {
+    head: ChunkHead<'a>,
+    end: usize,
+    claimed_end: Option<usize>,
+}
+
+fn chunk_at(b: &[u8], pos: usize) -> Option<ChunkAt<'_>> {
+    if *b.get(pos)? != op::CHUNK {
+        return None;
+    }
+    let start = pos.checked_add(9)?;
+    let claimed = u64::from_le_bytes(b.get(pos + 1..start)?.try_into().ok()?);
+    let mut c = Cur::new(b.get(start..)?);
+    let head = chunk_head(&mut c)?;
+    let end = start + c.pos;
+    let claimed_end = usize::try_from(claimed).ok().and_then(|n| start.checked_add(n)).filter(|&e| e <= b.len());
+    Some(ChunkAt { head, end, claimed_end })
 }
 
 /// Decompress a chunk and check its size and CRC; the error says what is wrong.
@@ -293,9 +448,13 @@ fn open_chunk(h: &ChunkHead) -> std::result::Result<Vec<u8>, String> {
         return Err(format!("chunk claims {} bytes uncompressed (damaged size field)", h.uncompressed_size));
     }
     let n = h.uncompressed_size as usize;
+    if h.compression.is_empty() && h.data.len() != n {
+        // Checked before reserving: a resynchronisation tries every chunk-like offset.
+        return Err(format!("chunk decompresses to {} bytes, its header says {n}", h.data.len()));
+    }
     let mut out = Vec::new();
     out.try_reserve_exact(n).map_err(|_| format!("cannot allocate {n} bytes for a chunk"))?;
-    match h.compression.as_str() {
+    match h.compression {
         "" => out.extend_from_slice(h.data),
         "zstd" => {
             // Bounded: a stream that decodes to more than the header says is damaged.
@@ -320,6 +479,90 @@ fn open_chunk(h: &ChunkHead) -> std::result::Result<Vec<u8>, String> {
     Ok(out)
 }
 
+/// What starts at an offset, as far as its own bytes prove it.
+enum At<'a> {
+    /// A record whose fields take its body exactly, or whose end is followed by another
+    /// record (a message, whose payload nothing else bounds).
+    Record { op: u8, body: &'a [u8], end: usize },
+    /// A chunk whose data decompresses to the size and CRC its fields give (without a CRC:
+    /// whose length field agrees and which another record follows): its records.
+    /// `length_note`: its length field disagrees with its fields, which the CRC proves.
+    Chunk { records: Vec<u8>, end: usize, length_note: Option<String> },
+    /// A chunk whose length field and fields agree but whose data fails its checks.
+    BadChunk { why: String, end: usize },
+    Nothing,
+}
+
+/// Classify the bytes at `pos`; chunks only at the top level (`top`), not inside one.
+fn classify(b: &[u8], pos: usize, top: bool) -> At<'_> {
+    if top {
+        if let Some(ch) = chunk_at(b, pos) {
+            return classify_chunk(b, pos, ch);
+        }
+    }
+    let Some((op, body, end)) = frame_at(b, pos) else { return At::Nothing };
+    if top && op == op::CHUNK {
+        return At::Nothing; // its fields do not parse
+    }
+    match body_fit(op, body) {
+        Fit::Exact => At::Record { op, body, end },
+        Fit::Prefix if record_follows(b, end) => At::Record { op, body, end },
+        _ => At::Nothing,
+    }
+}
+
+fn classify_chunk<'a>(b: &'a [u8], pos: usize, ch: ChunkAt<'a>) -> At<'a> {
+    let agrees = ch.claimed_end == Some(ch.end);
+    match open_chunk(&ch.head) {
+        // The CRC proves the data, and with it the fields that delimit the chunk.
+        Ok(records) if ch.head.uncompressed_crc != 0 || agrees && record_follows(b, ch.end) => {
+            let length_note = (!agrees).then(|| {
+                let claimed = u64::from_le_bytes(b[pos + 1..pos + 9].try_into().expect("8 bytes"));
+                format!("damaged chunk length field ({claimed}; the chunk's own fields and CRC give {}): chunk kept", ch.end - pos - 9)
+            });
+            At::Chunk { records, end: ch.end, length_note }
+        }
+        Ok(_) => At::Nothing,
+        Err(why) if agrees => At::BadChunk { why, end: ch.end },
+        Err(_) => At::Nothing,
+    }
+}
+
+/// True where the scan may start again at `q` after damage: a chunk (proven, or damaged
+/// with agreeing lengths, to be counted as dropped), a record that checks and is followed
+/// by another, or the closing magic. Where `chunks_only` (inside the claimed extent of a
+/// damaged chunk), only chunks: the records of a chunk stored uncompressed are not the
+/// file's own and may carry the damage.
+fn resync_point(b: &[u8], q: usize, top: bool, chunks_only: bool) -> bool {
+    match classify(b, q, top) {
+        At::Chunk { .. } | At::BadChunk { .. } => true,
+        At::Record { end, .. } => !chunks_only && record_follows(b, end),
+        At::Nothing => !chunks_only && b[q..] == MAGIC[..],
+    }
+}
+
+/// The first offset from `from` where the scan may start again (see [`resync_point`]); below
+/// `floor`, only chunks.
+fn resync(b: &[u8], from: usize, floor: usize, top: bool) -> Option<usize> {
+    (from..b.len()).find(|&q| resync_point(b, q, top, q < floor))
+}
+
+/// Resynchronise after the damaged record at `pos` (`what` it was): its length is not to be
+/// trusted, so the search starts right after its opcode, not at its claimed end. Reports
+/// the skip; returns where the scan goes on.
+fn skip(b: &[u8], pos: usize, floor: usize, top: bool, what: &str, r: &mut ScanReport) -> usize {
+    let next = resync(b, pos + 1, floor, top);
+    let stop = next.unwrap_or(b.len());
+    let n = stop - pos;
+    let line = match next {
+        None => format!("{what}; the file ends inside it or in damaged bytes after it ({n} bytes dropped)"),
+        Some(_) => format!("{what}; {n} bytes skipped to the next record that checks"),
+    };
+    r.problem(pos, line);
+    r.bytes_skipped += n as u64;
+    stop
+}
+
 /// Scan `log` (a whole MCAP file), handing every readable schema, channel, message and
 /// metadata record to `sink` in file order. Errors only when `log` is not an MCAP file
 /// at all, or when `sink` fails; damage is reported in the returned [`ScanReport`].
@@ -333,12 +576,18 @@ fn scan_releasing(log: &LogBytes, what: &str, block: usize, sink: &mut dyn FnMut
     let buf: &[u8] = log;
     let mut r = ScanReport::default();
     let magic_ok = buf.starts_with(MAGIC);
+    let mut start = MAGIC.len();
     if !magic_ok {
-        // A flipped bit in the magic should not lose a recording: go on if records follow.
-        if buf.len() < MAGIC.len() || !plausible_at(buf, MAGIC.len()) {
-            return Err(DriverError::Input(format!("{what}: not an MCAP file (no MCAP magic at the start, {} bytes)", buf.len())));
-        }
-        r.problem(0, "damaged magic bytes at the start".into());
+        // Damaged magic (and perhaps the Header after it) should not lose a recording: the
+        // scan starts at the first record that can be proven, wherever it is.
+        start = resync(buf, 0, 0, true).unwrap_or(buf.len());
+        let line = if start == buf.len() {
+            "damaged magic bytes at the start, and no record that checks after them".to_string()
+        } else {
+            format!("damaged magic bytes at the start; {start} bytes skipped to the first record that checks")
+        };
+        r.problem(0, line);
+        r.bytes_skipped += start as u64;
     }
     // The scan only moves forward (a resynchronisation searches ahead), so every block
     // behind the current record is done with.
@@ -350,8 +599,32 @@ fn scan_releasing(log: &LogBytes, what: &str, block: usize, sink: &mut dyn FnMut
             released += block;
         }
     };
-    scan_records(buf, MAGIC.len(), Some(progress), &mut r, sink)?;
+    scan_records(buf, start, Some(progress), &mut r, sink)?;
+    if !magic_ok && r.records_found == 0 && !buf.ends_with(MAGIC) {
+        return Err(DriverError::Input(format!(
+            "{what}: not an MCAP file (no MCAP magic at either end, and no record in its {} bytes checks)",
+            buf.len()
+        )));
+    }
+    count_unseen_chunks(&mut r);
     Ok(r)
+}
+
+/// The summary's chunk index names each chunk the writer wrote: those the scan neither read
+/// nor found damaged were lost in skipped bytes, and count as dropped. (Counts, not offsets:
+/// bytes inserted or removed mid-file shift every offset after them.)
+fn count_unseen_chunks(r: &mut ScanReport) {
+    let seen = r.chunks + r.chunks_dropped;
+    let Some(at) = r.chunk_index_at else { return };
+    if r.indexed_chunks > seen {
+        let lost = r.indexed_chunks - seen;
+        r.chunks_dropped += lost;
+        let line = format!(
+            "the summary indexes {} chunks; {} were read and {} found damaged: {lost} more were lost in skipped bytes",
+            r.indexed_chunks, r.chunks, seen - r.chunks
+        );
+        r.problem(at, line);
+    }
 }
 
 /// The records of `buf` from `start`: the file's top level when `progress` is given (it is
@@ -369,73 +642,84 @@ fn scan_records(
         if let Some(p) = progress.as_mut() {
             p(pos);
         }
-        if top && r.footer && buf[pos..].starts_with(MAGIC) {
+        if top && (buf[pos..] == MAGIC[..] || r.footer && buf[pos..].starts_with(MAGIC)) {
             return Ok(());
         }
-        let rec = frame_at(buf, pos).filter(|(op, body, _)| body_parses(*op, body));
-        let Some((opc, body, end)) = rec else {
-            // Damaged here: find the next offset where records start again.
-            let next = (pos + 1..buf.len()).find(|&q| plausible_at(buf, q));
-            let stop = next.unwrap_or(buf.len());
-            let what = match next {
-                None => format!("the file ends inside a damaged or cut record ({} bytes dropped)", stop - pos),
-                Some(_) => format!("damaged record; {} bytes skipped to the next record", stop - pos),
-            };
-            r.problem(pos, what);
-            r.records_dropped += 1;
-            r.bytes_skipped += (stop - pos) as u64;
-            pos = stop;
-            continue;
+        pos = match classify(buf, pos, top) {
+            At::Record { op, body, end } => {
+                r.records_found += 1;
+                take_record(op, body, pos, top, r, sink)?;
+                end
+            }
+            At::Chunk { records, end, length_note } => {
+                r.records_found += 1;
+                r.chunks += 1;
+                if let Some(line) = length_note {
+                    r.problem(pos, line);
+                }
+                // A chunk that passes its CRC holds what the writer wrote; anything
+                // unreadable inside it is the writer's, and is skipped the same way.
+                let mut inner = ScanReport::default();
+                scan_records(&records, 0, None, &mut inner, sink)?;
+                for p in inner.problems {
+                    r.problems.push(Problem { offset: pos as u64, what: format!("inside the chunk: {}", p.what) });
+                }
+                r.records_dropped += inner.records_dropped;
+                end
+            }
+            At::BadChunk { why, end } => {
+                r.records_found += 1;
+                r.chunks_dropped += 1;
+                skip(buf, pos, end, top, &format!("{why}; chunk dropped"), r)
+            }
+            // Where the previous record ended, a chunk opcode is a chunk, damaged past its
+            // fields; its length field bounds where only chunks may be found again.
+            At::Nothing if top && buf[pos] == op::CHUNK => {
+                r.chunks_dropped += 1;
+                let floor = frame_at(buf, pos).map_or(pos + 1, |(_, _, end)| end);
+                skip(buf, pos, floor, top, "chunk with damaged fields dropped", r)
+            }
+            At::Nothing => {
+                r.records_dropped += 1;
+                skip(buf, pos, pos + 1, top, "damaged record", r)
+            }
         };
-        match opc {
-            op::SCHEMA => {
-                if let Some(item) = parse_schema(body) {
-                    sink(item)?;
-                }
+    }
+    Ok(())
+}
+
+/// Hand a record that checks to `sink`, or note what it tells of the file.
+fn take_record(op: u8, body: &[u8], pos: usize, top: bool, r: &mut ScanReport, sink: &mut dyn FnMut(Item<'_>) -> Result<()>) -> Result<()> {
+    match op {
+        op::SCHEMA => {
+            if let Some(item) = parse_schema(body) {
+                sink(item)?;
             }
-            op::CHANNEL => {
-                if let Some(c) = parse_channel(body) {
-                    sink(Item::Channel(c))?;
-                }
-            }
-            op::MESSAGE => {
-                if let Some((head, data)) = parse_message(body) {
-                    sink(Item::Message { head, data })?;
-                }
-            }
-            op::METADATA => {
-                if let Some((name, map)) = parse_metadata(body) {
-                    sink(Item::Metadata { name, map })?;
-                }
-            }
-            op::CHUNK if top => {
-                let h = parse_chunk_header(body).expect("checked by body_parses");
-                match open_chunk(&h) {
-                    Ok(records) => {
-                        r.chunks += 1;
-                        // A chunk that passes its CRC holds what the writer wrote; anything
-                        // unreadable inside it is the writer's, and is skipped the same way.
-                        let mut inner = ScanReport::default();
-                        scan_records(&records, 0, None, &mut inner, sink)?;
-                        for p in inner.problems {
-                            r.problems.push(Problem { offset: pos as u64, what: format!("inside the chunk: {}", p.what) });
-                        }
-                        r.records_dropped += inner.records_dropped;
-                    }
-                    Err(e) => {
-                        r.chunks_dropped += 1;
-                        r.problem(pos, format!("{e}; chunk of {} bytes dropped", end - pos));
-                    }
-                }
-            }
-            op::FOOTER if top => {
-                r.footer = true;
-                r.summary = u64::from_le_bytes(body[..8].try_into().expect("20 bytes")) != 0;
-            }
-            op::HEADER | op::DATA_END => {}
-            _ => {}
         }
-        pos = end;
+        op::CHANNEL => {
+            if let Some(c) = parse_channel(body) {
+                sink(Item::Channel(c))?;
+            }
+        }
+        op::MESSAGE => {
+            if let Some((head, data)) = parse_message(body) {
+                sink(Item::Message { head, data })?;
+            }
+        }
+        op::METADATA => {
+            if let Some((name, map)) = parse_metadata(body) {
+                sink(Item::Metadata { name, map })?;
+            }
+        }
+        op::FOOTER if top => {
+            r.footer = true;
+            r.summary = u64::from_le_bytes(body[..8].try_into().expect("20 bytes")) != 0;
+        }
+        op::CHUNK_INDEX if top => {
+            r.indexed_chunks += 1;
+            r.chunk_index_at.get_or_insert(pos);
+        }
+        _ => {}
     }
     Ok(())
 }
@@ -559,7 +843,8 @@ pub struct RecoverSummary {
     pub metadata: u64,
     /// The input ended (or broke) before its footer.
     pub truncated: bool,
-    /// Chunks copied, and chunks dropped (CRC mismatch, undecodable, damaged header).
+    /// Chunks copied, and chunks dropped (CRC mismatch, undecodable, damaged header, or
+    /// lost in skipped bytes: those the summary's chunk index lists beyond the ones seen).
     pub chunks: u64,
     pub chunks_dropped: u64,
     /// Damaged records skipped outside chunks, and the bytes skipped to resynchronise.

@@ -90,6 +90,7 @@ fn bounded<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static
 struct Outcome {
     intact: usize,
     kept: usize,
+    summary: mcapfile::RecoverSummary,
 }
 
 /// Damage `orig` into `bytes` (touching `damaged`), then info + recover it and check.
@@ -98,7 +99,7 @@ fn check(dir: &Path, name: &str, orig: &Original, bytes: Vec<u8>, damaged: std::
     let output = dir.join(format!("{name}.fixed.mcap"));
     std::fs::write(&input, &bytes).unwrap();
     let (i1, i2, o2) = (input.clone(), input.clone(), output.clone());
-    let _ = bounded(&format!("{name}: info"), move || mcapfile::info(&i1).map(|i| i.messages));
+    let info = bounded(&format!("{name}: info"), move || mcapfile::info(&i1).map(|i| i.messages));
     let r = bounded(&format!("{name}: recover"), move || mcapfile::recover(&i2, &o2));
     let summary = r.unwrap_or_else(|e| panic!("{name}: recover failed: {e}"));
     assert!(!leftovers(dir), "{name}: a temporary file was left behind");
@@ -123,9 +124,14 @@ fn check(dir: &Path, name: &str, orig: &Original, bytes: Vec<u8>, damaged: std::
     if hit_chunk && bytes != orig.bytes {
         assert!(!summary.problems.is_empty(), "{name}: damage to a chunk went unreported");
     }
+    // What recover can read, info can count.
+    match info {
+        Ok(n) => assert_eq!(n, summary.messages, "{name}: info and recover disagree"),
+        Err(e) => panic!("{name}: info failed where recover did not: {e}"),
+    }
     std::fs::remove_file(&input).unwrap();
     std::fs::remove_file(&output).unwrap();
-    Outcome { intact, kept }
+    Outcome { intact, kept, summary }
 }
 
 fn leftovers(dir: &Path) -> bool {
@@ -227,4 +233,100 @@ fn info_on_a_clean_file_counts_everything() {
     assert!(i.has_summary);
     assert!(i.problems.is_empty(), "{:?}", i.problems);
     assert_eq!(i.metadata["episode"]["task"], "corruption");
+}
+
+/// (opcode, byte range) of each top-level record of an intact file, in file order.
+fn top_records(bytes: &[u8]) -> Vec<(u8, std::ops::Range<usize>)> {
+    let mut out = Vec::new();
+    let mut pos = 8;
+    while pos + 9 <= bytes.len() - 8 {
+        let len = u64::from_le_bytes(bytes[pos + 1..pos + 9].try_into().unwrap()) as usize;
+        out.push((bytes[pos], pos..pos + 9 + len));
+        pos += 9 + len;
+    }
+    out
+}
+
+/// Issue 35, item 4: zeroed magic, Header opcode and length (bytes 3-32) leave every chunk
+/// readable, and `recover` and `info` read them instead of refusing the file.
+#[test]
+fn damaged_file_start_keeps_every_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record_original(dir.path());
+    let mut b = orig.bytes.clone();
+    b[3..32].fill(0);
+    let o = check(dir.path(), "start", &orig, b, 3..32);
+    assert_eq!(o.kept, orig.all.len(), "{:?}", o.summary.problems);
+    assert_eq!((o.summary.chunks as usize, o.summary.chunks_dropped), (orig.chunks.len(), 0));
+    assert!(o.summary.problems.iter().any(|p| p.contains("magic")), "{:?}", o.summary.problems);
+}
+
+/// Issue 35, item 5: a length field outside the chunks that grows or shrinks by one bit and
+/// still fits in the file (the Header's, the Metadata's, a MessageIndex's, DataEnd's) costs
+/// that record alone: every chunk is kept, and the summary says so.
+#[test]
+fn a_flipped_length_that_fits_loses_no_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record_original(dir.path());
+    let n = orig.bytes.len();
+    let records = top_records(&orig.bytes);
+    let first = |op: u8| records.iter().find(|(o, _)| *o == op).unwrap_or_else(|| panic!("no record {op:#04x}")).1.clone();
+    let mut cases = 0;
+    for (what, range) in [("header", first(0x01)), ("metadata", first(0x0C)), ("message index", first(0x07)), ("data end", first(0x0F))] {
+        let len = (range.end - range.start - 9) as u64;
+        for bit in 0..64 {
+            let flipped = len ^ (1 << bit);
+            if range.start + 9 + flipped as usize > n {
+                continue; // a length past the end of the file: the old scanner caught those
+            }
+            let mut b = orig.bytes.clone();
+            b[range.start + 1..range.start + 9].copy_from_slice(&flipped.to_le_bytes());
+            let o = check(dir.path(), &format!("{what} bit {bit}"), &orig, b, range.start..range.start + 9);
+            assert_eq!(o.kept, orig.all.len(), "{what}, bit {bit}: {:?}", o.summary.problems);
+            assert_eq!((o.summary.chunks as usize, o.summary.chunks_dropped), (orig.chunks.len(), 0), "{what}, bit {bit}");
+            assert!(!o.summary.problems.is_empty(), "{what}, bit {bit}: the damaged record went unreported");
+            cases += 1;
+        }
+    }
+    assert!(cases >= 40, "{cases} cases");
+}
+
+/// Issue 35, item 6: stale bytes inserted mid-file (the first half of an old chunk, whose
+/// length claims its whole size) fail their CRC and claim part of the next chunk: the scan
+/// resynchronises inside them and keeps that chunk.
+#[test]
+fn a_stale_chunk_fragment_loses_no_intact_chunk() {
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record_original(dir.path());
+    let stale = orig.chunks[1].0.clone();
+    let fragment = &orig.bytes[stale.start..stale.start + stale.len() / 2];
+    let next = orig.chunks[orig.chunks.len() / 2].0.clone();
+    // The fragment's claimed end falls inside the chunk it is inserted before.
+    assert!(stale.len() - fragment.len() < next.len());
+    let mut b = orig.bytes[..next.start].to_vec();
+    b.extend_from_slice(fragment);
+    b.extend_from_slice(&orig.bytes[next.start..]);
+    let input = dir.path().join("stale.mcap");
+    let output = dir.path().join("stale.fixed.mcap");
+    std::fs::write(&input, &b).unwrap();
+    let s = mcapfile::recover(&input, &output).unwrap();
+    let fixed = std::fs::read(&output).unwrap();
+    let got: BTreeSet<Key> = mcap::MessageStream::new(&fixed).unwrap().map(|m| key(&m.unwrap())).collect();
+    assert_eq!(got, orig.all, "{:?}", s.problems);
+    assert_eq!((s.chunks as usize, s.chunks_dropped), (orig.chunks.len(), 1), "{:?}", s.problems);
+    assert_eq!(mcapfile::info(&input).unwrap().messages, s.messages);
+}
+
+/// A chunk damaged past recognition (its header zeroed) is still counted as a dropped chunk:
+/// the summary's chunk index says how many there were.
+#[test]
+fn an_unrecognisable_chunk_is_counted_as_dropped() {
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record_original(dir.path());
+    let gone = orig.chunks[3].0.clone();
+    let mut b = orig.bytes.clone();
+    b[gone.start..gone.start + 64].fill(0);
+    let o = check(dir.path(), "header0", &orig, b, gone.start..gone.start + 64);
+    assert_eq!(o.kept, o.intact);
+    assert_eq!((o.summary.chunks as usize, o.summary.chunks_dropped), (orig.chunks.len() - 1, 1), "{:?}", o.summary.problems);
 }
