@@ -402,6 +402,32 @@ def test_vision_options_build_and_keep_shapes():
         method_config("dp", ["vision.pool=max"])
 
 
+def test_resnet_weights_start_the_policys_camera_encoder_and_a_misfit_is_named(tmp_path):
+    from tacdex.policy.config import VisionConfig
+    from tacdex.policy.methods import build_model
+    from tacdex.policy.vision import SmallResNet
+
+    torch.manual_seed(0)
+    saved = SmallResNet((8, 16), feature_dim=128, pool="spatial_softmax", keypoints=8)
+    path = tmp_path / "resnet.pt"
+    torch.save(saved.state_dict(), path)
+    keys = ["vision.widths=(8,16)", "vision.pool=spatial_softmax", "vision.keypoints=8"]
+    cfg = apply_overrides(PolicyConfig(), keys + [f"vision.resnet_weights='{path}'"])
+    net = build_model(cfg).obs_encoder.vision[-1]
+    for name, value in saved.state_dict().items():
+        assert torch.equal(net.state_dict()[name], value), name
+    # a checkpoint being restored keeps its own weights: the file is not read again
+    assert not torch.equal(build_model(apply_overrides(PolicyConfig(), keys)).obs_encoder.vision[-1].pool.conv.weight,
+                           saved.pool.conv.weight)
+    cfg_restore = apply_overrides(PolicyConfig(), keys + ["vision.resnet_weights='/nonexistent.pt'"])
+    build_model(cfg_restore, load_pretrained=False)
+    with pytest.raises(FileNotFoundError, match="vision.resnet_weights"):
+        build_model(cfg_restore)
+    with pytest.raises(ValueError, match="does not fit"):
+        build_model(apply_overrides(PolicyConfig(), ["vision.widths=(8,32)", "vision.pool=spatial_softmax",
+                                                     "vision.keypoints=8", f"vision.resnet_weights='{path}'"]))
+    assert VisionConfig().resnet_weights is None
+
 # (option, a value it was run with, the results/ folder that says what it gave)
 RETIRED_POLICY = [("train.keyframe_boost", 2.0, "sort-budget"), ("train.proprio_noise", 0.1, "sort-clock"),
                   ("train.feature_dropout", 0.3, "sort-decision"), ("tactile.frame", "world", "sort-frame")]

@@ -98,6 +98,9 @@ class VisionConfig:
         if self.backbone is None:  # `--set vision.backbone=none` parses as None: no camera
             self.backbone = "none"
     dinov2_path: Optional[str] = None  # local directory with a transformers Dinov2Model
+    # a state dict for the resnet backbone (same widths, pool, keypoints, feature_dim) to
+    # start training from, e.g. `python -m tacdex.experiments.vision_readout --save-encoder`
+    resnet_weights: Optional[str] = None
     dinov2_finetune: bool = False
 
 

@@ -141,4 +141,9 @@ def build_model(cfg: PolicyConfig, load_pretrained: bool = True):
     if enc is not None and cfg.tactile.freeze:
         for p in enc.pretrained_part().parameters():
             p.requires_grad_(False)
-    return DiffusionPolicyModel(cfg, enc)
+    model = DiffusionPolicyModel(cfg, enc)
+    if load_pretrained and cfg.vision.resnet_weights:
+        from .vision import load_resnet_weights
+
+        load_resnet_weights(model.obs_encoder.vision, cfg.vision.resnet_weights)
+    return model

@@ -180,6 +180,21 @@ class Resize(nn.Module):
         return F.interpolate(img.float(), size=self.size, mode="area")
 
 
+def load_resnet_weights(vision: nn.Module, path: str) -> None:
+    """Start `build_vision`'s resnet from a saved state dict (a clear error if it does not fit)."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"vision.resnet_weights={path!r} is not a file (a torch state dict of the resnet backbone)")
+    net = vision[-1]
+    if not isinstance(net, SmallResNet):
+        raise ValueError("vision.resnet_weights applies to vision.backbone='resnet' only")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        net.load_state_dict(state)
+    except RuntimeError as err:
+        raise ValueError(f"vision.resnet_weights={path!r} does not fit this vision config (widths, pool, keypoints, "
+                         f"feature_dim): {str(err).splitlines()[0]}") from err
+
+
 def build_vision(cfg) -> nn.Module | None:
     """(B, 3, H, W) images -> (B, feature_dim), crop included; None for backbone 'none'."""
     if cfg.backbone == "none":

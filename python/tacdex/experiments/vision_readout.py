@@ -1,0 +1,197 @@
+"""Can the policy's camera encoder read a perception task's hidden state from one frame?
+
+Trains the policy's own vision encoder (the CPU preset's, or any `vision.*` override) from
+scratch with a linear head to regress the task's privileged vector at each frame, on the
+training demonstrations, and scores it on held-out demonstrations. Beside the R^2 of every
+privileged column it reports what the task's decision needs, where the task has one:
+
+- reorient: the turn left to do (target yaw minus the bottle's yaw): the sign's accuracy and
+  the median error in degrees, over all frames and over each episode's first frames (before
+  the hand covers the bottle);
+- flip: the cap's doubled yaw (its oval rim), as an angle error in degrees.
+
+It separates the two reasons a vision policy can fail a perception task: if this probe reads
+the decision from the image on unseen episodes and the policy does not act on it, the policy
+is the limit; if the probe cannot read it either, the image or the encoder is.
+
+    python -m tacdex.experiments.vision_readout --data out/bench/demos/reorient.zarr --steps 2000
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import dataclass, replace
+from typing import Callable, Optional
+
+import numpy as np
+import torch
+from torch import nn
+
+from tacdex import config_overrides
+from tacdex.policy.config import VisionConfig
+from tacdex.policy.replay_buffer import open_data, split_episodes
+from tacdex.policy.vision import build_vision
+from tacdex.sim.tasks import task_class
+
+#: the CPU preset's camera encoder (tacdex.policy.config.CPU_POLICY)
+CPU_VISION = VisionConfig(widths=(16, 32, 64), pool="spatial_softmax")
+#: frames from an episode's start counted as "first" (the hand has not yet reached the object)
+FIRST_FRAMES = 10
+#: the sign of a turn is scored only where more than this is left to turn
+TURN_LEFT_DEG = 15.0
+
+
+def _angle(c: np.ndarray, s: np.ndarray) -> np.ndarray:
+    return np.arctan2(s, c)
+
+
+def _wrap_deg(a: np.ndarray) -> np.ndarray:
+    return (np.rad2deg(a) + 180.0) % 360.0 - 180.0
+
+
+def reorient_turn(priv: np.ndarray) -> np.ndarray:
+    """(N, 7) privileged -> the turn left to do, radians in (-pi, pi]."""
+    return np.deg2rad(_wrap_deg(_angle(priv[:, 5], priv[:, 6]) - _angle(priv[:, 3], priv[:, 4])))
+
+
+@dataclass(frozen=True)
+class Decision:
+    """A task's decision variable as an angle, and how to report it."""
+    name: str
+    angle: Callable[[np.ndarray], np.ndarray]  # (N, P) privileged -> (N,) radians
+    signed: bool  # report the sign's accuracy (a turn's direction)
+
+
+DECISIONS = {
+    "reorient": Decision("turn left to do", reorient_turn, True),
+    "flip": Decision("cap doubled yaw", lambda p: _angle(p[:, 3], p[:, 4]), False),
+}
+
+
+class Readout(nn.Module):
+    def __init__(self, vision_cfg: VisionConfig, out_dim: int):
+        super().__init__()
+        self.vision = build_vision(vision_cfg)
+        self.head = nn.Linear(self.vision.out_dim, out_dim)
+
+    def forward(self, img: torch.Tensor) -> torch.Tensor:
+        return self.head(self.vision(img))
+
+
+def targets(priv: np.ndarray, decision: Optional[Decision]) -> np.ndarray:
+    """Regression targets: the privileged columns, then cos/sin of the decision angle."""
+    cols = [priv]
+    if decision is not None:
+        a = decision.angle(priv)
+        cols.append(np.stack([np.cos(a), np.sin(a)], axis=1))
+    return np.concatenate(cols, axis=1).astype(np.float32)
+
+
+def _rows(ends: np.ndarray, episodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Frame indices of `episodes` and each frame's step within its episode."""
+    starts = np.r_[0, ends[:-1]]
+    idx = [np.arange(starts[e], ends[e]) for e in episodes]
+    return np.concatenate(idx), np.concatenate([np.arange(len(i)) for i in idx])
+
+
+def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: float = 1e-3, held_out: float = 0.2,
+        vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
+        save_encoder: Optional[str] = None) -> dict:
+    torch.manual_seed(seed)
+    torch.set_num_threads(threads)
+    buf = open_data(data, progress=False)
+    ends = np.asarray(buf.episode_ends)
+    images = np.asarray(buf["image"])  # (N, H, W, 3) uint8
+    priv = np.asarray(buf["privileged"], dtype=np.float64)
+    decision = DECISIONS.get(task)
+    y = targets(priv, decision)
+    train_mask, test_mask = split_episodes(len(ends), held_out, seed=seed)
+    train_eps, test_eps = np.flatnonzero(train_mask), np.flatnonzero(test_mask)
+    tr, _ = _rows(ends, train_eps)
+    te, te_step = _rows(ends, test_eps)
+    mu, sd = y[tr].mean(0), y[tr].std(0) + 1e-6
+    yn = (y - mu) / sd
+    model = Readout(replace(vision_cfg, image_size=tuple(images.shape[1:3])), y.shape[1])
+    opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, train_steps)
+    rng = np.random.default_rng(seed)
+    t0 = time.time()
+    model.train()
+    for step in range(train_steps):
+        b = rng.choice(tr, batch)
+        img = torch.from_numpy(images[b]).permute(0, 3, 1, 2).float()
+        loss = ((model(img) - torch.from_numpy(yn[b])) ** 2).mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        sched.step()
+        if progress and (step % 100 == 0 or step == train_steps - 1):
+            print(f"\rvision readout: step {step + 1}/{train_steps} loss {loss.item():.3f} ({time.time() - t0:.0f} s)", end="", flush=True)
+    if progress:
+        print()
+    model.eval()
+    if save_encoder:
+        torch.save(model.vision[-1].state_dict(), save_encoder)
+    with torch.no_grad():
+        pred = np.concatenate([model(torch.from_numpy(images[te[i:i + 256]]).permute(0, 3, 1, 2).float()).numpy()
+                               for i in range(0, len(te), 256)]) * sd + mu
+    truth = y[te]
+    names = list(task_class(task).privileged_names)
+    names = names if len(names) == priv.shape[1] else [f"privileged[{i}]" for i in range(priv.shape[1])]
+    r2 = 1 - ((pred - truth) ** 2).mean(0) / (truth.var(0) + 1e-12)
+    out = {"data": data, "task": task, "train_episodes": len(train_eps), "test_episodes": len(test_eps),
+           "train_steps": train_steps, "seconds": round(time.time() - t0, 1),
+           "r2": {n: round(float(v), 3) for n, v in zip(names, r2[:priv.shape[1]])}}
+    if decision is not None:
+        a_true = decision.angle(priv[te])
+        a_pred = np.arctan2(pred[:, -1], pred[:, -2])
+        err = np.abs(_wrap_deg(a_pred - a_true))
+        first = te_step < FIRST_FRAMES
+        d = {"median_error_deg": round(float(np.median(err)), 1),
+             "median_error_deg_first_frames": round(float(np.median(err[first])), 1)}
+        if decision.signed:
+            # only where a turn is left to do: near zero the sign is noise, not a decision
+            left = np.abs(a_true) > np.deg2rad(TURN_LEFT_DEG)
+            right = np.sign(a_pred) == np.sign(a_true)
+            d[f"sign_accuracy_turn_over_{TURN_LEFT_DEG:g}_deg"] = round(float(right[left].mean()), 3)
+            d["sign_accuracy_first_frames"] = round(float(right[first & left].mean()), 3)
+        out["decision"] = {"name": decision.name, **d}
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", required=True, help="a task's demonstrations (zarr or MCAP directory)")
+    ap.add_argument("--task", required=True, help="the task's name (picks the decision variable: reorient, flip)")
+    ap.add_argument("--steps", type=int, default=2000, help="training steps")
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--held-out-fraction", type=float, default=0.2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="vision.KEY=VALUE",
+                    help="override the CPU preset's camera encoder, e.g. vision.keypoints=64")
+    ap.add_argument("--out", help="write the result as JSON here too")
+    ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
+    args = ap.parse_args(argv)
+    cfg = CPU_VISION
+    for item in args.set:
+        key, value = config_overrides.split_override(item)
+        if not key.startswith("vision."):
+            raise SystemExit(f"--set {item!r}: only vision.* keys apply here")
+        field = key.split(".", 1)[1]
+        if field not in VisionConfig.__dataclass_fields__:
+            raise SystemExit(f"--set {item!r}: VisionConfig has no field {field!r}")
+        cfg = replace(cfg, **{field: config_overrides.parse_value(value)})
+    res = run(args.data, args.task, args.steps, args.batch, args.lr, args.held_out_fraction, cfg, args.seed, args.threads,
+              save_encoder=args.save_encoder)
+    text = json.dumps(res, indent=1)
+    print(text)
+    if args.out:
+        with open(args.out, "w") as f:
+            f.write(text + "\n")
+
+
+if __name__ == "__main__":
+    main()
