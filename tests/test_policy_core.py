@@ -426,7 +426,10 @@ def test_resnet_weights_start_the_policys_camera_encoder_and_a_misfit_is_named(t
     with pytest.raises(ValueError, match="does not fit"):
         build_model(apply_overrides(PolicyConfig(), ["vision.widths=(8,32)", "vision.pool=spatial_softmax",
                                                      "vision.keypoints=8", f"vision.resnet_weights='{path}'"]))
-    assert VisionConfig().resnet_weights is None
+    assert VisionConfig().resnet_weights is None and not VisionConfig().freeze
+    frozen = build_model(apply_overrides(PolicyConfig(), keys + [f"vision.resnet_weights='{path}'", "vision.freeze=true"]))
+    assert not any(p.requires_grad for p in frozen.obs_encoder.vision.parameters())
+    assert any(p.requires_grad for p in frozen.parameters())
 
 # (option, a value it was run with, the results/ folder that says what it gave)
 RETIRED_POLICY = [("train.keyframe_boost", 2.0, "sort-budget"), ("train.proprio_noise", 0.1, "sort-clock"),

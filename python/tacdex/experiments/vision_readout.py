@@ -1,9 +1,19 @@
 """Can the policy's camera encoder read a perception task's hidden state from one frame?
 
 Trains the policy's own vision encoder (the CPU preset's, or any `vision.*` override) from
-scratch with a linear head to regress the task's privileged vector at each frame, on the
-training demonstrations, and scores it on held-out demonstrations. Beside the R^2 of every
-privileged column it reports what the task's decision needs, where the task has one:
+scratch with a linear head on the training demonstrations' frames, then reads the task's
+privileged vector from the encoder's features by a ridge regression and scores it on held-out
+demonstrations. The encoder is trained on one of two targets (`--target`):
+
+- `privileged`: the simulator's state itself (a diagnostic: what the image can carry);
+- `future-motion`: the demonstrations' own coming wrist motion (displacement and turn 5, 15
+  and 30 steps ahead and to the episode's end): no simulator state, so an encoder a real
+  demonstration set can give;
+- `byol`: self-supervised BYOL on the camera frames (`tacdex.pretrain.byol`, random crops and
+  blur), no labels at all.
+
+Beside the R^2 of every privileged column it reports what the task's decision needs, where
+the task has one:
 
 - reorient: the turn left to do (target yaw minus the bottle's yaw): the sign's accuracy and
   the median error in degrees, over all frames and over each episode's first frames (before
@@ -14,7 +24,9 @@ It separates the two reasons a vision policy can fail a perception task: if this
 the decision from the image on unseen episodes and the policy does not act on it, the policy
 is the limit; if the probe cannot read it either, the image or the encoder is.
 
-    python -m tacdex.experiments.vision_readout --data out/bench/demos/reorient.zarr --steps 2000
+    python -m tacdex.experiments.vision_readout --data out/bench/demos/reorient.zarr --task reorient --steps 2000
+    python -m tacdex.experiments.vision_readout --data out/bench/demos/reorient.zarr --task reorient \
+        --target future-motion --save-encoder out/reorient_camera.pt   # then vision.resnet_weights=..., vision.freeze=true
 """
 from __future__ import annotations
 
@@ -95,9 +107,102 @@ def _rows(ends: np.ndarray, episodes: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return np.concatenate(idx), np.concatenate([np.arange(len(i)) for i in idx])
 
 
+#: how far ahead (control steps) the future-motion target looks, besides the episode's end
+HORIZONS = (5, 15, 30)
+
+
+def wrist_yaw(arm_pose: np.ndarray) -> np.ndarray:
+    """(N, 7) [xyz | wxyz] -> (N,) the heading of the wrist's x axis in the world's xy plane."""
+    w, x, y, z = (arm_pose[:, i] for i in range(3, 7))
+    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+
+
+def future_motion(arm_pose: np.ndarray, ends: np.ndarray, horizons=HORIZONS) -> np.ndarray:
+    """(N, 4 * (len(horizons) + 1)): the wrist's displacement and turn (dx, dy, dz, dyaw) from
+    each frame to `h` steps later (held at the episode's end) and to the episode's end. From the
+    demonstrations' own motion only: no simulator state."""
+    out = []
+    start = 0
+    for end in ends:
+        pos = arm_pose[start:end, :3]
+        yaw = np.unwrap(wrist_yaw(arm_pose[start:end]))
+        n = end - start
+        cols = []
+        for h in list(horizons) + [None]:
+            j = np.full(n, n - 1) if h is None else np.minimum(np.arange(n) + h, n - 1)
+            cols.append(np.concatenate([pos[j] - pos, (yaw[j] - yaw)[:, None]], axis=1))
+        out.append(np.concatenate(cols, axis=1))
+        start = end
+    return np.concatenate(out).astype(np.float32)
+
+
+TARGETS = ("privileged", "future-motion", "byol")
+
+
+class _ImageKey(nn.Module):
+    """The camera resnet behind the dict input that `tacdex.pretrain.byol.BYOL` feeds."""
+
+    def __init__(self, net: nn.Module):
+        super().__init__()
+        self.net, self.out_dim = net, net.out_dim
+
+    def forward(self, d: dict) -> torch.Tensor:
+        return self.net(d["tactile_image"])
+
+
+def _images(images: np.ndarray, rows: np.ndarray) -> torch.Tensor:
+    """(B, 3, H, W) float frames in [0, 255] from the buffer's (N, H, W, 3) uint8."""
+    return torch.from_numpy(images[rows]).permute(0, 3, 1, 2).float()
+
+
+def _step_done(opt, loss: torch.Tensor, label: str, step: int, steps: int, t0: float, progress: bool) -> None:
+    opt.zero_grad()
+    loss.backward()
+    opt.step()
+    if progress and (step % 100 == 0 or step == steps - 1):
+        print(f"\rvision readout ({label}): step {step + 1}/{steps} loss {loss.item():.3f} ({time.time() - t0:.0f} s)",
+              end="", flush=True)
+
+
+def _byol_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: int, batch: int, lr: float,
+                rng: np.random.Generator, progress: bool) -> None:
+    """Self-supervised BYOL on the camera frames (no labels): two augmented views of each
+    random 84 x 84 crop, the online resnet regressing the moving-average target's projection."""
+    from tacdex.pretrain.byol import BYOL, BYOLConfig
+
+    cfg = BYOLConfig(crop_p=1.0, crop_scale=(0.8, 1.0), out_dim=model.vision.out_dim)
+    byol = BYOL(_ImageKey(model.vision[-1]), cfg)  # mean 0, std 1: the resnet normalises itself
+    params = list(byol.online.parameters()) + list(byol.projector.parameters()) + list(byol.predictor.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    crop = model.vision[0].train()
+    t0 = time.time()
+    byol.train()
+    for step in range(steps):
+        _step_done(opt, byol.loss(crop(_images(images, rng.choice(rows, batch)))), "byol", step, steps, t0, progress)
+        byol.update_target()
+
+
+def _ridge_fit_predict(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, l2: float = 1e-2) -> np.ndarray:
+    mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-6
+    a, b = (x_tr - mu) / sd, (x_te - mu) / sd
+    w = np.linalg.solve(a.T @ a / len(a) + l2 * np.eye(a.shape[1]), a.T @ (y_tr - y_tr.mean(0)) / len(a))
+    return b @ w + y_tr.mean(0)
+
+
+def _features(vision: nn.Module, images: np.ndarray, rows: np.ndarray) -> np.ndarray:
+    with torch.no_grad():
+        return np.concatenate([vision(_images(images, rows[i:i + 256])).numpy() for i in range(0, len(rows), 256)]).astype(np.float64)
+
+
 def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: float = 1e-3, held_out: float = 0.2,
         vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
-        save_encoder: Optional[str] = None) -> dict:
+        save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000) -> dict:
+    """Train the encoder on `target` ('privileged': the task's state and decision, from the
+    simulator; 'future-motion': the demonstrations' own coming wrist motion), then read the
+    task's state and decision from its frozen features by a ridge regression fitted on the
+    training episodes' frames and scored on the held-out episodes'."""
+    if target not in TARGETS:
+        raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
     torch.manual_seed(seed)
     torch.set_num_threads(threads)
     buf = open_data(data, progress=False)
@@ -105,44 +210,46 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     images = np.asarray(buf["image"])  # (N, H, W, 3) uint8
     priv = np.asarray(buf["privileged"], dtype=np.float64)
     decision = DECISIONS.get(task)
-    y = targets(priv, decision)
+    y_state = targets(priv, decision)
+    y = future_motion(np.asarray(buf["arm_pose"], dtype=np.float64), ends) if target == "future-motion" else y_state
     train_mask, test_mask = split_episodes(len(ends), held_out, seed=seed)
     train_eps, test_eps = np.flatnonzero(train_mask), np.flatnonzero(test_mask)
     tr, _ = _rows(ends, train_eps)
     te, te_step = _rows(ends, test_eps)
     mu, sd = y[tr].mean(0), y[tr].std(0) + 1e-6
-    yn = (y - mu) / sd
+    yn = ((y - mu) / sd).astype(np.float32)
     model = Readout(replace(vision_cfg, image_size=tuple(images.shape[1:3])), y.shape[1])
     opt = torch.optim.AdamW(model.parameters(), lr=lr, weight_decay=1e-4)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, train_steps)
     rng = np.random.default_rng(seed)
     t0 = time.time()
     model.train()
-    for step in range(train_steps):
+    if target == "byol":
+        _byol_steps(model, images, tr, train_steps, batch, lr, rng, progress)
+    for step in range(0 if target == "byol" else train_steps):
         b = rng.choice(tr, batch)
-        img = torch.from_numpy(images[b]).permute(0, 3, 1, 2).float()
-        loss = ((model(img) - torch.from_numpy(yn[b])) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+        _step_done(opt, ((model(_images(images, b)) - torch.from_numpy(yn[b])) ** 2).mean(), target, step, train_steps, t0,
+                   progress)
         sched.step()
-        if progress and (step % 100 == 0 or step == train_steps - 1):
-            print(f"\rvision readout: step {step + 1}/{train_steps} loss {loss.item():.3f} ({time.time() - t0:.0f} s)", end="", flush=True)
     if progress:
         print()
     model.eval()
     if save_encoder:
         torch.save(model.vision[-1].state_dict(), save_encoder)
-    with torch.no_grad():
-        pred = np.concatenate([model(torch.from_numpy(images[te[i:i + 256]]).permute(0, 3, 1, 2).float()).numpy()
-                               for i in range(0, len(te), 256)]) * sd + mu
-    truth = y[te]
+    fit_rows = rng.choice(tr, min(probe_frames, len(tr)), replace=False)
+    f_fit, f_te = _features(model.vision, images, fit_rows), _features(model.vision, images, te)
+    pred = _ridge_fit_predict(f_fit, y_state[fit_rows], f_te)
+    truth = y_state[te]
     names = list(task_class(task).privileged_names)
     names = names if len(names) == priv.shape[1] else [f"privileged[{i}]" for i in range(priv.shape[1])]
     r2 = 1 - ((pred - truth) ** 2).mean(0) / (truth.var(0) + 1e-12)
-    out = {"data": data, "task": task, "train_episodes": len(train_eps), "test_episodes": len(test_eps),
+    out = {"data": data, "task": task, "target": target, "train_episodes": len(train_eps), "test_episodes": len(test_eps),
            "train_steps": train_steps, "seconds": round(time.time() - t0, 1),
            "r2": {n: round(float(v), 3) for n, v in zip(names, r2[:priv.shape[1]])}}
+    if target == "future-motion":
+        with torch.no_grad():
+            own = np.concatenate([model(_images(images, te[i:i + 256])).numpy() for i in range(0, len(te), 256)]) * sd + mu
+        out["target_r2"] = round(float(np.mean(1 - ((own - y[te]) ** 2).mean(0) / (y[te].var(0) + 1e-12))), 3)
     if decision is not None:
         a_true = decision.angle(priv[te])
         a_pred = np.arctan2(pred[:, -1], pred[:, -2])
@@ -172,6 +279,10 @@ def main(argv=None) -> None:
     ap.add_argument("--threads", type=int, default=1)
     ap.add_argument("--set", action="append", default=[], metavar="vision.KEY=VALUE",
                     help="override the CPU preset's camera encoder, e.g. vision.keypoints=64")
+    ap.add_argument("--target", choices=TARGETS, default="privileged",
+                    help="what the encoder is trained on: the simulator's state (privileged), the demonstrations' "
+                         "coming wrist motion (future-motion) or nothing but the frames (byol); the state is read out "
+                         "linearly in every case")
     ap.add_argument("--out", help="write the result as JSON here too")
     ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
     args = ap.parse_args(argv)
@@ -185,7 +296,7 @@ def main(argv=None) -> None:
             raise SystemExit(f"--set {item!r}: VisionConfig has no field {field!r}")
         cfg = replace(cfg, **{field: config_overrides.parse_value(value)})
     res = run(args.data, args.task, args.steps, args.batch, args.lr, args.held_out_fraction, cfg, args.seed, args.threads,
-              save_encoder=args.save_encoder)
+              save_encoder=args.save_encoder, target=args.target)
     text = json.dumps(res, indent=1)
     print(text)
     if args.out:

@@ -101,6 +101,9 @@ class VisionConfig:
     # a state dict for the resnet backbone (same widths, pool, keypoints, feature_dim) to
     # start training from, e.g. `python -m tacdex.experiments.vision_readout --save-encoder`
     resnet_weights: Optional[str] = None
+    # keep the resnet's weights fixed in training (with resnet_weights: a pretrained encoder
+    # whose features the policy reads, as tactile.freeze does for the touch encoder)
+    freeze: bool = False
     dinov2_finetune: bool = False
 
 

@@ -146,4 +146,7 @@ def build_model(cfg: PolicyConfig, load_pretrained: bool = True):
         from .vision import load_resnet_weights
 
         load_resnet_weights(model.obs_encoder.vision, cfg.vision.resnet_weights)
+    if cfg.vision.freeze and model.obs_encoder.vision is not None:
+        for p in model.obs_encoder.vision.parameters():
+            p.requires_grad_(False)
     return model

@@ -1,0 +1,42 @@
+"""The camera read-out probe's targets: the coming wrist motion and the reorient turn."""
+import numpy as np
+
+from tacdex.experiments.vision_readout import future_motion, reorient_turn, wrist_yaw
+
+
+def _quat_yaw(yaw):
+    return np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=1)
+
+
+def test_wrist_yaw_reads_a_turn_about_the_vertical():
+    yaw = np.array([0.0, 0.5, -2.0, 3.0])
+    assert np.allclose(wrist_yaw(np.concatenate([np.zeros((4, 3)), _quat_yaw(yaw)], 1)), yaw)
+
+
+def test_future_motion_is_the_displacement_and_turn_ahead_held_at_the_episode_end():
+    # two episodes of 10 and 6 frames: x moves 1 cm a step, the wrist turns 0.4 rad a step
+    # (across the +-pi seam, which the target must not see as a jump)
+    n = [10, 6]
+    pose = []
+    for k in n:
+        t = np.arange(k, dtype=float)
+        yaw = (2.9 + 0.4 * t + np.pi) % (2 * np.pi) - np.pi
+        pose.append(np.concatenate([np.stack([0.01 * t, 0 * t, 0 * t], 1), _quat_yaw(yaw)], 1))
+    y = future_motion(np.concatenate(pose), np.cumsum(n), horizons=(2,))
+    assert y.shape == (16, 8)
+    first = y[:10]
+    # 2 steps ahead: +2 cm and +0.8 rad, until the episode's end holds it
+    assert np.allclose(first[:8, 0], 0.02, atol=1e-6) and np.allclose(first[:8, 3], 0.8, atol=1e-5)
+    assert np.allclose(first[8:, 0], [0.01, 0.0], atol=1e-6)
+    # to the episode's end: (9 - t) steps
+    assert np.allclose(first[:, 4], 0.01 * (9 - np.arange(10)), atol=1e-6)
+    assert np.allclose(first[:, 7], 0.4 * (9 - np.arange(10)), atol=1e-4)
+    # the second episode does not see the first
+    assert np.allclose(y[10:, 4], 0.01 * (5 - np.arange(6)), atol=1e-6)
+
+
+def test_reorient_turn_is_target_minus_bottle_yaw_wrapped():
+    bottle, target = np.array([3.0, -3.0, 0.2]), np.array([-3.0, 3.0, -0.3])
+    priv = np.stack([np.zeros(3), np.zeros(3), np.zeros(3), np.cos(bottle), np.sin(bottle), np.cos(target), np.sin(target)], 1)
+    turn = reorient_turn(priv)
+    assert np.allclose(turn, [2 * np.pi - 6.0, 6.0 - 2 * np.pi, -0.5], atol=1e-9)
