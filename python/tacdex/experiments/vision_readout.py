@@ -3,7 +3,7 @@
 Trains the policy's own vision encoder (the CPU preset's, or any `vision.*` override) from
 scratch with a linear head on the training demonstrations' frames, then reads the task's
 privileged vector from the encoder's features by a ridge regression and scores it on held-out
-demonstrations. The encoder is trained on one of two targets (`--target`):
+demonstrations. The encoder is trained on one of three targets (`--target`):
 
 - `privileged`: the simulator's state itself (a diagnostic: what the image can carry);
 - `future-motion`: the demonstrations' own coming wrist motion (displacement and turn 5, 15
@@ -41,13 +41,14 @@ import torch
 from torch import nn
 
 from tacdex import config_overrides
-from tacdex.policy.config import VisionConfig
+from tacdex.policy.config import CPU_POLICY, VisionConfig
 from tacdex.policy.replay_buffer import open_data, split_episodes
 from tacdex.policy.vision import build_vision
 from tacdex.sim.tasks import task_class
+from tacdex.sim.tasks.base import yaw_of
 
-#: the CPU preset's camera encoder (tacdex.policy.config.CPU_POLICY)
-CPU_VISION = VisionConfig(widths=(16, 32, 64), pool="spatial_softmax")
+#: the CPU preset's camera encoder
+CPU_VISION = config_overrides.apply_overrides(VisionConfig(), [s for s in CPU_POLICY if s.startswith("vision.")], root="vision")
 #: frames from an episode's start counted as "first" (the hand has not yet reached the object)
 FIRST_FRAMES = 10
 #: the sign of a turn is scored only where more than this is left to turn
@@ -113,8 +114,7 @@ HORIZONS = (5, 15, 30)
 
 def wrist_yaw(arm_pose: np.ndarray) -> np.ndarray:
     """(N, 7) [xyz | wxyz] -> (N,) the heading of the wrist's x axis in the world's xy plane."""
-    w, x, y, z = (arm_pose[:, i] for i in range(3, 7))
-    return np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return np.array([yaw_of(q) for q in arm_pose[:, 3:7]])
 
 
 def future_motion(arm_pose: np.ndarray, ends: np.ndarray, horizons=HORIZONS) -> np.ndarray:
@@ -198,7 +198,8 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
         vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
         save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000) -> dict:
     """Train the encoder on `target` ('privileged': the task's state and decision, from the
-    simulator; 'future-motion': the demonstrations' own coming wrist motion), then read the
+    simulator; 'future-motion': the demonstrations' own coming wrist motion; 'byol': the frames
+    alone), then read the
     task's state and decision from its frozen features by a ridge regression fitted on the
     training episodes' frames and scored on the held-out episodes'."""
     if target not in TARGETS:
@@ -286,15 +287,10 @@ def main(argv=None) -> None:
     ap.add_argument("--out", help="write the result as JSON here too")
     ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
     args = ap.parse_args(argv)
-    cfg = CPU_VISION
-    for item in args.set:
-        key, value = config_overrides.split_override(item)
-        if not key.startswith("vision."):
-            raise SystemExit(f"--set {item!r}: only vision.* keys apply here")
-        field = key.split(".", 1)[1]
-        if field not in VisionConfig.__dataclass_fields__:
-            raise SystemExit(f"--set {item!r}: VisionConfig has no field {field!r}")
-        cfg = replace(cfg, **{field: config_overrides.parse_value(value)})
+    try:
+        cfg = config_overrides.apply_overrides(CPU_VISION, args.set, root="vision")
+    except ValueError as err:
+        raise SystemExit(f"--set: {err}") from None
     res = run(args.data, args.task, args.steps, args.batch, args.lr, args.held_out_fraction, cfg, args.seed, args.threads,
               save_encoder=args.save_encoder, target=args.target)
     text = json.dumps(res, indent=1)
