@@ -156,6 +156,44 @@ def test_whiten_feature_norm_decorrelates_the_frozen_features_and_is_kept_in_the
         method_config("ours", TINY + ["tactile.feature_norm=whiten"])
 
 
+def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollouts(buf, gat_ckpt, tmp_path):
+    """tactile.window=K: training standardises the frozen features averaged over each frame and
+    the K - 1 before it in its episode, and a policy acting frame by frame averages the same."""
+    from tacdex.policy import Policy
+    from tacdex.policy.net_force_input import episode_windowed_mean
+    from tacdex.policy.train import column_mean_std, frozen_tactile_features
+
+    K = 3
+    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
+                                        "tactile.feature_norm=data", f"tactile.window={K}"], pretrained=str(gat_ckpt[0]))
+    r = train(cfg, buf, tmp_path, progress=False)
+    obs_enc = r["model"].obs_encoder
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    frames = frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays, torch.device("cpu"))
+    windowed = episode_windowed_mean(frames, buf.episode_ends, K)
+    mean, std = column_mean_std(windowed.astype(np.float16))
+    torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean), rtol=1e-3, atol=1e-3)
+    assert not np.allclose(column_mean_std(frames)[1], std)  # the window changed what was standardised
+    policy = Policy.load(tmp_path / "policy", jit=False)
+    ep = buf.get_episode(0)
+    for t in range(K + 2):
+        policy.act({k: ep[k][t] for k in policy.observation_keys})
+        live = policy.history[-1]["tactile"].numpy()
+        np.testing.assert_allclose(live, windowed[t], rtol=2e-2, atol=2e-3 * float(np.abs(windowed[t]).max()))
+    policy.reset()  # a new episode starts its window again
+    policy.act({k: ep[k][4] for k in policy.observation_keys})
+    np.testing.assert_allclose(policy.history[-1]["tactile"].numpy(), frames[4], rtol=2e-2,
+                               atol=2e-3 * float(np.abs(frames[4]).max()))
+    obs = {k: ep[k][0] for k in policy.observation_keys}
+    policy.reset(seed=3)
+    compiled = Policy.load(tmp_path / "policy", seed=3)  # the frame encoder as a graph, fed the averaged features
+    np.testing.assert_allclose(compiled.act(obs), policy.act(obs), rtol=1e-4, atol=1e-4)
+    with pytest.raises(ValueError, match="needs tactile.freeze=true"):
+        method_config("ours", TINY + ["tactile.window=4"])
+    with pytest.raises(ValueError, match="tactile.window must be >= 1"):
+        method_config("ours", TINY + ["tactile.window=0", "tactile.freeze=true"])
+
+
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
     r = train(method_config("hato", TINY + ["train.num_steps=1"]), buf, tmp_path, progress=False)
     enc = r["model"].obs_encoder.tactile

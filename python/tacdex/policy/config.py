@@ -132,6 +132,14 @@ class TactileConfig:
     # "none": the published policy
     feature_norm: str = "none"
     whiten_dim: int = 256
+    # K > 1 (with `freeze`): the rest of the encoder reads the frozen part's output averaged over
+    # the frame and the K - 1 before it in the episode (fewer at its start), the same for every
+    # tactile method. A single frame reads sort's weight ambiguously: a ridge read-out of ours'
+    # whitened features gets 0.78-0.87 per frame, 0.91-0.94 over 8 frames, as the averaged net
+    # force goes from 0.62-0.86 to 0.91-0.99 (results/sort-table1). A longer observation horizon
+    # (`diffusion.n_obs_steps`) gives the U-Net the frames side by side instead, and the camera
+    # encoder runs on each: 3-4x the training time, and no gain there.
+    window: int = 1
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -290,6 +298,11 @@ class PolicyConfig:
             raise ValueError(f"tactile.feature_norm={self.tactile.feature_norm!r} normalises the frozen part's output: it needs tactile.freeze=true")
         if self.tactile.whiten_dim < 1:
             raise ValueError(f"tactile.whiten_dim must be at least 1, got {self.tactile.whiten_dim}")
+        if self.tactile.window < 1:
+            raise ValueError(f"tactile.window must be >= 1 frame (1: the frame alone), got {self.tactile.window}")
+        if self.tactile.window > 1 and not self.tactile.freeze:
+            raise ValueError(f"tactile.window={self.tactile.window} averages the frozen part's output over frames: "
+                             "it needs tactile.freeze=true")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

@@ -98,17 +98,20 @@ def quat_matrices(q: np.ndarray) -> np.ndarray:
                      np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
-def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int) -> np.ndarray:
+def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int,
+                          out: np.ndarray | None = None) -> np.ndarray:
     """Per row, the mean of that row and the `frames - 1` rows before it, not crossing an
-    episode's start. values (N, D); episode_ends as in a replay buffer."""
+    episode's start. values (N, D); episode_ends as in a replay buffer. Summed in float64 one
+    episode at a time, written to `out` (default a new float32 array; `values` itself for a
+    large cache averaged in place)."""
     if frames < 1:
-        raise ValueError(f"the net-force window must be >= 1 frame, got {frames}")
-    values = np.asarray(values, dtype=np.float64)
-    out = np.empty(values.shape, dtype=np.float32)
+        raise ValueError(f"the window must be >= 1 frame, got {frames}")
+    values = np.asarray(values)
+    out = np.empty(values.shape, dtype=np.float32) if out is None else out
     start = 0
     for end in np.asarray(episode_ends, dtype=np.int64):
         end = int(end)
-        seg = values[start:end]
+        seg = values[start:end].astype(np.float64)
         c = np.concatenate([np.zeros((1,) + seg.shape[1:]), np.cumsum(seg, axis=0)])
         i = np.arange(end - start)
         lo = np.maximum(0, i - frames + 1)

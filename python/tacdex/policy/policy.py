@@ -89,6 +89,8 @@ class Policy:
         self.use_privileged = self.cfg.privileged_dim > 0
         k = self.cfg.tactile.net_force_frames
         self.net_force = net_force_input.NetForceHistory(k) if k else None
+        # tactile.window > 1: the frozen part's output is averaged over the last frames, as in training
+        self.tactile_window = self.cfg.tactile.window if self.featurizer is not None else 1
         # the net-force input reads the forces even without a tactile encoder
         self._hand_source = self.featurizer if self.featurizer is not None else TactileFeaturizer((), hand)
         norms = model.normalizer.norms
@@ -146,6 +148,7 @@ class Policy:
         self.step = 0  # frames observed since reset: the episode clock's reading
         if self.net_force is not None:
             self.net_force.reset()
+        self._frozen_tactile: collections.deque = collections.deque(maxlen=self.tactile_window)
         self.n_inferences = 0
         self.monitor.reset()
 
@@ -207,7 +210,17 @@ class Policy:
                     self._pose_ref = {k: np.array(v, copy=True) for k, v in feats.items()}
                 feats = freeze_pose(feats, self._pose_ref, self.featurizer.layout)
             frame["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(feats[k])).float()[0] for k in self.featurizer.keys}
+            if self.tactile_window > 1:
+                frame["tactile"] = self._windowed_frozen(frame["tactile"])
         return frame
+
+    def _windowed_frozen(self, tactile: Mapping[str, torch.Tensor]) -> torch.Tensor:
+        """This frame's frozen tactile features (F,), averaged with those of the frames before
+        it in the episode (`tactile.window` in all, fewer at its start)."""
+        with torch.inference_mode(), self._threads():
+            z = self.model.obs_encoder.tactile.frozen_features({k: v[None].to(self.device) for k, v in tactile.items()})[0]
+            self._frozen_tactile.append(z.float())
+            return torch.stack(tuple(self._frozen_tactile)).mean(0)
 
     def _encode(self, frames: list) -> None:
         """Observation features of the frames that lack them, in one batch, kept with each frame
@@ -216,8 +229,11 @@ class Policy:
         if not todo:
             return
         image = torch.stack([f["image"] for f in todo]).to(self.device) if self.use_image else None
-        tac = ({k: torch.stack([f["tactile"][k] for f in todo]).to(self.device) for k in self.featurizer.keys}
-               if self.featurizer is not None else None)
+        tac = None
+        if self.tactile_window > 1:  # the frozen part's output, averaged (_windowed_frozen)
+            tac = torch.stack([f["tactile"] for f in todo]).to(self.device)
+        elif self.featurizer is not None:
+            tac = {k: torch.stack([f["tactile"][k] for f in todo]).to(self.device) for k in self.featurizer.keys}
         proprio = torch.stack([f["proprio"] for f in todo]).to(self.device)
         priv = torch.stack([f["privileged"] for f in todo]).to(self.device) if self.use_privileged else None
         nf = torch.stack([f["net_force"] for f in todo]).to(self.device) if self.net_force is not None else None

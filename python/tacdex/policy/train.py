@@ -313,6 +313,8 @@ def train(
     if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
         t0 = time.perf_counter()
         cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device)
+        if cfg.tactile.window > 1:  # in place: the cache can be gigabytes
+            net_force_input.episode_windowed_mean(cache, ds.episode_ends, cfg.tactile.window, out=cache)
         if model.obs_encoder.standardise_frozen:
             mean, std = column_mean_std(cache)
             model.obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
@@ -324,7 +326,8 @@ def train(
                 d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
         featurizer = None  # the batches carry the cached features instead of the forces
         if progress and is_main:
-            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached ({cache.nbytes / 2**30:.2f} GiB, "
+            window = f", each the mean over {cfg.tactile.window} frames" if cfg.tactile.window > 1 else ""
+            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached{window} ({cache.nbytes / 2**30:.2f} GiB, "
                   f"{time.perf_counter() - t0:.0f} s)")
     if is_main:
         atomic_write_text(cfg.to_json(), out / "config.json")
