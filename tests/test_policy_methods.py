@@ -201,6 +201,24 @@ def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):
     np.testing.assert_allclose(enc.mean.numpy(), f.mean(0), rtol=1e-4, atol=1e-5)
 
 
+def test_frozen_hato_caches_its_normalised_forces_and_trains_its_whole_mlp(buf, tmp_path):
+    """HATO has no pretrained part: under tactile.freeze its cache is the normalised flat forces
+    and every MLP weight still trains."""
+    cfg = method_config("hato", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false"])
+    torch.manual_seed(cfg.train.seed)
+    from tacdex.policy import build_model
+
+    start = build_model(cfg).obs_encoder.tactile
+    r = train(cfg, buf, tmp_path, progress=False)
+    enc = r["model"].obs_encoder.tactile
+    assert r["tactile_cached"] and enc.frozen_dim == enc.mean.numel()
+    assert all(p.requires_grad for p in enc.parameters())
+    assert not torch.equal(enc.mlp[0].weight, start.mlp[0].weight)
+    f = TactileFeaturizer(("flat_force",))(buf["joints"][:3], buf["raw_force"][:3])
+    tac = {"flat_force": torch.from_numpy(f["flat_force"]).float()}
+    torch.testing.assert_close(enc.frozen_features(tac), (tac["flat_force"].flatten(1) - enc.mean) / enc.std)
+
+
 class _Recorder(torch.nn.Module):
     """A tactile encoder that records what it is fed."""
 

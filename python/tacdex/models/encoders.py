@@ -298,10 +298,24 @@ class HATOEncoder(TactileEncoder):
         self.mean.copy_(torch.as_tensor(mean, dtype=torch.float32))
         self.std.copy_(torch.as_tensor(std, dtype=torch.float32).clamp_min(eps))
 
-    def forward(self, tac: dict) -> torch.Tensor:
+    # HATO has no pretrained part: what a frozen encoder caches is the normalised forces, so with
+    # `tactile.freeze` the whole MLP still trains, and `tactile.window` averages the forces
+    def pretrained_part(self) -> nn.Module:
+        return nn.Module()
+
+    def frozen_features(self, tac: dict) -> torch.Tensor:
         self._check(tac)
-        x = tac["flat_force"]
-        return self.mlp((x.flatten(1) - self.mean) / self.std)
+        return (tac["flat_force"].flatten(1) - self.mean) / self.std
+
+    @property
+    def frozen_dim(self) -> int:
+        return int(self.mean.numel())
+
+    def head(self, z: torch.Tensor) -> torch.Tensor:
+        return self.mlp(z)
+
+    def forward(self, tac: dict) -> torch.Tensor:
+        return self.head(self.frozen_features(tac))
 
 
 # ----------------------------------------------------------------------------- T-DEX
