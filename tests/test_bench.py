@@ -177,3 +177,19 @@ def test_a_second_run_adds_its_cells_to_the_same_tables(tiny_run):
     assert set(json.loads((out / "eval" / "experts.json").read_text())) == {"flip", "open_box"}
     with pytest.raises(ValueError, match="train_seeds"):
         Bench(make_config("tiny", {"train_seeds": (5,)}), out, progress=False, log=lambda s: None).run()
+
+
+def test_pretraining_on_the_demonstrations_is_one_per_task_after_its_demos(tmp_path):
+    """pretrain_data='demos': no play data; each task's pretraining reads that task's
+    demonstrations, runs after them, and its policies load it."""
+    cfg = make_config("tiny", {"methods": ("ours",), "baselines": (), "eval_ablations": (), "generalisation_tasks": (),
+                               "generalisation_methods": (), "pretrain_data": "demos", "workers": 1})
+    bench = Bench(cfg, tmp_path / "run", progress=False, log=lambda s: None)
+    deps = {j.name: j.deps for j in bench.plan()}
+    assert "play data" not in deps and deps["pretrain flip/canonical-lf+nf"] == ("demos flip",)
+    assert "pretrain flip/canonical-lf+nf" in deps["train flip/ours"]
+    bench.run(stop_after="pretrain")
+    assert (tmp_path / "run" / "pretrain" / "flip" / "canonical-lf+nf" / "best.pt").exists()
+    assert not (tmp_path / "run" / "play").exists()
+    with pytest.raises(ValueError, match="pretrain_data must be one of"):
+        make_config("tiny", {"pretrain_data": "demo"})

@@ -33,6 +33,9 @@ LOAD_METHODS = ("ours-load",)
 #: The published success rates (real robot, Table I of the paper), shown beside ours.
 PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
 
+#: where the pretrainings' frames come from (BenchConfig.pretrain_data)
+PRETRAIN_DATA = ("play", "demos")
+
 #: Which pretraining each method's encoder needs: (node features, objective) or "byol".
 PRETRAINING = {
     "ours": ("canonical", "lf+nf"),
@@ -65,6 +68,11 @@ class BenchConfig:
     pretrain_batch: int = 128
     byol_steps: int = 200  # 0: T-DEX trains its CNN from scratch with the policy
     byol_batch: int = 128
+    # what the pretrainings learn from: "play" (one per encoder, on the random play data, as
+    # the paper pretrains on play) or "demos" (one per task and encoder, on that task's
+    # demonstrations). On sort, ours as published picked the zone in 27/50 episodes with the
+    # play pretraining and 38/50 with one on sort's own frames (results/sort-table1)
+    pretrain_data: str = "play"
     # demonstrations and policy training
     demos: int = 100  # successful expert episodes per task (about 1 s each)
     # DART noise in the demonstrations (sim.tasks.base.ActionNoise): a slow drift of this std
@@ -132,6 +140,8 @@ class BenchConfig:
         missing = [m for m in self.generalisation_methods if m not in self.methods]
         if missing and self.generalisation_episodes > 0:
             raise ValueError(f"generalisation methods {missing} are not among the trained methods")
+        if self.pretrain_data not in PRETRAIN_DATA:
+            raise ValueError(f"pretrain_data must be one of {', '.join(PRETRAIN_DATA)}, got {self.pretrain_data!r}")
         if self.demo_noise_m < 0 or self.demo_noise_tau_s <= 0:
             raise ValueError(f"demo_noise_m must be >= 0 and demo_noise_tau_s > 0, got {self.demo_noise_m}, {self.demo_noise_tau_s}")
         for name in ("play_episodes", "demos", "train_steps", "train_batch", "pretrain_steps", "eval_episodes", "workers", "threads"):

@@ -4,7 +4,9 @@ Stages, in order, each under `<out>/`:
 
 1. `play/`: simulated play data (MCAP logs), featurised once into `play_cache/`;
 2. `pretrain/<name>/`: the tactile pretrainings the methods need (force-based with the
-   canonical or raw-position features and the LF+NF / LF / NF objectives; BYOL for T-DEX);
+   canonical or raw-position features and the LF+NF / LF / NF objectives; BYOL for T-DEX),
+   on the play data; with `pretrain_data = "demos"`, `pretrain/<task>/<name>/` on each task's
+   demonstrations instead (featurised into `demos_cache/<task>/`), after stage 3;
 3. `demos/<task>/`: scripted-expert demonstrations, and `demos/<task>.zarr`, their replay buffer;
 4. `policies/<task>/<method>/`: one diffusion policy per task and method;
 5. `eval/`: every policy on held-out seeds (and `ours` with the evaluation-time ablations,
@@ -148,8 +150,20 @@ class Bench:
 
         return self._stage(self.out / "play", make)
 
-    def pretrain(self, name: str) -> Path:
-        d = self.out / "pretrain" / name
+    def pretrain_dir(self, name: str, task: str) -> Path:
+        """A pretraining's directory: one per encoder on the play data, one per task and encoder
+        on the demonstrations (`pretrain_data`)."""
+        return self.out / "pretrain" / (name if self.cfg.pretrain_data == "play" else f"{task}/{name}")
+
+    def pretrain_source(self, task: str) -> tuple[Path, Path]:
+        """(the MCAP logs a pretraining reads, its featurised cache)."""
+        if self.cfg.pretrain_data == "play":
+            return self.out / "play", self.out / "play_cache"
+        return self.out / "demos" / task, self.out / "demos_cache" / task
+
+    def pretrain(self, name: str, task: str) -> Path:
+        d = self.pretrain_dir(name, task)
+        logs, cache_dir = self.pretrain_source(task)
 
         def make() -> dict:
             import tacdex
@@ -160,7 +174,7 @@ class Bench:
                 from tacdex.pretrain.byol import BYOLConfig, pretrain_byol
                 from tacdex.pretrain.data import open_play_data
 
-                cache = open_play_data(self.out / "play", self.out / "play_cache", hand=hand, progress=self.progress)
+                cache = open_play_data(logs, cache_dir, hand=hand, progress=self.progress)
                 bc = BYOLConfig(steps=c.byol_steps, batch_size=c.byol_batch, eval_every=max(1, c.byol_steps // 2), seed=c.seed,
                                 progress=self.progress)
                 m = pretrain_byol(bc, cache, d, hand)
@@ -179,17 +193,20 @@ class Bench:
             pc.run.num_threads = c.threads
             pc.run.seed = c.seed
             pc.run.progress = self.progress
-            pc.data.cache_dir = str(self.out / "play_cache")
+            pc.data.cache_dir = str(cache_dir)
             pc.validate()
-            m = pretrain(pc, self.out / "play", d, hand=hand)
+            m = pretrain(pc, logs, d, hand=hand)
             return {"best": m.get("best"), "step": m.get("step")}
 
         self._stage(d, make)
-        return self.pretrained_path(name)
+        return self.pretrained_path(name, task)
 
-    def pretrained_path(self, name: str) -> Path:
-        d = self.out / "pretrain" / name
+    def pretrained_path(self, name: str, task: str) -> Path:
+        d = self.pretrain_dir(name, task)
         return d / "best.pt" if (d / "best.pt").exists() else d / "last.pt"
+
+    def pretrain_job(self, name: str, task: str) -> str:
+        return f"pretrain {name}" if self.cfg.pretrain_data == "play" else f"pretrain {task}/{name}"
 
     def demos(self, task: str) -> Path:
         d = self.out / "demos" / task
@@ -233,7 +250,7 @@ class Bench:
             c = self.cfg
             p = PRETRAINING.get(method)
             name = pretraining_name(p) if p is not None else None
-            ckpt = self.pretrained_path(name) if name in c.pretrainings() else None
+            ckpt = self.pretrained_path(name, task) if name in c.pretrainings() else None
             cfg = method_config(method, c.policy_settings(task, method, train_seed), pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
@@ -318,23 +335,32 @@ class Bench:
             jobs.append(Job(name, run_logged, (log, fn, *args), tuple(d for d in deps if d in planned), cost))
 
         needs = c.pretrainings()
-        if needs:
+        on_play = c.pretrain_data == "play"
+
+        def add_pretrainings(tasks) -> None:
+            for task in tasks:
+                for name in needs:
+                    steps, batch = (c.byol_steps, c.byol_batch) if name == "byol" else (c.pretrain_steps, c.pretrain_batch)
+                    add(self.pretrain_job(name, task), _done(self.pretrain_dir(name, task)) is not None, self.pretrain, (name, task),
+                        ("play data",) if on_play else (f"demos {task}",), steps * batch * 0.004)
+
+        if needs and on_play:
             add("play data", _done(self.out / "play") is not None, self.play, (), (), c.play_episodes * c.play_steps * 0.01)
-            for name in needs:
-                steps, batch = (c.byol_steps, c.byol_batch) if name == "byol" else (c.pretrain_steps, c.pretrain_batch)
-                add(f"pretrain {name}", _done(self.out / "pretrain" / name) is not None, self.pretrain, (name,), ("play data",), steps * batch * 0.004)
-        if stop_after == "pretrain":
+            add_pretrainings(c.tasks[:1])  # one per encoder, whatever the task
+        if stop_after == "pretrain" and on_play:
             return jobs
         for task in c.tasks:
             add(f"demos {task}", _done(self.out / "demos" / task) is not None, self.demos, (task,), (), c.demos_of(task) * 1.2)
-        if stop_after == "demos":
+        if needs and not on_play:
+            add_pretrainings(c.tasks)
+        if stop_after in ("pretrain", "demos"):
             return jobs
         policies: dict[tuple[str, str, int], Path] = {}
         trains: dict[Path, str] = {}
         for task in c.tasks:
             for method in c.trained_methods():
                 p = PRETRAINING.get(method)
-                pre = (f"pretrain {pretraining_name(p)}",) if p is not None else ()
+                pre = (self.pretrain_job(pretraining_name(p), task),) if p is not None else ()
                 for ts in c.seeds_of(method):
                     name = f"train {task}/{self.policy_name(method, ts)}"
                     add(name, _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts), (f"demos {task}",) + pre,

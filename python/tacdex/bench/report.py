@@ -308,9 +308,10 @@ def export_results(out: str | os.PathLike, dest: str | os.PathLike) -> Path:
         task, method = curve.parent.parent.name, curve.parent.name
         (dest / "curves").mkdir(exist_ok=True)
         shutil.copy2(curve, dest / "curves" / f"policy_{task}_{method}.png")
-    for curve in (out / "pretrain").glob("*/loss_curve.png"):
+    for curve in (out / "pretrain").glob("**/loss_curve.png"):  # pretrain/<name>/ or pretrain/<task>/<name>/
         (dest / "curves").mkdir(exist_ok=True)
-        shutil.copy2(curve, dest / "curves" / f"pretrain_{curve.parent.name}.png")
+        name = "_".join(curve.parent.relative_to(out / "pretrain").parts)
+        shutil.copy2(curve, dest / "curves" / f"pretrain_{name}.png")
     return dest
 
 
