@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from tacdex.io import read_episode
 from tacdex.rig import SimRig
 from tacdex.rig.configs import SimRigConfig
 from tacdex.rig.deploy import DeployConfig, deploy
@@ -69,9 +70,11 @@ def test_the_wrist_turn_is_limited_per_tick(rig, tmp_path):
 
     r = deploy(rig, HoldPolicy(target=half_turn), tmp_path / "turn.mcap",
                config(steps=8, max_wrist_turn_speed=1.0, approach=False))
-    sent = actions(r.log)[:, 3:7]
+    # from where the wrist was measured before the first step: the half turn was asked of that tick
+    sent = np.vstack([read_episode(r.log).arm_pose[0, 3:7], actions(r.log)[:, 3:7]])
     turns = [quat_angle(a, b) for a, b in zip(sent[:-1], sent[1:])]
     assert max(turns) <= 1.0 * PERIOD + 1e-9  # 1 rad/s at 10 Hz
+    assert turns[0] == pytest.approx(0.1, abs=1e-6)  # the first tick turned, by one tick's worth
     assert turns[-1] == pytest.approx(0.1, abs=1e-6)  # and it keeps turning the way it was asked
     assert r.clamps.wrist_turn == 8 and not r.safety_stop
 
