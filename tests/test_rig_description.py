@@ -68,6 +68,10 @@ HAND = '[hand]\nadapter = "dynamixel"\nport = "/dev/ttyUSB0"\n'
     ("camera = 3\n" + HAND, r"camera must be a table"),
     ("hands = 1\n" + HAND, r"unknown key 'hands' at the top level"),
     ("[hand\n", r"not valid TOML"),
+    # the current's unit and limit (finding 7): TOML has nan and inf, and a sign slips in
+    (HAND + "current_ma_per_unit = nan\n", r"\[hand\] \(adapter 'dynamixel'\) current_ma_per_unit must be finite"),
+    (HAND + "current_ma_per_unit = -1.34\n", r"current_ma_per_unit must be .*0 or more .*, got -1.34"),
+    (HAND + "current_limit = 0\n", r"current_limit must be .*1 to 32767.*, got 0"),
 ])
 def test_mistakes_name_the_key(text, message):
     with pytest.raises(RigConfigError, match=message) as e:

@@ -8,6 +8,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+#: Goal Current (address 102) is a signed 2-byte register
+GOAL_CURRENT_MAX = 32767
+
 
 @dataclass(frozen=True)
 class DynamixelHandConfig:
@@ -30,6 +33,15 @@ class DynamixelHandConfig:
     retries: int = 1  # extra tries of a damaged read before it is an error
     timeout_ms: float = 0.0  # wait for an answer this long; 0: dynamixel-sdk's estimate (about 34 ms + transfer)
     torque_off_on_close: bool = True  # as LEAP_Hand_API's exit handler: the hand goes limp
+
+    def __post_init__(self):
+        # TOML reads nan and inf as numbers: a NaN unit would report every current as NaN
+        if not (math.isfinite(self.current_ma_per_unit) and self.current_ma_per_unit >= 0):
+            raise ValueError("current_ma_per_unit must be finite and 0 or more (0: the servos' own unit), "
+                             f"got {self.current_ma_per_unit}")
+        if not 1 <= self.current_limit <= GOAL_CURRENT_MAX:
+            raise ValueError(f"current_limit must be a Goal Current from 1 to {GOAL_CURRENT_MAX} (register units; "
+                             f"the servo's own Current Limit caps it), got {self.current_limit}")
 
     @property
     def current_limit_ma(self) -> float:

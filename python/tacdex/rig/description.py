@@ -150,7 +150,10 @@ def _dataclass_from(cls: type, table: dict, section: str, where: str, adapter: s
     if missing:
         raise RigConfigError(f"{where}: {label} needs {', '.join(repr(m) for m in missing)}")
     values = {k: _coerce(v, hints[k], f"{where}: {label} {k}") for k, v in table.items()}
-    return cls(**values)
+    try:
+        return cls(**values)
+    except ValueError as e:  # a value of the right type out of its range (the settings' own checks)
+        raise RigConfigError(f"{where}: {label} {e}") from None
 
 
 def _coerce(value, hint, what: str):
