@@ -125,6 +125,64 @@ def test_the_cli_exits_1_on_a_safety_stop(rig, tmp_path, monkeypatch, capsys):
     assert "non-finite" in capsys.readouterr().out
 
 
+@pytest.mark.parametrize("command", ["collect", "teleop"])
+def test_a_bad_action_from_collect_or_teleop_exits_1_with_nothing_of_it_sent(tmp_path, monkeypatch, capsys, command):
+    """docs/rig.md's exit codes hold for every command that moves the robot, not deploy's alone."""
+    from tacdex import cli
+    from tacdex.rig import cli as rig_cli
+    from tacdex.rig.commands import RigAction
+    from tacdex.rig.sim import SimArm, SimHand
+    from tacdex.rig.teleop import TeleopAction, loop
+
+    sent = []
+    real_hand, real_arm = SimHand._send, SimArm._send
+    monkeypatch.setattr(SimHand, "_send", lambda self, q: (sent.append(np.array(q)), real_hand(self, q)))
+    monkeypatch.setattr(SimArm, "_send", lambda self, p, q: (sent.append(np.array(p)), real_arm(self, p, q)))
+
+    def action(obs, k):  # the wrist held; on the fourth step, a NaN in the wrist and a moved hand
+        p, q, hand = np.array(obs.arm.position), np.array(obs.arm.quaternion), np.array(obs.hand.position)
+        if k == 3:
+            p[1], hand = np.nan, hand + 0.3
+        return p, q, hand
+
+    class NanSource:  # collect's
+        def begin(self, rig, seed):
+            self.k = 0
+
+        def next(self, obs):
+            self.k += 1
+            return RigAction(*action(obs, self.k - 1))
+
+    class NanTeleop:  # teleop's TeleopCommands
+        retarget_s = 0.0
+
+        def __init__(self, rig, *args):
+            self.rig, self.k = rig, 0
+
+        def __call__(self):
+            self.k += 1
+            return TeleopAction(*action(self.rig.read(), self.k - 1), self.rig.clock.now_ns())
+
+        def close(self):
+            pass
+
+    if command == "collect":
+        monkeypatch.setattr(rig_cli, "command_source", lambda spec: NanSource())
+        argv = ["collect", "--rig", "sim", "--task", TASK, "--episodes", "1", "--auto", "--max-steps", "8",
+                "--workspace=-0.3,-0.3,0.05,0.3,0.3,0.4", "--out", str(tmp_path / "demos")]
+    else:
+        monkeypatch.setattr(loop, "TeleopCommands", NanTeleop)
+        monkeypatch.setattr("tacdex.rig.teleop.cli._keypoint_source", lambda args, rig: None)
+        monkeypatch.setattr("tacdex.rig.teleop.retarget.LeapRetargeter", lambda *a, **k: None)
+        argv = ["teleop", "--rig", "sim", "--keypoints", "synthetic", "--steps", "8", "--rate", "10"]
+    assert cli.main(argv) == 1
+    assert "non-finite" in capsys.readouterr().err
+    assert not any(np.isnan(v).any() for v in sent)
+    hands = [v for v in sent if v.shape == (16,)]
+    assert len(hands) >= 3  # the three good steps were sent
+    assert np.abs(np.diff(hands, axis=0)).max() < 0.05  # the moved hand of the bad action was not sent either
+
+
 # ---- finding 3: speed limits against the measured joints ----------------------------------
 def test_a_blocked_fingers_target_does_not_run_ahead(rig, tmp_path, monkeypatch):
     real_read = rig.hand.read
