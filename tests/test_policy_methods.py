@@ -156,21 +156,28 @@ def test_whiten_feature_norm_decorrelates_the_frozen_features_and_is_kept_in_the
         method_config("ours", TINY + ["tactile.feature_norm=whiten"])
 
 
-def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollouts(buf, gat_ckpt, tmp_path):
+@pytest.mark.parametrize("window_input", ["mean", "frame+mean"])
+def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollouts(window_input, buf, gat_ckpt, tmp_path):
     """tactile.window=K: training standardises the frozen features averaged over each frame and
-    the K - 1 before it in its episode, and a policy acting frame by frame averages the same."""
+    the K - 1 before it in its episode (beside the frame's own with 'frame+mean'), and a policy
+    acting frame by frame computes the same."""
     from tacdex.policy import Policy
     from tacdex.policy.net_force_input import episode_windowed_mean
     from tacdex.policy.train import column_mean_std, frozen_tactile_features
 
     K = 3
-    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
-                                        "tactile.feature_norm=data", f"tactile.window={K}"], pretrained=str(gat_ckpt[0]))
+    norm = "data" if window_input == "mean" else "whiten"
+    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false", f"tactile.feature_norm={norm}",
+                                        "tactile.whiten_dim=6",
+                                        f"tactile.window={K}", f"tactile.window_input={window_input}"], pretrained=str(gat_ckpt[0]))
     r = train(cfg, buf, tmp_path, progress=False)
     obs_enc = r["model"].obs_encoder
     arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
     frames = frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays, torch.device("cpu"))
     windowed = episode_windowed_mean(frames, buf.episode_ends, K)
+    if window_input == "frame+mean":
+        windowed = np.concatenate([frames.astype(np.float32), windowed], axis=1)
+        frames = np.concatenate([frames, frames], axis=1)  # what a policy reads at an episode's first frame
     mean, std = column_mean_std(windowed.astype(np.float16))
     torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean), rtol=1e-3, atol=1e-3)
     assert not np.allclose(column_mean_std(frames)[1], std)  # the window changed what was standardised
@@ -192,6 +199,10 @@ def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollo
         method_config("ours", TINY + ["tactile.window=4"])
     with pytest.raises(ValueError, match="tactile.window must be >= 1"):
         method_config("ours", TINY + ["tactile.window=0", "tactile.freeze=true"])
+    with pytest.raises(ValueError, match="needs tactile.window >= 2 and tactile.feature_norm=whiten"):
+        method_config("ours", TINY + ["tactile.window=4", "tactile.freeze=true", "tactile.window_input=frame+mean"])
+    with pytest.raises(ValueError, match="pass them as a tensor"):
+        obs_enc.tactile_block({k: torch.zeros(1) for k in obs_enc.tactile_keys})
 
 
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):

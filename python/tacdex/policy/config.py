@@ -108,6 +108,7 @@ class VisionConfig:
 
 
 TACTILE_FEATURE_NORMS = ("none", "layer", "data", "whiten")
+TACTILE_WINDOW_INPUTS = ("mean", "frame+mean")
 
 
 @dataclass
@@ -140,6 +141,10 @@ class TactileConfig:
     # (`diffusion.n_obs_steps`) gives the U-Net the frames side by side instead, and the camera
     # encoder runs on each: 3-4x the training time, and no gain there.
     window: int = 1
+    # with window > 1: "mean" (the window's mean alone) or "frame+mean" (the frame's own output
+    # beside it, with `feature_norm=whiten`): the mean lags a change by up to K frames, the
+    # frame does not, so the grasp can still be timed by the contact's onset
+    window_input: str = "mean"
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -303,6 +308,11 @@ class PolicyConfig:
         if self.tactile.window > 1 and not self.tactile.freeze:
             raise ValueError(f"tactile.window={self.tactile.window} averages the frozen part's output over frames: "
                              "it needs tactile.freeze=true")
+        if self.tactile.window_input not in TACTILE_WINDOW_INPUTS:
+            raise ValueError(f"tactile.window_input must be one of {', '.join(TACTILE_WINDOW_INPUTS)}, got {self.tactile.window_input!r}")
+        if self.tactile.window_input == "frame+mean" and (self.tactile.window < 2 or self.tactile.feature_norm != "whiten"):
+            raise ValueError("tactile.window_input='frame+mean' puts the frame beside its window's mean: it needs "
+                             "tactile.window >= 2 and tactile.feature_norm=whiten")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

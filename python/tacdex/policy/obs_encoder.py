@@ -111,12 +111,17 @@ class ObsEncoder(nn.Module):
         norm = cfg.tactile.feature_norm if tactile_encoder is not None else "none"
         self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if norm == "layer" else nn.Identity()
         self.standardise_frozen = norm in ("data", "whiten")
+        # what the frozen part hands on per frame: its output, or (tactile.window_input) that
+        # output beside its mean over the window
+        self.window = int(cfg.tactile.window) if tactile_encoder is not None else 1
+        self.frame_and_mean = self.window > 1 and cfg.tactile.window_input == "frame+mean"
+        width = int(tactile_encoder.frozen_dim) * (2 if self.frame_and_mean else 1) if tactile_encoder is not None else 0
         if self.standardise_frozen:  # filled from the training data (train.py), kept in the weights
-            self.register_buffer("frozen_mean", torch.zeros(tactile_encoder.frozen_dim))
-            self.register_buffer("frozen_std", torch.ones(tactile_encoder.frozen_dim))
-        self.whiten_dim = min(int(cfg.tactile.whiten_dim), int(tactile_encoder.frozen_dim)) if norm == "whiten" else 0
+            self.register_buffer("frozen_mean", torch.zeros(width))
+            self.register_buffer("frozen_std", torch.ones(width))
+        self.whiten_dim = min(int(cfg.tactile.whiten_dim), width) if norm == "whiten" else 0
         if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
-            self.register_buffer("whiten_basis", torch.zeros(tactile_encoder.frozen_dim, self.whiten_dim))
+            self.register_buffer("whiten_basis", torch.zeros(width, self.whiten_dim))
             self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
         self.privileged_dim = int(cfg.privileged_dim)
         # the components of the net-force input the policy reads (the normaliser keeps all six)
@@ -147,6 +152,9 @@ class ObsEncoder(nn.Module):
         """The tactile encoder's features as the U-Net gets them: from {key: (N,...)} or from the
         encoder's `frozen_features` (N,F) computed beforehand (training a frozen encoder)."""
         cached = isinstance(tactile, torch.Tensor)
+        if not cached and self.window > 1:
+            raise ValueError(f"this policy reads its frozen tactile features over {self.window} frames (tactile.window): "
+                             "pass them as a tensor, as Policy and training do, not one frame's tactile arrays")
         if cached or self.standardise_frozen:
             frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
             if self.standardise_frozen:

@@ -84,14 +84,15 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
 
 @torch.no_grad()
 def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray], device: torch.device,
-                            chunk: int = 256) -> np.ndarray:
+                            chunk: int = 256, copies: int = 1) -> np.ndarray:
     """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force), (N, F) float16.
 
     With the pretrained part frozen, a training step would compute the same features again at
     every draw of a frame; for the GAT that is about a fifth of ours' CPU step (736 -> 605 ms,
     results/sort-budget). float16 halves the
     cache (86k frames x 15360 values: 2.6 GB); it rounds the features by about 1e-3 of their
-    size, against the float32 the rollouts compute live."""
+    size, against the float32 the rollouts compute live. `copies` > 1 leaves room for that many
+    (N, F) blocks side by side, the features in the first (filled by the caller)."""
     was_training = encoder.training
     encoder.eval()
     n = len(arrays["joints"])
@@ -101,8 +102,8 @@ def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray
         tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
         z = encoder.frozen_features(tac).cpu().numpy()
         if out is None:
-            out = np.empty((n, z.shape[1]), dtype=np.float16)
-        out[s : s + len(z)] = z
+            out = np.empty((n, z.shape[1] * copies), dtype=np.float16)
+        out[s : s + len(z), : z.shape[1]] = z
     encoder.train(was_training)
     return out
 
@@ -126,6 +127,9 @@ def whitening_basis(x: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int, ma
     """(F, k): the top-k principal directions of a (N, F) cache standardised by (mean, std), each
     divided by its standard deviation, from at most `max_rows` frames drawn at random: what
     `tactile.feature_norm='whiten'` multiplies the standardised frozen features by."""
+    if k > min(len(x), x.shape[1]):
+        raise ValueError(f"tactile.whiten_dim={k} needs at least {k} training frames and features, got {len(x)} frames of "
+                         f"{x.shape[1]} features")
     rows = np.sort(np.random.default_rng(seed).choice(len(x), min(len(x), max_rows), replace=False))
     z = torch.from_numpy((x[rows].astype(np.float32) - mean) / std)
     z = z - z.mean(0)
@@ -312,9 +316,11 @@ def train(
             runstate.announce_resume(ckpt, tc.num_steps)
     if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
         t0 = time.perf_counter()
-        cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device)
+        both = model.obs_encoder.frame_and_mean
+        cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device, copies=2 if both else 1)
         if cfg.tactile.window > 1:  # in place: the cache can be gigabytes
-            net_force_input.episode_windowed_mean(cache, ds.episode_ends, cfg.tactile.window, out=cache)
+            f = model.obs_encoder.tactile.frozen_dim
+            net_force_input.episode_windowed_mean(cache[:, :f], ds.episode_ends, cfg.tactile.window, out=cache[:, f:] if both else cache)
         if model.obs_encoder.standardise_frozen:
             mean, std = column_mean_std(cache)
             model.obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
