@@ -116,7 +116,8 @@ def test_connect_sets_up_the_hand_as_leap_hand_api_does(bus, leap):
         assert s.get(X.GOAL_CURRENT) == 350
         assert s.get(X.GOAL_POSITION) == 2048  # held where it was: flat, the URDF's zero
     counts = bus.snapshot()
-    assert counts["read"] == 32 and counts["sync_read"] == 1  # model number and operating mode of each
+    # model number and operating mode of each, and the first servo's torque (off: no grip to keep)
+    assert counts["read"] == 33 and counts["sync_read"] == 1
     assert "ping" not in counts
     assert counts.get("crc_errors", 0) == counts.get("wrong_speed_packets", 0) == 0
 
@@ -215,8 +216,43 @@ def test_a_port_that_is_not_there(tmp_path):
         DynamixelHand(DynamixelHandConfig(port=str(tmp_path / "nope")), HAND)
 
 
-def test_close_turns_torque_off(bus):
-    DynamixelHand(leap_config(bus), HAND).close()
+def test_a_closed_hand_keeps_its_grip_until_released(bus, tmp_path, monkeypatch):
+    """docs/rig.md's safe stop: closing the rig (after a stop, or at the end of an episode)
+    leaves the torque on, each servo at its last goal, and opening it again keeps that grip
+    (no torque-off to rewrite the mode); the hand goes limp only when asked."""
+    from tacdex import cli
+
+    hand = DynamixelHand(leap_config(bus), HAND)
+    q = hand.read().position + 0.3
+    hand.command(q)
+    hand.close()
+    bus.settle()
+    goals = [bus.servo(i).get(X.GOAL_POSITION, signed=True) for i in range(16)]
+    assert all(bus.servo(i).torque_enabled for i in range(16))
+    assert goals == [int(round((v + np.pi) / TICK)) for v in q]
+    writes = []
+    real = DynamixelHand._sync_write
+
+    def spy(self, values, f):
+        writes.append((f.address, sorted(set(values.values()))))
+        return real(self, values, f)
+
+    monkeypatch.setattr(DynamixelHand, "_sync_write", spy)
+    DynamixelHand(leap_config(bus), HAND).close()  # opened again by the next run, and closed
+    bus.settle()
+    assert (X.TORQUE_ENABLE.address, [0]) not in writes and X.GOAL_POSITION.address not in [a for a, _ in writes]
+    assert all(bus.servo(i).torque_enabled for i in range(16))
+    assert [bus.servo(i).get(X.GOAL_POSITION, signed=True) for i in range(16)] == goals
+    rig = tmp_path / "rig.toml"
+    rig.write_text(f'hand_description = "leap_paxini"\n[hand]\nadapter = "dynamixel"\nport = "{bus.path}"\n'
+                   f"timeout_ms = {TIMEOUT_MS}\n")
+    assert cli.main(["release-hand", "--rig", str(rig)]) == 0  # the operator asks: limp
+    bus.settle()
+    assert not any(bus.servo(i).torque_enabled for i in range(16))
+
+
+def test_torque_off_on_close_makes_the_hand_limp_at_close(bus):
+    DynamixelHand(leap_config(bus, torque_off_on_close=True), HAND).close()
     bus.settle()
     assert not any(bus.servo(i).torque_enabled for i in range(16))
 

@@ -113,6 +113,13 @@ def add_commands(subparsers) -> None:
     r.add_argument("--ids", required=True, help="servo ids, comma-separated (e.g. 6 or 6,7)")
     r.set_defaults(func=reporting_stops(run_reboot_servos))
 
+    h = subparsers.add_parser("release-hand", help="turn the LEAP hand's torque off (it goes limp: take out what it holds)",
+                              description="A run leaves the hand holding its last position with torque on (the safe "
+                              "stop's grip; [hand] torque_off_on_close = true makes it go limp at close instead). This "
+                              "turns every servo's torque off, without setting the hand up.")
+    h.add_argument("--rig", required=True, help="a rig description (.toml) with [hand] adapter = \"dynamixel\"")
+    h.set_defaults(func=reporting_stops(run_release_hand))
+
 
 def open_cli_rig(rig: str, task: str, seed: int):
     from dataclasses import replace
@@ -205,20 +212,39 @@ def run_deploy(args) -> int:
     return result.exit_code
 
 
-def run_reboot_servos(args) -> int:
+def dynamixel_description(rig: str, doing: str):
+    """The rig description of a Dynamixel hand, for a command on its bus alone."""
     from .configs import DynamixelHandConfig
     from .description import load_rig_description
     from .errors import RigConfigError
 
-    description = load_rig_description(args.rig)
+    description = load_rig_description(rig)
     if not isinstance(description.hand.config, DynamixelHandConfig):
-        raise RigConfigError(f"{args.rig}: [hand] is not a Dynamixel hand; nothing to reboot")
+        raise RigConfigError(f"{rig}: [hand] is not a Dynamixel hand; nothing to {doing}")
+    return description
+
+
+def run_reboot_servos(args) -> int:
+    from .errors import RigConfigError
+
+    config = dynamixel_description(args.rig, "reboot").hand.config
     try:
         ids = [int(v) for v in args.ids.split(",")]
     except ValueError:
         raise RigConfigError(f"--ids {args.ids!r}: give servo ids as numbers, comma-separated") from None
     from .dynamixel.leap import reboot_servos
 
-    reboot_servos(description.hand.config, ids)
-    print(f"reboot-servos: rebooted {ids} on {description.hand.config.port}")
+    reboot_servos(config, ids)
+    print(f"reboot-servos: rebooted {ids} on {config.port}")
+    return 0
+
+
+def run_release_hand(args) -> int:
+    import tacdex
+
+    from .dynamixel.leap import release_servos
+
+    description = dynamixel_description(args.rig, "release")
+    release_servos(description.hand.config, int(tacdex.load_hand(description.hand_description).num_joints))
+    print(f"release-hand: torque off on every servo on {description.hand.config.port}: the hand is limp")
     return 0

@@ -32,7 +32,10 @@ class DynamixelHandConfig:
     zero_offset_rad: float = math.pi  # LEAP: 3.14 rad is the flat hand, the URDF's zero
     retries: int = 1  # extra tries of a damaged read before it is an error
     timeout_ms: float = 0.0  # wait for an answer this long; 0: dynamixel-sdk's estimate (about 34 ms + transfer)
-    torque_off_on_close: bool = True  # as LEAP_Hand_API's exit handler: the hand goes limp
+    # False: closing leaves the torque on, each servo holding its last goal (the safe stop's
+    # measured position), so a grasped object is not dropped; release with `tacdex release-hand`.
+    # True: the hand goes limp at close, as LEAP_Hand_API's exit handler does
+    torque_off_on_close: bool = False
 
     def __post_init__(self):
         # TOML reads nan and inf as numbers: a NaN unit would report every current as NaN

@@ -75,9 +75,14 @@ class DynamixelHand(HandDevice):
         self._raise_hardware_errors(sorted(self._alerts), "the first contact")
         self.current_ma_per_unit = c.current_ma_per_unit or self._current_unit(self.models)
         self.current_limit_ma = c.current_limit * self.current_ma_per_unit
-        # Operating mode is EEPROM: writable only with torque off (X-series rule).
-        self._sync_write_all(X.TORQUE_ENABLE, 0)
-        self._sync_write_all(X.OPERATING_MODE, p.OPERATING_MODE_CURRENT_BASED_POSITION)
+        # A hand left holding by the last run (torque on, current-based position: the safe
+        # stop's grip, `torque_off_on_close = false`) keeps its goals: a torque-off to rewrite
+        # the mode would drop what it holds.
+        holding = self._holding()
+        if not holding:
+            # Operating mode is EEPROM: writable only with torque off (X-series rule).
+            self._sync_write_all(X.TORQUE_ENABLE, 0)
+            self._sync_write_all(X.OPERATING_MODE, p.OPERATING_MODE_CURRENT_BASED_POSITION)
         modes = {i: self._read_register(i, X.OPERATING_MODE) for i in self.ids}
         wrong = {i: m for i, m in modes.items() if m != p.OPERATING_MODE_CURRENT_BASED_POSITION}
         if wrong:
@@ -87,8 +92,9 @@ class DynamixelHand(HandDevice):
         # the description's limits (its range then reaches to where it was found)
         state = self.read()
         self._widen_limits_to(state.position)
-        self._write_goal_ticks(self._ticks(state.position))
-        self._sync_write_all(X.TORQUE_ENABLE, 1)
+        if not holding:
+            self._write_goal_ticks(self._ticks(state.position))
+            self._sync_write_all(X.TORQUE_ENABLE, 1)
         side = set(c.side_joint_ids)
 
         def scaled(gain: int, servo_id: int) -> int:  # the side-to-side joints want softer gains
@@ -98,6 +104,17 @@ class DynamixelHand(HandDevice):
         self._sync_write({i: c.ki for i in self.ids}, X.POSITION_I_GAIN)
         self._sync_write({i: scaled(c.kd, i) for i in self.ids}, X.POSITION_D_GAIN)
         self._sync_write_all(X.GOAL_CURRENT, c.current_limit)
+
+    def _holding(self) -> bool:
+        """Whether every servo is torqued in current-based position mode already."""
+        return all(self._read_register(i, X.TORQUE_ENABLE) == 1
+                   and self._read_register(i, X.OPERATING_MODE) == p.OPERATING_MODE_CURRENT_BASED_POSITION
+                   for i in self.ids)
+
+    def release(self) -> None:
+        """Torque off: the hand goes limp (what it holds falls). Only when asked: a stop and
+        a close keep the grip unless `torque_off_on_close` is set."""
+        self._sync_write_all(X.TORQUE_ENABLE, 0)
 
     def _widen_limits_to(self, position: np.ndarray) -> None:
         """A joint measured outside its description's limits keeps its place: the limit moves
@@ -274,9 +291,8 @@ def send_reboots(packets, port, port_name: str, ids: list[int]) -> None:
             raise CommunicationError("hand", f"reboot of servo {i} on {port_name}: {packets.getTxRxResult(result)}")
 
 
-def reboot_servos(config: DynamixelHandConfig, ids: list[int]) -> None:
-    """Reboot servos on the hand's bus without setting the hand up (`tacdex reboot-servos`:
-    a hand whose servo is in a hardware error cannot be opened until it is rebooted)."""
+def _open_bus(config: DynamixelHandConfig) -> PortHandler:
+    """The hand's port at its baud rate, without setting the hand up."""
     port = PortHandler(config.port)
     try:
         opened = port.openPort() and port.setBaudRate(config.baud)
@@ -284,9 +300,31 @@ def reboot_servos(config: DynamixelHandConfig, ids: list[int]) -> None:
         raise DeviceUnavailable("hand", f"cannot open {config.port} ({e})") from e
     if not opened:
         raise DeviceUnavailable("hand", f"cannot set {config.port} to {config.baud} baud")
+    if config.timeout_ms > 0:
+        port.setPacketTimeoutMillis(config.timeout_ms)
+    return port
+
+
+def reboot_servos(config: DynamixelHandConfig, ids: list[int]) -> None:
+    """Reboot servos on the hand's bus without setting the hand up (`tacdex reboot-servos`:
+    a hand whose servo is in a hardware error cannot be opened until it is rebooted)."""
+    port = _open_bus(config)
     try:
-        if config.timeout_ms > 0:
-            port.setPacketTimeoutMillis(config.timeout_ms)
         send_reboots(PacketHandler(PROTOCOL_VERSION), port, config.port, ids)
+    finally:
+        port.closePort()
+
+
+def release_servos(config: DynamixelHandConfig, n_joints: int) -> None:
+    """Torque off on every servo of the hand (`tacdex release-hand`): the hand goes limp,
+    after a run that left it holding (the default at close)."""
+    port = _open_bus(config)
+    try:
+        ids = list(config.ids) or list(range(n_joints))
+        w = GroupSyncWrite(port, PacketHandler(PROTOCOL_VERSION), X.TORQUE_ENABLE.address, X.TORQUE_ENABLE.size)
+        for i in ids:
+            w.addParam(i, [0])
+        if w.txPacket() != COMM_SUCCESS:
+            raise CommunicationError("hand", f"torque off on {config.port} failed")
     finally:
         port.closePort()
