@@ -171,7 +171,10 @@ def test_a_component_that_fails_to_open_closes_the_others(tmp_path):
         with pytest.raises(DeviceUnavailable, match="tactile: cannot open PaXini port"):
             open_rig(d)
         bus.settle()
-        assert not any(bus.servo(i).torque_enabled for i in range(16))  # the hand was let go
+        # the hand was closed as every close leaves it (docs/rig.md's safe stop): holding where it was found
+        assert all(bus.servo(i).torque_enabled for i in range(16))
+        assert {bus.servo(i).get(X.GOAL_POSITION) for i in range(16)} == {2048}
+        assert bus.snapshot()["sync_write"] > 0  # it had been set up before the tactile failed
 
 
 def test_the_jaka_arm_has_a_place_and_says_so():

@@ -32,14 +32,19 @@ from .states import ArmState
 
 class UrRtdeArm(ArmDevice):
     def __init__(self, config: UrRtdeArmConfig, clock: Clock = MONOTONIC, *,
-                 control_sdk: Optional[ModuleType] = None, receive_sdk: Optional[ModuleType] = None):
+                 control_sdk: Optional[ModuleType] = None, receive_sdk: Optional[ModuleType] = None,
+                 read_only: bool = False):
+        """`read_only` (a dry run): the receive interface alone; the control interface, which
+        uploads a control script to the controller, is never made."""
         super().__init__(clock)
-        control = control_sdk or import_sdk("arm", "rtde_control", "pip install ur-rtde")
+        control = None if read_only else control_sdk or import_sdk("arm", "rtde_control", "pip install ur-rtde")
         receive = receive_sdk or import_sdk("arm", "rtde_receive", "pip install ur-rtde")
         self.config = config
+        self._control = None
         try:
             self._receive = receive.RTDEReceiveInterface(config.port)
-            self._control = control.RTDEControlInterface(config.port)
+            if control is not None:
+                self._control = control.RTDEControlInterface(config.port)
         except RuntimeError as e:  # ur-rtde raises RuntimeError for an unreachable controller
             raise DeviceUnavailable("arm", f"cannot connect to the UR controller at {config.port}: {e} "
                                            "(network, remote control mode, no other RTDE client?)") from e
@@ -52,6 +57,8 @@ class UrRtdeArm(ArmDevice):
         return ArmState(t_ns, pose[:3], rotvec_to_quat(pose[3:]))
 
     def _send(self, position: np.ndarray, quaternion: np.ndarray) -> None:
+        if self._control is None:
+            raise CommunicationError("arm", f"the UR arm at {self.config.port} was opened read-only (a dry run)")
         c = self.config
         pose = [*position.tolist(), *quat_to_rotvec(quaternion).tolist()]
         if not self._control.servoL(pose, c.speed, c.acceleration, 1.0 / c.control_hz, c.lookahead_time, c.gain):
@@ -59,14 +66,18 @@ class UrRtdeArm(ArmDevice):
                                             "emergency stop or the control script stopped)")
 
     def stop(self) -> None:
-        self._control.servoStop()
+        if self._control is not None:
+            self._control.servoStop()
 
     def _close(self) -> None:
         try:
-            self._control.servoStop()
-            self._control.stopScript()
+            if self._control is not None:
+                try:
+                    self._control.servoStop()
+                    self._control.stopScript()
+                finally:
+                    self._control.disconnect()
         finally:
-            self._control.disconnect()
             self._receive.disconnect()
 
 
@@ -75,13 +86,18 @@ class XArm(ArmDevice):
     READY_STATE = 0
     STOP_STATE = 4
 
-    def __init__(self, config: XArmConfig, clock: Clock = MONOTONIC, *, sdk: Optional[ModuleType] = None):
+    def __init__(self, config: XArmConfig, clock: Clock = MONOTONIC, *, sdk: Optional[ModuleType] = None,
+                 read_only: bool = False):
+        """`read_only` (a dry run): connected and read; no motion enable, servo mode or state change."""
         super().__init__(clock)
         wrapper = sdk or import_sdk("arm", "xarm.wrapper", "pip install xarm-python-sdk")
         self.config = config
+        self.read_only = read_only
         self._arm = wrapper.XArmAPI(config.port, is_radian=True)
         if not self._arm.connected:
             raise DeviceUnavailable("arm", f"cannot connect to the xArm at {config.port}")
+        if read_only:
+            return
         self._arm.clean_error()
         self._arm.motion_enable(enable=True)
         self._check(self._arm.set_mode(self.SERVO_MODE), "set_mode(1) (servo mode)")
@@ -102,15 +118,18 @@ class XArm(ArmDevice):
         return ArmState(t_ns, pose[:3] / 1000.0, rpy_to_quat(pose[3:6]))
 
     def _send(self, position: np.ndarray, quaternion: np.ndarray) -> None:
+        if self.read_only:
+            raise CommunicationError("arm", f"the xArm at {self.config.port} was opened read-only (a dry run)")
         pose = [*(position * 1000.0).tolist(), *quat_to_rpy(quaternion).tolist()]
         self._check(self._arm.set_servo_cartesian(pose, speed=self.config.speed, mvacc=self.config.acceleration,
                                                   is_radian=True), "set_servo_cartesian")
 
     def stop(self) -> None:
-        self._arm.set_state(self.STOP_STATE)
+        if not self.read_only:
+            self._arm.set_state(self.STOP_STATE)
 
     def _close(self) -> None:
         try:
-            self._arm.set_state(self.STOP_STATE)
+            self.stop()
         finally:
             self._arm.disconnect()

@@ -56,6 +56,13 @@ def add_rig_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--task", default="", help="the simulated task's scene ([sim] task of the description)")
     p.add_argument("--hz", type=float, default=10.0, help="control rate (default 10, the sim tasks' rate)")
     p.add_argument("--seed", type=int, default=0, help="the first episode's seed (scene, sampling noise)")
+    add_dry_run_argument(p)
+
+
+def add_dry_run_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dry-run", action="store_true",
+                   help="open and read every device and log what would be sent, sending nothing: no torque-on, no "
+                   "joint goal, no arm motion (the hand and the arm opened read-only)")
 
 
 def add_commands(subparsers) -> None:
@@ -121,7 +128,7 @@ def add_commands(subparsers) -> None:
     h.set_defaults(func=reporting_stops(run_release_hand))
 
 
-def open_cli_rig(rig: str, task: str, seed: int):
+def open_cli_rig(rig: str, task: str, seed: int, dry_run: bool = False):
     from dataclasses import replace
 
     from .description import load_rig_description
@@ -130,15 +137,17 @@ def open_cli_rig(rig: str, task: str, seed: int):
 
     if rig == "sim":
         from .configs import SimRigConfig
+        from .dryrun import dry_run as withhold
         from .sim import SimRig
 
-        return SimRig(SimRigConfig(task=task, seed=seed))
+        sim = SimRig(SimRigConfig(task=task, seed=seed))
+        return withhold(sim) if dry_run else sim
     description = load_rig_description(rig)
     if task:
         if not description.is_sim:
             raise RigConfigError(f"--task {task}: {rig} is a real rig (the operator sets its scene); --task is for sim")
         description = replace(description, sim=replace(description.sim, task=task))
-    return open_rig(description)
+    return open_rig(description, dry_run=dry_run)
 
 
 def command_source(spec: str):
@@ -165,10 +174,11 @@ def run_collect(args) -> int:
         print(f"collect: {key_help()}", file=sys.stderr)
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
                            source_name=args.source.split(":")[0], safety=workspace_safety(args))
-    with open_cli_rig(args.rig, args.task, args.seed) as rig:
+    with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig:
         results = collect(rig, source, keys, args.out, config)
     kept = [r for r in results if r.kept]
-    print(f"collect: {len(kept)} episodes kept ({sum(r.success for r in kept)} successes) in {args.out}")
+    dry = " (dry run: nothing sent; the logs say dry_run)" if args.dry_run else ""
+    print(f"collect: {len(kept)} episodes kept ({sum(r.success for r in kept)} successes) in {args.out}{dry}")
     return 0
 
 
@@ -203,12 +213,13 @@ def run_deploy(args) -> int:
     if keys is not None:
         print("deploy: e, y, d or q stops the episode; so do Ctrl-C and SIGTERM (twice: at once)", file=sys.stderr)
     try:
-        with open_cli_rig(args.rig, args.task, args.seed) as rig, _deploy_view(args, rig):
+        with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig, _deploy_view(args, rig):
             result = deploy(rig, policy, args.out, config, keys)
     finally:
         if keys is not None:
             keys.close()
-    print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}")
+    dry = " (dry run: nothing sent)" if args.dry_run else ""
+    print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}{dry}")
     return result.exit_code
 
 

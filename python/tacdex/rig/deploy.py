@@ -320,6 +320,11 @@ class DeployLoop:
               + f"; clamps {asdict(result.clamps)}; log {result.log}", file=sys.stderr)
         for n in result.notes:
             print(f"deploy: safe stop: {n}", file=sys.stderr)
+        withheld = getattr(self.rig, "withheld", None)
+        if withheld is not None:
+            print(f"deploy: dry run: nothing sent ({withheld.hand} hand targets, {withheld.arm} arm targets and "
+                  f"{withheld.arm_stops} arm stops withheld; /action in the log is what would have been sent)",
+                  file=sys.stderr)
 
 
 def _check(watchdog: DeadlineWatchdog) -> None:

@@ -14,7 +14,18 @@ from .errors import DeviceUnavailable
 from .rig import Rig
 
 
-def open_rig(description: RigDescription | str | os.PathLike) -> Rig:
+def open_rig(description: RigDescription | str | os.PathLike, dry_run: bool = False) -> Rig:
+    """`dry_run`: the hand and the arm opened read-only and every command withheld
+    (`tacdex.rig.dryrun`): read everything, move nothing."""
+    rig = _open(description, dry_run)
+    if dry_run:
+        from .dryrun import dry_run as withhold
+
+        withhold(rig)
+    return rig
+
+
+def _open(description: RigDescription | str | os.PathLike, read_only: bool) -> Rig:
     if isinstance(description, str) and description == "sim":
         from .sim import SimRig
 
@@ -26,13 +37,13 @@ def open_rig(description: RigDescription | str | os.PathLike) -> Rig:
     hand_model = tacdex.load_hand(description.hand_description)
     opened = []
     try:
-        hand = _open_hand(description, hand_model)
+        hand = _open_hand(description, hand_model, read_only)
         opened.append(hand)
         parts = {}
         for comp, opener in (("tactile", _open_tactile), ("arm", _open_arm), ("camera", _open_camera)):
             spec = getattr(description, comp)
             if spec is not None:
-                parts[comp] = opener(spec, hand_model)
+                parts[comp] = opener(spec, hand_model, read_only)
                 opened.append(parts[comp])
         return Rig(hand, MONOTONIC, description=description, **parts)
     except BaseException:
@@ -58,30 +69,30 @@ def _open_sim(description: RigDescription) -> Rig:
                   description=description)
 
 
-def _open_hand(description: RigDescription, hand_model):
+def _open_hand(description: RigDescription, hand_model, read_only: bool):
     from .dynamixel.leap import DynamixelHand
 
-    return DynamixelHand(description.hand.config, hand_model, MONOTONIC)
+    return DynamixelHand(description.hand.config, hand_model, MONOTONIC, read_only=read_only)
 
 
-def _open_tactile(spec, hand_model):
+def _open_tactile(spec, hand_model, read_only: bool):
     from .tactile import PaxiniTactile
 
     return PaxiniTactile(spec.config, hand_model, MONOTONIC)
 
 
-def _open_arm(spec, hand_model):
+def _open_arm(spec, hand_model, read_only: bool):
     from . import arm
 
     if spec.adapter == "ur_rtde":
-        return arm.UrRtdeArm(spec.config, MONOTONIC)
+        return arm.UrRtdeArm(spec.config, MONOTONIC, read_only=read_only)
     if spec.adapter == "xarm":
-        return arm.XArm(spec.config, MONOTONIC)
+        return arm.XArm(spec.config, MONOTONIC, read_only=read_only)
     raise DeviceUnavailable("arm", f"adapter {spec.adapter!r} (port {spec.config.port}) is not implemented yet: "
                                    "see docs/rig.md, 'The JAKA arm', for where it goes")
 
 
-def _open_camera(spec, hand_model):
+def _open_camera(spec, hand_model, read_only: bool):
     from . import camera
 
     if spec.adapter == "realsense":

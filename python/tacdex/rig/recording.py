@@ -74,8 +74,12 @@ class EpisodeLog:
         self.camera = camera_name(rig)
         # rig clock -> Unix epoch, once: the streams keep their spacing on the one clock
         self.epoch_offset_ns = time.time_ns() - rig.clock.now_ns()
+        from .dryrun import is_dry_run
+
+        # a dry run's /action is what would have been sent: the log says nothing was
+        dry = {"dry_run": "true"} if is_dry_run(rig) else {}
         self.metadata = {"hand": self.hand.name, "sensors": ",".join(self.sensor_names),
-                         **camera_metadata(rig), **{str(k): str(v) for k, v in metadata.items()}}
+                         **camera_metadata(rig), **dry, **{str(k): str(v) for k, v in metadata.items()}}
         self._sensor_last = np.zeros(len(self.sensor_names), dtype=np.int64)
         self.steps = 0
         self._rec = tacdex_core.Recorder(str(self.tmp), sensor_names=self.sensor_names,

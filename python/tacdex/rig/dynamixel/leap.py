@@ -38,9 +38,13 @@ REBOOT_WAIT_S = 2.0  # a rebooted servo answers again within this
 
 
 class DynamixelHand(HandDevice):
-    def __init__(self, config: DynamixelHandConfig, hand: tacdex_core.Hand, clock: Clock = MONOTONIC):
+    def __init__(self, config: DynamixelHandConfig, hand: tacdex_core.Hand, clock: Clock = MONOTONIC, *,
+                 read_only: bool = False):
+        """`read_only` (a dry run): the servos are probed and read, never written (no torque,
+        mode, gains or goal), and `command()` is refused."""
         super().__init__(hand, clock)
         self.config = config
+        self.read_only = read_only
         n = len(self.joint_names)
         self.ids = list(config.ids) if config.ids else list(range(n))
         if len(self.ids) != n or len(set(self.ids)) != n or not all(0 <= i <= p.MAX_ID for i in self.ids):
@@ -75,6 +79,9 @@ class DynamixelHand(HandDevice):
         self._raise_hardware_errors(sorted(self._alerts), "the first contact")
         self.current_ma_per_unit = c.current_ma_per_unit or self._current_unit(self.models)
         self.current_limit_ma = c.current_limit * self.current_ma_per_unit
+        if self.read_only:
+            self._widen_limits_to(self.read().position)
+            return
         # A hand left holding by the last run (torque on, current-based position: the safe
         # stop's grip, `torque_off_on_close = false`) keeps its goals: a torque-off to rewrite
         # the mode would drop what it holds.
@@ -183,11 +190,13 @@ class DynamixelHand(HandDevice):
         self._configure()
 
     def _send(self, position: np.ndarray) -> None:
+        if self.read_only:
+            raise CommunicationError("hand", f"{self.config.port} was opened read-only (a dry run): no goal is sent")
         self._write_goal_ticks(self._ticks(position))
 
     def _close(self) -> None:
         try:
-            if self.config.torque_off_on_close:
+            if self.config.torque_off_on_close and not self.read_only:
                 self._sync_write_all(X.TORQUE_ENABLE, 0)
         finally:
             self.port.closePort()

@@ -33,9 +33,10 @@ def add_commands(subparsers) -> None:
                    help="low-pass alpha on the joint targets, (0, 1]; 1 = none (default)")
     p.add_argument("--rate", type=float, default=30.0, help="control rate, Hz (default 30)")
     p.add_argument("--steps", type=int, help="stop after this many steps (default: when the keypoints end)")
-    from ..cli import add_workspace_argument, reporting_stops
+    from ..cli import add_dry_run_argument, add_workspace_argument, reporting_stops
 
     add_workspace_argument(p, "default: 0.2 m around where the wrist starts")
+    add_dry_run_argument(p)
     from tacdex.view.live import add_view_argument
 
     add_view_argument(p)
@@ -67,6 +68,12 @@ def _wrist(args, rig):
     return HoldWrist()
 
 
+def withheld_summary(rig) -> dict:
+    """A dry run's count of what it kept from the actuators; {} for a run that sent."""
+    withheld = getattr(rig, "withheld", None)
+    return {} if withheld is None else {"dry_run": dataclasses.asdict(withheld)}
+
+
 def run(args: argparse.Namespace) -> int:
     from tacdex.errors import InputError
 
@@ -83,7 +90,7 @@ def run(args: argparse.Namespace) -> int:
         from tacdex.view.live import view_target
 
         target = view_target(args.view, None)  # teleop writes no log to put an .rrd beside
-    with open_rig(args.rig) as rig:
+    with open_rig(args.rig, dry_run=args.dry_run) as rig:
         commands = TeleopCommands(rig, _keypoint_source(args, rig), LeapRetargeter(rig.hand_model, config),
                                   _wrist(args, rig))
         view = None
@@ -100,7 +107,8 @@ def run(args: argparse.Namespace) -> int:
                 view.close()
     print(json.dumps({"steps": result.steps, "seconds": round(result.seconds, 3), "overruns": result.overruns,
                       "retarget_ms": round(result.retarget_ms, 2), "ended": result.ended,
-                      "approach_steps": result.approach_steps, "clamps": dataclasses.asdict(result.clamps)}))
+                      "approach_steps": result.approach_steps, "clamps": dataclasses.asdict(result.clamps),
+                      **withheld_summary(rig)}))
     if result.overruns:
         print(f"tacdex teleop: {result.overruns} of {result.steps} steps missed their {1e3 / args.rate:.1f} ms deadline",
               file=sys.stderr)
