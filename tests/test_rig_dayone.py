@@ -3,6 +3,10 @@ nothing (on SimRig, on the Dynamixel emulator, on the UR fake); deploy with the 
 the policy's control rate checked against --hz; the PaXini tare."""
 from __future__ import annotations
 
+import dataclasses
+import json
+import types
+
 import numpy as np
 import pytest
 
@@ -95,3 +99,99 @@ def test_a_dry_run_opens_the_ur_arm_without_its_control_interface():
     arm.stop()
     arm.close()
     assert [c[0] for c in ur.calls] == ["RTDEReceiveInterface", "receive.disconnect"]  # no control script uploaded
+
+
+# ---- hand-only deploy ----------------------------------------------------------------------
+WRIST = (0.15, 0.0, 0.2, 0.0, 1.0, 0.0, 0.0)  # a fixed pose to show the policy
+
+
+class WristWatcher(HoldPolicy):
+    """Asks the wrist to go far away (which no arm may send) and keeps the wrist it is shown."""
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self.wrists = []
+
+    def act(self, obs):
+        self.wrists.append(np.asarray(obs["arm_pose"]).copy())
+        a = super().act(obs)
+        a[:3] += 1.0
+        return a
+
+
+def test_a_rig_without_an_arm_deploys_the_hand_alone(tmp_path, capsys):
+    from tacdex.rig import SimRig
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.deploy import RigMismatch, deploy
+    from test_rig_deploy import config
+
+    with SimRig(SimRigConfig(task=TASK), arm=False) as rig:
+        with pytest.raises(RigMismatch, match="no arm and the policy reads the wrist pose: give .*--wrist-pose"):
+            deploy(rig, WristWatcher(), tmp_path / "x.mcap", config())
+        policy = WristWatcher()
+        cfg = config(steps=5)
+        r = deploy(rig, policy, tmp_path / "hand.mcap", dataclasses.replace(cfg, verbose=True, wrist_pose=WRIST))
+    assert (r.steps, r.cause, r.safety_stop) == (5, "step limit", False)
+    assert np.allclose(policy.wrists, WRIST)  # the fixed pose, every step (the warm-up's too)
+    err = capsys.readouterr().err
+    assert err.count("the rig has no arm: the wrist half of each action is not sent") == 1
+    ep = read_episode(r.log)
+    assert ep.metadata["episode"]["arm"].startswith("none")
+    assert np.allclose(json.loads(ep.metadata["episode"]["wrist_pose"]), WRIST)
+    assert r.clamps.workspace == r.clamps.wrist_speed == 0  # no wrist to limit: its half is ignored
+
+
+def test_the_cli_deploys_with_no_arm(tmp_path, monkeypatch, capsys):
+    from tacdex.policy import Policy
+
+    policy = WristWatcher()
+    monkeypatch.setattr(Policy, "load", staticmethod(lambda *a, **k: policy))
+    assert deploy_cli(tmp_path, "--no-arm") == 2  # the policy reads the wrist: say which pose to show it
+    assert "--wrist-pose" in capsys.readouterr().err
+    assert deploy_cli(tmp_path, "--no-arm", "--wrist-pose", ",".join(map(str, WRIST))) == 0
+    assert np.allclose(policy.wrists, WRIST)
+    assert deploy_cli(tmp_path, "--no-arm", "--wrist-pose", "1,2,3") == 2
+    assert "--wrist-pose must be 7 numbers" in capsys.readouterr().err
+
+
+# ---- the policy's control rate -------------------------------------------------------------
+class TenHzPolicy(HoldPolicy):
+    cfg = types.SimpleNamespace(control_hz=10.0, use_proprio=True)  # as Policy.load gives it
+
+
+def test_deploy_refuses_another_rate_than_the_policys(tmp_path, monkeypatch, capsys):
+    from tacdex.policy import Policy
+
+    monkeypatch.setattr(Policy, "load", staticmethod(lambda *a, **k: TenHzPolicy()))
+    assert deploy_cli(tmp_path, "--hz", "5") == 5  # docs/rig.md's RATE_MISMATCH, before anything moved
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--hz 5 is not the policy's control rate, 10 Hz" in err[0] and "--force-hz" in err[0]
+    assert not (tmp_path / "r.mcap").exists()
+    assert deploy_cli(tmp_path, "--hz", "5", "--force-hz") == 0
+    assert read_episode(tmp_path / "r.mcap").metadata["episode"]["control_hz"] == "5.0"
+    assert deploy_cli(tmp_path, "--hz", "10.1") == 0  # within the 2 % tolerance
+    assert deploy_cli(tmp_path) == 0  # no --hz: the policy's rate
+    assert read_episode(tmp_path / "r.mcap").metadata["episode"]["control_hz"] == "10.0"
+
+
+def test_the_data_control_rate_reaches_the_policy_config(tmp_path):
+    """Training fills `control_hz` from the demonstrations: their logs' control_hz, else the
+    spacing of their timeline (test_rig_deploy's trained policy checks the whole way)."""
+    from tacdex.policy import method_config
+    from tacdex.policy.replay_buffer import episode_control_hz, open_data
+    from tacdex.policy.train import resolve_control_hz
+    from tacdex.rig import SimRig
+    from tacdex.rig.collect import CollectConfig, collect
+    from tacdex.rig.commands import SimExpertSource
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.keys import AutoKeys
+
+    with SimRig(SimRigConfig(task=TASK)) as rig:
+        collect(rig, SimExpertSource(), AutoKeys(), tmp_path / "demos",
+                CollectConfig(episodes=1, max_steps=4, verbose=False, hz=10.0))
+    buffer = open_data(tmp_path / "demos", progress=False)
+    assert buffer.control_hz == 10.0
+    assert resolve_control_hz(method_config("dp"), buffer).control_hz == 10.0
+    ep = read_episode(next((tmp_path / "demos").glob("*.mcap")))
+    ep.metadata["episode"].pop("control_hz")
+    assert episode_control_hz(ep) == pytest.approx(10.0, rel=1e-3)  # from the 100 ms steps

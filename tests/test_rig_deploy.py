@@ -89,6 +89,7 @@ def test_a_trained_policy_runs_a_full_episode(rig, trained_policy, tmp_path, cap
 
     policy = Policy.load(trained_policy)
     assert policy.use_image
+    assert policy.cfg.control_hz == 10.0  # training recorded its demonstrations' rate (deploy checks --hz against it)
     cfg = DeployConfig(max_steps=100, success_hold=0, safety=dataclasses.replace(CALM, workspace=None))
     r = deploy(rig, policy, tmp_path / "rollout.mcap", cfg)
     assert (r.steps, r.cause, r.safety_stop) == (100, "step limit", False)

@@ -212,6 +212,10 @@ class PolicyConfig:
     # the episode started, clipped here; 0: off, -1: at the longest demonstration (resolved when
     # training starts). Pauses in the demonstrations (sort's weighing) need it
     clock_steps: int = 0
+    # the control rate (Hz) of the demonstrations it was trained on (their logs' control_hz, else
+    # their timeline's spacing), filled when training starts; 0: unknown (data without stamps, or
+    # a policy trained before it was recorded). `tacdex deploy` refuses another --hz
+    control_hz: float = 0.0
 
     def __post_init__(self) -> None:
         self.resolve_hand()

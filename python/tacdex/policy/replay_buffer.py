@@ -95,6 +95,14 @@ class ReplayBuffer:
     def episode_lengths(self) -> np.ndarray:
         return np.diff(np.concatenate([[0], self.episode_ends]))
 
+    @property
+    def control_hz(self) -> float:
+        """The demonstrations' control rate, Hz, where their source said (0: unknown)."""
+        return float(self.meta.attrs.get("control_hz", 0.0))
+
+    def set_control_hz(self, hz: float) -> None:
+        self.meta.attrs["control_hz"] = float(hz)
+
     def keys(self) -> list[str]:
         return sorted(self.data.array_keys())
 
@@ -277,9 +285,40 @@ def load_mcap_dir(directory: str | os.PathLike, out: Optional[str | os.PathLike]
     if not files:
         raise FileNotFoundError(f"no .mcap episodes under {directory}")
     rb = ReplayBuffer.create(out)
+    rates = []
     for f in tqdm(files, desc="episodes", disable=not progress):
-        rb.add_episode(episode_from_log(log_arrays(read_episode(str(f), hand=hand))))
+        ep = read_episode(str(f), hand=hand)
+        rates.append(episode_control_hz(ep))
+        rb.add_episode(episode_from_log(log_arrays(ep)))
+    rb.set_control_hz(data_control_hz(rates, directory))
     return rb
+
+
+def episode_control_hz(ep) -> float:
+    """An episode log's control rate: its metadata's control_hz (tacdex sim demos, tacdex
+    collect), else the median spacing of its timeline; 0 when neither says."""
+    try:
+        return float(ep.metadata.get("episode", {}).get("control_hz", ""))
+    except ValueError:
+        pass
+    steps = np.diff(np.asarray(ep.timestamps, dtype=np.int64))
+    steps = steps[steps > 0]
+    return 1e9 / float(np.median(steps)) if steps.size else 0.0
+
+
+def data_control_hz(rates: Sequence[float], source) -> float:
+    """The demonstrations' one control rate (the median of those known; 0 if none is), with a
+    warning when they disagree by more than 2 %: a policy learns one step's length."""
+    known = np.asarray([r for r in rates if r > 0], float)
+    if not known.size:
+        return 0.0
+    hz = float(np.median(known))
+    if np.abs(known - hz).max() > 0.02 * hz:
+        import warnings
+
+        warnings.warn(f"{source}: the episodes' control rates differ ({known.min():g} to {known.max():g} Hz); the "
+                      f"policy records {hz:g} Hz", RuntimeWarning, stacklevel=3)
+    return hz
 
 
 def log_arrays(ep) -> Mapping:
@@ -307,7 +346,10 @@ def open_data(path: str | os.PathLike, progress: bool = True, hand=None, in_memo
     if p.is_file() and p.suffix == ".mcap":
         from tacdex.io import read_episode
 
-        return ReplayBuffer.from_episodes([episode_from_log(log_arrays(read_episode(str(p), hand=hand)))])
+        ep = read_episode(str(p), hand=hand)
+        rb = ReplayBuffer.from_episodes([episode_from_log(log_arrays(ep))])
+        rb.set_control_hz(episode_control_hz(ep))
+        return rb
     if p.is_dir():
         return load_mcap_dir(p, progress=progress, hand=hand)
     raise FileNotFoundError(f"--data {p}: not a replay buffer (zarr), an .mcap file or a directory of them")

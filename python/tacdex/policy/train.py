@@ -45,7 +45,9 @@ POLICY_DIR = "policy"  # OUT/policy: the policy directory a run writes
 TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
-RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every", "train.device")
+# control_hz: a record of the data (which `inputs` identify), absent from earlier runs' configs
+RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every", "train.device",
+                  "control_hz")
 
 
 # -- batches of an epoch ---------------------------------------------------------------------
@@ -194,6 +196,14 @@ def resolve_image_size(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
     return cfg.replace(vision=dataclasses.replace(cfg.vision, image_size=tuple(int(v) for v in size)))
 
 
+def resolve_control_hz(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
+    """`control_hz` 0 becomes the data's control rate, where the data record one, so that a
+    rig can refuse to run the policy at another rate."""
+    if cfg.control_hz > 0 or buffer.control_hz <= 0:
+        return cfg
+    return cfg.replace(control_hz=buffer.control_hz)
+
+
 def resolve_clock_steps(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig:
     """`clock_steps=-1` becomes the last step of the data's longest episode."""
     if cfg.clock_steps >= 0:
@@ -251,7 +261,8 @@ def train(
     # forces and featurises the data
     hand = cfg.hand if hand is None else hand
     buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main, hand=hand)
-    cfg = resolve_image_size(resolve_clock_steps(resolve_privileged_dim(cfg, buffer), buffer), buffer)
+    cfg = resolve_control_hz(resolve_image_size(resolve_clock_steps(resolve_privileged_dim(cfg, buffer), buffer), buffer),
+                             buffer)
     inputs = {"episodes": buffer.n_episodes, "steps": buffer.n_steps, "val_ratio": val_ratio, "world_size": world}
     if ckpt is not None:
         runstate.check_settings(ckpt, latest, PolicyConfig.from_dict(ckpt["config"]).to_dict(), cfg.to_dict(),

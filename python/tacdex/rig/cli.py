@@ -51,10 +51,11 @@ def workspace_safety(args):
     return SafetyConfig(workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None)
 
 
-def add_rig_arguments(p: argparse.ArgumentParser) -> None:
+def add_rig_arguments(p: argparse.ArgumentParser, hz_help: str = "control rate (default 10, the sim tasks' rate)",
+                      hz: float | None = 10.0) -> None:
     p.add_argument("--rig", required=True, help="a rig description (.toml) or 'sim' (the simulated rig)")
     p.add_argument("--task", default="", help="the simulated task's scene ([sim] task of the description)")
-    p.add_argument("--hz", type=float, default=10.0, help="control rate (default 10, the sim tasks' rate)")
+    p.add_argument("--hz", type=float, default=hz, help=hz_help)
     p.add_argument("--seed", type=int, default=0, help="the first episode's seed (scene, sampling noise)")
     add_dry_run_argument(p)
 
@@ -87,7 +88,9 @@ def add_commands(subparsers) -> None:
         "the wrist, a watchdog on every phase's deadline (holds the hand, stops the arm), stop on a key or "
         "SIGINT/SIGTERM; the rollout is logged (the demos' format) up to whatever stopped it, and the loop's "
         "latency budget is printed.")
-    add_rig_arguments(d)
+    add_rig_arguments(d, "control rate (default: the policy's, its demonstrations' rate; 10 for a policy that does "
+                      "not record one); another rate than the policy's is refused (exit 5) without --force-hz", None)
+    d.add_argument("--force-hz", action="store_true", help="step at --hz even where the policy records another rate")
     d.add_argument("--policy", required=True,
                    help="a policy directory (a run's OUT/policy), a run directory, or an earlier run's policy.pt")
     d.add_argument("--out", required=True, help="the rollout's .mcap log")
@@ -105,6 +108,12 @@ def add_commands(subparsers) -> None:
     d.add_argument("--policy-deadline", type=float, default=None, help="s per act() call (default: one period)")
     d.add_argument("--read-deadline", type=float, default=None, help="s to read every component (default: one period)")
     d.add_argument("--max-age", type=float, default=None, help="s: the oldest reading allowed (default: one period)")
+    d.add_argument("--no-arm", action="store_true",
+                   help="deploy with the hand alone (as a rig description without [arm]): the wrist half of each "
+                   "action is not sent and the policy sees --wrist-pose")
+    d.add_argument("--wrist-pose", default=None, metavar="X,Y,Z,QW,QX,QY,QZ",
+                   help="without an arm: the fixed wrist pose the policy is shown (m, wxyz; e.g. its demonstrations' "
+                   "start pose), written with '=' when it starts with '-'")
     d.add_argument("--no-keys", action="store_true",
                    help="do not read stop keys (e, y, d, q) from the terminal (read by default when stdin is one)")
     from tacdex.view.live import add_view_argument
@@ -128,7 +137,7 @@ def add_commands(subparsers) -> None:
     h.set_defaults(func=reporting_stops(run_release_hand))
 
 
-def open_cli_rig(rig: str, task: str, seed: int, dry_run: bool = False):
+def open_cli_rig(rig: str, task: str, seed: int, dry_run: bool = False, no_arm: bool = False):
     from dataclasses import replace
 
     from .description import load_rig_description
@@ -140,13 +149,15 @@ def open_cli_rig(rig: str, task: str, seed: int, dry_run: bool = False):
         from .dryrun import dry_run as withhold
         from .sim import SimRig
 
-        sim = SimRig(SimRigConfig(task=task, seed=seed))
+        sim = SimRig(SimRigConfig(task=task, seed=seed), arm=not no_arm)
         return withhold(sim) if dry_run else sim
     description = load_rig_description(rig)
     if task:
         if not description.is_sim:
             raise RigConfigError(f"--task {task}: {rig} is a real rig (the operator sets its scene); --task is for sim")
         description = replace(description, sim=replace(description.sim, task=task))
+    if no_arm:  # the hand alone: the arm is left unopened (and unmoved)
+        description = replace(description, arm=None)
     return open_rig(description, dry_run=dry_run)
 
 
@@ -195,7 +206,7 @@ def _deploy_view(args, rig):
 
 
 def run_deploy(args) -> int:
-    from .deploy import DeployConfig, deploy
+    from .deploy import DeployConfig, deploy, policy_control_hz
     from .keys import TerminalKeys
     from .safety import SafetyConfig, WorkspaceBox
 
@@ -206,14 +217,20 @@ def run_deploy(args) -> int:
                           workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None,
                           workspace_margin=args.workspace_margin, read_deadline_s=args.read_deadline,
                           policy_deadline_s=args.policy_deadline, max_observation_age_s=args.max_age)
-    config = DeployConfig(hz=args.hz, max_steps=args.max_steps, seed=args.seed, success_hold=args.success_hold,
-                          safety=safety)
     policy = Policy.load(args.policy, seed=args.seed)
+    trained_hz = policy_control_hz(policy)
+    hz = args.hz if args.hz is not None else trained_hz or 10.0
+    if not trained_hz:
+        print(f"deploy: the policy does not record its control rate (trained before tacdex recorded it): stepping at "
+              f"{hz:g} Hz, as --hz says; check it is its demonstrations' rate", file=sys.stderr)
+    config = DeployConfig(hz=hz, max_steps=args.max_steps, seed=args.seed, success_hold=args.success_hold,
+                          safety=safety, wrist_pose=parse_numbers(args.wrist_pose, 7, "--wrist-pose"),
+                          force_hz=args.force_hz)
     keys = TerminalKeys() if sys.stdin.isatty() and not args.no_keys else None
     if keys is not None:
         print("deploy: e, y, d or q stops the episode; so do Ctrl-C and SIGTERM (twice: at once)", file=sys.stderr)
     try:
-        with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig, _deploy_view(args, rig):
+        with open_cli_rig(args.rig, args.task, args.seed, args.dry_run, args.no_arm) as rig, _deploy_view(args, rig):
             result = deploy(rig, policy, args.out, config, keys)
     finally:
         if keys is not None:
@@ -233,6 +250,19 @@ def dynamixel_description(rig: str, doing: str):
     if not isinstance(description.hand.config, DynamixelHandConfig):
         raise RigConfigError(f"{rig}: [hand] is not a Dynamixel hand; nothing to {doing}")
     return description
+
+
+def parse_numbers(text, n: int, flag: str):
+    """`text` as `n` comma-separated numbers (None for None); a ValueError naming the flag."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise ValueError(f"{flag} must be {n} numbers, comma-separated, got {text!r}")
+    return values
 
 
 def run_reboot_servos(args) -> int:

@@ -30,7 +30,7 @@ from tacdex.view.source import ChunkTap
 from .clock import Pacer
 from .commands import RigAction, SentAction, send_action
 from .errors import DeviceError, SafetyFault
-from .exits import CannotKeepRate, ExitCode, exit_code_of
+from .exits import CannotKeepRate, ExitCode, RateMismatch, exit_code_of
 from .frames import FrameFit, frame_fit_for
 from .keys import EpisodeKey, KeySource
 from .latency import LatencyBudget
@@ -59,6 +59,19 @@ class DeployConfig:
     rate_margin: float = 0.8
     safety: SafetyConfig = SafetyConfig()
     verbose: bool = True  # the latency budget and the outcome on stderr
+    force_hz: bool = False  # step at `hz` even where the policy records another control rate
+    rate_tolerance: float = 0.02  # the share `hz` may differ from the policy's rate without force_hz
+    # a rig without an arm: the wrist pose (x, y, z m, wxyz) the policy is shown every step
+    # (it is never measured); the wrist half of each action is then not sent
+    wrist_pose: Optional[tuple[float, ...]] = None
+
+    def __post_init__(self):
+        if self.wrist_pose is not None:
+            pose = np.asarray(self.wrist_pose, float)
+            if pose.shape != (7,) or not np.isfinite(pose).all() or np.linalg.norm(pose[3:]) < 1e-9:
+                raise ValueError(f"wrist_pose must be 7 finite numbers x,y,z,qw,qx,qy,qz (m, a wxyz quaternion), "
+                                 f"got {self.wrist_pose}")
+            object.__setattr__(self, "wrist_pose", tuple(np.concatenate([pose[:3], pose[3:] / np.linalg.norm(pose[3:])])))
 
 
 @dataclass
@@ -89,25 +102,52 @@ class _NoSimulator:
 
 def policy_reads(policy) -> dict[str, bool]:
     return {"image": bool(getattr(policy, "use_image", False)),
-            "force": getattr(policy, "featurizer", None) is not None or getattr(policy, "net_force", None) is not None}
+            "force": getattr(policy, "featurizer", None) is not None or getattr(policy, "net_force", None) is not None,
+            # the wrist pose is part of the proprioception (a stand-in policy without a config: assume it reads it)
+            "wrist": bool(getattr(getattr(policy, "cfg", None), "use_proprio", True))}
 
 
-def check_rig_for(rig: Rig, policy) -> None:
+def check_rig_for(rig: Rig, policy, wrist_pose=None) -> None:
+    """RigMismatch naming what the policy reads and the rig lacks. A rig without an arm
+    serves a policy that reads the wrist pose only with a fixed `wrist_pose` to show it."""
     reads = policy_reads(policy)
-    missing = [c for c, needed in (("arm", True), ("camera", reads["image"]), ("tactile", reads["force"]))
+    missing = [c for c, needed in (("camera", reads["image"]), ("tactile", reads["force"]))
                if needed and getattr(rig, c) is None]
     if missing:
         raise RigMismatch(f"the policy reads the {', '.join(missing)} but the rig has none "
                           "(add the component to the rig description)")
+    if rig.arm is None and reads["wrist"] and wrist_pose is None:
+        raise RigMismatch("the rig has no arm and the policy reads the wrist pose: give the fixed pose it should "
+                          "see (--wrist-pose x,y,z,qw,qx,qy,qz; DeployConfig.wrist_pose), or add the arm")
 
 
-def rig_policy_obs(obs: RigObservation, rig: Rig, fit: Optional[FrameFit] = None) -> dict:
+def policy_control_hz(policy) -> float:
+    """The control rate the policy's demonstrations ran at (its config's), 0 where unknown."""
+    return float(getattr(getattr(policy, "cfg", None), "control_hz", 0.0) or 0.0)
+
+
+def check_control_rate(policy, config: DeployConfig) -> None:
+    """RateMismatch (one line, both rates) when `config.hz` is not the policy's rate, unless forced."""
+    trained = policy_control_hz(policy)
+    if trained <= 0 or config.force_hz or abs(config.hz - trained) <= config.rate_tolerance * trained:
+        return
+    raise RateMismatch(f"--hz {config.hz:g} is not the policy's control rate, {trained:g} Hz (its demonstrations'): "
+                       f"each step would last {1 / config.hz:.3g} s where it learned {1 / trained:.3g} s; drop --hz "
+                       "or give --force-hz")
+
+
+def rig_policy_obs(obs: RigObservation, rig: Rig, fit: Optional[FrameFit] = None, wrist_pose=None) -> dict:
     """A rig observation as the sim task's observation, then the rollouts' mapping to the
     policy's keys: one mapping for the simulator's evaluations and the rig. `fit` makes the
-    camera frame the size the policy was trained on (`tacdex.rig.frames`)."""
+    camera frame the size the policy was trained on (`tacdex.rig.frames`); `wrist_pose`
+    stands in for the arm's reading on a rig without one."""
     counts = obs.tactile.counts if obs.tactile is not None else np.zeros((int(rig.hand_model.num_taxels), 3), np.int16)
+    if obs.arm is not None:
+        pose7 = obs.arm.pose7
+    else:
+        pose7 = np.asarray(wrist_pose if wrist_pose is not None else (0, 0, 0, 1, 0, 0, 0), float)
     task_obs = {"joints": obs.hand.position, "tactile": counts,
-                "proprio": np.concatenate([obs.arm.pose7, obs.hand.position])}
+                "proprio": np.concatenate([pose7, obs.hand.position])}
     if obs.camera is not None:
         task_obs["image"] = obs.camera.color if fit is None else fit.apply(obs.camera.color)
     return policy_obs(task_obs, getattr(rig, "env", None) or _NoSimulator)
@@ -143,13 +183,14 @@ class DeployLoop:
     """One deployed episode: the set-up in `__init__`, the steps in `run`."""
 
     def __init__(self, rig: Rig, policy, out: str | os.PathLike, config: DeployConfig, keys: Optional[KeySource]):
-        check_rig_for(rig, policy)
+        check_rig_for(rig, policy, config.wrist_pose)
+        check_control_rate(policy, config)
         self.rig, self.policy, self.config, self.keys = rig, policy, config, keys
         self.out = Path(out)
         self.period_s = 1.0 / config.hz
         safety = config.safety
         self.box = safety.workspace or workspace_from_policy(policy, safety.workspace_margin)
-        if self.box is None:
+        if self.box is None and rig.arm is not None:
             raise ValueError("no workspace box: this policy has no training range to take it from; give one "
                              "(SafetyConfig.workspace, --workspace x0,y0,z0,x1,y1,z1)")
         self.deadlines = safety.deadlines(self.period_s)
@@ -171,7 +212,10 @@ class DeployLoop:
         task = getattr(getattr(rig, "config", None), "task", "") or ""
         self.log = EpisodeLog(self.out, rig, {
             "source": "tacdex deploy", "task": task, "seed": str(config.seed), "control_hz": str(config.hz),
-            "workspace": json.dumps({"lo": self.box.lo, "hi": self.box.hi})})
+            **self._arm_metadata()})
+        if rig.arm is None and config.verbose:
+            print(f"deploy: the rig has no arm: the wrist half of each action is not sent, and the policy sees the "
+                  f"wrist fixed at {list(np.round(self._wrist_pose(), 4))}", file=sys.stderr, flush=True)
         cause, code = "step limit", ExitCode.DONE
         self.approach_steps = 0
         with StopSignals() as self.signals, DeadlineWatchdog(self.stop) as self.watchdog:
@@ -209,6 +253,17 @@ class DeployLoop:
             self._report(result)
         return result
 
+    def _arm_metadata(self) -> dict[str, str]:
+        if self.rig.arm is None:
+            return {"arm": "none: the wrist half of the action was not sent", "wrist_pose": json.dumps(self._wrist_pose())}
+        return {"workspace": json.dumps({"lo": self.box.lo, "hi": self.box.hi})}
+
+    def _wrist_pose(self) -> list[float]:
+        return list(self.config.wrist_pose or (0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0))
+
+    def _policy_obs(self, obs: RigObservation) -> dict:
+        return rig_policy_obs(obs, self.rig, self.fit, self.config.wrist_pose)
+
     def _warm_up(self) -> tuple[RigObservation, np.ndarray]:
         """The first reading and the policy's first action on it (the approach's target)."""
         # a first reading outside the deadlines: a camera's first frame, a renderer's
@@ -221,7 +276,7 @@ class DeployLoop:
         target, seconds = None, []
         for _ in range(max(1, self.config.warmup_acts)):
             t = time.perf_counter()
-            target = np.asarray(self.policy.act(rig_policy_obs(first, self.rig, self.fit)), dtype=np.float64)
+            target = np.asarray(self.policy.act(self._policy_obs(first)), dtype=np.float64)
             seconds.append(time.perf_counter() - t)
             self.policy.reset(self.config.seed)
         self.chunks.take()  # the warm-up's chunks are not the episode's
@@ -265,7 +320,7 @@ class DeployLoop:
         phase = {}
         obs = self._observe(phase)
         t = time.perf_counter_ns()
-        pobs = rig_policy_obs(obs, self.rig, self.fit)
+        pobs = self._policy_obs(obs)
         phase["map"] = time.perf_counter_ns() - t
         self.watchdog.arm("policy", self.deadlines["policy"])
         raw = self.policy.act(pobs)
@@ -304,7 +359,7 @@ class DeployLoop:
             raise SafetyFault(f"the {component} reading is {age / 1e6:.0f} ms old, past the "
                               f"{self.max_age_ns / 1e6:.0f} ms limit (stale or stalled component)")
         margin = self.config.safety.workspace_margin
-        if not self.box.contains(obs.arm.position, margin):
+        if obs.arm is not None and not self.box.contains(obs.arm.position, margin):
             raise SafetyFault(f"the measured wrist {np.round(obs.arm.position, 3).tolist()} m is outside the "
                               f"workspace box {list(self.box.lo)}..{list(self.box.hi)} by more than {margin} m")
         return obs

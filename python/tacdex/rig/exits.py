@@ -15,6 +15,7 @@ class ExitCode(IntEnum):
     USAGE = 2  # a bad flag, file or description (nothing moved)
     DEVICE_FAULT = 3  # a component failed: a servo not answering or in a hardware error, a camera gone
     CANNOT_KEEP_RATE = 4  # refused at start: this machine cannot keep the control rate (nothing moved)
+    RATE_MISMATCH = 5  # refused at start: --hz is not the policy's control rate (nothing moved)
     SIGINT = 128 + signal.SIGINT  # stopped by Ctrl-C (the shells' 128 + signal number)
     SIGTERM = 128 + signal.SIGTERM
 
@@ -23,10 +24,17 @@ class CannotKeepRate(SafetyFault):
     """Refused at start: a phase of the loop takes longer on this machine than its deadline."""
 
 
+class RateMismatch(SafetyFault):
+    """Refused at start: the loop would step at another rate than the policy was trained at
+    (each of its steps, and each step of its action chunks, would last the wrong time)."""
+
+
 def exit_code_of(error: BaseException) -> ExitCode:
     """The exit status for a run that `error` ended."""
     if isinstance(error, CannotKeepRate):
         return ExitCode.CANNOT_KEEP_RATE
+    if isinstance(error, RateMismatch):
+        return ExitCode.RATE_MISMATCH
     if isinstance(error, SafetyFault):
         return ExitCode.SAFETY_STOP
     if isinstance(error, DeviceError):
