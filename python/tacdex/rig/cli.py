@@ -51,11 +51,19 @@ def workspace_safety(args):
     return SafetyConfig(workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None)
 
 
-def add_rig_arguments(p: argparse.ArgumentParser) -> None:
+def add_rig_arguments(p: argparse.ArgumentParser, hz_help: str = "control rate (default 10, the sim tasks' rate)",
+                      hz: float | None = 10.0) -> None:
     p.add_argument("--rig", required=True, help="a rig description (.toml) or 'sim' (the simulated rig)")
     p.add_argument("--task", default="", help="the simulated task's scene ([sim] task of the description)")
-    p.add_argument("--hz", type=float, default=10.0, help="control rate (default 10, the sim tasks' rate)")
+    p.add_argument("--hz", type=float, default=hz, help=hz_help)
     p.add_argument("--seed", type=int, default=0, help="the first episode's seed (scene, sampling noise)")
+    add_dry_run_argument(p)
+
+
+def add_dry_run_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--dry-run", action="store_true",
+                   help="open and read every device and log what would be sent, sending nothing: no torque-on, no "
+                   "joint goal, no arm motion (the hand and the arm opened read-only)")
 
 
 def add_commands(subparsers) -> None:
@@ -80,7 +88,9 @@ def add_commands(subparsers) -> None:
         "the wrist, a watchdog on every phase's deadline (holds the hand, stops the arm), stop on a key or "
         "SIGINT/SIGTERM; the rollout is logged (the demos' format) up to whatever stopped it, and the loop's "
         "latency budget is printed.")
-    add_rig_arguments(d)
+    add_rig_arguments(d, "control rate (default: the policy's, its demonstrations' rate; 10 for a policy that does "
+                      "not record one); another rate than the policy's is refused (exit 5) without --force-hz", None)
+    d.add_argument("--force-hz", action="store_true", help="step at --hz even where the policy records another rate")
     d.add_argument("--policy", required=True,
                    help="a policy directory (a run's OUT/policy), a run directory, or an earlier run's policy.pt")
     d.add_argument("--out", required=True, help="the rollout's .mcap log")
@@ -98,6 +108,12 @@ def add_commands(subparsers) -> None:
     d.add_argument("--policy-deadline", type=float, default=None, help="s per act() call (default: one period)")
     d.add_argument("--read-deadline", type=float, default=None, help="s to read every component (default: one period)")
     d.add_argument("--max-age", type=float, default=None, help="s: the oldest reading allowed (default: one period)")
+    d.add_argument("--no-arm", action="store_true",
+                   help="deploy with the hand alone (as a rig description without [arm]): the wrist half of each "
+                   "action is not sent and the policy sees --wrist-pose")
+    d.add_argument("--wrist-pose", default=None, metavar="X,Y,Z,QW,QX,QY,QZ",
+                   help="without an arm: the fixed wrist pose the policy is shown (m, wxyz; e.g. its demonstrations' "
+                   "start pose), written with '=' when it starts with '-'")
     d.add_argument("--no-keys", action="store_true",
                    help="do not read stop keys (e, y, d, q) from the terminal (read by default when stdin is one)")
     from tacdex.view.live import add_view_argument
@@ -113,8 +129,15 @@ def add_commands(subparsers) -> None:
     r.add_argument("--ids", required=True, help="servo ids, comma-separated (e.g. 6 or 6,7)")
     r.set_defaults(func=reporting_stops(run_reboot_servos))
 
+    h = subparsers.add_parser("release-hand", help="turn the LEAP hand's torque off (it goes limp: take out what it holds)",
+                              description="A run leaves the hand holding its last position with torque on (the safe "
+                              "stop's grip; [hand] torque_off_on_close = true makes it go limp at close instead). This "
+                              "turns every servo's torque off, without setting the hand up.")
+    h.add_argument("--rig", required=True, help="a rig description (.toml) with [hand] adapter = \"dynamixel\"")
+    h.set_defaults(func=reporting_stops(run_release_hand))
 
-def open_cli_rig(rig: str, task: str, seed: int):
+
+def open_cli_rig(rig: str, task: str, seed: int, dry_run: bool = False, no_arm: bool = False):
     from dataclasses import replace
 
     from .description import load_rig_description
@@ -123,15 +146,19 @@ def open_cli_rig(rig: str, task: str, seed: int):
 
     if rig == "sim":
         from .configs import SimRigConfig
+        from .dryrun import dry_run as withhold
         from .sim import SimRig
 
-        return SimRig(SimRigConfig(task=task, seed=seed))
+        sim = SimRig(SimRigConfig(task=task, seed=seed), arm=not no_arm)
+        return withhold(sim) if dry_run else sim
     description = load_rig_description(rig)
     if task:
         if not description.is_sim:
             raise RigConfigError(f"--task {task}: {rig} is a real rig (the operator sets its scene); --task is for sim")
         description = replace(description, sim=replace(description.sim, task=task))
-    return open_rig(description)
+    if no_arm:  # the hand alone: the arm is left unopened (and unmoved)
+        description = replace(description, arm=None)
+    return open_rig(description, dry_run=dry_run)
 
 
 def command_source(spec: str):
@@ -158,10 +185,11 @@ def run_collect(args) -> int:
         print(f"collect: {key_help()}", file=sys.stderr)
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
                            source_name=args.source.split(":")[0], safety=workspace_safety(args))
-    with open_cli_rig(args.rig, args.task, args.seed) as rig:
+    with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig:
         results = collect(rig, source, keys, args.out, config)
     kept = [r for r in results if r.kept]
-    print(f"collect: {len(kept)} episodes kept ({sum(r.success for r in kept)} successes) in {args.out}")
+    dry = " (dry run: nothing sent; the logs say dry_run)" if args.dry_run else ""
+    print(f"collect: {len(kept)} episodes kept ({sum(r.success for r in kept)} successes) in {args.out}{dry}")
     return 0
 
 
@@ -178,7 +206,7 @@ def _deploy_view(args, rig):
 
 
 def run_deploy(args) -> int:
-    from .deploy import DeployConfig, deploy
+    from .deploy import DeployConfig, deploy, policy_control_hz
     from .keys import TerminalKeys
     from .safety import SafetyConfig, WorkspaceBox
 
@@ -189,36 +217,75 @@ def run_deploy(args) -> int:
                           workspace=WorkspaceBox.parse(args.workspace) if args.workspace else None,
                           workspace_margin=args.workspace_margin, read_deadline_s=args.read_deadline,
                           policy_deadline_s=args.policy_deadline, max_observation_age_s=args.max_age)
-    config = DeployConfig(hz=args.hz, max_steps=args.max_steps, seed=args.seed, success_hold=args.success_hold,
-                          safety=safety)
     policy = Policy.load(args.policy, seed=args.seed)
+    trained_hz = policy_control_hz(policy)
+    hz = args.hz if args.hz is not None else trained_hz or 10.0
+    if not trained_hz:
+        print(f"deploy: the policy does not record its control rate (trained before tacdex recorded it): stepping at "
+              f"{hz:g} Hz, as --hz says; check it is its demonstrations' rate", file=sys.stderr)
+    config = DeployConfig(hz=hz, max_steps=args.max_steps, seed=args.seed, success_hold=args.success_hold,
+                          safety=safety, wrist_pose=parse_numbers(args.wrist_pose, 7, "--wrist-pose"),
+                          force_hz=args.force_hz)
     keys = TerminalKeys() if sys.stdin.isatty() and not args.no_keys else None
     if keys is not None:
         print("deploy: e, y, d or q stops the episode; so do Ctrl-C and SIGTERM (twice: at once)", file=sys.stderr)
     try:
-        with open_cli_rig(args.rig, args.task, args.seed) as rig, _deploy_view(args, rig):
+        with open_cli_rig(args.rig, args.task, args.seed, args.dry_run, args.no_arm) as rig, _deploy_view(args, rig):
             result = deploy(rig, policy, args.out, config, keys)
     finally:
         if keys is not None:
             keys.close()
-    print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}")
+    dry = " (dry run: nothing sent)" if args.dry_run else ""
+    print(f"deploy: {result.steps} steps, {result.cause}; log {result.log}{dry}")
     return result.exit_code
 
 
-def run_reboot_servos(args) -> int:
+def dynamixel_description(rig: str, doing: str):
+    """The rig description of a Dynamixel hand, for a command on its bus alone."""
     from .configs import DynamixelHandConfig
     from .description import load_rig_description
     from .errors import RigConfigError
 
-    description = load_rig_description(args.rig)
+    description = load_rig_description(rig)
     if not isinstance(description.hand.config, DynamixelHandConfig):
-        raise RigConfigError(f"{args.rig}: [hand] is not a Dynamixel hand; nothing to reboot")
+        raise RigConfigError(f"{rig}: [hand] is not a Dynamixel hand; nothing to {doing}")
+    return description
+
+
+def parse_numbers(text, n: int, flag: str):
+    """`text` as `n` comma-separated numbers (None for None); a ValueError naming the flag."""
+    if text is None:
+        return None
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        values = ()
+    if len(values) != n:
+        raise ValueError(f"{flag} must be {n} numbers, comma-separated, got {text!r}")
+    return values
+
+
+def run_reboot_servos(args) -> int:
+    from .errors import RigConfigError
+
+    config = dynamixel_description(args.rig, "reboot").hand.config
     try:
         ids = [int(v) for v in args.ids.split(",")]
     except ValueError:
         raise RigConfigError(f"--ids {args.ids!r}: give servo ids as numbers, comma-separated") from None
     from .dynamixel.leap import reboot_servos
 
-    reboot_servos(description.hand.config, ids)
-    print(f"reboot-servos: rebooted {ids} on {description.hand.config.port}")
+    reboot_servos(config, ids)
+    print(f"reboot-servos: rebooted {ids} on {config.port}")
+    return 0
+
+
+def run_release_hand(args) -> int:
+    import tacdex
+
+    from .dynamixel.leap import release_servos
+
+    description = dynamixel_description(args.rig, "release")
+    release_servos(description.hand.config, int(tacdex.load_hand(description.hand_description).num_joints))
+    print(f"release-hand: torque off on every servo on {description.hand.config.port}: the hand is limp")
     return 0
