@@ -39,17 +39,20 @@ def main() -> None:
     policy.reset(a.seed)
     names = env.task.privileged_names
     rows = []
-    for t in range(env.task.step_limit):
-        po = policy_obs(obs, env)
-        act = np.asarray(policy.act(po), float)
-        rows.append({"t": t, "privileged": po["privileged"].tolist(), "wrist": po["arm_pose"][:3].tolist(), "command": act[:3].tolist()})
-        if t % a.every == 0:
-            priv = " ".join(f"{n}={v:+.3f}" for n, v in zip(names, po["privileged"]))
-            print(f"{t:4d}  {priv}  wrist {np.round(po['arm_pose'][:3], 3)}  command {np.round(act[:3], 3)}", flush=True)
-        obs, done = env.step(act)
-        if done:
-            break
-    result = "success" if env.success() else env.task.failure(env.sim, env.init)
+    try:
+        for t in range(env.task.step_limit):
+            po = policy_obs(obs, env)
+            act = np.asarray(policy.act(po), float)
+            rows.append({"t": t, "privileged": po["privileged"].tolist(), "wrist": po["arm_pose"][:3].tolist(), "command": act[:3].tolist()})
+            if t % a.every == 0:
+                priv = " ".join(f"{n}={v:+.3f}" for n, v in zip(names, po["privileged"]))
+                print(f"{t:4d}  {priv}  wrist {np.round(po['arm_pose'][:3], 3)}  command {np.round(act[:3], 3)}", flush=True)
+            obs, done = env.step(act)
+            if done:
+                break
+        result = "success" if env.success() else env.task.failure(env.sim, env.init)
+    finally:
+        env.sim.close()
     print(f"seed {a.seed}: {result} after {env.t} steps; ranges {policy.range_report()}")
     if a.out:
         with open(a.out, "w") as f:
