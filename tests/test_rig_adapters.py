@@ -308,6 +308,7 @@ class FakePortReader:
 
     silent: set = set()
     stale: dict = {}
+    bias: dict = {}  # a pad's resting reading per axis (counts), added to every block
     burst: int = 1  # blocks of each live pad per call, 10 ms apart (the pads outrun a 10 Hz loop)
 
     def __init__(self, path, profile, baud, index):
@@ -325,7 +326,8 @@ class FakePortReader:
                 self.sent_stale.add(name)
                 stamps = [now - int(self.stale[name] * 1e9)]
             n = dict(zip(HAND.sensor_names, [c for _, c in HAND.sensor_taxels]))[name]
-            blocks += [{"counts": np.full((n, 3), j + 1, np.int16), "mono_ns": t, "group": k // 2,
+            rest = np.asarray(self.bias.get(name, (0, 0, 0)), np.int16)
+            blocks += [{"counts": np.full((n, 3), j + 1, np.int16) + rest, "mono_ns": t, "group": k // 2,
                         "part": "tip" if k % 2 else "pulp"} for j, t in enumerate(stamps)]
         return blocks
 
@@ -336,9 +338,10 @@ class FakePortReader:
         pass
 
 
-def fake_pads(monkeypatch, silent=(), stale=None):
+def fake_pads(monkeypatch, silent=(), stale=None, bias=None):
     monkeypatch.setattr(FakePortReader, "silent", set(silent))
     monkeypatch.setattr(FakePortReader, "stale", dict(stale or {}))
+    monkeypatch.setattr(FakePortReader, "bias", dict(bias or {}))
     return PaxiniTactileConfig(ports=("/dev/fake0", "/dev/fake1"), start_timeout_s=0.3)
 
 
@@ -389,6 +392,55 @@ def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_pat
     assert len(msgs) == 6  # 3 a step, not 1
     times = [t for t, _ in msgs]
     assert times == sorted(times) and len(set(times)) == 6
+    tactile.close()
+
+
+def test_a_tare_takes_each_pads_rest_off_every_reading_and_the_log_says_so(monkeypatch, tmp_path):
+    """Issue 33, day one: a pad's resting bias (here thumb_tip's (5, -3, 12) counts) reaches
+    neither the frame the policy sees nor the log's blocks; the log records what was taken off."""
+    import json
+
+    from tacdex.io import read_messages
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import RigObservation
+
+    config = fake_pads(monkeypatch, bias={"thumb_tip": (5, -3, 12), "ring_pulp": (0, 0, -7)})
+    monkeypatch.setattr(FakePortReader, "burst", 3)  # readings 1, 2, 3 on every axis: their mean is 2
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    tare = tactile.tare(6)
+    thumb, ring = (tactile.taxel_slices[HAND.sensor_names.index(n)] for n in ("thumb_tip", "ring_pulp"))
+    assert tare.offset[thumb].tolist() == [[7, -1, 14]] * 15 and tare.offset[ring].tolist() == [[2, 2, -5]] * 15
+    frame = tactile.read()
+    assert np.abs(frame.counts).max() <= 1  # what is left: each block's own -1..1 around the mean
+    assert all(np.abs(b.counts).max() <= 1 for b in frame.blocks)  # the log's full-rate blocks too
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        rig.tactile = tactile  # the PaXini pads on the simulated hand and arm
+        log = EpisodeLog(tmp_path / "tared.mcap", rig, {"source": "test"})
+        obs = RigObservation(hand=rig.hand.read(), arm=rig.arm.read(), tactile=tactile.read())
+        a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+        log.write_step(obs, send_action(rig, a), a)
+        log.finish(True)
+    logged = [m for _, _, _, m in read_messages(tmp_path / "tared.mcap", ["/tactile/thumb_tip"])]
+    assert logged and all(np.abs(np.asarray(m["counts"], float)).max() <= 1 for m in logged)
+    from tacdex.io import read_episode
+
+    meta = json.loads(read_episode(tmp_path / "tared.mcap").metadata["episode"]["tactile_tare"])
+    assert meta["frames"] == 6 and meta["offset"]["thumb_tip"][0] == [7, -1, 14]
+    tactile.close()
+
+
+def test_a_tare_is_refused_while_a_pad_is_pressed(monkeypatch):
+    from tacdex.rig.errors import TareRefused
+
+    config = fake_pads(monkeypatch, bias={"index_pulp": (0, 0, 59)})  # 60 counts = 6 N: a finger on it
+    tactile = PaxiniTactile(config, HAND, reader=FakePortReader)
+    with pytest.raises(TareRefused, match=r"tare refused: pad 'index_pulp' reads 6\.0 N \(above 2 N\)") as e:
+        tactile.tare(5)
+    assert "\n" not in str(e.value) and tactile.tared is None
+    assert tactile.read().counts.max() == 60  # nothing subtracted
     tactile.close()
 
 

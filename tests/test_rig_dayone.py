@@ -195,3 +195,71 @@ def test_the_data_control_rate_reaches_the_policy_config(tmp_path):
     ep = read_episode(next((tmp_path / "demos").glob("*.mcap")))
     ep.metadata["episode"].pop("control_hz")
     assert episode_control_hz(ep) == pytest.approx(10.0, rel=1e-3)  # from the 100 ms steps
+
+
+# ---- the PaXini tare -----------------------------------------------------------------------
+class TouchPolicy(HoldPolicy):
+    """Holds still and keeps every tactile frame it was shown."""
+
+    featurizer = object()
+
+    def reset(self, seed=None):
+        super().reset(seed)
+        self.touch = []
+
+    def act(self, obs):
+        self.touch.append(np.asarray(obs["raw_force"]).copy())
+        return super().act(obs)
+
+
+def taxels_of(sensor: str) -> slice:
+    first, count = HAND.sensor_taxels[HAND.sensor_names.index(sensor)]
+    return slice(first, first + count)
+
+
+def resting_bias(monkeypatch, counts: tuple[int, int, int], sensor: str = "middle_tip") -> None:
+    """The simulated pads read `counts` more on every taxel of `sensor`, as a PaXini pad's rest can."""
+    from tacdex.rig.sim import SimTactile
+
+    where = taxels_of(sensor)
+    raw = SimTactile._read
+
+    def biased(self):
+        frame = raw(self)
+        counts_ = frame.counts.astype(np.int32)
+        counts_[where] += counts
+        return dataclasses.replace(frame, counts=counts_.astype(np.int16))
+
+    monkeypatch.setattr(SimTactile, "_read", biased)
+
+
+def test_deploy_tare_keeps_a_pads_rest_from_the_policy_and_the_log(tmp_path, monkeypatch, capsys):
+    from tacdex.policy import Policy
+
+    resting_bias(monkeypatch, (0, 0, 15))  # 1.5 N of rest on the middle tip: under the 2 N refusal
+    policy = TouchPolicy()
+    monkeypatch.setattr(Policy, "load", staticmethod(lambda *a, **k: policy))
+    assert deploy_cli(tmp_path, "--tare", "8", "--no-approach") == 0
+    tip = taxels_of("middle_tip")
+    seen = np.stack(policy.touch)
+    assert np.abs(seen[:, tip, 2].mean()) < 3  # the policy saw the pad at rest, not 15 counts
+    ep = read_episode(tmp_path / "r.mcap")
+    tare = json.loads(ep.metadata["episode"]["tactile_tare"])
+    assert tare["frames"] == 8 and np.mean(np.asarray(tare["offset"]["middle_tip"])[:, 2]) > 12
+    assert np.abs(ep.forces[:, tip, 2].mean()) < 3  # the log's counts are tared too
+    assert "tactile tare over 8 readings a pad" in capsys.readouterr().err
+
+
+def test_deploy_tare_refuses_a_pressed_pad_and_sends_nothing(tmp_path, monkeypatch, capsys):
+    from tacdex.policy import Policy
+    from tacdex.rig.sim import SimArm, SimHand
+
+    resting_bias(monkeypatch, (0, 0, 40))  # 4 N: a finger on the pad
+    sent = []
+    monkeypatch.setattr(SimHand, "_send", lambda self, q: sent.append(q))
+    monkeypatch.setattr(SimArm, "_send", lambda self, p, q: sent.append(p))
+    monkeypatch.setattr(Policy, "load", staticmethod(lambda *a, **k: TouchPolicy()))
+    assert deploy_cli(tmp_path, "--tare", "4") == 2
+    err = capsys.readouterr().err
+    assert "tare refused: pad 'middle_tip' reads 4." in err.strip().splitlines()[-1] and "Traceback" not in err
+    assert sent == [] and not (tmp_path / "r.mcap").exists()

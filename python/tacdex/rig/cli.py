@@ -60,6 +60,29 @@ def add_rig_arguments(p: argparse.ArgumentParser, hz_help: str = "control rate (
     add_dry_run_argument(p)
 
 
+def add_tare_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--tare", type=int, default=0, metavar="N",
+                   help="before the run, average N readings of every PaXini pad with nothing touching and subtract "
+                   "that offset from every later reading, the policy's and the log's (0: off, the default)")
+    p.add_argument("--tare-max-force", type=float, default=None, metavar="NEWTONS",
+                   help="a tare reading above this on any taxel is refused as a touch (default 2)")
+
+
+def tare_cli_rig(rig, args) -> None:
+    """`--tare N`: the rig's pads tared before anything runs, with one line saying so."""
+    if args.tare == 0:
+        return
+    from .devices import TARE_MAX_FORCE_N
+    from .errors import RigConfigError
+
+    if rig.tactile is None:
+        raise RigConfigError(f"--tare {args.tare}: the rig has no tactile sensors to tare")
+    max_force = TARE_MAX_FORCE_N if args.tare_max_force is None else args.tare_max_force
+    tare = rig.tactile.tare(args.tare, max_force)
+    print(f"{args.command}: tactile tare over {tare.frames} readings a pad: offsets {int(tare.offset.min())} to "
+          f"{int(tare.offset.max())} counts, subtracted from every reading (the logs' tactile_tare)", file=sys.stderr)
+
+
 def add_dry_run_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dry-run", action="store_true",
                    help="open and read every device and log what would be sent, sending nothing: no torque-on, no "
@@ -80,6 +103,7 @@ def add_commands(subparsers) -> None:
     c.add_argument("--auto", action="store_true", help="no keys: start each episode at once")
     c.add_argument("--out", required=True, help="directory for episode_NNNN.mcap and demos.json")
     add_workspace_argument(c, "default: a replayed log's range of wrist targets + 3 cm; else 0.2 m around the start")
+    add_tare_arguments(c)
     c.set_defaults(func=reporting_stops(run_collect))
 
     d = subparsers.add_parser(
@@ -114,6 +138,7 @@ def add_commands(subparsers) -> None:
     d.add_argument("--wrist-pose", default=None, metavar="X,Y,Z,QW,QX,QY,QZ",
                    help="without an arm: the fixed wrist pose the policy is shown (m, wxyz; e.g. its demonstrations' "
                    "start pose), written with '=' when it starts with '-'")
+    add_tare_arguments(d)
     d.add_argument("--no-keys", action="store_true",
                    help="do not read stop keys (e, y, d, q) from the terminal (read by default when stdin is one)")
     from tacdex.view.live import add_view_argument
@@ -186,6 +211,7 @@ def run_collect(args) -> int:
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
                            source_name=args.source.split(":")[0], safety=workspace_safety(args))
     with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig:
+        tare_cli_rig(rig, args)
         results = collect(rig, source, keys, args.out, config)
     kept = [r for r in results if r.kept]
     dry = " (dry run: nothing sent; the logs say dry_run)" if args.dry_run else ""
@@ -231,6 +257,7 @@ def run_deploy(args) -> int:
         print("deploy: e, y, d or q stops the episode; so do Ctrl-C and SIGTERM (twice: at once)", file=sys.stderr)
     try:
         with open_cli_rig(args.rig, args.task, args.seed, args.dry_run, args.no_arm) as rig, _deploy_view(args, rig):
+            tare_cli_rig(rig, args)
             result = deploy(rig, policy, args.out, config, keys)
     finally:
         if keys is not None:

@@ -15,6 +15,11 @@ class RigConfigError(InputError):
     """A rig description (TOML) that cannot be used: the message names the file and key."""
 
 
+class TareRefused(InputError):
+    """A tactile tare refused before it was stored: a pad was pressed (the message names it).
+    Nothing moved; take the object or the hand off the pad and tare again."""
+
+
 class DeviceError(TacdexError, OSError):
     """A component failed: not there, not answering, or answering with an error."""
 

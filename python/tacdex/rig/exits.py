@@ -12,7 +12,7 @@ from .errors import DeviceError, SafetyFault
 class ExitCode(IntEnum):
     DONE = 0  # the run ended as asked: step limit, success, a stop key, the source finished
     SAFETY_STOP = 1  # a safety rule: a bad action, a deadline, a stale reading, the wrist out of its box
-    USAGE = 2  # a bad flag, file or description (nothing moved)
+    USAGE = 2  # a bad flag, file or description, or a tare refused as a touch (nothing moved)
     DEVICE_FAULT = 3  # a component failed: a servo not answering or in a hardware error, a camera gone
     CANNOT_KEEP_RATE = 4  # refused at start: this machine cannot keep the control rate (nothing moved)
     RATE_MISMATCH = 5  # refused at start: --hz is not the policy's control rate (nothing moved)

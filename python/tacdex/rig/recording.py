@@ -5,7 +5,7 @@
 | topic | what | stamp |
 |---|---|---|
 | /joint_states | measured joints (driver order), velocity, current (mA) as effort | the hand's reading |
-| /tactile/<sensor> | raw counts: every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
+| /tactile/<sensor> | raw counts (less the tare's offset, `tactile_tare` in the metadata): every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
 | /action | the commanded action as sent (wrist 7 + joints) | when it was sent |
@@ -60,6 +60,15 @@ def camera_metadata(rig: Rig) -> dict[str, str]:
     return {} if intrinsics is None else {"camera_intrinsics": json.dumps(dataclasses.asdict(intrinsics))}
 
 
+def tare_metadata(rig: Rig) -> dict[str, str]:
+    """The tactile tare's offset (JSON), where one was taken: the log's counts are the pads'
+    readings less it, and a reader can add it back."""
+    tare = getattr(rig.tactile, "tared", None)
+    if tare is None:
+        return {}
+    return {"tactile_tare": tare.as_json(list(rig.tactile.sensor_names), list(rig.hand_model.sensor_taxels))}
+
+
 class EpisodeLog:
     def __init__(self, path: str | os.PathLike, rig: Rig, metadata: dict[str, str]):
         import tacdex_core
@@ -79,7 +88,7 @@ class EpisodeLog:
         # a dry run's /action is what would have been sent: the log says nothing was
         dry = {"dry_run": "true"} if is_dry_run(rig) else {}
         self.metadata = {"hand": self.hand.name, "sensors": ",".join(self.sensor_names),
-                         **camera_metadata(rig), **dry, **{str(k): str(v) for k, v in metadata.items()}}
+                         **camera_metadata(rig), **tare_metadata(rig), **dry, **{str(k): str(v) for k, v in metadata.items()}}
         self._sensor_last = np.zeros(len(self.sensor_names), dtype=np.int64)
         self.steps = 0
         self._rec = tacdex_core.Recorder(str(self.tmp), sensor_names=self.sensor_names,

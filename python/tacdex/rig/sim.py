@@ -119,7 +119,7 @@ class SimTactile(TactileDevice):
         self.sim = sim
         self.config = config
 
-    def read(self) -> TactileFrame:
+    def _read(self) -> TactileFrame:
         t_ns = self.clock.now_ns()
         counts = self.sim.tactile(noise=self.config.noise)
         return TactileFrame(t_ns, counts, np.full(len(self.sensor_names), t_ns, dtype=np.int64))

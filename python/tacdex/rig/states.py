@@ -94,6 +94,29 @@ class TactileFrame:
 
 
 @dataclass(frozen=True)
+class TactileTare:
+    """A tare: each taxel's resting reading with nothing touching, the mean of `frames`
+    readings per pad, subtracted from every later reading (`TactileDevice.read`)."""
+
+    frames: int  # readings averaged per pad
+    offset: np.ndarray  # (T, 3) int16 raw counts, description order (0 where a pad is not wired)
+    max_force_n: float  # a tare reading above this, on any taxel, was refused as a touch
+
+    def subtract(self, counts: np.ndarray, taxels: slice = slice(None)) -> np.ndarray:
+        """Raw counts less the offset of `taxels`, saturated to int16 as the sensor's own range."""
+        shifted = counts.astype(np.int32) - self.offset[taxels].astype(np.int32)
+        return np.clip(shifted, -32768, 32767).astype(np.int16)
+
+    def as_json(self, sensor_names: list[str], sensor_taxels: list[tuple[int, int]]) -> str:
+        """The episode log's record of what was subtracted: counts per pad, per taxel, per axis."""
+        import json
+
+        offsets = {name: self.offset[a:a + n].tolist() for name, (a, n) in zip(sensor_names, sensor_taxels)}
+        return json.dumps({"frames": self.frames, "max_force_n": self.max_force_n, "unit": "raw counts",
+                           "offset": offsets})
+
+
+@dataclass(frozen=True)
 class RigObservation:
     """One reading of every component a rig has (None where it has none)."""
 

@@ -6,7 +6,7 @@ per port, the blocks of two fingers' pulp and tip; GEN3, one module per port, po
 feeding sensor i. The driver stamps on CLOCK_MONOTONIC, so this adapter runs on the real
 rig's `MonotonicClock` only.
 
-`read()` keeps the newest block of each sensor. At open every pad the wiring names must send
+`read()` keeps the newest block of each sensor (less the tare's offset after `tare(frames)`). At open every pad the wiring names must send
 a block within `start_timeout_s`; after that a port that reports a disconnect, or a pad
 whose newest block is older than `stale_s` (one dead pad among live ones on its port
 included), makes `read()` raise `DeviceUnavailable` naming the pad and its port: the control
@@ -48,8 +48,6 @@ class PaxiniTactile(TactileDevice):
             raise RigConfigError(f"[tactile] ports: hand {hand.name!r} ({self.profile}) is wired to "
                                  f"{wired or f'1..{len(self.sensor_names)}'} ports, the rig names "
                                  f"{len(config.ports)}: {list(config.ports)}")
-        taxels = hand.sensor_taxels  # (first taxel, count) of each sensor
-        self._slices = [slice(a, a + n) for a, n in taxels]
         self._counts = np.zeros((hand.num_taxels, 3), dtype=np.int16)
         self._stamps = np.zeros(len(self.sensor_names), dtype=np.int64)
         self._opened_ns = clock.now_ns()
@@ -87,7 +85,7 @@ class PaxiniTactile(TactileDevice):
                     f"{self.config.start_timeout_s:g} s of opening" for i in silent) + ": is its cable seated?")
             time.sleep(0.01)
 
-    def read(self) -> TactileFrame:
+    def _read(self) -> TactileFrame:
         self._take_blocks()
         for port, reader in enumerate(self.readers):
             self._check_alive(port, reader)
@@ -100,7 +98,7 @@ class PaxiniTactile(TactileDevice):
         for port, reader in enumerate(self.readers):
             for block in reader.read(self.config.wait_s):
                 sensor = self._sensor_of(port, block)
-                counts, where = block["counts"], self._slices[sensor]
+                counts, where = block["counts"], self.taxel_slices[sensor]
                 if counts.shape[0] != where.stop - where.start:
                     raise CommunicationError("tactile", f"PaXini port {self.config.ports[port]} sent {counts.shape[0]} "
                                                         f"taxels for {self.sensor_names[sensor]!r}, which the hand "
