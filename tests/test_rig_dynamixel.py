@@ -5,6 +5,7 @@ of goal and present positions, and the faults: a servo that stops answering, a d
 status packet, the wrong baud rate, a port that is not there."""
 from __future__ import annotations
 
+import json
 import time
 
 import numpy as np
@@ -337,16 +338,99 @@ def test_the_reboot_command_clears_a_fault_the_hand_cannot_open_with(bus, tmp_pa
 
 
 def test_torque_on_holds_a_finger_curled_past_its_limit_where_it_is(bus):
-    """The description's PIP limit is 1.3 rad; LEAP's own URDF allows 1.885. A finger found at
-    1.7 rad is held there when torque comes on (no 0.4 rad snap), with a warning naming it."""
-    ticks = int(round((1.7 + np.pi) / TICK))
+    """A finger found past its limit (the PIP at 2.0 rad, past LEAP's 1.885) is held there
+    when torque comes on (no 0.1 rad snap), with a warning naming it."""
+    ticks = int(round((2.0 + np.pi) / TICK))
     bus.servo(2).set(X.PRESENT_POSITION, ticks)
-    with pytest.warns(UserWarning, match=r"joint '2' .*1\.70 rad.*upper limit 1\.30"):
+    with pytest.warns(UserWarning, match=r"joint '2' .*2\.00 rad.*upper limit 1\.89"):
         hand = DynamixelHand(leap_config(bus), HAND)
     bus.settle()
     assert bus.servo(2).get(X.GOAL_POSITION, signed=True) == ticks
     assert hand.upper[2] == pytest.approx(ticks * TICK - np.pi)  # may stay where it was found, no further
     q = hand.read().position.copy()
-    q[2] = 1.6
-    assert hand.command(q).position[2] == pytest.approx(1.6)  # on its way back: not snapped to 1.3
+    q[2] = 1.95
+    assert hand.command(q).position[2] == pytest.approx(1.95)  # on its way back: not snapped to 1.885
     hand.close()
+
+
+# ---- finding 8: the hand description against LEAP's official URDF -------------------------
+# LEAP's own joint names and limits: each joint named by its servo, "0" the index's MCP side
+# (mcp_joint -> pip, on the palm_lower -> mcp_joint flexion joint "1"). Geometry is a stand-in.
+LEAP_FINGER = (("{side}", "mcp_joint{s}", "pip{s}", -1.047, 1.047), ("{fwd}", "palm_lower", "mcp_joint{s}", -0.314, 2.23),
+               ("{pip}", "pip{s}", "dip{s}", -0.506, 1.885), ("{dip}", "dip{s}", "fingertip{s}", -0.366, 2.042))
+LEAP_THUMB = (("12", "palm_lower", "pip_4", -0.349, 2.094), ("13", "pip_4", "thumb_pip", -0.47, 2.443),
+              ("14", "thumb_pip", "thumb_dip", -1.2, 1.9), ("15", "thumb_dip", "thumb_fingertip", -1.34, 1.88))
+
+
+def leap_style_urdf() -> str:
+    joints = []
+    for finger, s in enumerate(("", "_2", "_3")):
+        names = dict(side=4 * finger, fwd=4 * finger + 1, pip=4 * finger + 2, dip=4 * finger + 3)
+        joints += [(n.format(**names), parent.format(s=s), child.format(s=s), lo, hi) for n, parent, child, lo, hi in LEAP_FINGER]
+    joints += list(LEAP_THUMB)
+    links = ["palm_lower"] + [child for _, _, child, _, _ in joints]
+    return ("<robot name='leap_official_style'>\n" + "".join(f"<link name='{l}'/>\n" for l in links) + "".join(
+        f"<joint name='{n}' type='revolute'><parent link='{parent}'/><child link='{child}'/>"
+        f"<origin xyz='0 0.02 0' rpy='0 0 0'/><axis xyz='0 0 -1'/><limit lower='{lo}' upper='{hi}' effort='0.95' "
+        f"velocity='8.48'/></joint>\n" for n, parent, child, lo, hi in joints) + "</robot>\n")
+
+
+def leap_style_hand(tmp_path, joint_order: list[str]):
+    """The shipped description's pads and wiring on a LEAP-style URDF, with `joint_order`."""
+    (tmp_path / "leap.urdf").write_text(leap_style_urdf())
+    text = tacdex.hand_description_path("leap_paxini").read_text().replace('urdf = "leap_paxini.urdf"', 'urdf = "leap.urdf"')
+    shipped = 'joint_order = ["1", "0", "2", "3", "5", "4", "6", "7", "9", "8", "10", "11", "12", "13", "14", "15"]'
+    assert shipped in text
+    (tmp_path / "leap.toml").write_text(text.replace(shipped, f"joint_order = {json.dumps(joint_order)}"))
+    return tacdex.load_hand(tmp_path / "leap.toml")
+
+
+def test_a_leap_style_urdf_with_the_shipped_joint_order_is_refused(bus, tmp_path):
+    """The shipped joint_order is for the shipped URDF's names; on LEAP's it would drive the
+    index's flexion joint with the side servo, to the side joint's limits, silently."""
+    from tacdex.rig import RigConfigError
+
+    hand = leap_style_hand(tmp_path, list(HAND.joint_names))
+    assert hand.joint_limits[0] == pytest.approx((-0.314, 2.23))  # what the servo 0 would get: flexion's
+    with pytest.raises(RigConfigError, match=r"joint_order puts URDF joint '1' \(palm_lower -> mcp_joint\), the index "
+                       r"MCP forward \(flexion\) in its tree, at driver joint 0, the LEAP's index MCP side \(abduction\) "
+                       r"servo.*write joint_order = \['0', '1', '2', '3', '4', '5',"):
+        DynamixelHand(leap_config(bus), hand)
+    assert bus.servo(0).get(X.TORQUE_ENABLE) == 0  # refused before anything reached the bus
+
+
+def test_a_leap_style_urdf_with_leaps_joint_order_maps_side_and_flexion(bus, tmp_path):
+    """LEAP's naming with joint_order "0".."15": servo 0 is the side joint, with its +-1.047
+    limits and the side joints' softer gains; servo 1 flexes to 2.23; the PIP reaches 1.885."""
+    from tacdex.rig.leap_joints import LEAP_JOINT_ORDER
+
+    hand = DynamixelHand(leap_config(bus), leap_style_hand(tmp_path, list(LEAP_JOINT_ORDER)))
+    assert (hand.lower[:3], hand.upper[:3]) == (pytest.approx([-1.047, -0.314, -0.506]), pytest.approx([1.047, 2.23, 1.885]))
+    assert bus.servo(0).get(X.POSITION_P_GAIN) < bus.servo(1).get(X.POSITION_P_GAIN)  # LEAP's 0.75 on the side joint
+    q = np.zeros(16)
+    q[[0, 1, 2]] = 1.5
+    assert hand.command(q).position[:3].tolist() == pytest.approx([1.047, 1.5, 1.5])  # side clipped, flexion not
+    hand.close()
+
+
+def test_the_shipped_description_is_leaps_kinematics_with_its_pip_limit():
+    """The shipped URDF's names differ from LEAP's, its joint_order makes up for it, and its
+    PIP limit is LEAP's 1.885 rad (a finger curled to 1.7 rad is in range)."""
+    from tacdex.rig.leap_joints import check_leap_joint_order, leap_driver_order, urdf_joints
+
+    check_leap_joint_order(HAND)  # no error
+    joints = urdf_joints(HAND.urdf_path)
+    assert (joints["0"].parent, joints["1"].parent) == ("palm_lower", "mcp_joint")  # the other way from LEAP's names
+    assert leap_driver_order(list(HAND.joint_names), joints, HAND.base_link) == (list(HAND.joint_names), [])
+    assert [HAND.joint_limits[i][1] for i in (2, 6, 10)] == [1.885] * 3
+
+
+def test_a_urdf_that_cannot_tell_side_from_flexion_is_warned_about(tmp_path):
+    from tacdex.rig.leap_joints import check_leap_joint_order
+
+    hand = leap_style_hand(tmp_path, [str(i) for i in (0, 5, 2, 3, 4, 1, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15)])
+    with pytest.warns(UserWarning) as warned:
+        check_leap_joint_order(hand)
+    lines = [str(w.message) for w in warned]
+    assert len(lines) == 2 and "driver joints 0..3 (0, 5, 2, 3) are not one chain from 'palm_lower'" in lines[0]
+    assert "driver joints 4..7 (4, 1, 6, 7)" in lines[1] and "check its joint_order" in lines[1]

@@ -2,7 +2,12 @@
 <!-- LEAP Hand with PaXini GEN2 fingertip and pad sensors, as used by 3DTacDex.
      Kinematics (joint origins, axes, limits) from the published LEAP Hand / 3DTacDex
      numbers; collision boxes and box inertias are simple shapes chosen for tacdex.
-     Joint names are the URDF names "0".."15"; the driver order is in leap_paxini.toml. -->
+     Joint names are the URDF names "0".."15"; the driver order is in leap_paxini.toml.
+     Each finger's first two are named the other way round from LEAP's official URDF: here
+     "0" is palm_lower -> mcp_joint (MCP forward, flexion) and "1" mcp_joint -> pip (MCP
+     side), where LEAP names each joint by its servo ("0" the side joint); the joint_order
+     swaps them back (tacdex.rig.leap_joints checks that against the tree). The PIP limit is
+     LEAP's 1.885 rad (LEAP_Hand_API's too). -->
 <robot name="leap_paxini">
   <link name="palm_lower">
     <inertial>
@@ -294,7 +299,7 @@
     <child link="dip"/>
     <origin xyz="0.015 0.0143 -0.013" rpy="1.57079 -1.57079 0"/>
     <axis xyz="0 0 -1"/>
-    <limit lower="-0.506" upper="1.3" effort="0.95" velocity="8.48"/>
+    <limit lower="-0.506" upper="1.885" effort="0.95" velocity="8.48"/>
   </joint>
   <joint name="3" type="revolute">
     <parent link="dip"/>
@@ -322,7 +327,7 @@
     <child link="dip_2"/>
     <origin xyz="0.015 0.0143 -0.013" rpy="1.57079 -1.57079 0"/>
     <axis xyz="0 0 -1"/>
-    <limit lower="-0.506" upper="1.3" effort="0.95" velocity="8.48"/>
+    <limit lower="-0.506" upper="1.885" effort="0.95" velocity="8.48"/>
   </joint>
   <joint name="7" type="revolute">
     <parent link="dip_2"/>
@@ -350,7 +355,7 @@
     <child link="dip_3"/>
     <origin xyz="0.015 0.0143 -0.013" rpy="1.57079 -1.57079 0"/>
     <axis xyz="0 0 -1"/>
-    <limit lower="-0.506" upper="1.3" effort="0.95" velocity="8.48"/>
+    <limit lower="-0.506" upper="1.885" effort="0.95" velocity="8.48"/>
   </joint>
   <joint name="11" type="revolute">
     <parent link="dip_3"/>

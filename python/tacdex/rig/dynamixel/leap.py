@@ -28,6 +28,7 @@ from ..clock import MONOTONIC, Clock
 from ..configs import DynamixelHandConfig
 from ..devices import HandDevice
 from ..errors import CommunicationError, DeviceUnavailable, ServoHardwareError, ServoNotResponding
+from ..leap_joints import check_leap_joint_order
 from ..states import HandState
 from . import protocol as p
 from .protocol import XSeries as X
@@ -43,6 +44,7 @@ class DynamixelHand(HandDevice):
         """`read_only` (a dry run): the servos are probed and read, never written (no torque,
         mode, gains or goal), and `command()` is refused."""
         super().__init__(hand, clock)
+        check_leap_joint_order(hand)  # servo i must be the URDF joint the description maps to i
         self.config = config
         self.read_only = read_only
         n = len(self.joint_names)
