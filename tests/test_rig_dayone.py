@@ -263,3 +263,15 @@ def test_deploy_tare_refuses_a_pressed_pad_and_sends_nothing(tmp_path, monkeypat
     err = capsys.readouterr().err
     assert "tare refused: pad 'middle_tip' reads 4." in err.strip().splitlines()[-1] and "Traceback" not in err
     assert sent == [] and not (tmp_path / "r.mcap").exists()
+
+
+def test_collect_tare_is_in_every_episodes_metadata(tmp_path, monkeypatch):
+    from tacdex import cli
+
+    resting_bias(monkeypatch, (0, 0, 12))
+    assert cli.main(["collect", "--rig", "sim", "--task", TASK, "--episodes", "1", "--max-steps", "3", "--auto",
+                     "--tare", "3", "--out", str(tmp_path / "demos")]) == 0
+    ep = read_episode(tmp_path / "demos" / "episode_0000.mcap")
+    tare = json.loads(ep.metadata["episode"]["tactile_tare"])
+    assert tare["frames"] == 3 and np.mean(np.asarray(tare["offset"]["middle_tip"])[:, 2]) > 9
+    assert np.abs(ep.forces[:, taxels_of("middle_tip"), 2].mean()) < 3
