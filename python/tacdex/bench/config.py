@@ -33,6 +33,9 @@ LOAD_METHODS = ("ours-load",)
 #: The published success rates (real robot, Table I of the paper), shown beside ours.
 PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
 
+#: how every tactile method reads its encoder at the CPU scales (see the `small` scale)
+TABLE_I_TACTILE = ("tactile.freeze=true", "tactile.feature_norm=whiten", "tactile.window=8", "tactile.window_input=frame+mean")
+
 #: where the pretrainings' frames come from (BenchConfig.pretrain_data)
 PRETRAIN_DATA = ("play", "demos")
 
@@ -255,8 +258,14 @@ SCALES: dict[str, BenchConfig] = {
     # Table I and the three baseline rows with one training seed each: what fits 2 hours on 2
     # cores. Table II and the extra training seeds of ours and DP are a second run into the
     # same directory, which adds its cells to the tables (docs/bench.md gives the command)
+    # Every tactile method alike (session 24, results/sort-table1): its encoder pretrained on
+    # the task's own demonstrations (3000 steps), frozen, its output whitened, and read beside
+    # its mean over the last 8 frames. On sort ours went from 27/50 (small play pretraining,
+    # one frame) to 43/50 with this; the window is what reads the weight, the frame beside it
+    # keeps the grasp timed by the contact's onset
     "small": BenchConfig(methods=MAIN_METHODS, train_seeds=(0,), demo_noise_m=0.01, demos_by_task={"sort": 1000},
-                         task_overrides={"sort": ("clock_steps=-1",)}),
+                         task_overrides={"sort": ("clock_steps=-1",)}, pretrain_data="demos", pretrain_steps=3000,
+                         byol_steps=3000, tactile_overrides=TABLE_I_TACTILE),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
