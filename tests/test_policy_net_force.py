@@ -158,7 +158,7 @@ def test_the_bench_reads_the_load_only_in_rows_labelled_for_it():
     from tacdex.bench.report import LABELS
     from tacdex.policy import method_config
 
-    assert make_config("small").tactile_overrides == ()
+    assert not any("net_force" in o for o in make_config("small").tactile_overrides)  # Table I's recipe reads no sum
     assert make_config("tiny").tactile_overrides == ("tactile.net_force_frames=2",)  # the tiny bench runs the path
     assert make_config("demo").tactile_overrides == ()
     for m in ("ours", "tdex", "hato", "gnn"):

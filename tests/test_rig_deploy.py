@@ -123,7 +123,8 @@ def test_joint_limit_and_speed_clamps(rig, tmp_path):
     assert steps.max() <= 2.0 * 0.1 + 1e-9  # 2 rad/s at 10 Hz, from where the hand was
     # and it gets there, or, where a finger is blocked (curled into the palm), waits one tick ahead of it
     there = np.isclose(sent[-1], upper) | np.isclose(sent[-1] - ep.joints[-1], 2.0 * 0.1)
-    assert there.all() and np.isclose(sent[-1], upper).sum() >= 8
+    # (LEAP's PIP limit, 1.885 rad, curls a finger into the palm before it: those wait)
+    assert there.all() and np.isclose(sent[-1], upper).sum() >= 6
     assert r.clamps.joint_speed > 0 and r.clamps.joint_limit > 0 and not r.safety_stop
 
 

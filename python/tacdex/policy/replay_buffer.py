@@ -296,11 +296,15 @@ def load_mcap_dir(directory: str | os.PathLike, out: Optional[str | os.PathLike]
 
 def episode_control_hz(ep) -> float:
     """An episode log's control rate: its metadata's control_hz (tacdex sim demos, tacdex
-    collect), else the median spacing of its timeline; 0 when neither says."""
+    collect), else the median spacing of its timeline; 0 when neither says. Arrays (a Mapping,
+    as `log_arrays` also takes) have no log timeline: only their "metadata" can say."""
+    meta = ep.get("metadata") or {} if isinstance(ep, Mapping) else ep.metadata
     try:
-        return float(ep.metadata.get("episode", {}).get("control_hz", ""))
+        return float(meta.get("episode", {}).get("control_hz", ""))
     except ValueError:
         pass
+    if isinstance(ep, Mapping):
+        return 0.0
     steps = np.diff(np.asarray(ep.timestamps, dtype=np.int64))
     steps = steps[steps > 0]
     return 1e9 / float(np.median(steps)) if steps.size else 0.0
