@@ -406,6 +406,7 @@ def test_a_leap_style_urdf_with_leaps_joint_order_maps_side_and_flexion(bus, tmp
 
     hand = DynamixelHand(leap_config(bus), leap_style_hand(tmp_path, list(LEAP_JOINT_ORDER)))
     assert (hand.lower[:3], hand.upper[:3]) == (pytest.approx([-1.047, -0.314, -0.506]), pytest.approx([1.047, 2.23, 1.885]))
+    bus.settle()  # the gains go by sync write, which has no reply to wait for
     assert bus.servo(0).get(X.POSITION_P_GAIN) < bus.servo(1).get(X.POSITION_P_GAIN)  # LEAP's 0.75 on the side joint
     q = np.zeros(16)
     q[[0, 1, 2]] = 1.5
