@@ -261,8 +261,8 @@ SCALES: dict[str, BenchConfig] = {
     # Every tactile method alike (session 24, results/sort-table1): its encoder pretrained on
     # the task's own demonstrations (3000 steps), frozen, its output whitened, and read beside
     # its mean over the last 8 frames. On sort ours went from 27/50 (small play pretraining,
-    # one frame) to 43/50 with this; the window is what reads the weight, the frame beside it
-    # keeps the grasp timed by the contact's onset
+    # one frame, one seed) to 109/150 over 3 seeds (64-86 % a seed) with this, DP 72/150; the
+    # window reads the weight, the frame beside it keeps the grasp timed by the contact's onset
     "small": BenchConfig(methods=MAIN_METHODS, train_seeds=(0,), demo_noise_m=0.01, demos_by_task={"sort": 1000},
                          task_overrides={"sort": ("clock_steps=-1",)}, pretrain_data="demos", pretrain_steps=3000,
                          byol_steps=3000, tactile_overrides=TABLE_I_TACTILE),

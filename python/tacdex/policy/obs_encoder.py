@@ -115,7 +115,7 @@ class ObsEncoder(nn.Module):
         # output beside its mean over the window
         self.window = int(cfg.tactile.window) if tactile_encoder is not None else 1
         self.frame_and_mean = self.window > 1 and cfg.tactile.window_input == "frame+mean"
-        width = int(tactile_encoder.frozen_dim) * (2 if self.frame_and_mean else 1) if norm in ("data", "whiten") else 0
+        width = int(tactile_encoder.frozen_dim) * (2 if self.frame_and_mean else 1) if self.standardise_frozen else 0
         if self.standardise_frozen:  # filled from the training data (train.py), kept in the weights
             self.register_buffer("frozen_mean", torch.zeros(width))
             self.register_buffer("frozen_std", torch.ones(width))

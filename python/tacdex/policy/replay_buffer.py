@@ -298,7 +298,7 @@ def episode_control_hz(ep) -> float:
     """An episode log's control rate: its metadata's control_hz (tacdex sim demos, tacdex
     collect), else the median spacing of its timeline; 0 when neither says. Arrays (a Mapping,
     as `log_arrays` also takes) have no log timeline: only their "metadata" can say."""
-    meta = ep.get("metadata") or {} if isinstance(ep, Mapping) else ep.metadata
+    meta = (ep.get("metadata") or {}) if isinstance(ep, Mapping) else ep.metadata
     try:
         return float(meta.get("episode", {}).get("control_hz", ""))
     except ValueError:

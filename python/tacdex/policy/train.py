@@ -343,7 +343,7 @@ def train(
                 d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
         featurizer = None  # the batches carry the cached features instead of the forces
         if progress and is_main:
-            window = f", each the mean over {cfg.tactile.window} frames" if cfg.tactile.window > 1 else ""
+            window = (f", each {'beside' if both else 'as'} its mean over {cfg.tactile.window} frames" if cfg.tactile.window > 1 else "")
             print(f"[tactile] frozen encoder: features of {len(cache)} frames cached{window} ({cache.nbytes / 2**30:.2f} GiB, "
                   f"{time.perf_counter() - t0:.0f} s)")
     if is_main:
