@@ -86,7 +86,7 @@ def test_frozen_encoder_trains_its_head_on_cached_features(buf, gat_ckpt, tmp_pa
     """tactile.freeze: the GAT keeps its pretrained weights, the projection trains, and the
     cached features give what the live encoder gives (float16 rounding only)."""
     from tacdex.policy import build_model
-    from tacdex.policy.train import frozen_tactile_features
+    from tacdex.policy.frozen_cache import frozen_tactile_features
 
     cfg = method_config("ours", TINY + ["train.num_steps=3", "tactile.freeze=true", "train.ema=false"], pretrained=str(gat_ckpt[0]))
     torch.manual_seed(cfg.train.seed)  # as train() does before it builds the model
@@ -113,17 +113,18 @@ def test_data_feature_norm_standardises_the_frozen_features_alike_in_training_an
     """tactile.feature_norm=data: the frozen GAT's output is standardised by the training
     frames' statistics, stored in the weights, and a saved policy applies the same at act time."""
     from tacdex.policy import Policy
-    from tacdex.policy.train import column_mean_std, frozen_tactile_features
+    from tacdex.policy.frozen_cache import column_mean_std, frozen_tactile_features
 
     cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
                                         "tactile.feature_norm=data"], pretrained=str(gat_ckpt[0]))
     r = train(cfg, buf, tmp_path, progress=False)
     obs_enc = r["model"].obs_encoder
     arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
-    cache = frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays, torch.device("cpu"))
+    cache = frozen_tactile_features(obs_enc.tactile, TactileFeaturizer(obs_enc.tactile.input_keys), arrays, torch.device("cpu"),
+                                    dtype=np.float32)  # as training fits its statistics
     mean, std = column_mean_std(cache)
-    torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean))
-    torch.testing.assert_close(obs_enc.frozen_std, torch.from_numpy(std))
+    torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(obs_enc.frozen_std, torch.from_numpy(std), rtol=1e-4, atol=1e-5)
     assert float(obs_enc.frozen_std.min()) > 0 and not torch.all(obs_enc.frozen_mean == 0)
     policy = Policy.load(tmp_path / "policy")
     torch.testing.assert_close(policy.model.obs_encoder.frozen_mean, obs_enc.frozen_mean)
@@ -135,7 +136,7 @@ def test_whiten_feature_norm_decorrelates_the_frozen_features_and_is_kept_in_the
     """tactile.feature_norm=whiten: the standardised frozen features, times the stored basis,
     have unit variance and no correlation on the training frames, and a saved policy keeps it."""
     from tacdex.policy import Policy
-    from tacdex.policy.train import frozen_tactile_features
+    from tacdex.policy.frozen_cache import frozen_tactile_features
 
     k = 6
     cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
@@ -149,7 +150,12 @@ def test_whiten_feature_norm_decorrelates_the_frozen_features_and_is_kept_in_the
     w = ((cache - obs_enc.frozen_mean) / obs_enc.frozen_std) @ obs_enc.whiten_basis
     cov = torch.cov(w.T)
     torch.testing.assert_close(cov, torch.eye(k), atol=0.05, rtol=0.0)
-    assert obs_enc.tactile_block(cache).shape == (len(cache), obs_enc.tactile.out_dim)
+    torch.testing.assert_close(obs_enc.frozen_input(cache), w)
+    assert obs_enc.head_input_dim == k and obs_enc.tactile_block(w).shape == (len(cache), obs_enc.tactile.out_dim)
+    tac = {key: torch.from_numpy(v).float() for key, v in TactileFeaturizer(obs_enc.tactile.input_keys)(
+        arrays["joints"], arrays["raw_force"]).items() if key in obs_enc.tactile_keys}
+    with torch.no_grad():  # one frame's arrays give what the cached rows give
+        torch.testing.assert_close(obs_enc.tactile_block(tac), obs_enc.tactile_block(w), rtol=2e-2, atol=2e-2)
     policy = Policy.load(tmp_path / "policy")
     torch.testing.assert_close(policy.model.obs_encoder.whiten_basis, obs_enc.whiten_basis)
     with pytest.raises(ValueError, match="needs tactile.freeze=true"):
@@ -163,7 +169,7 @@ def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollo
     acting frame by frame computes the same."""
     from tacdex.policy import Policy
     from tacdex.policy.net_force_input import episode_windowed_mean
-    from tacdex.policy.train import column_mean_std, frozen_tactile_features
+    from tacdex.policy.frozen_cache import column_mean_std, frozen_tactile_features
 
     K = 3
     norm = "data" if window_input == "mean" else "whiten"
@@ -181,16 +187,17 @@ def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollo
     mean, std = column_mean_std(windowed.astype(np.float16))
     torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean), rtol=1e-3, atol=1e-3)
     assert not np.allclose(column_mean_std(frames)[1], std)  # the window changed what was standardised
+    head_input = lambda x: obs_enc.frozen_input(torch.from_numpy(np.asarray(x, dtype=np.float32))[None])[0].detach().numpy()
+    assert np.abs(head_input(windowed[K])).max() < 50  # standardised: no raw feature scale left
     policy = Policy.load(tmp_path / "policy", jit=False)
     ep = buf.get_episode(0)
     for t in range(K + 2):
         policy.act({k: ep[k][t] for k in policy.observation_keys})
         live = policy.history[-1]["tactile"].numpy()
-        np.testing.assert_allclose(live, windowed[t], rtol=2e-2, atol=2e-3 * float(np.abs(windowed[t]).max()))
+        np.testing.assert_allclose(live, head_input(windowed[t]), rtol=2e-2, atol=2e-2)
     policy.reset()  # a new episode starts its window again
     policy.act({k: ep[k][4] for k in policy.observation_keys})
-    np.testing.assert_allclose(policy.history[-1]["tactile"].numpy(), frames[4], rtol=2e-2,
-                               atol=2e-3 * float(np.abs(frames[4]).max()))
+    np.testing.assert_allclose(policy.history[-1]["tactile"].numpy(), head_input(frames[4]), rtol=2e-2, atol=2e-2)
     obs = {k: ep[k][0] for k in policy.observation_keys}
     policy.reset(seed=3)
     compiled = Policy.load(tmp_path / "policy", seed=3)  # the frame encoder as a graph, fed the averaged features

@@ -148,27 +148,39 @@ class ObsEncoder(nn.Module):
                 at += int(w)
         return out
 
+    @property
+    def head_input_dim(self) -> int:
+        """The width of what the tactile head reads: `frozen_input`'s output."""
+        if self.whiten_dim:
+            return self.whiten_dim
+        return int(self.tactile.frozen_dim) * (2 if self.frame_and_mean else 1)
+
+    def frozen_input(self, frozen: torch.Tensor) -> torch.Tensor:
+        """The frozen part's output (N, F) (or (N, 2F) beside its window's mean) as the head
+        reads it: standardised and whitened by the training frames' statistics
+        (`tactile.feature_norm`), unchanged otherwise."""
+        if self.standardise_frozen:
+            frozen = (frozen - self.frozen_mean) / self.frozen_std
+        return frozen @ self.whiten_basis if self.whiten_dim else frozen
+
     def tactile_block(self, tactile) -> torch.Tensor:
-        """The tactile encoder's features as the U-Net gets them: from {key: (N,...)} or from the
-        encoder's `frozen_features` (N,F) computed beforehand (training a frozen encoder)."""
-        cached = isinstance(tactile, torch.Tensor)
-        if not cached and self.window > 1:
-            raise ValueError(f"this policy reads its frozen tactile features over {self.window} frames (tactile.window): "
-                             "pass them as a tensor, as Policy and training do, not one frame's tactile arrays")
-        if cached or self.standardise_frozen:
-            frozen = tactile if cached else self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys})
-            if self.standardise_frozen:
-                frozen = (frozen - self.frozen_mean) / self.frozen_std
-            z = self.whiten_head(frozen @ self.whiten_basis) if self.whiten_dim else self.tactile.head(frozen)
-        else:
-            z = self.tactile({k: tactile[k] for k in self.tactile_keys})
-        return self.tactile_norm(z)
+        """The tactile encoder's features as the U-Net gets them: from {key: (N,...)}, or from
+        `frozen_input`'s output (N, head_input_dim) computed beforehand (training a frozen
+        encoder from its cache, a policy averaging over frames)."""
+        if not isinstance(tactile, torch.Tensor):
+            if self.window > 1:
+                raise ValueError(f"this policy reads its frozen tactile features over {self.window} frames (tactile.window): "
+                                 "pass them as a tensor, as Policy and training do, not one frame's tactile arrays")
+            if not self.standardise_frozen:  # the whole encoder, which may be training
+                return self.tactile_norm(self.tactile({k: tactile[k] for k in self.tactile_keys}))
+            tactile = self.frozen_input(self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys}))
+        return self.tactile_norm(self.whiten_head(tactile) if self.whiten_dim else self.tactile.head(tactile))
 
     def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
                 privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None,
                 clock_n: Optional[torch.Tensor] = None) -> torch.Tensor:
         """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)} (or the tactile
-        encoder's `frozen_features` (N,F), computed beforehand), proprio_n (N,proprio_dim),
+        head's input `frozen_input` (N, head_input_dim), computed beforehand), proprio_n (N,proprio_dim),
         privileged_n (N,P), net_force_n (N,6) and clock_n (N,1) already normalised. Returns (N, feature_dim)."""
         parts = []
         if self.vision is not None:

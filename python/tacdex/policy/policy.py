@@ -217,12 +217,14 @@ class Policy:
     def _windowed_frozen(self, tactile: Mapping[str, torch.Tensor]) -> torch.Tensor:
         """This frame's frozen tactile features (F,), averaged with those of the frames before
         it in the episode (`tactile.window` in all, fewer at its start); with
-        `window_input='frame+mean'` the frame's own beside them (2F,)."""
+        `window_input='frame+mean'` the frame's own beside them (2F,); as the tactile head
+        reads them (`ObsEncoder.frozen_input`: standardised, whitened)."""
+        obs_encoder = self.model.obs_encoder
         with torch.inference_mode(), self._threads():
-            z = self.model.obs_encoder.tactile.frozen_features({k: v[None].to(self.device) for k, v in tactile.items()})[0].float()
+            z = obs_encoder.tactile.frozen_features({k: v[None].to(self.device) for k, v in tactile.items()})[0].float()
             self._frozen_tactile.append(z)
             mean = torch.stack(tuple(self._frozen_tactile)).mean(0)
-            return torch.cat([z, mean]) if self.model.obs_encoder.frame_and_mean else mean
+            return obs_encoder.frozen_input((torch.cat([z, mean]) if obs_encoder.frame_and_mean else mean)[None])[0]
 
     def _encode(self, frames: list) -> None:
         """Observation features of the frames that lack them, in one batch, kept with each frame

@@ -34,6 +34,7 @@ from ..runstate import atomic_save, atomic_write_text
 from ..tactile import as_hand
 from . import clock_input, net_force_input
 from .config import PolicyConfig
+from .frozen_cache import frozen_head_inputs
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
 from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
@@ -41,7 +42,7 @@ from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_dat
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"  # the policy directory's model.safetensors (and policy.pt of earlier runs)
 POLICY_DIR = "policy"  # OUT/policy: the policy directory a run writes
-# the frozen tactile encoder's features, one row per frame (frozen_tactile_features)
+# what a frozen tactile encoder's head reads, one row per frame (frozen_cache.frozen_head_inputs)
 TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
@@ -82,62 +83,6 @@ def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], 
         obs["tactile"] = {k: put(torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]))
                           for k, v in feats.items() if k in featurizer.keys}
     return {"obs": obs, "action": put(raw["action"])}
-
-
-@torch.no_grad()
-def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray], device: torch.device,
-                            chunk: int = 256, copies: int = 1) -> np.ndarray:
-    """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force), (N, F) float16.
-
-    With the pretrained part frozen, a training step would compute the same features again at
-    every draw of a frame; for the GAT that is about a fifth of ours' CPU step (736 -> 605 ms,
-    results/sort-budget). float16 halves the
-    cache (86k frames x 15360 values: 2.6 GB); it rounds the features by about 1e-3 of their
-    size, against the float32 the rollouts compute live. `copies` > 1 leaves room for that many
-    (N, F) blocks side by side, the features in the first (filled by the caller)."""
-    was_training = encoder.training
-    encoder.eval()
-    n = len(arrays["joints"])
-    out = None
-    for s in range(0, n, chunk):
-        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk])
-        tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
-        z = encoder.frozen_features(tac).cpu().numpy()
-        if out is None:
-            out = np.empty((n, z.shape[1] * copies), dtype=np.float16)
-        out[s : s + len(z), : z.shape[1]] = z
-    encoder.train(was_training)
-    return out
-
-
-def column_mean_std(x: np.ndarray, chunk: int = 8192, floor: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Per-column mean and std of a (N, F) float16 cache, accumulated in float64 by chunks;
-    the std floored at `floor` times its median, so that a feature that never moves (a taxel
-    that is never touched) is not blown up."""
-    s = np.zeros(x.shape[1]); s2 = np.zeros(x.shape[1])
-    for a in range(0, len(x), chunk):
-        b = x[a:a + chunk].astype(np.float64)
-        s += b.sum(0)
-        s2 += (b * b).sum(0)
-    mean = s / len(x)
-    std = np.sqrt(np.maximum(s2 / len(x) - mean * mean, 0.0))
-    std = np.maximum(std, floor * max(float(np.median(std)), 1e-12))
-    return mean.astype(np.float32), std.astype(np.float32)
-
-
-def whitening_basis(x: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int, max_rows: int = 16384, seed: int = 0) -> torch.Tensor:
-    """(F, k): the top-k principal directions of a (N, F) cache standardised by (mean, std), each
-    divided by its standard deviation, from at most `max_rows` frames drawn at random: what
-    `tactile.feature_norm='whiten'` multiplies the standardised frozen features by."""
-    if k > min(len(x), x.shape[1]):
-        raise ValueError(f"tactile.whiten_dim={k} needs at least {k} training frames and features, got {len(x)} frames of "
-                         f"{x.shape[1]} features")
-    rows = np.sort(np.random.default_rng(seed).choice(len(x), min(len(x), max_rows), replace=False))
-    z = torch.from_numpy((x[rows].astype(np.float32) - mean) / std)
-    z = z - z.mean(0)
-    _, s, v = torch.svd_lowrank(z, q=min(k + 10, *z.shape), niter=4)
-    sd = s[:k] / max(len(z) - 1, 1) ** 0.5
-    return (v[:, :k] / sd.clamp_min(1e-4 * float(sd[0]))).float()
 
 
 def fit_encoder_normalizer(model, dataset: PolicyDataset, featurizer, max_frames: int = 4096, seed: int = 0) -> None:
@@ -327,25 +272,18 @@ def train(
             runstate.announce_resume(ckpt, tc.num_steps)
     if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
         t0 = time.perf_counter()
-        both = model.obs_encoder.frame_and_mean
-        cache = frozen_tactile_features(model.obs_encoder.tactile, featurizer, ds.arrays, device, copies=2 if both else 1)
-        if cfg.tactile.window > 1:  # in place: the cache can be gigabytes
-            f = model.obs_encoder.tactile.frozen_dim
-            net_force_input.episode_windowed_mean(cache[:, :f], ds.episode_ends, cfg.tactile.window, out=cache[:, f:] if both else cache)
-        if model.obs_encoder.standardise_frozen:
-            mean, std = column_mean_std(cache)
-            model.obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
-            model.obs_encoder.frozen_std.copy_(torch.from_numpy(std))
-            if model.obs_encoder.whiten_dim:
-                model.obs_encoder.whiten_basis.copy_(whitening_basis(cache, mean, std, model.obs_encoder.whiten_dim, seed=cfg.train.seed))
+        obs_encoder = model.obs_encoder
+        cache = frozen_head_inputs(obs_encoder, featurizer, ds.arrays, ds.episode_ends, device, fit=ckpt is None, seed=tc.seed)
         for d_ in (ds, val_ds):
             if d_ is not None:
                 d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
         featurizer = None  # the batches carry the cached features instead of the forces
         if progress and is_main:
-            window = (f", each {'beside' if both else 'as'} its mean over {cfg.tactile.window} frames" if cfg.tactile.window > 1 else "")
-            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached{window} ({cache.nbytes / 2**30:.2f} GiB, "
-                  f"{time.perf_counter() - t0:.0f} s)")
+            window = (f", each {'beside' if obs_encoder.frame_and_mean else 'as'} its mean over {cfg.tactile.window} frames"
+                      if cfg.tactile.window > 1 else "")
+            whitened = f", whitened to {obs_encoder.whiten_dim}" if obs_encoder.whiten_dim else ""
+            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached{window}{whitened} "
+                  f"({cache.nbytes / 2**30:.2f} GiB, {time.perf_counter() - t0:.0f} s)")
     if is_main:
         atomic_write_text(cfg.to_json(), out / "config.json")
 

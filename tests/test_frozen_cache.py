@@ -1,0 +1,73 @@
+"""The frozen encoder's training cache: computed in episode-aligned chunks, it equals the
+features averaged, standardised and whitened over the whole data at once, and a resumed run
+(its statistics restored) computes the same rows without refitting."""
+import numpy as np
+import pytest
+import torch
+
+from tacdex import models
+from tacdex.policy import build_model, method_config
+from tacdex.policy.frozen_cache import (column_mean_std, episode_chunks, frozen_head_inputs, frozen_tactile_features,
+                                        whitening_basis)
+from tacdex.policy.net_force_input import episode_windowed_mean
+from tacdex.policy.obs_encoder import TactileFeaturizer
+from tacdex.policy.synthetic import synthetic_buffer
+
+from test_policy_train import TINY
+
+torch.set_num_threads(1)
+CPU = torch.device("cpu")
+
+
+def test_episode_chunks_keep_episodes_whole():
+    assert episode_chunks([10, 20, 30], 15) == [(0, 10), (10, 20), (20, 30)]
+    assert episode_chunks([10, 20, 30], 20) == [(0, 20), (20, 30)]
+    assert episode_chunks([100], 15) == [(0, 100)]  # one long episode is one chunk
+    assert episode_chunks([5, 40, 45], 10) == [(0, 5), (5, 40), (40, 45)]
+    assert episode_chunks([], 10) == []
+
+
+@pytest.fixture(scope="module")
+def setting(tmp_path_factory):
+    torch.manual_seed(7)
+    p = tmp_path_factory.mktemp("pre") / "enc.pt"
+    torch.save(models.build_tactile_encoder("ours").gat.state_dict(), p)
+    buf = synthetic_buffer(5, 12, image_size=(32, 32), seed=3)
+    return str(p), buf
+
+
+@pytest.mark.parametrize("norm,window_input", [("whiten", "frame+mean"), ("whiten", "mean"), ("data", "mean")])
+def test_the_cache_in_chunks_equals_the_whole_data_at_once(norm, window_input, setting):
+    pre, buf = setting
+    K, k = 3, 6
+    cfg = method_config("ours", TINY + ["tactile.freeze=true", f"tactile.feature_norm={norm}", f"tactile.whiten_dim={k}",
+                                        f"tactile.window={K}", f"tactile.window_input={window_input}"], pretrained=pre)
+    oe = build_model(cfg).obs_encoder
+    fz = TactileFeaturizer(oe.tactile_keys)
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    ends = buf.episode_ends
+    cache = frozen_head_inputs(oe, fz, arrays, ends, CPU, fit=True, seed=0, max_frames=25)  # two episodes a chunk
+
+    z = frozen_tactile_features(oe.tactile, fz, arrays, CPU, dtype=np.float32)
+    mean_k = episode_windowed_mean(z, ends, K)
+    rows = np.concatenate([z, mean_k], 1) if window_input == "frame+mean" else mean_k
+    mean, std = column_mean_std(rows)
+    torch.testing.assert_close(oe.frozen_mean, torch.from_numpy(mean), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(oe.frozen_std, torch.from_numpy(std), rtol=1e-4, atol=1e-5)
+    standardised = torch.from_numpy((rows - mean) / std)
+    if norm == "whiten":
+        assert cache.dtype == np.float32 and cache.shape == (len(rows), k)
+        torch.testing.assert_close(torch.from_numpy(cache), standardised @ oe.whiten_basis, rtol=1e-3, atol=1e-3)
+        torch.testing.assert_close(torch.cov(torch.from_numpy(cache).T), torch.eye(k), atol=0.05, rtol=0.0)
+        at_once = whitening_basis(rows, mean, std, k)  # the same subspace: every principal angle ~0
+        cosines = torch.linalg.svdvals(torch.linalg.qr(oe.whiten_basis)[0].T @ torch.linalg.qr(at_once)[0])
+        torch.testing.assert_close(cosines, torch.ones(k), rtol=0.0, atol=1e-3)
+    else:
+        assert cache.dtype == np.float16 and cache.shape == rows.shape
+        torch.testing.assert_close(torch.from_numpy(cache).float(), standardised, rtol=2e-3, atol=2e-3)
+    # a resumed run keeps the restored statistics: the same rows, whatever the chunking
+    again = frozen_head_inputs(oe, fz, arrays, ends, CPU, fit=False, max_frames=1000)
+    np.testing.assert_allclose(again.astype(np.float32), cache.astype(np.float32), rtol=1e-3, atol=1e-3)
+    fresh = build_model(cfg).obs_encoder  # statistics never fitted: the rows differ
+    assert not np.allclose(frozen_head_inputs(fresh, fz, arrays, ends, CPU, fit=False).astype(np.float32),
+                           cache.astype(np.float32), atol=1e-2)
