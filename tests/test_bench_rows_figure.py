@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from tacdex.bench.rows_figure import main, read_row
+from tacdex.bench.rows_figure import Row, main, read_row
 
 
 def _summary(tmp_path, name, k, n=50):
@@ -26,5 +26,12 @@ def test_a_row_without_a_label_or_an_unknown_reference_is_refused(tmp_path):
     a = _summary(tmp_path, "a", 3)
     with pytest.raises(ValueError, match="LABEL=PATH"):
         read_row(str(a))
+    with pytest.raises(ValueError, match="LABEL=PATH"):
+        read_row(f"ours={a},")
     with pytest.raises(ValueError, match="--against 'x'"):
         main([f"ours={a}", "--out", str(tmp_path / "r.png"), "--against", "x"])
+
+
+def test_a_row_over_several_runs_pools_their_episodes(tmp_path):
+    runs = [_summary(tmp_path, f"s{i}", k) for i, k in enumerate((41, 39, 35))]
+    assert read_row("ours=" + ",".join(map(str, runs))) == Row("ours", 115, 150)

@@ -4,7 +4,8 @@ p against a reference row, from `benches/closed_loop.py` summaries (closed_loop*
     python -m tacdex.bench.rows_figure --out results/ridge/session21.png --against ours \\
         "ours=out/s21/C1600/closed_loop.json" "DP=out/s21/DP1600/closed_loop.json" ...
 
-A row is LABEL=PATH; the label is what the row reads (the picture's only legend)."""
+A row is LABEL=PATH, or LABEL=PATH,PATH,... to pool runs (training seeds) in one row; the
+label is what the row reads (the picture's only legend)."""
 from __future__ import annotations
 
 import argparse
@@ -23,11 +24,13 @@ class Row:
 
 
 def read_row(spec: str) -> Row:
-    label, sep, path = spec.partition("=")
-    if not sep or not label or not path:
-        raise ValueError(f"a row is LABEL=PATH to a closed_loop*.json, got {spec!r}")
-    d = json.loads(Path(path).read_text())
-    return Row(label, int(d["successes"]), int(d["n"]))
+    """LABEL=PATH, or LABEL=PATH,PATH,... for one row over several runs (training seeds):
+    their episodes pooled."""
+    label, sep, paths = spec.partition("=")
+    if not sep or not label or not paths or "" in paths.split(","):
+        raise ValueError(f"a row is LABEL=PATH[,PATH...] to closed_loop*.json summaries, got {spec!r}")
+    runs = [json.loads(Path(p).read_text()) for p in paths.split(",")]
+    return Row(label, sum(int(d["successes"]) for d in runs), sum(int(d["n"]) for d in runs))
 
 
 def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None = None) -> list[str]:
@@ -65,7 +68,7 @@ def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("rows", nargs="+", help="LABEL=PATH to a closed_loop*.json")
+    p.add_argument("rows", nargs="+", help="LABEL=PATH[,PATH...] to closed_loop*.json summaries (several: pooled)")
     p.add_argument("--out", required=True)
     p.add_argument("--title", default="")
     p.add_argument("--against", help="the label of the row the p-values compare with")
