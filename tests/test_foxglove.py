@@ -5,7 +5,11 @@
   base64 as the only `contentEncoding`), so each shows in Raw Messages and Plot as is;
 - every message validates against the schema its channel declares, for the raw channels and
   for the taxel scene (`tacdex-log record --foxglove-scene`, `Recorder(foxglove_scene=hand)`);
-- the scene draws each taxel where the hand's FK puts it, with the recorder's net force;
+- the `foxglove.*` schemas are Foxglove's published ones (every field of SceneEntity, its
+  eight primitive lists among them, and of FrameTransforms), and every scene and transforms
+  message validates against the published schema with each of its fields present;
+- the scene draws each taxel where the hand's FK puts it, with the recorder's net force, and
+  the transforms place every URDF link where the hand's FK does;
 - the committed layout's panels name topics the logs have and fields that hold numbers.
 """
 from __future__ import annotations
@@ -26,7 +30,7 @@ from test_driver_pty import HAND, finish, start_emulator, start_record, tacdex_l
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "docs" / "foxglove" / "tacdex_layout.json"
-SCENE, NET_FORCE = "/foxglove/taxels", "/foxglove/net_force"
+SCENE, NET_FORCE, TRANSFORMS = "/foxglove/taxels", "/foxglove/net_force", "/foxglove/transforms"
 T0, STEP, FRAMES = 1_700_000_000_000_000_000, 10_000_000, 30  # 100 Hz frames
 hand = tacdex.load_hand()
 
@@ -108,6 +112,101 @@ def foxglove_parsable(schema: dict, path: str) -> None:
             assert field.get("contentEncoding") in (None, "base64"), here
 
 
+# -- Foxglove's published JSON Schemas (github.com/foxglove/schemas, schemas/jsonschema), as
+# facts written down here independently of the Rust schemas they check: each type's fields,
+# by type name. A name of this table is a nested object of that type, [name] a list of
+# them; ENUMS are Foxglove's integer enums (a oneOf of titled consts). The published files declare
+# no `required`, but the type has every field (Foxglove's protobuf and ROS encodings of it
+# have no optional ones), so `published` requires them all: a message that leaves a list
+# out is not a whole Foxglove message.
+POSE, COLOR, VECTOR3, POINT3 = "foxglove.Pose", "foxglove.Color", "foxglove.Vector3", "foxglove.Point3"
+FOXGLOVE = {
+    "time": {"sec": "uint", "nsec": "nsec"},
+    "duration": {"sec": "integer", "nsec": "nsec"},
+    VECTOR3: dict.fromkeys("xyz", "number"),
+    POINT3: dict.fromkeys("xyz", "number"),
+    "foxglove.Quaternion": dict.fromkeys("xyzw", "number"),
+    COLOR: dict.fromkeys("rgba", "number"),
+    POSE: {"position": VECTOR3, "orientation": "foxglove.Quaternion"},
+    "foxglove.KeyValuePair": {"key": "string", "value": "string"},
+    "foxglove.ArrowPrimitive": {"pose": POSE, "shaft_length": "number", "shaft_diameter": "number",
+                                "head_length": "number", "head_diameter": "number", "color": COLOR},
+    "foxglove.CubePrimitive": {"pose": POSE, "size": VECTOR3, "color": COLOR},
+    "foxglove.SpherePrimitive": {"pose": POSE, "size": VECTOR3, "color": COLOR},
+    "foxglove.CylinderPrimitive": {"pose": POSE, "size": VECTOR3, "bottom_scale": "number", "top_scale": "number",
+                                   "color": COLOR},
+    "foxglove.LinePrimitive": {"type": "foxglove.LineType", "pose": POSE, "thickness": "number",
+                               "scale_invariant": "boolean", "points": [POINT3], "color": COLOR, "colors": [COLOR],
+                               "indices": ["uint"]},
+    "foxglove.TriangleListPrimitive": {"pose": POSE, "points": [POINT3], "color": COLOR, "colors": [COLOR],
+                                       "indices": ["uint"]},
+    "foxglove.TextPrimitive": {"pose": POSE, "billboard": "boolean", "font_size": "number", "scale_invariant": "boolean",
+                               "color": COLOR, "text": "string"},
+    "foxglove.ModelPrimitive": {"pose": POSE, "scale": VECTOR3, "color": COLOR, "override_color": "boolean",
+                                "url": "string", "media_type": "string", "data": "base64"},
+    "foxglove.SceneEntityDeletion": {"timestamp": "time", "type": "foxglove.SceneEntityDeletionType", "id": "string"},
+    "foxglove.SceneEntity": {
+        "timestamp": "time", "frame_id": "string", "id": "string", "lifetime": "duration", "frame_locked": "boolean",
+        "metadata": ["foxglove.KeyValuePair"], "arrows": ["foxglove.ArrowPrimitive"], "cubes": ["foxglove.CubePrimitive"],
+        "spheres": ["foxglove.SpherePrimitive"], "cylinders": ["foxglove.CylinderPrimitive"],
+        "lines": ["foxglove.LinePrimitive"], "triangles": ["foxglove.TriangleListPrimitive"],
+        "texts": ["foxglove.TextPrimitive"], "models": ["foxglove.ModelPrimitive"]},
+    "foxglove.SceneUpdate": {"deletions": ["foxglove.SceneEntityDeletion"], "entities": ["foxglove.SceneEntity"]},
+    "foxglove.FrameTransform": {"timestamp": "time", "parent_frame_id": "string", "child_frame_id": "string",
+                                "translation": VECTOR3, "rotation": "foxglove.Quaternion"},
+    "foxglove.FrameTransforms": {"transforms": ["foxglove.FrameTransform"]},
+}
+ENUMS = {"foxglove.LineType": ("LINE_STRIP", "LINE_LOOP", "LINE_LIST"),  # const = position
+         "foxglove.SceneEntityDeletionType": ("MATCHING_ID", "ALL")}
+LEAVES = {"number": {"type": "number"}, "string": {"type": "string"}, "boolean": {"type": "boolean"},
+          "integer": {"type": "integer"}, "uint": {"type": "integer", "minimum": 0},
+          "nsec": {"type": "integer", "minimum": 0, "maximum": 999_999_999},
+          "base64": {"type": "string", "contentEncoding": "base64"}}
+
+
+def published(kind) -> dict:
+    """The published JSON Schema of a type of FOXGLOVE (a list of it for [kind]), descriptions left out."""
+    if isinstance(kind, list):
+        return {"type": "array", "items": published(kind[0])}
+    if kind in LEAVES:
+        return dict(LEAVES[kind])
+    if kind in ENUMS:
+        return {"title": kind, "oneOf": [{"title": name, "const": c} for c, name in enumerate(ENUMS[kind])]}
+    fields = FOXGLOVE[kind]
+    return {"title": kind, "type": "object", "properties": {k: published(v) for k, v in fields.items()},
+            "required": list(fields)}
+
+
+def shape(schema: dict) -> dict:
+    """A schema less what does not decide which messages it takes or how Foxglove reads
+    them (descriptions, `$schema`, `$comment`, the order of `required`)."""
+    out = {k: v for k, v in schema.items() if k in ("title", "type", "minimum", "maximum", "contentEncoding", "const")}
+    if "properties" in schema:
+        out["properties"] = {k: shape(v) for k, v in schema["properties"].items()}
+    if "items" in schema:
+        out["items"] = shape(schema["items"])
+    if "required" in schema:
+        out["required"] = sorted(schema["required"])
+    if "oneOf" in schema:
+        out["oneOf"] = [shape(o) for o in schema["oneOf"]]
+    return out
+
+
+def test_the_published_schemas_reject_what_the_old_scene_wrote():
+    """The tables above are strict where it matters: an entity of only arrows and spheres
+    (what the recorder used to write) is not a whole foxglove.SceneEntity."""
+    entity = {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": "palm", "id": "tip", "lifetime": {"sec": 0, "nsec": 0},
+              "frame_locked": False, "metadata": [], "arrows": [], "spheres": []}
+    assert not is_valid({"deletions": [], "entities": [entity]}, published("foxglove.SceneUpdate"))
+    whole = {**entity, **{k: [] for k in ("cubes", "cylinders", "lines", "triangles", "texts", "models")}}
+    validate({"deletions": [], "entities": [whole]}, published("foxglove.SceneUpdate"))
+    bad_line = {"type": 3, "pose": {"position": {"x": 0, "y": 0, "z": 0}, "orientation": {"x": 0, "y": 0, "z": 0, "w": 1}},
+                "thickness": 1, "scale_invariant": False, "points": [], "color": {"r": 0, "g": 0, "b": 0, "a": 1},
+                "colors": [], "indices": []}
+    assert not is_valid(bad_line, published("foxglove.LinePrimitive")), "LineType is 0, 1 or 2"
+    assert is_valid({**bad_line, "type": 2}, published("foxglove.LinePrimitive"))
+
+
 def read_log(path: Path) -> tuple[dict, list]:
     """topic -> (schema name, schema), and every (topic, log_time, message) in file order."""
     channels, messages = {}, []
@@ -167,12 +266,13 @@ def written(tmp_path_factory) -> Path:
 @pytest.mark.parametrize("log", ["recorded", "written"])
 def test_every_message_validates_and_foxglove_parses_every_schema(log, request):
     channels, messages = read_log(request.getfixturevalue(log))
-    expected = {f"/tactile/{s}" for s in hand.sensor_names} | {SCENE, NET_FORCE}
+    expected = {f"/tactile/{s}" for s in hand.sensor_names} | {SCENE, NET_FORCE, TRANSFORMS}
     if log == "written":
         expected |= {"/joint_states", "/action", "/camera/diagonal"}
     assert expected <= set(channels), sorted(channels)
     names = {t: name for t, (name, _) in channels.items()}
     assert names[SCENE] == "foxglove.SceneUpdate" and names[NET_FORCE] == "tacdex.NetForce"
+    assert names[TRANSFORMS] == "foxglove.FrameTransforms"
     assert {names[f"/tactile/{s}"] for s in hand.sensor_names} == {"tacdex.TactileBlock"}
     if log == "written":
         assert names["/camera/diagonal"] == "foxglove.CompressedImage"
@@ -182,6 +282,26 @@ def test_every_message_validates_and_foxglove_parses_every_schema(log, request):
     for topic, _t, message in messages:
         validate(message, channels[topic][1], topic)
     assert sum(topic == SCENE for topic, _, _ in messages) > 1
+    assert sum(topic == TRANSFORMS for topic, _, _ in messages) == sum(topic == SCENE for topic, _, _ in messages)
+
+
+@pytest.mark.parametrize("log", ["recorded", "written"])
+def test_foxglove_messages_are_foxgloves_published_types(log, request):
+    """Each foxglove.* channel declares Foxglove's published schema, and each of its messages
+    validates against that schema, whole: SceneEntity's eight primitive lists in every entity."""
+    channels, messages = read_log(request.getfixturevalue(log))
+    foxglove = {t: name for t, (name, _) in channels.items() if name.startswith("foxglove.")}
+    assert {SCENE, TRANSFORMS} <= set(foxglove), sorted(channels)
+    for topic, name in foxglove.items():
+        if name not in FOXGLOVE:
+            continue  # foxglove.CompressedImage: its own check above
+        assert shape(channels[topic][1]) == shape(published(name)), f"{topic}: not Foxglove's {name}"
+    checked = set()
+    for topic, _t, message in messages:
+        if foxglove.get(topic) in FOXGLOVE:
+            validate(message, published(foxglove[topic]), topic)
+            checked.add(topic)
+    assert checked >= {SCENE, TRANSFORMS}
 
 
 def scene_check(messages, joints_at, counts_at) -> int:
@@ -219,12 +339,63 @@ def scene_check(messages, joints_at, counts_at) -> int:
     return checked
 
 
+def quaternion_matrix(q: dict) -> np.ndarray:
+    x, y, z, w = (q[a] for a in "xyzw")
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def transforms_check(messages, joints_at) -> int:
+    """Each transforms message against the robot's FK: one transform per URDF joint (parent
+    link -> child link, as the URDF has them), stamped as its scene, and composed from the
+    root they put every link where `Robot.link_poses` does in the base frame; returns the
+    messages checked."""
+    robot = hand.robot
+    links, parents = list(robot.link_names), robot.link_parents
+    scenes = {t for topic, t, _ in messages if topic == SCENE}
+    checked = 0
+    for topic, t, m in messages:
+        if topic != TRANSFORMS:
+            continue
+        assert t in scenes, "a transforms message goes with a scene"
+        local = {}
+        for tf in m["transforms"]:
+            assert tf["timestamp"] == {"sec": t // 10**9, "nsec": t % 10**9}
+            child = tf["child_frame_id"]
+            assert child not in local, f"{child} placed twice"
+            assert tf["parent_frame_id"] == parents[links.index(child)], child
+            pose = np.eye(4)
+            pose[:3, :3] = quaternion_matrix(tf["rotation"])
+            pose[:3, 3] = [tf["translation"][a] for a in "xyz"]
+            local[child] = (tf["parent_frame_id"], pose)
+        assert set(local) == set(links) - {robot.root_link}
+        in_root = {robot.root_link: np.eye(4)}
+
+        def place(link):
+            if link not in in_root:
+                parent, pose = local[link]
+                in_root[link] = place(parent) @ pose
+            return in_root[link]
+
+        base = np.linalg.inv(place(hand.base_link))
+        got = np.stack([base @ place(link) for link in links])
+        index = {name: i for i, name in enumerate(robot.joint_names)}
+        q = np.zeros(robot.num_dof)
+        for j, name in enumerate(hand.joint_names):
+            q[index[name]] = joints_at(t)[j]
+        np.testing.assert_allclose(got, robot.link_poses(q, base=hand.base_link), atol=1e-7)
+        checked += 1
+    return checked
+
+
 def test_the_written_scene_draws_each_frame_as_the_hands_fk_does(written):
     _, messages = read_log(written)
     frame = lambda t: (t - T0) // STEP  # noqa: E731
     n = scene_check(messages, lambda t: frame_joints(frame(t)), lambda t: frame_counts(frame(t)))
     # 100 Hz frames drawn at <= 30 Hz: every 4th frame
     assert n == len(range(0, FRAMES, 4))
+    assert transforms_check(messages, lambda t: frame_joints(frame(t))) == n
 
 
 def test_the_recorded_scene_is_drawn_at_zero_joints(recorded):
@@ -237,7 +408,9 @@ def test_the_recorded_scene_is_drawn_at_zero_joints(recorded):
         elif topic == SCENE:
             zero = np.zeros((hand.num_taxels, 3), dtype=np.int16)
             at[t] = np.concatenate([latest.get(s, zero[:k]) for s, k in zip(hand.sensor_names, hand.taxels_per_sensor)])
-    assert scene_check(messages, lambda t: np.zeros(hand.num_joints), lambda t: at[t]) > 1
+    n = scene_check(messages, lambda t: np.zeros(hand.num_joints), lambda t: at[t])
+    assert n > 1
+    assert transforms_check(messages, lambda t: np.zeros(hand.num_joints)) == n
 
 
 TOKEN = re.compile(r'\.(\w+)|\[(\d+|:)\]|\{(\w+)==("[^"]*"|-?[\d.]+)\}')
@@ -282,7 +455,10 @@ def test_the_layout_shows_the_scene_and_plots_numbers(written):
         by_topic.setdefault(topic, []).append(m)
     three_d = config["3D!taxels"]
     assert three_d["followTf"] == hand.base_link
-    assert {channels[t][0] for t, s in three_d["topics"].items() if s["visible"]} == {"foxglove.SceneUpdate"}
+    assert {channels[t][0] for t, s in three_d["topics"].items() if s["visible"]} == \
+        {"foxglove.SceneUpdate", "foxglove.FrameTransforms"}
+    # the frames are drawn (the axes of each link and the line to its parent)
+    assert three_d["scene"]["transforms"]["visible"] is True
     assert channels[config["Image!camera"]["imageMode"]["imageTopic"]][0] == "foxglove.CompressedImage"
     assert config["RawMessages!net_force"]["topicPath"] in channels
     plots = [p for k, c in config.items() if k.startswith("Plot!") for p in c["paths"]]

@@ -52,8 +52,9 @@ enum Cmd {
         /// GEN3: requests per second per port.
         #[arg(long, default_value_t = 100.0)]
         poll_hz: f64,
-        /// Also write the taxels as a Foxglove 3D scene (/foxglove/taxels) and the net force
-        /// (/foxglove/net_force); needs the hand's URDF (docs/foxglove.md).
+        /// Also write the taxels as a Foxglove 3D scene (/foxglove/taxels), the hand's link
+        /// frames (/foxglove/transforms) and the net force (/foxglove/net_force); needs the
+        /// hand's URDF (docs/foxglove.md).
         #[arg(long)]
         foxglove_scene: bool,
         /// Scenes per second, at most (with --foxglove-scene).

@@ -32,6 +32,7 @@ pub enum Kind {
     Image,
     Event,
     SceneUpdate,
+    FrameTransforms,
     NetForce,
 }
 
@@ -44,6 +45,7 @@ impl Kind {
             Kind::Image => ("foxglove.CompressedImage", SCHEMA_IMAGE),
             Kind::Event => ("tacdex.DriverEvent", SCHEMA_EVENT),
             Kind::SceneUpdate => ("foxglove.SceneUpdate", foxglove::schema::scene_update()),
+            Kind::FrameTransforms => ("foxglove.FrameTransforms", foxglove::schema::frame_transforms()),
             Kind::NetForce => ("tacdex.NetForce", foxglove::schema::net_force()),
         }
     }
@@ -91,8 +93,9 @@ pub struct RecorderOptions {
     pub split_bytes: Option<u64>,
     pub split_seconds: Option<f64>,
     pub zstd_level: u32,
-    /// Also draw the hand for Foxglove (docs/foxglove.md): `/foxglove/taxels` and
-    /// `/foxglove/net_force`, from the tactile blocks and `/joint_states` written.
+    /// Also draw the hand for Foxglove (docs/foxglove.md): `/foxglove/taxels`,
+    /// `/foxglove/transforms` and `/foxglove/net_force`, from the tactile blocks and
+    /// `/joint_states` written.
     pub foxglove_scene: Option<SceneOptions>,
 }
 
@@ -348,6 +351,12 @@ impl FileWriter {
     }
 
     fn write_scene(&mut self, frame: SceneFrame) -> Result<()> {
+        // the frame tree first: a reader going in file order has the links placed before
+        // the scene drawn among them
+        self.scratch.clear();
+        serde_json::to_writer(&mut self.scratch, &frame.transforms).map_err(|e| DriverError::Mcap(e.to_string()))?;
+        let c = self.channel(foxglove::TRANSFORMS_TOPIC, Kind::FrameTransforms, BTreeMap::new)?;
+        self.put(foxglove::TRANSFORMS_TOPIC.to_string(), frame.t_ns, c)?;
         self.scratch.clear();
         serde_json::to_writer(&mut self.scratch, &frame.scene).map_err(|e| DriverError::Mcap(e.to_string()))?;
         let c = self.channel(foxglove::SCENE_TOPIC, Kind::SceneUpdate, BTreeMap::new)?;

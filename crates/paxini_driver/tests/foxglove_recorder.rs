@@ -1,10 +1,11 @@
-//! The recorder's Foxglove scene, end to end: blocks and joints in, `/foxglove/taxels` and
-//! `/foxglove/net_force` out, each scene drawn once every block of its instant is in.
+//! The recorder's Foxglove scene, end to end: blocks and joints in, `/foxglove/taxels`,
+//! `/foxglove/transforms` and `/foxglove/net_force` out, each scene drawn once every block
+//! of its instant is in.
 use std::collections::BTreeMap;
 use std::path::Path;
 use std::sync::Arc;
 
-use paxini_driver::foxglove::{SceneOptions, NET_FORCE_TOPIC, SCENE_TOPIC};
+use paxini_driver::foxglove::{SceneOptions, NET_FORCE_TOPIC, SCENE_TOPIC, TRANSFORMS_TOPIC};
 use paxini_driver::gen2::Part;
 use paxini_driver::port::StampedBlock;
 use paxini_driver::recorder::{Msg, Recorder, RecorderOptions, TactileMsg};
@@ -47,6 +48,7 @@ fn scenes_follow_blocks_and_joints() {
     // (frame 19 is within a period of frame 16)
     assert_eq!(summary.per_topic.get(SCENE_TOPIC), Some(&5), "{:?}", summary.per_topic);
     assert_eq!(summary.per_topic.get(NET_FORCE_TOPIC), Some(&5));
+    assert_eq!(summary.per_topic.get(TRANSFORMS_TOPIC), Some(&5));
 
     let bytes = std::fs::read(&path).unwrap();
     let mut schemas = BTreeMap::new();
@@ -55,6 +57,16 @@ fn scenes_follow_blocks_and_joints() {
         let schema = m.channel.schema.as_ref().unwrap();
         schemas.insert(m.channel.topic.clone(), schema.name.clone());
         assert_eq!((m.channel.message_encoding.as_str(), schema.encoding.as_str()), ("json", "jsonschema"));
+        if m.channel.topic == TRANSFORMS_TOPIC {
+            // one transform per URDF joint, each child a link of the URDF
+            let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+            let links = hand.robot().link_names();
+            let transforms = v["transforms"].as_array().unwrap();
+            assert_eq!(transforms.len(), links.len() - 1);
+            for t in transforms {
+                assert!(links.iter().any(|l| *l == t["child_frame_id"]) && links.iter().any(|l| *l == t["parent_frame_id"]), "{t}");
+            }
+        }
         if m.channel.topic == NET_FORCE_TOPIC {
             let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
             let frame = (m.log_time - T0) / STEP;
@@ -68,4 +80,5 @@ fn scenes_follow_blocks_and_joints() {
     }
     assert_eq!(schemas[SCENE_TOPIC], "foxglove.SceneUpdate");
     assert_eq!(schemas[NET_FORCE_TOPIC], "tacdex.NetForce");
+    assert_eq!(schemas[TRANSFORMS_TOPIC], "foxglove.FrameTransforms");
 }

@@ -319,7 +319,8 @@ fn finite(what: &str, v: &[f64], names: Option<&[String]>) -> PyResult<()> {
 /// scene_full_scale=None)`; `sensor_names` (the hand description's order) is needed to
 /// write a whole hand at once, `sensor_taxels` (`Hand.taxels_per_sensor`) for sensors of
 /// other than 15 taxels. `foxglove_scene` (a `Hand`) also writes the taxels as a Foxglove
-/// 3D scene and the net force, from the tactile and `/joint_states` writes (docs/foxglove.md). Timestamps are ns since the Unix epoch (`t_ns=None`:
+/// 3D scene, the hand's link frames and the net force, from the tactile and `/joint_states`
+/// writes (docs/foxglove.md). Timestamps are ns since the Unix epoch (`t_ns=None`:
 /// now). Use as a context manager or call `close()`, which returns a summary dict.
 #[pyclass(name = "Recorder", module = "tacdex_core")]
 pub struct PyRecorder {

@@ -1,17 +1,20 @@
 //! The taxel scene: the latest raw counts of every sensor and the latest joints, turned
 //! into a `foxglove.SceneUpdate` (a sphere per taxel, coloured and sized by its normal
-//! force, and an arrow per sensor for its net force) and a `tacdex.NetForce`.
+//! force, and an arrow per sensor for its net force), a `foxglove.FrameTransforms` (every
+//! URDF joint's parent-to-child link transform, so Foxglove's 3D panel has the hand's frame
+//! tree and draws its links) and a `tacdex.NetForce`.
 //!
 //! Every position comes from the hand description through tactile_core: taxel layouts,
-//! sensor origins and the URDF's forward kinematics at the logged joints (`Hand::featurize`),
-//! so a scene is drawn in the hand's base frame exactly as the features see it. Forces follow
+//! sensor origins and the URDF's forward kinematics at the logged joints (`Hand::featurize`
+//! for the taxels, the robot's FK program for the links), so a scene is drawn in the hand's
+//! base frame exactly as the features see it. Forces follow
 //! tacdex.view: newtons where every sensor type gives `newtons_per_count`, else raw /
 //! `force_divisor`; a taxel's normal force is its raw z count.
 use std::collections::HashMap;
 use std::sync::Arc;
 
 use serde::Serialize;
-use tactile_core::{FeatureOptions, FeatureSet, FrameBatch, Hand};
+use tactile_core::{FeatureOptions, FeatureSet, FkProgram, FrameBatch, Hand, Pose as LinkPose};
 
 use crate::error::{DriverError, Result};
 
@@ -101,6 +104,80 @@ pub struct ArrowPrimitive {
     pub color: Color,
 }
 
+#[derive(Serialize, Clone, Copy, Debug, PartialEq)]
+pub struct Point3 {
+    pub x: f64,
+    pub y: f64,
+    pub z: f64,
+}
+
+// The primitives below are never drawn: they type the lists Foxglove's SceneEntity has and
+// tacdex writes empty, so that each message carries every list its schema names.
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct CubePrimitive {
+    pub pose: Pose,
+    pub size: Vector3,
+    pub color: Color,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct CylinderPrimitive {
+    pub pose: Pose,
+    pub size: Vector3,
+    pub bottom_scale: f64,
+    pub top_scale: f64,
+    pub color: Color,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct LinePrimitive {
+    /// `foxglove.LineType`: 0 strip, 1 loop, 2 list.
+    #[serde(rename = "type")]
+    pub kind: u32,
+    pub pose: Pose,
+    pub thickness: f64,
+    pub scale_invariant: bool,
+    pub points: Vec<Point3>,
+    pub color: Color,
+    pub colors: Vec<Color>,
+    pub indices: Vec<u32>,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct TriangleListPrimitive {
+    pub pose: Pose,
+    pub points: Vec<Point3>,
+    pub color: Color,
+    pub colors: Vec<Color>,
+    pub indices: Vec<u32>,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct TextPrimitive {
+    pub pose: Pose,
+    pub billboard: bool,
+    pub font_size: f64,
+    pub scale_invariant: bool,
+    pub color: Color,
+    pub text: String,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct ModelPrimitive {
+    pub pose: Pose,
+    pub scale: Vector3,
+    pub color: Color,
+    pub override_color: bool,
+    pub url: String,
+    pub media_type: String,
+    /// base64 of the embedded model.
+    pub data: String,
+}
+
+/// Foxglove's SceneEntity, every list of it: the published schema names them all, and a
+/// reader that takes the schema at its word (Foxglove's other encodings of this type have
+/// no optional fields) finds each one, empty where tacdex draws nothing of that kind.
 #[derive(Serialize, Clone, Debug, PartialEq)]
 pub struct SceneEntity {
     pub timestamp: Time,
@@ -110,7 +187,45 @@ pub struct SceneEntity {
     pub frame_locked: bool,
     pub metadata: Vec<KeyValuePair>,
     pub arrows: Vec<ArrowPrimitive>,
+    pub cubes: Vec<CubePrimitive>,
     pub spheres: Vec<SpherePrimitive>,
+    pub cylinders: Vec<CylinderPrimitive>,
+    pub lines: Vec<LinePrimitive>,
+    pub triangles: Vec<TriangleListPrimitive>,
+    pub texts: Vec<TextPrimitive>,
+    pub models: Vec<ModelPrimitive>,
+}
+
+impl SceneEntity {
+    /// An entity of arrows and spheres, the other lists empty.
+    pub fn new(header: EntityHeader, arrows: Vec<ArrowPrimitive>, spheres: Vec<SpherePrimitive>) -> Self {
+        let EntityHeader { timestamp, frame_id, id, metadata } = header;
+        SceneEntity {
+            timestamp,
+            frame_id,
+            id,
+            lifetime: Time { sec: 0, nsec: 0 },
+            frame_locked: false,
+            metadata,
+            arrows,
+            cubes: Vec::new(),
+            spheres,
+            cylinders: Vec::new(),
+            lines: Vec::new(),
+            triangles: Vec::new(),
+            texts: Vec::new(),
+            models: Vec::new(),
+        }
+    }
+}
+
+/// What identifies an entity (`SceneEntity::new`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EntityHeader {
+    pub timestamp: Time,
+    pub frame_id: String,
+    pub id: String,
+    pub metadata: Vec<KeyValuePair>,
 }
 
 /// Never written (each entity replaces the last of its id), declared for the schema's
@@ -146,11 +261,26 @@ pub struct NetForce {
     pub sensors: Vec<SensorForce>,
 }
 
-/// One drawing of the hand: both messages share `t_ns`.
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct FrameTransform {
+    pub timestamp: Time,
+    pub parent_frame_id: String,
+    pub child_frame_id: String,
+    pub translation: Vector3,
+    pub rotation: Quaternion,
+}
+
+#[derive(Serialize, Clone, Debug, PartialEq)]
+pub struct FrameTransforms {
+    pub transforms: Vec<FrameTransform>,
+}
+
+/// One drawing of the hand: all three messages share `t_ns`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SceneFrame {
     pub t_ns: u64,
     pub scene: SceneUpdate,
+    pub transforms: FrameTransforms,
     pub net_force: NetForce,
 }
 
@@ -189,6 +319,91 @@ pub fn x_axis_to(v: [f64; 3]) -> Quaternion {
     Quaternion { x: 0.0, y: qy / m, z: qz / m, w: w / m }
 }
 
+/// The unit quaternion of a rotation matrix (w >= 0), by the largest of the four
+/// diagonal combinations so that no division is by a small number.
+pub fn quaternion_of(r: &LinkPose) -> Quaternion {
+    let m = |i: usize, j: usize| r.rot[(i, j)];
+    let trace = m(0, 0) + m(1, 1) + m(2, 2);
+    let (x, y, z, w) = if trace > 0.0 {
+        let s = 2.0 * (1.0 + trace).sqrt();
+        ((m(2, 1) - m(1, 2)) / s, (m(0, 2) - m(2, 0)) / s, (m(1, 0) - m(0, 1)) / s, 0.25 * s)
+    } else if m(0, 0) > m(1, 1) && m(0, 0) > m(2, 2) {
+        let s = 2.0 * (1.0 + m(0, 0) - m(1, 1) - m(2, 2)).sqrt();
+        (0.25 * s, (m(0, 1) + m(1, 0)) / s, (m(0, 2) + m(2, 0)) / s, (m(2, 1) - m(1, 2)) / s)
+    } else if m(1, 1) > m(2, 2) {
+        let s = 2.0 * (1.0 + m(1, 1) - m(0, 0) - m(2, 2)).sqrt();
+        ((m(0, 1) + m(1, 0)) / s, 0.25 * s, (m(1, 2) + m(2, 1)) / s, (m(0, 2) - m(2, 0)) / s)
+    } else {
+        let s = 2.0 * (1.0 + m(2, 2) - m(0, 0) - m(1, 1)).sqrt();
+        ((m(0, 2) + m(2, 0)) / s, (m(1, 2) + m(2, 1)) / s, 0.25 * s, (m(1, 0) - m(0, 1)) / s)
+    };
+    let sign = if w < 0.0 { -1.0 } else { 1.0 };
+    let n = sign * (x * x + y * y + z * z + w * w).sqrt();
+    Quaternion { x: x / n, y: y / n, z: z / n, w: w / n }
+}
+
+/// The hand's frame tree: every URDF link's pose by FK from the root at the scene's joints,
+/// then each joint's parent-to-child transform from those poses. The tree is the URDF's
+/// own (root: the URDF root, which the base link is or descends from), so the scene's
+/// `frame_id` (the base link) is one of its frames and every link is placed against it.
+struct LinkTree {
+    program: FkProgram,
+    /// Robot actuated-joint index of each driver-order joint.
+    dof_of_joint: Vec<usize>,
+    num_dof: usize,
+    /// (parent slot, child slot, parent name, child name) per URDF joint, in link order.
+    edges: Vec<(usize, usize, String, String)>,
+}
+
+impl LinkTree {
+    fn new(hand: &Hand) -> Result<Self> {
+        let robot = hand.robot();
+        let root = robot.link_id(robot.root_link()).map_err(core_error)?;
+        let program = robot.program(root, None);
+        let context = format!("the joint_order of hand '{}'", hand.name);
+        let dof_of_joint =
+            hand.joint_names().iter().map(|n| robot.dof_index(n, &context)).collect::<tactile_core::Result<Vec<_>>>().map_err(core_error)?;
+        let names = robot.link_names();
+        let slot = |link: usize| program.slot(link).expect("an FK program of every link reaches every link");
+        let edges = robot
+            .link_parents()
+            .into_iter()
+            .enumerate()
+            .filter_map(|(child, parent)| parent.map(|p| (slot(p), slot(child), names[p].clone(), names[child].clone())))
+            .collect();
+        Ok(LinkTree { num_dof: robot.num_dof(), program, dof_of_joint, edges })
+    }
+
+    /// The transforms at driver-order `joints` (joints the driver does not send stay 0,
+    /// as in `Hand::featurize`).
+    fn transforms(&self, joints: &[f64], stamp: Time) -> FrameTransforms {
+        let mut q = vec![0.0; self.num_dof];
+        for (&dof, &value) in self.dof_of_joint.iter().zip(joints) {
+            q[dof] = value;
+        }
+        let mut poses = vec![LinkPose::IDENTITY; self.program.num_slots()];
+        self.program.run(&q, &mut poses);
+        let transforms = self
+            .edges
+            .iter()
+            .map(|(parent, child, parent_name, child_name)| {
+                let local = poses[*parent].inverse().compose(&poses[*child]);
+                let t = local.trans;
+                FrameTransform {
+                    timestamp: stamp,
+                    parent_frame_id: parent_name.clone(),
+                    child_frame_id: child_name.clone(),
+                    // 1 nm: the poses are composed back from the root, and their last digits
+                    // are round-off that would only lengthen every message
+                    translation: Vector3 { x: round_to(t.x, 1e-9), y: round_to(t.y, 1e-9), z: round_to(t.z, 1e-9) },
+                    rotation: quaternion_of(&local),
+                }
+            })
+            .collect();
+        FrameTransforms { transforms }
+    }
+}
+
 /// Latest state of the hand, drawn at most `rate_hz` times per second of log time.
 ///
 /// A scene at time t is drawn once a message stamped later than t arrives (or the log
@@ -211,6 +426,7 @@ pub struct TaxelScene {
     last_ns: Option<u64>,
     /// Latest stamp of the state taken.
     latest_ns: Option<u64>,
+    links: LinkTree,
 }
 
 impl TaxelScene {
@@ -230,7 +446,9 @@ impl TaxelScene {
             .collect();
         let mean_scale = scale.iter().sum::<f64>() / scale.len().max(1) as f64;
         let full_scale = options.full_scale.unwrap_or(100.0 * mean_scale);
+        let links = LinkTree::new(hand)?;
         Ok(TaxelScene {
+            links,
             counts: vec![0; hand.num_taxels() * 3],
             joints: vec![0.0; hand.num_joints()],
             joint_of_name: hand.joint_names().iter().enumerate().map(|(i, n)| (n.clone(), i)).collect(),
@@ -348,19 +566,16 @@ impl TaxelScene {
                     color: ARROW_COLOR,
                 });
             }
-            entities.push(SceneEntity {
+            let header = EntityHeader {
                 timestamp: stamp,
                 frame_id: frame_id.clone(),
                 id: sensor.name.clone(),
-                lifetime: Time { sec: 0, nsec: 0 },
-                frame_locked: false,
                 metadata: vec![
                     KeyValuePair { key: "units".into(), value: self.units.into() },
                     KeyValuePair { key: "full_scale".into(), value: format!("{}", self.full_scale) },
                 ],
-                arrows,
-                spheres,
-            });
+            };
+            entities.push(SceneEntity::new(header, arrows, spheres));
             sensors.push(SensorForce {
                 name: sensor.name.clone(),
                 force: Vector3 { x: force[0], y: force[1], z: force[2] },
@@ -370,6 +585,7 @@ impl TaxelScene {
         Ok(SceneFrame {
             t_ns,
             scene: SceneUpdate { deletions: Vec::new(), entities },
+            transforms: self.links.transforms(&self.joints, stamp),
             net_force: NetForce {
                 timestamp: stamp,
                 frame_id,
@@ -535,6 +751,40 @@ mod tests {
         assert_eq!(x_axis_to([0.0; 3]), IDENTITY);
     }
 
+    #[test]
+    fn transforms_are_the_urdf_joints_at_the_latest_joints() {
+        let mut s = scene();
+        let f = s.frame(0).unwrap();
+        assert_eq!(f.transforms.transforms.len(), 1, "one per URDF joint");
+        let t = &f.transforms.transforms[0];
+        assert_eq!((t.parent_frame_id.as_str(), t.child_frame_id.as_str()), ("palm", "finger"));
+        assert_eq!(t.timestamp, Time { sec: 0, nsec: 0 });
+        assert!(close(t.translation.z, 0.1) && close(t.translation.x, 0.0), "{t:?}");
+        assert_eq!(t.rotation, IDENTITY);
+        // a quarter turn about z: the finger's frame turned, its origin where it was
+        s.update_joints(5, &["j".into()], &[std::f64::consts::FRAC_PI_2]);
+        let t = s.frame(5).unwrap().transforms.transforms.remove(0);
+        let h = std::f64::consts::FRAC_1_SQRT_2;
+        assert!(close(t.rotation.z, h) && close(t.rotation.w, h) && close(t.rotation.x, 0.0), "{t:?}");
+        assert!(close(t.translation.z, 0.1));
+        assert_eq!(t.timestamp, Time { sec: 0, nsec: 5 });
+    }
+
+    #[test]
+    fn quaternions_rotate_as_their_matrices() {
+        let cases = [[0.0, 0.0, 0.0], [0.3, -1.2, 2.5], [3.1, 0.2, -0.4], [0.0, 3.14159, 0.0], [-3.0, 1.5, 3.0], [1.5707963, 0.0, 3.1415926]];
+        for rpy in cases {
+            let pose = LinkPose::from_xyz_rpy([0.0; 3], rpy);
+            let q = quaternion_of(&pose);
+            assert!(close(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w, 1.0) && q.w >= 0.0, "{rpy:?}: {q:?}");
+            for v in [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]] {
+                let r = rotate(q, v);
+                let m = pose.rot * tactile_core::pose::Pose::translation(v.into()).trans;
+                assert!((0..3).all(|i| close(r[i], m[i])), "{rpy:?} {v:?}: {r:?} vs {m:?}");
+            }
+        }
+    }
+
     /// The message against its schema: every required field there, every field declared
     /// (the schema describes all that is written), the JSON types as declared.
     fn conforms(value: &Value, schema: &Value, path: &str) {
@@ -570,6 +820,7 @@ mod tests {
         assert_eq!(f.scene.entities[0].timestamp, Time { sec: 1_700_000_000, nsec: 123_456_789 });
         let pairs = [
             (serde_json::to_value(&f.scene).unwrap(), super::super::schema::scene_update()),
+            (serde_json::to_value(&f.transforms).unwrap(), super::super::schema::frame_transforms()),
             (serde_json::to_value(&f.net_force).unwrap(), super::super::schema::net_force()),
         ];
         for (value, schema) in pairs {
