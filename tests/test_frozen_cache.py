@@ -7,8 +7,8 @@ import torch
 
 from tacdex import models
 from tacdex.policy import build_model, method_config
-from tacdex.policy.frozen_cache import (column_mean_std, episode_chunks, frozen_head_inputs, frozen_tactile_features,
-                                        whitening_basis)
+from tacdex.policy.frozen_cache import (column_mean_std, episode_chunks, fit_frozen_statistics, frozen_head_inputs,
+                                        frozen_tactile_features, sample_episodes, whitening_basis)
 from tacdex.policy.net_force_input import episode_windowed_mean
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.policy.synthetic import synthetic_buffer
@@ -25,6 +25,16 @@ def test_episode_chunks_keep_episodes_whole():
     assert episode_chunks([100], 15) == [(0, 100)]  # one long episode is one chunk
     assert episode_chunks([5, 40, 45], 10) == [(0, 5), (5, 40), (40, 45)]
     assert episode_chunks([], 10) == []
+
+
+def test_sample_episodes_draws_whole_episodes_until_enough_frames():
+    lengths = np.array([10, 30, 5, 20, 15])
+    ends = np.cumsum(lengths)
+    order = np.random.default_rng(1).permutation(5)
+    first_enough = int(np.argmax(np.cumsum(lengths[order]) >= 40))
+    assert list(sample_episodes(ends, 40, seed=1)) == sorted(order[:first_enough + 1])
+    assert list(sample_episodes(ends, 1000, seed=1)) == [0, 1, 2, 3, 4]  # fewer frames than asked: every episode
+    assert len({tuple(sample_episodes(ends, 40, s)) for s in range(8)}) > 1
 
 
 @pytest.fixture(scope="module")
@@ -71,3 +81,23 @@ def test_the_cache_in_chunks_equals_the_whole_data_at_once(norm, window_input, s
     fresh = build_model(cfg).obs_encoder  # statistics never fitted: the rows differ
     assert not np.allclose(frozen_head_inputs(fresh, fz, arrays, ends, CPU, fit=False).astype(np.float32),
                            cache.astype(np.float32), atol=1e-2)
+
+
+def test_the_statistics_come_from_the_sampled_episodes_alone(setting):
+    pre, buf = setting
+    cfg = method_config("ours", TINY + ["tactile.freeze=true", "tactile.feature_norm=data", "tactile.window=2",
+                                        "tactile.window_input=mean"], pretrained=pre)
+    oe = build_model(cfg).obs_encoder
+    fz = TactileFeaturizer(oe.tactile_keys)
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    ends = np.asarray(buf.episode_ends)
+    fit_frozen_statistics(oe, fz, arrays, ends, CPU, seed=4, max_rows=20)  # 12-frame episodes: two of five
+    picked = sample_episodes(ends, 20, seed=4)
+    assert len(picked) == 2
+    starts = np.concatenate([[0], ends[:-1]])
+    z = [frozen_tactile_features(oe.tactile, fz, {k: v[starts[e]:ends[e]] for k, v in arrays.items()}, CPU, dtype=np.float32)
+         for e in picked]
+    rows = np.concatenate([episode_windowed_mean(x, [len(x)], 2) for x in z])
+    mean, std = column_mean_std(rows)
+    torch.testing.assert_close(oe.frozen_mean, torch.from_numpy(mean), rtol=1e-4, atol=1e-5)
+    torch.testing.assert_close(oe.frozen_std, torch.from_numpy(std), rtol=1e-4, atol=1e-5)

@@ -8,9 +8,10 @@ and whitened by statistics of the training frames (`tactile.feature_norm`), whic
 the policy's weights so that a rollout computes the same (`ObsEncoder.frozen_input`).
 
 The cache holds the head's input, not the raw features: whitened, a frame is 256 float32
-values instead of 2 x 15360 float16 ones (sort's 86k frames: 90 MB instead of 5.2 GB). The
-statistics need every frame before any row can be projected, so a standardised cache takes two
-passes of the encoder over the data: one for the statistics, one for the rows.
+values instead of 2 x 15360 float16 ones (ridge's 137600 frames: 0.13 GiB instead of 8 GiB).
+The statistics are needed before any row can be projected, so a standardised cache takes two
+passes of the encoder: one over a sample of whole episodes for the statistics, one over every
+frame for the rows.
 """
 from __future__ import annotations
 
@@ -73,24 +74,19 @@ def frozen_rows(obs_encoder, featurizer, arrays: Mapping[str, np.ndarray], episo
         yield a, z
 
 
-def mean_std_from_sums(s: np.ndarray, s2: np.ndarray, n: int, floor: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
-    """Per-column mean and std from float64 sums of values and squares over n rows; the std
+def column_mean_std(x: np.ndarray, chunk: int = 8192, floor: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column mean and std of an (N, F) array, accumulated in float64 by chunks; the std
     floored at `floor` times its median, so that a feature that never moves (a taxel that is
     never touched) is not blown up."""
-    mean = s / n
-    std = np.sqrt(np.maximum(s2 / n - mean * mean, 0.0))
-    std = np.maximum(std, floor * max(float(np.median(std)), 1e-12))
-    return mean.astype(np.float32), std.astype(np.float32)
-
-
-def column_mean_std(x: np.ndarray, chunk: int = 8192) -> tuple[np.ndarray, np.ndarray]:
-    """`mean_std_from_sums` of an (N, F) array, accumulated by chunks."""
     s = np.zeros(x.shape[1]); s2 = np.zeros(x.shape[1])
     for a in range(0, len(x), chunk):
         b = x[a:a + chunk].astype(np.float64)
         s += b.sum(0)
         s2 += (b * b).sum(0)
-    return mean_std_from_sums(s, s2, len(x))
+    mean = s / len(x)
+    std = np.sqrt(np.maximum(s2 / len(x) - mean * mean, 0.0))
+    std = np.maximum(std, floor * max(float(np.median(std)), 1e-12))
+    return mean.astype(np.float32), std.astype(np.float32)
 
 
 def whitening_basis(sample: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int) -> torch.Tensor:
@@ -107,27 +103,34 @@ def whitening_basis(sample: np.ndarray, mean: np.ndarray, std: np.ndarray, k: in
     return (v[:, :k] / sd.clamp_min(1e-4 * float(sd[0]))).float()
 
 
+def sample_episodes(episode_ends: Sequence[int], max_frames: int, seed: int) -> np.ndarray:
+    """Indices of whole episodes drawn at random until they hold at least `max_frames` frames
+    (every episode if the data holds fewer), in their order in the data."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    lengths = np.diff(ends, prepend=0)
+    order = np.random.default_rng(seed).permutation(len(ends))
+    taken = int(np.searchsorted(np.cumsum(lengths[order]), max_frames)) + 1
+    return np.sort(order[:taken])
+
+
 def fit_frozen_statistics(obs_encoder, featurizer, arrays: Mapping[str, np.ndarray], episode_ends: Sequence[int],
                           device: torch.device, seed: int, max_rows: int = 16384, max_frames: int = 2048) -> None:
-    """The standardisation (and whitening basis) of the frozen features from the training
-    frames, written into the encoder's buffers: column statistics over every frame, the basis
-    from at most `max_rows` frames drawn at random."""
-    n = len(arrays["joints"])
-    picked = np.sort(np.random.default_rng(seed).choice(n, min(n, max_rows), replace=False))
-    s = s2 = sample = None
-    for a, rows in frozen_rows(obs_encoder, featurizer, arrays, episode_ends, device, max_frames):
-        if s is None:
-            s, s2 = np.zeros(rows.shape[1]), np.zeros(rows.shape[1])
-            sample = np.empty((len(picked), rows.shape[1]), dtype=np.float32) if obs_encoder.whiten_dim else None
-        s += rows.sum(0, dtype=np.float64)
-        s2 += np.square(rows).sum(0, dtype=np.float64)
-        if sample is not None:
-            lo, hi = np.searchsorted(picked, [a, a + len(rows)])
-            sample[lo:hi] = rows[picked[lo:hi] - a]
-    mean, std = mean_std_from_sums(s, s2, n)
+    """The standardisation (and whitening basis) of the frozen features, written into the
+    encoder's buffers, from the training frames of whole episodes drawn at random, at least
+    `max_rows` frames (all of them in a smaller data set). Whole episodes, so that each
+    frame's window is the one training reads; a sample, so that this pass of the encoder
+    costs a fraction of the one over every frame that follows (sort's 1000 or ridge's 1600
+    episodes: about an eighth)."""
+    ends = np.asarray(episode_ends, dtype=np.int64)
+    picked = sample_episodes(ends, max_rows, seed)
+    starts = np.concatenate([[0], ends[:-1]])
+    sub = {k: np.concatenate([arrays[k][starts[e]:ends[e]] for e in picked]) for k in ("joints", "raw_force")}
+    sub_ends = np.cumsum(ends[picked] - starts[picked])
+    sample = np.concatenate([rows for _, rows in frozen_rows(obs_encoder, featurizer, sub, sub_ends, device, max_frames)])
+    mean, std = column_mean_std(sample)
     obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
     obs_encoder.frozen_std.copy_(torch.from_numpy(std))
-    if sample is not None:
+    if obs_encoder.whiten_dim:
         obs_encoder.whiten_basis.copy_(whitening_basis(sample, mean, std, obs_encoder.whiten_dim))
 
 
@@ -135,7 +138,7 @@ def fit_frozen_statistics(obs_encoder, featurizer, arrays: Mapping[str, np.ndarr
 def frozen_head_inputs(obs_encoder, featurizer, arrays: Mapping[str, np.ndarray], episode_ends: Sequence[int],
                        device: torch.device, fit: bool, seed: int = 0, max_frames: int = 2048) -> np.ndarray:
     """(N, obs_encoder.head_input_dim): what the policy's tactile head reads at every frame.
-    fit: first the statistics from these frames (a new run); otherwise those in the encoder's
+    fit: first the statistics from a sample of these frames' episodes (a new run); otherwise those in the encoder's
     buffers (a resumed run restored them). Whitened rows are float32 (they are few), the others
     float16 (they can be gigabytes)."""
     if fit and obs_encoder.standardise_frozen:
