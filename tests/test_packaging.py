@@ -113,3 +113,35 @@ def test_a_missing_extra_ends_in_one_line_and_a_bug_keeps_its_traceback(capsys):
     assert err == 'tacdex: error: this command needs mujoco, which is not installed: pip install "tacdex[sim]" (or "tacdex[all]")'
     with pytest.raises(ModuleNotFoundError):
         run_reporting_errors(needs("tacdex.no_such_module"), None)
+
+
+def test_an_extra_that_cannot_install_on_a_python_carries_its_marker():
+    # dex-retargeting wants Python < 3.13: without a marker, `pip install "tacdex[all]"` cannot
+    # resolve on 3.13 at all; with it, [all] installs there without teleop's retargeting, and
+    # `tacdex teleop` names what is missing and why.
+    from packaging.requirements import Requirement
+
+    from tacdex.extras import PYTHON_BELOW, missing_extra_message
+
+    below = {}
+    for extra, reqs in PYPROJECT["optional-dependencies"].items():
+        for text in reqs:
+            req = Requirement(text)
+            if req.name == "tacdex" or req.marker is None:
+                continue
+            for env in ({"python_version": "3.11"}, {"python_version": "3.12"}):
+                assert req.marker.evaluate(env), f"[{extra}] {text}: left out on a Python that requires-python allows"
+            if not req.marker.evaluate({"python_version": "3.13"}):
+                below.setdefault(req.name, (3, 13))
+    assert "dex-retargeting" in below, "dex-retargeting (Python < 3.13) has no marker in [teleop]"
+    # a marker on a distribution that another requirement installs everywhere (teleop's numpy
+    # 2.2 floor; numpy itself is a base dependency) leaves nothing out
+    unconditional = {name_of(r) for r in PYPROJECT["dependencies"]} | {
+        Requirement(t).name for reqs in PYPROJECT["optional-dependencies"].values() for t in reqs
+        if Requirement(t).marker is None}
+    assert {d: v for d, v in below.items() if d not in unconditional} == PYTHON_BELOW
+    err = ModuleNotFoundError("No module named 'dex_retargeting'", name="dex_retargeting")
+    line = missing_extra_message(err, python=(3, 13))
+    assert "dex-retargeting" in line and "Python < 3.13" in line and "\n" not in line, line
+    assert missing_extra_message(err, python=(3, 12)) == (
+        'this command needs dex-retargeting, which is not installed: pip install "tacdex[teleop]" (or "tacdex[all]")')
