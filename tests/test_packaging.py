@@ -145,3 +145,16 @@ def test_an_extra_that_cannot_install_on_a_python_carries_its_marker():
     assert "dex-retargeting" in line and "Python < 3.13" in line and "\n" not in line, line
     assert missing_extra_message(err, python=(3, 12)) == (
         'this command needs dex-retargeting, which is not installed: pip install "tacdex[teleop]" (or "tacdex[all]")')
+
+
+def test_the_metadata_says_what_the_files_hold():
+    """The licence the metadata names is the LICENSE file's, its classifier says the same, the
+    readme exists, and the Python classifiers start at requires-python (issue 35, item 3)."""
+    license_text = (ROOT / "LICENSE").read_text()
+    assert PYPROJECT["license"]["text"] == "MIT" and license_text.startswith("MIT License")
+    assert "License :: OSI Approved :: MIT License" in PYPROJECT["classifiers"]
+    assert (ROOT / PYPROJECT["readme"]).is_file()
+    floor = tuple(int(x) for x in re.fullmatch(r">=(\d+)\.(\d+)", PYPROJECT["requires-python"]).groups())
+    versions = sorted(tuple(int(x) for x in c.rsplit(" ", 1)[1].split(".")) for c in PYPROJECT["classifiers"]
+                      if re.fullmatch(r"Programming Language :: Python :: 3\.\d+", c))
+    assert versions and versions[0] == floor, f"the classifiers' Pythons {versions} do not start at requires-python {floor}"
