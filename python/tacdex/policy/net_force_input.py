@@ -98,16 +98,14 @@ def quat_matrices(q: np.ndarray) -> np.ndarray:
                      np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
-def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int,
-                          out: np.ndarray | None = None) -> np.ndarray:
+def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int) -> np.ndarray:
     """Per row, the mean of that row and the `frames - 1` rows before it, not crossing an
     episode's start. values (N, D); episode_ends as in a replay buffer. Summed in float64 one
-    episode at a time, written to `out` (default a new float32 array; `values` itself for a
-    large cache averaged in place)."""
+    episode at a time, returned as float32."""
     if frames < 1:
         raise ValueError(f"the window must be >= 1 frame, got {frames}")
     values = np.asarray(values)
-    out = np.empty(values.shape, dtype=np.float32) if out is None else out
+    out = np.empty(values.shape, dtype=np.float32)
     start = 0
     for end in np.asarray(episode_ends, dtype=np.int64):
         end = int(end)
