@@ -158,3 +158,16 @@ def test_the_metadata_says_what_the_files_hold():
     versions = sorted(tuple(int(x) for x in c.rsplit(" ", 1)[1].split(".")) for c in PYPROJECT["classifiers"]
                       if re.fullmatch(r"Programming Language :: Python :: 3\.\d+", c))
     assert versions and versions[0] == floor, f"the classifiers' Pythons {versions} do not start at requires-python {floor}"
+
+
+def test_the_metadata_links_to_the_project():
+    """PyPI's sidebar shows [project.urls]: each link a user looks for is there, on one
+    repository, and the documentation link names a folder the source tree has (issue 35,
+    item 3)."""
+    urls = PYPROJECT.get("urls", {})
+    assert {"Homepage", "Repository", "Documentation", "Issues"} <= set(urls), sorted(urls)
+    repo = urls["Repository"]
+    assert re.fullmatch(r"https://github\.com/[\w.-]+/[\w.-]+", repo), repo
+    assert urls["Homepage"] == repo and urls["Issues"] == f"{repo}/issues"
+    docs = re.fullmatch(re.escape(repo) + r"/tree/main/(.+)", urls["Documentation"])
+    assert docs and (ROOT / docs[1]).is_dir(), urls["Documentation"]
