@@ -22,7 +22,7 @@ import numpy as np
 
 
 def main() -> None:
-    from tacdex.policy.config import EVAL_ABLATIONS
+    from tacdex.policy import EVAL_ABLATIONS
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--task", required=True)

@@ -28,14 +28,14 @@ import time
 import numpy as np
 import torch
 
-from tacdex.policy import METHODS, Policy, build_model, method_config
+from tacdex.policy import Policy, build_model, method_config, method_names
 from tacdex.policy.replay_buffer import PolicyDataset
 from tacdex.policy.synthetic import synthetic_buffer
 from tacdex.policy.train import make_batch, param_groups
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.bench.config import CPU_POLICY
 
-TABLE_I = ("ours", "dp", "hato", "tdex", "gnn")
+TABLE_I = method_names("policy", optional=False)
 DP_SIZES = ["unet.down_dims=(256,512,1024)"]
 
 
@@ -149,7 +149,7 @@ def main():
     ap.add_argument("--train-iters", type=int, default=3)
     ap.add_argument("--iters", type=int, default=20, help="sampling calls per method for act latency")
     ap.add_argument("--act-threads", type=int, default=1, help="torch/ONNX Runtime threads of the sampling call")
-    ap.add_argument("--methods", default=",".join(TABLE_I), help=f"any of {', '.join(METHODS)}")
+    ap.add_argument("--methods", default=",".join(TABLE_I), help=f"any of {', '.join(method_names(trained=True))}")
     ap.add_argument("--preset", choices=("default", "cpu"), default="default",
                     help="cpu: add the bench's CPU policy settings (tacdex.bench.config.CPU_POLICY)")
     ap.add_argument("--dp-sizes-methods", default="ours,dp")

@@ -6,7 +6,7 @@ import torch
 
 import tacdex
 from tacdex import models
-from tacdex.policy import METHODS, Policy, method_config, train
+from tacdex.policy import METHODS, Policy, method_config, method_names, train
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.policy.synthetic import synthetic_buffer
 from tacdex.policy.train import param_groups
@@ -33,9 +33,9 @@ def gat_ckpt(tmp_path_factory):
     return p, enc.gat.state_dict()
 
 
-@pytest.mark.parametrize("method", list(METHODS))
+@pytest.mark.parametrize("method", method_names(trained=True))
 def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
-    needs = METHODS[method][1]
+    needs = METHODS[method].require_pretrained
     cfg = method_config(method, TINY + ["train.num_steps=2"], pretrained=str(gat_ckpt[0]) if needs else None)
     r = train(cfg, buf, tmp_path, progress=False)
     assert r["step"] == 2 and all(np.isfinite(l) for _, l in r["history"])

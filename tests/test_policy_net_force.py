@@ -155,8 +155,7 @@ def test_the_bench_reads_the_load_only_in_rows_labelled_for_it():
     """Table I as published: the small scale gives no tactile method a hand-computed input;
     `ours-load` and `proprio-load` are the rows that read `load.z`, and say so."""
     from tacdex.bench.config import make_config
-    from tacdex.bench.report import LABELS
-    from tacdex.policy import method_config
+    from tacdex.policy import METHODS, method_config
 
     assert not any("net_force" in o for o in make_config("small").tactile_overrides)  # Table I's recipe reads no sum
     assert make_config("tiny").tactile_overrides == ("tactile.net_force_frames=2",)  # the tiny bench runs the path
@@ -166,7 +165,7 @@ def test_the_bench_reads_the_load_only_in_rows_labelled_for_it():
     for m in ("ours-load", "proprio-load"):
         t = method_config(m, ["tactile.require_pretrained=false"]).tactile
         assert t.net_force_frames == 8 and t.net_force_components == ("load.z",)
-        assert "load.z" in LABELS[m]
+        assert "load.z" in METHODS[m].label
 
 
 def _fitted_proprio_model(*overrides):

@@ -170,19 +170,20 @@ def touch_status(path: Path = TOUCH_RESULT) -> str:
     """What the committed touch bench shows, since the demo trains no tactile policy (a touch
     task's bench takes about half an hour on 2 cores): the best tactile row against DP."""
     from tacdex.bench.stats import fisher_exact, format_p
+    from tacdex.policy.methods import METHODS, method_names
 
     if not path.exists():
         return ("touch: the demo trains no tactile policy; the touch bench's results are in the repository's "
                 "results/ridge (not found beside this install)")
     rows = {r["label"]: r for r in json.loads(path.read_text())["table_I"]}
-    tactile = [rows[m] for m in ("ours", "tdex", "hato", "gnn") if m in rows]
+    tactile = [rows[m] for m in method_names("policy", optional=False) if METHODS[m].encoder is not None and m in rows]
     if "dp" not in rows or not tactile:
         return f"touch: {path} has no DP row or no tactile row to compare"
     dp, best = rows["dp"], max(tactile, key=lambda r: r["successes"] / r["n"])
     p = fisher_exact(best["successes"], best["n"], dp["successes"], dp["n"])
     beats = p < 0.05 and best["successes"] / best["n"] > dp["successes"] / dp["n"]
     cells = ", ".join(f"{r['label']} {r['successes']}/{r['n']}" for r in [*tactile, dp]
-                      + [rows[b] for b in ("dp-proprio", "privileged") if b in rows])
+                      + [rows[b] for b in method_names("baseline", trained=True, optional=False) if b in rows])
     verdict = (f"{best['label']} beats DP (Fisher {format_p(p)})" if beats
                else f"no tactile encoder beats DP yet (best {best['label']}, Fisher {format_p(p)})")
     return (f"touch (the demo trains no tactile policy; the committed bench on ridge, the task that needs where the "

@@ -15,41 +15,18 @@ from dataclasses import dataclass, field
 from typing import Any, Optional
 
 from ..config_overrides import apply_overrides, set_key, to_plain
-from ..policy.config import CPU_POLICY, EVAL_ABLATIONS  # the CPU scales' policy settings; Table III's ablations
+from ..policy.config import CPU_POLICY  # the CPU scales' policy settings
+from ..policy.methods import EVAL_ABLATIONS, METHODS, method_names
 
-MAIN_METHODS = ("ours", "tdex", "dp", "hato", "gnn")  # Table I, in the paper's order
-ABLATION_METHODS = ("ours-no-cr", "ours-no-pre", "ours-no-nf", "ours-no-lf")  # Table II
-#: Rows beside Table I that show what a task allows: one demonstration replayed blind (its
-#: actions, open loop), a policy on proprioception only, and one given the privileged state;
-#: rows with a hand-computed touch input, run when asked for: `proprio-load` (proprio + the
-#: vertical load: what that one scalar does on sort), `proprio-sums` (proprio + every summed
-#: touch quantity: near chance on a task decided by where the touch is, ridge), `dp-moments`
-#: (DP + each pad's contact moments: what the shape of the contact alone does, without an encoder)
-BASELINES = ("replay", "dp-proprio", "privileged")
-OPTIONAL_BASELINES = ("proprio-load", "proprio-sums", "dp-moments")
-#: ours with the vertical load beside its encoder: a labelled row beside Table I, not in it
-LOAD_METHODS = ("ours-load",)
-
-#: The published success rates (real robot, Table I of the paper), shown beside ours.
-PAPER_TABLE_I = {"ours": 78, "tdex": 63, "dp": 53, "hato": 48, "gnn": 0}
+#: Table I as published and Table II, the methods a run trains unless told otherwise
+MAIN_METHODS = method_names("policy", optional=False)
+ABLATION_METHODS = method_names("ablation")
 
 #: how every tactile method reads its encoder at the CPU scales (see the `small` scale)
 TABLE_I_TACTILE = ("tactile.freeze=true", "tactile.feature_norm=whiten", "tactile.window=8", "tactile.window_input=frame+mean")
 
 #: where the pretrainings' frames come from (BenchConfig.pretrain_data)
 PRETRAIN_DATA = ("play", "demos")
-
-#: Which pretraining each method's encoder needs: (node features, objective) or "byol".
-PRETRAINING = {
-    "ours": ("canonical", "lf+nf"),
-    "ours-no-cr": ("no_cr", "lf+nf"),
-    "ours-no-nf": ("canonical", "lf"),
-    "ours-no-lf": ("canonical", "nf"),
-    "ours-load": ("canonical", "lf+nf"),
-    "tdex": "byol",
-}
-
-
 
 
 @dataclass
@@ -58,7 +35,7 @@ class BenchConfig:
     tasks: tuple = ("open_box", "sort")  # a perception task (the box anywhere) and a touch task (mass)
     methods: tuple = MAIN_METHODS + ABLATION_METHODS
     eval_ablations: tuple = EVAL_ABLATIONS
-    baselines: tuple = BASELINES
+    baselines: tuple = method_names("baseline", optional=False)
     seed: int = 0
     # every method is trained with train_seeds[0]; `seeded_methods` with each of train_seeds,
     # so that the table shows how much a cell moves with the training seed alone
@@ -121,18 +98,17 @@ class BenchConfig:
         return json.dumps(self.to_dict(), indent=2)
 
     def validate(self) -> None:
-        from tacdex.policy import METHODS
         from tacdex.sim.tasks import TASK_NAMES
 
         for t in self.tasks + self.generalisation_tasks:
             if t not in TASK_NAMES:
                 raise ValueError(f"unknown task {t!r}; choose from {', '.join(TASK_NAMES)}")
         for m in self.methods + self.generalisation_methods:
-            if m not in METHODS:
-                raise ValueError(f"unknown method {m!r}; choose from {', '.join(METHODS)}")
+            if m not in method_names(trained=True):
+                raise ValueError(f"unknown method {m!r}; choose from {', '.join(method_names(trained=True))}")
         for b in self.baselines:
-            if b not in BASELINES + OPTIONAL_BASELINES:
-                raise ValueError(f"unknown baseline {b!r}; choose from {', '.join(BASELINES + OPTIONAL_BASELINES)}")
+            if b not in method_names("baseline"):
+                raise ValueError(f"unknown baseline {b!r}; choose from {', '.join(method_names('baseline'))}")
         if not self.train_seeds or len(set(self.train_seeds)) != len(self.train_seeds):
             raise ValueError(f"train_seeds must be distinct and at least one, got {self.train_seeds}")
         for a in self.eval_ablations:
@@ -186,11 +162,9 @@ class BenchConfig:
     def policy_settings(self, task: str, method: str, train_seed: int) -> list[str]:
         """The overrides of the policy that `method` trains on `task`, in the order they
         apply: the scale's, the run's size and seed, the tactile methods' and the task's."""
-        from tacdex.policy import METHODS
-
         settings = list(self.policy_overrides) + [f"train.num_steps={self.train_steps}", f"train.batch_size={self.train_batch}",
                                                   f"train.threads={self.threads}", f"train.seed={train_seed}"]
-        if METHODS[method][0] is not None:  # a tactile method
+        if METHODS[method].encoder is not None:  # a tactile method
             settings += list(self.tactile_overrides)
         return settings + list(self.task_overrides.get(task, ()))
 
@@ -209,7 +183,7 @@ class BenchConfig:
 
     def trained_methods(self) -> list[str]:
         """The methods and the policy baselines that are trained (the replay row is not)."""
-        return list(self.methods) + [b for b in self.baselines if b != "replay" and b not in self.methods]
+        return list(self.methods) + [b for b in self.baselines if METHODS[b].trained and b not in self.methods]
 
     def seeds_of(self, method: str) -> tuple:
         return tuple(self.train_seeds) if method in self.seeded_methods else tuple(self.train_seeds[:1])
@@ -218,17 +192,12 @@ class BenchConfig:
         """The pretraining runs the chosen methods need, as names (`canonical-lf+nf`, `byol`...)."""
         names = []
         for m in self.methods:
-            p = PRETRAINING.get(m)
-            if p is None or (p == "byol" and self.byol_steps <= 0):
+            p = METHODS[m].pretraining
+            if p is None or (p.objective == "byol" and self.byol_steps <= 0):
                 continue
-            name = pretraining_name(p)
-            if name not in names:
-                names.append(name)
+            if p.name not in names:
+                names.append(p.name)
         return names
-
-
-def pretraining_name(p) -> str:
-    return "byol" if p == "byol" else f"{p[0]}-{p[1]}"
 
 
 SCALES: dict[str, BenchConfig] = {
@@ -287,5 +256,4 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     return cfg
 
 
-__all__ = ["ABLATION_METHODS", "BASELINES", "LOAD_METHODS", "OPTIONAL_BASELINES", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "PAPER_TABLE_I", "PRETRAINING", "SCALES",
-           "make_config", "pretraining_name"]
+__all__ = ["ABLATION_METHODS", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "SCALES", "make_config"]

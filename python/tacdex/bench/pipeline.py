@@ -32,7 +32,8 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..runstate import atomic_write_json
-from .config import PRETRAINING, BenchConfig, pretraining_name
+from ..policy.methods import METHODS, evaluation_row
+from .config import BenchConfig
 from .rollout import REPLAY_PREFIX, EvalJob, run_job_in_worker
 from .schedule import Job, JobResult, run_graph
 
@@ -48,11 +49,6 @@ STAGES = ("pretrain", "demos", "train", "evaluate")
 def _done(d: Path) -> Optional[dict]:
     f = d / DONE
     return json.loads(f.read_text()) if f.exists() else None
-
-
-#: rough seconds per policy step on one thread of this project's CPU, for ordering jobs only
-_STEP_S = {"dp-proprio": 0.15, "privileged": 0.15, "proprio-sums": 0.15, "proprio-load": 0.15, "dp": 0.3, "dp-moments": 0.3, "hato": 0.35, "tdex": 0.4}
-_GAT_STEP_S = 0.5
 
 
 def _job_log_name(name: str) -> str:
@@ -248,9 +244,8 @@ class Bench:
             from tacdex.policy.train import train
 
             c = self.cfg
-            p = PRETRAINING.get(method)
-            name = pretraining_name(p) if p is not None else None
-            ckpt = self.pretrained_path(name, task) if name in c.pretrainings() else None
+            p = METHODS[method].pretraining
+            ckpt = self.pretrained_path(p.name, task) if p is not None and p.name in c.pretrainings() else None
             cfg = method_config(method, c.policy_settings(task, method, train_seed), pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
@@ -262,10 +257,7 @@ class Bench:
         return d  # Policy.load reads a run directory (its policy/, or the policy.pt of an earlier run)
 
     def train_cost(self, method: str) -> float:
-        from tacdex.policy import METHODS
-
-        enc = METHODS[method][0]
-        return self.cfg.train_steps * (_GAT_STEP_S if enc in ("ours", "gnn", "no_cr") else _STEP_S.get(method, 0.4))
+        return self.cfg.train_steps * METHODS[method].step_s
 
     def eval_jobs(self, policies: dict[tuple[str, str, int], Path], data: dict[str, Path]) -> list[EvalJob]:
         from tacdex.sim.tasks import TASKS
@@ -289,7 +281,8 @@ class Bench:
             job(task, method, policy, seeds, ev / f"{task}_{name}.json", train_seed=ts)
             if method == "ours" and ts == c.train_seeds[0]:
                 for a in c.eval_ablations:
-                    job(task, f"ours+{a}", policy, seeds, ev / f"{task}_ours+{a}.json", train_seed=ts, ablation=a)
+                    row = evaluation_row(a)
+                    job(task, row, policy, seeds, ev / f"{task}_{row}.json", train_seed=ts, ablation=a)
         if "replay" in c.baselines:
             for task in c.tasks:
                 job(task, "replay", f"{REPLAY_PREFIX}{data[task]}", seeds, ev / f"{task}_replay.json")
@@ -359,8 +352,8 @@ class Bench:
         trains: dict[Path, str] = {}
         for task in c.tasks:
             for method in c.trained_methods():
-                p = PRETRAINING.get(method)
-                pre = (self.pretrain_job(pretraining_name(p), task),) if p is not None else ()
+                p = METHODS[method].pretraining
+                pre = (self.pretrain_job(p.name, task),) if p is not None else ()
                 for ts in c.seeds_of(method):
                     name = f"train {task}/{self.policy_name(method, ts)}"
                     add(name, _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts), (f"demos {task}",) + pre,

@@ -10,29 +10,17 @@ import os
 from pathlib import Path
 
 from ..runstate import atomic_write, atomic_write_json, atomic_write_text, save_figure
-from .config import ABLATION_METHODS, BASELINES, EVAL_ABLATIONS, LOAD_METHODS, MAIN_METHODS, OPTIONAL_BASELINES, PAPER_TABLE_I, BenchConfig
+from ..policy.methods import METHODS, method_names
+from .config import MAIN_METHODS, BenchConfig
 from .stats import fisher_exact, format_p, format_rate, wilson
 
-LABELS = {
-    "ours": "Ours (canonical GAT + force pretraining)",
-    "tdex": "T-DEX",
-    "dp": "DP (no tactile)",
-    "hato": "HATO",
-    "gnn": "GNN (raw 9-D, no pretraining)",
-    "ours-no-cr": "w/o canonical representation",
-    "ours-no-pre": "w/o pretraining",
-    "ours-no-nf": "w/o net-force loss",
-    "ours-no-lf": "w/o local-force loss",
-    "ours+spatial": "w/o spatial information (sensor poses frozen)",
-    "ours+force": "w/o force information (forces zeroed)",
-    "replay": "baseline: one demo replayed blind",
-    "dp-proprio": "baseline: proprioception only",
-    "privileged": "baseline: privileged state (no camera, no touch)",
-    "ours-load": "ours + load.z (hand-computed vertical load beside the encoder)",
-    "proprio-load": "baseline: proprio + load.z (hand-computed vertical load)",
-    "proprio-sums": "baseline: proprio + summed touch (net force, net torque, load.z)",
-    "dp-moments": "DP + contact moments (hand-computed pressure moments of each pad, no encoder)",
-}
+#: the published success rates (real robot, Table I of the paper), shown beside ours
+PAPER_TABLE_I = {n: m.paper for n, m in METHODS.items() if m.paper is not None}
+
+
+def label_of(row: str) -> str:
+    """A row's label in the tables (its name where no method has it)."""
+    return METHODS[row].label if row in METHODS else row
 
 
 def load_results(out: Path) -> tuple[dict, dict]:
@@ -93,7 +81,7 @@ def table(rows: list[str], tasks: list[str], main: dict, reference: dict | None 
         avg = format_rate(succ, n)
         ref = f" {reference[label]}% |" if reference and label in reference else (" - |" if reference else "")
         refs = [main.get((t, against)) if against else None for t in tasks]
-        lines.append(f"| {LABELS.get(label, label)} | " + " | ".join(cell(r, q) for r, q in zip(rs, refs)) + f" | {avg} |" + ref)
+        lines.append(f"| {label_of(label)} | " + " | ".join(cell(r, q) for r, q in zip(rs, refs)) + f" | {avg} |" + ref)
         per_task = {}
         for t, r, q in zip(tasks, rs, refs):
             if r is None:
@@ -151,7 +139,7 @@ def plot_table(records: list[dict], tasks: list[str], title: str, path: Path, re
             ax.plot(x[-1], reference[rec["label"]], "D", color="k", mec="w", ms=6, zorder=5,
                     label=None if paper_shown else "paper, real robot (avg.)")
             paper_shown = True
-        ax.plot([], [], "o-", color=colour, label=LABELS.get(rec["label"], rec["label"]))  # the legend's entry
+        ax.plot([], [], "o-", color=colour, label=label_of(rec["label"]))  # the legend's entry
     ax.set_xticks(np.arange(len(groups)), groups)
     ax.set_xlim(-0.5, len(groups) - 0.5)
     ax.set_ylabel("success rate (%)")
@@ -222,9 +210,9 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     tasks = list(cfg.tasks)
     # every row with results in the run directory: a second run into it (Table II, more
     # training seeds) adds its rows to the first one's tables
-    t1, r1 = table(list(MAIN_METHODS) + list(LOAD_METHODS) + list(BASELINES) + list(OPTIONAL_BASELINES), tasks, main, PAPER_TABLE_I)
-    t2, r2 = table(["ours"] + list(ABLATION_METHODS), tasks, main)
-    t3, r3 = table(["ours"] + [f"ours+{a}" for a in EVAL_ABLATIONS], tasks, main)
+    t1, r1 = table(list(method_names("policy") + method_names("baseline")), tasks, main, PAPER_TABLE_I)
+    t2, r2 = table(["ours", *method_names("ablation")], tasks, main)
+    t3, r3 = table(["ours", *method_names("evaluation")], tasks, main)
     tg, rg = generalisation_table(gen, main)
     plot_tables(out, {"scale": cfg.scale, "tasks": tasks, "table_I": r1, "table_II": r2, "table_III": r3}, cfg.eval_episodes)
     exp_line = ", ".join(f"{t} {round(e['success_rate'] * e['episodes'])}/{e['episodes']}" for t, e in experts.items())

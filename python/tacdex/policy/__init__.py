@@ -15,8 +15,8 @@ import types
 # exported name -> the module of this package that defines it
 _EXPORTS = {
     "PolicyConfig": "config", "apply_overrides": "config",
-    "METHODS": "methods", "build_model": "methods", "method_config": "methods", "method_names": "methods",
-    "EVAL_ABLATIONS": "config",
+    "METHODS": "methods", "Method": "methods", "build_model": "methods", "method_config": "methods", "method_names": "methods",
+    "EVAL_ABLATIONS": "methods",
     "Policy": "policy",
     "PolicyDataset": "replay_buffer", "ReplayBuffer": "replay_buffer", "load_mcap_dir": "replay_buffer",
     "open_data": "replay_buffer",

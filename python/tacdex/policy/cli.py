@@ -23,22 +23,23 @@ FLAG_KEYS = (("steps", "train.num_steps"), ("batch_size", "train.batch_size"), (
 
 
 def train_parser_kw() -> dict:
-    from .methods import METHODS
+    from .methods import METHODS, method_names
 
+    names = method_names(trained=True)
     return dict(
-        description="Train a diffusion policy (methods: " + ", ".join(METHODS) + ") on demonstrations. "
+        description="Train a diffusion policy (methods: " + ", ".join(names) + ") on demonstrations. "
         "Overrides are --set section.field=value, e.g. --set train.lr=3e-4 --set unet.down_dims=[256,512,1024] "
         "(keys as --print-config shows them); each run saves its resolved config as OUT/config.json.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
-        epilog="\n".join(f"  {k:12s} {v[3]}" for k, v in METHODS.items()),
+        epilog="\n".join(f"  {k:12s} {METHODS[k].summary}" for k in names),
     )
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
-    from .methods import METHODS
+    from .methods import method_names
 
     p.add_argument("--data", required=True, help="replay buffer (zarr directory) or a directory of MCAP episodes")
-    p.add_argument("--method", required=True, choices=list(METHODS), help="the method configuration")
+    p.add_argument("--method", required=True, choices=list(method_names(trained=True)), help="the method configuration")
     p.add_argument("--pretrained", default=None,
                    help="tactile encoder from `tacdex pretrain --out DIR`: DIR/encoder (or a checkpoint such as DIR/best.pt)")
     p.add_argument("--out", required=True, help="output directory (checkpoints, the policy directory policy/, loss curve)")

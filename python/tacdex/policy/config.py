@@ -20,9 +20,6 @@ from typing import ClassVar, Iterable, Optional
 from .. import config_overrides
 from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
 
-#: Evaluation-time ablations of a tactile policy (`Policy(ablation=...)`, Table III).
-EVAL_ABLATIONS = ("spatial", "force")
-
 #: Settings sized for a CPU (`tacdex train --preset cpu`, the bench's demo and small scales):
 #: sample prediction and a small spatial-softmax vision encoder, which learn in a budget of
 #: thousands of steps (docs/bench.md); "paper" keeps the published settings (a GPU's budget).

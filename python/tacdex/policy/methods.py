@@ -1,101 +1,188 @@
-"""The methods of the paper's tables as named policy configurations.
+"""Every method of the bench's tables, as one `Method` record each in `METHODS`.
 
-| name          | tactile encoder (tacdex.models)   | pretraining of the encoder            |
-| ------------- | --------------------------------- | ------------------------------------- |
-| `ours`        | GAT on the canonical 12-D layout  | masked local force + net force        |
-| `dp`          | none (vision + proprioception)    | -                                     |
-| `hato`        | MLP on flattened forces           | none                                  |
-| `tdex`        | CNN on the tactile image          | BYOL (optional checkpoint)            |
-| `gnn`         | GAT on the raw 9-D layout         | none                                  |
-| `ours-no-cr`  | GAT, raw taxel positions in 12-D  | masked local force + net force        |
-| `ours-no-pre` | GAT on the canonical layout       | none (trained with the policy)        |
-| `ours-no-nf`  | GAT on the canonical layout       | local force only                      |
-| `ours-no-lf`  | GAT on the canonical layout       | net force only                        |
+A record says what a row of the tables is: the policy configuration it trains (tactile encoder,
+the pretraining that defines it, settings beyond the encoder), its label in the tables, its
+line in `tacdex train --help`, the paper's figure where one is published, and a cost hint for
+ordering the bench's jobs. `method_config`, `tacdex train`, the bench's defaults and
+validation, its job graph and its report all read these records; nothing else lists methods.
 
-Baseline rows that show what a task allows without the methods' inputs (not in the paper):
+The kinds: `policy` rows are Table I (the paper's methods, and `ours-load`, ours with a
+hand-computed input beside its encoder); `ablation` rows are Table II (ours with its
+canonical representation, its pretraining or one of its two losses taken away); `baseline`
+rows stand beside Table I to show what a task allows without the methods' inputs (a blind
+replay of one demonstration, proprioception alone, the privileged simulator state) or with a
+hand-summed touch input in place of an encoder; `evaluation` rows are Table III, ours
+evaluated with spatial or force information removed (`Policy.load(path, ablation=...)`),
+trained as nothing of their own. `optional` rows run only when asked for.
 
-| `dp-proprio`  | none, and no camera: proprioception only                                   |
-| `privileged`  | none, no camera: proprioception + the simulator's privileged state (object |
-|               | pose, the task's hidden variable); `privileged_dim` is set from the data   |
-Rows with a hand-computed touch input, labelled as such (not the paper's method):
-
-| `ours-load`   | ours + the world-frame vertical load of the pads in contact (`load.z`,     |
-|               | over 8 frames) beside its encoder                                          |
-| `proprio-load`| none, no camera: proprioception + `load.z`: what that scalar alone does    |
-| `dp-moments`  | DP + each pad's contact moments (pressure-weighted centre and spread of    |
-|               | its taxels' palm-frame positions, log total pressure): no learned encoder  |
-| `proprio-sums`| none, no camera: proprioception + every hand-summed touch quantity (net    |
-|               | force and torque in the palm frame, the world-frame load `load.z`), over   |
-|               | 8 frames: what a magnitude alone tells, on a task decided by a pattern     |
-
-Methods whose encoder is defined by its pretraining (`ours`, `ours-no-cr`, `ours-no-nf`,
-`ours-no-lf`) need `--pretrained ENC.pt` (a checkpoint of `tacdex pretrain` run with the
-matching losses); `tactile.require_pretrained=false` lifts that for smoke tests.
-
-The evaluation-time ablations `spatial` and `force` are not trained: they are options of
-`Policy.load(path, ablation=...)` applied to an `ours` policy (see obs_encoder.py).
+Methods whose encoder is defined by a force pretraining need `--pretrained ENC.pt` (a
+checkpoint of `tacdex pretrain` with the matching node features and losses);
+`tactile.require_pretrained=false` lifts that for smoke tests.
 """
 from __future__ import annotations
 
 import copy
-from typing import TYPE_CHECKING, Optional
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any, Literal, Optional, get_args
 
+from ..config_overrides import set_key
 from .config import PolicyConfig, TactileConfig, apply_overrides
 
 if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --help` (which reads METHODS)
     from torch import nn
 
-# name -> (encoder name, require_pretrained, pretraining variant, description)
-METHODS: dict[str, tuple[Optional[str], bool, Optional[str], str]] = {
-    "dp-proprio": (None, False, None, "diffusion policy on proprioception only (no camera, no touch)"),
-    "privileged": (None, False, None, "proprioception + privileged simulator state (no camera, no touch)"),
-    "ours-load": ("ours", True, "lf+nf", "ours + the hand-computed vertical load load.z beside its encoder"),
-    "proprio-load": (None, False, None, "proprioception + the hand-computed vertical load load.z (no camera, no encoder)"),
-    "proprio-sums": (None, False, None, "proprioception + the hand's summed touch: net force, net torque, load.z (no camera, no encoder)"),
-    "dp-moments": ("moments", False, None, "DP + each pad's hand-computed contact moments (no learned tactile encoder)"),
-    "ours": ("ours", True, "lf+nf", "canonical GAT encoder + force pretraining"),
-    "dp": (None, False, None, "diffusion policy without tactile input"),
-    "hato": ("hato", False, None, "HATO: MLP on flattened normalised forces"),
-    "tdex": ("tdex", False, "byol", "T-DEX: CNN on the tactile image (BYOL checkpoint optional)"),
-    "gnn": ("gnn", False, None, "GAT on the raw 9-D representation, no pretraining"),
-    "ours-no-cr": ("no_cr", True, "lf+nf", "ours without the canonical representation"),
-    "ours-no-pre": ("ours", False, None, "ours without pretraining (encoder trained with the policy)"),
-    "ours-no-nf": ("ours", True, "lf", "ours pretrained without the net-force loss"),
-    "ours-no-lf": ("ours", True, "nf", "ours pretrained without the local-force loss"),
-}
+Kind = Literal["policy", "ablation", "baseline", "evaluation"]
 
 
-#: the hand-computed vertical load over 8 frames, at the gain at which a policy reads it (results/sort-load)
-LOAD_Z = ("tactile.net_force_frames=8", "tactile.net_force_gain=8", "tactile.net_force_components=('load.z',)")
+@dataclass(frozen=True)
+class Pretraining:
+    """What an encoder is pretrained with before the policy: a force pretraining (`tacdex
+    pretrain`: node features and losses) or BYOL (`tacdex pretrain --method byol`)."""
 
-#: config overrides that define a method beyond its tactile encoder
-METHOD_SETTINGS: dict[str, tuple[str, ...]] = {
-    "dp-proprio": ("vision.backbone=none",),
-    "privileged": ("vision.backbone=none", "privileged_dim=-1"),
-    "ours-load": LOAD_Z,
-    "proprio-load": ("vision.backbone=none",) + LOAD_Z,
-    "proprio-sums": ("vision.backbone=none", "tactile.net_force_frames=8", "tactile.net_force_gain=8",
-                     "tactile.net_force_components=('force.x','force.y','force.z','torque.x','torque.y','torque.z','load.z')"),
-}
+    objective: str  # "lf+nf", "lf", "nf" or "byol"
+    feature: Optional[str] = None  # a force pretraining's node features: "canonical", "no_cr"
+    required: bool = True  # False: the encoder may also train from scratch with the policy
+
+    @property
+    def name(self) -> str:
+        """The bench's name of the run (its directory under `pretrain/`)."""
+        return self.objective if self.feature is None else f"{self.feature}-{self.objective}"
 
 
-def method_names() -> list[str]:
-    return list(METHODS)
+@dataclass(frozen=True)
+class Method:
+    """One row of the bench's tables, and the policy configuration it trains where it trains one."""
+
+    name: str
+    kind: Kind
+    label: str  # its row in the bench's tables
+    summary: str  # its line in `tacdex train --help`
+    encoder: Optional[str] = None  # a name of tacdex.models.build_tactile_encoder
+    pretraining: Optional[Pretraining] = None
+    # PolicyConfig keys and their values, set after the encoder, before any override
+    settings: tuple[tuple[str, Any], ...] = ()
+    # rough seconds per training step on one thread of this project's CPU: orders the bench's jobs
+    step_s: float = 0.4
+    paper: Optional[int] = None  # the published success rate (%, real robot, Table I's average)
+    optional: bool = False  # left out of the bench's default lists: run when asked for
+    trained: bool = True  # False: a row with no policy of its own (a replay, an evaluation of ours)
+    ablation: Optional[str] = None  # an evaluation row's option of Policy.load
+
+    def __post_init__(self) -> None:
+        if self.kind not in get_args(Kind):
+            raise ValueError(f"method {self.name!r}: kind must be one of {get_args(Kind)}, got {self.kind!r}")
+        if (self.kind == "evaluation") != (self.ablation is not None) or (self.ablation is not None and self.trained):
+            raise ValueError(f"method {self.name!r}: an evaluation row, and only one, names its ablation and is not trained")
+        if self.pretraining is not None and self.encoder is None:
+            raise ValueError(f"method {self.name!r}: a pretraining needs a tactile encoder")
+
+    @property
+    def require_pretrained(self) -> bool:
+        return self.pretraining is not None and self.pretraining.required
+
+    def config(self) -> PolicyConfig:
+        """The method's PolicyConfig before any override."""
+        p = self.pretraining
+        cfg = PolicyConfig(method=self.name, tactile=TactileConfig(encoder=self.encoder, require_pretrained=self.require_pretrained,
+                                                                   pretraining_variant=p.objective if p is not None else None))
+        for key, value in self.settings:
+            set_key(cfg, key, value)
+        cfg.validate()
+        return cfg
+
+
+#: seconds per training step of a policy with a GAT encoder (the slowest), and of one with no camera
+_GAT_S, _PROPRIO_S = 0.5, 0.15
+_NO_CAMERA = (("vision.backbone", "none"),)
+
+
+def _summed_touch(*components: str) -> tuple[tuple[str, Any], ...]:
+    """Hand-computed touch quantities over 8 frames, at the gain at which a policy reads them (on
+    sort one ignored the net force at gain 1 and read it at 8: results/sort-net-force)."""
+    return (("tactile.net_force_frames", 8), ("tactile.net_force_gain", 8.0), ("tactile.net_force_components", components))
+
+
+_LOAD_Z = _summed_touch("load.z")  # the world-frame vertical load of the pads in contact (results/sort-load)
+_FORCE = Pretraining("lf+nf", "canonical")
+
+#: in the tables' row order
+METHODS: dict[str, Method] = {m.name: m for m in (
+    Method("ours", "policy", "Ours (canonical GAT + force pretraining)", "canonical GAT encoder + force pretraining",
+           encoder="ours", pretraining=_FORCE, step_s=_GAT_S, paper=78),
+    Method("tdex", "policy", "T-DEX", "T-DEX: CNN on the tactile image (BYOL checkpoint optional)",
+           encoder="tdex", pretraining=Pretraining("byol", required=False), step_s=0.4, paper=63),
+    Method("dp", "policy", "DP (no tactile)", "diffusion policy without tactile input", step_s=0.3, paper=53),
+    Method("hato", "policy", "HATO", "HATO: MLP on flattened normalised forces", encoder="hato", step_s=0.35, paper=48),
+    Method("gnn", "policy", "GNN (raw 9-D, no pretraining)", "GAT on the raw 9-D representation, no pretraining",
+           encoder="gnn", step_s=_GAT_S, paper=0),
+    Method("ours-load", "policy", "ours + load.z (hand-computed vertical load beside the encoder)",
+           "ours + the hand-computed vertical load load.z beside its encoder",
+           encoder="ours", pretraining=_FORCE, settings=_LOAD_Z, step_s=_GAT_S, optional=True),
+    Method("replay", "baseline", "baseline: one demo replayed blind", "one demonstration's actions replayed open loop (no policy)",
+           trained=False),
+    Method("dp-proprio", "baseline", "baseline: proprioception only", "diffusion policy on proprioception only (no camera, no touch)",
+           settings=_NO_CAMERA, step_s=_PROPRIO_S),
+    Method("privileged", "baseline", "baseline: privileged state (no camera, no touch)",
+           "proprioception + privileged simulator state (no camera, no touch)",
+           settings=_NO_CAMERA + (("privileged_dim", -1),), step_s=_PROPRIO_S),
+    Method("proprio-load", "baseline", "baseline: proprio + load.z (hand-computed vertical load)",
+           "proprioception + the hand-computed vertical load load.z (no camera, no encoder)",
+           settings=_NO_CAMERA + _LOAD_Z, step_s=_PROPRIO_S, optional=True),
+    Method("proprio-sums", "baseline", "baseline: proprio + summed touch (net force, net torque, load.z)",
+           "proprioception + the hand's summed touch: net force, net torque, load.z (no camera, no encoder)",
+           settings=_NO_CAMERA + _summed_touch("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z", "load.z"),
+           step_s=_PROPRIO_S, optional=True),
+    Method("dp-moments", "baseline", "DP + contact moments (hand-computed pressure moments of each pad, no encoder)",
+           "DP + each pad's hand-computed contact moments (no learned tactile encoder)",
+           encoder="moments", step_s=0.3, optional=True),
+    Method("ours-no-cr", "ablation", "w/o canonical representation", "ours without the canonical representation",
+           encoder="no_cr", pretraining=Pretraining("lf+nf", "no_cr"), step_s=_GAT_S),
+    Method("ours-no-pre", "ablation", "w/o pretraining", "ours without pretraining (encoder trained with the policy)",
+           encoder="ours", step_s=_GAT_S),
+    Method("ours-no-nf", "ablation", "w/o net-force loss", "ours pretrained without the net-force loss",
+           encoder="ours", pretraining=Pretraining("lf", "canonical"), step_s=_GAT_S),
+    Method("ours-no-lf", "ablation", "w/o local-force loss", "ours pretrained without the local-force loss",
+           encoder="ours", pretraining=Pretraining("nf", "canonical"), step_s=_GAT_S),
+    Method("ours+spatial", "evaluation", "w/o spatial information (sensor poses frozen)",
+           "ours evaluated with the sensor poses of the episode's first frame", trained=False, ablation="spatial"),
+    Method("ours+force", "evaluation", "w/o force information (forces zeroed)", "ours evaluated with every force zeroed",
+           trained=False, ablation="force"),
+)}
+
+
+def method_names(kind: Optional[Kind] = None, *, trained: Optional[bool] = None, optional: Optional[bool] = None) -> tuple[str, ...]:
+    """The names in METHODS, in its order, of `kind`, and trained or optional where those are
+    given (None: either)."""
+    return tuple(n for n, m in METHODS.items() if (kind is None or m.kind == kind) and (trained is None or m.trained == trained)
+                 and (optional is None or m.optional == optional))
+
+
+#: the evaluation-time ablations of Table III, as `Policy.load(path, ablation=...)` takes them
+EVAL_ABLATIONS: tuple[str, ...] = tuple(METHODS[n].ablation for n in method_names("evaluation"))
+
+
+def evaluation_row(ablation: str) -> str:
+    """The row of ours evaluated with `ablation`."""
+    return next(n for n in method_names("evaluation") if METHODS[n].ablation == ablation)
+
+
+def trained_method(name: str) -> Method:
+    """The record of a method that trains a policy, or ValueError listing those."""
+    m = METHODS.get(name)
+    if m is None or not m.trained:
+        why = f"{name!r} trains no policy of its own" if m is not None else f"unknown method {name!r}"
+        raise ValueError(f"{why}; choose from {', '.join(method_names(trained=True))} "
+                         f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of Policy.load)")
+    return m
 
 
 def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: Optional[str] = None) -> PolicyConfig:
-    if name not in METHODS:
-        from .config import EVAL_ABLATIONS
-
-        raise ValueError(f"unknown method {name!r}; choose from {', '.join(METHODS)} "
-                         f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of Policy.load)")
-    enc, req, variant, _ = METHODS[name]
-    cfg = PolicyConfig(method=name, tactile=TactileConfig(encoder=enc, require_pretrained=req, pretraining_variant=variant))
-    cfg = apply_overrides(cfg, list(METHOD_SETTINGS.get(name, ())))
+    m = trained_method(name)
+    cfg = m.config()
     if pretrained is not None:
-        if enc is None:
+        if m.encoder is None:
             raise ValueError(f"method {name!r} has no tactile encoder: --pretrained does not apply")
-        if name in ("ours-no-pre", "gnn", "hato", "dp-moments"):
+        if m.pretraining is None:
             raise ValueError(f"method {name!r} is defined without pretraining: drop --pretrained")
         cfg.tactile.pretrained = str(pretrained)
     cfg = apply_overrides(cfg, overrides or [])

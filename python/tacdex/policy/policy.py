@@ -56,8 +56,9 @@ from .. import runstate
 from ..config_overrides import RetiredOptionError
 from ..errors import InputError, MissingInputError
 from . import clock_input, net_force_input
-from .config import ARM_POSE_NAMES, EVAL_ABLATIONS, PolicyConfig
+from .config import ARM_POSE_NAMES, PolicyConfig
 from .compiled import CompiledSampling
+from .methods import EVAL_ABLATIONS
 from .normalizer import RangeMonitor
 from .obs_encoder import TactileFeaturizer, freeze_pose
 
