@@ -16,7 +16,7 @@ from typing import Any, Optional
 
 from ..config_overrides import apply_overrides, set_key, to_plain
 from ..policy.config import CPU_POLICY  # the CPU scales' policy settings
-from ..policy.methods import EVAL_ABLATIONS, METHODS, method_names
+from ..policy.methods import EVAL_ABLATIONS, METHODS, Pretraining, method_names
 
 #: Table I as published and Table II, the methods a run trains unless told otherwise
 MAIN_METHODS = method_names("policy", optional=False)
@@ -188,16 +188,17 @@ class BenchConfig:
     def seeds_of(self, method: str) -> tuple:
         return tuple(self.train_seeds) if method in self.seeded_methods else tuple(self.train_seeds[:1])
 
-    def pretrainings(self) -> list[str]:
-        """The pretraining runs the chosen methods need, as names (`canonical-lf+nf`, `byol`...)."""
-        names = []
+    def pretrainings(self) -> list[Pretraining]:
+        """The pretraining runs the chosen methods need, one record per run (methods that share
+        one, as ours and ours-load do, share its run)."""
+        needed = []
         for m in self.methods:
             p = METHODS[m].pretraining
             if p is None or (p.objective == "byol" and self.byol_steps <= 0):
                 continue
-            if p.name not in names:
-                names.append(p.name)
-        return names
+            if p.name not in {q.name for q in needed}:
+                needed.append(p)
+        return needed
 
 
 SCALES: dict[str, BenchConfig] = {

@@ -32,7 +32,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from ..runstate import atomic_write_json
-from ..policy.methods import METHODS, evaluation_row
+from ..policy.methods import METHODS, Pretraining, evaluation_row
 from .config import BenchConfig
 from .rollout import REPLAY_PREFIX, EvalJob, run_job_in_worker
 from .schedule import Job, JobResult, run_graph
@@ -157,8 +157,8 @@ class Bench:
             return self.out / "play", self.out / "play_cache"
         return self.out / "demos" / task, self.out / "demos_cache" / task
 
-    def pretrain(self, name: str, task: str) -> Path:
-        d = self.pretrain_dir(name, task)
+    def pretrain(self, p: Pretraining, task: str) -> Path:
+        d = self.pretrain_dir(p.name, task)
         logs, cache_dir = self.pretrain_source(task)
 
         def make() -> dict:
@@ -166,7 +166,7 @@ class Bench:
 
             hand = tacdex.load_hand()
             c = self.cfg
-            if name == "byol":
+            if p.objective == "byol":
                 from tacdex.pretrain.byol import BYOLConfig, pretrain_byol
                 from tacdex.pretrain.data import open_play_data
 
@@ -178,10 +178,9 @@ class Bench:
             from tacdex.pretrain.config import PretrainConfig
             from tacdex.pretrain.train import pretrain
 
-            feature, objective = name.rsplit("-", 1)
             pc = PretrainConfig()
-            pc.model.feature = feature
-            pc.objective.objective = objective
+            pc.model.feature = p.feature
+            pc.objective.objective = p.objective
             pc.optim.steps = c.pretrain_steps
             pc.optim.batch_size = c.pretrain_batch
             pc.run.eval_every = max(1, c.pretrain_steps // 2)
@@ -195,7 +194,7 @@ class Bench:
             return {"best": m.get("best"), "step": m.get("step")}
 
         self._stage(d, make)
-        return self.pretrained_path(name, task)
+        return self.pretrained_path(p.name, task)
 
     def pretrained_path(self, name: str, task: str) -> Path:
         d = self.pretrain_dir(name, task)
@@ -245,7 +244,7 @@ class Bench:
 
             c = self.cfg
             p = METHODS[method].pretraining
-            ckpt = self.pretrained_path(p.name, task) if p is not None and p.name in c.pretrainings() else None
+            ckpt = self.pretrained_path(p.name, task) if p is not None and p.name in {q.name for q in c.pretrainings()} else None
             cfg = method_config(method, c.policy_settings(task, method, train_seed), pretrained=str(ckpt) if ckpt is not None else None)
             summary = train(cfg, str(data), d, resume=(d / "latest.pt").exists(), progress=self.progress)
             hist = summary["history"]
@@ -332,9 +331,9 @@ class Bench:
 
         def add_pretrainings(tasks) -> None:
             for task in tasks:
-                for name in needs:
-                    steps, batch = (c.byol_steps, c.byol_batch) if name == "byol" else (c.pretrain_steps, c.pretrain_batch)
-                    add(self.pretrain_job(name, task), _done(self.pretrain_dir(name, task)) is not None, self.pretrain, (name, task),
+                for p in needs:
+                    steps, batch = (c.byol_steps, c.byol_batch) if p.objective == "byol" else (c.pretrain_steps, c.pretrain_batch)
+                    add(self.pretrain_job(p.name, task), _done(self.pretrain_dir(p.name, task)) is not None, self.pretrain, (p, task),
                         ("play data",) if on_play else (f"demos {task}",), steps * batch * 0.004)
 
         if needs and on_play:
