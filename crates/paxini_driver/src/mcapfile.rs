@@ -5,7 +5,12 @@
 //! enough to allocate what a flipped bit asks for, and never check chunk CRCs. The
 //! scanner trusts no length it has not checked: a record's length must agree with the
 //! lengths inside it (or, for a message, another record must follow it), and a chunk is
-//! delimited by its own fields and proven by its CRC and decompressed size. After damage
+//! delimited by its own fields and proven by its CRC and decompressed size, which outweighs
+//! the evidence for any other record: a record over the start of such a chunk stands only
+//! where its length agrees with its fields and another record follows it, and a message
+//! outside a chunk whose body is exactly a record of an opcode one bit away (a message
+//! index, a channel) is that record with a flipped opcode. A chunk found after summary
+//! records or a footer shows those to be stale copies, not this file's end. After damage
 //! it resynchronises byte by byte, from just after the damaged record's opcode, on the
 //! next offset where a chunk proves itself or a record checks and is followed by another.
 //! Neither the magic at the start nor the summary is required; the summary's chunk index,
@@ -234,6 +239,13 @@ pub struct ScanReport {
 impl ScanReport {
     fn problem(&mut self, offset: usize, what: String) {
         self.problems.push(Problem { offset: offset as u64, what });
+    }
+
+    /// A chunk comes after summary records or a footer: those were a copy of some file's
+    /// end left among stale bytes, not this file's (its summary and footer follow every
+    /// chunk), and say nothing of how many chunks it has or whether it was finished.
+    fn forget_stale_summary(&mut self) {
+        (self.footer, self.summary, self.indexed_chunks, self.chunk_index_at) = (false, false, 0, None);
     }
 
     /// One line per problem (the first [`MAX_PROBLEMS_LISTED`]), for summaries.
@@ -505,10 +517,32 @@ fn classify(b: &[u8], pos: usize, top: bool) -> At<'_> {
         return At::Nothing; // its fields do not parse
     }
     match body_fit(op, body) {
-        Fit::Exact => At::Record { op, body, end },
-        Fit::Prefix if record_follows(b, end) => At::Record { op, body, end },
+        Fit::Exact if !top || record_follows(b, end) || !covers_a_chunk(b, pos, end) => At::Record { op, body, end },
+        Fit::Prefix
+            if record_follows(b, end) && !(top && (op == op::MESSAGE && flipped_opcode(body) || covers_a_chunk(b, pos, end))) =>
+        {
+            At::Record { op, body, end }
+        }
         _ => At::Nothing,
     }
+}
+
+/// True where a chunk that proves itself starts inside the record at `pos`: a chunk's CRC
+/// is stronger evidence than what proves the record, wherever that can be had by chance.
+/// Stale bytes that stop partway through a record leave its length fields whole, so that
+/// it fits exactly over what comes after the cut (and no record follows its end); a
+/// length grown by a flipped bit can end where a record happens to start.
+fn covers_a_chunk(b: &[u8], pos: usize, end: usize) -> bool {
+    (pos + 1..end)
+        .filter(|&q| b[q] == op::CHUNK)
+        .any(|q| chunk_at(b, q).is_some_and(|ch| matches!(classify_chunk(b, q, ch), At::Chunk { .. })))
+}
+
+/// True where a message's body is, exactly, a record of an opcode one bit away (a message
+/// index, a channel): its opcode is the damage. A message outside a chunk has nothing but
+/// its framing to prove it, and its payload takes whatever length it is given.
+fn flipped_opcode(body: &[u8]) -> bool {
+    (0..8).map(|bit| op::MESSAGE ^ (1 << bit)).any(|other| other <= op::LAST && body_fit(other, body) == Fit::Exact)
 }
 
 fn classify_chunk<'a>(b: &'a [u8], pos: usize, ch: ChunkAt<'a>) -> At<'a> {
@@ -642,8 +676,14 @@ fn scan_records(
         if let Some(p) = progress.as_mut() {
             p(pos);
         }
-        if top && (buf[pos..] == MAGIC[..] || r.footer && buf[pos..].starts_with(MAGIC)) {
+        if top && buf[pos..] == MAGIC[..] {
             return Ok(());
+        }
+        if top && r.footer && buf[pos..].starts_with(MAGIC) {
+            // A closing magic with bytes after it: a file appended, garbage, or the copy of
+            // a file's end that stale bytes left mid-file. Whatever checks after it is kept.
+            pos += MAGIC.len();
+            continue;
         }
         pos = match classify(buf, pos, top) {
             At::Record { op, body, end } => {
@@ -654,6 +694,7 @@ fn scan_records(
             At::Chunk { records, end, length_note } => {
                 r.records_found += 1;
                 r.chunks += 1;
+                r.forget_stale_summary();
                 if let Some(line) = length_note {
                     r.problem(pos, line);
                 }
@@ -670,6 +711,7 @@ fn scan_records(
             At::BadChunk { why, end } => {
                 r.records_found += 1;
                 r.chunks_dropped += 1;
+                r.forget_stale_summary();
                 skip(buf, pos, end, top, &format!("{why}; chunk dropped"), r)
             }
             // Where the previous record ended, a chunk opcode is a chunk, damaged past its

@@ -1,8 +1,10 @@
 //! Damaged logs, as a failed disk, cable or power cut leaves them: random truncations, bit
 //! flips, zeroed ranges, appended garbage, a flipped length field, non-MCAP files. Every
 //! call must return within a time bound without aborting; `recover` must keep every
-//! message of every chunk the damage did not touch, and invent none.
-use std::collections::{BTreeMap, BTreeSet};
+//! message of every chunk the damage did not touch, and invent none. The seeded run
+//! (`seeded_mutants_keep_every_intact_chunk`) is issue 35's bar: a few hundred mutants of
+//! every kind at once, each judged by which chunks it still holds whole.
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::Path;
 use std::sync::mpsc;
 use std::sync::Arc;
@@ -25,14 +27,19 @@ struct Original {
 }
 
 fn record_original(dir: &Path) -> Original {
-    let path = dir.join("orig.mcap");
     // Small chunks, so that a file of a few hundred kB has dozens of them.
-    let opts = RecorderOptions { chunk_bytes: 16 << 10, chunk_ms: 60_000, ..Default::default() };
+    record(dir, 4000, 16 << 10)
+}
+
+/// `frames` tactile blocks (and a joint state every 10) in chunks of `chunk_bytes`.
+fn record(dir: &Path, frames: u64, chunk_bytes: u64) -> Original {
+    let path = dir.join("orig.mcap");
+    let opts = RecorderOptions { chunk_bytes, chunk_ms: 60_000, ..Default::default() };
     let mut rec = Recorder::create(&path, opts).unwrap();
     let sensors: Vec<Arc<str>> = ["thumb_tip", "thumb_pulp", "index_tip", "index_pulp"].iter().map(|s| Arc::from(*s)).collect();
     let mut rng = Rng::new(5);
     rec.send(Msg::Metadata { name: "episode".into(), map: BTreeMap::from([("task".to_string(), "corruption".to_string())]) }).unwrap();
-    for i in 0..4000u64 {
+    for i in 0..frames {
         let t = 1_700_000_000_000_000_000 + i * 1_000_000;
         let k = (i % 4) as usize;
         let counts = (0..45).map(|_| rng.range(0, 200) as i16 - 100).collect();
@@ -75,16 +82,29 @@ fn key(m: &mcap::Message) -> Key {
     (m.channel.topic.clone(), m.sequence, m.log_time, m.data.to_vec())
 }
 
-/// Run `f` on another thread; a call that takes longer than the bound is a hang.
-fn bounded<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+/// Longer than any call takes on a debug build; a call that runs past it is taken as a hang.
+const DEADLINE: Duration = Duration::from_secs(20);
+
+/// Run `f` on another thread: `Err` says that it panicked (and with what), or gave no answer
+/// within [`DEADLINE`]. (A hung thread is left running: nothing can stop it from outside.)
+fn guarded<T: Send + 'static>(f: impl FnOnce() -> T + Send + 'static) -> Result<T, String> {
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
-        let _ = tx.send(f());
+        let _ = tx.send(std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)));
     });
-    match rx.recv_timeout(Duration::from_secs(20)) {
-        Ok(v) => v,
-        Err(_) => panic!("{what}: no answer within 20 s (hang)"),
+    match rx.recv_timeout(DEADLINE) {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(p)) => {
+            let msg = p.downcast_ref::<&str>().map(|s| s.to_string()).or_else(|| p.downcast_ref::<String>().cloned());
+            Err(format!("panicked: {}", msg.unwrap_or_default()))
+        }
+        Err(_) => Err(format!("no answer within {} s (a hang)", DEADLINE.as_secs())),
     }
+}
+
+/// [`guarded`], where a panic or a hang fails the test at once.
+fn bounded<T: Send + 'static>(what: &str, f: impl FnOnce() -> T + Send + 'static) -> T {
+    guarded(f).unwrap_or_else(|e| panic!("{what}: {e}"))
 }
 
 struct Outcome {
@@ -102,7 +122,7 @@ fn check(dir: &Path, name: &str, orig: &Original, bytes: Vec<u8>, damaged: std::
     let info = bounded(&format!("{name}: info"), move || mcapfile::info(&i1).map(|i| i.messages));
     let r = bounded(&format!("{name}: recover"), move || mcapfile::recover(&i2, &o2));
     let summary = r.unwrap_or_else(|e| panic!("{name}: recover failed: {e}"));
-    assert!(!leftovers(dir), "{name}: a temporary file was left behind");
+    assert!(!leftovers(dir, ""), "{name}: a temporary file was left behind");
     let fixed = std::fs::read(&output).unwrap();
     let got: BTreeSet<Key> = mcap::MessageStream::new(&fixed).unwrap().map(|m| key(&m.unwrap())).collect();
     assert!(got.is_subset(&orig.all), "{name}: recover produced messages the original does not have");
@@ -134,8 +154,12 @@ fn check(dir: &Path, name: &str, orig: &Original, bytes: Vec<u8>, damaged: std::
     Outcome { intact, kept, summary }
 }
 
-fn leftovers(dir: &Path) -> bool {
-    std::fs::read_dir(dir).unwrap().any(|e| e.unwrap().file_name().to_string_lossy().contains(".partial"))
+/// A temporary file of `recover` in `dir` (of an output whose name starts with `of`).
+fn leftovers(dir: &Path, of: &str) -> bool {
+    std::fs::read_dir(dir).unwrap().any(|e| {
+        let name = e.unwrap().file_name().to_string_lossy().into_owned();
+        name.starts_with(of) && name.contains(".partial")
+    })
 }
 
 #[test]
@@ -218,7 +242,7 @@ fn not_mcap_files_are_errors_not_hangs() {
         let o2 = out.clone();
         let e = bounded(name, move || mcapfile::recover(&p2, &o2).map(|s| s.messages)).expect_err(name);
         assert!(e.to_string().contains(&p.display().to_string()), "{name}: the error names the file: {e}");
-        assert!(!out.exists() && !leftovers(dir.path()), "{name}: output or temporary file left behind");
+        assert!(!out.exists() && !leftovers(dir.path(), ""), "{name}: output or temporary file left behind");
     }
 }
 
@@ -329,4 +353,284 @@ fn an_unrecognisable_chunk_is_counted_as_dropped() {
     let o = check(dir.path(), "header0", &orig, b, gone.start..gone.start + 64);
     assert_eq!(o.kept, o.intact);
     assert_eq!((o.summary.chunks as usize, o.summary.chunks_dropped), (orig.chunks.len() - 1, 1), "{:?}", o.summary.problems);
+}
+
+/// The seed of [`seeded_mutants_keep_every_intact_chunk`]; `MCAP_MUTANT_SEED` runs another
+/// (and `MCAP_MUTANTS` another count) when hunting for new failures.
+const MUTANT_SEED: u64 = 35;
+const MUTANTS: usize = 240;
+
+/// One damaged copy of the original: its kind (for the tally), what was done (for a failure
+/// message), and its bytes.
+struct Mutant {
+    kind: &'static str,
+    what: String,
+    bytes: Vec<u8>,
+}
+
+/// A log damaged in one of the ways disks, cables, copies and power cuts damage files. Each
+/// kind aims at the places a scanner must not trust: length fields, opcodes, the chunk fields
+/// that delimit a chunk, record boundaries, the file's start and its summary.
+fn mutate(orig: &Original, records: &[(u8, std::ops::Range<usize>)], rng: &mut Rng) -> Mutant {
+    let b = &orig.bytes;
+    let n = b.len();
+    let mut pick = |len: usize| rng.range(0, len as u64 - 1) as usize;
+    let record = records[pick(records.len())].clone();
+    let chunk = orig.chunks[pick(orig.chunks.len())].0.clone();
+    let boundary = records[pick(records.len())].1.start;
+    let (at, bit, len) = (pick(n), pick(8), 1 + pick(8192).min(pick(8192))); // short ranges more often than long
+    let mut m = b.clone();
+    let (kind, what) = match pick(12) {
+        0 => {
+            m[at] ^= 1 << bit;
+            ("bit flip anywhere", format!("bit {bit} of byte {at}"))
+        }
+        1 => {
+            let byte = record.1.start + 1 + pick(8);
+            m[byte] ^= 1 << bit;
+            ("bit flip in a length field", format!("bit {bit} of byte {byte}, in the length of record {:#04x} at {}", record.0, record.1.start))
+        }
+        2 => {
+            m[record.1.start] ^= 1 << bit;
+            ("bit flip in an opcode", format!("bit {bit} of the opcode {:#04x} at {}", record.0, record.1.start))
+        }
+        3 => {
+            // Past the opcode and length: the two times, the uncompressed size and CRC, the
+            // compression's name and the data's length (the chunk's own fields).
+            let byte = chunk.start + 9 + pick(8 + 8 + 8 + 4 + 4 + 4 + 8);
+            m[byte] ^= 1 << bit;
+            ("bit flip in a chunk's fields", format!("bit {bit} of byte {byte}, in the fields of the chunk at {}", chunk.start))
+        }
+        4 => {
+            let cut = if pick(2) == 0 { 1 + pick(n - 1) } else { (boundary + pick(24)).saturating_sub(12).clamp(1, n - 1) };
+            m.truncate(cut);
+            ("truncation", format!("cut to {cut} bytes"))
+        }
+        5 => {
+            let end = (at + len).min(n);
+            m[at..end].fill(0);
+            ("zeroed range", format!("bytes {at}..{end} zeroed"))
+        }
+        6 => {
+            // What a reused block or an interrupted copy leaves: random bytes, the first part
+            // of another chunk (its length claiming the whole), or a slice of this file.
+            let at = if pick(2) == 0 { at } else { boundary };
+            let (src, stale): (&str, Vec<u8>) = match pick(3) {
+                0 => ("random bytes", (0..len).map(|_| rng.next_u64() as u8).collect()),
+                1 => ("the first part of a chunk", b[chunk.start..chunk.start + len.min(chunk.len() - 1)].to_vec()),
+                _ => {
+                    let from = pick(n);
+                    ("a copy of the file's bytes", b[from..(from + len).min(n)].to_vec())
+                }
+            };
+            let what = format!("{} bytes inserted at {at}: {src}", stale.len());
+            m.splice(at..at, stale);
+            ("inserted stale bytes", what)
+        }
+        7 => {
+            m.splice(boundary..boundary, b[chunk.clone()].to_vec());
+            ("duplicated chunk", format!("the chunk at {} inserted again at {boundary}", chunk.start))
+        }
+        8 => {
+            m.drain(chunk.clone());
+            ("removed chunk", format!("the chunk at {}..{} removed", chunk.start, chunk.end))
+        }
+        9 => {
+            // The summary's chunk index: some entries zeroed, bodies or whole records.
+            let index: Vec<_> = records.iter().filter(|(op, _)| *op == 0x08).map(|(_, r)| r.clone()).collect();
+            let (first, count, whole) = (pick(index.len()), 1 + pick(4), pick(2) == 0);
+            for r in index.iter().skip(first).take(count) {
+                m[if whole { r.start } else { r.start + 9 }..r.end].fill(0);
+            }
+            let part = if whole { "whole records" } else { "bodies" };
+            ("zeroed summary index entries", format!("chunk index entries {first}..{} zeroed ({part})", (first + count).min(index.len())))
+        }
+        10 => {
+            let end = 1 + pick(64);
+            m[..end].fill(0);
+            ("damaged file start", format!("bytes 0..{end} zeroed"))
+        }
+        _ => {
+            // A burst: several flips close together, as a failing sector or cable gives.
+            let flips = 2 + pick(7);
+            for _ in 0..flips {
+                m[(at + pick(64)).min(n - 1)] ^= 1 << pick(8);
+            }
+            ("burst of bit flips", format!("{flips} flips in bytes {at}..{}", at + 64))
+        }
+    };
+    Mutant { kind, what, bytes: m }
+}
+
+/// The original chunks whose opcode and fields are all in `mutant`, at any offset (bytes
+/// inserted or removed before a chunk move it). The record's length field may differ: the
+/// chunk's own fields and CRC prove it without that.
+fn intact_chunks(orig: &Original, mutant: &[u8]) -> Vec<usize> {
+    let body = |i: usize| &orig.bytes[orig.chunks[i].0.start + 9..orig.chunks[i].0.end];
+    // Each chunk's body starts with its first and last message times, which tell the
+    // chunks apart: a lookup, not a search, at each 0x06 byte.
+    let mut by_times: HashMap<&[u8], Vec<usize>> = HashMap::new();
+    for i in 0..orig.chunks.len() {
+        by_times.entry(&body(i)[..16]).or_default().push(i);
+    }
+    let mut found = BTreeSet::new();
+    for q in (0..mutant.len().saturating_sub(9 + 16)).filter(|&q| mutant[q] == 0x06) {
+        for &i in by_times.get(&mutant[q + 9..q + 25]).into_iter().flatten() {
+            if mutant.get(q + 9..q + 9 + body(i).len()) == Some(body(i)) {
+                found.insert(i);
+            }
+        }
+    }
+    found.into_iter().collect()
+}
+
+/// Messages of intact chunks kept, of those there were; or what went wrong.
+type Verdict = Result<(usize, usize), String>;
+
+fn check_mutant(dir: &Path, index: usize, orig: &Original, bytes: &[u8]) -> Verdict {
+    let input = dir.join(format!("mutant{index}.mcap"));
+    let output = dir.join(format!("mutant{index}.fixed.mcap"));
+    std::fs::write(&input, bytes).unwrap();
+    let (i1, i2, o2) = (input.clone(), input.clone(), output.clone());
+    let info = guarded(move || mcapfile::info(&i1).map(|i| i.messages)).map_err(|e| format!("info {e}"))?;
+    let recovered = guarded(move || mcapfile::recover(&i2, &o2)).map_err(|e| format!("recover {e}"))?;
+    if leftovers(dir, &format!("mutant{index}.")) {
+        return Err("recover left a temporary file behind".into());
+    }
+    let intact = intact_chunks(orig, bytes);
+    let expected: usize = intact.iter().map(|&i| orig.chunks[i].1.len()).sum();
+    let summary = match (recovered, info) {
+        (Ok(s), Ok(n)) if n == s.messages => s,
+        (Ok(s), Ok(n)) => return Err(format!("info counts {n} messages, recover {}", s.messages)),
+        // Nothing left to keep: an error naming the file is the answer.
+        (Err(e), Err(_)) if intact.is_empty() && !output.exists() && e.to_string().contains(&input.display().to_string()) => {
+            std::fs::remove_file(&input).unwrap();
+            return Ok((0, 0));
+        }
+        (Err(e), _) => return Err(format!("recover failed with {} intact chunks: {e}", intact.len())),
+        (Ok(_), Err(e)) => return Err(format!("info failed where recover did not: {e}")),
+    };
+    let fixed = std::fs::read(&output).unwrap();
+    let mut got = Vec::new();
+    for m in mcap::MessageStream::new(&fixed).map_err(|e| format!("the recovered file does not open: {e}"))? {
+        got.push(key(&m.map_err(|e| format!("the recovered file does not read: {e}"))?));
+    }
+    if got.len() != summary.messages as usize {
+        return Err(format!("the recovered file holds {} messages, its summary says {}", got.len(), summary.messages));
+    }
+    if let Some(k) = got.iter().find(|k| !orig.all.contains(*k)) {
+        return Err(format!("recover produced a message the original does not have ({} seq {})", k.0, k.1));
+    }
+    let got: BTreeSet<Key> = got.into_iter().collect();
+    let kept: usize = intact.iter().map(|&i| orig.chunks[i].1.iter().filter(|k| got.contains(*k)).count()).sum();
+    if kept != expected {
+        let lost: Vec<usize> = intact.iter().copied().filter(|&i| orig.chunks[i].1.iter().any(|k| !got.contains(k))).collect();
+        return Err(format!("kept {kept} of {expected} messages of intact chunks (chunks {lost:?} lost); {:?}", summary.problems));
+    }
+    // Whatever is lost is said. (Not always as a count of chunks: damage that takes a chunk
+    // and its entries in the summary's index leaves nothing to count it by, only the bytes
+    // skipped.)
+    if got.len() < orig.all.len() && summary.problems.is_empty() && !summary.truncated {
+        return Err(format!("{} messages lost without a word", orig.all.len() - got.len()));
+    }
+    std::fs::remove_file(&input).unwrap();
+    std::fs::remove_file(&output).unwrap();
+    Ok((kept, expected))
+}
+
+/// Issue 35's bar for `recover`: a seeded run of damaged copies of a recording, of every kind
+/// in [`mutate`], ends each time, without a panic, with every message of every intact chunk
+/// kept byte for byte, no message invented, and `info` counting what `recover` keeps.
+#[test]
+fn seeded_mutants_keep_every_intact_chunk() {
+    let env = |name: &str| std::env::var(name).ok().and_then(|v| v.parse::<u64>().ok());
+    let seed = env("MCAP_MUTANT_SEED").unwrap_or(MUTANT_SEED);
+    let count = env("MCAP_MUTANTS").map_or(MUTANTS, |n| n as usize);
+    let dir = tempfile::tempdir().unwrap();
+    // A failing mutant stays in its file (mutant<N>.mcap) until the directory goes: in
+    // `MCAP_MUTANT_DIR`, where given, for tacdex-log to look at.
+    let dir = std::env::var_os("MCAP_MUTANT_DIR").map_or(dir.path().to_path_buf(), std::path::PathBuf::from);
+    let t0 = std::time::Instant::now();
+    // Dozens of chunks in a file small enough that a mutant takes milliseconds.
+    let orig = record(&dir, 400, 3 << 10);
+    let records = top_records(&orig.bytes);
+    let mut rng = Rng::new(seed);
+    let mutants: Vec<Mutant> = (0..count).map(|_| mutate(&orig, &records, &mut rng)).collect();
+    // A few at a time: each waits on its files (recover syncs its output) as much as it computes.
+    let workers = 4;
+    let mut outcomes: Vec<(usize, Verdict)> = std::thread::scope(|s| {
+        let (orig, dir, mutants) = (&orig, &dir, &mutants);
+        let handles: Vec<_> = (0..workers)
+            .map(|w| s.spawn(move || (w..count).step_by(workers).map(|i| (i, check_mutant(dir, i, orig, &mutants[i].bytes))).collect::<Vec<_>>()))
+            .collect();
+        handles.into_iter().flat_map(|h| h.join().expect("a checker thread")).collect()
+    });
+    outcomes.sort_by_key(|(i, _)| *i);
+    let mut tally: BTreeMap<&str, (usize, usize, usize)> = BTreeMap::new();
+    let mut failures = Vec::new();
+    for (index, outcome) in outcomes {
+        let m = &mutants[index];
+        match outcome {
+            Ok((kept, intact)) => {
+                let t = tally.entry(m.kind).or_default();
+                *t = (t.0 + 1, t.1 + kept, t.2 + intact);
+            }
+            Err(e) => failures.push(format!("mutant {index} ({}: {}): {e}", m.kind, m.what)),
+        }
+    }
+    eprintln!("{} bytes, {} chunks, {} messages; {count} mutants of seed {seed} in {:?}", orig.bytes.len(), orig.chunks.len(), orig.all.len(), t0.elapsed());
+    for (kind, (cases, kept, intact)) in &tally {
+        eprintln!("{kind}: {cases} mutants passed, {kept} of {intact} messages of intact chunks kept");
+    }
+    assert!(
+        failures.is_empty(),
+        "seed {seed}: {} of {count} mutants failed (MCAP_MUTANT_SEED={seed} runs them again):\n{}",
+        failures.len(),
+        failures.join("\n")
+    );
+}
+
+/// What the seeded run found, each as one mutant built on purpose: every intact chunk kept,
+/// no message invented.
+#[test]
+fn damage_the_seeded_run_found() {
+    let dir = tempfile::tempdir().unwrap();
+    let orig = record(dir.path(), 400, 3 << 10);
+    let b = &orig.bytes;
+    let records = top_records(b);
+    let chunk_at = |k: usize| orig.chunks[k].0.clone();
+    // The message index records after chunk `k`.
+    let indexes_after = |k: usize| -> Vec<std::ops::Range<usize>> {
+        let (after, before) = (chunk_at(k).end, chunk_at(k + 1).start);
+        records.iter().filter(|(op, r)| *op == 0x07 && after <= r.start && r.start < before).map(|(_, r)| r.clone()).collect()
+    };
+    let first_index = |k: usize| indexes_after(k)[0].clone();
+    let inserted = |at: usize, stale: &[u8]| [&b[..at], stale, &b[at..]].concat();
+    let mut cases: Vec<(&str, Vec<u8>)> = Vec::new();
+    // A message index's opcode 0x07 flipped to 0x05 parsed as a message on a real channel.
+    let mut m = b.clone();
+    m[first_index(10).start] ^= 0x02;
+    cases.push(("a message index read as a message", m));
+    // Stale bytes that end halfway through a message index: its length fields, whole,
+    // covered the start of the intact chunk after them.
+    let (from, cut) = (chunk_at(3).start, indexes_after(3).last().unwrap().clone());
+    cases.push(("stale bytes ending inside a record", inserted(chunk_at(20).start, &b[from..cut.start + cut.len() / 2])));
+    // A copy of the file's end (summary offsets, footer, magic) mid-file ended the scan there.
+    let tail = records.iter().find(|(op, _)| *op == 0x0E).unwrap().1.start;
+    cases.push(("a copy of the file's end mid-file", inserted(chunk_at(20).start, &b[tail..])));
+    // A grown length that ends where a record starts swallowed the chunks it covers.
+    let (grown, to) = (first_index(10), first_index(13));
+    let mut m = b.clone();
+    m[grown.start + 1..grown.start + 9].copy_from_slice(&((to.start - grown.start - 9) as u64).to_le_bytes());
+    cases.push(("a length grown to end at a record", m));
+    let failed: Vec<String> = cases
+        .iter()
+        .enumerate()
+        .filter_map(|(i, (what, m))| match check_mutant(dir.path(), i, &orig, m) {
+            Ok((_, intact)) if intact < orig.all.len() * 8 / 10 => Some(format!("{what}: only {intact} messages in intact chunks")),
+            Ok(_) => None,
+            Err(e) => Some(format!("{what}: {e}")),
+        })
+        .collect();
+    assert!(failed.is_empty(), "{}", failed.join("\n"));
 }
