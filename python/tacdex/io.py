@@ -24,6 +24,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from .errors import InputError
+
 WRIST_POSE_TOPIC = "/wrist_pose"  # tacdex.Action schema: measured wrist position + wxyz quaternion
 PRIVILEGED_TOPIC = "/privileged"  # tacdex.Action schema: simulator state (sim demonstrations)
 
@@ -105,7 +107,7 @@ def _sensor_layout(hand, blocks: dict[str, list], recording: dict[str, str], log
         names = sorted(blocks)
     unsized = [n for n in names if n not in blocks]
     if unsized:
-        raise ValueError(f"sensors {unsized} have no messages, so their taxel counts are unknown: pass hand= "
+        raise InputError(f"sensors {unsized} have no messages, so their taxel counts are unknown: pass hand= "
                          f"(a tacdex_core.Hand or its description) to read_episode")
     return names, [int(blocks[n][0][1].shape[0]) for n in names]
 
@@ -150,8 +152,9 @@ def _nearest(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
 RECOVER_HINT = "`tacdex-log recover IN OUT` rebuilds a readable copy of a damaged log"
 
 
-class DamagedLogError(ValueError):
-    """The log cannot be read as it is (see :data:`RECOVER_HINT`)."""
+class DamagedLogError(InputError):
+    """The log cannot be read as it is (see :data:`RECOVER_HINT`). An InputError, so that the
+    `tacdex` commands end in its one line; still a ValueError, as it always was."""
 
 
 class _ShortRead(DamagedLogError):
@@ -384,7 +387,7 @@ class Streams:
                 pos = dict(zip(names, msg["position"]))
                 missing = [n for n in self.joint_names if n not in pos]
                 if missing:
-                    raise ValueError(f"{self.name}: /joint_states changed its joints (missing {missing})")
+                    raise InputError(f"{self.name}: /joint_states changed its joints (missing {missing})")
                 self.joints_v.append([pos[n] for n in self.joint_names])
             else:
                 self.joints_v.append(list(msg["position"]))
@@ -421,12 +424,12 @@ class Streams:
             timeline = "joints" if self.joints_t else "tactile"
         if timeline == "joints":
             if not self.joints_t:
-                raise ValueError(f"{self.name}: timeline='joints' but the file has no /joint_states")
+                raise InputError(f"{self.name}: timeline='joints' but the file has no /joint_states")
             t_line = np.asarray(self.joints_t, dtype=np.int64)
         elif timeline == "tactile":
             first = next((s for s in sensors if s in self.tactile), None)
             if first is None:
-                raise ValueError(f"{self.name}: no tactile messages to build a timeline from")
+                raise InputError(f"{self.name}: no tactile messages to build a timeline from")
             t_line = np.asarray([t for t, _ in self.tactile[first]], dtype=np.int64)
         else:
             src = {"/joint_states": self.joints_t, "/action": self.act_t}.get(timeline)
@@ -437,7 +440,7 @@ class Streams:
             if src is None:
                 src = self.other.get(timeline)
             if not src:
-                raise ValueError(f"{self.name}: timeline topic {timeline!r} has no messages")
+                raise InputError(f"{self.name}: timeline topic {timeline!r} has no messages")
             t_line = np.asarray(src, dtype=np.int64)
         return timeline, np.sort(t_line, kind="stable")
 
@@ -450,11 +453,11 @@ class Streams:
         sensors, sizes = _sensor_layout(hand, tactile, meta.get("tacdex.recording", {}), path)
         unknown = sorted(set(tactile) - set(sensors))
         if unknown:
-            raise ValueError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
+            raise InputError(f"{path}: tactile topics {unknown} are not among the hand's sensors {sensors}")
         for name, size in zip(sensors, sizes):
             wrong = next((c.shape[0] for _, c in tactile.get(name, []) if c.shape[0] != size), None)
             if wrong is not None:
-                raise ValueError(f"{path}: /tactile/{name} has a block of {wrong} taxels, expected {size}")
+                raise InputError(f"{path}: /tactile/{name} has a block of {wrong} taxels, expected {size}")
         for v in tactile.values():
             v.sort(key=lambda x: x[0])
 
