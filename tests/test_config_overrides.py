@@ -130,12 +130,14 @@ def test_values():
         apply_overrides(PretrainConfig(), ["optm.lr=1"])
 
 
-def test_train_preset_cpu_without_cuda_and_paper_on_request(capsys, tmp_path):
+def test_train_preset_is_cpu_on_any_machine_and_paper_on_request(capsys, tmp_path, monkeypatch):
     import torch
 
     argv = ["train", "--data", "unused", "--method", "dp", "--out", "unused", "--print-config"]
+    monkeypatch.setattr(torch.cuda, "is_available", lambda: True)  # a GPU does not change the default
     assert main(argv) == 0
     auto = json.loads(capsys.readouterr().out)
+    monkeypatch.undo()
     assert main(argv + ["--preset", "paper"]) == 0
     paper = json.loads(capsys.readouterr().out)
     assert paper["diffusion"]["prediction_type"] == PolicyConfig().diffusion.prediction_type  # the published default
@@ -143,7 +145,8 @@ def test_train_preset_cpu_without_cuda_and_paper_on_request(capsys, tmp_path):
     cpu = json.loads(capsys.readouterr().out)
     assert cpu["diffusion"]["prediction_type"] == "sample" and cpu["vision"]["pool"] == "spatial_softmax"
     assert cpu["train"]["lr"] == 1e-3  # --set comes after the preset
-    assert auto == (paper if torch.cuda.is_available() else {**cpu, "train": {**cpu["train"], "lr": auto["train"]["lr"]}})
+    assert auto == {**cpu, "train": {**cpu["train"], "lr": auto["train"]["lr"]}}
+    assert (auto["preset"], paper["preset"]) == ("cpu", "paper")  # each config says which it started from
     saved = tmp_path / "config.json"
     saved.write_text(json.dumps(cpu))
     assert main(argv + ["--config", str(saved), "--preset", "cpu"]) == 2

@@ -1,5 +1,7 @@
 """Simulated demonstrations flow into policy training: `tacdex sim demos` writes MCAP logs
 with camera images, the policy's replay buffer decodes them, and a policy trains on them."""
+import json
+
 import numpy as np
 import pytest
 
@@ -9,7 +11,7 @@ from tacdex.policy.replay_buffer import open_data
 from conftest import as_sets
 
 
-def test_sim_demos_train_a_policy(tmp_path):
+def test_sim_demos_train_a_policy(tmp_path, capsys):
     demos = tmp_path / "demos"
     assert cli(["sim", "demos", "--task", "open_box", "--episodes", "2", "--out", str(demos), "--seed", "3"]) == 0
     buffer = open_data(demos, progress=False)
@@ -21,6 +23,10 @@ def test_sim_demos_train_a_policy(tmp_path):
     assert cli(["train", "--data", str(demos), "--method", "dp", "--out", str(run), "--no-progress",
                 *as_sets(["train.num_steps=2", "train.batch_size=4", "unet.down_dims=[16,32]"])]) == 0
     assert (run / "policy" / "model.safetensors").is_file()
+    # the default preset is named on the terminal and recorded where a reader of the run looks
+    assert "[preset] cpu (the default" in capsys.readouterr().out
+    for record in ("config.json", "metrics.json", "policy/config.json"):
+        assert json.loads((run / record).read_text())["preset"] == "cpu", record
 
 
 def test_demos_log_the_measured_wrist_pose_and_training_reads_it(tmp_path):

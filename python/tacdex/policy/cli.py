@@ -36,6 +36,7 @@ def train_parser_kw() -> dict:
 
 
 def add_train_arguments(p: argparse.ArgumentParser) -> None:
+    from .config import DEFAULT_PRESET, PRESETS
     from .methods import method_names
 
     p.add_argument("--data", required=True, help="replay buffer (zarr directory) or a directory of MCAP episodes")
@@ -44,10 +45,10 @@ def add_train_arguments(p: argparse.ArgumentParser) -> None:
                    help="tactile encoder from `tacdex pretrain --out DIR`: DIR/encoder (or a checkpoint such as DIR/best.pt)")
     p.add_argument("--out", required=True, help="output directory (checkpoints, the policy directory policy/, loss curve)")
     p.add_argument("--config", default=None, help="a config.json to start from (e.g. of an earlier run)")
-    p.add_argument("--preset", choices=["cpu", "paper"], default=None,
-                   help="settings to start from: cpu (sample prediction, a small spatial-softmax vision encoder: "
-                        "learns in thousands of steps) or paper (the published settings, a GPU's budget); "
-                        "default: cpu without a CUDA device, else paper")
+    p.add_argument("--preset", choices=list(PRESETS), default=None,
+                   help=f"settings to start from: cpu (sample prediction, a small spatial-softmax vision encoder: "
+                        f"learns in thousands of steps) or paper (the published settings, a GPU's budget); "
+                        f"default: {DEFAULT_PRESET}, on any machine (the run's config.json records it)")
     p.add_argument("--resume", action="store_true",
                    help="continue the run in OUT (its latest.pt) with the same settings; without it a directory "
                         "holding a run is refused")
@@ -98,15 +99,6 @@ def add_commands(subparsers) -> None:
     i.set_defaults(func=run_import_lerobot)
 
 
-def resolve_preset(preset):
-    """The --preset's name: as given, or cpu where torch sees no CUDA device."""
-    if preset is not None:
-        return preset
-    import torch
-
-    return "paper" if torch.cuda.is_available() else "cpu"
-
-
 def resolve_config(args):
     """The run's config: --config or the --preset, then --steps/--batch-size/--device and the
     --set overrides (a flag and a --set of the same key must agree), validated."""
@@ -117,7 +109,7 @@ def resolve_config(args):
 
 
 def _base_config(args):
-    from .config import PRESETS, PolicyConfig, apply_overrides
+    from .config import DEFAULT_PRESET, PolicyConfig, apply_overrides
     from .methods import method_config
 
     if args.config:
@@ -133,7 +125,7 @@ def _base_config(args):
         if args.pretrained:
             base.tactile.pretrained = args.pretrained
         return apply_overrides(base, args.overrides)
-    return method_config(args.method, list(PRESETS[resolve_preset(args.preset)]) + args.overrides, pretrained=args.pretrained)
+    return method_config(args.method, args.overrides, pretrained=args.pretrained, preset=args.preset or DEFAULT_PRESET)
 
 
 def run_train(args) -> int:
@@ -145,9 +137,10 @@ def run_train(args) -> int:
         return 0
     if not 0.0 <= args.val_ratio < 1.0:
         raise InputError(f"--val-ratio {args.val_ratio}: must be in [0, 1)")
-    if args.preset is None and not args.config:
-        chosen = resolve_preset(None)
-        print(f"[preset] {chosen} ({'a CUDA device' if chosen == 'paper' else 'no CUDA device'}; --preset cpu|paper to choose)")
+    if args.config:
+        print(f"[preset] {cfg.preset or 'none recorded'}, as in --config {args.config}")
+    else:
+        print(f"[preset] {cfg.preset}" + (" (the default; --preset paper for the published settings)" if args.preset is None else ""))
     # checked before any data loads: a missing file should not cost the minutes that loading takes
     if cfg.tactile.pretrained and not Path(cfg.tactile.pretrained).exists():
         raise InputError(f"--pretrained {cfg.tactile.pretrained}: no such file or directory "

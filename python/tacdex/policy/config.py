@@ -26,6 +26,9 @@ from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as N
 CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
               "train.checkpoint_every=500", "diffusion.prediction_type=sample")
 PRESETS = {"paper": (), "cpu": CPU_POLICY}
+#: what `tacdex train` starts from unless --preset or --config says otherwise: the same on
+#: every machine, so that a command gives one config whether or not torch sees a GPU
+DEFAULT_PRESET = "cpu"
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
@@ -200,6 +203,10 @@ class PolicyConfig:
         "tactile.frame": config_overrides.Retired("hand", "results/sort-frame/README.md"),
     }
     method: str = "ours"
+    # the name in PRESETS the config started from (`tacdex train --preset`), so that a run's
+    # config.json says it; a record only: setting it changes no other key. None: none (the
+    # bench, whose bench_config.json records its scale's settings, or a run from before it)
+    preset: Optional[str] = None
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
@@ -271,6 +278,8 @@ class PolicyConfig:
                              f"hand={self.hand!r}: set `hand` alone (the encoder follows it)")
         from ..runtime import LR_SCHEDULES
 
+        if self.preset is not None and self.preset not in PRESETS:
+            raise ValueError(f"preset must be one of {', '.join(PRESETS)} (or none), got {self.preset!r}")
         if self.train.lr_scheduler not in LR_SCHEDULES:
             raise ValueError(f"train.lr_scheduler must be one of {', '.join(LR_SCHEDULES)}, got {self.train.lr_scheduler!r}")
         d = self.diffusion

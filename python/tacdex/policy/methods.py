@@ -26,7 +26,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Literal, Optional, get_args
 
 from ..config_overrides import set_key
-from .config import PolicyConfig, TactileConfig, apply_overrides
+from .config import PRESETS, PolicyConfig, TactileConfig, apply_overrides
 
 if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --help` (which reads METHODS)
     from torch import nn
@@ -176,9 +176,16 @@ def trained_method(name: str) -> Method:
     return m
 
 
-def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: Optional[str] = None) -> PolicyConfig:
+def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: Optional[str] = None,
+                  preset: Optional[str] = None) -> PolicyConfig:
+    """The config `name` trains: its record's, then the settings of `preset` (a name in
+    PRESETS, recorded in the config) and `overrides`, in that order."""
     m = trained_method(name)
     cfg = m.config()
+    if preset is not None:
+        cfg.preset = preset
+        cfg.validate()  # an unknown name is refused before its settings are looked up
+        overrides = list(PRESETS[preset]) + list(overrides or [])
     if pretrained is not None:
         if m.encoder is None:
             raise ValueError(f"method {name!r} has no tactile encoder: --pretrained does not apply")

@@ -46,9 +46,10 @@ POLICY_DIR = "policy"  # OUT/policy: the policy directory a run writes
 TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
-# control_hz: a record of the data (which `inputs` identify), absent from earlier runs' configs
+# control_hz: a record of the data (which `inputs` identify), absent from earlier runs' configs;
+# preset: a record of where the settings came from, each of which is compared on its own
 RESUME_IGNORED = ("train.threads", "train.num_workers", "train.log_every", "train.checkpoint_every", "train.device",
-                  "control_hz")
+                  "control_hz", "preset")
 
 
 # -- batches of an epoch ---------------------------------------------------------------------
@@ -321,7 +322,7 @@ def train(
         runtime.plot_curves(out / "loss_curve.png", [runtime.Panel("", "diffusion loss (MSE)", [
             runtime.Curve("train", history), runtime.Curve("validation (EMA)", val_history, "o-")])], f"{cfg.method}: step {step}")
         atomic_write_text(json.dumps({
-            "method": cfg.method, "step": step, "num_steps": tc.num_steps, "world_size": world,
+            "method": cfg.method, "preset": cfg.preset, "step": step, "num_steps": tc.num_steps, "world_size": world,
             "train_loss_last": history[-1][1] if history else None,
             "val_loss_last": val_history[-1][1] if val_history else None,
             "train_time_s": elapsed, "final": final,
