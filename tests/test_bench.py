@@ -193,3 +193,47 @@ def test_pretraining_on_the_demonstrations_is_one_per_task_after_its_demos(tmp_p
     assert not (tmp_path / "run" / "play").exists()
     with pytest.raises(ValueError, match="pretrain_data must be one of"):
         make_config("tiny", {"pretrain_data": "demo"})
+
+
+def _bench_commands() -> list[tuple[str, list[str]]]:
+    """(where, arguments) of every `tacdex bench` command in a code block of the results/
+    READMEs and docs/bench.md (a `\\` continues a command on the next line)."""
+    import re
+    import shlex
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    found = []
+    for path in sorted(root.glob("results/*/README.md")) + [root / "docs" / "bench.md"]:
+        for block in re.findall(r"```[a-z]*\n(.*?)```", path.read_text(), re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                if line.strip().startswith("tacdex bench"):
+                    found.append((f"{path.relative_to(root)}: {line.strip()[:80]}", shlex.split(line, comments=True)[2:]))
+    return found
+
+
+BENCH_COMMANDS = _bench_commands()
+
+
+@pytest.mark.parametrize("args", [a for _, a in BENCH_COMMANDS], ids=[w for w, _ in BENCH_COMMANDS])
+def test_the_bench_commands_of_the_results_still_resolve(args, capsys):
+    """Each recorded command's flags and `--set`s (policy settings in tuples of KEY=VALUE texts
+    among them) read through make_config as they did when the run was made."""
+    assert cli(["bench", *args, "--print-config"]) == 0, capsys.readouterr().err
+    assert json.loads(capsys.readouterr().out)["scale"]
+
+
+def test_a_run_recorded_with_patches_spelt_otherwise_resumes(tmp_path):
+    """A patch is compared by its typed pairs: bench_config.json of an earlier version spelt
+    the CPU preset's values as written in code then ("vision.widths=(16,32,64)")."""
+    cfg = make_config("small")
+    recorded = cfg.to_dict()
+    recorded["policy_overrides"] = ["vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
+                                    "train.checkpoint_every=500", "diffusion.prediction_type=sample"]
+    recorded["tactile_overrides"] = ["tactile.freeze=true", "tactile.feature_norm=whiten", "tactile.window=8", "tactile.window_input=frame+mean"]
+    (tmp_path / "bench_config.json").write_text(json.dumps(recorded))
+    Bench(cfg, tmp_path, progress=False, log=lambda s: None)._check_config()
+    recorded["tactile_overrides"] = ["tactile.freeze=false"]
+    (tmp_path / "bench_config.json").write_text(json.dumps(recorded))
+    with pytest.raises(ValueError, match=r"other settings \(tactile_overrides\)"):
+        Bench(cfg, tmp_path, progress=False, log=lambda s: None)._check_config()

@@ -187,3 +187,25 @@ def test_runtime_cosine_schedule_has_diffusers_factors():
     ours = factors(lambda o: lr_schedule(o, "cosine", 120, 7))
     theirs = factors(lambda o: get_cosine_schedule_with_warmup(o, 7, 120))
     assert ours == theirs
+
+
+def test_a_patch_is_typed_pairs_checked_where_it_is_written():
+    import copy
+    import pickle
+
+    from tacdex.policy.config import CPU_POLICY, PolicyPatch
+
+    patch = PolicyPatch(("train.lr", 3e-4), "vision.widths=(16,32)", "method=001", ("tactile.encoder_cfg.heads", 8))
+    assert patch == (("train.lr", 3e-4), ("vision.widths", (16, 32)), ("method", "001"), ("tactile.encoder_cfg.heads", 8))
+    for copied in (PolicyPatch(*patch.texts()), pickle.loads(pickle.dumps(patch)), copy.deepcopy(patch), patch + ()):
+        assert copied == patch and type(copied) is PolicyPatch
+    assert PolicyPatch(*CPU_POLICY.texts()) == CPU_POLICY
+    cfg = patch.apply(PolicyConfig())
+    assert cfg.train.lr == 3e-4 and cfg.vision.widths == (16, 32) and cfg.method == "001"
+    assert apply_overrides(PolicyConfig(), patch) == apply_overrides(PolicyConfig(), patch.texts()) == cfg
+    with pytest.raises(ValueError, match="unknown config key 'tactile.net_force_fames'; valid keys in tactile:"):
+        PolicyPatch(("tactile.net_force_fames", 8))
+    with pytest.raises(ValueError, match="train.num_steps is an int, got 1.5"):
+        PolicyPatch("train.num_steps=1.5")
+    with pytest.raises(ValueError, match="a setting is KEY=VALUE text or a \\(key, value\\) pair, got 5"):
+        PolicyPatch(5)

@@ -157,8 +157,8 @@ def test_the_bench_reads_the_load_only_in_rows_labelled_for_it():
     from tacdex.bench.config import make_config
     from tacdex.policy import METHODS, method_config
 
-    assert not any("net_force" in o for o in make_config("small").tactile_overrides)  # Table I's recipe reads no sum
-    assert make_config("tiny").tactile_overrides == ("tactile.net_force_frames=2",)  # the tiny bench runs the path
+    assert not any("net_force" in key for key, _ in make_config("small").tactile_overrides)  # Table I's recipe reads no sum
+    assert make_config("tiny").tactile_overrides == (("tactile.net_force_frames", 2),)  # the tiny bench runs the path
     assert make_config("demo").tactile_overrides == ()
     for m in ("ours", "tdex", "hato", "gnn"):
         assert method_config(m, ["tactile.require_pretrained=false"]).tactile.net_force_frames == 0

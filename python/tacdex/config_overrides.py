@@ -17,6 +17,12 @@ every command:
 Saved configs (``config.json``) load through the same conversion (`from_dict`), so a value
 has the same type whether it came from the command line or from a file.
 
+What a preset, a method or a bench scale changes in a config is a `Patch`: typed (key, value)
+pairs, each read against the config class's keys and types when the patch is built (a
+misspelt key fails where it is written, not when a run applies it). Code writes patches as
+pairs; the ``KEY=VALUE`` text is for the command line, and for a patch in a saved config,
+which is written as its texts (`Patch.texts`) and reads back to the same patch.
+
 A config class may list the keys it no longer has in ``RETIRED`` (key -> `Retired`): a saved
 config or an override that holds one at the value that stayed is accepted without it, any
 other value is refused by a `RetiredOptionError` naming the key, the value and the
@@ -30,7 +36,7 @@ import dataclasses
 import functools
 import types
 import typing
-from typing import Any, Iterable, Mapping, NamedTuple, TypeVar
+from typing import Any, ClassVar, Iterable, Mapping, NamedTuple, TypeVar
 
 from .errors import InputError
 
@@ -82,6 +88,25 @@ def split_override(item: str) -> tuple[str, str]:
     return key.strip(), raw
 
 
+def read_item(item) -> tuple[str, Any, str | None]:
+    """(key, value, its text or None) of one setting: ``KEY=VALUE`` text or a (key, value) pair."""
+    if isinstance(item, str):
+        key, text = split_override(item)
+        return key, parse_value(text), text
+    if isinstance(item, (list, tuple)) and len(item) == 2 and isinstance(item[0], str):
+        return item[0], item[1], None
+    raise ValueError(f"a setting is KEY=VALUE text or a (key, value) pair, got {item!r}")
+
+
+def format_value(value: Any) -> str:
+    """`value` as override text that `parse_value` reads back to it."""
+    if value is None or isinstance(value, bool):
+        return str(value).lower()
+    if isinstance(value, str) and value == value.strip() and parse_value(value) == value:
+        return value
+    return repr(value)
+
+
 @functools.lru_cache(maxsize=None)
 def _hints(cls) -> dict[str, Any]:
     return typing.get_type_hints(cls)
@@ -104,6 +129,8 @@ def coerce(hint, value: Any, key: str, text: str | None = None) -> Any:
     as written, which a text field keeps."""
     nullable, base = _optional_of(hint)
     origin = typing.get_origin(base) or base
+    if isinstance(origin, type) and issubclass(origin, Patch) and value is not None:
+        return origin.read(value, key)
     if value is None:
         if nullable or base is Any:
             return None
@@ -137,7 +164,8 @@ def coerce(hint, value: Any, key: str, text: str | None = None) -> Any:
             return list(value)
     elif origin is dict:
         if isinstance(value, Mapping):
-            return dict(value)
+            of = typing.get_args(base)
+            return {k: coerce(of[1], v, f"{key}[{k!r}]") for k, v in value.items()} if of else dict(value)
     else:
         return value
     name = getattr(origin, "__name__", str(origin))
@@ -145,23 +173,63 @@ def coerce(hint, value: Any, key: str, text: str | None = None) -> Any:
                      f"got {text.strip() if text is not None else repr(value)}")
 
 
+def _class(cfg) -> type:
+    return cfg if isinstance(cfg, type) else type(cfg)
+
+
+def _is_section(hint) -> bool:
+    return isinstance(hint, type) and dataclasses.is_dataclass(hint)
+
+
 def keys_of(cfg, prefix: str = "") -> list[str]:
-    """Every settable key of `cfg`, dotted, in field order."""
+    """Every settable key of `cfg` (a config or its class), dotted, in field order."""
     out = []
-    for f in dataclasses.fields(cfg):
-        sub = getattr(cfg, f.name)
-        if dataclasses.is_dataclass(sub):
-            out += keys_of(sub, f"{prefix}{f.name}.")
+    cls = _class(cfg)
+    for f in dataclasses.fields(cls):
+        hint = _hints(cls)[f.name]
+        if _is_section(hint):
+            out += keys_of(hint, f"{prefix}{f.name}.")
         else:
             out.append(prefix + f.name)
     return out
 
 
-def _unknown(key: str, node, prefix: str) -> ValueError:
-    names = [f"{prefix}{f.name}" + (".*" if dataclasses.is_dataclass(getattr(node, f.name)) else "")
-             for f in dataclasses.fields(node)]
+def _unknown(key: str, cls: type, prefix: str) -> ValueError:
+    names = [f"{prefix}{f.name}" + (".*" if _is_section(_hints(cls)[f.name]) else "") for f in dataclasses.fields(cls)]
     where = f" in {prefix[:-1]}" if prefix else ""
     return ValueError(f"unknown config key {key!r}; valid keys{where}: {', '.join(names)}")
+
+
+def _typed(cls: type, key: str, value: Any, text: str | None) -> tuple[int, Any]:
+    """(how many of dotted `key`'s parts are fields of config class `cls` and its sections,
+    `value` as the last of them declares it). Parts past a dict field name an entry of that
+    dict (encoder options): its value is typed by the dict's value type where it declares one
+    and the entry is one level down, and kept as it is otherwise."""
+    parts = key.split(".")
+    node, prefix = cls, ""
+    for i, name in enumerate(parts):
+        if name not in {f.name for f in dataclasses.fields(node)}:
+            raise _unknown(key, node, prefix)
+        hint = _hints(node)[name]
+        last = i == len(parts) - 1
+        if _is_section(hint):
+            if last:
+                raise ValueError(f"{key} is a section; set one of its keys: {', '.join(keys_of(hint, key + '.'))}")
+            node, prefix = hint, f"{prefix}{name}."
+        elif last:
+            return i + 1, coerce(hint, value, key, text)
+        elif (typing.get_origin(hint) or hint) is dict:
+            of = typing.get_args(hint)
+            return i + 1, coerce(of[1], value, key, text) if of and i + 2 == len(parts) else value
+        else:
+            raise _unknown(key, node, prefix)
+    raise AssertionError("unreachable: the last part returns")
+
+
+def typed_value(cls: type, key: str, value: Any, text: str | None = None) -> Any:
+    """`value` as the config class `cls` declares its dotted `key`, what `set_key` would store,
+    or ValueError naming an unknown key or a wrong type; no config is built."""
+    return _typed(cls, key, value, text)[1]
 
 
 def set_key(cfg, key: str, value: Any, text: str | None = None) -> None:
@@ -169,41 +237,79 @@ def set_key(cfg, key: str, value: Any, text: str | None = None) -> None:
     that goes on past a dict field sets an entry of that dict (encoder options)."""
     if drop_retired(type(cfg), key, value):
         return
+    n, typed = _typed(type(cfg), key, value, text)
     parts = key.split(".")
-    node, prefix = cfg, ""
-    for i, name in enumerate(parts):
-        if isinstance(node, dict):
-            for p in parts[i:-1]:
-                node = node.setdefault(p, {})
-            node[parts[-1]] = value
-            return
-        if name not in {f.name for f in dataclasses.fields(node)}:
-            raise _unknown(key, node, prefix)
-        last = i == len(parts) - 1
-        cur = getattr(node, name)
-        if dataclasses.is_dataclass(cur):
-            if last:
-                raise ValueError(f"{key} is a section; set one of its keys: {', '.join(keys_of(cur, key + '.'))}")
-        elif last:
-            setattr(node, name, coerce(_hints(type(node))[name], value, key, text))
-            return
-        elif not isinstance(cur, dict):
-            raise _unknown(key, node, prefix)
-        node, prefix = cur, f"{prefix}{name}."
+    node = functools.reduce(getattr, parts[:n - 1], cfg)
+    if n == len(parts):
+        setattr(node, parts[-1], typed)
+        return
+    entries = getattr(node, parts[n - 1])
+    for p in parts[n:-1]:
+        entries = entries.setdefault(p, {})
+    entries[parts[-1]] = typed
 
 
-def apply_overrides(cfg: C, items: Iterable[str], root: str | None = None) -> C:
-    """A copy of `cfg` with the ``KEY=VALUE`` overrides `items` applied in order. With `root`,
-    keys are written ``root.KEY`` (the BYOL options are ``byol.steps``, ...)."""
+class Patch(tuple):
+    """Settings of a config, as (key, value) pairs that `set_key` applies in order. A subclass
+    names the config class in `target`; building one reads each item (a pair, or ``KEY=VALUE``
+    text) against that class's keys and types and keeps the typed value, so an unknown key or a
+    wrong type is refused where the patch is written. A retired key at its default is dropped."""
+
+    target: ClassVar[type]
+
+    def __new__(cls, *items):
+        pairs = []
+        for item in items:
+            key, value, text = read_item(item)
+            if not drop_retired(cls.target, key, value):
+                pairs.append((key, typed_value(cls.target, key, value, text)))
+        return super().__new__(cls, pairs)
+
+    def __getnewargs__(self):  # a copy or an unpickled one is built from its pairs
+        return tuple(self)
+
+    def __add__(self, other: Iterable) -> "Patch":
+        return type(self)(*self, *other)
+
+    def __repr__(self) -> str:
+        return type(self).__name__ + tuple.__repr__(self)
+
+    @classmethod
+    def read(cls, value: Any, key: str) -> "Patch":
+        """A patch from a field's value as a config or an override gives it: a patch, pairs,
+        ``KEY=VALUE`` texts, or text of comma-separated ones; errors name the field `key`."""
+        items = tuple(x.strip() for x in value.split(",") if x.strip()) if isinstance(value, str) else value
+        if not isinstance(items, (list, tuple)):
+            raise ValueError(f"{key} is a tuple of settings (KEY=VALUE texts or (key, value) pairs), got {value!r}")
+        try:
+            return cls(*items)
+        except ValueError as err:
+            raise type(err)(f"{key}: {err}") from err
+
+    def apply(self, cfg: C) -> C:
+        """`cfg`, changed in place."""
+        for key, value in self:
+            set_key(cfg, key, value)
+        return cfg
+
+    def texts(self) -> list[str]:
+        """The pairs as ``KEY=VALUE`` texts, which read back to this patch."""
+        return [f"{key}={format_value(value)}" for key, value in self]
+
+
+def apply_overrides(cfg: C, items: Iterable, root: str | None = None) -> C:
+    """A copy of `cfg` with the settings `items` (``KEY=VALUE`` texts or (key, value) pairs)
+    applied in order. With `root`, keys are written ``root.KEY`` (the BYOL options are
+    ``byol.steps``, ...)."""
     new = copy.deepcopy(cfg)
     for item in items:
-        key, text = split_override(item)
+        key, value, text = read_item(item)
         path = key
         if root is not None:
             head, dot, path = key.partition(".")
             if head != root or not dot:
                 raise ValueError(f"unknown config key {key!r}; valid keys: {', '.join(f'{root}.{k}' for k in keys_of(cfg))}")
-        set_key(new, path, parse_value(text), text)
+        set_key(new, path, value, text)
     return new
 
 
@@ -239,6 +345,8 @@ def to_plain(x: Any) -> Any:
     """A config (or part of one) as JSON types: dataclasses as dicts, tuples as lists."""
     if dataclasses.is_dataclass(x) and not isinstance(x, type):
         return {f.name: to_plain(getattr(x, f.name)) for f in dataclasses.fields(x)}
+    if isinstance(x, Patch):
+        return x.texts()
     if isinstance(x, Mapping):
         return {k: to_plain(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -264,7 +372,7 @@ def _update(node, d: Mapping, prefix: str, root: type) -> None:
         if k not in names:
             if drop_retired(root, key, v):
                 continue
-            raise _unknown(key, node, prefix)
+            raise _unknown(key, type(node), prefix)
         cur = getattr(node, k)
         if dataclasses.is_dataclass(cur):
             _update(cur, v, key + ".", root)

@@ -14,8 +14,8 @@ import json
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
-from ..config_overrides import apply_overrides, set_key, to_plain
-from ..policy.config import CPU_POLICY  # the CPU scales' policy settings
+from ..config_overrides import apply_overrides, set_key, to_plain, typed_value
+from ..policy.config import CPU_POLICY, PolicyPatch  # the CPU scales' policy settings
 from ..policy.methods import EVAL_ABLATIONS, METHODS, Pretraining, method_names
 
 #: Table I as published and Table II, the methods a run trains unless told otherwise
@@ -23,7 +23,8 @@ MAIN_METHODS = method_names("policy", optional=False)
 ABLATION_METHODS = method_names("ablation")
 
 #: how every tactile method reads its encoder at the CPU scales (see the `small` scale)
-TABLE_I_TACTILE = ("tactile.freeze=true", "tactile.feature_norm=whiten", "tactile.window=8", "tactile.window_input=frame+mean")
+TABLE_I_TACTILE = PolicyPatch(("tactile.freeze", True), ("tactile.feature_norm", "whiten"), ("tactile.window", 8),
+                              ("tactile.window_input", "frame+mean"))
 
 #: where the pretrainings' frames come from (BenchConfig.pretrain_data)
 PRETRAIN_DATA = ("play", "demos")
@@ -71,12 +72,14 @@ class BenchConfig:
     # prediction stays near chance (docs/bench.md); the paper scale keeps epsilon
     # spatial-softmax keypoints: on open_box, DP with them completed 19/20 after 1500 steps
     # where the same DP with global average pooling completed 6/20 (docs/bench.md)
-    policy_overrides: tuple = CPU_POLICY
+    # (each policy setting a PolicyPatch: typed pairs in code, KEY=VALUE texts in --set and in
+    # bench_config.json)
+    policy_overrides: PolicyPatch = CPU_POLICY
     # policy settings for the tactile methods only (every one of them alike, so that the
     # encoders are compared on equal terms)
-    tactile_overrides: tuple = ()
-    # policy settings per task, for every method on it alike, e.g. {"sort": ("clock_steps=-1",)}
-    task_overrides: dict = field(default_factory=dict)
+    tactile_overrides: PolicyPatch = PolicyPatch()
+    # policy settings per task, for every method on it alike (sort's episode clock in `small`)
+    task_overrides: dict[str, PolicyPatch] = field(default_factory=dict)
     # evaluation
     eval_seed: int = 100_000  # held-out seeds: eval_seed, eval_seed + 1, ... (demos use seed, seed + 1, ...)
     eval_episodes: int = 50  # per training seed; Fisher power to tell 78 % from 53 %: 69 % at 50, >99 % at 150 (3 seeds)
@@ -143,15 +146,10 @@ class BenchConfig:
         it starts, which may be an hour into the run: each tuple on its own against
         PolicyConfig's keys and types (so a misspelt key is refused even where no job reads
         it), then each training job's whole list as `policy_settings` gives it, validated."""
-        from tacdex.policy import PolicyConfig, method_config
+        from tacdex.policy import method_config
 
-        held = {"policy_overrides": self.policy_overrides, "tactile_overrides": self.tactile_overrides,
-                **{f"task_overrides[{t!r}]": over for t, over in self.task_overrides.items()}}
-        for name, items in held.items():
-            try:
-                apply_overrides(PolicyConfig(), items)
-            except ValueError as err:
-                raise ValueError(f"{name}: {err}") from err
+        for name in ("policy_overrides", "tactile_overrides", "task_overrides"):  # texts given past set_key (replace)
+            typed_value(BenchConfig, name, getattr(self, name))
         for task in self.tasks:
             for method in self.trained_methods():
                 try:
@@ -159,14 +157,14 @@ class BenchConfig:
                 except ValueError as err:
                     raise ValueError(f"the policy settings of {task}/{method}: {err}") from err
 
-    def policy_settings(self, task: str, method: str, train_seed: int) -> list[str]:
-        """The overrides of the policy that `method` trains on `task`, in the order they
-        apply: the scale's, the run's size and seed, the tactile methods' and the task's."""
-        settings = list(self.policy_overrides) + [f"train.num_steps={self.train_steps}", f"train.batch_size={self.train_batch}",
-                                                  f"train.threads={self.threads}", f"train.seed={train_seed}"]
+    def policy_settings(self, task: str, method: str, train_seed: int) -> PolicyPatch:
+        """The settings of the policy that `method` trains on `task`, in the order they apply:
+        the scale's, the run's size and seed, the tactile methods' and the task's."""
+        settings = PolicyPatch(*self.policy_overrides, ("train.num_steps", self.train_steps), ("train.batch_size", self.train_batch),
+                               ("train.threads", self.threads), ("train.seed", train_seed))
         if METHODS[method].encoder is not None:  # a tactile method
-            settings += list(self.tactile_overrides)
-        return settings + list(self.task_overrides.get(task, ()))
+            settings += self.tactile_overrides
+        return settings + self.task_overrides.get(task, ())
 
     def demos_of(self, task: str) -> int:
         return int(self.demos_by_task.get(task, self.demos))
@@ -205,10 +203,10 @@ SCALES: dict[str, BenchConfig] = {
     "tiny": BenchConfig(
         scale="tiny", tasks=("flip",), methods=("ours", "dp"), train_seeds=(0, 1), play_episodes=2, play_steps=40, pretrain_steps=3,
         pretrain_batch=16, byol_steps=0, demos=2, train_steps=3, train_batch=4,
-        policy_overrides=("vision.widths=(8,16,16,32)", "unet.down_dims=(16,32,64)", "train.lr_warmup_steps=1",
-                          "train.checkpoint_every=3", "diffusion.num_inference_steps=2"),
+        policy_overrides=PolicyPatch(("vision.widths", (8, 16, 16, 32)), ("unet.down_dims", (16, 32, 64)), ("train.lr_warmup_steps", 1),
+                                     ("train.checkpoint_every", 3), ("diffusion.num_inference_steps", 2)),
         eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1,
-        tactile_overrides=("tactile.net_force_frames=2",)),
+        tactile_overrides=PolicyPatch(("tactile.net_force_frames", 2))),
     # make demo: the perception task, vision DP beside the three baseline rows; no tactile
     # method, so no play data or pretraining (the tiny bench in the tests covers those)
     "demo": BenchConfig(
@@ -234,12 +232,12 @@ SCALES: dict[str, BenchConfig] = {
     # one frame, one seed) to 109/150 over 3 seeds (64-86 % a seed) with this, DP 72/150; the
     # window reads the weight, the frame beside it keeps the grasp timed by the contact's onset
     "small": BenchConfig(methods=MAIN_METHODS, train_seeds=(0,), demo_noise_m=0.01, demos_by_task={"sort": 1000},
-                         task_overrides={"sort": ("clock_steps=-1",)}, pretrain_data="demos", pretrain_steps=3000,
+                         task_overrides={"sort": PolicyPatch(("clock_steps", -1))}, pretrain_data="demos", pretrain_steps=3000,
                          byol_steps=3000, tactile_overrides=TABLE_I_TACTILE),
     "paper": BenchConfig(
         scale="paper", tasks=("open_box", "reorient", "flip", "assembly"), play_episodes=400, play_steps=400,
         pretrain_steps=20000, pretrain_batch=512, byol_steps=2000, byol_batch=256, demos=100, train_steps=50000,
-        train_batch=64, policy_overrides=(), eval_episodes=20, generalisation_methods=MAIN_METHODS,
+        train_batch=64, policy_overrides=PolicyPatch(), eval_episodes=20, generalisation_methods=MAIN_METHODS,
         generalisation_episodes=10, workers=2, threads=8),  # two jobs share the GPU and 16 cores
 }
 

@@ -31,6 +31,7 @@ import time
 from pathlib import Path
 from typing import Callable, Optional
 
+from ..config_overrides import typed_value
 from ..runstate import atomic_write_json
 from ..policy.methods import METHODS, Pretraining, evaluation_row
 from .config import BenchConfig
@@ -49,6 +50,17 @@ STAGES = ("pretrain", "demos", "train", "evaluate")
 def _done(d: Path) -> Optional[dict]:
     f = d / DONE
     return json.loads(f.read_text()) if f.exists() else None
+
+
+def _same_setting(key: str, recorded, requested) -> bool:
+    """Whether a setting in a run's bench_config.json is the one requested, both read as
+    BenchConfig types them: an earlier version wrote a patch's values otherwise ((16,32,64))."""
+    if recorded == requested:
+        return True
+    try:
+        return typed_value(BenchConfig, key, recorded) == typed_value(BenchConfig, key, requested)
+    except ValueError:  # a key BenchConfig no longer has, or a value it cannot hold
+        return False
 
 
 def _job_log_name(name: str) -> str:
@@ -124,7 +136,7 @@ class Bench:
         mine = self.cfg.to_dict()
         if path.exists():
             old = json.loads(path.read_text())
-            diff = sorted(k for k in set(old) | set(mine) if k not in ADDABLE and old.get(k) != mine.get(k))
+            diff = sorted(k for k in set(old) | set(mine) if k not in ADDABLE and not _same_setting(k, old.get(k), mine.get(k)))
             if old.get("train_seeds", [None])[:1] != mine.get("train_seeds", [None])[:1]:
                 diff.append("train_seeds (the first one names the unsuffixed policies)")
             if diff:

@@ -48,7 +48,7 @@ from tacdex.sim.tasks import task_class
 from tacdex.sim.tasks.base import yaw_of
 
 #: the CPU preset's camera encoder
-CPU_VISION = config_overrides.apply_overrides(VisionConfig(), [s for s in CPU_POLICY if s.startswith("vision.")], root="vision")
+CPU_VISION = config_overrides.apply_overrides(VisionConfig(), [(k, v) for k, v in CPU_POLICY if k.startswith("vision.")], root="vision")
 #: frames from an episode's start counted as "first" (the hand has not yet reached the object)
 FIRST_FRAMES = 10
 #: the sign of a turn is scored only where more than this is left to turn

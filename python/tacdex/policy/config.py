@@ -20,15 +20,6 @@ from typing import ClassVar, Iterable, Optional
 from .. import config_overrides
 from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
 
-#: Settings sized for a CPU (`tacdex train --preset cpu`, the bench's demo and small scales):
-#: sample prediction and a small spatial-softmax vision encoder, which learn in a budget of
-#: thousands of steps (docs/bench.md); "paper" keeps the published settings (a GPU's budget).
-CPU_POLICY = ("vision.widths=(16,32,64)", "vision.pool=spatial_softmax", "train.lr=3e-4", "train.lr_warmup_steps=50",
-              "train.checkpoint_every=500", "diffusion.prediction_type=sample")
-PRESETS = {"paper": (), "cpu": CPU_POLICY}
-#: what `tacdex train` starts from unless --preset or --config says otherwise: the same on
-#: every machine, so that a command gives one config whether or not torch sees a GPU
-DEFAULT_PRESET = "cpu"
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
 ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
@@ -341,9 +332,28 @@ class PolicyConfig:
             raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
 
 
-def apply_overrides(cfg: PolicyConfig, overrides: Iterable[str]) -> PolicyConfig:
-    """A new config with `section.field=value` (or top-level `field=value`) overrides
-    applied, in the grammar of every command (`tacdex.config_overrides`), and validated."""
+class PolicyPatch(config_overrides.Patch):
+    """PolicyConfig settings as typed (key, value) pairs, each checked against PolicyConfig's
+    keys and types when the patch is built: a preset, a method's settings, a bench scale's."""
+
+    target = PolicyConfig
+
+
+#: Settings sized for a CPU (`tacdex train --preset cpu`, the bench's demo and small scales):
+#: sample prediction and a small spatial-softmax vision encoder, which learn in a budget of
+#: thousands of steps (docs/bench.md); "paper" keeps the published settings (a GPU's budget).
+CPU_POLICY = PolicyPatch(("vision.widths", (16, 32, 64)), ("vision.pool", "spatial_softmax"), ("train.lr", 3e-4),
+                         ("train.lr_warmup_steps", 50), ("train.checkpoint_every", 500), ("diffusion.prediction_type", "sample"))
+PRESETS: dict[str, PolicyPatch] = {"paper": PolicyPatch(), "cpu": CPU_POLICY}
+#: what `tacdex train` starts from unless --preset or --config says otherwise: the same on
+#: every machine, so that a command gives one config whether or not torch sees a GPU
+DEFAULT_PRESET = "cpu"
+
+
+def apply_overrides(cfg: PolicyConfig, overrides: Iterable) -> PolicyConfig:
+    """A new config with `section.field=value` (or top-level `field=value`) overrides, or
+    (key, value) pairs, applied in the grammar of every command (`tacdex.config_overrides`),
+    and validated."""
     new = config_overrides.apply_overrides(cfg, overrides)
     new.validate()
     return new

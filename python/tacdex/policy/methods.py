@@ -23,10 +23,9 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, Literal, Optional, get_args
+from typing import TYPE_CHECKING, Iterable, Literal, Optional, get_args
 
-from ..config_overrides import set_key
-from .config import PRESETS, PolicyConfig, TactileConfig, apply_overrides
+from .config import PRESETS, PolicyConfig, PolicyPatch, TactileConfig, apply_overrides
 
 if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --help` (which reads METHODS)
     from torch import nn
@@ -60,7 +59,7 @@ class Method:
     encoder: Optional[str] = None  # a name of tacdex.models.build_tactile_encoder
     pretraining: Optional[Pretraining] = None
     # PolicyConfig keys and their values, set after the encoder, before any override
-    settings: tuple[tuple[str, Any], ...] = ()
+    settings: PolicyPatch = PolicyPatch()
     # rough seconds per training step on one thread of this project's CPU: orders the bench's jobs
     step_s: float = 0.4
     paper: Optional[int] = None  # the published success rate (%, real robot, Table I's average)
@@ -69,6 +68,7 @@ class Method:
     ablation: Optional[str] = None  # an evaluation row's option of Policy.load
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "settings", PolicyPatch.read(self.settings, f"method {self.name!r}: settings"))
         if self.kind not in get_args(Kind):
             raise ValueError(f"method {self.name!r}: kind must be one of {get_args(Kind)}, got {self.kind!r}")
         if (self.kind == "evaluation") != (self.ablation is not None) or (self.ablation is not None and self.trained):
@@ -85,21 +85,20 @@ class Method:
         p = self.pretraining
         cfg = PolicyConfig(method=self.name, tactile=TactileConfig(encoder=self.encoder, require_pretrained=self.require_pretrained,
                                                                    pretraining_variant=p.objective if p is not None else None))
-        for key, value in self.settings:
-            set_key(cfg, key, value)
+        self.settings.apply(cfg)
         cfg.validate()
         return cfg
 
 
 #: seconds per training step of a policy with a GAT encoder (the slowest), and of one with no camera
 _GAT_S, _PROPRIO_S = 0.5, 0.15
-_NO_CAMERA = (("vision.backbone", "none"),)
+_NO_CAMERA = PolicyPatch(("vision.backbone", "none"))
 
 
-def _summed_touch(*components: str) -> tuple[tuple[str, Any], ...]:
+def _summed_touch(*components: str) -> PolicyPatch:
     """Hand-computed touch quantities over 8 frames, at the gain at which a policy reads them (on
     sort one ignored the net force at gain 1 and read it at 8: results/sort-net-force)."""
-    return (("tactile.net_force_frames", 8), ("tactile.net_force_gain", 8.0), ("tactile.net_force_components", components))
+    return PolicyPatch(("tactile.net_force_frames", 8), ("tactile.net_force_gain", 8.0), ("tactile.net_force_components", components))
 
 
 _LOAD_Z = _summed_touch("load.z")  # the world-frame vertical load of the pads in contact (results/sort-load)
@@ -176,10 +175,11 @@ def trained_method(name: str) -> Method:
     return m
 
 
-def method_config(name: str, overrides: Optional[list[str]] = None, pretrained: Optional[str] = None,
+def method_config(name: str, overrides: Optional[Iterable] = None, pretrained: Optional[str] = None,
                   preset: Optional[str] = None) -> PolicyConfig:
     """The config `name` trains: its record's, then the settings of `preset` (a name in
-    PRESETS, recorded in the config) and `overrides`, in that order."""
+    PRESETS, recorded in the config) and `overrides` (a patch, pairs or ``KEY=VALUE`` texts),
+    in that order."""
     m = trained_method(name)
     cfg = m.config()
     if preset is not None:
