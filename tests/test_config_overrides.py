@@ -5,6 +5,7 @@ the valid ones."""
 from __future__ import annotations
 
 import json
+import re
 
 import pytest
 
@@ -209,3 +210,27 @@ def test_a_patch_is_typed_pairs_checked_where_it_is_written():
         PolicyPatch("train.num_steps=1.5")
     with pytest.raises(ValueError, match="a setting is KEY=VALUE text or a \\(key, value\\) pair, got 5"):
         PolicyPatch(5)
+
+
+def test_the_string_choices_are_literal_types_that_agree_across_the_layers():
+    """A Literal is written where each config declares its field; the lists a layer cannot
+    import from another (torch keeps runtime out of the configs) must still agree."""
+    from typing import get_args
+
+    from tacdex import runtime
+    from tacdex.policy import config as policy_config, methods
+    from tacdex.pretrain import config as pretrain_config
+
+    assert get_args(policy_config.LRSchedule) == get_args(pretrain_config.LRSchedule) == runtime.LR_SCHEDULES
+    assert get_args(methods.NodeFeature) == get_args(pretrain_config.Feature)
+    assert get_args(policy_config.PretrainingObjective) == get_args(pretrain_config.Objective) + ("byol",)
+    assert set(get_args(policy_config.Preset)) == set(policy_config.PRESETS)
+    # a choice reads as text, `none` included, and the config's validate names the choices
+    assert apply_overrides(PolicyConfig(), ["vision.backbone=none", "tactile.feature_norm=layer"]).vision.backbone == "none"
+    for item, message in [("vision.pool=max", "vision.pool must be 'avg' or 'spatial_softmax', got 'max'"),
+                          ("diffusion.prediction_type=v_prediction", "diffusion.prediction_type must be one of epsilon, sample"),
+                          ("tactile.window_input=3", "tactile.window_input must be one of mean, frame+mean, got '3'")]:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            policy_config.apply_overrides(PolicyConfig(), [item])
+    with pytest.raises(ValueError, match="a force pretraining names its node features"):
+        methods.Pretraining("lf+nf")

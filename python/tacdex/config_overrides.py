@@ -129,6 +129,8 @@ def coerce(hint, value: Any, key: str, text: str | None = None) -> Any:
     as written, which a text field keeps."""
     nullable, base = _optional_of(hint)
     origin = typing.get_origin(base) or base
+    if origin is typing.Literal:  # a choice of texts is text here; the config's validate names the choices
+        origin = str if all(isinstance(a, str) for a in typing.get_args(base)) else Any
     if isinstance(origin, type) and issubclass(origin, Patch) and value is not None:
         return origin.read(value, key)
     if value is None:

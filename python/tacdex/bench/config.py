@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import Any, Optional
+from typing import Any, Literal, Optional, get_args
 
 from ..config_overrides import apply_overrides, set_key, to_plain, typed_value
 from ..policy.config import CPU_POLICY, PolicyPatch  # the CPU scales' policy settings
@@ -27,7 +27,8 @@ TABLE_I_TACTILE = PolicyPatch(("tactile.freeze", True), ("tactile.feature_norm",
                               ("tactile.window_input", "frame+mean"))
 
 #: where the pretrainings' frames come from (BenchConfig.pretrain_data)
-PRETRAIN_DATA = ("play", "demos")
+PretrainData = Literal["play", "demos"]
+PRETRAIN_DATA = get_args(PretrainData)
 
 
 @dataclass
@@ -53,7 +54,7 @@ class BenchConfig:
     # the paper pretrains on play) or "demos" (one per task and encoder, on that task's
     # demonstrations). On sort, ours as published picked the zone in 27/50 episodes with the
     # play pretraining and 38/50 with one on sort's own frames (results/sort-table1)
-    pretrain_data: str = "play"
+    pretrain_data: PretrainData = "play"
     # demonstrations and policy training
     demos: int = 100  # successful expert episodes per task (about 1 s each)
     # DART noise in the demonstrations (sim.tasks.base.ActionNoise): a slow drift of this std

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import json
 from dataclasses import dataclass, field
-from typing import ClassVar, Iterable, Optional
+from typing import ClassVar, Iterable, Literal, Optional, get_args
 
 from .. import config_overrides
 from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
@@ -46,6 +46,17 @@ def arm_hand_layout(dim: int) -> tuple[list, list]:
     return names, kinds
 
 
+# the string choices of the config: PolicyConfig.validate refuses any other value
+PredictionType = Literal["epsilon", "sample"]  # what the U-Net predicts: the noise, or the clean actions
+Backbone = Literal["resnet", "dinov2", "none"]
+Pool = Literal["avg", "spatial_softmax"]
+FeatureNorm = Literal["none", "layer", "data", "whiten"]
+WindowInput = Literal["mean", "frame+mean"]
+LRSchedule = Literal["cosine", "constant"]  # runtime.LR_SCHEDULES, which torch's import keeps out of here
+PretrainingObjective = Literal["lf+nf", "lf", "nf", "byol"]
+Preset = Literal["paper", "cpu"]  # the names of PRESETS
+
+
 @dataclass
 class DiffusionConfig:
     horizon: int = 16
@@ -53,7 +64,7 @@ class DiffusionConfig:
     n_action_steps: int = 8
     num_train_timesteps: int = 100
     beta_schedule: str = "squaredcos_cap_v2"
-    prediction_type: str = "epsilon"
+    prediction_type: PredictionType = "epsilon"
     clip_sample: bool = True
     num_inference_steps: int = 16
 
@@ -69,7 +80,7 @@ class UnetConfig:
 
 @dataclass
 class VisionConfig:
-    backbone: str = "resnet"  # "resnet" (small GroupNorm ResNet, from scratch), "dinov2", "none"
+    backbone: Backbone = "resnet"  # "resnet" (small GroupNorm ResNet, from scratch), "dinov2", "none"
     image_size: tuple = (96, 96)  # (H, W) of the camera images in the data
     crop_size: tuple = (84, 84)  # random crop in training, centre crop at inference
     random_crop: bool = True
@@ -82,7 +93,7 @@ class VisionConfig:
     # "avg": global average pooling; "spatial_softmax": keypoints (expected x, y of each of
     # `keypoints` softmax maps) as in diffusion_policy's robomimic encoder: image positions
     # come out directly instead of having to be learned from pooled features
-    pool: str = "avg"
+    pool: Pool = "avg"
     keypoints: int = 32
 
     def __post_init__(self):
@@ -98,8 +109,8 @@ class VisionConfig:
     dinov2_finetune: bool = False
 
 
-TACTILE_FEATURE_NORMS = ("none", "layer", "data", "whiten")
-TACTILE_WINDOW_INPUTS = ("mean", "frame+mean")
+TACTILE_FEATURE_NORMS = get_args(FeatureNorm)
+TACTILE_WINDOW_INPUTS = get_args(WindowInput)
 
 
 @dataclass
@@ -108,7 +119,7 @@ class TactileConfig:
     encoder_cfg: dict = field(default_factory=dict)  # passed to build_tactile_encoder
     pretrained: Optional[str] = None  # encoder checkpoint from `tacdex pretrain`
     require_pretrained: bool = False  # the method is defined with a pretrained encoder
-    pretraining_variant: Optional[str] = None  # "lf+nf", "lf", "nf": which pretraining it expects
+    pretraining_variant: Optional[PretrainingObjective] = None  # which pretraining it expects
     # the encoder's pretrained part (the GAT of the GAT encoders, the whole of the others)
     # is not trained; training then computes its output once per frame (train.py)
     freeze: bool = False
@@ -122,7 +133,7 @@ class TactileConfig:
     # projection's gradient is not dominated by the features' shared variation: on ridge the
     # ridge lies in the embeddings' covariance, not in their class means: results/ridge);
     # "none": the published policy
-    feature_norm: str = "none"
+    feature_norm: FeatureNorm = "none"
     whiten_dim: int = 256
     # s > 0 (with `whiten`): component i is divided by sqrt(var_i + s * mean var) instead of
     # sqrt(var_i), a ridge on the whitening: the weakest kept components come out below unit
@@ -140,7 +151,7 @@ class TactileConfig:
     # with window > 1: "mean" (the window's mean alone) or "frame+mean" (the frame's own output
     # beside it, with `feature_norm=whiten`): the mean lags a change by up to K frames, the
     # frame does not, so the grasp can still be timed by the contact's onset
-    window_input: str = "mean"
+    window_input: WindowInput = "mean"
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -161,7 +172,7 @@ class TrainConfig:
     betas: tuple = (0.95, 0.999)
     eps: float = 1e-8
     weight_decay: float = 1e-6
-    lr_scheduler: str = "cosine"
+    lr_scheduler: LRSchedule = "cosine"
     lr_warmup_steps: int = 500
     ema: bool = True
     ema_power: float = 0.75
@@ -197,7 +208,7 @@ class PolicyConfig:
     # the name in PRESETS the config started from (`tacdex train --preset`), so that a run's
     # config.json says it; a record only: setting it changes no other key. None: none (the
     # bench, whose bench_config.json records its scale's settings, or a run from before it)
-    preset: Optional[str] = None
+    preset: Optional[Preset] = None
     diffusion: DiffusionConfig = field(default_factory=DiffusionConfig)
     unet: UnetConfig = field(default_factory=UnetConfig)
     vision: VisionConfig = field(default_factory=VisionConfig)
@@ -269,11 +280,13 @@ class PolicyConfig:
                              f"hand={self.hand!r}: set `hand` alone (the encoder follows it)")
         from ..runtime import LR_SCHEDULES
 
+        d = self.diffusion
         if self.preset is not None and self.preset not in PRESETS:
             raise ValueError(f"preset must be one of {', '.join(PRESETS)} (or none), got {self.preset!r}")
+        if d.prediction_type not in get_args(PredictionType):
+            raise ValueError(f"diffusion.prediction_type must be one of {', '.join(get_args(PredictionType))}, got {d.prediction_type!r}")
         if self.train.lr_scheduler not in LR_SCHEDULES:
             raise ValueError(f"train.lr_scheduler must be one of {', '.join(LR_SCHEDULES)}, got {self.train.lr_scheduler!r}")
-        d = self.diffusion
         if d.n_obs_steps < 1 or d.n_action_steps < 1:
             raise ValueError("diffusion.n_obs_steps and diffusion.n_action_steps must be >= 1")
         if d.n_obs_steps - 1 + d.n_action_steps > d.horizon:
@@ -291,11 +304,11 @@ class PolicyConfig:
             if w % self.unet.n_groups:
                 raise ValueError(f"unet.down_dims entry {w} is not divisible by unet.n_groups={self.unet.n_groups}")
         v = self.vision
-        if v.backbone not in ("resnet", "dinov2", "none"):
+        if v.backbone not in get_args(Backbone):
             raise ValueError(f"vision.backbone must be 'resnet', 'dinov2' or 'none', got {v.backbone!r}")
         if v.crop_size[0] > v.image_size[0] or v.crop_size[1] > v.image_size[1]:
             raise ValueError(f"vision.crop_size {tuple(v.crop_size)} is larger than vision.image_size {tuple(v.image_size)}")
-        if v.pool not in ("avg", "spatial_softmax"):
+        if v.pool not in get_args(Pool):
             raise ValueError(f"vision.pool must be 'avg' or 'spatial_softmax', got {v.pool!r}")
         bad = [c for c in self.tactile.net_force_components if c not in NET_FORCE_NAMES]
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
@@ -303,6 +316,9 @@ class PolicyConfig:
                              f"{tuple(self.tactile.net_force_components)}")
         if self.train.action_regression < 0:
             raise ValueError(f"train.action_regression must be >= 0 (0: off), got {self.train.action_regression}")
+        if self.tactile.pretraining_variant not in (None, *get_args(PretrainingObjective)):
+            raise ValueError(f"tactile.pretraining_variant must be one of {', '.join(get_args(PretrainingObjective))} (or none), "
+                             f"got {self.tactile.pretraining_variant!r}")
         if self.tactile.feature_norm not in TACTILE_FEATURE_NORMS:
             raise ValueError(f"tactile.feature_norm must be one of {', '.join(TACTILE_FEATURE_NORMS)}, got {self.tactile.feature_norm!r}")
         if self.tactile.feature_norm in ("data", "whiten") and not self.tactile.freeze:
@@ -344,7 +360,7 @@ class PolicyPatch(config_overrides.Patch):
 #: thousands of steps (docs/bench.md); "paper" keeps the published settings (a GPU's budget).
 CPU_POLICY = PolicyPatch(("vision.widths", (16, 32, 64)), ("vision.pool", "spatial_softmax"), ("train.lr", 3e-4),
                          ("train.lr_warmup_steps", 50), ("train.checkpoint_every", 500), ("diffusion.prediction_type", "sample"))
-PRESETS: dict[str, PolicyPatch] = {"paper": PolicyPatch(), "cpu": CPU_POLICY}
+PRESETS: dict[Preset, PolicyPatch] = {"paper": PolicyPatch(), "cpu": CPU_POLICY}
 #: what `tacdex train` starts from unless --preset or --config says otherwise: the same on
 #: every machine, so that a command gives one config whether or not torch sees a GPU
 DEFAULT_PRESET = "cpu"

@@ -25,12 +25,14 @@ import copy
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Iterable, Literal, Optional, get_args
 
-from .config import PRESETS, PolicyConfig, PolicyPatch, TactileConfig, apply_overrides
+from .config import PRESETS, PolicyConfig, PolicyPatch, PretrainingObjective, TactileConfig, apply_overrides
 
 if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --help` (which reads METHODS)
     from torch import nn
 
 Kind = Literal["policy", "ablation", "baseline", "evaluation"]
+#: a force pretraining's node features (`tacdex pretrain --set model.feature=...`)
+NodeFeature = Literal["canonical", "raw9", "no_cr"]
 
 
 @dataclass(frozen=True)
@@ -38,9 +40,16 @@ class Pretraining:
     """What an encoder is pretrained with before the policy: a force pretraining (`tacdex
     pretrain`: node features and losses) or BYOL (`tacdex pretrain --method byol`)."""
 
-    objective: str  # "lf+nf", "lf", "nf" or "byol"
-    feature: Optional[str] = None  # a force pretraining's node features: "canonical", "no_cr"
+    objective: PretrainingObjective
+    feature: Optional[NodeFeature] = None  # a force pretraining's, None for BYOL's
     required: bool = True  # False: the encoder may also train from scratch with the policy
+
+    def __post_init__(self) -> None:
+        if self.objective not in get_args(PretrainingObjective):
+            raise ValueError(f"pretraining objective must be one of {get_args(PretrainingObjective)}, got {self.objective!r}")
+        if (self.feature is None) != (self.objective == "byol") or self.feature not in (None, *get_args(NodeFeature)):
+            raise ValueError(f"a force pretraining names its node features (one of {get_args(NodeFeature)}), BYOL none; "
+                             f"got {self.objective!r} with {self.feature!r}")
 
     @property
     def name(self) -> str:

@@ -6,26 +6,34 @@ import dataclasses
 import json
 import os
 from dataclasses import dataclass, field
-from typing import ClassVar, Iterable, Optional
+from typing import ClassVar, Iterable, Literal, Optional, get_args
 
 from .. import config_overrides
 from ..runstate import atomic_write_json
 
 
+# the string choices of the config: PretrainConfig.validate refuses any other value
+Feature = Literal["canonical", "raw9", "no_cr"]  # node features: the canonical 12-D ones, raw 9-D, no canonical representation
+Backend = Literal["dense", "pyg"]
+Objective = Literal["lf+nf", "lf", "nf"]
+LRSchedule = Literal["cosine", "constant"]  # runtime.LR_SCHEDULES
+Precision = Literal["fp32", "bf16"]
+
+
 @dataclass
 class ModelConfig:
-    feature: str = "canonical"        # node features: "canonical" (12-D), "raw9", "no_cr"
+    feature: Feature = "canonical"
     num_layers: int = 3
     heads: int = 4
     channels: int = 32                # per head; 4 x 32 = 128 concatenated
     decoder_heads: int = 1            # the decoder: one GAT layer to the input dimension
-    backend: str = "dense"            # "dense" (fixed-topology fast path) | "pyg" (GATConv message passing)
+    backend: Backend = "dense"        # "dense" (fixed-topology fast path) | "pyg" (GATConv message passing)
     compile: bool = False             # torch.compile the dense GAT kernels (opt-in: compiling takes minutes)
 
 
 @dataclass
 class ObjectiveConfig:
-    objective: str = "lf+nf"          # "lf+nf" (published) | "lf" (local force only) | "nf" (net force only)
+    objective: Objective = "lf+nf"    # "lf+nf" (published) | "lf" (local force only) | "nf" (net force only)
     lf_weight: float = 1.0
     nf_weight: float = 1.0
     mask_rate: float = 0.01           # of all nodes in a batch
@@ -45,9 +53,9 @@ class OptimConfig:
     weight_decay: float = 0.0
     batch_size: int = 512
     steps: int = 20000                # optimisation steps in total
-    lr_schedule: str = "cosine"       # "cosine" (to lr_min over `steps`) | "constant"
+    lr_schedule: LRSchedule = "cosine"  # "cosine" (to lr_min over `steps`) | "constant"
     lr_min: float = 0.0
-    precision: str = "fp32"           # "fp32" | "bf16" (CPU autocast; an option, not the published setting)
+    precision: Precision = "fp32"     # "fp32" | "bf16" (CPU autocast; an option, not the published setting)
     fused_adam: bool = True           # torch's fused Adam kernel (the same update; ~5x cheaper on CPU than foreach)
 
 
@@ -113,19 +121,19 @@ class PretrainConfig:
 
     def validate(self) -> None:
         o, m = self.objective, self.model
-        if o.objective not in ("lf+nf", "lf", "nf"):
+        if o.objective not in get_args(Objective):
             raise ValueError(f"objective.objective must be 'lf+nf', 'lf' or 'nf', got {o.objective!r}")
         if not 0.0 <= o.mask_rate < 1.0:
             raise ValueError(f"objective.mask_rate must be in [0, 1), got {o.mask_rate}")
         if o.objective != "nf" and o.mask_rate <= 0:
             raise ValueError("local-force prediction needs objective.mask_rate > 0")
-        if m.feature not in ("canonical", "raw9", "no_cr"):
+        if m.feature not in get_args(Feature):
             raise ValueError(f"model.feature must be 'canonical', 'raw9' or 'no_cr', got {m.feature!r}")
-        if m.backend not in ("dense", "pyg"):
+        if m.backend not in get_args(Backend):
             raise ValueError(f"model.backend must be 'dense' or 'pyg', got {m.backend!r}")
-        if self.optim.precision not in ("fp32", "bf16"):
+        if self.optim.precision not in get_args(Precision):
             raise ValueError(f"optim.precision must be 'fp32' or 'bf16', got {self.optim.precision!r}")
-        if self.optim.lr_schedule not in ("cosine", "constant"):
+        if self.optim.lr_schedule not in get_args(LRSchedule):
             raise ValueError(f"optim.lr_schedule must be 'cosine' or 'constant', got {self.optim.lr_schedule!r}")
         if self.optim.batch_size < 1 or self.optim.steps < 1:
             raise ValueError("optim.batch_size and optim.steps must be >= 1")
