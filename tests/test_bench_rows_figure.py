@@ -6,9 +6,9 @@ import pytest
 from tacdex.bench.rows_figure import Row, main, read_row
 
 
-def _summary(tmp_path, name, k, n=50):
+def _summary(tmp_path, name, k, n=50, method="ours"):
     p = tmp_path / f"{name}.json"
-    p.write_text(json.dumps({"successes": k, "n": n, "method": name}))
+    p.write_text(json.dumps({"successes": k, "n": n, "method": method}))
     return p
 
 
@@ -34,4 +34,22 @@ def test_a_row_without_a_label_or_an_unknown_reference_is_refused(tmp_path):
 
 def test_a_row_over_several_runs_pools_their_episodes(tmp_path):
     runs = [_summary(tmp_path, f"s{i}", k) for i, k in enumerate((41, 39, 35))]
-    assert read_row("ours=" + ",".join(map(str, runs))) == Row("ours", 115, 150)
+    row = read_row("ours=" + ",".join(map(str, runs)))
+    assert (row.label, row.successes, row.n, row.method, len(row.runs)) == ("ours", 115, 150, "ours", 3)
+
+
+def test_the_json_is_the_bench_table_keyed_by_method(tmp_path):
+    ours = [_summary(tmp_path, f"ours{i}", k) for i, k in enumerate((41, 39))]
+    dp = _summary(tmp_path, "dp", 25, method="dp")
+    out = tmp_path / "t.json"
+    main([f"ours, whitened={ours[0]},{ours[1]}", f"DP (no touch)={dp}", "--out", str(tmp_path / "r.png"), "--json", str(out)])
+    rows = json.loads(out.read_text())["table_I"]
+    assert [(r["label"], r["reads"], r["successes"], r["n"]) for r in rows] == [
+        ("ours", "ours, whitened", 80, 100), ("dp", "DP (no touch)", 25, 50)]
+    assert len(rows[0]["runs"]) == 2 and rows[1]["ci95"][0] < 0.5 < rows[1]["ci95"][1]
+
+
+def test_a_row_pooling_two_methods_is_refused(tmp_path):
+    a, b = _summary(tmp_path, "ours", 41), _summary(tmp_path, "dp", 25, method="dp")
+    with pytest.raises(ValueError, match="different methods"):
+        read_row(f"x={a},{b}")

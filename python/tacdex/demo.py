@@ -162,8 +162,8 @@ def run_pipeline(out: Path, seed: int) -> dict:
             "bench_job_minutes": round(summary["timings"].get("total_s", 0) / 60, 1)}
 
 
-#: the committed bench run on the touch task that needs where the contact is (issue 31)
-TOUCH_RESULT = Path(__file__).resolve().parents[2] / "results" / "ridge" / "results.json"
+#: the touch task that needs where the contact is (issue 31): ridge's current Table I, pooled over training seeds (`rows_figure --json`; results/ridge/README.md)
+TOUCH_RESULT = Path(__file__).resolve().parents[2] / "results" / "ridge" / "table_I.json"
 
 
 def touch_status(path: Path = TOUCH_RESULT) -> str:

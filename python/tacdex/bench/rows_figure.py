@@ -5,7 +5,9 @@ p against a reference row, from `benches/closed_loop.py` summaries (closed_loop*
         "ours=out/s21/C1600/closed_loop.json" "DP=out/s21/DP1600/closed_loop.json" ...
 
 A row is LABEL=PATH, or LABEL=PATH,PATH,... to pool runs (training seeds) in one row; the
-label is what the row reads (the picture's only legend)."""
+label is what the row reads (the picture's only legend). `--json` also writes the rows in the
+bench's Table I form (`label` the method, `reads` the row's label), which `make demo`'s touch
+line reads from `results/ridge/table_I.json`."""
 from __future__ import annotations
 
 import argparse
@@ -21,6 +23,8 @@ class Row:
     label: str
     successes: int
     n: int
+    method: str = ""  # the runs' `--method`
+    runs: tuple = ()
 
 
 def read_row(spec: str) -> Row:
@@ -30,7 +34,17 @@ def read_row(spec: str) -> Row:
     if not sep or not label or not paths or "" in paths.split(","):
         raise ValueError(f"a row is LABEL=PATH[,PATH...] to closed_loop*.json summaries, got {spec!r}")
     runs = [json.loads(Path(p).read_text()) for p in paths.split(",")]
-    return Row(label, sum(int(d["successes"]) for d in runs), sum(int(d["n"]) for d in runs))
+    methods = sorted({str(d.get("method", "")) for d in runs})
+    if len(methods) > 1:
+        raise ValueError(f"row {label!r} pools runs of different methods {methods}: one row is one method")
+    return Row(label, sum(int(d["successes"]) for d in runs), sum(int(d["n"]) for d in runs), methods[0],
+               tuple(paths.split(",")))
+
+
+def table_json(rows: list[Row]) -> dict:
+    """The rows as the bench's Table I (`results.json`'s `table_I`): keyed by method."""
+    return {"table_I": [{"label": r.method, "reads": r.label, "successes": r.successes, "n": r.n,
+                         "ci95": [round(x, 4) for x in wilson(r.successes, r.n)], "runs": list(r.runs)} for r in rows]}
 
 
 def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None = None) -> list[str]:
@@ -72,9 +86,13 @@ def main(argv=None) -> None:
     p.add_argument("--out", required=True)
     p.add_argument("--title", default="")
     p.add_argument("--against", help="the label of the row the p-values compare with")
+    p.add_argument("--json", help="also write the rows here in the bench's Table I form")
     a = p.parse_args(argv)
-    for line in plot_rows([read_row(s) for s in a.rows], a.out, a.title, a.against):
+    rows = [read_row(s) for s in a.rows]
+    for line in plot_rows(rows, a.out, a.title, a.against):
         print(line)
+    if a.json:
+        Path(a.json).write_text(json.dumps(table_json(rows), indent=1) + "\n")
 
 
 if __name__ == "__main__":
