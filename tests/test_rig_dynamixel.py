@@ -5,7 +5,6 @@ of goal and present positions, and the faults: a servo that stops answering, a d
 status packet, the wrong baud rate, a port that is not there."""
 from __future__ import annotations
 
-import json
 import time
 
 import numpy as np
@@ -21,6 +20,7 @@ from tacdex.rig.dynamixel import protocol as p
 from tacdex.rig.dynamixel.emulator import DynamixelBusEmulator
 from tacdex.rig.dynamixel.leap import DynamixelHand
 from tacdex.rig.dynamixel.protocol import XSeries as X
+from leap_urdf import leap_style_hand
 
 dynamixel_sdk = pytest.importorskip("dynamixel_sdk")  # pinned in requirements.txt: present wherever tests run
 
@@ -354,37 +354,6 @@ def test_torque_on_holds_a_finger_curled_past_its_limit_where_it_is(bus):
 
 
 # ---- finding 8: the hand description against LEAP's official URDF -------------------------
-# LEAP's own joint names and limits: each joint named by its servo, "0" the index's MCP side
-# (mcp_joint -> pip, on the palm_lower -> mcp_joint flexion joint "1"). Geometry is a stand-in.
-LEAP_FINGER = (("{side}", "mcp_joint{s}", "pip{s}", -1.047, 1.047), ("{fwd}", "palm_lower", "mcp_joint{s}", -0.314, 2.23),
-               ("{pip}", "pip{s}", "dip{s}", -0.506, 1.885), ("{dip}", "dip{s}", "fingertip{s}", -0.366, 2.042))
-LEAP_THUMB = (("12", "palm_lower", "pip_4", -0.349, 2.094), ("13", "pip_4", "thumb_pip", -0.47, 2.443),
-              ("14", "thumb_pip", "thumb_dip", -1.2, 1.9), ("15", "thumb_dip", "thumb_fingertip", -1.34, 1.88))
-
-
-def leap_style_urdf() -> str:
-    joints = []
-    for finger, s in enumerate(("", "_2", "_3")):
-        names = dict(side=4 * finger, fwd=4 * finger + 1, pip=4 * finger + 2, dip=4 * finger + 3)
-        joints += [(n.format(**names), parent.format(s=s), child.format(s=s), lo, hi) for n, parent, child, lo, hi in LEAP_FINGER]
-    joints += list(LEAP_THUMB)
-    links = ["palm_lower"] + [child for _, _, child, _, _ in joints]
-    return ("<robot name='leap_official_style'>\n" + "".join(f"<link name='{l}'/>\n" for l in links) + "".join(
-        f"<joint name='{n}' type='revolute'><parent link='{parent}'/><child link='{child}'/>"
-        f"<origin xyz='0 0.02 0' rpy='0 0 0'/><axis xyz='0 0 -1'/><limit lower='{lo}' upper='{hi}' effort='0.95' "
-        f"velocity='8.48'/></joint>\n" for n, parent, child, lo, hi in joints) + "</robot>\n")
-
-
-def leap_style_hand(tmp_path, joint_order: list[str]):
-    """The shipped description's pads and wiring on a LEAP-style URDF, with `joint_order`."""
-    (tmp_path / "leap.urdf").write_text(leap_style_urdf())
-    text = tacdex.hand_description_path("leap_paxini").read_text().replace('urdf = "leap_paxini.urdf"', 'urdf = "leap.urdf"')
-    shipped = 'joint_order = ["1", "0", "2", "3", "5", "4", "6", "7", "9", "8", "10", "11", "12", "13", "14", "15"]'
-    assert shipped in text
-    (tmp_path / "leap.toml").write_text(text.replace(shipped, f"joint_order = {json.dumps(joint_order)}"))
-    return tacdex.load_hand(tmp_path / "leap.toml")
-
-
 def test_a_leap_style_urdf_with_the_shipped_joint_order_is_refused(bus, tmp_path):
     """The shipped joint_order is for the shipped URDF's names; on LEAP's it would drive the
     index's flexion joint with the side servo, to the side joint's limits, silently."""

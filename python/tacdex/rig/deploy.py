@@ -30,7 +30,7 @@ from tacdex.view.source import ChunkTap
 from .clock import Pacer
 from .commands import RigAction, SentAction, send_action
 from .errors import DeviceError, SafetyFault
-from .exits import CannotKeepRate, ExitCode, RateMismatch, exit_code_of
+from .exits import CannotKeepRate, ExitCode, JointMismatch, RateMismatch, exit_code_of
 from .frames import FrameFit, frame_fit_for
 from .keys import EpisodeKey, KeySource
 from .latency import LatencyBudget
@@ -121,6 +121,23 @@ def check_rig_for(rig: Rig, policy, wrist_pose=None) -> None:
                           "see (--wrist-pose x,y,z,qw,qx,qy,qz; DeployConfig.wrist_pose), or add the arm")
 
 
+def check_joint_order(policy, rig: Rig) -> None:
+    """JointMismatch (one line, the first joint that differs) when the rig's hand does not
+    drive, position by position, the joints of the hand the policy was trained on (its
+    config's `hand`; a policy without one is not checked)."""
+    from tacdex.tactile import as_hand
+
+    from .leap_joints import joint_order_mismatch
+
+    trained = getattr(getattr(policy, "cfg", None), "hand", None)
+    if trained is None:
+        return
+    mismatch = joint_order_mismatch(as_hand(trained), rig.hand_model)
+    if mismatch:
+        raise JointMismatch(f"the policy's joints are not the rig's hand's: {mismatch}; its actions would move the "
+                            "wrong joints (deploy it on a hand description with the policy's joint_order)")
+
+
 def policy_control_hz(policy) -> float:
     """The control rate the policy's demonstrations ran at (its config's), 0 where unknown."""
     return float(getattr(getattr(policy, "cfg", None), "control_hz", 0.0) or 0.0)
@@ -184,6 +201,7 @@ class DeployLoop:
 
     def __init__(self, rig: Rig, policy, out: str | os.PathLike, config: DeployConfig, keys: Optional[KeySource]):
         check_rig_for(rig, policy, config.wrist_pose)
+        check_joint_order(policy, rig)
         check_control_rate(policy, config)
         self.rig, self.policy, self.config, self.keys = rig, policy, config, keys
         self.out = Path(out)

@@ -15,6 +15,12 @@ class RigConfigError(InputError):
     """A rig description (TOML) that cannot be used: the message names the file and key."""
 
 
+class LeapUrdfMismatch(RigConfigError):
+    """A URDF offered as LEAP-derived whose joints are not LEAP's official ones: a name
+    missing, a joint between other links than LEAP's joint of that name (two swapped), or
+    limits off LEAP's. The message names the first such joint."""
+
+
 class TareRefused(InputError):
     """A tactile tare refused before it was stored: a pad was pressed (the message names it).
     Nothing moved; take the object or the hand off the pad and tare again."""

@@ -16,6 +16,7 @@ class ExitCode(IntEnum):
     DEVICE_FAULT = 3  # a component failed: a servo not answering or in a hardware error, a camera gone
     CANNOT_KEEP_RATE = 4  # refused at start: this machine cannot keep the control rate (nothing moved)
     RATE_MISMATCH = 5  # refused at start: --hz is not the policy's control rate (nothing moved)
+    JOINT_MISMATCH = 6  # refused at start: the rig's hand orders or names its joints unlike the policy's (nothing moved)
     SIGINT = 128 + signal.SIGINT  # stopped by Ctrl-C (the shells' 128 + signal number)
     SIGTERM = 128 + signal.SIGTERM
 
@@ -29,12 +30,19 @@ class RateMismatch(SafetyFault):
     (each of its steps, and each step of its action chunks, would last the wrong time)."""
 
 
+class JointMismatch(SafetyFault):
+    """Refused at start: the rig's hand drives another joint than the policy's hand at some
+    driver position (each action would move the wrong joints)."""
+
+
 def exit_code_of(error: BaseException) -> ExitCode:
     """The exit status for a run that `error` ended."""
     if isinstance(error, CannotKeepRate):
         return ExitCode.CANNOT_KEEP_RATE
     if isinstance(error, RateMismatch):
         return ExitCode.RATE_MISMATCH
+    if isinstance(error, JointMismatch):
+        return ExitCode.JOINT_MISMATCH
     if isinstance(error, SafetyFault):
         return ExitCode.SAFETY_STOP
     if isinstance(error, DeviceError):

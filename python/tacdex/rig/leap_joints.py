@@ -11,7 +11,13 @@ the first two joints of each finger the other way round ("0" is palm_lower -> mc
 and its joint_order swaps them back. A description that pairs one URDF with the other's
 joint_order would swap abduction and flexion, and their limits, without a word: the URDF's
 own tree says which joint is which, so `check_leap_joint_order` refuses that, naming the
-joint_order to write, and warns where the tree cannot tell."""
+joint_order to write, and warns where the tree cannot tell.
+
+`LEAP_URDF` is the table behind all this: each servo's joint as LEAP's official URDF
+(LEAP_Hand_Sim, assets/leap_hand/robot.urdf) names it, links it and limits it, with the
+shipped URDF's name beside it. `map_leap_urdf` holds a LEAP-derived URDF to that table;
+`driver_leap_names` and `joint_order_mismatch` compare two hand descriptions joint by joint
+(deploy uses them to refuse a policy trained on another joint order than the rig's hand)."""
 from __future__ import annotations
 
 import warnings
@@ -20,7 +26,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
 
-from .errors import RigConfigError
+from .errors import LeapUrdfMismatch, RigConfigError
 
 LEAP_JOINTS = 16
 LEAP_JOINT_ORDER = tuple(str(i) for i in range(LEAP_JOINTS))  # for a URDF with LEAP's own joint names
@@ -29,6 +35,41 @@ SIDE, FORWARD = 0, 1  # a finger's first two driver joints
 # a finger's driver joints as positions along its chain from the palm: side is the second
 FINGER_CHAIN_POSITIONS = (1, 0, 2, 3)
 THUMB_CHAIN_POSITIONS = (0, 1, 2, 3)
+#: rad: LEAP's URDF gives its limits to 3 decimals (the thumb's to 2)
+LIMIT_TOLERANCE = 1e-3
+
+
+@dataclass(frozen=True)
+class LeapJoint:
+    """Servo `index`'s joint: LEAP's official name, the shipped URDF's, the links it turns
+    (parent -> child, the same in both URDFs) and LEAP's limits, rad."""
+    index: int
+    official: str
+    project: str
+    parent: str
+    child: str
+    lower: float
+    upper: float
+
+
+def _leap_urdf() -> tuple[LeapJoint, ...]:
+    table = []
+    for finger, s in enumerate(("", "_2", "_3")):
+        i = 4 * finger
+        # the shipped URDF swaps the names of each finger's first two joints (its joint_order swaps them back)
+        table += [LeapJoint(i, str(i), str(i + 1), f"mcp_joint{s}", f"pip{s}", -1.047, 1.047),
+                  LeapJoint(i + 1, str(i + 1), str(i), "palm_lower", f"mcp_joint{s}", -0.314, 2.23),
+                  LeapJoint(i + 2, str(i + 2), str(i + 2), f"pip{s}", f"dip{s}", -0.506, 1.885),
+                  LeapJoint(i + 3, str(i + 3), str(i + 3), f"dip{s}", f"fingertip{s}", -0.366, 2.042)]
+    thumb = (("palm_lower", "pip_4", -0.349, 2.094), ("pip_4", "thumb_pip", -0.47, 2.443),
+             ("thumb_pip", "thumb_dip", -1.2, 1.9), ("thumb_dip", "thumb_fingertip", -1.34, 1.88))
+    table += [LeapJoint(12 + k, str(12 + k), str(12 + k), *t) for k, t in enumerate(thumb)]
+    return tuple(table)
+
+
+#: LEAP's 16 joints in servo (driver) order
+LEAP_URDF = _leap_urdf()
+_BY_LINKS = {(j.parent, j.child): j for j in LEAP_URDF}
 
 
 @dataclass(frozen=True)
@@ -136,3 +177,69 @@ def _warn_on_limits(order: list[str], joints: dict[str, UrdfJoint], where) -> No
 
 def _one_sided(joint: UrdfJoint) -> bool:
     return joint.upper > 2 * max(-joint.lower, 0.0) + 0.5
+
+
+@dataclass(frozen=True)
+class MappedJoint:
+    leap: LeapJoint
+    urdf: UrdfJoint  # the URDF's joint of LEAP's name, with the URDF's own limits
+
+
+def map_leap_urdf(path: str | Path, tolerance: float = LIMIT_TOLERANCE) -> tuple[MappedJoint, ...]:
+    """Each of LEAP's 16 joints (servo order) with the joint of its official name in the URDF
+    at `path`, or a LeapUrdfMismatch naming the first joint that is missing, sits between
+    other links than LEAP's (joints swapped), or has limits more than `tolerance` rad off
+    LEAP's. Joints that are not LEAP's (an arm's) are left alone."""
+    joints = urdf_joints(path)
+    by_links = {(j.parent, j.child): j for j in joints.values()}
+    mapped = []
+    for leap in LEAP_URDF:
+        links, what = f"{leap.parent} -> {leap.child}", role(leap.index)
+        there = by_links.get((leap.parent, leap.child))
+        j = joints.get(leap.official)
+        if j is None:
+            named = f"; its {links} joint is named {there.name!r}" if there else ""
+            raise LeapUrdfMismatch(f"{path}: no joint {leap.official!r} (LEAP's {what}, {links}){named}")
+        if (j.parent, j.child) != (leap.parent, leap.child):
+            other = f" (its joint {there.name!r} turns that: the two are swapped)" if there else ""
+            raise LeapUrdfMismatch(f"{path}: joint {j.name!r} turns {j.parent} -> {j.child}; LEAP's {j.name!r}, "
+                                   f"the {what}, turns {links}{other}")
+        if max(abs(j.lower - leap.lower), abs(j.upper - leap.upper)) > tolerance:
+            raise LeapUrdfMismatch(f"{path}: joint {j.name!r} ({role(leap.index)}) has limits {j.lower:g}..{j.upper:g} "
+                                   f"rad where LEAP's are {leap.lower:g}..{leap.upper:g} (tolerance {tolerance:g})")
+        mapped.append(MappedJoint(leap, j))
+    return tuple(mapped)
+
+
+def driver_leap_names(hand) -> Optional[list[str]]:
+    """LEAP's official name of each of `hand`'s driver joints, found by the links each turns
+    in its URDF (so a URDF's own names do not matter), or None when one is not LEAP's."""
+    joints = urdf_joints(hand.urdf_path)
+    found = [_BY_LINKS.get((joints[n].parent, joints[n].child)) if n in joints else None for n in hand.joint_names]
+    return None if None in found or len(found) != LEAP_JOINTS else [j.official for j in found]
+
+
+def joint_order_mismatch(trained, rig) -> Optional[str]:
+    """Where `rig`'s hand (a hand description) drives another joint than `trained`'s at the
+    same driver position: one line naming the first such joint, or None when none does.
+    Two LEAP hands are compared by the joint each position turns, whatever their URDFs call
+    it; other hands by their joint names."""
+    names = [list(trained.joint_names), list(rig.joint_names)]
+    if len(names[0]) != len(names[1]):
+        return (f"the policy's hand has {len(names[0])} joints ({', '.join(names[0])}) and the rig's "
+                f"{len(names[1])} ({', '.join(names[1])})")
+    leap = [driver_leap_names(trained), driver_leap_names(rig)]
+    same = leap if None not in leap else names
+    for i, (a, b) in enumerate(zip(*same)):
+        if a != b:
+            return (f"driver joint {i} is {_named(names[0][i], a, same is leap)} in the hand the policy was trained "
+                    f"on ({_where(trained)}) but {_named(names[1][i], b, same is leap)} in the rig's ({_where(rig)})")
+    return None
+
+
+def _named(name: str, official: str, by_leap: bool) -> str:
+    return f"{name!r} (LEAP's {official!r}, the {role(int(official))})" if by_leap else repr(name)
+
+
+def _where(hand) -> str:
+    return str(hand.description_path or hand.name)
