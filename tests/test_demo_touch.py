@@ -5,8 +5,8 @@ import json
 from tacdex.demo import TOUCH_RESULT, touch_status
 
 
-def _results(path, counts):
-    rows = [{"label": k, "successes": s, "n": 50} for k, s in counts.items()]
+def _results(path, counts, extra=()):
+    rows = [{"label": k, "successes": s, "n": 50} for k, s in [*counts.items(), *extra]]
     path.write_text(json.dumps({"table_I": rows}))
     return path
 
@@ -22,3 +22,8 @@ def test_the_line_reads_the_committed_bench_or_says_where_it_is(tmp_path):
     assert "results/ridge" in touch_status(tmp_path / "missing.json")
     if TOUCH_RESULT.exists():  # in the repository: the committed run's rows
         assert "ours " in touch_status() and "dp " in touch_status()
+
+
+def test_a_method_s_first_row_is_its_headline(tmp_path):
+    line = touch_status(_results(tmp_path / "c.json", {"ours": 40, "dp": 25}, extra=[("ours", 20)]))
+    assert "ours 40/50" in line and "ours 20/50" not in line

@@ -175,7 +175,9 @@ def touch_status(path: Path = TOUCH_RESULT) -> str:
     if not path.exists():
         return ("touch: the demo trains no tactile policy; the touch bench's results are in the repository's "
                 "results/ridge (not found beside this install)")
-    rows = {r["label"]: r for r in json.loads(path.read_text())["table_I"]}
+    rows: dict = {}
+    for r in json.loads(path.read_text())["table_I"]:  # a method's first row is its headline; later ones are variants
+        rows.setdefault(r["label"], r)
     tactile = [rows[m] for m in method_names("policy", optional=False) if METHODS[m].encoder is not None and m in rows]
     if "dp" not in rows or not tactile:
         return f"touch: {path} has no DP row or no tactile row to compare"
