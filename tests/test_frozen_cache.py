@@ -101,27 +101,3 @@ def test_the_statistics_come_from_the_sampled_episodes_alone(setting):
     mean, std = column_mean_std(rows)
     torch.testing.assert_close(oe.frozen_mean, torch.from_numpy(mean), rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(oe.frozen_std, torch.from_numpy(std), rtol=1e-4, atol=1e-5)
-
-
-def test_shrunk_whitening_keeps_the_directions_and_damps_the_weak_components():
-    rng = np.random.default_rng(0)
-    scales = np.array([8.0, 4.0, 2.0, 1.0, 0.5, 0.25], np.float32)  # the columns' spreads, independent
-    rows = rng.normal(size=(4000, 6)).astype(np.float32) * scales
-    mean, std = np.zeros(6, np.float32), np.ones(6, np.float32)
-    full = whitening_basis(rows, mean, std, 4)
-    shrunk = whitening_basis(rows, mean, std, 4, shrink=1.0)
-    # the same directions, each column rescaled
-    cos = (full * shrunk).sum(0) / (full.norm(dim=0) * shrunk.norm(dim=0))
-    torch.testing.assert_close(cos, torch.ones(4), rtol=0.0, atol=1e-4)
-    var_full = torch.from_numpy(rows) @ full
-    var_shrunk = torch.from_numpy(rows) @ shrunk
-    torch.testing.assert_close(var_full.var(0), torch.ones(4), rtol=0.0, atol=0.05)
-    v = var_shrunk.var(0)
-    expected = torch.tensor(scales[:4] ** 2 / (scales[:4] ** 2 + (scales[:4] ** 2).mean()))
-    torch.testing.assert_close(v, expected, rtol=0.05, atol=0.0)
-    assert bool((v[1:] < v[:-1]).all()), "the weaker a component, the more it is damped"
-
-
-def test_a_negative_whitening_shrink_is_refused():
-    with pytest.raises(ValueError, match="whiten_shrink must be >= 0"):
-        method_config("ours", overrides=["tactile.freeze=true", "tactile.feature_norm=whiten", "tactile.whiten_shrink=-1"])

@@ -135,11 +135,6 @@ class TactileConfig:
     # "none": the published policy
     feature_norm: FeatureNorm = "none"
     whiten_dim: int = 256
-    # s > 0 (with `whiten`): component i is divided by sqrt(var_i + s * mean var) instead of
-    # sqrt(var_i), a ridge on the whitening: the weakest kept components come out below unit
-    # variance, so the policy leans less on directions that barely vary in the demonstrations
-    # (on ridge, 256 fully whitened components cost 17 of 150 episodes in the motion: results/ridge)
-    whiten_shrink: float = 0.0
     # K > 1 (with `freeze`): the rest of the encoder reads the frozen part's output averaged over
     # the frame and the K - 1 before it in the episode (fewer at its start), the same for every
     # tactile method. A single frame reads sort's weight ambiguously: a ridge read-out of ours'
@@ -325,8 +320,6 @@ class PolicyConfig:
             raise ValueError(f"tactile.feature_norm={self.tactile.feature_norm!r} normalises the frozen part's output: it needs tactile.freeze=true")
         if self.tactile.whiten_dim < 1:
             raise ValueError(f"tactile.whiten_dim must be at least 1, got {self.tactile.whiten_dim}")
-        if not self.tactile.whiten_shrink >= 0.0:
-            raise ValueError(f"tactile.whiten_shrink must be >= 0, got {self.tactile.whiten_shrink}")
         if self.tactile.window < 1:
             raise ValueError(f"tactile.window must be >= 1 frame (1: the frame alone), got {self.tactile.window}")
         if self.tactile.window > 1 and not self.tactile.freeze:
