@@ -58,7 +58,7 @@ def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None
     if against is not None and ref is None:
         raise ValueError(f"--against {against!r} is not among the rows' labels {[r.label for r in rows]}")
     lines, ys = [], range(len(rows))
-    fig, ax = plt.subplots(figsize=(8, 0.45 * len(rows) + 1.2))
+    fig, ax = plt.subplots(figsize=(12, 0.45 * len(rows) + 1.2))
     for y, r in zip(ys, rows):
         lo, hi = wilson(r.successes, r.n)
         rate = r.successes / r.n
@@ -69,7 +69,7 @@ def plot_rows(rows: list[Row], path: str | Path, title: str, against: str | None
         lines.append(f"{r.label}: {r.successes}/{r.n} ({rate:.0%}, 95 % {lo:.0%}-{hi:.0%}){p}")
     ax.set_yticks(list(ys), [r.label for r in rows], fontsize=8)
     ax.invert_yaxis()
-    ax.set_xlim(0, 130)
+    ax.set_xlim(0, 150)
     ax.set_xticks(range(0, 101, 20))
     ax.set_xlabel("success (%), 95 % interval")
     ax.set_title(title, fontsize=9)
