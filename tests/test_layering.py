@@ -1,8 +1,8 @@
 """The package reads top-down: each layer imports only the layers below it.
 
 Read from the source (no imports run), so a violation names the module and the line.
-Commands (`cli.py` modules, `demo`, `log_cli`, the DAgger tool) sit above every layer and
-may use anything; no library module may import them.
+Commands (`cli.py` modules, `demo`, `log_cli`) sit above every layer and may use anything;
+no library module may import them.
 """
 from __future__ import annotations
 
@@ -21,9 +21,10 @@ LAYERS = [
     {"io"},  # logs
     {"models", "sim", "view"},  # encoders, the simulator, the log viewer
     {"pretrain", "policy"},  # learning
-    {"bench", "rig", "experiments"},  # evaluation, the real rig, research probes
+    {"bench", "rig"},  # evaluation, the real rig
+    {"experiments"},  # research probes and the closed-loop runner: they use the bench's evaluation
 ]
-COMMANDS = {"cli", "demo", "log_cli", "sim.tasks.dagger"}
+COMMANDS = {"cli", "demo", "log_cli"}
 
 
 def module_name(path: Path) -> str:

@@ -12,6 +12,7 @@ from pathlib import Path
 from ..runstate import atomic_write, atomic_write_json, atomic_write_text, save_figure
 from ..policy.methods import METHODS, method_names
 from .config import MAIN_METHODS, BenchConfig
+from .rollout import pooled
 from .stats import fisher_exact, format_p, format_rate, wilson
 
 #: the published success rates (real robot, Table I of the paper), shown beside ours
@@ -27,22 +28,16 @@ def load_results(out: Path) -> tuple[dict, dict]:
     """(task, label) -> the result pooled over training seeds, and (task, method, variant) ->
     result. A pooled result has the summed `successes` and `n`, summed `causes`, and
     `per_seed`: (training seed, successes, n) of each policy."""
-    main: dict = {}
+    rows: dict = {}
     gen = {}
     ev = out / "eval"
     for f in sorted(ev.glob("*.json")):
         r = json.loads(f.read_text())
-        if "job" not in r:
-            continue
-        key = (r["job"]["task"], r["job"]["label"])
-        pooled = main.setdefault(key, {"successes": 0, "n": 0, "causes": {}, "per_seed": []})
-        pooled["successes"] += r["successes"]
-        pooled["n"] += r["n"]
-        for c, k in r["causes"].items():
-            pooled["causes"][c] = pooled["causes"].get(c, 0) + k
-        pooled["per_seed"].append((r["job"].get("train_seed"), r["successes"], r["n"]))
-    for pooled in main.values():
-        pooled["per_seed"].sort(key=lambda x: (x[0] is None, x[0] or 0))
+        if "job" in r:
+            rows.setdefault((r["job"]["task"], r["job"]["label"]), []).append(r)
+    main = {key: dict(pooled(rs), per_seed=sorted(((r["job"].get("train_seed"), r["successes"], r["n"]) for r in rs),
+                                                  key=lambda x: (x[0] is None, x[0] or 0)))
+            for key, rs in rows.items()}
     for f in sorted((ev / "generalisation").glob("*.json")):
         r = json.loads(f.read_text())
         j = r["job"]

@@ -156,6 +156,17 @@ def run_job(job: EvalJob) -> dict:
     return result
 
 
+def pooled(results: list[dict]) -> dict:
+    """Result records (`run_job`'s) of one row summed: successes, n and the failure causes."""
+    total: dict = {"successes": 0, "n": 0, "causes": {}}
+    for r in results:
+        total["successes"] += r["successes"]
+        total["n"] += r["n"]
+        for c, k in r["causes"].items():
+            total["causes"][c] = total["causes"].get(c, 0) + k
+    return total
+
+
 def run_job_in_worker(job: EvalJob) -> dict:
     """`run_job` in a worker process: MuJoCo renders offscreen (EGL) unless told otherwise."""
     os.environ.setdefault("MUJOCO_GL", "egl")

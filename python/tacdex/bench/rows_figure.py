@@ -1,5 +1,5 @@
 """One picture of closed-loop rows: each row's success rate with its 95 % interval, and Fisher's
-p against a reference row, from `benches/closed_loop.py` summaries (closed_loop*.json).
+p against a reference row, from `tacdex.experiments.closed_loop` summaries (closed_loop*.json).
 
     python -m tacdex.bench.rows_figure --out results/ridge/session21.png --against ours \\
         "ours=out/s21/C1600/closed_loop.json" "DP=out/s21/DP1600/closed_loop.json" ...

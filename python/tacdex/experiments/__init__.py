@@ -1,3 +1,5 @@
-"""Research probes: offline measurements that say what an input carries before a policy is
-trained on it (`python -m tacdex.experiments.<probe> --help`). Speed benchmarks live in
+"""Research probes: measurements that say what an input carries, where a decision is lost
+and how two settings compare in closed loop (`python -m tacdex.experiments.<name> --help`).
+`closed_loop` trains one configuration and evaluates it with the bench's evaluation
+(`tacdex.bench.rollout`); most of `results/` was made by it. Speed benchmarks live in
 `benches/`; these answer questions about tasks and representations."""

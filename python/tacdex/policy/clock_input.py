@@ -5,7 +5,7 @@ Why it exists. A diffusion policy sees the last two frames. When a demonstration
 those frames look the same at every step of the pause, so the policy cannot tell how long it
 has paused. On the touch task (sort) the expert holds the lifted block still for 1.3 s to
 weigh it. The policies left that pause about ten steps early, carrying the block sideways
-before the weight could be read: traced in benches/trace_rollout.py, the policy grasped
+before the weight could be read: traced in tacdex.experiments.trace_rollout, the policy grasped
 at step 14-16 where the expert grasps at 25, and started the carry during the lift. A
 privileged policy given the heavy flag only once the block had been held up for 10 steps
 completed 47/50, so a late decision is not hard in itself: the flag's step from 0 to +-1

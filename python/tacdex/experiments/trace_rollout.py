@@ -2,7 +2,7 @@
 step: the task's privileged state, the measured wrist position and the commanded one. The
 way to see *how* a closed-loop episode fails, where the bench only says `wrong_zone`.
 
-    python benches/trace_rollout.py --policy out/exp/priv/policy --task sort --seed 100000 --every 4
+    python -m tacdex.experiments.trace_rollout --policy out/exp/priv/policy --task sort --seed 100000 --every 4
 
 Also writes the whole trace as JSON (`--out`), for plotting.
 """

@@ -1,7 +1,7 @@
-"""Bar chart of `benches/closed_loop.py` results: success rate with its 95 % (Wilson) interval
+"""Bar chart of `tacdex.experiments.closed_loop` results: success rate with its 95 % (Wilson) interval
 per run, labelled, in one PNG.
 
-    python benches/plot_closed_loop.py --out results/sort-dart/sort_dart.png \\
+    python -m tacdex.experiments.plot_closed_loop --out results/sort-dart/sort_dart.png \\
         "clean demos=results/sort-dart/priv_b0.json" "DART demos=results/sort-dart/priv_dart.json"
 """
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Does a policy read its net-force input in its own states? The closed-loop swap probe.
 
-`benches/net_force_probe.py` swaps the input on training windows. This probe swaps it where
+`tacdex.experiments.net_force_swap_offline` swaps the input on training windows. This probe swaps it where
 the policy actually is: it rolls the policy out on evaluation seeds up to control step
 `--at` (sort: just before the expert's decision at step ~45), then samples the next action
 chunk three ways with the same noise: with the net force as observed, and with its vertical
@@ -9,7 +9,7 @@ component set to the heavy and to the light demonstrations' mean over the weighi
 y under each input. A policy that decides by touch moves its carry by about the distance
 between the zones (0.26 m) when the input is swapped; one that does not, by almost nothing.
 
-    python benches/closed_loop_swap.py --policy out/s8/proprio_nfz_clock --data out/exp/sort100_dart.zarr \\
+    python -m tacdex.experiments.net_force_swap_closed_loop --policy out/s8/proprio_nfz_clock --data out/exp/sort100_dart.zarr \\
         --seeds 16 --at 40 --out results/sort-clock/swap_proprio_nfz_clock.json --plot results/sort-clock/swap.png
 """
 from __future__ import annotations

@@ -4,7 +4,7 @@ the true value and with the value flipped (1 - v), from the same noise. If the t
 policy has not learnt to use the variable; if they differ but closed-loop episodes still fail,
 the failure is in closed loop (drift), not in what was learnt.
 
-    python benches/flag_probe.py --policy out/exp/priv/policy --data out/exp/sort100.zarr \\
+    python -m tacdex.experiments.privileged_flag_flip --policy out/exp/priv/policy --data out/exp/sort100.zarr \\
         --flag 0 --action-dim 1 --steps 32,40,44,48
 
 prints, per step, the mean of the demonstrations' action at the chunk's end, and of the

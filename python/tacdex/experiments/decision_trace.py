@@ -7,7 +7,7 @@ input: its own rollouts may present the weight later, weaker or not at all (a sl
 a slipping grasp), so that at the step the demonstrations decide, a heavy block still
 reads light. This script shows whether that happens.
 
-    python benches/decision_trace.py --policy out/s10/ours_frz_8k --task sort --episodes 16 \\
+    python -m tacdex.experiments.decision_trace --policy out/s10/ours_frz_8k --task sort --episodes 16 \\
         --out results/sort-budget/decision_trace_ours_frz_8k.json
 
 At a few steps the policy also plans a chunk from its history, in both runs: shadowing the

@@ -6,6 +6,8 @@ closed loop and, where the demonstrations never show what to do there, follows i
 said: results/sort-clock). These episodes are the policy's own states with the expert's
 actions, written as demonstrations (same topics, `tacdex train` reads them unchanged), to
 be trained on together with the original demonstrations (Ross et al. 2011, one iteration).
+
+    python -m tacdex.experiments.dagger --policy runs/ours --task sort --seeds 2000:2100 --out data/dagger/sort
 """
 from __future__ import annotations
 
@@ -14,9 +16,9 @@ from pathlib import Path
 
 from tacdex.runstate import atomic_write_json
 
-from . import make_task
-from .base import TaskEnv, run_episode
-from .demos import write_demo
+from tacdex.sim.tasks import make_task
+from tacdex.sim.tasks.base import TaskEnv, run_episode
+from tacdex.sim.tasks.demos import write_demo
 
 
 def collect(policy_path: str | Path, task_name: str, seeds: list[int], out: str | Path, threads: int = 1,
@@ -79,7 +81,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", required=True)
     p.add_argument("--threads", type=int, default=1)
     a = p.parse_args(argv)
-    from .evaluate import parse_seeds
+    from tacdex.sim.tasks.evaluate import parse_seeds
 
     rows = collect(a.policy, a.task, parse_seeds(a.seeds), a.out, threads=a.threads)
     print(json.dumps({"episodes": len(rows), "kept": sum(r["kept"] for r in rows),

@@ -15,8 +15,8 @@ frames at fixed episode steps around the weighing and the carry, a ridge read-ou
   no-pretraining control). This compares pretrainings by what their features carry of the
   hidden variable, in a minute, before a closed-loop policy is trained on each.
 
-    python benches/touch_probe.py --data out/exp/sort100_dart.zarr
-    python benches/touch_probe.py --data out/exp/sort1000_ydart.zarr \
+    python -m tacdex.experiments.touch_quantities --data out/exp/sort100_dart.zarr
+    python -m tacdex.experiments.touch_quantities --data out/exp/sort1000_ydart.zarr \
         --encoder ours=ours:out/s13/pre_sort/best.pt --encoder no-pre=ours:
 
 Prints accuracies (the share of frames whose class the read-out gets right; the majority

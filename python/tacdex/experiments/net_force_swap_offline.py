@@ -6,7 +6,7 @@ with the side of the heavy flag; then each window's net-force input is replaced 
 input of the other class and the prediction repeated. A policy that decides by touch
 changes side; one that has memorised its demonstrations by other inputs does not.
 
-    python benches/net_force_probe.py --policy out/s6/proprio_nf8_g8 --data out/exp/sort100_dart.zarr
+    python -m tacdex.experiments.net_force_swap_offline --policy out/s6/proprio_nf8_g8 --data out/exp/sort100_dart.zarr
 
 Policies without the net-force input get the first comparison only.
 """

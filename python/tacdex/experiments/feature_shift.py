@@ -8,7 +8,7 @@ closed loop can be driven by a block the monitor does not see: the tactile encod
 (the same feature path as a rollout), then rolls the policy out on the evaluation seeds,
 and compares the per-frame features around a window of steps.
 
-    python benches/feature_shift.py --policy out/s10/ours_frz_8k --data out/exp/sort_ydart_heldout.zarr \\
+    python -m tacdex.experiments.feature_shift --policy out/s10/ours_frz_8k --data out/exp/sort_ydart_heldout.zarr \\
         --task sort --episodes 10 --steps 30:50 --out results/sort-budget/feature_shift_ours_frz_8k.json
 
 Only the frames the sampling calls read are encoded (two per chunk), so the window holds
