@@ -158,6 +158,43 @@ def test_realsense_colour_depth_and_unplug():
         RealSenseCamera(RealSenseCameraConfig(port="999"), clock, sdk=FakeRealSense())
 
 
+def test_realsense_depth_is_in_the_episode_log_and_replays(tmp_path):
+    """Depth streamed is depth recorded (finding 4): each step's depth image on
+    /depth/<camera> in the camera's own units, read back in metres, one per step, beside the
+    colour; a replay of the log plays it again."""
+    from tacdex.io import read_episode
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.view.source import load_source
+
+    rs = FakeRealSense()
+    seen = []
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        rig.camera = RealSenseCamera(RealSenseCameraConfig(width=32, height=24, depth=True), rig.clock, sdk=rs)
+        log = EpisodeLog(tmp_path / "d.mcap", rig, {"source": "test"})
+        for k in range(3):
+            obs = rig.read()
+            obs.camera.depth[0, :2] = (0.0, np.nan)  # no reading, either way the SDK may say it
+            seen.append(obs.camera.depth.copy())
+            a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+            log.write_step(obs, send_action(rig, a), a)
+            rig.clock.sleep_until(rig.clock.now_ns() + 100_000_000)
+        log.finish(True)
+    ep = read_episode(tmp_path / "d.mcap")
+    assert len(ep) == 3 and ep.depth_scale == {"realsense": FakeRealSense.DEPTH_SCALE}
+    for k in range(3):
+        d = ep.depth_m("realsense", k)
+        assert d.shape == (24, 32) and d.dtype == np.float32 and ep.image("realsense", k).shape == (24, 32, 3)
+        assert d[0, 0] == d[0, 1] == 0.0  # 0 = no reading
+        np.testing.assert_allclose(d[1:], seen[k][1:], atol=1e-6)  # Z16 1000 + n, exactly
+        assert d[5, 5] == pytest.approx(1.0 + (k + 1) * 0.001)
+    assert len(load_source(tmp_path / "d.mcap").episode) == 3  # the viewer reads it too
+    replay = ReplayCamera(ReplayCameraConfig(port=str(tmp_path / "d.mcap")), ManualClock())
+    np.testing.assert_allclose(replay.read().depth, ep.depth_m("realsense", 0))
+
+
 def test_opencv_webcam_rgb_and_unplug():
     cv2 = FakeOpenCV()
     cam = OpenCVCamera(OpenCVCameraConfig(port="0", width=32, height=24), ManualClock(), sdk=cv2)
@@ -393,6 +430,37 @@ def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_pat
     times = [t for t, _ in msgs]
     assert times == sorted(times) and len(set(times)) == 6
     tactile.close()
+
+
+def test_a_log_of_every_block_loads_one_frame_a_step_for_training(tmp_path):
+    """Three blocks a pad between two steps in the log, one frame a step out of it
+    (`read_episode`, what training and the viewer read): each step's newest block, the one
+    the policy saw."""
+    from tacdex.io import read_episode, read_messages
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import RigObservation, TactileBlock, TactileFrame
+
+    sizes = [int(k) for k in HAND.taxels_per_sensor]
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        log = EpisodeLog(tmp_path / "b.mcap", rig, {"source": "test"})
+        for step in range(4):
+            now = rig.clock.now_ns()
+            blocks = tuple(TactileBlock(s, now - 10_000_000 * (2 - j), np.full((n, 3), 10 * step + j, np.int16))
+                           for j in range(3) for s, n in enumerate(sizes))
+            frame = TactileFrame(now, np.concatenate([b.counts for b in blocks[-len(sizes):]]),
+                                 np.full(len(sizes), now, np.int64), blocks)
+            obs = RigObservation(hand=rig.hand.read(), arm=rig.arm.read(), tactile=frame)
+            a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+            log.write_step(obs, send_action(rig, a), a)
+            rig.clock.sleep_until(now + 100_000_000)
+        log.finish(True)
+    assert len(list(read_messages(tmp_path / "b.mcap", ["/tactile/thumb_tip"]))) == 12
+    ep = read_episode(tmp_path / "b.mcap")
+    assert len(ep) == 4 and ep.force_valid.all()
+    assert [int(ep.forces[i].min()) for i in range(4)] == [2, 12, 22, 32]  # the newest of each step
 
 
 def test_a_tare_takes_each_pads_rest_off_every_reading_and_the_log_says_so(monkeypatch, tmp_path):

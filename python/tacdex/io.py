@@ -10,8 +10,8 @@ tactile *frames*: the log times of the first sensor (in the hand's sensor order)
 messages. At each timeline instant every other stream contributes its **nearest sample in
 time, if it lies within ``tolerance_ms``** (default: half the timeline's median period, at
 least 1 ms); otherwise the value is missing: NaN for joints and actions, zero counts with
-``force_valid[i, s] = False`` for forces, ``None`` for images. Nothing is interpolated, so
-raw counts stay the integers that were logged.
+``force_valid[i, s] = False`` for forces, ``None`` for images and depth images. Nothing is
+interpolated, so raw counts stay the integers that were logged.
 """
 from __future__ import annotations
 
@@ -49,6 +49,8 @@ class Episode:
     timeline: str = ""
     tolerance_ns: int = 0
     sensor_taxels: list[int] = field(default_factory=list)  # taxels of each sensor: its block of `forces`
+    depth: dict[str, list] = field(default_factory=dict)  # camera -> N 16-bit PNGs (/depth/<camera>) or None
+    depth_scale: dict[str, float] = field(default_factory=dict)  # camera -> metres per depth unit
 
     def __len__(self) -> int:
         return int(self.timestamps.shape[0])
@@ -63,6 +65,19 @@ class Episode:
         from PIL import Image
 
         return np.asarray(Image.open(_io.BytesIO(data)).convert("RGB"))
+
+    def depth_m(self, camera: str, i: int) -> Optional[np.ndarray]:
+        """Decode depth image i of `camera` to float32 (H, W) metres, 0 where the camera had
+        no reading, as `CameraFrame.depth` (needs Pillow)."""
+        data = self.depth[camera][i]
+        if data is None:
+            return None
+        import io as _io
+
+        from PIL import Image
+
+        units = np.asarray(Image.open(_io.BytesIO(data)), dtype=np.uint16)
+        return units.astype(np.float32) * np.float32(self.depth_scale[camera])
 
 
 def __getattr__(name: str):
@@ -372,6 +387,8 @@ class Streams:
         self.vectors: dict[str, tuple[list, list]] = {WRIST_POSE_TOPIC: ([], []), PRIVILEGED_TOPIC: ([], [])}
         self.imgs: dict[str, list] = {}
         self.fmts: dict[str, str] = {}
+        self.depths: dict[str, list] = {}
+        self.depth_scales: dict[str, float] = {}
         self.other: dict[str, list] = {}
 
     def add(self, topic: str, t: int, msg: dict) -> None:
@@ -402,6 +419,10 @@ class Streams:
             cam = topic[len("/camera/"):]
             self.imgs.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
             self.fmts[cam] = msg.get("format", "")
+        elif topic.startswith("/depth/"):
+            cam = topic[len("/depth/"):]
+            self.depths.setdefault(cam, []).append((t, base64.b64decode(msg["data"])))
+            self.depth_scales.setdefault(cam, float(msg.get("scale_m", 0.001)))  # the format's default unit, 1 mm
         else:
             self.other.setdefault(topic, []).append(t)
 
@@ -413,8 +434,9 @@ class Streams:
         for ts, vs in ((self.joints_t, self.joints_v), (self.act_t, self.act_v), *self.vectors.values()):
             keep = [i for i, t in enumerate(ts) if t >= t_ns]
             ts[:], vs[:] = [ts[i] for i in keep], [vs[i] for i in keep]
-        for cam, lst in self.imgs.items():
-            self.imgs[cam] = [x for x in lst if x[0] >= t_ns]
+        for imgs in (self.imgs, self.depths):
+            for cam, lst in imgs.items():
+                imgs[cam] = [x for x in lst if x[0] >= t_ns]
         for topic, ts in self.other.items():
             self.other[topic] = [t for t in ts if t >= t_ns]
 
@@ -507,15 +529,20 @@ class Streams:
         actions = aligned(self.act_t, self.act_v)
         arm_pose, privileged = (aligned(*self.vectors[k]) if self.vectors[k][0] else None
                                 for k in (WRIST_POSE_TOPIC, PRIVILEGED_TOPIC))
-        images = {}
-        for cam, lst in self.imgs.items():
-            lst.sort(key=lambda x: x[0])
-            it = np.asarray([t for t, _ in lst], dtype=np.int64)
-            idx = _nearest(it, t_line, tol)
-            images[cam] = [lst[i][1] if i >= 0 else None for i in idx]
+        def frames(imgs):
+            out = {}
+            for cam, lst in imgs.items():
+                lst.sort(key=lambda x: x[0])
+                it = np.asarray([t for t, _ in lst], dtype=np.int64)
+                idx = _nearest(it, t_line, tol)
+                out[cam] = [lst[i][1] if i >= 0 else None for i in idx]
+            return out
+
+        images = frames(self.imgs)
         return Episode(
             timestamps=t_line, joint_names=list(self.joint_names or []), joints=joints,
             sensor_names=sensors, forces=forces, force_valid=valid, actions=actions,
             images=images, image_formats=dict(self.fmts), metadata=meta, timeline=timeline, tolerance_ns=tol,
             arm_pose=arm_pose, privileged=privileged, sensor_taxels=list(sizes),
+            depth=frames(self.depths), depth_scale=dict(self.depth_scales),
         )

@@ -260,6 +260,11 @@ class Recorder:
     def write_image(self, camera: str, image: bytes | npt.NDArray[np.uint8], t_ns: int | None = None) -> None:
         """Encoded JPEG/PNG bytes, or a uint8 (H, W, 3) RGB array (encoded as PNG on the
         writer thread); logged on /camera/<camera>."""
+    def write_depth(self, camera: str, depth: npt.NDArray[np.floating[Any]] | npt.NDArray[np.uint16],
+                    t_ns: int | None = None, scale_m: float = 0.001) -> None:
+        """A depth image aligned to `camera`'s colour, on /depth/<camera>: a 16-bit grey PNG
+        (encoded on the writer thread) of units of `scale_m` metres; float (H, W) metres
+        (NaN, inf, 0 or less, or past 65535 units: 0, no reading) or uint16 (H, W) units."""
     def set_metadata(self, name: str, metadata: Mapping[str, str]) -> None: ...
     def flush(self) -> None:
         """Block until everything written so far is in a closed chunk on the OS."""

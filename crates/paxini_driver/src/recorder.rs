@@ -51,6 +51,18 @@ impl Kind {
     }
 }
 
+/// A `/camera/<name>` or `/depth/<name>` message (foxglove.CompressedImage; a depth image
+/// adds its metres per unit).
+#[derive(Serialize)]
+struct ImageJson<'a> {
+    timestamp: Stamp,
+    frame_id: &'a str,
+    data: String,
+    format: &'a str,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    scale_m: Option<f64>,
+}
+
 /// Every message's `timestamp`: Foxglove's `time`, the same for tacdex's channels.
 type Stamp = foxglove::scene::Time;
 fn stamp(t: u64) -> Stamp {
@@ -80,6 +92,10 @@ pub enum Msg {
     Joints { topic: String, t_ns: u64, name: Vec<String>, position: Vec<f64>, velocity: Vec<f64>, effort: Vec<f64> },
     Action { topic: String, t_ns: u64, values: Vec<f64>, names: Vec<String> },
     Image { camera: String, t_ns: u64, image: ImageData },
+    /// A depth image aligned to `camera`'s colour: `units` (height x width, row-major), each
+    /// `scale_m` metres, 0 where the camera has no reading; encoded as a 16-bit grey PNG on
+    /// the writer thread and logged on `/depth/<camera>`.
+    Depth { camera: String, t_ns: u64, width: u32, height: u32, units: Vec<u16>, scale_m: f64 },
     Event { t_ns: u64, port: i32, path: String, kind: String, detail: String },
     Metadata { name: String, map: BTreeMap<String, String> },
     /// Close the current chunk now and reply once it is on the OS.
@@ -437,20 +453,26 @@ impl FileWriter {
                 (topic, t_ns, c)
             }
             Msg::Image { camera, t_ns, image } => {
-                #[derive(Serialize)]
-                struct J<'a> {
-                    timestamp: Stamp,
-                    frame_id: &'a str,
-                    data: String,
-                    format: &'a str,
-                }
                 let topic = format!("/camera/{camera}");
                 let c = self.channel(&topic, Kind::Image, BTreeMap::new)?;
                 let (format, data) = match image {
                     ImageData::Encoded { format, data } => (format, data),
                     ImageData::Rgb8 { width, height, pixels } => ("png".to_string(), encode_png(width, height, &pixels)?),
                 };
-                serde_json::to_writer(&mut self.scratch, &J { timestamp: stamp(t_ns), frame_id: &camera, data: base64(&data), format: &format })
+                serde_json::to_writer(&mut self.scratch, &ImageJson { timestamp: stamp(t_ns), frame_id: &camera, data: base64(&data), format: &format, scale_m: None })
+                    .map_err(|e| DriverError::Mcap(e.to_string()))?;
+                (topic, t_ns, c)
+            }
+            Msg::Depth { camera, t_ns, width, height, units, scale_m } => {
+                let topic = format!("/depth/{camera}");
+                let c = self.channel(&topic, Kind::Image, || {
+                    BTreeMap::from([
+                        ("units".to_string(), "png 16-bit grey: value x scale_m = metres; 0 = no reading".to_string()),
+                        ("scale_m".to_string(), format!("{scale_m}")),
+                    ])
+                })?;
+                let data = encode_png16(width, height, &units)?;
+                serde_json::to_writer(&mut self.scratch, &ImageJson { timestamp: stamp(t_ns), frame_id: &camera, data: base64(&data), format: "png", scale_m: Some(scale_m) })
                     .map_err(|e| DriverError::Mcap(e.to_string()))?;
                 (topic, t_ns, c)
             }
@@ -558,14 +580,28 @@ pub fn encode_png(width: u32, height: u32, pixels: &[u8]) -> Result<Vec<u8>> {
     if pixels.len() as u64 != width as u64 * height as u64 * 3 {
         return Err(DriverError::Input(format!("image of {width}x{height}x3 needs {} bytes, got {}", width as u64 * height as u64 * 3, pixels.len())));
     }
+    png_bytes(width, height, png::ColorType::Rgb, png::BitDepth::Eight, pixels)
+}
+
+/// Encode 16-bit grey pixels (a depth image's units) as PNG (big-endian samples, as PNG
+/// stores them).
+pub fn encode_png16(width: u32, height: u32, pixels: &[u16]) -> Result<Vec<u8>> {
+    if pixels.len() as u64 != width as u64 * height as u64 {
+        return Err(DriverError::Input(format!("depth image of {width}x{height} needs {} pixels, got {}", width as u64 * height as u64, pixels.len())));
+    }
+    let bytes: Vec<u8> = pixels.iter().flat_map(|v| v.to_be_bytes()).collect();
+    png_bytes(width, height, png::ColorType::Grayscale, png::BitDepth::Sixteen, &bytes)
+}
+
+fn png_bytes(width: u32, height: u32, color: png::ColorType, depth: png::BitDepth, data: &[u8]) -> Result<Vec<u8>> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, width, height);
-        enc.set_color(png::ColorType::Rgb);
-        enc.set_depth(png::BitDepth::Eight);
+        enc.set_color(color);
+        enc.set_depth(depth);
         enc.set_compression(png::Compression::Fast);
         let mut w = enc.write_header().map_err(|e| DriverError::Input(format!("png: {e}")))?;
-        w.write_image_data(pixels).map_err(|e| DriverError::Input(format!("png: {e}")))?;
+        w.write_image_data(data).map_err(|e| DriverError::Input(format!("png: {e}")))?;
     }
     Ok(out)
 }

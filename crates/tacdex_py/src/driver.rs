@@ -329,6 +329,8 @@ pub struct PyRecorder {
     /// Taxel count of each of `sensors` (`Hand.taxels_per_sensor`; GEN2's 15 by default).
     taxels: Vec<usize>,
     seqs: BTreeMap<String, u64>,
+    /// Each depth camera's scale (m per unit), fixed by its first image.
+    depth_scales: BTreeMap<String, f64>,
     path: PathBuf,
 }
 
@@ -396,7 +398,7 @@ impl PyRecorder {
             rec.send(Msg::Metadata { name: "episode".into(), map: md }).map_err(to_py)?;
         }
         let sensors = sensor_names.iter().map(|s| Arc::from(s.as_str())).collect();
-        Ok(PyRecorder { inner: Some(rec), sensors, taxels, seqs: BTreeMap::new(), path })
+        Ok(PyRecorder { inner: Some(rec), sensors, taxels, seqs: BTreeMap::new(), depth_scales: BTreeMap::new(), path })
     }
 
     /// Raw counts for one sensor (`sensor` = name, counts (its taxels, 3)) or the whole
@@ -525,6 +527,56 @@ impl PyRecorder {
             return Err(value_error("image must be JPEG/PNG bytes or a uint8 (H, W, 3) numpy array"));
         };
         self.send(Msg::Image { camera: camera.to_string(), t_ns: t, image: data })
+    }
+
+    /// A depth image aligned to `camera`'s colour, logged on `/depth/<camera>` as a 16-bit
+    /// grey PNG (encoded on the writer thread) of units of `scale_m` metres: a float (H, W)
+    /// array in metres (rounded to the unit; NaN, infinite, 0 or less, or past 65535 units
+    /// is 0, no reading) or a uint16 (H, W) array of units as the camera gave them. A
+    /// camera's scale is the one its first image gave.
+    #[pyo3(signature = (camera, depth, t_ns=None, scale_m=0.001))]
+    fn write_depth(&mut self, camera: &str, depth: &Bound<'_, PyAny>, t_ns: Option<i64>, scale_m: f64) -> PyResult<()> {
+        let t = t_or_now(t_ns)?;
+        if camera.is_empty() || camera.contains('/') {
+            return Err(value_error(format!("camera name '{camera}' must be non-empty and contain no '/'")));
+        }
+        if !(scale_m.is_finite() && scale_m > 0.0) {
+            return Err(value_error(format!("scale_m must be finite and > 0, got {scale_m}")));
+        }
+        if let Some(&first) = self.depth_scales.get(camera) {
+            if first != scale_m {
+                return Err(value_error(format!("depth camera '{camera}' was logged at scale_m {first}; got {scale_m}")));
+            }
+        }
+        let arr = depth
+            .downcast::<PyUntypedArray>()
+            .map_err(|_| value_error("depth must be a numpy (H, W) array: float metres or uint16 units"))?;
+        let shape = arr.shape().to_vec();
+        let dtype = arr.dtype().to_string();
+        if shape.len() != 2 || shape[0] == 0 || shape[1] == 0 {
+            return Err(value_error(format!("depth must have shape (H, W), got {shape:?}")));
+        }
+        let np = depth.py().import("numpy")?;
+        let units: Vec<u16> = if dtype == "uint16" {
+            let c = np.call_method1("ascontiguousarray", (depth,))?;
+            let b = c.call_method0("tobytes")?;
+            b.downcast::<PyBytes>()?.as_bytes().chunks_exact(2).map(|x| u16::from_ne_bytes([x[0], x[1]])).collect()
+        } else if dtype.starts_with("float") {
+            let c = np.call_method1("ascontiguousarray", (depth, "float64"))?;
+            let b = c.call_method0("tobytes")?;
+            b.downcast::<PyBytes>()?
+                .as_bytes()
+                .chunks_exact(8)
+                .map(|x| {
+                    let u = (f64::from_ne_bytes(x.try_into().expect("8 bytes")) / scale_m).round();
+                    if u.is_finite() && u > 0.0 && u <= u16::MAX as f64 { u as u16 } else { 0 }
+                })
+                .collect()
+        } else {
+            return Err(value_error(format!("depth must be float metres or uint16 units, got {dtype}")));
+        };
+        self.depth_scales.insert(camera.to_string(), scale_m);
+        self.send(Msg::Depth { camera: camera.to_string(), t_ns: t, width: shape[1] as u32, height: shape[0] as u32, units, scale_m })
     }
 
     /// Write an MCAP metadata record (string map), e.g. name="episode".

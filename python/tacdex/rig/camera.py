@@ -38,7 +38,8 @@ class RealSenseCamera(CameraDevice):
             raise DeviceUnavailable("camera", f"cannot start {self.name} at {config.width}x{config.height} "
                                               f"{config.fps} fps: {e}") from e
         self._align = rs.align(rs.stream.color) if config.depth else None
-        self._depth_scale = profile.get_device().first_depth_sensor().get_depth_scale() if config.depth else 0.0
+        # m per Z16 unit (the episode log keeps depth in it); 0 without depth
+        self.depth_scale = profile.get_device().first_depth_sensor().get_depth_scale() if config.depth else 0.0
         i = profile.get_stream(rs.stream.color).as_video_stream_profile().get_intrinsics()
         self.intrinsics = CameraIntrinsics(int(i.width), int(i.height), float(i.fx), float(i.fy), float(i.ppx),
                                            float(i.ppy), str(i.model), tuple(float(c) for c in i.coeffs))
@@ -58,7 +59,7 @@ class RealSenseCamera(CameraDevice):
         depth = None
         if self._align is not None:
             d = frames.get_depth_frame()
-            depth = np.asanyarray(d.get_data()).astype(np.float32) * self._depth_scale
+            depth = np.asanyarray(d.get_data()).astype(np.float32) * self.depth_scale
         image = np.array(np.asanyarray(color.get_data()), dtype=np.uint8)
         return CameraFrame(t_ns, image, depth, int(color.get_timestamp() * 1e6))
 
@@ -95,7 +96,8 @@ class OpenCVCamera(CameraDevice):
 class ReplayCamera(CameraDevice):
     """The images of one camera of a tacdex log, as a live camera on the rig's clock: `read()`
     returns the newest frame whose time since the log's first frame has passed on the clock
-    since the first read. At the end of the log: start over (`loop`) or report the camera gone."""
+    since the first read, with its depth where the log has /depth/<camera>. At the end of
+    the log: start over (`loop`) or report the camera gone."""
 
     def __init__(self, config: ReplayCameraConfig, clock: Clock = MONOTONIC, hand=None):
         super().__init__(clock)
@@ -135,4 +137,5 @@ class ReplayCamera(CameraDevice):
             elapsed %= max(span, 1)
         k = int(np.searchsorted(self._offsets, elapsed, side="right")) - 1
         i = self._frames[k]
-        return CameraFrame(now, self._episode.image(self.camera, i), device_t_ns=int(self._episode.timestamps[i]))
+        depth = self._episode.depth_m(self.camera, i) if self._episode.depth.get(self.camera) else None
+        return CameraFrame(now, self._episode.image(self.camera, i), depth, device_t_ns=int(self._episode.timestamps[i]))

@@ -8,6 +8,7 @@
 | /tactile/<sensor> | raw counts (less the tare's offset, `tactile_tare` in the metadata): every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
+| /depth/<name> | the camera's depth, aligned to its colour: 16-bit grey PNG of `scale_m` units (the camera's own, e.g. the RealSense's Z16 scale), 0 = no reading | the frame's arrival |
 | /action | the commanded action as sent (wrist 7 + joints) | when it was sent |
 | /action_chunk | deploy: a chunk the policy sampled (`write_chunk`) | the step's send |
 
@@ -37,6 +38,10 @@ from tacdex.runstate import publish, temp_path
 from .commands import ACTION_NAMES_WRIST, RigAction, SentAction
 from .rig import Rig
 from .states import RigObservation, TactileBlock
+
+
+#: The depth unit of a camera that reports none (m): 1 mm, 65.5 m at most.
+DEPTH_SCALE_M = 0.001
 
 
 def camera_name(rig: Rig) -> str:
@@ -81,6 +86,8 @@ class EpisodeLog:
         self.sensor_names = list(self.hand.sensor_names)
         self._taxel_splits = np.cumsum([int(k) for k in self.hand.taxels_per_sensor])[:-1]
         self.camera = camera_name(rig)
+        # depth is logged in the camera's own units (lossless for a RealSense's Z16), else mm
+        self.depth_scale_m = float(getattr(rig.camera, "depth_scale", 0.0) or DEPTH_SCALE_M)
         # rig clock -> Unix epoch, once: the streams keep their spacing on the one clock
         self.epoch_offset_ns = time.time_ns() - rig.clock.now_ns()
         from .dryrun import is_dry_run
@@ -119,6 +126,8 @@ class EpisodeLog:
                              topic=WRIST_POSE_TOPIC)
         if obs.camera is not None:
             rec.write_image(self.camera, np.ascontiguousarray(obs.camera.color), t_ns=self._t(obs.camera.t_ns))
+            if obs.camera.depth is not None:
+                rec.write_depth(self.camera, obs.camera.depth, t_ns=self._t(obs.camera.t_ns), scale_m=self.depth_scale_m)
         rec.write_action(sent.vector(requested).tolist(), t_ns=self._t(sent.t_ns), names=self.action_names)
         self.steps += 1
 
