@@ -16,7 +16,7 @@ SYSTEM_PACKAGES := libegl1 libgl1-mesa-dri libegl-mesa0 libosmesa6
 export MUJOCO_GL ?= egl
 export PYOPENGL_PLATFORM ?= egl
 
-.PHONY: all test test-all test-rust test-python demo bench develop clean
+.PHONY: all test test-all test-rust test-python demo bench develop clean tracker
 
 all: develop
 
@@ -40,6 +40,16 @@ $(EXT_STAMP): $(DEPS_STAMP) $(RUST_SOURCES)
 	@touch $@
 
 develop: $(EXT_STAMP)
+
+# The MediaPipe hand tracker's environment (`tacdex track`; tracker/): pins the project's can't hold.
+TRACKER_VENV := .venv-tracker
+TRACKER_STAMP := $(TRACKER_VENV)/.deps-installed
+$(TRACKER_STAMP): tracker/requirements.txt
+	@test -x $(TRACKER_VENV)/bin/python || python3.11 -m venv $(TRACKER_VENV)
+	$(TRACKER_VENV)/bin/pip install -q -r tracker/requirements.txt
+	@touch $@
+
+tracker: $(TRACKER_STAMP)
 
 test-rust: $(DEPS_STAMP)
 	cargo test --release --workspace --exclude tacdex_py -q
@@ -67,4 +77,4 @@ bench: $(EXT_STAMP)
 
 clean:
 	cargo clean
-	rm -rf $(VENV) out
+	rm -rf $(VENV) $(TRACKER_VENV) out

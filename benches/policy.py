@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from tacdex.policy import Policy, build_model, method_config, method_names
-from tacdex.policy.replay_buffer import PolicyDataset
-from tacdex.policy.synthetic import synthetic_buffer
+from tacdex.data.replay_buffer import PolicyDataset
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy.train import make_batch, param_groups
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.bench.config import CPU_POLICY

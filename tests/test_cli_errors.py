@@ -113,8 +113,8 @@ TINY = ["train.threads=1", "train.batch_size=8", "train.num_steps=2", "vision.im
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory) -> Path:
-    from tacdex.policy.replay_buffer import ReplayBuffer
-    from tacdex.policy.synthetic import synthetic_buffer
+    from tacdex.data.replay_buffer import ReplayBuffer
+    from tacdex.data.synthetic import synthetic_buffer
 
     path = tmp_path_factory.mktemp("demos") / "demos.zarr"
     mem = synthetic_buffer(2, 12, image_size=(32, 32), seed=3)

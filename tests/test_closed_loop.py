@@ -8,9 +8,9 @@ import json
 import pytest
 
 from tacdex.bench import rollout
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.errors import MissingInputError
 from tacdex.experiments import closed_loop
-from tacdex.policy.synthetic import synthetic_buffer
 
 STEP_LIMIT = 6  # control steps per episode: the runner's evaluation, not the task, is under test
 TINY = ["unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16", "diffusion.num_inference_steps=2", "train.lr_warmup_steps=1"]

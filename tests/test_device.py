@@ -144,7 +144,7 @@ TINY = ["train.threads=1", "train.batch_size=8", "train.lr_warmup_steps=2", "tra
 
 @pytest.fixture(scope="module")
 def tiny_buffer():
-    from tacdex.policy.synthetic import synthetic_buffer
+    from tacdex.data.synthetic import synthetic_buffer
 
     return synthetic_buffer(2, 12, image_size=(32, 32), seed=3)
 

@@ -3,9 +3,9 @@ from collections import deque
 
 import numpy as np
 
+from tacdex.data.replay_buffer import ReplayBuffer
+from tacdex.data.synthetic import synthetic_episodes
 from tacdex.experiments.decision_probe import class_means_accuracy, feature_readouts, ridge_accuracy, teacher_forced
-from tacdex.policy.replay_buffer import ReplayBuffer
-from tacdex.policy.synthetic import synthetic_episodes
 
 
 def test_ridge_accuracy_reads_a_separable_label_and_not_noise():

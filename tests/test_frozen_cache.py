@@ -9,9 +9,9 @@ from tacdex import models
 from tacdex.policy import build_model, method_config
 from tacdex.policy.frozen_cache import (column_mean_std, episode_chunks, fit_frozen_statistics, frozen_head_inputs,
                                         frozen_tactile_features, sample_episodes, whitening_basis)
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy.net_force_input import episode_windowed_mean
 from tacdex.policy.obs_encoder import TactileFeaturizer
-from tacdex.policy.synthetic import synthetic_buffer
 
 from test_policy_train import TINY
 

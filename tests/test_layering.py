@@ -19,6 +19,7 @@ LAYERS = [
     {"runtime", "config_overrides"},  # the training runtime, the one --set grammar
     {"tactile"},  # the hand contract's Python face: dimensions, layouts, force axes
     {"io"},  # logs
+    {"data"},  # demonstrations: the replay buffer, log loading, LeRobot
     {"models", "sim", "view"},  # encoders, the simulator, the log viewer
     {"pretrain", "policy"},  # learning
     {"bench", "rig"},  # evaluation, the real rig

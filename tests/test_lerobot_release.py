@@ -22,9 +22,9 @@ import pytest
 
 pytest.importorskip("av")
 
-from tacdex.policy.lerobot import export_lerobot  # noqa: E402
-from tacdex.policy.replay_buffer import ReplayBuffer  # noqa: E402
-from tacdex.policy.synthetic import synthetic_episode  # noqa: E402
+from tacdex.data.lerobot.export import export_lerobot  # noqa: E402
+from tacdex.data.replay_buffer import ReplayBuffer  # noqa: E402
+from tacdex.data.synthetic import synthetic_episode  # noqa: E402
 
 pytestmark = pytest.mark.slow
 

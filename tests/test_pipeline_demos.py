@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from tacdex.cli import main as cli
-from tacdex.policy.replay_buffer import open_data
+from tacdex.data.logs import open_data
 
 from conftest import as_sets
 

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 import torch
 
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import Policy, method_config, train
 from tacdex.policy import clock_input
-from tacdex.policy.synthetic import synthetic_buffer
 
 torch.set_num_threads(1)
 

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
+from tacdex.data.replay_buffer import PolicyDataset
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import Policy, build_model, method_config
 from tacdex.policy import compiled as compiled_mod
-from tacdex.policy.replay_buffer import PolicyDataset
-from tacdex.policy.synthetic import synthetic_buffer
 
 torch.set_num_threads(1)
 

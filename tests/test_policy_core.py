@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 import torch
 
+from tacdex.data.replay_buffer import PolicyDataset, ReplayBuffer, sequence_indices, window_index
+from tacdex.data.synthetic import synthetic_episodes
 from tacdex.policy.config import PolicyConfig, apply_overrides
 from tacdex.policy.normalizer import Normalizer, RangeNormalizer
 from tacdex.policy.obs_encoder import freeze_pose
-from tacdex.policy.replay_buffer import PolicyDataset, ReplayBuffer, sequence_indices, window_index
-from tacdex.policy.synthetic import synthetic_episodes
 from tacdex.policy.unet import ConditionalUnet1D
 from tacdex.policy.vision import Crop, build_vision
 

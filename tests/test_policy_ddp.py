@@ -12,8 +12,8 @@ SCRIPT = r'''
 import sys, torch
 torch.set_num_threads(1)
 import torch.distributed as dist
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import method_config, train
-from tacdex.policy.synthetic import synthetic_buffer
 out = sys.argv[1]
 cfg = method_config("dp", ["train.threads=1", "train.batch_size=4", "train.num_steps=3", "train.checkpoint_every=3",
     "train.lr_warmup_steps=1", "vision.image_size=(32,32)", "vision.crop_size=(28,28)", "vision.widths=(8,16)",

@@ -9,8 +9,8 @@ import torch
 
 transformers = pytest.importorskip("transformers")
 
+from tacdex.data.synthetic import synthetic_buffer  # noqa: E402
 from tacdex.policy import Policy, build_model, method_config, train  # noqa: E402
-from tacdex.policy.synthetic import synthetic_buffer  # noqa: E402
 
 TINY = ["train.threads=1", "train.batch_size=4", "train.lr_warmup_steps=1", "vision.image_size=(32,32)",
         "vision.crop_size=(28,28)", "vision.feature_dim=16", "unet.down_dims=(16,32)", "unet.diffusion_step_embed_dim=16",

@@ -6,9 +6,9 @@ import torch
 
 import tacdex
 from tacdex import models
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import METHODS, Policy, method_config, method_names, train
 from tacdex.policy.obs_encoder import TactileFeaturizer
-from tacdex.policy.synthetic import synthetic_buffer
 from tacdex.policy.train import param_groups
 
 torch.set_num_threads(1)

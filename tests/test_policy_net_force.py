@@ -9,9 +9,9 @@ import pytest
 import torch
 
 import tacdex
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import Policy, method_config, train
 from tacdex.policy import net_force_input
-from tacdex.policy.synthetic import synthetic_buffer
 
 torch.set_num_threads(1)
 

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import torch
 
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import Policy, method_config, train
-from tacdex.policy.synthetic import synthetic_buffer
 
 from conftest import as_sets
 
@@ -171,7 +171,7 @@ def test_overfit_tiny_dataset_epsilon(tmp_path):
 
 def test_cli_train_and_resume(tmp_path, tiny_buffer, capsys):
     from tacdex.cli import main
-    from tacdex.policy.replay_buffer import ReplayBuffer
+    from tacdex.data.replay_buffer import ReplayBuffer
 
     data = tmp_path / "demos.zarr"
     rb = ReplayBuffer.create(data)

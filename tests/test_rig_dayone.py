@@ -177,8 +177,8 @@ def test_deploy_refuses_another_rate_than_the_policys(tmp_path, monkeypatch, cap
 def test_the_data_control_rate_reaches_the_policy_config(tmp_path):
     """Training fills `control_hz` from the demonstrations: their logs' control_hz, else the
     spacing of their timeline (test_rig_deploy's trained policy checks the whole way)."""
+    from tacdex.data.logs import episode_control_hz, open_data
     from tacdex.policy import method_config
-    from tacdex.policy.replay_buffer import episode_control_hz, open_data
     from tacdex.policy.train import resolve_control_hz
     from tacdex.rig import SimRig
     from tacdex.rig.collect import CollectConfig, collect

@@ -397,8 +397,8 @@ def test_fitting_a_frame_crops_the_centre_then_resizes():
 
 
 def test_a_trained_policy_records_its_data_image_size():
+    from tacdex.data.synthetic import synthetic_buffer
     from tacdex.policy import method_config
-    from tacdex.policy.synthetic import synthetic_buffer
     from tacdex.policy.train import resolve_image_size
 
     cfg = method_config("dp", [])

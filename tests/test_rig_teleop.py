@@ -307,8 +307,8 @@ def test_collect_records_teleop_demos_that_train_reads(tmp_path, capsys):
     # tacdex collect --source teleop:KEYPOINTS on sim: two episodes, each the whole file,
     # whose joints follow the retargeted hand, in a directory the replay buffer loads
     from tacdex import cli
+    from tacdex.data.logs import load_mcap_dir
     from tacdex.io import read_episode
-    from tacdex.policy.replay_buffer import load_mcap_dir
 
     seq = keypoints_of_poses(HAND, interpolate_poses(grasp_poses(HAND)[:2], 15))  # open to the power grasp
     path = save_keypoints(tmp_path / "hand.npz", seq)

@@ -12,8 +12,9 @@ import torch
 import tacdex
 import tacdex_core
 from tacdex import io, models
-from tacdex.policy import Policy, method_config, open_data, train
-from tacdex.policy.synthetic import synthetic_buffer
+from tacdex.data.logs import open_data
+from tacdex.data.synthetic import synthetic_buffer
+from tacdex.policy import Policy, method_config, train
 from tacdex.pretrain import synthetic as play_synthetic
 from tacdex.pretrain.config import PretrainConfig
 from tacdex.pretrain.train import pretrain

@@ -206,8 +206,8 @@ def test_experts_cli_reports_causes(tmp_path):
 def test_demo_episode_fits_the_policy_buffer(tmp_path):
     """A demo, read back and its PNGs decoded, maps onto tacdex.policy's replay buffer keys."""
     pytest.importorskip("PIL")
+    from tacdex.data.logs import episode_from_log
     from tacdex.io import read_episode
-    from tacdex.policy.replay_buffer import episode_from_log
     from tacdex.sim.tasks.demos import generate
 
     rows = generate("assembly", 1, tmp_path, seed=0, progress=False)

@@ -106,8 +106,8 @@ POLICY_TINY = ["train.threads=1", "train.batch_size=8", "train.lr_warmup_steps=2
 
 @pytest.fixture(scope="module")
 def demos(tmp_path_factory):
-    from tacdex.policy.replay_buffer import ReplayBuffer
-    from tacdex.policy.synthetic import synthetic_buffer
+    from tacdex.data.replay_buffer import ReplayBuffer
+    from tacdex.data.synthetic import synthetic_buffer
 
     path = tmp_path_factory.mktemp("demos") / "demos.zarr"
     mem = synthetic_buffer(2, 12, image_size=(32, 32), seed=3)

@@ -19,9 +19,9 @@ from safetensors.torch import load_file
 
 from tacdex import runstate
 from tacdex.cli import main
+from tacdex.data.synthetic import synthetic_buffer
 from tacdex.errors import InputError
 from tacdex.policy import Policy, method_config, train
-from tacdex.policy.synthetic import synthetic_buffer
 from tacdex.policy.train import CHECKPOINT_FORMAT, POLICY_FORMAT
 from tacdex.pretrain.train import CKPT_FORMAT
 

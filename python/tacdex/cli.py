@@ -18,6 +18,7 @@ COMMAND_MODULES = (
     "tacdex.demo",
     "tacdex.pretrain.cli",
     "tacdex.policy.cli",
+    "tacdex.data.cli",
     "tacdex.sim.cli",
     "tacdex.bench.cli",
     "tacdex.view.cli",

@@ -222,7 +222,7 @@ class Bench:
         def make() -> dict:
             import shutil
 
-            from tacdex.policy.replay_buffer import load_mcap_dir
+            from tacdex.data.logs import load_mcap_dir
             from tacdex.sim.tasks.demos import generate
 
             rows = generate(task, self.cfg.demos_of(task), d, seed=self.cfg.seed, progress=self.progress, only_success=True,

@@ -54,7 +54,7 @@ class ReplayPolicy:
     last action held). What it scores is what a task gives away without perception."""
 
     def __init__(self, buffer_path: str):
-        from tacdex.policy.replay_buffer import ReplayBuffer
+        from tacdex.data.replay_buffer import ReplayBuffer
 
         buf = ReplayBuffer.open(buffer_path)
         self.actions = np.asarray(buf["action"][buf.episode_slice(0)], dtype=np.float64)

@@ -163,7 +163,7 @@ def main(argv=None) -> None:
     t.add_argument("--step", type=int, default=40)
     a = p.parse_args(argv)
 
-    from tacdex.policy.replay_buffer import ReplayBuffer
+    from tacdex.data.replay_buffer import ReplayBuffer
 
     buf = ReplayBuffer.open(a.data, verify=False)
     if a.cmd == "features":

@@ -61,8 +61,8 @@ def main() -> None:
 
     from tacdex.bench.config import BenchConfig
     from tacdex.bench.rollout import make_env, rollout
+    from tacdex.data.logs import open_data
     from tacdex.policy import Policy
-    from tacdex.policy.replay_buffer import open_data
 
     torch.set_num_threads(1)
     lo, hi = (int(x) for x in a.steps.split(":"))

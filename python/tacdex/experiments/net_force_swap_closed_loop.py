@@ -25,8 +25,8 @@ FORCE_Z = 2  # index of the vertical force in net_force_input.NAMES
 def class_means(policy, data: str, window: tuple[int, int], at: int) -> tuple[dict[bool, np.ndarray], np.ndarray]:
     """The compressed net-force input averaged over `window` (episode steps), per class, and
     the demonstrations' measured wrist y at step `at` (5th and 95th percentiles)."""
+    from tacdex.data.logs import open_data
     from tacdex.policy import net_force_input
-    from tacdex.policy.replay_buffer import open_data
 
     buf = open_data(data, progress=False)
     nf = net_force_input.buffer_input(buf, policy.cfg.tactile.net_force_frames)

@@ -26,8 +26,8 @@ def main() -> None:
     p.add_argument("--steps", default="44,46,50,56")
     a = p.parse_args()
 
+    from tacdex.data.replay_buffer import PolicyDataset, ReplayBuffer
     from tacdex.policy import Policy
-    from tacdex.policy.replay_buffer import PolicyDataset, ReplayBuffer
     from tacdex.policy.train import derived_frame_arrays, make_batch
 
     torch.set_num_threads(1)

@@ -30,8 +30,8 @@ def main() -> None:
 
     import torch
 
+    from tacdex.data.replay_buffer import PolicyDataset, ReplayBuffer
     from tacdex.policy.policy import Policy
-    from tacdex.policy.replay_buffer import PolicyDataset, ReplayBuffer
 
     torch.set_num_threads(1)
     model = Policy.load(a.policy).model.eval()

@@ -68,8 +68,8 @@ def main() -> None:
     encoders = [parse_encoder(e) for e in a.encoder]
 
     import tacdex
+    from tacdex.data.replay_buffer import ReplayBuffer
     from tacdex.policy import net_force_input
-    from tacdex.policy.replay_buffer import ReplayBuffer
 
     buf = ReplayBuffer.open(a.data, verify=False)
     ends = np.asarray(buf.episode_ends)

@@ -140,7 +140,7 @@ def readout(train, test, steps, frames: int = 8, l2: float = 0.01, held_out_frac
 
 
 def main() -> None:
-    from tacdex.policy.replay_buffer import ReplayBuffer
+    from tacdex.data.replay_buffer import ReplayBuffer
 
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--train", required=True, help="replay buffer of the training demonstrations")

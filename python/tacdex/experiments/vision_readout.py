@@ -41,8 +41,9 @@ import torch
 from torch import nn
 
 from tacdex import config_overrides
+from tacdex.data.logs import open_data
+from tacdex.data.replay_buffer import split_episodes
 from tacdex.policy.config import CPU_POLICY, VisionConfig
-from tacdex.policy.replay_buffer import open_data, split_episodes
 from tacdex.policy.vision import build_vision
 from tacdex.sim.tasks import task_class
 from tacdex.sim.tasks.base import yaw_of

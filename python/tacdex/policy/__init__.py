@@ -18,8 +18,6 @@ _EXPORTS = {
     "METHODS": "methods", "Method": "methods", "build_model": "methods", "method_config": "methods", "method_names": "methods",
     "EVAL_ABLATIONS": "methods",
     "Policy": "policy",
-    "PolicyDataset": "replay_buffer", "ReplayBuffer": "replay_buffer", "load_mcap_dir": "replay_buffer",
-    "open_data": "replay_buffer",
     "train": "train",
 }
 

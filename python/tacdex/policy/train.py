@@ -37,7 +37,8 @@ from .config import PolicyConfig
 from .frozen_cache import frozen_head_inputs
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
-from .replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, open_data, split_episodes
+from ..data.logs import open_data
+from ..data.replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, split_episodes
 
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"  # the policy directory's model.safetensors (and policy.pt of earlier runs)

@@ -1,5 +1,5 @@
 """The LeRobot codebase v3.0 layout (what lerobot 0.4 reads and writes), from a checked
-`lerobot.ExportJob`:
+`features.ExportJob`:
 
     meta/info.json                               version, fps, totals, path templates, features
     meta/stats.json                              dataset statistics per feature
@@ -25,8 +25,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..runstate import atomic_write
-from .lerobot import (CHUNK_SIZE, ExportJob, Feature, episode_columns, feature_table, histogram_stats,
+from ...runstate import atomic_write
+from .features import (CHUNK_SIZE, ExportJob, Feature, episode_columns, feature_table, histogram_stats,
                       image_histogram, parquet_schema, vector_stats, write_info)
 
 CODEBASE_VERSION = "v3.0"
@@ -130,7 +130,7 @@ def write_v30(partial: Path, job: ExportJob, videos: bool) -> dict:
     """Write the dataset into `partial`; returns its info.json (written last)."""
     from tqdm.auto import tqdm
 
-    from .lerobot_video import video_info, video_settings, write_video
+    from .video import video_info, video_settings, write_video
 
     buffer = job.buffer
     # lerobot 0.4 names an image's axes "channels" (v2.1 exports said "channel")

@@ -11,9 +11,10 @@ pytest.importorskip("pyarrow")
 pytest.importorskip("av")
 
 from tacdex.cli import main as cli  # noqa: E402
-from tacdex.policy.lerobot import export_lerobot  # noqa: E402
-from tacdex.policy.lerobot_import import import_lerobot  # noqa: E402
-from tacdex.policy.replay_buffer import PRIVILEGED_KEY, open_data  # noqa: E402
+from tacdex.data.lerobot.export import export_lerobot  # noqa: E402
+from tacdex.data.lerobot.importer import import_lerobot  # noqa: E402
+from tacdex.data.logs import open_data  # noqa: E402
+from tacdex.data.replay_buffer import PRIVILEGED_KEY  # noqa: E402
 
 EXACT_KEYS = ("joints", "raw_force", "arm_pose", "action")
 

@@ -17,7 +17,7 @@ from typing import Iterable, Iterator
 
 import numpy as np
 
-from ..runstate import atomic_write
+from ...runstate import atomic_write
 
 LEROBOT_CODEC = "libsvtav1"
 SMALL_FRAME_CODEC = "libx264"

@@ -12,12 +12,13 @@ pq = pytest.importorskip("pyarrow.parquet")
 pytest.importorskip("av")
 
 from tacdex import cli  # noqa: E402
-from tacdex.policy import lerobot_v3  # noqa: E402
-from tacdex.policy.lerobot import export_lerobot  # noqa: E402
-from tacdex.policy.lerobot_import import import_lerobot  # noqa: E402
-from tacdex.policy.lerobot_video import read_frames  # noqa: E402
-from tacdex.policy.replay_buffer import POLICY_KEYS, ReplayBuffer, open_data  # noqa: E402
-from tacdex.policy.synthetic import synthetic_episode  # noqa: E402
+from tacdex.data.lerobot import v30  # noqa: E402
+from tacdex.data.lerobot.export import export_lerobot  # noqa: E402
+from tacdex.data.lerobot.importer import import_lerobot  # noqa: E402
+from tacdex.data.lerobot.video import read_frames  # noqa: E402
+from tacdex.data.logs import open_data  # noqa: E402
+from tacdex.data.replay_buffer import POLICY_KEYS, ReplayBuffer  # noqa: E402
+from tacdex.data.synthetic import synthetic_episode  # noqa: E402
 
 LENGTHS = (5, 8, 3)
 FPS = 5
@@ -168,7 +169,7 @@ def test_pngs_in_the_parquet_without_videos(tmp_path):
 
 def test_episodes_split_over_files(tmp_path, monkeypatch):
     eps = _episodes(image_size=(16, 16))  # under 64 px: H.264 (SVT-AV1 crashes on frames this small)
-    monkeypatch.setattr(lerobot_v3, "DATA_FILE_SIZE_MB", 5 * 1800 / 2**20)  # about 5 frames a file
+    monkeypatch.setattr(v30, "DATA_FILE_SIZE_MB", 5 * 1800 / 2**20)  # about 5 frames a file
     export_lerobot(ReplayBuffer.from_episodes(eps), tmp_path / "ds", progress=False)
     rows = pq.read_table(tmp_path / "ds/meta/episodes/chunk-000/file-000.parquet").to_pylist()
     assert [r["data/file_index"] for r in rows] == [0, 1, 2]
@@ -219,7 +220,7 @@ def test_import_needs_the_tactile_field(exported, tmp_path):
     _, ds, _ = exported
     info = json.loads((ds / "meta" / "info.json").read_text())
     del info["features"]["observation.tactile.raw_force"]
-    from tacdex.policy.lerobot_import import plan_fields
+    from tacdex.data.lerobot.importer import plan_fields
 
     with pytest.raises(ValueError, match=r"no field for the buffer keys \['raw_force'\]"):
         plan_fields(info["features"])

@@ -1,6 +1,6 @@
 """`tacdex export-lerobot --format v2.1`: a replay buffer written as a LeRobot v2.1 dataset and
 read back with pyarrow alone (values, images, indices, meta files, stats), plus the refusals that
-both formats share. v3.0 (the default): tests/test_policy_lerobot_v3.py."""
+both formats share. v3.0 (the default): tests/test_data_lerobot_v30.py."""
 import io
 import json
 
@@ -12,10 +12,10 @@ pa = pytest.importorskip("pyarrow")
 pq = pytest.importorskip("pyarrow.parquet")
 
 from tacdex import cli  # noqa: E402
-from tacdex.policy import lerobot  # noqa: E402
-from tacdex.policy.lerobot import export_lerobot  # noqa: E402
-from tacdex.policy.replay_buffer import ReplayBuffer  # noqa: E402
-from tacdex.policy.synthetic import synthetic_episode  # noqa: E402
+from tacdex.data.lerobot import v21  # noqa: E402
+from tacdex.data.lerobot.export import export_lerobot  # noqa: E402
+from tacdex.data.replay_buffer import ReplayBuffer  # noqa: E402
+from tacdex.data.synthetic import synthetic_episode  # noqa: E402
 
 torch.set_num_threads(1)
 LENGTHS = (5, 8, 3)
@@ -51,7 +51,7 @@ def exported(tmp_path_factory):
 
 
 def _table(ds, i):
-    return pq.read_table(ds / lerobot.V21_DATA_PATH.format(episode_chunk=0, episode_index=i))
+    return pq.read_table(ds / v21.V21_DATA_PATH.format(episode_chunk=0, episode_index=i))
 
 
 def test_parquet_values_match_the_buffer(exported):
@@ -163,7 +163,7 @@ def test_existing_dir_refused_then_overwritten(exported, tmp_path):
 def test_interrupted_export_leaves_nothing_complete(exported, tmp_path, monkeypatch):
     _, root, _ = exported
     (tmp_path / "ds.partial").mkdir()  # a stale one from a killed run is replaced
-    real, calls = lerobot._write_parquet, []
+    real, calls = v21._write_parquet, []
 
     def failing(path, *a):
         calls.append(path)
@@ -171,7 +171,7 @@ def test_interrupted_export_leaves_nothing_complete(exported, tmp_path, monkeypa
             raise OSError("disk full")
         real(path, *a)
 
-    monkeypatch.setattr(lerobot, "_write_parquet", failing)
+    monkeypatch.setattr(v21, "_write_parquet", failing)
     with pytest.raises(OSError, match="disk full"):
         export_lerobot(root / "flip.zarr", tmp_path / "ds", progress=False, format="v2.1")
     assert list(tmp_path.iterdir()) == []
@@ -179,7 +179,7 @@ def test_interrupted_export_leaves_nothing_complete(exported, tmp_path, monkeypa
 
 def test_chunks_of_episodes_from_a_buffer_in_memory(exported, tmp_path, monkeypatch):
     eps, _, _ = exported
-    monkeypatch.setattr(lerobot, "CHUNK_SIZE", 2)
+    monkeypatch.setattr(v21, "CHUNK_SIZE", 2)
     s = export_lerobot(ReplayBuffer.from_episodes(eps), tmp_path / "ds", progress=False, format="v2.1")
     assert s.chunks == 2 and s.task == "tacdex demonstration"
     files = sorted(str(p.relative_to(tmp_path / "ds")) for p in (tmp_path / "ds" / "data").rglob("*.parquet"))

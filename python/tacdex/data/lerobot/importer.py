@@ -1,11 +1,11 @@
 """Read a LeRobot dataset (codebase v3.0) back into a tacdex replay buffer, for `tacdex train`:
 
-    from tacdex.policy.lerobot_import import import_lerobot
+    from tacdex.data.lerobot.importer import import_lerobot
     buffer, summary = import_lerobot("lerobot/flip", "demos/flip.zarr")
     tacdex import-lerobot --data lerobot/flip --out demos/flip.zarr && tacdex train --data demos/flip.zarr ...
 
-The reverse of `tacdex.policy.lerobot`'s names: ``observation.image`` -> ``image`` (from the MP4
-or the parquet's PNG), ``observation.state`` -> ``arm_pose`` + ``joints`` (split by the names
+The reverse of the names in `features`: ``observation.image`` -> ``image`` (from the MP4 or
+the parquet's PNG), ``observation.state`` -> ``arm_pose`` + ``joints`` (split by the names
 ``arm.*`` / ``hand.*``, or the first 7 values where there are no names),
 ``observation.tactile.raw_force`` -> ``raw_force`` (shaped by ``info.source_shape``, else
 (T, 3)), ``action``, ``next.reward/done/success`` -> ``reward/done/success``,
@@ -26,9 +26,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from ..runstate import replace_directory
-from .lerobot import EXTRA_NAMES, FRAME_COLUMNS
-from .replay_buffer import POLICY_KEYS, ReplayBuffer
+from ...runstate import replace_directory
+from ..replay_buffer import POLICY_KEYS, ReplayBuffer
+from .features import EXTRA_NAMES, FRAME_COLUMNS
 
 ARM_DIMS = 7  # position + quaternion, where the state's names do not say
 BUFFER_NAMES = {"observation.image": "image", "observation.tactile.raw_force": "raw_force", "action": "action",
@@ -131,7 +131,7 @@ class _VideoCursor:
         self.next_index = 0
 
     def take(self, chunk: int, file: int, from_s: float, n: int) -> np.ndarray:
-        from .lerobot_video import read_frames
+        from .video import read_frames
 
         path = self.root / self.template.format(video_key=self.key, chunk_index=chunk, file_index=file)
         start = round(from_s * self.fps)

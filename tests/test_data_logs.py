@@ -6,8 +6,9 @@ import types
 import numpy as np
 import pytest
 
-from tacdex.policy.replay_buffer import ReplayBuffer, episode_from_log, load_mcap_dir, open_data
-from tacdex.policy.synthetic import synthetic_episodes
+from tacdex.data.logs import episode_from_log, load_mcap_dir, open_data
+from tacdex.data.replay_buffer import ReplayBuffer
+from tacdex.data.synthetic import synthetic_episodes
 
 
 def _log_episode(n=6, seed=0):
