@@ -5,14 +5,23 @@
     tacdex teleop --rig sim --keypoints hand.json --wrist spacemouse --method dexpilot
 
 Keypoint files (.npz or .json: t_ns, keypoints (N, 21, 3), frame) are described in
-tacdex/rig/teleop/sequence.py and docs/rig.md. No live tracker ships with a model offline:
-a tracker such as HaMeR plugs in through tacdex.rig.teleop.TrackerSource."""
+tacdex/rig/teleop/sequence.py and docs/rig.md. `tacdex track` makes one from a video with
+MediaPipe Hands (its own environment: make tracker); a tracker such as HaMeR plugs in
+through tacdex.rig.teleop.TrackerSource."""
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
 import sys
+
+
+TRACK_HELP = """MediaPipe Hands (0.10.21, its bundled models: offline) on a video, into a keypoint file
+(frame "tracker") for `tacdex teleop --keypoints` and `tacdex collect --source teleop:`.
+It runs in its own environment, made once by `make tracker` (.venv-tracker).
+
+    tacdex track --render --out hand.npz      # a rendered hand, tracked, retargeted: the round-trip error
+    tacdex track --video hand.mp4 --out hand.npz"""
 
 
 def add_commands(subparsers) -> None:
@@ -41,6 +50,27 @@ def add_commands(subparsers) -> None:
 
     add_view_argument(p)
     p.set_defaults(func=reporting_stops(run))
+
+    t = subparsers.add_parser("track", help="MediaPipe Hands on a video (its own environment: make tracker) -> a keypoint file",
+                              description=TRACK_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = t.add_mutually_exclusive_group(required=True)
+    src.add_argument("--video", help="a video file, an image directory, or an .npz of frames (with `truth`: the round trip)")
+    src.add_argument("--render", action="store_true",
+                     help="render a hand video with known keypoints (tacdex.rig.teleop.rendered_hand) and track that")
+    t.add_argument("--out", required=True, help="the keypoint file to write (.npz)")
+    t.add_argument("--hand", choices=("right", "left", ""), default="right", help="which hand to track ('' = the first found)")
+    t.add_argument("--tracking", action="store_true", help="track between frames (default: detect in each)")
+    t.add_argument("--min-confidence", type=float, default=0.5)
+    t.add_argument("--frames-between", type=int, default=3, help="with --render: frames from one key pose to the next")
+    t.add_argument("--hand-length", type=float, default=0.189,
+                   help="for the round trip: the hand's length, wrist crease to middle fingertip, m")
+    t.set_defaults(func=_track)
+
+
+def _track(args) -> int:
+    from .mediapipe_hands import main_track
+
+    return main_track(args)
 
 
 def _keypoint_source(args, rig):

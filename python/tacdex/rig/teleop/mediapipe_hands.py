@@ -1,0 +1,128 @@
+"""MediaPipe Hands from the project's environment: the tracker runs in its own environment
+(`make tracker` makes .venv-tracker: mediapipe 0.10.21, whose wheel ships the hand models,
+needs numpy < 2 and protobuf < 5, which the project's pins exclude), as a subprocess
+(the checkout's tracker/mediapipe_track.py) writing the keypoint file that `tacdex teleop
+--keypoints` and `tacdex collect --source teleop:KEYPOINTS` read.
+
+    tacdex track --render --out hand.npz       # a rendered hand video, tracked, retargeted, round-trip error
+    tacdex track --video hand.mp4 --out hand.npz"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from tacdex.errors import InputError
+
+REPO = Path(__file__).resolve().parents[4]
+
+
+class TrackerUnavailable(InputError):
+    """The tracker's environment is not there."""
+
+
+def tracker_python() -> Path:
+    """The tracker environment's interpreter: $TACDEX_TRACKER_PYTHON, else the checkout's
+    .venv-tracker (`make tracker`)."""
+    given = os.environ.get("TACDEX_TRACKER_PYTHON")
+    python = Path(given) if given else REPO / ".venv-tracker" / "bin" / "python"
+    if not python.exists():
+        raise TrackerUnavailable(f"no MediaPipe tracker environment at {python}: run `make tracker` in {REPO} "
+                                 "(or set TACDEX_TRACKER_PYTHON to a Python with mediapipe 0.10.21)")
+    return python
+
+
+def tracker_script() -> Path:
+    """The tracker: $TACDEX_TRACKER_SCRIPT, else the checkout's tracker/mediapipe_track.py."""
+    script = Path(os.environ.get("TACDEX_TRACKER_SCRIPT") or REPO / "tracker" / "mediapipe_track.py")
+    if not script.exists():
+        raise TrackerUnavailable(f"no MediaPipe tracker script at {script}: it ships in the tacdex checkout "
+                                 "(tracker/), or set TACDEX_TRACKER_SCRIPT")
+    return script
+
+
+def track_video(video: str | os.PathLike, out: str | os.PathLike, *, hand: str = "right", static: bool = True,
+                min_confidence: float = 0.5, timeout_s: float = 600.0) -> dict:
+    """Track the hand in `video` (a video file, an image directory or an .npz of frames) into
+    the keypoint file `out` (frame "tracker"); returns {frames, tracked, out}."""
+    cmd = [str(tracker_python()), "-P", str(tracker_script()), "--video", str(video), "--out", str(out), "--hand", hand,
+           "--min-confidence", str(min_confidence)] + (["--static"] if static else [])
+    env = dict(os.environ, GLOG_minloglevel="2", TF_CPP_MIN_LOG_LEVEL="2")
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    summary = next((line for line in reversed(done.stderr.splitlines()) if line.startswith("{")), None)
+    if done.returncode != 0 or summary is None:
+        tail = " | ".join(done.stderr.strip().splitlines()[-3:])
+        raise InputError(f"the MediaPipe tracker failed on {video} (exit {done.returncode}): {tail}")
+    return json.loads(summary)
+
+
+@dataclass(frozen=True)
+class RoundTrip:
+    """A tracked video against its ground truth, frame by frame (the tracked frames)."""
+
+    frames: int
+    tracked: int
+    keypoint_mm: np.ndarray  # (tracked, 21) tracked vs true keypoint, wrist frame, mm
+    joint_rad: np.ndarray  # (tracked, 16) LEAP targets from the tracked vs from the true keypoints
+
+    def summary(self) -> dict:
+        j = np.abs(self.joint_rad)
+        return {"frames": self.frames, "tracked": self.tracked,
+                "keypoint_mm": {"mean": round(float(self.keypoint_mm.mean()), 1),
+                                "tips_mean": round(float(self.keypoint_mm[:, 4::4].mean()), 1),
+                                "max": round(float(self.keypoint_mm.max()), 1)},
+                "joint_rad": {"mean": round(float(j.mean()), 3), "p95": round(float(np.percentile(j, 95)), 3),
+                              "max": round(float(j.max()), 3)}}
+
+
+def round_trip(truth: np.ndarray, keypoint_file: str | os.PathLike, hand=None, hand_length_m: float = 0.189) -> RoundTrip:
+    """Retarget the tracked keypoints and the true ones (`truth`, (N, 21, 3), any frame)
+    to LEAP joint targets and compare: the error the tracker adds to teleoperation."""
+    from .keypoints import keypoints_from_tracker
+    from .retarget import LeapRetargeter, RetargetConfig
+
+    z = np.load(keypoint_file, allow_pickle=False)
+    index, tracked = z["frame_index"], z["keypoints"]
+    retarget = LeapRetargeter(hand, RetargetConfig(human_hand_length_m=hand_length_m))
+    try:
+        kp_err, q_err = [], []
+        for which, points in (("truth", truth[index]), ("tracked", tracked)):
+            retarget.reset()
+            q = []
+            for p in points:
+                q.append(retarget.retarget(keypoints_from_tracker(p, 0)))
+            q_err.append(np.stack(q))
+        for i, p in zip(index, tracked):
+            a, b = keypoints_from_tracker(p, 0).points, keypoints_from_tracker(truth[i], 0).points
+            kp_err.append(1e3 * np.linalg.norm(a - b, axis=1))
+    finally:
+        retarget.close()
+    return RoundTrip(len(truth), len(index), np.stack(kp_err), q_err[1] - q_err[0])
+
+
+def main_track(args) -> int:
+    """`tacdex track`."""
+    out = Path(args.out)
+    video, truth = args.video, None
+    if args.render:
+        from .rendered_hand import render_hand_video
+
+        rendered = render_hand_video(frames_between=args.frames_between)
+        video = rendered.save(out.with_name(out.stem + "_video.npz"))
+        truth = rendered.truth
+    elif video is None:
+        raise InputError("give --video VIDEO or --render")
+    elif Path(video).suffix == ".npz":
+        with np.load(video, allow_pickle=False) as z:
+            truth = z["truth"] if "truth" in z.files else None
+    result = track_video(video, out, hand=args.hand, static=not args.tracking, min_confidence=args.min_confidence)
+    report = {"video": str(video), **result}
+    if truth is not None and result["tracked"]:
+        report["round_trip"] = round_trip(truth, out, hand_length_m=args.hand_length).summary()
+    print(json.dumps(report))
+    return 0

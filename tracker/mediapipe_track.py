@@ -1,0 +1,158 @@
+"""MediaPipe Hands as a hand tracker, run in its own environment (`make tracker`:
+.venv-tracker from tracker/requirements.txt: mediapipe 0.10.21 with the hand models its
+wheel ships, numpy < 2 and protobuf < 5, which the project's environment cannot hold), so
+it lives outside the tacdex package and imports nothing of it; `tacdex track`
+(`tacdex.rig.teleop.mediapipe_hands`) runs it as a subprocess:
+
+    .venv-tracker/bin/python tracker/mediapipe_track.py --video V --out K.npz   # a recorded video
+    .venv-tracker/bin/python tracker/mediapipe_track.py --camera 0 --stream     # live: JSON lines
+
+A video is a file OpenCV reads (.mp4, .avi, ...), a directory of images (in name order),
+or an .npz with `frames` (N, H, W, 3) uint8 RGB and optionally `t_ns` (N,). Each frame's
+hand (the first found, or the one of `--hand`) is written as MediaPipe's 21 world
+landmarks (metres, about the hand's centre, in the camera's axes): the keypoint file of
+`tacdex.rig.teleop.sequence` with frame "tracker", plus `frame_index` (the video frame each
+row is from; frames without a hand are left out and counted). `--stream` prints one JSON
+object a frame, `{"t_ns": ..., "keypoints": [[x, y, z] x 21] or null}`, and flushes it."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".bmp")
+
+
+def frames_of(video: str, fps: float):
+    """(t_ns, RGB uint8 frame) of a video file, an image directory or an .npz of frames."""
+    path = Path(video)
+    if path.suffix == ".npz":
+        with np.load(path, allow_pickle=False) as z:
+            frames = z["frames"]
+            t_ns = z["t_ns"] if "t_ns" in z.files else (np.arange(len(frames)) * 1e9 / fps).astype(np.int64)
+        for t, f in zip(t_ns, frames):
+            yield int(t), np.ascontiguousarray(f[..., :3], dtype=np.uint8)
+        return
+    import cv2
+
+    if path.is_dir():
+        files = sorted(p for p in path.iterdir() if p.suffix.lower() in IMAGE_SUFFIXES)
+        for i, p in enumerate(files):
+            yield int(i * 1e9 / fps), cv2.cvtColor(cv2.imread(str(p)), cv2.COLOR_BGR2RGB)
+        return
+    cap = cv2.VideoCapture(str(path))
+    if not cap.isOpened():
+        raise SystemExit(f"mediapipe_track: cannot open video {video}")
+    rate = cap.get(cv2.CAP_PROP_FPS) or fps
+    i = 0
+    while True:
+        ok, bgr = cap.read()
+        if not ok:
+            break
+        yield int(i * 1e9 / rate), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        i += 1
+    cap.release()
+
+
+def camera_frames(index: int):
+    """(t_ns on CLOCK_MONOTONIC, the rig's clock; RGB frame) from a live camera."""
+    import cv2
+
+    cap = cv2.VideoCapture(index)
+    if not cap.isOpened():
+        raise SystemExit(f"mediapipe_track: cannot open camera {index}")
+    try:
+        while True:
+            ok, bgr = cap.read()
+            if not ok:
+                raise SystemExit(f"mediapipe_track: camera {index} delivered no frame")
+            yield time.clock_gettime_ns(time.CLOCK_MONOTONIC), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    finally:
+        cap.release()
+
+
+class Tracker:
+    """MediaPipe Hands (the solutions API, whose models are in the wheel: nothing is
+    downloaded). `hand`: "right", "left" or "" (the first found), as MediaPipe 0.10.21
+    labels a camera's (unmirrored) image: the rendered right hand of
+    `tacdex.rig.teleop.rendered_hand` is "Right" (older notes say the labels assume a mirror).
+    A mirrored (selfie) image: pass the other hand."""
+
+    def __init__(self, static: bool, hand: str, min_confidence: float):
+        import mediapipe as mp
+
+        self.hands = mp.solutions.hands.Hands(static_image_mode=static, max_num_hands=2, model_complexity=1,
+                                              min_detection_confidence=min_confidence,
+                                              min_tracking_confidence=min_confidence)
+        self.hand = hand
+
+    def __call__(self, rgb: np.ndarray):
+        """(21, 3) world landmarks of the hand in `rgb`, or None."""
+        r = self.hands.process(rgb)
+        if not r.multi_hand_world_landmarks:
+            return None
+        for world, label in zip(r.multi_hand_world_landmarks, r.multi_handedness):
+            seen = label.classification[0].label.lower()
+            if not self.hand or seen == self.hand:
+                return np.array([[p.x, p.y, p.z] for p in world.landmark], dtype=np.float64)
+        return None
+
+    def close(self) -> None:
+        self.hands.close()
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="mediapipe_track", description=__doc__.split("\n\n")[0])
+    src = ap.add_mutually_exclusive_group(required=True)
+    src.add_argument("--video", help="a video file, an image directory or an .npz of frames")
+    src.add_argument("--camera", type=int, help="a live camera's index (OpenCV)")
+    ap.add_argument("--out", help="the keypoint file to write (.npz or .json)")
+    ap.add_argument("--stream", action="store_true", help="print one JSON line a frame")
+    ap.add_argument("--fps", type=float, default=30.0, help="a video's frame rate where it gives none")
+    ap.add_argument("--hand", choices=("right", "left", ""), default="right")
+    ap.add_argument("--static", action="store_true", help="detect in every frame (no tracking between frames)")
+    ap.add_argument("--min-confidence", type=float, default=0.5)
+    args = ap.parse_args(argv)
+    if not args.out and not args.stream:
+        ap.error("give --out, --stream or both")
+    tracker = Tracker(args.static, args.hand, args.min_confidence)
+    stamps, points, index, n = [], [], [], 0
+    frames = frames_of(args.video, args.fps) if args.video else camera_frames(args.camera)
+    try:
+        for n, (t_ns, rgb) in enumerate(frames, start=1):
+            p = tracker(rgb)
+            if args.stream:
+                sys.stdout.write(json.dumps({"t_ns": t_ns, "keypoints": None if p is None else p.tolist()}) + "\n")
+                sys.stdout.flush()
+            if p is not None and args.out:
+                stamps.append(t_ns)
+                points.append(p)
+                index.append(n - 1)
+    except (KeyboardInterrupt, BrokenPipeError):
+        pass
+    finally:
+        tracker.close()
+    if args.out:
+        if not points:
+            print(f"mediapipe_track: no hand found in {n} frames", file=sys.stderr)
+            return 3
+        data = {"t_ns": np.asarray(stamps, np.int64), "keypoints": np.stack(points), "frame": "tracker",
+                "frame_index": np.asarray(index, np.int64)}
+        out = Path(args.out)
+        tmp = out.with_name(out.name + ".tmp" + out.suffix)
+        if out.suffix == ".json":
+            tmp.write_text(json.dumps({k: v.tolist() if isinstance(v, np.ndarray) else v for k, v in data.items()}))
+        else:
+            np.savez(tmp, **data)
+        os.replace(tmp, out)
+        print(json.dumps({"frames": n, "tracked": len(points), "out": str(out)}), file=sys.stderr)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
