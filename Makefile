@@ -60,7 +60,7 @@ test-python: $(EXT_STAMP)
 # pytest exits non-zero (5) when no test ran, so an empty run fails `make test`.
 test: test-rust test-python
 
-test-all: test-rust $(EXT_STAMP)
+test-all: test-rust $(EXT_STAMP) $(TRACKER_STAMP)
 	$(PY) -m pytest -q
 
 demo: $(EXT_STAMP)

@@ -1,7 +1,8 @@
 """The MediaPipe hand tracker (`tacdex track`, tacdex.rig.teleop.mediapipe_hands): a rendered
 hand video with known keypoints, tracked by MediaPipe Hands 0.10.21 in its own environment
 (`make tracker`), retargeted to LEAP joint targets, with the round-trip error printed. The
-tracker's tests skip where that environment has not been made."""
+end-to-end test is slow (`make test-all` builds the environment first, about 1 GB); run by
+hand without the environment it skips and says how to make it."""
 from __future__ import annotations
 
 import json
@@ -40,6 +41,7 @@ def test_a_missing_tracker_environment_says_how_to_make_it(monkeypatch, tmp_path
         tracker_python()
 
 
+@pytest.mark.slow
 @needs_tracker
 def test_tacdex_track_turns_a_rendered_hand_video_into_leap_targets(tmp_path, capsys):
     from tacdex.cli import main
