@@ -3,6 +3,12 @@
 Read from the source (no imports run), so a violation names the module and the line.
 Commands (`cli.py` modules, `demo`, `log_cli`) sit above every layer and may use anything;
 no library module may import them.
+
+Inside one package (a top-level name of LAYERS, its subpackages included) the modules may
+import each other, but not in a circle. Imports inside functions count as well as those at
+module level: a function-level import hides a circle from the interpreter, not from the
+reader, and none is needed (each circle found so far was one module holding what belongs
+to the other).
 """
 from __future__ import annotations
 
@@ -14,7 +20,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "python" / "tacdex"
 
 #: bottom to top; a top-level name is a subpackage or a module of `tacdex`
 LAYERS = [
-    {"tacdex", "errors"},  # the hand loader (tacdex_core's Hand) and the error types
+    {"tacdex", "errors", "geometry"},  # the hand loader (tacdex_core's Hand), the error types, rotations
     {"runstate"},  # atomic writes, run directories
     {"runtime", "config_overrides"},  # the training runtime, the one --set grammar
     {"tactile"},  # the hand contract's Python face: dimensions, layouts, force axes
@@ -28,8 +34,8 @@ LAYERS = [
 COMMANDS = {"cli", "demo", "log_cli"}
 
 
-def module_name(path: Path) -> str:
-    parts = path.relative_to(PACKAGE).with_suffix("").parts
+def module_name(path: Path, package: Path = PACKAGE) -> str:
+    parts = path.relative_to(package).with_suffix("").parts
     return ".".join(p for p in parts if p != "__init__") or "tacdex"
 
 
@@ -95,6 +101,68 @@ def test_every_library_module_imports_only_lower_layers():
         if not is_command(module):
             violations += [f"{path.parent.relative_to(PACKAGE)}/{v}" for v in violations_of(path, module)]
     assert not violations, "layering broken:\n" + "\n".join(violations)
+
+
+def package_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
+    """module -> the modules of its own package it imports (a name that is no module, e.g.
+    `from . import x` of an attribute, stands for the package that holds it)."""
+    paths = {module_name(p, package): p for p in sorted(package.rglob("*.py"))}
+
+    def resolve(target: str) -> str:
+        while target not in paths and "." in target:
+            target = target.rpartition(".")[0]
+        return target
+
+    return {m: {resolve(t) for _, t in imported_modules(p, m) if t != "tacdex" and top(t) == top(m)} - {m}
+            for m, p in paths.items()}
+
+
+def import_circles(graph: dict[str, set[str]]) -> list[list[str]]:
+    """The circles of `graph`: each strongly connected set of two or more modules, sorted."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    circles = []
+
+    def visit(v: str) -> None:  # Tarjan's algorithm
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        for w in sorted(graph.get(v, ())):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in stack:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            part = []
+            while not part or part[-1] != v:
+                part.append(stack.pop())
+            if len(part) > 1:
+                circles.append(sorted(part))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return sorted(circles)
+
+
+def test_no_import_circle_inside_a_package():
+    circles = import_circles(package_graph())
+    assert not circles, "import circles (module-level or inside functions):\n" + "\n".join(
+        " <-> ".join(f"tacdex.{m}" for m in c) for c in circles)
+
+
+def test_the_circle_check_sees_a_circle(tmp_path):
+    pkg = tmp_path / "policy"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "a.py").write_text("from . import b\n")
+    (pkg / "b.py").write_text("def f():\n    from .c import g\n")  # inside a function: still a circle
+    (pkg / "c.py").write_text("from .a import x\nfrom ..sim import env\n")
+    (pkg / "d.py").write_text("from .a import x\n")
+    graph = package_graph(tmp_path)
+    assert graph["policy.c"] == {"policy.a"}  # another package's module is not an edge here
+    assert import_circles(graph) == [["policy.a", "policy.b", "policy.c"]]
 
 
 def test_the_checker_sees_a_violation(tmp_path):

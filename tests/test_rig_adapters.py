@@ -23,7 +23,7 @@ from tacdex.rig.fakes.opencv import FakeOpenCV
 from tacdex.rig.fakes.realsense import FakeRealSense
 from tacdex.rig.fakes.ur_rtde import FakeUrController
 from tacdex.rig.fakes.xarm import FakeXArmController
-from tacdex.rig.poses import quat_to_rotvec, quat_to_rpy, rotvec_to_quat, rpy_to_quat, unit_quaternion
+from tacdex.geometry import quat_to_rotvec, quat_to_rpy, rotvec_to_quat, rpy_to_quat, unit_quaternion
 from tacdex.rig.tactile import PaxiniTactile
 from test_driver_pty import finish, start_emulator, wait_link
 

@@ -17,8 +17,8 @@ from tacdex.io import read_episode
 from tacdex.rig import SimRig
 from tacdex.rig.configs import SimRigConfig
 from tacdex.rig.deploy import DeployConfig, deploy
-from tacdex.rig.poses import quat_angle
-from tacdex.rig.safety import WorkspaceBox
+from tacdex.geometry import quat_angle
+from tacdex.rig.safety import WorkspaceBox, workspace_of_targets
 from test_rig_deploy import CALM, TASK, HoldPolicy, actions
 
 PERIOD = 0.1  # the tests' control period (10 Hz)
@@ -358,7 +358,7 @@ def test_collect_replay_is_limited_boxed_and_approached(rig, tmp_path, monkeypat
     wrist = np.array([p for p, _ in sends.arm])
     assert np.linalg.norm(np.diff(wrist, axis=0), axis=1).max() <= 0.25 * PERIOD + 1e-9
     assert wrist[:, 0].max() == pytest.approx(x0 + 0.06)  # clipped to the box
-    assert source.workspace(0.03).hi[0] == pytest.approx(x0 + 0.5 + 0.03)  # by default: the log's range + 3 cm
+    assert workspace_of_targets(source.wrist_targets(), 0.03).hi[0] == pytest.approx(x0 + 0.5 + 0.03)  # by default: the log's range + 3 cm
     assert r[0].steps == 8  # the approach is not recorded: the episode is the replay
 
 

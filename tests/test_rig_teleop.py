@@ -15,13 +15,13 @@ import pytest
 import tacdex
 from tacdex.rig import DeviceUnavailable, SdkMissing
 from tacdex.rig.configs import SimRigConfig
-from tacdex.rig.poses import quat_to_matrix, rotvec_to_quat, unit_quaternion
+from tacdex.geometry import quat_to_matrix, rotvec_to_quat, unit_quaternion
 from tacdex.rig.teleop import (HandKeypoints, HandNotTracked, HoldWrist, KeypointError, KeypointFileError,
                                KeypointFileSource, KeypointsEnded, KeypointSequence, LeapRetargeter,
                                ReplayKeypointSource, SpaceMouseWrist, TeleopCommands, TrackedWrist, TrackerSource,
                                keypoints_from_tracker, load_keypoints, run_teleop, save_keypoints, wrist_frame)
 from tacdex.rig.teleop.fakes import FakePySpaceMouse
-from tacdex.rig.teleop.keypoints import matrix_to_quaternion
+from tacdex.geometry import matrix_to_quaternion
 from tacdex.rig.teleop.synthetic import grasp_poses, interpolate_poses, keypoints_of_poses
 from test_rig_adapters import ManualClock
 

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from tacdex.sim.tasks import TaskEnv, make_task, policy_obs, run_episode
-from tacdex.sim.tasks.base import quat_axis_angle, quat_mul, quat_yaw
+from tacdex.geometry import quat_axis_angle, quat_mul, quat_yaw
 
 # the fast suite's seeds per task and the full set (slow)
 FAST_SEEDS = {"open_box": [0, 1, 2], "reorient": [0, 1, 2], "flip": [0, 1, 2], "assembly": [0, 1, 2]}

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..geometry import quat_yaw
 from ..tactile import HandLike, as_hand
 
 
@@ -23,7 +24,7 @@ def synthetic_episode(rng: np.random.Generator, length: int = 32, image_size: tu
     arm0, arm1 = rng.uniform(-0.2, 0.2, 3), rng.uniform(-0.2, 0.2, 3)
     arm = arm0 + (arm1 - arm0) * smooth  # (L+1, 3)
     yaw = rng.uniform(-0.5, 0.5) * smooth[:, 0]
-    quat = np.stack([np.cos(yaw / 2), np.zeros_like(yaw), np.zeros_like(yaw), np.sin(yaw / 2)], axis=1)
+    quat = quat_yaw(yaw)
     q0, q1 = rng.uniform(0.0, 0.3, J), rng.uniform(0.6, 1.2, J)
     joints = q0 + (q1 - q0) * smooth  # (L+1, J)
     state = np.concatenate([arm, quat, joints], axis=1).astype(np.float32)

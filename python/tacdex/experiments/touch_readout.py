@@ -31,6 +31,7 @@ from typing import Optional
 
 import numpy as np
 
+from tacdex.geometry import quat_matrices
 from tacdex.policy import net_force_input
 
 
@@ -73,7 +74,7 @@ def thumb_line_ratio(hand, joints: np.ndarray, raw: np.ndarray, arm_pose: np.nda
     first, count = hand.sensor_taxels[hand.sensor_names.index(PAD)]
     xyz = np.asarray(hand.featurize(np.ascontiguousarray(joints, np.float64), np.ascontiguousarray(raw, np.float64),
                                     keys=["taxel_xyz"])["taxel_xyz"], np.float64)[:, first:first + count]
-    rot = net_force_input.quat_matrices(arm_pose[:, 3:7])  # hand base -> world
+    rot = quat_matrices(arm_pose[:, 3:7])  # hand base -> world
     world = np.einsum("nij,ntj->nti", rot, xyz)
     out = np.array([line_ratio(r[first:first + count, 2], w) for r, w in zip(raw, world)])
     return np.nan_to_num(out, nan=0.0)

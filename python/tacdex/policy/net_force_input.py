@@ -48,6 +48,9 @@ from typing import Sequence
 
 import numpy as np
 
+from ..geometry import quat_matrices
+from ..tactile import as_hand
+
 KEYS = ("net_force", "net_torque")
 DIM = 7
 NAMES = ("force.x", "force.y", "force.z", "torque.x", "torque.y", "torque.z", "load.z")
@@ -86,16 +89,6 @@ def frame_values(hand, joints: np.ndarray, raw_force: np.ndarray, arm_pose: np.n
     normal = np.stack([raw_force[:, s:s + k, 2].sum(axis=1) for s, k in hand.sensor_taxels], axis=1)
     out[:, 6] = -np.where(normal >= CONTACT_COUNTS, pad_z, 0.0).sum(axis=1)
     return out
-
-
-def quat_matrices(q: np.ndarray) -> np.ndarray:
-    """(N, 4) wxyz quaternions (normalised here) -> (N, 3, 3) rotation matrices."""
-    q = np.asarray(q, dtype=np.float64)
-    q = q / np.maximum(np.linalg.norm(q, axis=1, keepdims=True), 1e-12)
-    w, x, y, z = q.T
-    return np.stack([np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-                     np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-                     np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1)], 1)
 
 
 def episode_windowed_mean(values: np.ndarray, episode_ends: Sequence[int], frames: int) -> np.ndarray:
@@ -141,10 +134,7 @@ class NetForceHistory:
 def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarray:
     """The net-force input of every step of a replay buffer (N, 7): windowed per episode,
     then compressed."""
-    if hand is None:
-        from .obs_encoder import default_hand
-
-        hand = default_hand()
+    hand = as_hand(hand)
     joints, raw, arm = buffer["joints"], buffer["raw_force"], buffer["arm_pose"]
     n = buffer.n_steps
     values = (np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk], arm[i : i + chunk])

@@ -25,7 +25,7 @@ from .clock import MONOTONIC, Clock
 from .configs import UrRtdeArmConfig, XArmConfig
 from .devices import ArmDevice
 from .errors import CommunicationError, DeviceUnavailable
-from .poses import quat_to_rotvec, quat_to_rpy, rotvec_to_quat, rpy_to_quat
+from ..geometry import quat_to_rotvec, quat_to_rpy, rotvec_to_quat, rpy_to_quat
 from .sdk import import_sdk
 from .states import ArmState
 

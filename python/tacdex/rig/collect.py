@@ -27,7 +27,7 @@ from .commands import CommandSource, send_action
 from .keys import EpisodeKey, KeySource
 from .recording import EpisodeLog
 from .rig import Rig
-from .safety import GuardedMotion, SafetyConfig
+from .safety import GuardedMotion, SafetyConfig, workspace_of_targets
 
 ENDING_KEYS = (EpisodeKey.SUCCESS, EpisodeKey.STOP, EpisodeKey.DISCARD, EpisodeKey.QUIT)
 
@@ -152,8 +152,8 @@ def guarded_motion(rig: Rig, source: CommandSource, config: CollectConfig) -> Op
     if config.safety is None or not getattr(source, "guarded", True):
         return None
     box = None
-    if config.safety.workspace is None and hasattr(source, "workspace"):
-        box = source.workspace(config.safety.workspace_margin)
+    if config.safety.workspace is None and hasattr(source, "wrist_targets"):
+        box = workspace_of_targets(source.wrist_targets(), config.safety.workspace_margin)
     return GuardedMotion(rig, config.safety, 1.0 / config.hz, box)
 
 

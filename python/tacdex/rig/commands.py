@@ -154,11 +154,10 @@ class LogActionSource:
         self.n_joints = len(rig.hand.joint_names)
         self.k = 0
 
-    def workspace(self, margin: float):
-        """The box of the log's wrist targets grown by `margin` (m): the replay's workspace."""
-        from .safety import workspace_of_targets
-
-        return workspace_of_targets(self.actions[:, :3], margin)
+    def wrist_targets(self) -> np.ndarray:
+        """(N, 3) the log's wrist target positions (m): collect boxes the replay's workspace
+        around them (`safety.workspace_of_targets`)."""
+        return self.actions[:, :3]
 
     def next(self, obs: RigObservation) -> Optional[RigAction]:
         if self.k >= len(self.actions):

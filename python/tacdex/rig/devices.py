@@ -18,7 +18,7 @@ import tacdex_core
 
 from .clock import Clock
 from .errors import DeviceUnavailable, TareRefused
-from .poses import unit_quaternion
+from ..geometry import unit_quaternion
 from .states import (ArmCommand, ArmState, CameraFrame, CameraIntrinsics, HandCommand, HandState, TactileFrame,
                      TactileTare)
 

@@ -27,7 +27,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .commands import RigAction, send_action
-from .poses import quat_angle, quat_toward, unit_quaternion
+from ..geometry import quat_angle, quat_toward, unit_quaternion
 from .rig import Rig
 from .states import RigObservation
 

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
+from ..geometry import quat_mul, quat_yaw
+
 SHAPES = ("box", "cylinder", "sphere", "capsule", "ellipsoid")
 _GEOM = {
     "box": mujoco.mjtGeom.mjGEOM_BOX,
@@ -80,11 +82,10 @@ def random_object(rng: np.random.Generator, name: str = "object", center=(0.0, 0
     else:
         size = tuple(rng.uniform([0.015, 0.015, 0.012], [0.03, 0.03, 0.025]))
     yaw = float(rng.uniform(-np.pi, np.pi))
-    qyaw = np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
+    qyaw = quat_yaw(yaw)
     if shape == "capsule":  # lying on its side: axis along x, then yaw
         qside = np.array([np.cos(np.pi / 4), 0.0, np.sin(np.pi / 4), 0.0])
-        quat = np.zeros(4)
-        mujoco.mju_mulQuat(quat, qyaw, qside)
+        quat = quat_mul(qyaw, qside)
     else:
         quat = qyaw
     obj = ObjectSpec(

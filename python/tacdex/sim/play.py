@@ -18,6 +18,7 @@ from typing import Callable
 import numpy as np
 
 from ..errors import InputError
+from ..geometry import quat_mul, quat_yaw, rotation_matrix
 from ..runstate import atomic_write, atomic_write_json
 from .env import PALM_DOWN, HandSim
 from .model import SimConfig
@@ -64,25 +65,6 @@ class Keyframe:
     wrist_pos: np.ndarray
     wrist_quat: np.ndarray
     joints: np.ndarray  # servo targets, driver order
-
-
-def _quat_yaw(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-
-
-def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    w1, x1, y1, z1 = a
-    w2, x2, y2, z2 = b
-    return np.array([w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2, w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                     w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2, w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2])
-
-
-def _quat_rot(q: np.ndarray, v: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    r = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                  [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                  [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    return r @ v
 
 
 class Script:
@@ -156,9 +138,9 @@ class PlayMotions:
         rng, v = self.rng, self.v
         c = self._obj_pos()
         yaw = rng.uniform(-0.6, 0.6)
-        quat = _quat_yaw(yaw)
+        quat = quat_yaw(yaw)
         # The object sits between the fingers (palm +x side) and the thumb (swung under the palm).
-        grip = _quat_rot(quat, np.array([-0.035 + rng.uniform(-0.01, 0.01), rng.uniform(-0.015, 0.01), 0.0]))
+        grip = rotation_matrix(quat) @ np.array([-0.035 + rng.uniform(-0.01, 0.01), rng.uniform(-0.015, 0.01), 0.0])
         wrist = np.array([c[0] - grip[0], c[1] - grip[1], self.sim.config.table_height + rng.uniform(0.13, 0.145)])
         hover = wrist + [0, 0, self.cfg.hover_m]
         fingers = [f for f in (("0", "2", "3"), ("4", "6", "7"), ("8", "10", "11")) if rng.random() < 0.85] or [("0", "2", "3")]
@@ -196,7 +178,7 @@ class PlayMotions:
         rng, v = self.rng, self.v
         c = self._obj_pos()
         top = c + [0, 0, self.obj.half_height]
-        quat = _quat_yaw(rng.uniform(-np.pi, np.pi))
+        quat = quat_yaw(rng.uniform(-np.pi, np.pi))
         tips = rng.random() < 0.5
         f = rng.uniform(0.0, 0.3) if not tips else rng.uniform(0.5, 0.9)
         q = v({"0": f, "4": f, "8": f, "2": 0.2 if tips else 0.0, "6": 0.2 if tips else 0.0, "10": 0.2 if tips else 0.0,
@@ -223,7 +205,7 @@ class PlayMotions:
         top = c + [0, 0, self.obj.half_height]
         pitch = rng.uniform(0.3, 1.0)  # fingers pointing down-forward
         yaw = rng.uniform(-np.pi, np.pi)
-        quat = _quat_mul(_quat_yaw(yaw), np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]))
+        quat = quat_mul(quat_yaw(yaw), np.array([np.cos(pitch / 2), 0.0, np.sin(pitch / 2), 0.0]))
         finger = str(rng.choice(["index", "middle", "ring"]))
         curl = {"index": ("0", "2", "3"), "middle": ("4", "6", "7"), "ring": ("8", "10", "11")}
         vals = {"12": 0.0, "13": 0.0, "14": 0.0, "15": 0.0}

@@ -18,7 +18,7 @@ from typing import Optional
 
 import numpy as np
 
-from ..poses import unit_quaternion
+from ...geometry import matrix_to_quaternion
 from .errors import KeypointError
 
 NUM_KEYPOINTS = 21
@@ -79,24 +79,3 @@ def keypoints_from_tracker(points: np.ndarray, t_ns: int) -> HandKeypoints:
     origin, r = wrist_frame(points)
     local = (np.asarray(points, dtype=np.float64) - origin) @ r
     return HandKeypoints(int(t_ns), local, origin, matrix_to_quaternion(r))
-
-
-def matrix_to_quaternion(r: np.ndarray) -> np.ndarray:
-    """A rotation matrix as a unit wxyz quaternion (Shepperd's method: the largest of the
-    four squared components first, so no branch divides by a small number)."""
-    r = np.asarray(r, dtype=np.float64)
-    t = np.trace(r)
-    k = int(np.argmax([t, r[0, 0], r[1, 1], r[2, 2]]))
-    if k == 0:
-        s = 2.0 * np.sqrt(1.0 + t)
-        q = [s / 4, (r[2, 1] - r[1, 2]) / s, (r[0, 2] - r[2, 0]) / s, (r[1, 0] - r[0, 1]) / s]
-    elif k == 1:
-        s = 2.0 * np.sqrt(1.0 + r[0, 0] - r[1, 1] - r[2, 2])
-        q = [(r[2, 1] - r[1, 2]) / s, s / 4, (r[0, 1] + r[1, 0]) / s, (r[0, 2] + r[2, 0]) / s]
-    elif k == 2:
-        s = 2.0 * np.sqrt(1.0 - r[0, 0] + r[1, 1] - r[2, 2])
-        q = [(r[0, 2] - r[2, 0]) / s, (r[0, 1] + r[1, 0]) / s, s / 4, (r[1, 2] + r[2, 1]) / s]
-    else:
-        s = 2.0 * np.sqrt(1.0 - r[0, 0] - r[1, 1] + r[2, 2])
-        q = [(r[1, 0] - r[0, 1]) / s, (r[0, 2] + r[2, 0]) / s, (r[1, 2] + r[2, 1]) / s, s / 4]
-    return unit_quaternion(q)

@@ -18,9 +18,9 @@ import numpy as np
 
 from ..clock import Clock
 from ..errors import DeviceUnavailable
-from ..poses import quat_to_matrix, rotvec_to_quat, unit_quaternion
+from ...geometry import matrix_to_quaternion, quat_to_matrix, rotvec_to_quat, unit_quaternion
 from ..sdk import import_sdk
-from .keypoints import HandKeypoints, matrix_to_quaternion
+from .keypoints import HandKeypoints
 
 
 class WristSource(ABC):

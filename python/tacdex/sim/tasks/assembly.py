@@ -12,7 +12,8 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_yaw, yaw_of, wrap
+from ...geometry import quat_yaw
+from .base import Motion, Task, TaskEnv, yaw_of, wrap
 
 PEG = (0.03, 0.025, 0.015)  # half-extents
 CLEAR = 0.003

@@ -21,6 +21,7 @@ from typing import Callable, Iterator, Optional
 import mujoco
 import numpy as np
 
+from ...geometry import quat_rotate
 from ..env import HandSim
 from ..model import SimConfig
 from ..taxels import TaxelConfig
@@ -36,37 +37,15 @@ STEP_LIMIT = 300
 WRIST_ACTION_NAMES = ["wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz"]
 
 
-def quat_yaw(yaw: float) -> np.ndarray:
-    return np.array([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)])
-
-
-def quat_mul(a, b) -> np.ndarray:
-    out = np.zeros(4)
-    mujoco.mju_mulQuat(out, np.asarray(a, float), np.asarray(b, float))
-    return out
-
-
-def quat_axis_angle(axis, angle: float) -> np.ndarray:
-    axis = np.asarray(axis, float)
-    axis = axis / np.linalg.norm(axis)
-    return np.r_[np.cos(angle / 2), np.sin(angle / 2) * axis]
-
-
-def rotate(q, v) -> np.ndarray:
-    out = np.zeros(3)
-    mujoco.mju_rotVecQuat(out, np.asarray(v, float), np.asarray(q, float))
-    return out
-
-
 def yaw_of(q) -> float:
     """Yaw (rad) of a body's x axis in the world."""
-    x = rotate(q, [1.0, 0.0, 0.0])
+    x = quat_rotate(q, [1.0, 0.0, 0.0])
     return float(np.arctan2(x[1], x[0]))
 
 
 def up_of(q) -> np.ndarray:
     """The body's z axis in the world."""
-    return rotate(q, [0.0, 0.0, 1.0])
+    return quat_rotate(q, [0.0, 0.0, 1.0])
 
 
 def wrap(a: float) -> float:

@@ -25,7 +25,8 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, Motion, Task, TaskEnv, quat_yaw, up_of, yaw_of
+from ...geometry import quat_yaw
+from .base import PAINT, Motion, Task, TaskEnv, up_of, yaw_of
 from .grasp import Grasp
 
 #: The cap's footprint is an ellipse with these semi-axes (m) along its x (long) and y axes:

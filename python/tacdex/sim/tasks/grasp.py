@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .base import Motion, TaskEnv, quat_mul, quat_yaw, rotate
+from ...geometry import quat_mul, quat_rotate, quat_yaw
+from .base import Motion, TaskEnv
 
 #: Wrist offset from the object's centre (hand frame, palm-down) for the grasp, measured.
 GRASP_OFFSET = np.array([0.015, 0.0])
@@ -22,7 +23,7 @@ class Grasp:
     def wrist_over(self, hand_yaw: float, z: float) -> tuple[np.ndarray, np.ndarray]:
         c, _ = self.env.sim.body_pose(self.body)
         quat = quat_yaw(hand_yaw)
-        off = rotate(quat, np.r_[self.offset, 0.0])
+        off = quat_rotate(quat, np.r_[self.offset, 0.0])
         return np.array([c[0] + off[0], c[1] + off[1], z]), quat
 
     def pick(self, m: Motion, hand_yaw: float, lift: float = 0.03):
@@ -38,6 +39,6 @@ class Grasp:
         """Turn the held object about its vertical axis by `angle` (rad), wrist with it."""
         c, _ = self.env.sim.body_pose(self.body)
         r = quat_yaw(angle)
-        pos = c + rotate(r, m.pos - c)
+        pos = c + quat_rotate(r, m.pos - c)
         pos[2] = m.pos[2]
         yield from m.move(pos, quat_mul(r, m.quat), seconds=seconds)

@@ -11,7 +11,8 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import Motion, Task, TaskEnv, quat_yaw
+from ...geometry import quat_yaw
+from .base import Motion, Task, TaskEnv
 
 HALF = (0.05, 0.04, 0.025)  # box base half-extents
 LID_T = 0.003  # lid half-thickness

@@ -38,7 +38,8 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, quat_yaw, up_of, wrap, yaw_of
+from ...geometry import quat_yaw
+from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, up_of, wrap, yaw_of
 from .grasp import PALM_TO_PINCH_Z, Grasp
 
 RADIUS, HALF_H = 0.035, 0.025  # 7 cm across, 5 cm tall (why: the module docstring)

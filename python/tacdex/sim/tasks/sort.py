@@ -54,7 +54,8 @@ import mujoco
 import numpy as np
 
 from ..env import HandSim
-from .base import PAINT, ActionNoise, Motion, Task, TaskEnv, quat_axis_angle
+from ...geometry import quat_axis_angle
+from .base import PAINT, ActionNoise, Motion, Task, TaskEnv
 from .grasp import PALM_TO_PINCH_Z
 
 HALF = (0.02, 0.03, 0.035)  # block half-extents: 4 cm deep (x, the pinch), 6 cm wide, 7 cm tall
