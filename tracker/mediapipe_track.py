@@ -6,6 +6,7 @@ it lives outside the tacdex package and imports nothing of it; `tacdex track`
 
     .venv-tracker/bin/python tracker/mediapipe_track.py --video V --out K.npz   # a recorded video
     .venv-tracker/bin/python tracker/mediapipe_track.py --camera 0 --stream     # live: JSON lines
+    .venv-tracker/bin/python tracker/mediapipe_track.py --camera V --stream     # a video played as a camera
 
 A video is a file OpenCV reads (.mp4, .avi, ...), a directory of images (in name order),
 or an .npz with `frames` (N, H, W, 3) uint8 RGB and optionally `t_ns` (N,). Each frame's
@@ -13,7 +14,15 @@ hand (the first found, or the one of `--hand`) is written as MediaPipe's 21 worl
 landmarks (metres, about the hand's centre, in the camera's axes): the keypoint file of
 `tacdex.rig.teleop.sequence` with frame "tracker", plus `frame_index` (the video frame each
 row is from; frames without a hand are left out and counted). `--stream` prints one JSON
-object a frame, `{"t_ns": ..., "keypoints": [[x, y, z] x 21] or null}`, and flushes it."""
+object a frame, `{"t_ns": ..., "clock": ..., "keypoints": [[x, y, z] x 21] or null}`, and
+flushes it; "clock" says what t_ns counts: "monotonic" (CLOCK_MONOTONIC at capture, the rig's
+clock: a camera, or a video played as one) or "video" (the video's own time, from 0).
+
+`--camera` takes a camera's index or a video (file, image directory, .npz) played as a live
+camera would deliver it: each frame at its time (its `t_ns`, else `--fps`) from the start,
+stamped CLOCK_MONOTONIC when delivered, a frame the tracker is too slow for dropped (a
+camera's reader sees only its newest frames), from the start again with `--loop`; a test's
+or a demo's stand-in for a webcam (`tacdex teleop --tracker mediapipe --camera V`)."""
 from __future__ import annotations
 
 import argparse
@@ -59,10 +68,45 @@ def frames_of(video: str, fps: float):
     cap.release()
 
 
-def camera_frames(index: int):
-    """(t_ns on CLOCK_MONOTONIC, the rig's clock; RGB frame) from a live camera."""
+def monotonic_ns() -> int:
+    return time.clock_gettime_ns(time.CLOCK_MONOTONIC)
+
+
+def played_frames(video: str, fps: float, loop: bool):
+    """(t_ns on CLOCK_MONOTONIC when delivered, RGB frame) of a video played in real time
+    as a camera: each frame waited for until its time, one more than a frame late dropped."""
+    start, base = monotonic_ns(), 0
+    while True:
+        first = previous = None
+        for t, rgb in frames_of(video, fps):
+            first = t if first is None else first
+            due = start + base + t - first
+            gap = t - previous if previous is not None else int(1e9 / fps)
+            previous = t
+            now = monotonic_ns()
+            if now - due > gap:  # the next frame is due too: this one went by unseen
+                continue
+            if due > now:
+                time.sleep((due - now) / 1e9)
+            yield monotonic_ns(), rgb
+        if first is None:
+            raise SystemExit(f"mediapipe_track: no frames in {video}")
+        if not loop:
+            return
+        base += previous - first + int(1e9 / fps)
+
+
+def camera_frames(camera: str, fps: float = 30.0, loop: bool = False):
+    """(t_ns on CLOCK_MONOTONIC, the rig's clock; RGB frame) from a live camera (an index)
+    or a video played as one (a path)."""
+    if not camera.isdigit():
+        if not Path(camera).exists():
+            raise SystemExit(f"mediapipe_track: --camera {camera}: not a camera index, and no such video")
+        yield from played_frames(camera, fps, loop)
+        return
     import cv2
 
+    index = int(camera)
     cap = cv2.VideoCapture(index)
     if not cap.isOpened():
         raise SystemExit(f"mediapipe_track: cannot open camera {index}")
@@ -71,7 +115,7 @@ def camera_frames(index: int):
             ok, bgr = cap.read()
             if not ok:
                 raise SystemExit(f"mediapipe_track: camera {index} delivered no frame")
-            yield time.clock_gettime_ns(time.CLOCK_MONOTONIC), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+            yield monotonic_ns(), cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
     finally:
         cap.release()
 
@@ -110,24 +154,28 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="mediapipe_track", description=__doc__.split("\n\n")[0])
     src = ap.add_mutually_exclusive_group(required=True)
     src.add_argument("--video", help="a video file, an image directory or an .npz of frames")
-    src.add_argument("--camera", type=int, help="a live camera's index (OpenCV)")
+    src.add_argument("--camera", help="a live camera's index (OpenCV), or a video played as a camera")
     ap.add_argument("--out", help="the keypoint file to write (.npz or .json)")
     ap.add_argument("--stream", action="store_true", help="print one JSON line a frame")
     ap.add_argument("--fps", type=float, default=30.0, help="a video's frame rate where it gives none")
+    ap.add_argument("--loop", action="store_true", help="with --camera VIDEO: start over at the end")
     ap.add_argument("--hand", choices=("right", "left", ""), default="right")
     ap.add_argument("--static", action="store_true", help="detect in every frame (no tracking between frames)")
     ap.add_argument("--min-confidence", type=float, default=0.5)
     args = ap.parse_args(argv)
     if not args.out and not args.stream:
         ap.error("give --out, --stream or both")
+    if args.loop and (args.video or args.camera.isdigit()):
+        ap.error("--loop goes with --camera VIDEO")
     tracker = Tracker(args.static, args.hand, args.min_confidence)
     stamps, points, index, n = [], [], [], 0
-    frames = frames_of(args.video, args.fps) if args.video else camera_frames(args.camera)
+    frames = frames_of(args.video, args.fps) if args.video else camera_frames(args.camera, args.fps, args.loop)
+    clock = "video" if args.video else "monotonic"
     try:
         for n, (t_ns, rgb) in enumerate(frames, start=1):
             p = tracker(rgb)
             if args.stream:
-                sys.stdout.write(json.dumps({"t_ns": t_ns, "keypoints": None if p is None else p.tolist()}) + "\n")
+                sys.stdout.write(json.dumps({"t_ns": t_ns, "clock": clock, "keypoints": None if p is None else p.tolist()}) + "\n")
                 sys.stdout.flush()
             if p is not None and args.out:
                 stamps.append(t_ns)

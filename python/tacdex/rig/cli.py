@@ -16,7 +16,9 @@ import sys
 
 SOURCES_HELP = ("what drives the rig: 'expert' (the sim task's scripted expert), 'replay:LOG.mcap' (a log's "
                 "actions, open loop), 'teleop:KEYPOINTS' (a keypoint file retargeted by tacdex.rig.teleop, "
-                "wrist held); live trackers plug in as a tacdex.rig.commands.CommandSource")
+                "wrist held), 'teleop:mediapipe:CAMERA' (live: MediaPipe Hands on a camera's index or a video "
+                "played as one, its own environment: make tracker; wrist held); other trackers plug in as a "
+                "tacdex.rig.commands.CommandSource")
 
 
 def reporting_stops(func):
@@ -193,11 +195,18 @@ def command_source(spec: str):
         return SimExpertSource()
     if spec.startswith("replay:"):
         return LogActionSource(spec[len("replay:"):])
+    if spec.startswith("teleop:mediapipe:"):
+        from .teleop.loop import LiveTeleop
+        from .teleop.mediapipe_hands import mediapipe_source, tracker_python, tracker_script
+
+        tracker_python(), tracker_script()  # a missing environment is said before the rig opens
+        return LiveTeleop(functools.partial(mediapipe_source, spec[len("teleop:mediapipe:"):]))
     if spec.startswith("teleop:"):
         from .teleop.loop import KeypointFileTeleop
 
         return KeypointFileTeleop(spec[len("teleop:"):])
-    raise ValueError(f"--source {spec!r}: use 'expert', 'replay:LOG.mcap' or 'teleop:KEYPOINTS'")
+    raise ValueError(f"--source {spec!r}: use 'expert', 'replay:LOG.mcap', 'teleop:KEYPOINTS' or "
+                     "'teleop:mediapipe:CAMERA'")
 
 
 def run_collect(args) -> int:
@@ -210,9 +219,13 @@ def run_collect(args) -> int:
         print(f"collect: {key_help()}", file=sys.stderr)
     config = CollectConfig(hz=args.hz, episodes=args.episodes, max_steps=args.max_steps, seed=args.seed,
                            source_name=args.source.split(":")[0], safety=workspace_safety(args))
-    with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig:
-        tare_cli_rig(rig, args)
-        results = collect(rig, source, keys, args.out, config)
+    try:
+        with open_cli_rig(args.rig, args.task, args.seed, args.dry_run) as rig:
+            tare_cli_rig(rig, args)
+            results = collect(rig, source, keys, args.out, config)
+    finally:
+        if hasattr(source, "close"):  # a live tracker's process
+            source.close()
     kept = [r for r in results if r.kept]
     dry = " (dry run: nothing sent; the logs say dry_run)" if args.dry_run else ""
     print(f"collect: {len(kept)} episodes kept ({sum(r.success for r in kept)} successes) in {args.out}{dry}")

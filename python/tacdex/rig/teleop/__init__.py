@@ -4,7 +4,8 @@
     from tacdex.rig import open_rig
     from tacdex.rig.teleop import LeapRetargeter, ReplayKeypointSource, TeleopCommands, run_teleop
     with open_rig("sim") as rig:
-        keypoints = ReplayKeypointSource("hand.npz", rig.clock)   # or KeypointFileSource, TrackerSource
+        keypoints = ReplayKeypointSource("hand.npz", rig.clock)   # or KeypointFileSource, TrackerSource,
+        # LiveTrackerSource (mediapipe_hands.mediapipe_source("0", rig.clock): MediaPipe on a camera)
         commands = TeleopCommands(rig, keypoints, LeapRetargeter(rig.hand_model))
         run_teleop(rig, commands, rate_hz=30)   # or: action = commands() -> TeleopAction
 
@@ -14,8 +15,10 @@ with dex-retargeting (tacdex[teleop]); a `WristSource` (hold, tracked, SpaceMous
 the arm's target."""
 from __future__ import annotations
 
-from .errors import HandNotTracked, KeypointError, KeypointFileError, KeypointsEnded, RetargetingUnavailable
+from .errors import (HandNotTracked, KeypointError, KeypointFileError, KeypointsEnded, RetargetingUnavailable,
+                     TrackerLost, TrackerStale)
 from .keypoints import HandKeypoints, keypoints_from_tracker, wrist_frame
+from .live import LiveTrackerSource
 from .loop import TeleopAction, TeleopCommands, TeleopRun, run_teleop
 from .retarget import LeapRetargeter, RetargetConfig
 from .sequence import KeypointSequence, load_keypoints, save_keypoints
@@ -23,7 +26,7 @@ from .sources import KeypointFileSource, KeypointSource, ReplayKeypointSource, T
 from .wrist import HoldWrist, SpaceMouseWrist, TrackedWrist, WristSource
 
 __all__ = ["HandKeypoints", "HandNotTracked", "HoldWrist", "KeypointError", "KeypointFileError", "KeypointFileSource",
-           "KeypointSequence", "KeypointSource", "KeypointsEnded", "LeapRetargeter", "ReplayKeypointSource",
-           "RetargetConfig", "RetargetingUnavailable", "SpaceMouseWrist", "TeleopAction", "TeleopCommands",
-           "TeleopRun", "TrackedWrist", "TrackerSource", "WristSource", "keypoints_from_tracker", "load_keypoints",
-           "run_teleop", "save_keypoints", "wrist_frame"]
+           "KeypointSequence", "KeypointSource", "KeypointsEnded", "LeapRetargeter", "LiveTrackerSource",
+           "ReplayKeypointSource", "RetargetConfig", "RetargetingUnavailable", "SpaceMouseWrist", "TeleopAction",
+           "TeleopCommands", "TeleopRun", "TrackedWrist", "TrackerLost", "TrackerSource", "TrackerStale", "WristSource",
+           "keypoints_from_tracker", "load_keypoints", "run_teleop", "save_keypoints", "wrist_frame"]

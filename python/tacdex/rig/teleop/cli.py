@@ -3,11 +3,14 @@
     tacdex teleop --rig sim --keypoints synthetic          # a LEAP-sized grasp motion, in the simulator
     tacdex teleop --rig rig.toml --keypoints hand.npz --replay --wrist tracked
     tacdex teleop --rig sim --keypoints hand.json --wrist spacemouse --method dexpilot
+    tacdex teleop --rig sim --tracker mediapipe --camera 0        # live: MediaPipe Hands on a webcam
+    tacdex teleop --rig sim --tracker mediapipe --camera hand.mp4 --loop   # a video played as the camera
 
 Keypoint files (.npz or .json: t_ns, keypoints (N, 21, 3), frame) are described in
 tacdex/rig/teleop/sequence.py and docs/rig.md. `tacdex track` makes one from a video with
-MediaPipe Hands (its own environment: make tracker); a tracker such as HaMeR plugs in
-through tacdex.rig.teleop.TrackerSource."""
+MediaPipe Hands (its own environment: make tracker), which `--tracker mediapipe` runs live
+(tacdex.rig.teleop.live); a tracker such as HaMeR plugs in through
+tacdex.rig.teleop.TrackerSource."""
 from __future__ import annotations
 
 import argparse
@@ -28,11 +31,22 @@ def add_commands(subparsers) -> None:
     p = subparsers.add_parser("teleop", help="teleoperate the hand (and arm) from hand keypoints, on SimRig or the robot",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--rig", default="sim", help="a rig description (.toml) or 'sim' (default)")
-    p.add_argument("--keypoints", required=True,
-                   help="a keypoint file (.npz/.json), or 'synthetic' for a built-in motion (open, power grasp, thumb and index curl)")
+    given = p.add_mutually_exclusive_group(required=True)
+    given.add_argument("--keypoints",
+                       help="a keypoint file (.npz/.json), or 'synthetic' for a built-in motion (open, power grasp, thumb and index curl)")
+    given.add_argument("--tracker", choices=("mediapipe",),
+                       help="a live tracker: MediaPipe Hands on --camera (its own environment: make tracker)")
     p.add_argument("--replay", action="store_true",
                    help="play the file at its own timestamps (default: one frame per control step)")
-    p.add_argument("--loop", action="store_true", help="with --replay: start over at the end")
+    p.add_argument("--loop", action="store_true", help="with --replay or a --camera video: start over at the end")
+    p.add_argument("--camera", default="0",
+                   help="with --tracker: a camera's index (default 0), or a video (file, image directory, .npz of "
+                        "frames) played as a camera")
+    p.add_argument("--camera-fps", type=float, default=30.0, help="a --camera video's frame rate where it gives none")
+    p.add_argument("--track-hand", choices=("right", "left", ""), default="right",
+                   help="with --tracker: the operator's hand ('' = the first found; a mirrored image: the other)")
+    p.add_argument("--tracker-wait", type=float, default=60.0,
+                   help="with --tracker: seconds to wait for the tracker to start and see a hand (default 60)")
     p.add_argument("--wrist", choices=("hold", "tracked", "spacemouse"), default="hold",
                    help="what moves the arm: nothing, the tracked wrist, or a SpaceMouse (default hold)")
     p.add_argument("--method", choices=("vector", "dexpilot"), default="vector", help="dex-retargeting optimiser")
@@ -76,6 +90,13 @@ def _track(args) -> int:
 def _keypoint_source(args, rig):
     from .sources import KeypointFileSource, ReplayKeypointSource
 
+    if args.tracker == "mediapipe":
+        from .mediapipe_hands import mediapipe_source
+
+        print(f"teleop: starting the MediaPipe tracker on camera {args.camera}; teleoperation begins once it "
+              "sees your hand", file=sys.stderr)
+        return mediapipe_source(args.camera, rig.clock, hand=args.track_hand, fps=args.camera_fps, loop=args.loop,
+                                start_timeout_s=args.tracker_wait)
     if args.keypoints == "synthetic":
         from .synthetic import grasp_poses, interpolate_poses, keypoints_of_poses
 
@@ -112,7 +133,12 @@ def run(args: argparse.Namespace) -> int:
     from .loop import TeleopCommands, run_teleop
     from .retarget import LeapRetargeter, RetargetConfig
 
-    if args.loop and not args.replay:
+    if args.tracker:
+        if args.replay:
+            raise InputError("--replay goes with --keypoints (a live tracker plays at its camera's pace)")
+        if args.loop and args.camera.isdigit():
+            raise InputError("--loop goes with a --camera video, not a camera")
+    elif args.loop and not args.replay:
         raise InputError("--loop goes with --replay")
     config = RetargetConfig(method=args.method, human_hand_length_m=args.hand_length, low_pass_alpha=args.smoothing)
     target = None
@@ -120,9 +146,8 @@ def run(args: argparse.Namespace) -> int:
         from tacdex.view.live import view_target
 
         target = view_target(args.view, None)  # teleop writes no log to put an .rrd beside
-    with open_rig(args.rig, dry_run=args.dry_run) as rig:
-        commands = TeleopCommands(rig, _keypoint_source(args, rig), LeapRetargeter(rig.hand_model, config),
-                                  _wrist(args, rig))
+    with open_rig(args.rig, dry_run=args.dry_run) as rig, _keypoint_source(args, rig) as keypoints:
+        commands = TeleopCommands(rig, keypoints, LeapRetargeter(rig.hand_model, config), _wrist(args, rig))
         view = None
         if args.view is not None:
             from ..view import RigView
@@ -138,7 +163,7 @@ def run(args: argparse.Namespace) -> int:
     print(json.dumps({"steps": result.steps, "seconds": round(result.seconds, 3), "overruns": result.overruns,
                       "retarget_ms": round(result.retarget_ms, 2), "ended": result.ended,
                       "approach_steps": result.approach_steps, "clamps": dataclasses.asdict(result.clamps),
-                      **withheld_summary(rig)}))
+                      **({"tracker_frames": keypoints.frames} if args.tracker else {}), **withheld_summary(rig)}))
     if result.overruns:
         print(f"tacdex teleop: {result.overruns} of {result.steps} steps missed their {1e3 / args.rate:.1f} ms deadline",
               file=sys.stderr)

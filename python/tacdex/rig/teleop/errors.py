@@ -33,3 +33,19 @@ class HandNotTracked(DeviceUnavailable):
 
 class RetargetingUnavailable(InputError):
     """dex-retargeting (tacdex[teleop]) is not installed, or the hand has no retargeting spec."""
+
+
+class TrackerLost(DeviceUnavailable):
+    """A live tracker's process ended (crashed, or its camera went away): the message has
+    its exit status and the last lines of its stderr."""
+
+    def __init__(self, message: str):
+        super().__init__("tracker", message)
+
+
+class TrackerStale(DeviceUnavailable):
+    """A live tracker's process runs but has sent no frame for longer than its source allows
+    (a hung camera or tracker): the message says for how long, with its stderr's last lines."""
+
+    def __init__(self, message: str):
+        super().__init__("tracker", message)

@@ -72,6 +72,7 @@ class TeleopCommands:
         """Anchor on the rig as it is now (`seed` is the episode's; the operator needs none)."""
         if rig is not None:
             self._use(rig)
+        self.keypoints.wait_ready()  # a live tracker: up and seeing a hand (then anchor, on the rig as it is)
         if self.rig.arm is not None:
             arm = self.rig.arm.read()
             self.wrist.begin(arm.position, arm.quaternion)
@@ -79,6 +80,10 @@ class TeleopCommands:
             self.wrist.begin(np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
         self.retargeter.reset(self.rig.hand.read().position)
         self._begun = True
+
+    @property
+    def begun(self) -> bool:
+        return self._begun
 
     def __call__(self) -> TeleopAction:
         if not self._begun:
@@ -135,6 +140,8 @@ def run_teleop(rig: Rig, commands: TeleopCommands, rate_hz: float = 30.0, max_st
     one a full period later, never by a burst to catch up."""
     if rate_hz <= 0:
         raise ValueError(f"teleop rate must be positive, got {rate_hz} Hz")
+    if not commands.begun:
+        commands.begin()  # before the clock starts: a live tracker may take seconds to see the hand
     pacer = Pacer(rig.clock, rate_hz)
     motion = GuardedMotion(rig, safety or SafetyConfig(), 1.0 / rate_hz)
     start = rig.clock.now_ns()
@@ -168,11 +175,16 @@ class KeypointFileTeleop:
         self.config = config
         self.commands: Optional[TeleopCommands] = None
 
-    def begin(self, rig: Rig, seed: int) -> None:
-        from .retarget import LeapRetargeter, RetargetConfig
+    def stream(self, rig: Rig) -> KeypointSource:
+        """An episode's keypoints: a fresh pass over the file."""
         from .sources import KeypointFileSource
 
-        stream = KeypointFileSource(self.path, rig.clock)  # a fresh pass over the file
+        return KeypointFileSource(self.path, rig.clock)
+
+    def begin(self, rig: Rig, seed: int) -> None:
+        from .retarget import LeapRetargeter, RetargetConfig
+
+        stream = self.stream(rig)
         if self.commands is None:
             self.commands = TeleopCommands(rig, stream, LeapRetargeter(rig.hand_model, self.config or RetargetConfig()))
         else:
@@ -181,3 +193,30 @@ class KeypointFileTeleop:
 
     def next(self, obs=None) -> Optional[TeleopAction]:
         return self.commands.next(obs)
+
+    def close(self) -> None:
+        if self.commands is not None:
+            self.commands.close()
+
+
+class LiveTeleop(KeypointFileTeleop):
+    """`tacdex collect --source teleop:mediapipe:CAMERA`: a live tracker's keypoints
+    retargeted onto the rig, the wrist held. `open_source(clock)` starts the tracker on the
+    first episode; it runs on across episodes, each of which begins once it sees a hand."""
+
+    def __init__(self, open_source: Callable[..., KeypointSource], config=None):
+        super().__init__("", config)
+        self.open_source = open_source
+        self.source: Optional[KeypointSource] = None
+
+    def stream(self, rig: Rig) -> KeypointSource:
+        if self.source is None:
+            self.source = self.open_source(rig.clock)
+        return self.source
+
+    def close(self) -> None:
+        try:
+            super().close()
+        finally:
+            if self.source is not None:
+                self.source.close()

@@ -1,11 +1,14 @@
 """MediaPipe Hands from the project's environment: the tracker runs in its own environment
 (`make tracker` makes .venv-tracker: mediapipe 0.10.21, whose wheel ships the hand models,
 needs numpy < 2 and protobuf < 5, which the project's pins exclude), as a subprocess
-(the checkout's tracker/mediapipe_track.py) writing the keypoint file that `tacdex teleop
---keypoints` and `tacdex collect --source teleop:KEYPOINTS` read.
+(the checkout's tracker/mediapipe_track.py): offline, writing the keypoint file that
+`tacdex teleop --keypoints` and `tacdex collect --source teleop:KEYPOINTS` read; live,
+streaming a camera's landmarks into a `live.LiveTrackerSource` (`mediapipe_source`).
 
     tacdex track --render --out hand.npz       # a rendered hand video, tracked, retargeted, round-trip error
-    tacdex track --video hand.mp4 --out hand.npz"""
+    tacdex track --video hand.mp4 --out hand.npz
+    tacdex teleop --rig sim --tracker mediapipe --camera 0          # live, from a webcam
+    tacdex collect --rig sim --source teleop:mediapipe:0 --out demos"""
 from __future__ import annotations
 
 import json
@@ -46,14 +49,38 @@ def tracker_script() -> Path:
     return script
 
 
+def tracker_env() -> dict:
+    """The tracker's environment: this one, with MediaPipe's and TFLite's info logs off."""
+    return dict(os.environ, GLOG_minloglevel="2", TF_CPP_MIN_LOG_LEVEL="2")
+
+
+def stream_command(camera: str | int, *, hand: str = "right", fps: float = 30.0, loop: bool = False,
+                   static: bool = False, min_confidence: float = 0.5) -> list[str]:
+    """The tracker streaming `camera` (an index, or a video played as a camera at its own
+    times or `fps`, from the start again with `loop`) as JSON lines."""
+    return [str(tracker_python()), "-u", "-P", str(tracker_script()), "--camera", str(camera), "--stream",
+            "--hand", hand, "--fps", str(fps), "--min-confidence", str(min_confidence)] + \
+        (["--loop"] if loop else []) + (["--static"] if static else [])
+
+
+def mediapipe_source(camera: str | int, clock, *, hand: str = "right", fps: float = 30.0, loop: bool = False,
+                     static: bool = False, min_confidence: float = 0.5, **options):
+    """MediaPipe Hands live: a `LiveTrackerSource` over the tracker streaming `camera`
+    (`stream_command`); `options` are the source's (max_age_s, stale_s, start_timeout_s)."""
+    from .live import LiveTrackerSource
+
+    command = stream_command(camera, hand=hand, fps=fps, loop=loop, static=static, min_confidence=min_confidence)
+    return LiveTrackerSource(command, clock, env=tracker_env(), name=f"the MediaPipe tracker (camera {camera})",
+                             **options)
+
+
 def track_video(video: str | os.PathLike, out: str | os.PathLike, *, hand: str = "right", static: bool = True,
                 min_confidence: float = 0.5, timeout_s: float = 600.0) -> dict:
     """Track the hand in `video` (a video file, an image directory or an .npz of frames) into
     the keypoint file `out` (frame "tracker"); returns {frames, tracked, out}."""
     cmd = [str(tracker_python()), "-P", str(tracker_script()), "--video", str(video), "--out", str(out), "--hand", hand,
            "--min-confidence", str(min_confidence)] + (["--static"] if static else [])
-    env = dict(os.environ, GLOG_minloglevel="2", TF_CPP_MIN_LOG_LEVEL="2")
-    done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=env)
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout_s, env=tracker_env())
     summary = next((line for line in reversed(done.stderr.splitlines()) if line.startswith("{")), None)
     if done.returncode != 0 or summary is None:
         tail = " | ".join(done.stderr.strip().splitlines()[-3:])

@@ -7,12 +7,10 @@ and a live tracker are interchangeable:
   would deliver it (the frame whose capture time has come);
 - `TrackerSource`: any tracker as a function returning (21, 3) points in its own frame,
   or None when it sees no hand. This is how HaMeR (or any MANO-based tracker) plugs in:
-  `TrackerSource(lambda: hamer_points(camera.read().color), rig.clock)`.
-
-MediaPipe Hands is not here: its wheel (mediapipe 1.4.0 checked) ships no hand landmark
-model (no .task or .tflite file); its HandLandmarker needs `hand_landmarker.task` fetched
-separately. With that file at hand, `TrackerSource` over HandLandmarker's world landmarks
-is the whole adapter (docs/rig.md, "Teleoperation")."""
+  `TrackerSource(lambda: hamer_points(camera.read().color), rig.clock)`;
+- `live.LiveTrackerSource`: a tracker process streaming JSON lines, read by a thread, the
+  newest frame kept: MediaPipe Hands in its own environment
+  (`mediapipe_hands.mediapipe_source`, `tacdex teleop --tracker mediapipe --camera N`)."""
 from __future__ import annotations
 
 import os
@@ -34,6 +32,10 @@ class KeypointSource(ABC):
     @abstractmethod
     def read(self) -> HandKeypoints:
         """The newest keypoints; `KeypointsEnded` when there will be no more."""
+
+    def wait_ready(self, timeout_s: Optional[float] = None) -> None:
+        """Block until the source can deliver (a live tracker: up, and seeing a hand);
+        teleoperation calls it before its clock starts. Default: ready at once."""
 
     def close(self) -> None:
         """Release the tracker (override)."""
