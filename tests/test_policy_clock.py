@@ -41,7 +41,7 @@ def test_a_policy_trained_with_the_clock_counts_its_own_steps(tmp_path):
     assert saved["clock_steps"] == 11  # two episodes of 12 steps: the last index
     assert "clock" in json.loads((tmp_path / "normalizer.json").read_text())
     pol = Policy.load(tmp_path, jit=False)
-    assert pol.model.obs_encoder.clock_dim == 1
+    assert pol.model.obs_encoder.widths["clock"] == 1
 
     def run():
         pol.reset(seed=0)

@@ -490,7 +490,7 @@ def test_tactile_feature_norm_puts_the_encoders_block_at_unit_scale():
     tac = {k: torch.randn(5, *shape) * 0.01 for k, shape in [("flat_force", (360,))] if k in enc.tactile_keys}
     assert tac, enc.tactile_keys
     block = dict(enc.feature_blocks())["tactile encoder"]
-    z = enc(None, tac, torch.zeros(5, enc.proprio_dim))[:, block]
+    z = enc({"tactile": tac, "proprio": torch.zeros(5, enc.widths["proprio"])})[:, block]
     torch.testing.assert_close(z.mean(1), torch.zeros(5), atol=1e-4, rtol=0)
     torch.testing.assert_close(z.std(1, unbiased=False), torch.ones(5), atol=1e-2, rtol=0)
     assert isinstance(plain.tactile_norm, torch.nn.Identity)

@@ -261,8 +261,12 @@ def test_eval_ablations_change_the_tactile_input(ablation, buf):
     model = DiffusionPolicyModel(cfg, rec)
     model.normalizer.fit({"action": buf["action"][:], "proprio": np.concatenate([buf["arm_pose"][:], buf["joints"][:]], -1)})
     # (eager: the recorder must run at every act, and a compiled frame encoder traces it once)
-    p = Policy(model, ablation=ablation, jit=False)
-    rec = p.model.obs_encoder.tactile  # the policy's own copy of the model is the one fed
+    from tacdex.bench.ablations import AblatedPolicy
+
+    policy = Policy(model, jit=False)
+    p = policy if ablation is None else AblatedPolicy(policy, ablation)  # as the bench's evaluation runs it
+    p.reset()
+    rec = policy.model.obs_encoder.tactile  # the policy's own copy of the model is the one fed
     ep = buf.get_episode(0)
     steps = [0, 5, 9]
     for i in steps:
@@ -282,7 +286,14 @@ def test_eval_ablations_change_the_tactile_input(ablation, buf):
     if ablation is None:  # the un-ablated input really changes between steps 0 and 9
         assert not np.allclose(rec.seen[0]["canonical"].numpy()[..., :6], rec.seen[2]["canonical"].numpy()[..., :6])
     with pytest.raises(ValueError, match="ablation"):
-        Policy(model, ablation="nope")
+        AblatedPolicy(policy, "nope")
+
+
+def test_every_evaluation_row_has_its_observation_transform():
+    from tacdex.bench.ablations import TRANSFORMS
+    from tacdex.policy import EVAL_ABLATIONS
+
+    assert sorted(TRANSFORMS) == sorted(EVAL_ABLATIONS)
 
 
 def test_policy_reports_observations_outside_the_training_range(buf, tmp_path):

@@ -108,7 +108,7 @@ def test_policy_trained_with_the_input_reads_it(tmp_path):
     norm = json.loads((tmp_path / "normalizer.json").read_text())
     assert "net_force" in norm
     pol = Policy.load(tmp_path, jit=False)
-    assert pol.model.obs_encoder.net_force_dim == 6  # the six palm-frame components by default
+    assert pol.model.obs_encoder.widths["net_force"] == 6  # the six palm-frame components by default
 
     def run(scale):
         pol.reset(seed=0)
@@ -144,7 +144,7 @@ def test_a_policy_without_a_tactile_encoder_can_read_the_net_force(tmp_path):
     cfg = method_config("dp-proprio", extra + ["train.num_steps=2", "train.checkpoint_every=2"])
     train(cfg, buf, tmp_path, progress=False)
     pol = Policy.load(tmp_path, jit=False)
-    assert pol.model.obs_encoder.tactile is None and pol.model.obs_encoder.net_force_dim == 6
+    assert pol.model.obs_encoder.tactile is None and pol.model.obs_encoder.widths["net_force"] == 6
     with pytest.raises(KeyError, match="raw_force"):
         pol.act({k: buf[k][0] for k in ("joints", "arm_pose")})
     pol.reset()
@@ -187,7 +187,7 @@ def test_the_gain_scales_the_normalised_input_only():
     for gain in (1.0, 3.0):
         model = _fitted_proprio_model(f"tactile.net_force_gain={gain}")
         with torch.no_grad():
-            feats[gain] = model.frame_features(None, None, torch.ones(2, 23), net_force=torch.full((2, net_force_input.DIM), 0.7))
+            feats[gain] = model.frame_features(proprio=torch.ones(2, 23), net_force=torch.full((2, net_force_input.DIM), 0.7))
     torch.testing.assert_close(feats[3.0][:, :23], feats[1.0][:, :23])
     torch.testing.assert_close(feats[3.0][:, 23:], 3.0 * feats[1.0][:, 23:])
 
@@ -196,7 +196,7 @@ def test_the_policy_reads_only_the_chosen_components():
     model = _fitted_proprio_model("tactile.net_force_components=('force.z','torque.x')")
     nf = torch.tensor(np.linspace(-0.5, 0.5, net_force_input.DIM, dtype=np.float32)).repeat(2, 1)
     with torch.no_grad():
-        feats = model.frame_features(None, None, torch.ones(2, 23), net_force=nf)
+        feats = model.frame_features(proprio=torch.ones(2, 23), net_force=nf)
         full = model.normalizer.normalize("net_force", nf)
     assert feats.shape == (2, 25)
     torch.testing.assert_close(feats[:, 23:], full[:, [2, 3]])
@@ -210,7 +210,7 @@ def test_feature_blocks_name_where_each_input_lies():
     assert list(blocks) == ["proprio", "net force"]
     nf = torch.tensor(np.linspace(-0.5, 0.5, net_force_input.DIM, dtype=np.float32)).repeat(2, 1)
     with torch.no_grad():
-        feats = model.frame_features(None, None, torch.ones(2, 23), net_force=nf)
+        feats = model.frame_features(proprio=torch.ones(2, 23), net_force=nf)
         full = model.normalizer.normalize("net_force", nf)
     assert blocks["net force"].stop == feats.shape[1] == model.obs_encoder.feature_dim
     torch.testing.assert_close(feats[:, blocks["net force"]], full[:, [2, 3]])

@@ -76,9 +76,12 @@ class ReplayPolicy:
 def load_policy(job: "EvalJob"):
     if job.policy.startswith(REPLAY_PREFIX):
         return ReplayPolicy(job.policy[len(REPLAY_PREFIX):])
-    from tacdex.policy import Policy
+    from tacdex.policy import Policy  # here: a worker imports torch on first use
 
-    return Policy.load(job.policy, ablation=job.ablation)
+    from .ablations import AblatedPolicy
+
+    policy = Policy.load(job.policy)
+    return policy if job.ablation is None else AblatedPolicy(policy, job.ablation)
 
 
 def make_env(task_name: str, variant: Optional[str], step_limit: Optional[int]):

@@ -22,6 +22,8 @@ from typing import Sequence
 
 import numpy as np
 
+from .observation import InputReader, NormalizerSpec, ObservationInput
+
 KEY = "clock"
 NAME = "clock.step"
 KIND = "steps"
@@ -53,3 +55,38 @@ def buffer_input(episode_ends: Sequence[int], clip: int) -> np.ndarray:
 def value(step: int, clip: int) -> np.ndarray:
     """The clock input (1,) at a rollout's `step` (0 at the first observation)."""
     return np.array([min(int(step), int(clip))], dtype=np.float32)
+
+
+class ClockInput(ObservationInput):
+    """The episode clock as the policy declares it (`observation.ObservationInput`): on with
+    `clock_steps` > 0 (-1 is resolved from the data before a model is built)."""
+
+    name, label = KEY, "clock"
+    missing = "this policy reads the episode clock (clock_steps > 0): the observation needs 'clock'"
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return bool(cfg.clock_steps)
+
+    def width(self, encoder) -> int:
+        return 1
+
+    def normalizer_spec(self) -> NormalizerSpec:
+        return NormalizerSpec([KIND], [NAME])
+
+    def frame_array(self, buffer, hand) -> np.ndarray:
+        return buffer_input(buffer.episode_ends, self.cfg.clock_steps)
+
+    def reader(self, policy) -> InputReader:
+        return _ClockReader(policy, self.cfg.clock_steps)
+
+
+class _ClockReader(InputReader):
+    """The policy's count of frames observed since its `reset` (`Policy.step`: 0 at an
+    episode's first observation), clipped."""
+
+    def __init__(self, policy, clip: int):
+        self.policy, self.clip = policy, clip
+
+    def read(self, frame) -> np.ndarray:
+        return value(self.policy.step, self.clip)

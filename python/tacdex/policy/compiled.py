@@ -109,21 +109,19 @@ class CompiledSampling:
 
 class _FrameFeatures(torch.nn.Module):
     """`model.frame_features` over a flat tuple of tensors, so that it can be exported: the
-    layout names each tensor's argument (tactile ones by key)."""
-
-    ARGS = ("image", "tactile", "proprio", "privileged", "net_force", "clock")
+    layout names each tensor's input (a dict-valued input's, such as the tactile arrays, by
+    key), in the order of `inputs`."""
 
     def __init__(self, model: torch.nn.Module, layout: tuple):
         super().__init__()
         self.model, self.layout = model, layout
 
-    @classmethod
-    def layout(cls, inputs: dict) -> tuple:
+    @staticmethod
+    def layout(inputs: dict) -> tuple:
         out = []
-        for name in cls.ARGS:
-            v = inputs.get(name)
+        for name, v in inputs.items():
             if isinstance(v, dict):
-                out += [("tactile", k) for k in sorted(v)]
+                out += [(name, k) for k in sorted(v)]
             elif v is not None:
                 out.append((name, None))
         return tuple(out)
@@ -133,12 +131,12 @@ class _FrameFeatures(torch.nn.Module):
         return tuple(inputs[name] if key is None else inputs[name][key] for name, key in layout)
 
     def forward(self, *flat: torch.Tensor) -> torch.Tensor:
-        kw: dict = dict.fromkeys(self.ARGS)
+        kw: dict = {}
         for (name, key), t in zip(self.layout, flat):
             if key is None:
                 kw[name] = t
             else:
-                kw[name] = {**(kw[name] or {}), key: t}
+                kw[name] = {**kw.get(name, {}), key: t}
         return self.model.frame_features(**kw)
 
 

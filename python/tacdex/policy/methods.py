@@ -12,7 +12,8 @@ canonical representation, its pretraining or one of its two losses taken away); 
 rows stand beside Table I to show what a task allows without the methods' inputs (a blind
 replay of one demonstration, proprioception alone, the privileged simulator state) or with a
 hand-summed touch input in place of an encoder; `evaluation` rows are Table III, ours
-evaluated with spatial or force information removed (`Policy.load(path, ablation=...)`),
+evaluated with spatial or force information removed (observation transforms of the bench's
+evaluation, `tacdex.bench.ablations`),
 trained as nothing of their own. `optional` rows run only when asked for.
 
 Methods whose encoder is defined by a force pretraining need `--pretrained ENC.pt` (a
@@ -74,7 +75,7 @@ class Method:
     paper: Optional[int] = None  # the published success rate (%, real robot, Table I's average)
     optional: bool = False  # left out of the bench's default lists: run when asked for
     trained: bool = True  # False: a row with no policy of its own (a replay, an evaluation of ours)
-    ablation: Optional[str] = None  # an evaluation row's option of Policy.load
+    ablation: Optional[str] = None  # an evaluation row's observation transform (tacdex.bench.ablations)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "settings", PolicyPatch.read(self.settings, f"method {self.name!r}: settings"))
@@ -165,7 +166,7 @@ def method_names(kind: Optional[Kind] = None, *, trained: Optional[bool] = None,
                  and (optional is None or m.optional == optional))
 
 
-#: the evaluation-time ablations of Table III, as `Policy.load(path, ablation=...)` takes them
+#: the evaluation-time ablations of Table III (`tacdex.bench.ablations` transforms the observations for each)
 EVAL_ABLATIONS: tuple[str, ...] = tuple(METHODS[n].ablation for n in method_names("evaluation"))
 
 
@@ -180,7 +181,7 @@ def trained_method(name: str) -> Method:
     if m is None or not m.trained:
         why = f"{name!r} trains no policy of its own" if m is not None else f"unknown method {name!r}"
         raise ValueError(f"{why}; choose from {', '.join(method_names(trained=True))} "
-                         f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of Policy.load)")
+                         f"(evaluation-time ablations {', '.join(EVAL_ABLATIONS)} are options of the bench's evaluation)")
     return m
 
 

@@ -10,8 +10,9 @@ import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
 from .config import PolicyConfig, arm_hand_layout
-from . import clock_input, net_force_input
-from .normalizer import Normalizer, NormalizerSpec
+from .inputs import policy_inputs
+from .normalizer import Normalizer
+from .observation import NormalizerSpec
 from .obs_encoder import ObsEncoder
 from .unet import ConditionalUnet1D
 
@@ -37,19 +38,14 @@ def ddim_coefficients(sched: DDIMScheduler) -> Optional[list]:
 
 
 def normalizer_specs(cfg: PolicyConfig) -> dict:
-    """The normaliser's keys: actions (constant dims held), proprioception (floored), and the
-    privileged state of the privileged baseline, and the net-force input and the episode clock
-    where they are on."""
+    """The normaliser's keys: the actions (constant dims held), then each input of `cfg` that
+    declares a spec (proprioception, the privileged state, the net force, the clock, ...)."""
     names, kinds = arm_hand_layout(cfg.action_dim)
     specs = {"action": NormalizerSpec(kinds, names, hold_constant=True)}
-    names, kinds = arm_hand_layout(cfg.proprio_dim)
-    specs["proprio"] = NormalizerSpec(kinds, names)
-    if cfg.privileged_dim:
-        specs["privileged"] = NormalizerSpec(["state"] * cfg.privileged_dim, [f"privileged[{i}]" for i in range(cfg.privileged_dim)])
-    if cfg.tactile.net_force_frames:
-        specs["net_force"] = NormalizerSpec(list(net_force_input.KINDS), list(net_force_input.NAMES))
-    if cfg.clock_steps:
-        specs[clock_input.KEY] = NormalizerSpec([clock_input.KIND], [clock_input.NAME])
+    for i in policy_inputs(cfg):
+        spec = i.normalizer_spec()
+        if spec is not None:
+            specs[i.name] = spec
     return specs
 
 
@@ -66,7 +62,7 @@ class DiffusionPolicyModel(nn.Module):
         self.cfg = cfg
         d = cfg.diffusion
         self.normalizer = Normalizer(normalizer_specs(cfg))
-        self.obs_encoder = ObsEncoder(cfg, tactile_encoder)
+        self.obs_encoder = ObsEncoder(cfg, tactile_encoder, policy_inputs(cfg))
         self.unet = ConditionalUnet1D(
             cfg.action_dim,
             global_cond_dim=self.obs_encoder.feature_dim * d.n_obs_steps,
@@ -89,39 +85,26 @@ class DiffusionPolicyModel(nn.Module):
         self.inference_scheduler = DDIMScheduler.from_config(self.noise_scheduler.config)
 
     # -- observations ---------------------------------------------------------------------
-    def frame_features(self, image, tactile, proprio, privileged=None, net_force=None, clock=None) -> torch.Tensor:
-        """Frames flattened: image (N,3,H,W) uint8/float, tactile {k: (N,...)}, proprio (N,P_dim),
-        privileged (N,P), net_force (N,6) and clock (N,1) un-normalised. Returns (N, F)."""
-        proprio_n = self.normalizer.normalize("proprio", proprio) if self.obs_encoder.use_proprio else None
-        priv_n = nf_n = clock_n = None
-        if self.cfg.privileged_dim:
-            if privileged is None:
-                raise ValueError("this policy reads privileged state: the observation needs 'privileged'")
-            priv_n = self.normalizer.normalize("privileged", privileged)
-        if self.cfg.tactile.net_force_frames:
-            if net_force is None:
-                raise ValueError("this policy reads the net-force input (tactile.net_force_frames > 0): "
-                                 "the observation needs 'net_force'")
-            nf_n = self.normalizer.normalize("net_force", net_force)[..., self.obs_encoder.net_force_index]
-            nf_n = nf_n * self.cfg.tactile.net_force_gain
-        if self.cfg.clock_steps:
-            if clock is None:
-                raise ValueError("this policy reads the episode clock (clock_steps > 0): the observation needs 'clock'")
-            clock_n = self.normalizer.normalize(clock_input.KEY, clock)
-        return self.obs_encoder(image, tactile, proprio_n, priv_n, nf_n, clock_n)
+    def frame_features(self, **values) -> torch.Tensor:
+        """Frames flattened: {input name: (N, ...)} un-normalised (image (N,3,H,W) uint8/float,
+        tactile {k: (N,...)} or the frozen encoder's cached features, proprio (N,P_dim),
+        privileged (N,P), net_force (N,7), clock (N,1), ...; keys of no input of this policy,
+        and None, are ignored). Each input the normaliser has a key for is normalised. Returns
+        (N, F)."""
+        normalised = {}
+        for i in self.obs_encoder.inputs:
+            v = values.get(i.name)
+            if v is not None and self.obs_encoder.widths[i.name]:
+                normalised[i.name] = self.normalizer.normalize(i.name, v) if i.name in self.normalizer else v
+        return self.obs_encoder(normalised)
 
     def global_cond(self, obs: Mapping[str, object]) -> torch.Tensor:
-        """obs: image (B,To,3,H,W), proprio (B,To,P_dim), tactile {k: (B,To,...)} or the frozen
-        encoder's cached features (B,To,F), privileged (B,To,P), net_force (B,To,6), clock
-        (B,To,1) -> (B, To*F)."""
-        proprio = obs["proprio"]
-        B, To = proprio.shape[:2]
-        flat = lambda x: None if x is None else x.reshape(B * To, *x.shape[2:])  # noqa: E731
-        image = flat(obs.get("image"))
-        tac = obs.get("tactile")
-        tac = flat(tac) if tac is None or isinstance(tac, torch.Tensor) else {k: flat(v) for k, v in tac.items()}
-        f = self.frame_features(image, tac, flat(proprio), flat(obs.get("privileged")), flat(obs.get("net_force")),
-                                flat(obs.get(clock_input.KEY)))
+        """obs: {input name: (B, To, ...)} (tactile {k: (B,To,...)} or the frozen encoder's
+        cached features (B,To,F)) -> (B, To*F)."""
+        B, To = obs["proprio"].shape[:2]
+        flat = lambda x: x.reshape(B * To, *x.shape[2:])  # noqa: E731
+        f = self.frame_features(**{k: ({j: flat(u) for j, u in v.items()} if isinstance(v, Mapping) else flat(v))
+                                   for k, v in obs.items() if v is not None})
         return f.reshape(B, To * f.shape[-1])
 
     # -- training -------------------------------------------------------------------------

@@ -50,6 +50,7 @@ import numpy as np
 
 from ..geometry import quat_matrices
 from ..tactile import as_hand
+from .observation import InputReader, NormalizerSpec, ObservationInput
 
 KEYS = ("net_force", "net_torque")
 DIM = 7
@@ -140,3 +141,54 @@ def buffer_input(buffer, frames: int, hand=None, chunk: int = 4096) -> np.ndarra
     values = (np.concatenate([frame_values(hand, joints[i : i + chunk], raw[i : i + chunk], arm[i : i + chunk])
                               for i in range(0, n, chunk)]) if n else np.zeros((0, DIM), np.float32))
     return compress(episode_windowed_mean(values, buffer.episode_ends, frames))
+
+
+class NetForceInput(ObservationInput):
+    """The net-force input as the policy declares it (`observation.ObservationInput`): on
+    with `tactile.net_force_frames` = K > 0; the components `tactile.net_force_components`
+    of the normalised values, times `tactile.net_force_gain`, are its features."""
+
+    name, label = "net_force", "net force"
+    observation_keys = buffer_keys = ("joints", "raw_force", "arm_pose")
+    monitored = True
+    missing = "this policy reads the net-force input (tactile.net_force_frames > 0): the observation needs 'net_force'"
+
+    def __init__(self, cfg):
+        super().__init__(cfg)
+        # the components the policy reads (the normaliser keeps all seven)
+        self.index = [NAMES.index(c) for c in cfg.tactile.net_force_components]
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return bool(cfg.tactile.net_force_frames)
+
+    def width(self, encoder) -> int:
+        return len(self.index)
+
+    def normalizer_spec(self) -> NormalizerSpec:
+        return NormalizerSpec(list(KINDS), list(NAMES))
+
+    def frame_array(self, buffer, hand) -> np.ndarray:
+        return buffer_input(buffer, self.cfg.tactile.net_force_frames, as_hand(hand))
+
+    def features(self, encoder, value):
+        return value[..., self.index] * self.cfg.tactile.net_force_gain
+
+    def reader(self, policy) -> InputReader:
+        return _NetForceReader(self.cfg.tactile.net_force_frames, policy._hand_source)
+
+
+class _NetForceReader(InputReader):
+    """Each step's net force and torque (the sensors at `sensor_joints` and `sensor_arm_pose`,
+    see `FrameObservation`) pushed to the window of the last K frames."""
+
+    def __init__(self, frames: int, hand_source):
+        self.history = NetForceHistory(frames)
+        self.hand_source = hand_source
+
+    def reset(self) -> None:
+        self.history.reset()
+
+    def read(self, frame) -> np.ndarray:
+        value = frame_values(self.hand_source.hand, frame.sensor_joints()[None], frame.raw_force(), frame.sensor_arm_pose()[None])[0]
+        return self.history.push(value)

@@ -29,6 +29,8 @@ import numpy as np
 import torch
 from torch import nn
 
+from .observation import NormalizerSpec
+
 #: Smallest range (native units) a dimension of each kind is normalised over.
 #: `tactile_force` / `tactile_torque`: the core's net force (raw counts / divisor, so 0.1 is
 #: 5 counts at the PaXini divisor of 50) and net torque (those units times metres).
@@ -120,20 +122,6 @@ class RangeNormalizer(nn.Module):
         held = [self.names[i] for i in torch.nonzero(self.held).flatten().tolist()]
         floored = [self.names[i] for i in torch.nonzero(self.floored).flatten().tolist()]
         return {"held": held, "floored": floored}
-
-
-@dataclass
-class NormalizerSpec:
-    """What one key of the normaliser holds: per-dim kinds and names, and whether constant
-    dims are held (actions) or floored like the rest (observations)."""
-
-    kinds: list
-    names: list
-    hold_constant: bool = False
-
-    @property
-    def dim(self) -> int:
-        return len(self.kinds)
 
 
 class Normalizer(nn.Module):

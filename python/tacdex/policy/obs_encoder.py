@@ -1,16 +1,17 @@
-"""Observation encoder: image -> vision backbone, tactile -> tactile encoder, proprioception ->
-normalised [arm pose 7 | hand joints] vector; per-frame features concatenated, then the
-observation history flattened into the U-Net's global condition.
+"""Observation encoder: one frame's features, each declared input's (`inputs.py`: camera ->
+vision backbone, tactile -> tactile encoder, normalised proprioception, ...) concatenated in
+the inputs' order; the observation history is then flattened into the U-Net's global
+condition (`model.py`).
 
 Tactile features are made by the Rust core (`tacdex.load_hand().featurize`), the same call in
 training and at inference, from raw joints and raw force counts. The evaluation-time ablations
-act on that path:
+act on that path as observation transforms (`tacdex.bench.ablations`):
 
 - ``force``: raw forces are zeroed before featurisation;
 - ``spatial``: the sensor poses are frozen at the first step of the episode: every
   pose-dependent part of the featurised dict (the "pose" columns of ``canonical`` and
   ``raw9`` in ``hand.feature_layout()``, ``sensor_pose``, ``taxel_xyz``) is replaced by its
-  value at step 0 while the force columns keep changing.
+  value at step 0 (`freeze_pose`) while the force columns keep changing.
 """
 from __future__ import annotations
 
@@ -23,7 +24,6 @@ from torch import nn
 import tacdex_core
 
 from ..tactile import HandLike, as_hand, hand_source
-from . import net_force_input
 from .vision import build_vision
 
 
@@ -99,14 +99,15 @@ class TactileFeaturizer:
 
 
 class ObsEncoder(nn.Module):
-    """Per-frame features: [vision | tactile | normalised proprio | privileged | net force | clock]."""
+    """Per-frame features: each of `inputs` (`inputs.policy_inputs(cfg)`) that this encoder
+    has the modules for, in order ([camera | tactile | proprio | privileged | net force |
+    clock | ...] for those a config turns on). It holds the camera's and the tactile
+    encoder's modules (and the frozen tactile features' statistics)."""
 
-    def __init__(self, cfg, tactile_encoder: Optional[nn.Module] = None):
+    def __init__(self, cfg, tactile_encoder: Optional[nn.Module] = None, inputs: Sequence = ()):
         super().__init__()
         self.vision = build_vision(cfg.vision)
         self.tactile = tactile_encoder
-        self.use_proprio = cfg.use_proprio
-        self.proprio_dim = cfg.proprio_dim if cfg.use_proprio else 0
         self.tactile_keys: tuple = tuple(getattr(tactile_encoder, "input_keys", ())) if tactile_encoder is not None else ()
         norm = cfg.tactile.feature_norm if tactile_encoder is not None else "none"
         self.tactile_norm = nn.LayerNorm(int(tactile_encoder.out_dim)) if norm == "layer" else nn.Identity()
@@ -123,29 +124,19 @@ class ObsEncoder(nn.Module):
         if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
             self.register_buffer("whiten_basis", torch.zeros(width, self.whiten_dim))
             self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
-        self.privileged_dim = int(cfg.privileged_dim)
-        # the components of the net-force input the policy reads (the normaliser keeps all six)
-        self.net_force_index = [net_force_input.NAMES.index(c) for c in cfg.tactile.net_force_components]
-        self.net_force_dim = len(self.net_force_index) if cfg.tactile.net_force_frames else 0
-        self.clock_dim = 1 if cfg.clock_steps else 0
-        self.feature_dim = (
-            (self.vision.out_dim if self.vision is not None else 0)
-            + (int(tactile_encoder.out_dim) if tactile_encoder is not None else 0)
-            + self.proprio_dim + self.privileged_dim + self.net_force_dim + self.clock_dim
-        )
+        self.inputs = tuple(i for i in inputs if i.built(self))
+        self.widths = {i.name: int(i.width(self)) for i in self.inputs}
+        self.feature_dim = sum(self.widths.values())
 
     def feature_blocks(self) -> list[tuple[str, slice]]:
         """Where each input's features lie in a frame's feature vector, in `forward`'s order
-        (for probes that read or swap one input's block)."""
-        widths = [("camera", self.vision.out_dim if self.vision is not None else 0),
-                  ("tactile encoder", int(self.tactile.out_dim) if self.tactile is not None else 0),
-                  ("proprio", self.proprio_dim), ("privileged", self.privileged_dim),
-                  ("net force", self.net_force_dim), ("clock", self.clock_dim)]
+        (for probes that read or swap one input's block), by the inputs' labels."""
         out, at = [], 0
-        for name, w in widths:
+        for i in self.inputs:
+            w = self.widths[i.name]
             if w:
-                out.append((name, slice(at, at + int(w))))
-                at += int(w)
+                out.append((i.label, slice(at, at + w)))
+                at += w
         return out
 
     @property
@@ -176,27 +167,15 @@ class ObsEncoder(nn.Module):
             tactile = self.frozen_input(self.tactile.frozen_features({k: tactile[k] for k in self.tactile_keys}))
         return self.tactile_norm(self.whiten_head(tactile) if self.whiten_dim else self.tactile.head(tactile))
 
-    def forward(self, image: Optional[torch.Tensor], tactile: Optional[Mapping[str, torch.Tensor]], proprio_n: Optional[torch.Tensor],
-                privileged_n: Optional[torch.Tensor] = None, net_force_n: Optional[torch.Tensor] = None,
-                clock_n: Optional[torch.Tensor] = None) -> torch.Tensor:
-        """Inputs flattened over frames: image (N,3,H,W), tactile {key: (N,...)} (or the tactile
-        head's input `frozen_input` (N, head_input_dim), computed beforehand), proprio_n (N,proprio_dim),
-        privileged_n (N,P), net_force_n (N,6) and clock_n (N,1) already normalised. Returns (N, feature_dim)."""
+    def forward(self, values: Mapping[str, object]) -> torch.Tensor:
+        """{input name: its values flattened over frames (N, ...), normalised where the
+        policy normalises it (`DiffusionPolicyModel.frame_features`)} -> (N, feature_dim).
+        The tactile input's value is {key: (N, ...)} or the tactile head's input
+        `frozen_input` (N, head_input_dim), computed beforehand."""
         parts = []
-        if self.vision is not None:
-            if image is None:
-                raise ValueError("this policy has a vision backbone: the observation needs an 'image'")
-            parts.append(self.vision(image))
-        if self.tactile is not None:
-            if tactile is None:
-                raise ValueError("this policy has a tactile encoder: the observation needs tactile input")
-            parts.append(self.tactile_block(tactile))
-        if self.use_proprio:
-            parts.append(proprio_n)
-        if self.privileged_dim:
-            parts.append(privileged_n)
-        if self.net_force_dim:
-            parts.append(net_force_n)
-        if self.clock_dim:
-            parts.append(clock_n)
+        for i in self.inputs:
+            if self.widths[i.name]:
+                if values.get(i.name) is None:
+                    raise ValueError(i.missing or f"this policy reads the input {i.name!r}: the observation needs it")
+                parts.append(i.features(self, values[i.name]))
         return torch.cat(parts, dim=-1)

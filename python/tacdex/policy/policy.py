@@ -1,6 +1,6 @@
 """`Policy`: the trained diffusion policy at control rate.
 
-    policy = Policy.load("runs/ours/policy")               # or ablation="spatial" / "force"
+    policy = Policy.load("runs/ours/policy")
     policy.reset()
     while running:
         action = policy.act({"image": img, "joints": q, "raw_force": f, "arm_pose": pose})
@@ -15,9 +15,12 @@ Observation keys `act` reads, for the policy's hand (`cfg.hand`, a `tacdex_core.
 J = `num_joints` joints and T = `num_taxels` taxels; LEAP: 16 and 120): `joints` (J,) rad in
 driver order and `arm_pose` (7,) wrist position + wxyz quaternion, always; `image` (H, W, 3)
 uint8 when the policy has vision; `raw_force` (T, 3) raw counts when it has a tactile encoder; `privileged` (P,) for the
-privileged baseline only. With the net-force input (`tactile.net_force_frames` = K) every
-call adds its frame's net force and torque to a window of the last K, so `act` must be
-called at every control step (as the data were recorded), not only when a chunk is due.
+privileged baseline only. Each of the policy's inputs (`inputs.py`) reads its keys and keeps
+its own history: with the net-force input (`tactile.net_force_frames` = K) every call adds
+its frame's net force and torque to a window of the last K, so `act` must be called at every
+control step (as the data were recorded), not only when a chunk is due. Table III's
+evaluation-time ablations are observation transforms applied before `act`
+(`tacdex.bench.ablations`), not options of the policy.
 
 Range monitor: every frame's normalised proprioception (and privileged state, and the
 net-force input) is checked
@@ -55,27 +58,21 @@ import torch
 from .. import runstate
 from ..config_overrides import RetiredOptionError
 from ..errors import InputError, MissingInputError
-from . import clock_input, net_force_input
 from .config import ARM_POSE_NAMES, PolicyConfig
 from .compiled import CompiledSampling
-from .methods import EVAL_ABLATIONS
 from .normalizer import RangeMonitor
-from .obs_encoder import TactileFeaturizer, freeze_pose
+from .obs_encoder import TactileFeaturizer
+from .observation import FrameObservation
 
 
 class Policy:
-    def __init__(self, model, ablation: Optional[str] = None, device: str | torch.device = "cpu", seed: int = 0,
+    def __init__(self, model, device: str | torch.device = "cpu", seed: int = 0,
                  num_inference_steps: Optional[int] = None, hand=None, normalize_quat: bool = True,
                  num_threads: Optional[int] = 1, jit: bool = True):
-        if ablation is not None and ablation not in EVAL_ABLATIONS:
-            raise ValueError(f"unknown evaluation-time ablation {ablation!r}; choose from {EVAL_ABLATIONS} or None")
         # the policy's own copy: its eval mode, device, weight caches and compiled sampler never
         # reach the caller's model, which may go on training or serve other policies
         model = self.model = copy.deepcopy(model).to(device).eval()
         self.cfg: PolicyConfig = model.cfg
-        if ablation is not None and model.obs_encoder.tactile is None:
-            raise ValueError(f"ablation {ablation!r} needs a policy with tactile input (method {self.cfg.method!r} has none)")
-        self.ablation = ablation
         self.device = torch.device(device)
         self.seed = seed
         self.num_inference_steps = num_inference_steps or self.cfg.diffusion.num_inference_steps
@@ -86,17 +83,14 @@ class Policy:
         hand = self.cfg.hand if hand is None else hand
         self.n_joints = self.cfg.proprio_dim - len(ARM_POSE_NAMES)
         self.featurizer = TactileFeaturizer(enc.tactile_keys, hand) if enc.tactile is not None else None
-        self.use_image = enc.vision is not None
-        self.use_privileged = self.cfg.privileged_dim > 0
-        k = self.cfg.tactile.net_force_frames
-        self.net_force = net_force_input.NetForceHistory(k) if k else None
-        # tactile.window > 1: the frozen part's output is averaged over the last frames, as in training
-        self.tactile_window = self.cfg.tactile.window if self.featurizer is not None else 1
-        # the net-force input reads the forces even without a tactile encoder
+        # the hand that lays out the raw forces (the net-force input reads them without a tactile encoder)
         self._hand_source = self.featurizer if self.featurizer is not None else TactileFeaturizer((), hand)
+        self.inputs = enc.inputs
+        # each input's reader keeps its history (windows, the clock) across an episode's steps
+        self.readers = {i.name: i.reader(self) for i in self.inputs}
+        self.use_image = any("image" in i.observation_keys for i in self.inputs)
         norms = model.normalizer.norms
-        self._monitored = (["proprio"] + (["privileged"] if self.use_privileged else [])
-                           + (["net_force"] if self.net_force is not None else []))
+        self._monitored = [i.name for i in self.inputs if i.monitored]
         self.monitor = RangeMonitor([f"{k}.{n}" for k in self._monitored for n in norms[k].names])
         # the DDIM loop compiled once, here, so that no act() call pays for it
         self.compiled = CompiledSampling(num_threads) if jit else None
@@ -107,8 +101,7 @@ class Policy:
 
     # -- loading --------------------------------------------------------------------------
     @classmethod
-    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu", ablation: Optional[str] = None,
-             seed: int = 0, num_inference_steps: Optional[int] = None, hand=None, **kw) -> "Policy":
+    def load(cls, path: str | os.PathLike, device: str | torch.device = "cpu", seed: int = 0, num_inference_steps: Optional[int] = None, hand=None, **kw) -> "Policy":
         """From a policy directory (`tacdex train`'s OUT/policy: model.safetensors beside
         config.json), its model.safetensors, or the run directory OUT; or, from earlier runs, a
         `policy.pt` or a training checkpoint `latest.pt` (its EMA weights when present). Nothing
@@ -133,23 +126,20 @@ class Policy:
                 raise InputError(f"{p} is not a tacdex policy (format {fmt!r})")
             model = build_model(_policy_config(ck.get("config"), p), load_pretrained=False)
             model.load_state_dict(state)
-        return cls(model, ablation=ablation, device=device, seed=seed, num_inference_steps=num_inference_steps, hand=hand, **kw)
+        return cls(model, device=device, seed=seed, num_inference_steps=num_inference_steps, hand=hand, **kw)
 
     # -- episode state --------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None) -> None:
-        """Start an episode: clears the observation history and the action chunk, reseeds the
-        sampling noise, and forgets the spatial ablation's reference frame."""
+        """Start an episode: clears the observation history (the inputs' too) and the action
+        chunk, and reseeds the sampling noise."""
         if seed is not None:
             self.seed = seed
         self.generator = torch.Generator(device=self.device).manual_seed(int(self.seed))
         self.history: collections.deque = collections.deque(maxlen=self.cfg.diffusion.n_obs_steps)
         self.actions: collections.deque = collections.deque()
-        self._pose_ref = None
-        self._joints_ref = None
         self.step = 0  # frames observed since reset: the episode clock's reading
-        if self.net_force is not None:
-            self.net_force.reset()
-        self._frozen_tactile: collections.deque = collections.deque(maxlen=self.tactile_window)
+        for reader in self.readers.values():
+            reader.reset()
         self.n_inferences = 0
         self.monitor.reset()
 
@@ -161,71 +151,29 @@ class Policy:
     # -- observation -> per-frame tensors -------------------------------------------------
     @property
     def reads_force(self) -> bool:
-        return self.featurizer is not None or self.net_force is not None
+        return "raw_force" in self.observation_keys
 
     @property
     def observation_keys(self) -> tuple:
-        """The keys `act` reads from an observation (see `act` for their shapes)."""
-        return (("joints", "arm_pose") + (("image",) if self.use_image else ()) + (("raw_force",) if self.reads_force else ())
-                + (("privileged",) if self.use_privileged else ()))
+        """The keys `act` reads from an observation (see `act` for their shapes): the inputs',
+        proprioception's first."""
+        ordered = sorted(self.inputs, key=lambda i: i.name != "proprio")
+        return tuple(dict.fromkeys(k for i in ordered for k in i.observation_keys))
 
     def _frame(self, obs: Mapping[str, np.ndarray]) -> dict:
-        reads_force = self.reads_force
         need = self.observation_keys
         for k in need:
             if k not in obs:
                 raise KeyError(f"observation lacks {k!r} (this policy reads {', '.join(need)})")
-        joints = _shaped(obs, "joints", (self.n_joints,))
-        arm = _shaped(obs, "arm_pose", (len(ARM_POSE_NAMES),))
-        frame = {"proprio": torch.from_numpy(np.concatenate([arm, joints]))}
-        if self.use_privileged:
-            frame["privileged"] = torch.from_numpy(np.asarray(obs["privileged"], dtype=np.float32).reshape(self.cfg.privileged_dim))
-        raw = None
-        if reads_force:
-            raw = _shaped(obs, "raw_force", (int(self._hand_source.hand.num_taxels), 3))[None]
-            if self.ablation == "force":
-                raw = np.zeros_like(raw)
-        if self.net_force is not None:
-            if self._joints_ref is None:
-                self._joints_ref = (joints.copy(), arm.copy())
-            # the spatial ablation freezes the sensor poses: the net force rotates with the first frame's
-            nf_joints, nf_arm = self._joints_ref if self.ablation == "spatial" else (joints, arm)
-            value = net_force_input.frame_values(self._hand_source.hand, nf_joints[None], raw, nf_arm[None])[0]
-            frame["net_force"] = torch.from_numpy(self.net_force.push(value))
-        if self.cfg.clock_steps:
-            frame[clock_input.KEY] = torch.from_numpy(clock_input.value(self.step, self.cfg.clock_steps))
+        view = FrameObservation(obs, self.n_joints, self._hand_source)
+        frame = {}
+        for i in self.inputs:
+            v = self.readers[i.name].read(view)
+            frame[i.name] = torch.from_numpy(v) if isinstance(v, np.ndarray) else v
         self.step += 1
         with torch.inference_mode():
             self.monitor.update(torch.cat([self.model.normalizer.normalize(k, frame[k]) for k in self._monitored]).numpy())
-        if self.use_image:
-            img = np.asarray(obs["image"])
-            if img.ndim != 3:
-                raise ValueError(f"image must be (H, W, 3) uint8, got shape {img.shape}")
-            if img.shape[0] == 3 and img.shape[-1] != 3:
-                img = img.transpose(1, 2, 0)
-            frame["image"] = torch.from_numpy(np.ascontiguousarray(img.transpose(2, 0, 1)))
-        if self.featurizer is not None:
-            feats = self.featurizer(joints[None], raw)
-            if self.ablation == "spatial":
-                if self._pose_ref is None:
-                    self._pose_ref = {k: np.array(v, copy=True) for k, v in feats.items()}
-                feats = freeze_pose(feats, self._pose_ref, self.featurizer.layout)
-            frame["tactile"] = {k: torch.from_numpy(np.ascontiguousarray(feats[k])).float()[0] for k in self.featurizer.keys}
-            if self.tactile_window > 1:
-                frame["tactile"] = self._windowed_frozen(frame["tactile"])
         return frame
-
-    def _windowed_frozen(self, tactile: Mapping[str, torch.Tensor]) -> torch.Tensor:
-        """This frame's frozen tactile features (F,), averaged with those of the frames before
-        it in the episode (`tactile.window` in all, fewer at its start); with
-        `window_input='frame+mean'` the frame's own beside them (2F,); as the tactile head
-        reads them (`ObsEncoder.frozen_input`: standardised, whitened)."""
-        obs_encoder = self.model.obs_encoder
-        with torch.inference_mode(), self._threads():
-            z = obs_encoder.tactile.frozen_features({k: v[None].to(self.device) for k, v in tactile.items()})[0].float()
-            self._frozen_tactile.append(z)
-            mean = torch.stack(tuple(self._frozen_tactile)).mean(0)
-            return obs_encoder.frozen_input((torch.cat([z, mean]) if obs_encoder.frame_and_mean else mean)[None])[0]
 
     def _encode(self, frames: list) -> None:
         """Observation features of the frames that lack them, in one batch, kept with each frame
@@ -233,17 +181,11 @@ class Policy:
         todo = list({id(f): f for f in frames if "features" not in f}.values())  # the first frame is repeated
         if not todo:
             return
-        image = torch.stack([f["image"] for f in todo]).to(self.device) if self.use_image else None
-        tac = None
-        if self.tactile_window > 1:  # the frozen part's output, averaged (_windowed_frozen)
-            tac = torch.stack([f["tactile"] for f in todo]).to(self.device)
-        elif self.featurizer is not None:
-            tac = {k: torch.stack([f["tactile"][k] for f in todo]).to(self.device) for k in self.featurizer.keys}
-        proprio = torch.stack([f["proprio"] for f in todo]).to(self.device)
-        priv = torch.stack([f["privileged"] for f in todo]).to(self.device) if self.use_privileged else None
-        nf = torch.stack([f["net_force"] for f in todo]).to(self.device) if self.net_force is not None else None
-        clock = torch.stack([f[clock_input.KEY] for f in todo]).to(self.device) if self.cfg.clock_steps else None
-        inputs = dict(image=image, tactile=tac, proprio=proprio, privileged=priv, net_force=nf, clock=clock)
+        inputs = {}
+        for i in self.inputs:
+            values = [f[i.name] for f in todo]
+            inputs[i.name] = ({k: torch.stack([v[k] for v in values]).to(self.device) for k in values[0]}
+                              if isinstance(values[0], Mapping) else torch.stack(values).to(self.device))
         if self.compiled is None:
             feats = self.model.frame_features(**inputs)
         else:
@@ -340,11 +282,3 @@ def _policy_config(d, source: Path) -> PolicyConfig:
         raise RetiredOptionError(f"{source}: {err}") from None
     except (ValueError, TypeError, AttributeError, KeyError) as err:  # not a PolicyConfig's layout
         raise InputError(f"{source}: not a policy config ({err})") from err
-
-
-def _shaped(obs: Mapping[str, np.ndarray], key: str, shape: tuple) -> np.ndarray:
-    """obs[key] as float32 of `shape` (the hand's sizes), or a ValueError naming both."""
-    value = np.asarray(obs[key], dtype=np.float32)
-    if value.size != int(np.prod(shape)):
-        raise ValueError(f"observation {key!r} has shape {value.shape}; this policy's hand needs {shape}")
-    return value.reshape(shape)

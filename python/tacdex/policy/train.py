@@ -31,9 +31,9 @@ from torch import nn
 from .. import runstate, runtime
 from ..errors import InputError
 from ..runstate import atomic_save, atomic_write_text
-from ..tactile import as_hand
-from . import clock_input, net_force_input
+from . import clock_input
 from .config import PolicyConfig
+from .inputs import policy_inputs
 from .frozen_cache import frozen_head_inputs
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
@@ -66,17 +66,16 @@ def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, wor
 
 
 # -- batches -------------------------------------------------------------------------------
+#: the keys of a training window that are no input's value: what the tactile input is made from, the target
+WINDOW_ONLY_KEYS = ("joints", "raw_force", "action", TACTILE_CACHE_KEY)
+
+
 def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], device: torch.device) -> dict:
-    """DataLoader output -> the model's batch {obs: {image, proprio, tactile}, action}."""
+    """DataLoader output -> the model's batch {obs: {input name: (B, To, ...)}, action}: each
+    key of the window as it is (proprio, image, privileged, every derived input), and the
+    tactile input from the cached frozen features or featurised from joints and raw forces."""
     put = lambda t: runtime.to_device(t, device)
-    obs: dict = {"proprio": put(raw["proprio"])}
-    if "image" in raw:
-        obs["image"] = put(raw["image"])
-    if "privileged" in raw:
-        obs["privileged"] = put(raw["privileged"])
-    for key in ("net_force", clock_input.KEY):
-        if key in raw:
-            obs[key] = put(raw[key])
+    obs: dict = {k: put(v) for k, v in raw.items() if k not in WINDOW_ONLY_KEYS}
     if TACTILE_CACHE_KEY in raw:
         obs["tactile"] = put(raw[TACTILE_CACHE_KEY].float())
     elif featurizer is not None:
@@ -164,14 +163,16 @@ def resolve_clock_steps(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig
 
 # -- the training run ------------------------------------------------------------------------
 def derived_frame_arrays(cfg: PolicyConfig, buffer, hand=None) -> dict:
-    """The per-frame inputs computed from the buffer rather than stored in it (the net-force
-    input, the episode clock), as training and every offline probe read them."""
-    derived = {}
-    if cfg.tactile.net_force_frames:
-        derived["net_force"] = net_force_input.buffer_input(buffer, cfg.tactile.net_force_frames, as_hand(hand))
-    if cfg.clock_steps:
-        derived[clock_input.KEY] = clock_input.buffer_input(buffer.episode_ends, cfg.clock_steps)
-    return derived
+    """The per-frame inputs computed from the buffer rather than stored in it (each input's
+    `frame_array`: the net-force input, the episode clock, ...), as training and every offline
+    probe read them."""
+    arrays = {i.name: i.frame_array(buffer, hand) for i in policy_inputs(cfg)}
+    return {k: v for k, v in arrays.items() if v is not None}
+
+
+def buffer_keys(cfg: PolicyConfig) -> set:
+    """The replay-buffer keys the inputs of `cfg` read."""
+    return {k for i in policy_inputs(cfg) for k in i.buffer_keys}
 
 
 def train(
@@ -224,8 +225,8 @@ def train(
 
     train_mask, val_mask = split_episodes(buffer.n_episodes, val_ratio, tc.seed)
     d = cfg.diffusion
-    use_image = cfg.vision.backbone != "none"
-    use_priv = cfg.privileged_dim > 0
+    keys = buffer_keys(cfg)
+    use_image, use_priv = "image" in keys, PRIVILEGED_KEY in keys
     derived = derived_frame_arrays(cfg, buffer, hand)
     ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image, use_privileged=use_priv,
                        frame_arrays=derived)

@@ -1,0 +1,204 @@
+"""The policy's inputs, in the order of their features: the camera, the tactile encoder,
+proprioception, the privileged state, then the hand-computed ones (the net force,
+`net_force_input.py`; the episode clock, `clock_input.py`), each an `ObservationInput`
+(`observation.py` says what one declares).
+
+    policy_inputs(cfg)        # the inputs a PolicyConfig has, in feature order
+    register(MyInput)         # a new input: after the others, for every config that enables it
+
+A new input is a subclass of `observation.ObservationInput` in a file of its own, registered
+here (`INPUTS`) or by `register` from the file that defines it (tests/test_policy_inputs.py).
+"""
+from __future__ import annotations
+
+import collections
+from typing import Optional
+
+import numpy as np
+import torch
+
+from .clock_input import ClockInput
+from .config import arm_hand_layout
+from .net_force_input import NetForceInput
+from .observation import FrameObservation, InputReader, NormalizerSpec, ObservationInput
+from .obs_encoder import freeze_pose
+
+
+class CameraInput(ObservationInput):
+    """The camera image through the vision backbone (`vision.py`): (3, H, W) uint8 per frame."""
+
+    name, label = "image", "camera"
+    observation_keys = buffer_keys = ("image",)
+    missing = "this policy has a vision backbone: the observation needs an 'image'"
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return cfg.vision.backbone != "none"
+
+    def built(self, encoder) -> bool:
+        return encoder.vision is not None
+
+    def width(self, encoder) -> int:
+        return int(encoder.vision.out_dim)
+
+    def features(self, encoder, value):
+        return encoder.vision(value)
+
+    def reader(self, policy) -> InputReader:
+        return _ImageReader()
+
+
+class _ImageReader(InputReader):
+    def read(self, frame: FrameObservation):
+        img = np.asarray(frame["image"])
+        if img.ndim != 3:
+            raise ValueError(f"image must be (H, W, 3) uint8, got shape {img.shape}")
+        if img.shape[0] == 3 and img.shape[-1] != 3:
+            img = img.transpose(1, 2, 0)
+        return np.ascontiguousarray(img.transpose(2, 0, 1))
+
+
+class TactileInput(ObservationInput):
+    """The tactile encoder (`tactile.encoder`) over the Rust core's featurised arrays of the
+    raw counts; with `tactile.freeze` and `tactile.window` > 1 the frozen part's output
+    averaged over the last frames (`ObsEncoder.tactile_block` says what a value may be)."""
+
+    name, label = "tactile", "tactile encoder"
+    observation_keys = ("joints", "raw_force")
+    buffer_keys = ("joints", "raw_force")
+    missing = "this policy has a tactile encoder: the observation needs tactile input"
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return cfg.tactile.encoder is not None
+
+    def built(self, encoder) -> bool:
+        return encoder.tactile is not None
+
+    def width(self, encoder) -> int:
+        return int(encoder.tactile.out_dim)
+
+    def features(self, encoder, value):
+        return encoder.tactile_block(value)
+
+    def reader(self, policy) -> InputReader:
+        return _TactileReader(policy)
+
+
+class _TactileReader(InputReader):
+    """Featurises each frame (the sensors at `sensor_joints`, see `FrameObservation`) and,
+    with `tactile.window` > 1, averages the frozen part's output over the window."""
+
+    def __init__(self, policy):
+        self.policy = policy
+        self.featurizer = policy.featurizer
+        self.window = int(policy.cfg.tactile.window)
+        self.reset()
+
+    def reset(self) -> None:
+        self._frozen: collections.deque = collections.deque(maxlen=self.window)
+        self._ref = self._ref_joints = None
+
+    def read(self, frame: FrameObservation):
+        joints, raw = frame.joints(), frame.raw_force()
+        feats = self.featurizer(joints[None], raw)
+        if "sensor_joints" in frame:  # the sensor poses of other joints (only the poses: the forces are this frame's)
+            at = frame.sensor_joints()
+            if self._ref is None or not np.array_equal(self._ref_joints, at):
+                self._ref = ({k: np.array(v, copy=True) for k, v in feats.items()} if np.array_equal(at, joints)
+                             else self.featurizer(at[None], raw))
+                self._ref_joints = at.copy()
+            feats = freeze_pose(feats, self._ref, self.featurizer.layout)
+        tactile = {k: torch.from_numpy(np.ascontiguousarray(feats[k])).float()[0] for k in self.featurizer.keys}
+        return self._windowed(tactile) if self.window > 1 else tactile
+
+    def _windowed(self, tactile) -> torch.Tensor:
+        """This frame's frozen tactile features (F,), averaged with those of the frames before
+        it in the episode (`tactile.window` in all, fewer at its start); with
+        `window_input='frame+mean'` the frame's own beside them (2F,); as the tactile head
+        reads them (`ObsEncoder.frozen_input`: standardised, whitened)."""
+        policy = self.policy
+        obs_encoder = policy.model.obs_encoder
+        with torch.inference_mode(), policy._threads():
+            z = obs_encoder.tactile.frozen_features({k: v[None].to(policy.device) for k, v in tactile.items()})[0].float()
+            self._frozen.append(z)
+            mean = torch.stack(tuple(self._frozen)).mean(0)
+            return obs_encoder.frozen_input((torch.cat([z, mean]) if obs_encoder.frame_and_mean else mean)[None])[0]
+
+
+class ProprioInput(ObservationInput):
+    """[arm pose 7 | hand joints], normalised. Always read and watched by the range monitor;
+    a feature unless `use_proprio` is off."""
+
+    name, label = "proprio", "proprio"
+    observation_keys = ("joints", "arm_pose")
+    monitored = True
+
+    def width(self, encoder) -> int:
+        return int(self.cfg.proprio_dim) if self.cfg.use_proprio else 0
+
+    def normalizer_spec(self) -> Optional[NormalizerSpec]:
+        names, kinds = arm_hand_layout(self.cfg.proprio_dim)
+        return NormalizerSpec(kinds, names)
+
+    def reader(self, policy) -> InputReader:
+        return _ProprioReader()
+
+
+class _ProprioReader(InputReader):
+    def read(self, frame: FrameObservation):
+        return np.concatenate([frame.arm_pose(), frame.joints()])
+
+
+class PrivilegedInput(ObservationInput):
+    """The simulator's privileged state (the task's `privileged()` vector): the privileged
+    baseline's input, `privileged_dim` wide."""
+
+    name, label = "privileged", "privileged"
+    observation_keys = buffer_keys = ("privileged",)
+    monitored = True
+    missing = "this policy reads privileged state: the observation needs 'privileged'"
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return bool(cfg.privileged_dim)
+
+    def width(self, encoder) -> int:
+        return int(self.cfg.privileged_dim)
+
+    def normalizer_spec(self) -> Optional[NormalizerSpec]:
+        n = self.cfg.privileged_dim
+        return NormalizerSpec(["state"] * n, [f"privileged[{i}]" for i in range(n)])
+
+    def reader(self, policy) -> InputReader:
+        return _PrivilegedReader(int(self.cfg.privileged_dim))
+
+
+class _PrivilegedReader(InputReader):
+    def __init__(self, dim: int):
+        self.dim = dim
+
+    def read(self, frame: FrameObservation):
+        return np.asarray(frame["privileged"], dtype=np.float32).reshape(self.dim)
+
+
+#: every input, in the order of the features
+INPUTS: list[type[ObservationInput]] = [CameraInput, TactileInput, ProprioInput, PrivilegedInput, NetForceInput, ClockInput]
+
+
+def register(cls: type[ObservationInput]) -> type[ObservationInput]:
+    """Add an input after the others (usable as a class decorator). Its name must be new."""
+    if any(c.name == cls.name for c in INPUTS if c is not cls):
+        raise ValueError(f"an observation input named {cls.name!r} is registered already")
+    if cls not in INPUTS:
+        INPUTS.append(cls)
+    return cls
+
+
+def unregister(cls: type[ObservationInput]) -> None:
+    INPUTS.remove(cls)
+
+
+def policy_inputs(cfg) -> list[ObservationInput]:
+    """The inputs `cfg` enables, in feature order, each holding `cfg`."""
+    return [cls(cfg) for cls in INPUTS if cls.enabled(cfg)]
