@@ -69,7 +69,7 @@ demo: $(EXT_STAMP)
 bench: $(EXT_STAMP)
 	cargo bench -p tactile_core --bench featurize -- --noplot
 	$(PY) benches/featurize.py
-	cargo bench -p paxini_driver --bench decode -- --noplot
+	cargo bench -p paxini_protocol --bench decode -- --noplot
 	$(PY) benches/driver.py
 	$(PY) benches/pretrain.py
 	$(PY) benches/policy.py

@@ -5,7 +5,7 @@
 
 1. Decoder throughput through the Python API (push of 4 KiB chunks; includes making the
    numpy dict per block) vs the wire rate at 460800 baud (46,080 B/s at 8N1). The pure-Rust
-   figure is `cargo bench -p paxini_driver --bench decode`.
+   figure is `cargo bench -p paxini_protocol --bench decode`.
 2. Latency: emulator writes a frame (its CLOCK_MONOTONIC after write() returned, from
    --timing) -> the frame's last block reaches Python via tacdex_core.PortReader.read().
 3. `tacdex-log record` on 2 emulated ports at 1 kHz: frames lost (must be 0), then CPU use
@@ -89,8 +89,8 @@ def bench_latency(tmp: Path, frames=2000, rate=200):
         t0 = time.time()
         while len(arr) < frames and time.time() - t0 < frames / rate + 20:
             for b in pr.read(0.2):
-                if b["seq"] % 4 == 3:
-                    arr[b["seq"] // 4] = time.monotonic_ns()
+                if b.seq % 4 == 3:
+                    arr[b.seq // 4] = time.monotonic_ns()
     em.communicate(timeout=30)
     sent = dict(tuple(map(int, ln.split())) for ln in timing.read_text().splitlines())
     lat = np.array([arr[f] - sent[f] for f in arr if f in sent]) / 1e6

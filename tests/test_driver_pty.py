@@ -357,11 +357,14 @@ def test_port_reader_keeps_every_block_in_order(tmp_path):
         while len(arrivals) < 1200 and time.time() - t0 < 20:
             arrivals.extend(pr.read(0.5))
         ev = pr.events()
+        stats = pr.stats()
     em = finish(em_p)
     assert len(arrivals) == em["blocks_sent"] == 1200
-    assert [b["seq"] for b in arrivals] == list(range(1200))
-    assert arrivals[0]["counts"].shape == (15, 3) and arrivals[0]["counts"].dtype == np.int16
+    assert [b.seq for b in arrivals] == list(range(1200))
+    assert arrivals[0].counts.shape == (15, 3) and arrivals[0].counts.dtype == np.int16
     assert ev[0][0] == "open"
+    assert isinstance(stats, tacdex_core.PortStats) and stats.path == str(link) and stats.blocks == 1200
+    assert stats.gen2.blocks_ok == 1200 and stats.gen3 == tacdex_core.Gen3Parser(15).stats()
 
 
 @pytest.mark.slow

@@ -111,9 +111,9 @@ def test_recorder_split_and_flush(tmp_path):
         r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=T0 + i * MS)
     r.flush()
     s = r.close()
-    assert len(s["files"]) > 1 and s["messages"] == 2400
+    assert len(s.files) > 1 and s.messages == 2400
     total = 0
-    for f in s["files"]:
+    for f in s.files:
         ep = io.read_episode(f)
         total += len(ep)
     assert total == 300

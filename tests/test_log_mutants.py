@@ -4,7 +4,7 @@ subprocesses and to `tacdex.io.read_episode` in this process. No tool may die of
 or print a traceback; a command either succeeds or ends in one line that names the file;
 read_episode returns, warns, or raises one of the project's typed errors, and never returns
 fewer frames than the file holds without a warning. The Rust test
-`seeded_mutants_keep_every_intact_chunk` (crates/paxini_driver/tests/mcap_corruption.rs)
+`seeded_mutants_keep_every_intact_chunk` (crates/tacdex_log/tests/mcap_corruption.rs)
 checks what `recover` keeps, over many more mutants."""
 from __future__ import annotations
 

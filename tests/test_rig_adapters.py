@@ -276,11 +276,11 @@ def test_paxini_block_to_sensor_follows_the_wiring():
     t = PaxiniTactile.__new__(PaxiniTactile)
     t.profile = "gen2"
     names = list(HAND.sensor_names)
-    t.port_sensors = [[names.index(n) for n in wire] for wire in HAND.wiring["ports"]]
+    t.port_sensors = [[names.index(n) for n in wire] for wire in HAND.wiring.ports]
     expect = {(0, "pulp", 0): "thumb_pulp", (0, "tip", 0): "thumb_tip", (0, "tip", 1): "index_tip",
               (1, "pulp", 0): "middle_pulp", (1, "tip", 1): "ring_tip"}
     for (port, part, group), sensor in expect.items():
-        assert names[t._sensor_of(port, {"part": part, "group": group})] == sensor
+        assert names[t._sensor_of(port, tacdex_core.StampedBlock(part, group, np.zeros((15, 3), np.int16), 0))] == sensor
 
 
 def test_paxini_cable_pulled_is_an_error_that_names_the_port(tmp_path):
@@ -324,7 +324,7 @@ def test_paxini_gen3_one_module_per_port(tmp_path):
     text = text.replace('profile = "gen2"\nbaud = 460800', 'profile = "gen3"\nbaud = 921600')
     gen3.write_text(text)
     hand = tacdex.load_hand(gen3)
-    assert hand.wiring["profile"] == "gen3"
+    assert hand.wiring.profile == "gen3"
     links = [tmp_path / "g0", tmp_path / "g1"]
     ems = [start_emulator(l, 100, 100, seed=i, extra=["--profile", "gen3"]) for i, l in enumerate(links)]
     for l in links:
@@ -355,7 +355,7 @@ class FakePortReader:
     def read(self, wait_s):
         now = time.monotonic_ns()
         blocks = []
-        for k, name in enumerate(HAND.wiring["ports"][self.index]):  # first pulp, first tip, second pulp, second tip
+        for k, name in enumerate(HAND.wiring.ports[self.index]):  # first pulp, first tip, second pulp, second tip
             if name in self.silent or name in self.sent_stale:
                 continue
             stamps = [now - 10_000_000 * j for j in reversed(range(self.burst))]
@@ -364,8 +364,8 @@ class FakePortReader:
                 stamps = [now - int(self.stale[name] * 1e9)]
             n = dict(zip(HAND.sensor_names, [c for _, c in HAND.sensor_taxels]))[name]
             rest = np.asarray(self.bias.get(name, (0, 0, 0)), np.int16)
-            blocks += [{"counts": np.full((n, 3), j + 1, np.int16) + rest, "mono_ns": t, "group": k // 2,
-                        "part": "tip" if k % 2 else "pulp"} for j, t in enumerate(stamps)]
+            blocks += [tacdex_core.StampedBlock("tip" if k % 2 else "pulp", k // 2, np.full((n, 3), j + 1, np.int16) + rest, t)
+                       for j, t in enumerate(stamps)]
         return blocks
 
     def events(self):

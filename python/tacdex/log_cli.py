@@ -1,4 +1,4 @@
-"""`tacdex-log` console script: runs the Rust CLI (paxini_driver::cli) in this process.
+"""`tacdex-log` console script: runs the Rust CLI (tacdex_log::cli) in this process.
 
 The same Rust code as the `tacdex-log` binary built by cargo; here it is reached through
 the extension module so that `pip install .` puts it on PATH without shipping a binary.

@@ -11,7 +11,8 @@ import numpy as np
 import numpy.typing as npt
 
 __version__: str
-__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "_memory_queries", "_memory_figures", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main"]
+__all__ = ["__version__", "Robot", "Hand", "FEATURE_KEYS", "_memory_queries", "_memory_figures", "Gen2Decoder", "Gen3Parser", "PortReader", "Recorder", "gen3_read_request", "log_main",
+           "Gen2Block", "StampedBlock", "Gen2Stats", "Gen3Stats", "PortStats", "RecorderSummary", "HandWiring"]
 
 FEATURE_KEYS: list[str]
 """Every key `Hand.featurize` can return, in the order it computes them."""
@@ -113,10 +114,8 @@ class Hand:
     def force_axes(self) -> _F64:
         """Each sensor's force axes (S, 3, 3) float64: f_link = M f_sensor."""
     @property
-    def wiring(self) -> dict[str, Any]:
-        """The driver's wiring from the `[driver]` table, as tacdex-log reads it: {"profile",
-        "baud", "ports": per port [first pulp, first tip, second pulp, second tip] sensor names
-        (GEN2), "gen3": [(address, taxels)] (GEN3)}."""
+    def wiring(self) -> HandWiring:
+        """The driver's wiring from the `[driver]` table, as tacdex-log reads it."""
     def feature_layout(
         self, rotation: Literal["euler", "quat", "rot6d"] = "euler", pose: Literal["sensor", "taxel"] = "sensor"
     ) -> dict[str, dict[str, slice]]:
@@ -175,21 +174,176 @@ class Hand:
         """Taxel graph as a PyG edge_index (2, E * batch) int64, graph g's nodes offset by
         g * num_taxels."""
 
+# The driver's results: frozen records with typed, read-only attributes (the blocks' counts
+# are read-only arrays too) and a __repr__ that lists them.
+
+@final
+class HandWiring:
+    """A hand description's `[driver]` table (`Hand.wiring`)."""
+
+    @property
+    def profile(self) -> Literal["gen2", "gen3"]: ...
+    @property
+    def baud(self) -> int: ...
+    @property
+    def ports(self) -> list[list[str]]:
+        """GEN2: per port the sensor names of its [first pulp, first tip, second pulp, second tip]."""
+    @property
+    def gen3(self) -> list[tuple[int, int]]:
+        """GEN3: (address, taxels) of each polled module, port i polling module i."""
+
+@final
+class Gen2Block:
+    """A valid GEN2 block, as `Gen2Decoder` cut it from the stream."""
+
+    @property
+    def part(self) -> Literal["tip", "pulp"]: ...
+    @property
+    def group(self) -> int:
+        """0: the port's first finger (0xEE), 1: its second (0xFF)."""
+    @property
+    def status(self) -> int: ...
+    @property
+    def counts(self) -> _I16:
+        """Raw counts (15, 3) int16 in layout order (read-only)."""
+    @property
+    def trailer(self) -> bytes:
+        """The block's last two bytes, undecoded."""
+
+@final
+class StampedBlock:
+    """A block from `PortReader.read` with its port index, its sequence number on that port
+    (from 0) and its stamps: `mono_ns` (CLOCK_MONOTONIC when the read that completed it
+    returned) and `wall_ns` (ns since the Unix epoch). Constructible, for stand-ins."""
+
+    def __new__(
+        cls,
+        part: Literal["tip", "pulp"],
+        group: int,
+        counts: npt.ArrayLike,
+        mono_ns: int,
+        wall_ns: int = 0,
+        seq: int = 0,
+        port: int = 0,
+        status: int = 1,
+        trailer: bytes = b"",
+    ) -> StampedBlock: ...
+    @property
+    def port(self) -> int: ...
+    @property
+    def seq(self) -> int: ...
+    @property
+    def mono_ns(self) -> int: ...
+    @property
+    def wall_ns(self) -> int: ...
+    @property
+    def part(self) -> Literal["tip", "pulp"]: ...
+    @property
+    def group(self) -> int: ...
+    @property
+    def status(self) -> int: ...
+    @property
+    def counts(self) -> _I16:
+        """Raw counts (taxels, 3) int16 (read-only)."""
+    @property
+    def trailer(self) -> bytes: ...
+
+@final
+class Gen2Stats:
+    """A GEN2 decoder's counters, cumulative since it was made."""
+
+    @property
+    def bytes_in(self) -> int: ...
+    @property
+    def blocks_ok(self) -> int: ...
+    @property
+    def bytes_skipped(self) -> int:
+        """Bytes that belonged to no block."""
+    @property
+    def resyncs(self) -> int:
+        """Times the decoder lost sync and searched for a header."""
+    @property
+    def invalid_status(self) -> int:
+        """Complete blocks whose status byte was not 0x01."""
+    @property
+    def bad_length(self) -> int:
+        """Blocks cut short (a header inside them, or the stream ended)."""
+
+@final
+class Gen3Stats:
+    """A GEN3 parser's counters, cumulative since it was made."""
+
+    @property
+    def bytes_in(self) -> int: ...
+    @property
+    def responses_ok(self) -> int: ...
+    @property
+    def bytes_skipped(self) -> int: ...
+    @property
+    def resyncs(self) -> int: ...
+    @property
+    def bad_checksum(self) -> int: ...
+    @property
+    def bad_length(self) -> int: ...
+
+@final
+class PortStats:
+    """One port's counters, with its decoder's."""
+
+    @property
+    def path(self) -> str: ...
+    @property
+    def blocks(self) -> int: ...
+    @property
+    def bytes(self) -> int: ...
+    @property
+    def reconnects(self) -> int: ...
+    @property
+    def disconnects(self) -> int: ...
+    @property
+    def read_errors(self) -> int: ...
+    @property
+    def gen2(self) -> Gen2Stats: ...
+    @property
+    def gen3(self) -> Gen3Stats: ...
+    @property
+    def gen3_timeouts(self) -> int: ...
+
+@final
+class RecorderSummary:
+    """What a closed `Recorder` wrote."""
+
+    @property
+    def files(self) -> list[str]:
+        """The files written (more than one when split)."""
+    @property
+    def messages(self) -> int: ...
+    @property
+    def per_topic(self) -> dict[str, int]: ...
+    @property
+    def first_ns(self) -> int | None:
+        """The first message's log time (ns since the Unix epoch); None when none was written."""
+    @property
+    def last_ns(self) -> int | None: ...
+    @property
+    def dropped(self) -> int:
+        """Messages that could not be written (the cause is `error`)."""
+    @property
+    def error(self) -> str | None: ...
+
 @final
 class Gen2Decoder:
-    """Incremental GEN2 stream decoder; `push` returns the valid blocks its bytes complete as
-    dicts {part, group, status, counts: int16 (15, 3), trailer: bytes}."""
+    """Incremental GEN2 stream decoder; `push` returns the valid blocks its bytes complete."""
 
     def __new__(cls) -> Gen2Decoder: ...
-    def push(self, data: bytes | bytearray | memoryview) -> list[dict[str, Any]]: ...
-    def flush(self) -> list[dict[str, Any]]:
+    def push(self, data: bytes | bytearray | memoryview) -> list[Gen2Block]: ...
+    def flush(self) -> list[Gen2Block]:
         """The line is idle: decide a complete block held back for lookahead."""
-    def reset(self) -> list[dict[str, Any]]:
+    def reset(self) -> list[Gen2Block]:
         """End of stream: flush, then count an incomplete block as bad_length and drop it."""
     def pending(self) -> int:
         """Bytes held back (partial block or lookahead)."""
-    def stats(self) -> dict[str, int]:
-        """bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length."""
+    def stats(self) -> Gen2Stats: ...
 
 @final
 class Gen3Parser:
@@ -198,8 +352,7 @@ class Gen3Parser:
     def __new__(cls, taxels: int, trailing_lrc: bool = False) -> Gen3Parser: ...
     def push(self, data: bytes | bytearray | memoryview) -> list[_I16]:
         """The completed responses' counts, each int16 (taxels, 3)."""
-    def stats(self) -> dict[str, int]:
-        """bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length."""
+    def stats(self) -> Gen3Stats: ...
 
 @final
 class PortReader:
@@ -207,12 +360,11 @@ class PortReader:
     and reconnects after a pulled cable."""
 
     def __new__(cls, path: _Path, profile: str = "gen2", baud: int | None = None, index: int = 0) -> PortReader: ...
-    def read(self, timeout: float = 1.0) -> list[dict[str, Any]]:
-        """Blocks that arrived within `timeout` seconds (maybe []): dicts with port, seq,
-        mono_ns, wall_ns, part, group, status, trailer, counts."""
+    def read(self, timeout: float = 1.0) -> list[StampedBlock]:
+        """Blocks that arrived within `timeout` seconds (maybe [])."""
     def events(self) -> list[tuple[str, str]]:
         """Port status changes so far: (kind, detail), kind in open/disconnect/reconnect."""
-    def stats(self) -> dict[str, Any]: ...
+    def stats(self) -> PortStats: ...
     def close(self) -> None: ...
     def __enter__(self) -> PortReader: ...
     def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
@@ -268,8 +420,8 @@ class Recorder:
     def set_metadata(self, name: str, metadata: Mapping[str, str]) -> None: ...
     def flush(self) -> None:
         """Block until everything written so far is in a closed chunk on the OS."""
-    def close(self) -> dict[str, Any]:
-        """Finish the file; returns {files, messages, per_topic, first_ns, last_ns}."""
+    def close(self) -> RecorderSummary:
+        """Finish the file (summary, indexes)."""
     def __enter__(self) -> Recorder: ...
     def __exit__(self, _a: type[BaseException] | None, _b: BaseException | None, _c: TracebackType | None) -> None: ...
 

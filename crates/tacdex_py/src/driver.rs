@@ -1,6 +1,8 @@
-//! Python bindings for paxini_driver: `Gen2Decoder`, `Gen3Parser`, `gen3_read_request`,
-//! `PortReader` (live blocks from a serial port), `Recorder` (MCAP writer whose writes
-//! never block) and `log_main` (the `tacdex-log` CLI, run in-process).
+//! Python bindings for the sensors (paxini_protocol: `Gen2Decoder`, `Gen3Parser`,
+//! `gen3_read_request`, `PortReader`, live blocks from a serial port) and the logs
+//! (tacdex_log: `Recorder`, the MCAP writer whose writes never block, and `log_main`, the
+//! `tacdex-log` CLI run in-process). Their results are the typed records of
+//! [`crate::driver_results`].
 use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::sync::mpsc::{self, Receiver, RecvTimeoutError};
@@ -9,16 +11,17 @@ use std::time::Duration;
 
 use numpy::{PyArray1, PyArrayDescrMethods, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::prelude::*;
-use pyo3::types::{PyBytes, PyDict, PyList};
+use pyo3::types::{PyBytes, PyList};
 
-use paxini_driver::foxglove::SceneOptions;
-use paxini_driver::gen2::{self, Gen2Block, Part};
-use paxini_driver::gen3;
-use paxini_driver::hand::Profile;
-use paxini_driver::port::{PortConfig, PortEvent, PortReader as RsPortReader, StampedBlock};
-use paxini_driver::recorder::{ImageData, Msg, Recorder as RsRecorder, RecorderOptions, TactileMsg};
-use paxini_driver::util::{to_json, wall_ns};
+use paxini_protocol::gen2::{self, Gen2Block, Part};
+use paxini_protocol::gen3;
+use paxini_protocol::hand::Profile;
+use paxini_protocol::port::{PortConfig, PortEvent, PortReader as RsPortReader, StampedBlock};
+use paxini_protocol::util::wall_ns;
+use tacdex_log::foxglove::SceneOptions;
+use tacdex_log::recorder::{ImageData, Msg, Recorder as RsRecorder, RecorderOptions, TactileMsg};
 
+use crate::driver_results::{self, PyGen2Block, PyGen2Stats, PyGen3Stats, PyPortStats, PyRecorderSummary, PyStampedBlock};
 use crate::errors::{to_py, value_error};
 use crate::hand::PyHand;
 
@@ -31,6 +34,7 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyRecorder>()?;
     m.add_function(wrap_pyfunction!(gen3_read_request, m)?)?;
     m.add_function(wrap_pyfunction!(log_main, m)?)?;
+    driver_results::register(m)?;
     let all = match m.getattr("__all__") {
         Ok(a) => a.downcast_into::<PyList>()?,
         Err(_) => {
@@ -52,20 +56,10 @@ fn counts_array<'py>(py: Python<'py>, flat: Vec<i16>) -> PyResult<Bound<'py, PyA
     Ok(PyArray1::from_vec(py, flat).reshape([n, 3])?.into_any())
 }
 
-fn gen2_dict<'py>(py: Python<'py>, b: &Gen2Block) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("part", b.part.as_str())?;
-    d.set_item("group", b.group)?;
-    d.set_item("status", b.status)?;
-    d.set_item("counts", counts_array(py, b.counts.iter().flatten().copied().collect())?)?;
-    d.set_item("trailer", PyBytes::new(py, &b.trailer))?;
-    Ok(d)
-}
-
 /// Incremental GEN2 stream decoder.
 ///
-/// `push(data)` returns the valid blocks completed by `data` as dicts
-/// `{"part": "tip"|"pulp", "group": 0|1, "status": int, "counts": int16 (15, 3), "trailer": bytes}`.
+/// `push(data)` returns the valid blocks completed by `data`, each a `Gen2Block` (part
+/// "tip"|"pulp", group 0|1, status, counts int16 (15, 3), trailer bytes).
 /// A complete block that has another header inside it is held back until two more bytes
 /// arrive (or `flush()` says the line is idle): that is how a truncated block followed by a
 /// new one costs only itself. Invalid blocks are counted in `stats()`, never returned.
@@ -79,7 +73,7 @@ impl PyGen2Decoder {
     fn drain<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
         let l = PyList::empty(py);
         for b in self.out.drain(..) {
-            l.append(gen2_dict(py, &b)?)?;
+            l.append(PyGen2Block::new(py, &b)?)?;
         }
         Ok(l)
     }
@@ -117,9 +111,9 @@ impl PyGen2Decoder {
         self.drain(py)
     }
 
-    /// Counters: bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length.
-    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        json_to_py(py, &to_json(self.inner.stats()))
+    /// Counters (a `Gen2Stats`): bytes_in, blocks_ok, bytes_skipped, resyncs, invalid_status, bad_length.
+    fn stats(&self) -> PyGen2Stats {
+        self.inner.stats().into()
     }
 
     /// Bytes held back (partial block or lookahead).
@@ -156,9 +150,9 @@ impl PyGen3Parser {
         Ok(l)
     }
 
-    /// Counters: bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length.
-    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        json_to_py(py, &to_json(self.inner.stats()))
+    /// Counters (a `Gen3Stats`): bytes_in, responses_ok, bytes_skipped, resyncs, bad_checksum, bad_length.
+    fn stats(&self) -> PyGen3Stats {
+        self.inner.stats().into()
     }
 }
 
@@ -168,23 +162,9 @@ fn gen3_read_request<'py>(py: Python<'py>, address: u8, taxels: u16) -> Bound<'p
     PyBytes::new(py, &gen3::distributed_force_request(address, taxels))
 }
 
-fn stamped_dict<'py>(py: Python<'py>, port: usize, b: StampedBlock) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("port", port)?;
-    d.set_item("seq", b.seq)?;
-    d.set_item("mono_ns", b.mono_ns)?;
-    d.set_item("wall_ns", b.wall_ns)?;
-    d.set_item("part", b.part.as_str())?;
-    d.set_item("group", b.group)?;
-    d.set_item("status", b.status)?;
-    d.set_item("trailer", PyBytes::new(py, &b.trailer))?;
-    d.set_item("counts", counts_array(py, b.counts)?)?;
-    Ok(d)
-}
-
 /// Live blocks from one serial port, read by a background thread that keeps the port open
-/// and reconnects after a pulled cable. `read(timeout)` returns the blocks that arrived
-/// (dicts with port, seq, mono_ns, wall_ns, part, group, status, trailer, counts).
+/// and reconnects after a pulled cable. `read(timeout)` returns the blocks that arrived,
+/// each a `StampedBlock` (port, seq, mono_ns, wall_ns, part, group, status, counts, trailer).
 #[pyclass(name = "PortReader", module = "tacdex_core")]
 pub struct PyPortReader {
     reader: Option<RsPortReader>,
@@ -234,7 +214,7 @@ impl PyPortReader {
             match e {
                 PortEvent::Blocks { port, blocks } => {
                     for b in blocks {
-                        l.append(stamped_dict(py, port, b)?)?;
+                        l.append(PyStampedBlock::from_port(py, port, b)?)?;
                     }
                 }
                 PortEvent::Status { kind, detail, .. } => self.events.push((kind.to_string(), detail)),
@@ -248,10 +228,10 @@ impl PyPortReader {
         self.events.clone()
     }
 
-    /// Counters (blocks, bytes, reconnects, decoder stats) as a dict.
-    fn stats<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    /// Counters (a `PortStats`: blocks, bytes, reconnects, the decoder's stats).
+    fn stats(&self, py: Python<'_>) -> PyResult<PyPortStats> {
         let s = self.reader.as_ref().map(|r| r.stats()).unwrap_or_default();
-        json_to_py(py, &to_json(&s))
+        PyPortStats::new(py, &s)
     }
 
     fn close(&mut self, py: Python<'_>) {
@@ -271,10 +251,6 @@ impl PyPortReader {
     }
 }
 
-fn json_to_py<'py>(py: Python<'py>, s: &str) -> PyResult<Bound<'py, PyAny>> {
-    py.import("json")?.call_method1("loads", (s,))
-}
-
 fn t_or_now(t_ns: Option<i64>) -> PyResult<u64> {
     match t_ns {
         None => Ok(wall_ns()),
@@ -284,7 +260,7 @@ fn t_or_now(t_ns: Option<i64>) -> PyResult<u64> {
 }
 
 /// Read an integer numpy array (any integer dtype) as i16 values plus its shape.
-fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
+pub fn int_counts(a: &Bound<'_, PyAny>) -> PyResult<(Vec<i16>, Vec<usize>)> {
     let arr = a
         .downcast::<PyUntypedArray>()
         .map_err(|_| value_error("counts must be a numpy integer array of shape (taxels, 3)"))?;
@@ -321,7 +297,7 @@ fn finite(what: &str, v: &[f64], names: Option<&[String]>) -> PyResult<()> {
 /// other than 15 taxels. `foxglove_scene` (a `Hand`) also writes the taxels as a Foxglove
 /// 3D scene, the hand's link frames and the net force, from the tactile and `/joint_states`
 /// writes (docs/foxglove.md). Timestamps are ns since the Unix epoch (`t_ns=None`:
-/// now). Use as a context manager or call `close()`, which returns a summary dict.
+/// now). Use as a context manager or call `close()`, which returns a `RecorderSummary`.
 #[pyclass(name = "Recorder", module = "tacdex_core")]
 pub struct PyRecorder {
     inner: Option<RsRecorder>,
@@ -590,11 +566,12 @@ impl PyRecorder {
         py.allow_threads(|| r.flush()).map_err(to_py)
     }
 
-    /// Finish the file (summary, indexes); returns {files, messages, per_topic, first_ns, last_ns}.
-    fn close<'py>(&mut self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+    /// Finish the file (summary, indexes); returns a `RecorderSummary` (files, messages,
+    /// per_topic, first_ns, last_ns, dropped, error).
+    fn close(&mut self, py: Python<'_>) -> PyResult<PyRecorderSummary> {
         let mut r = self.inner.take().ok_or_else(|| value_error(format!("recorder for {} is already closed", self.path.display())))?;
         let s = py.allow_threads(|| r.close()).map_err(to_py)?;
-        json_to_py(py, &to_json(&s))
+        Ok(s.into())
     }
 
     #[getter]
@@ -618,7 +595,7 @@ impl PyRecorder {
 #[pyfunction]
 fn log_main(py: Python<'_>, argv: Vec<String>) -> i32 {
     py.allow_threads(|| {
-        std::panic::catch_unwind(|| paxini_driver::cli::main_with_args(argv)).unwrap_or_else(|_| {
+        std::panic::catch_unwind(|| tacdex_log::cli::main_with_args(argv)).unwrap_or_else(|_| {
             eprintln!("tacdex-log: internal error (panic)");
             101
         })

@@ -1,5 +1,6 @@
 //! The one place where errors become Python exceptions. Every Rust error type that crosses
-//! into Python (`TactileError` from the core, `DriverError` from the driver) implements
+//! into Python (`TactileError` from the core, `PaxiniError` from the sensors' protocol,
+//! `LogError` from the logs) implements
 //! [`ToPyErr`], and the bindings convert with `.map_err(to_py)`; the bindings' own checks of
 //! their arguments raise through [`value_error`]. The mapping, as DESIGN.md's conventions
 //! state it:
@@ -12,9 +13,10 @@
 //!   `ValueError`.
 use std::io::ErrorKind;
 
-use paxini_driver::DriverError;
+use paxini_protocol::PaxiniError;
 use pyo3::exceptions::{PyFileNotFoundError, PyIsADirectoryError, PyMemoryError, PyOSError, PyPermissionError, PyValueError};
 use pyo3::PyErr;
+use tacdex_log::LogError;
 use tactile_core::TactileError;
 
 /// A Rust error that can reach Python.
@@ -37,12 +39,23 @@ impl ToPyErr for TactileError {
     }
 }
 
-impl ToPyErr for DriverError {
+impl ToPyErr for PaxiniError {
     fn to_py_err(self) -> PyErr {
         match &self {
-            DriverError::Config(_) | DriverError::Input(_) => PyValueError::new_err(self.to_string()),
-            DriverError::Io { source, .. } => io_error(source.kind(), self.to_string()),
-            DriverError::Port { .. } | DriverError::Mcap(_) => PyOSError::new_err(self.to_string()),
+            PaxiniError::Config(_) | PaxiniError::Input(_) => PyValueError::new_err(self.to_string()),
+            PaxiniError::Io { source, .. } => io_error(source.kind(), self.to_string()),
+            PaxiniError::Port { .. } => PyOSError::new_err(self.to_string()),
+        }
+    }
+}
+
+impl ToPyErr for LogError {
+    fn to_py_err(self) -> PyErr {
+        match self {
+            LogError::Sensor(e) => e.to_py_err(),
+            LogError::Config(_) | LogError::Input(_) => PyValueError::new_err(self.to_string()),
+            LogError::Io { ref source, .. } => io_error(source.kind(), self.to_string()),
+            LogError::Mcap(_) => PyOSError::new_err(self.to_string()),
         }
     }
 }

@@ -210,22 +210,13 @@ impl PyHand {
     }
 
     /// The driver's wiring from the description's `[driver]` table, as tacdex-log reads
-    /// it: {"profile", "baud", "ports": per port [first pulp, first tip, second pulp,
-    /// second tip] sensor names (GEN2), "gen3": [(address, taxels)] (GEN3)}.
+    /// it: a `HandWiring` (profile, baud, ports: per port [first pulp, first tip, second
+    /// pulp, second tip] sensor names (GEN2), gen3: [(address, taxels)] (GEN3)).
     #[getter]
-    fn wiring<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let wiring = paxini_driver::hand::HandWiring::from_description(self.inner.description())
+    fn wiring(&self) -> PyResult<crate::driver_results::PyHandWiring> {
+        let wiring = paxini_protocol::hand::HandWiring::from_description(self.inner.description())
             .map_err(|e| value_error(format!("hand '{}': {e}", self.inner.name)))?;
-        let names = &wiring.sensors;
-        let ports: Vec<Vec<String>> =
-            wiring.ports.iter().map(|p| p.iter().map(|&i| names[i].clone()).collect()).collect();
-        let gen3: Vec<(u8, u16)> = wiring.gen3.iter().map(|m| (m.address, m.taxels)).collect();
-        let out = PyDict::new(py);
-        out.set_item("profile", wiring.profile.as_str())?;
-        out.set_item("baud", wiring.baud)?;
-        out.set_item("ports", ports)?;
-        out.set_item("gen3", gen3)?;
-        Ok(out)
+        Ok((&wiring).into())
     }
 
     /// Where each quantity sits in the last axis of `canonical` and `raw9` for the given

@@ -4,6 +4,7 @@ use pyo3::prelude::*;
 
 mod arrays;
 mod driver;
+mod driver_results;
 mod errors;
 mod hand;
 mod robot;
@@ -32,7 +33,7 @@ fn _native(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("FEATURE_KEYS", tactile_core::FEATURE_KEYS.to_vec())?;
     m.add_function(wrap_pyfunction!(_memory_queries, m)?)?;
     m.add_function(wrap_pyfunction!(_memory_figures, m)?)?;
-    // [driver-register] paxini_driver bindings are registered here.
+    // [driver-register] the sensor (paxini_protocol) and log (tacdex_log) bindings.
     driver::register(m)?;
     Ok(())
 }

@@ -35,14 +35,14 @@ class PaxiniTactile(TactileDevice):
             raise ValueError("PaXini blocks are stamped on CLOCK_MONOTONIC: the tactile adapter needs the MonotonicClock")
         wiring = hand.wiring
         self.config = config
-        self.profile: str = wiring["profile"]
+        self.profile: str = wiring.profile
         index = {n: i for i, n in enumerate(self.sensor_names)}
         if self.profile == "gen2":
             # per port: [first pulp, first tip, second pulp, second tip] as sensor indices
-            self.port_sensors = [[index[n] for n in names] for names in wiring["ports"]]
+            self.port_sensors = [[index[n] for n in names] for names in wiring.ports]
             wired = len(self.port_sensors)
         else:  # GEN3: port i polls the module of sensor i (the [driver] gen3 list, when given, fixes how many)
-            wired = len(wiring["gen3"]) or None
+            wired = len(wiring.gen3) or None
             self.port_sensors = [[i] for i in range(min(len(config.ports), len(self.sensor_names)))]
         if (wired is not None and len(config.ports) != wired) or not 0 < len(config.ports) <= len(self.sensor_names):
             raise RigConfigError(f"[tactile] ports: hand {hand.name!r} ({self.profile}) is wired to "
@@ -60,7 +60,7 @@ class PaxiniTactile(TactileDevice):
         try:
             for i, path in enumerate(config.ports):
                 try:
-                    self.readers.append(open_reader(path, self.profile, wiring["baud"], i))
+                    self.readers.append(open_reader(path, self.profile, wiring.baud, i))
                 except OSError as e:
                     raise DeviceUnavailable("tactile", f"cannot open PaXini port {path}: {e}") from e
             self._wait_for_every_pad()
@@ -98,15 +98,15 @@ class PaxiniTactile(TactileDevice):
         for port, reader in enumerate(self.readers):
             for block in reader.read(self.config.wait_s):
                 sensor = self._sensor_of(port, block)
-                counts, where = block["counts"], self.taxel_slices[sensor]
+                counts, where = block.counts, self.taxel_slices[sensor]
                 if counts.shape[0] != where.stop - where.start:
                     raise CommunicationError("tactile", f"PaXini port {self.config.ports[port]} sent {counts.shape[0]} "
                                                         f"taxels for {self.sensor_names[sensor]!r}, which the hand "
                                                         f"description gives {where.stop - where.start}")
                 self._counts[where] = counts
-                self._stamps[sensor] = block["mono_ns"]
-                self._pending.append(TactileBlock(sensor, int(block["mono_ns"]), np.array(counts, np.int16)))
-                self._port_last_ns[port] = max(self._port_last_ns[port], int(block["mono_ns"]))
+                self._stamps[sensor] = block.mono_ns
+                self._pending.append(TactileBlock(sensor, int(block.mono_ns), np.array(counts, np.int16)))
+                self._port_last_ns[port] = max(self._port_last_ns[port], int(block.mono_ns))
 
     def _check_pads(self) -> None:
         """A pad whose newest block is older than `stale_s` (one dead pad on a live port)."""
@@ -120,11 +120,11 @@ class PaxiniTactile(TactileDevice):
                 f"PaXini pad {self.sensor_names[i]!r} on {self.config.ports[self._port_of[i]]}: its newest block is "
                 f"{age:.2f} s old" for i, age in stale) + f" (stale_s = {self.config.stale_s}): is the pad connected?")
 
-    def _sensor_of(self, port: int, block: dict) -> int:
+    def _sensor_of(self, port: int, block: tacdex_core.StampedBlock) -> int:
         sensors = self.port_sensors[port]
         if self.profile != "gen2":
             return sensors[0]
-        return sensors[2 * int(block["group"]) + (1 if block["part"] == "tip" else 0)]
+        return sensors[2 * int(block.group) + (1 if block.part == "tip" else 0)]
 
     def _check_alive(self, port: int, reader) -> None:
         path = self.config.ports[port]
