@@ -6,6 +6,7 @@ not run away); the first target is reached by a slow approach move; and every st
 has its exit code, the one docs/rig.md's table gives (issue 33, findings 1 to 3)."""
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import re
 from pathlib import Path
@@ -172,7 +173,7 @@ def test_a_bad_action_from_collect_or_teleop_exits_1_with_nothing_of_it_sent(tmp
                 "--workspace=-0.3,-0.3,0.05,0.3,0.3,0.4", "--out", str(tmp_path / "demos")]
     else:
         monkeypatch.setattr(loop, "TeleopCommands", NanTeleop)
-        monkeypatch.setattr("tacdex.rig.teleop.cli._keypoint_source", lambda args, rig: None)
+        monkeypatch.setattr("tacdex.rig.teleop.cli._keypoint_source", lambda args, rig: contextlib.nullcontext())
         monkeypatch.setattr("tacdex.rig.teleop.retarget.LeapRetargeter", lambda *a, **k: None)
         argv = ["teleop", "--rig", "sim", "--keypoints", "synthetic", "--steps", "8", "--rate", "10"]
     assert cli.main(argv) == 1

@@ -140,8 +140,10 @@ def run_teleop(rig: Rig, commands: TeleopCommands, rate_hz: float = 30.0, max_st
     one a full period later, never by a burst to catch up."""
     if rate_hz <= 0:
         raise ValueError(f"teleop rate must be positive, got {rate_hz} Hz")
-    if not commands.begun:
-        commands.begin()  # before the clock starts: a live tracker may take seconds to see the hand
+    # before the clock starts: a live tracker may take seconds to see the hand (a command
+    # source without begin(), as a scripted stand-in, needs no start)
+    if not getattr(commands, "begun", True):
+        commands.begin()
     pacer = Pacer(rig.clock, rate_hz)
     motion = GuardedMotion(rig, safety or SafetyConfig(), 1.0 / rate_hz)
     start = rig.clock.now_ns()
