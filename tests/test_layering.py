@@ -1,26 +1,30 @@
 """The package reads top-down: each layer imports only the layers below it.
 
 Read from the source (no imports run), so a violation names the module and the line.
-Commands (`cli.py` modules, `demo`, `log_cli`) sit above every layer and may use anything;
-no library module may import them.
+The commands are layers like the others, at the top: `tacdex.cli` (the `tacdex` command
+line, which finds each area's commands by name), then the areas' command modules (each
+package's `cli`, `demo`, `log_cli`), then the teleop commands, which reuse the rig's. So
+they may import the library, and no library module may import them.
 
-Inside one package (a top-level name of LAYERS, its subpackages included) the modules may
-import each other, but not in a circle. Imports inside functions count as well as those at
-module level: a function-level import hides a circle from the interpreter, not from the
-reader, and none is needed (each circle found so far was one module holding what belongs
-to the other).
+A name of LAYERS is a unit: a top-level subpackage or module of `tacdex`, or a module inside
+one (`policy.cli`); a module belongs to the longest name that is it or a package above it.
+Inside one unit (its subpackages included) the modules may import each other, but not in a
+circle. Imports inside functions count as well as those at module level: a function-level
+import hides a circle from the interpreter, not from the reader, and none is needed (each
+circle found so far was one module holding what belongs to the other).
 """
 from __future__ import annotations
 
 import ast
+import functools
 import re
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "python" / "tacdex"
 
-#: bottom to top; a top-level name is a subpackage or a module of `tacdex`
+#: bottom to top; each name a subpackage or module of `tacdex`, or a module inside one (`unit`)
 LAYERS = [
-    {"tacdex", "errors", "geometry"},  # the hand loader (tacdex_core's Hand), the error types, rotations
+    {"tacdex", "errors", "geometry", "extras"},  # the hand loader (tacdex_core's Hand), the error types, rotations, pip extras
     {"runstate"},  # atomic writes, run directories
     {"runtime", "config_overrides"},  # the training runtime, the one --set grammar
     {"tactile"},  # the hand contract's Python face: dimensions, layouts, force axes
@@ -30,8 +34,11 @@ LAYERS = [
     {"pretrain", "policy"},  # learning
     {"bench", "rig"},  # evaluation, the real rig
     {"experiments"},  # research probes and the closed-loop runner: they use the bench's evaluation
+    {"cli"},  # the `tacdex` command line: its parser and error reporting
+    {"demo", "log_cli", "bench.cli", "data.cli", "policy.cli", "pretrain.cli", "rig.cli", "sim.cli", "sim.tasks.cli",
+     "view.cli"},  # the commands
+    {"rig.teleop.cli"},  # the teleop commands (they share the rig's --workspace and --dry-run)
 ]
-COMMANDS = {"cli", "demo", "log_cli"}
 
 
 def module_name(path: Path, package: Path = PACKAGE) -> str:
@@ -39,19 +46,19 @@ def module_name(path: Path, package: Path = PACKAGE) -> str:
     return ".".join(p for p in parts if p != "__init__") or "tacdex"
 
 
-def is_command(module: str) -> bool:
-    return module in COMMANDS or module.split(".")[-1] == "cli"
-
-
-def top(module: str) -> str:
-    return module.split(".")[0]
-
-
-def layer_of(module: str) -> int:
-    for i, names in enumerate(LAYERS):
-        if top(module) in names:
-            return i
+def unit(module: str, layers: list[set[str]] = LAYERS) -> str:
+    """The name of `layers` that `module` belongs to: the longest that is it or a package above it."""
+    parts = module.split(".")
+    for n in range(len(parts), 0, -1):
+        name = ".".join(parts[:n])
+        if any(name in names for names in layers):
+            return name
     raise AssertionError(f"tacdex.{module} is in no layer: add its package to LAYERS")
+
+
+def layer_of(module: str, layers: list[set[str]] = LAYERS) -> int:
+    name = unit(module, layers)
+    return next(i for i, names in enumerate(layers) if name in names)
 
 
 def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
@@ -80,40 +87,47 @@ def imported_modules(path: Path, module: str) -> list[tuple[int, str]]:
     return found
 
 
-def violations_of(path: Path, module: str) -> list[str]:
-    """The imports of one library module that break the layering, one line each."""
+@functools.cache
+def package_modules(package: Path) -> frozenset[str]:
+    return frozenset(module_name(p, package) for p in package.rglob("*.py"))
+
+
+def resolved(target: str, modules: frozenset[str]) -> str:
+    """`target` if it is one of `modules`, else the package that holds it (`from . import x`
+    of an attribute of the package, `from . import __version__`)."""
+    while target not in modules and target != "tacdex":
+        target = target.rpartition(".")[0] or "tacdex"
+    return target
+
+
+def violations_of(path: Path, module: str, layers: list[set[str]] = LAYERS) -> list[str]:
+    """The imports of one module that break the layering, one line each."""
+    modules = package_modules(PACKAGE)
     found = []
     for line, target in imported_modules(path, module):
-        if target == "tacdex" or top(target) == top(module):
+        target = resolved(target, modules)
+        if target == "tacdex" or unit(target, layers) == unit(module, layers):
             continue
-        if is_command(target):
-            found.append(f"{path.name}:{line} imports the command tacdex.{target}")
-        elif layer_of(target) >= layer_of(module):
-            found.append(f"{path.name}:{line}: tacdex.{module} (layer {layer_of(module)}) "
-                         f"imports tacdex.{target} (layer {layer_of(target)})")
+        if layer_of(target, layers) >= layer_of(module, layers):
+            found.append(f"{path.name}:{line}: tacdex.{module} (layer {layer_of(module, layers)}) "
+                         f"imports tacdex.{target} (layer {layer_of(target, layers)})")
     return found
 
 
-def test_every_library_module_imports_only_lower_layers():
+def test_every_module_imports_only_lower_layers():
     violations = []
     for path in sorted(PACKAGE.rglob("*.py")):
-        module = module_name(path)
-        if not is_command(module):
-            violations += [f"{path.parent.relative_to(PACKAGE)}/{v}" for v in violations_of(path, module)]
+        violations += [f"{path.parent.relative_to(PACKAGE)}/{v}" for v in violations_of(path, module_name(path))]
     assert not violations, "layering broken:\n" + "\n".join(violations)
 
 
-def package_graph(package: Path = PACKAGE) -> dict[str, set[str]]:
-    """module -> the modules of its own package it imports (a name that is no module, e.g.
+def package_graph(package: Path = PACKAGE, layers: list[set[str]] = LAYERS) -> dict[str, set[str]]:
+    """module -> the modules of its own unit it imports (a name that is no module, e.g.
     `from . import x` of an attribute, stands for the package that holds it)."""
     paths = {module_name(p, package): p for p in sorted(package.rglob("*.py"))}
-
-    def resolve(target: str) -> str:
-        while target not in paths and "." in target:
-            target = target.rpartition(".")[0]
-        return target
-
-    return {m: {resolve(t) for _, t in imported_modules(p, m) if t != "tacdex" and top(t) == top(m)} - {m}
+    names = frozenset(paths)
+    return {m: {resolved(t, names) for _, t in imported_modules(p, m)
+                if t != "tacdex" and unit(resolved(t, names), layers) == unit(m, layers)} - {m}
             for m, p in paths.items()}
 
 
@@ -166,8 +180,9 @@ def test_the_circle_check_sees_a_circle(tmp_path):
 
 
 def test_the_checker_sees_a_violation(tmp_path):
-    # the checker itself must be able to fail: a simulator module importing the policy,
-    # the bench and a command
+    # the checker itself must be able to fail: a simulator module importing the policy, the
+    # bench and the command line; a policy module importing its own package's command; a
+    # command importing another of its layer (while the commands below it are allowed)
     probe = tmp_path / "probe.py"
     probe.write_text("from ..policy import Policy\nfrom . import taxels\nimport tacdex.bench.rollout\n"
                      "from ..cli import main\n")
@@ -175,35 +190,38 @@ def test_the_checker_sees_a_violation(tmp_path):
     assert names == ["policy", "sim.taxels", "bench.rollout", "cli"]
     found = violations_of(probe, "sim.probe")
     assert len(found) == 3 and "tacdex.policy" in found[0] and "tacdex.bench.rollout" in found[1]
-    assert "the command tacdex.cli" in found[2]
+    assert f"imports tacdex.cli (layer {len(LAYERS) - 3})" in found[2]
+    own = tmp_path / "own.py"
+    own.write_text("from .cli import train_parser_kw\nfrom .config import PolicyConfig\n")
+    assert [unit(t) for _, t in imported_modules(own, "policy.own")] == ["policy.cli", "policy"]
+    assert len(violations_of(own, "policy.own")) == 1 and "tacdex.policy.cli" in violations_of(own, "policy.own")[0]
+    command = tmp_path / "cli.py"
+    command.write_text("from tacdex.cli import run_reporting_errors\nfrom ..bench.cli import add_commands\n"
+                       "from .methods import method_config\n")
+    found = violations_of(command, "policy.cli")
+    assert len(found) == 1 and "tacdex.bench.cli" in found[0]
 
 
-def documented_layers(text: str) -> tuple[list[set[str]], set[str]]:
+def documented_layers(text: str) -> list[set[str]]:
     """The layer table of docs/architecture.md: the modules (in backticks) of each numbered
-    row, bottom to top, and those of its `commands` row."""
-    layers, commands = [], set()
+    row, bottom to top."""
+    layers = []
     for line in text.splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
-        if len(cells) < 2:
+        if len(cells) < 2 or not cells[0].isdigit():
             continue
-        names = set(re.findall(r"`([\w.]+)`", cells[1]))
-        if cells[0].isdigit():
-            assert int(cells[0]) == len(layers), f"docs/architecture.md: layer {cells[0]} is out of order"
-            layers.append(names)
-        elif cells[0] == "commands":
-            commands = names
-    return layers, commands
+        assert int(cells[0]) == len(layers), f"docs/architecture.md: layer {cells[0]} is out of order"
+        layers.append(set(re.findall(r"`([\w.]+)`", cells[1])))
+    return layers
 
 
 def test_the_architecture_page_lists_the_layers():
     # the page is the map a newcomer reads; LAYERS is what the checker enforces: they must agree
     doc = PACKAGE.parents[1] / "docs" / "architecture.md"
-    layers, commands = documented_layers(doc.read_text())
-    assert layers == LAYERS, f"{doc}'s layer table differs from LAYERS in tests/test_layering.py"
-    assert commands == COMMANDS, f"{doc}'s commands row differs from COMMANDS in tests/test_layering.py"
+    assert documented_layers(doc.read_text()) == LAYERS, f"{doc}'s layer table differs from LAYERS in tests/test_layering.py"
 
 
 def test_the_page_check_sees_a_difference():
-    table = "| 0 | `tacdex`, `errors` | x |\n| 1 | `runstate` | x |\n| commands | `cli` (and any `cli`) | x |\n"
-    assert documented_layers(table) == ([{"tacdex", "errors"}, {"runstate"}], {"cli"})
-    assert documented_layers(table.replace("`runstate`", "`runstate`, `io`"))[0] != LAYERS[:2]
+    table = "| 0 | `tacdex`, `errors` | x |\n| 1 | `runstate` | x |\n| x | `cli` | not a layer |\n"
+    assert documented_layers(table) == [{"tacdex", "errors"}, {"runstate"}]
+    assert documented_layers(table.replace("`runstate`", "`runstate`, `io`")) != LAYERS[:2]
