@@ -40,3 +40,35 @@ def test_reorient_turn_is_target_minus_bottle_yaw_wrapped():
     priv = np.stack([np.zeros(3), np.zeros(3), np.zeros(3), np.cos(bottle), np.sin(bottle), np.cos(target), np.sin(target)], 1)
     turn = reorient_turn(priv)
     assert np.allclose(turn, [2 * np.pi - 6.0, 6.0 - 2 * np.pi, -0.5], atol=1e-9)
+
+
+def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_without_labels():
+    """A red dot at a random place on a fixed random texture: after label-free reconstruction
+    the features read the dot's position linearly on held-out images, better than before."""
+    import torch
+
+    from tacdex.experiments.vision_readout import Readout, _autoencoder_steps, _features, _ridge_fit_predict
+    from tacdex.policy.config import VisionConfig
+
+    rng = np.random.default_rng(0)
+    n, size = 400, 24
+    xy = rng.uniform(5, size - 5, (n, 2))
+    yy, xx = np.mgrid[:size, :size]
+    images = np.repeat(np.random.default_rng(1).integers(40, 200, (1, size, size, 3)).astype(np.uint8), n, 0)
+    images[((xx[None] - xy[:, 0, None, None]) ** 2 + (yy[None] - xy[:, 1, None, None]) ** 2) < 5] = (230, 20, 20)
+    cfg = VisionConfig(image_size=(size, size), crop_size=(20, 20), widths=(8, 16), pool="spatial_softmax", keypoints=4,
+                       feature_dim=8)
+    torch.manual_seed(0)
+    model = Readout(cfg, 1)
+    tr, te = np.arange(300), np.arange(300, n)
+
+    def r2() -> float:
+        model.eval()
+        pred = _ridge_fit_predict(_features(model.vision, images, tr), xy[tr], _features(model.vision, images, te))
+        return float(np.mean(1 - ((pred - xy[te]) ** 2).mean(0) / xy[te].var(0)))
+
+    before = r2()
+    model.train()
+    _autoencoder_steps(model, images, tr, steps=120, batch=16, lr=3e-3, rng=rng, progress=False, decoder_width=8)
+    after = r2()
+    assert after > 0.9 and after > before + 0.1, (before, after)

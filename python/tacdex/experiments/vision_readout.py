@@ -10,7 +10,11 @@ demonstrations. The encoder is trained on one of three targets (`--target`):
   and 30 steps ahead and to the episode's end): no simulator state, so an encoder a real
   demonstration set can give;
 - `byol`: self-supervised BYOL on the camera frames (`tacdex.pretrain.byol`, random crops and
-  blur), no labels at all.
+  blur), no labels at all;
+- `autoencoder`: a keypoint autoencoder, no labels at all: the encoder's spatial-softmax
+  keypoints, drawn as blobs, must rebuild the crop at a quarter of its area. Whatever moves
+  in the frames must then be followed by a keypoint, so an angle shown by where a mark is
+  (the bottle's label, the arrow's head) becomes linear in the features.
 
 Beside the R^2 of every privileged column it reports what the task's decision needs, where
 the task has one:
@@ -137,7 +141,7 @@ def future_motion(arm_pose: np.ndarray, ends: np.ndarray, horizons=HORIZONS) -> 
     return np.concatenate(out).astype(np.float32)
 
 
-TARGETS = ("privileged", "future-motion", "byol")
+TARGETS = ("privileged", "future-motion", "byol", "autoencoder")
 
 
 class _ImageKey(nn.Module):
@@ -181,6 +185,56 @@ def _byol_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: i
     for step in range(steps):
         _step_done(opt, byol.loss(crop(_images(images, rng.choice(rows, batch)))), "byol", step, steps, t0, progress)
         byol.update_target()
+
+
+#: the autoencoder reconstructs the crop downsampled by this factor on each side
+AE_DOWNSAMPLE = 2
+#: the width of the blob each keypoint is drawn as, in the keypoints' [-1, 1] coordinates
+AE_BLOB_SIGMA = 0.08
+
+
+class KeypointDecoder(nn.Module):
+    """Keypoints (B, K, 2) -> an image (B, 3, h, w): each keypoint drawn as a Gaussian blob
+    on its own channel, then a few convolutions and a learnt background. The image can be
+    rebuilt only from where the keypoints are, so whatever moves in the frames must be
+    followed by one (the bottleneck of Jakab et al., 2018, without their appearance branch)."""
+
+    def __init__(self, keypoints: int, h: int, w: int, width: int = 32):
+        super().__init__()
+        ys, xs = torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w)
+        self.register_buffer("grid", torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1))  # (h, w, 2) as (x, y)
+        self.net = nn.Sequential(nn.Conv2d(keypoints, width, 3, padding=1), nn.ReLU(),
+                                 nn.Conv2d(width, width, 3, padding=1), nn.ReLU(), nn.Conv2d(width, 3, 3, padding=1))
+        self.background = nn.Parameter(torch.full((1, 3, h, w), 0.5))
+
+    def forward(self, kp: torch.Tensor) -> torch.Tensor:
+        d2 = ((self.grid[None, None] - kp[:, :, None, None, :]) ** 2).sum(-1)  # (B, K, h, w)
+        return self.background + self.net(torch.exp(-d2 / (2 * AE_BLOB_SIGMA ** 2)))
+
+
+def _keypoints(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+    """The resnet's spatial-softmax keypoints (B, K, 2) of crops in [0, 255], before its projection."""
+    if getattr(net, "pool", None) is None:
+        raise ValueError("the autoencoder target needs vision.pool='spatial_softmax' (it decodes the keypoints)")
+    z = net.pool(net.stages(net.stem((x / 255.0 - net.mean) / net.std)))
+    return z.view(len(z), -1, 2)
+
+
+def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: int, batch: int, lr: float,
+                       rng: np.random.Generator, progress: bool, decoder_width: int = 32) -> None:
+    """Label-free: the resnet's keypoints decoded (KeypointDecoder) into the same random crop
+    at 1/AE_DOWNSAMPLE of its size, per-pixel MSE on images in [0, 1]."""
+    crop, net = model.vision[0].train(), model.vision[-1]
+    h, w = crop.h // AE_DOWNSAMPLE, crop.w // AE_DOWNSAMPLE
+    decoder = KeypointDecoder(net.pool.conv.out_channels if getattr(net, "pool", None) is not None else 1, h, w, decoder_width)
+    opt = torch.optim.Adam(list(net.parameters()) + list(decoder.parameters()), lr=lr)
+    sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
+    t0 = time.time()
+    for step in range(steps):
+        x = crop(_images(images, rng.choice(rows, batch)))
+        goal = nn.functional.interpolate(x / 255.0, size=(h, w), mode="area")
+        _step_done(opt, ((decoder(_keypoints(net, x)) - goal) ** 2).mean(), "autoencoder", step, steps, t0, progress)
+        sched.step()
 
 
 def _ridge_fit_predict(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, l2: float = 1e-2) -> np.ndarray:
@@ -228,7 +282,10 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     model.train()
     if target == "byol":
         _byol_steps(model, images, tr, train_steps, batch, lr, rng, progress)
-    for step in range(0 if target == "byol" else train_steps):
+    elif target == "autoencoder":
+        _autoencoder_steps(model, images, tr, train_steps, batch, lr, rng, progress)
+    label_free = target in ("byol", "autoencoder")
+    for step in range(0 if label_free else train_steps):
         b = rng.choice(tr, batch)
         _step_done(opt, ((model(_images(images, b)) - torch.from_numpy(yn[b])) ** 2).mean(), target, step, train_steps, t0,
                    progress)
@@ -283,7 +340,7 @@ def main(argv=None) -> None:
                     help="override the CPU preset's camera encoder, e.g. vision.keypoints=64")
     ap.add_argument("--target", choices=TARGETS, default="privileged",
                     help="what the encoder is trained on: the simulator's state (privileged), the demonstrations' "
-                         "coming wrist motion (future-motion) or nothing but the frames (byol); the state is read out "
+                         "coming wrist motion (future-motion) or nothing but the frames (byol, autoencoder); the state is read out "
                          "linearly in every case")
     ap.add_argument("--out", help="write the result as JSON here too")
     ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
