@@ -222,16 +222,15 @@ impl Hand {
     }
 
     /// Features of a batch, in newly allocated arrays (only the `keys` wanted).
-    pub fn featurize<F: ForceSample>(
-        &self,
-        batch: FrameBatch<'_, F>,
-        options: &FeatureOptions,
-        keys: FeatureSet,
-    ) -> Result<Features> {
-        // All outputs are checked together: the first one alone may fit when all do not.
-        let frames = batch.frames;
-        crate::alloc::ensure(&format!("featurize of {frames} frames (outputs)"), self.output_bytes(frames, options, keys))?;
+    pub fn featurize(&self, batch: FrameBatch<'_, impl ForceSample>, options: &FeatureOptions, keys: FeatureSet) -> Result<Features> {
+        self.ensure_outputs(batch.frames, options, keys)?;
         self.featurize_prechecked(batch, options, keys)
+    }
+
+    /// Refuses `keys` outputs of `frames` frames that memory cannot hold, all outputs together
+    /// (the first one alone may fit when all do not).
+    fn ensure_outputs(&self, frames: usize, options: &FeatureOptions, keys: FeatureSet) -> Result<()> {
+        crate::alloc::ensure(&format!("featurize of {frames} frames (outputs)"), self.output_bytes(frames, options, keys))
     }
 
     /// `featurize` for a caller that has already passed at least
