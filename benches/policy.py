@@ -29,9 +29,8 @@ import numpy as np
 import torch
 
 from tacdex.policy import Policy, build_model, method_config, method_names
-from tacdex.data.replay_buffer import PolicyDataset
 from tacdex.data.synthetic import synthetic_buffer
-from tacdex.policy.train import make_batch, param_groups
+from tacdex.policy.train import make_batch, normalizer_data, param_groups, policy_dataset
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.bench.config import CPU_POLICY
 
@@ -51,9 +50,8 @@ def build(method, extra):
 
 def bench_train(method, extra, buf, batch, iters):
     cfg, model = build(method, extra + [f"train.batch_size={batch}"])
-    d = cfg.diffusion
-    ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
-    model.normalizer.fit(ds.normalizer_data())
+    ds = policy_dataset(cfg, buf)
+    model.normalizer.fit(normalizer_data(model, ds))
     feat = TactileFeaturizer(model.obs_encoder.tactile_keys) if model.obs_encoder.tactile is not None else None
     opt = torch.optim.AdamW(param_groups(model, cfg), lr=1e-4, fused=True)
     model.train()
@@ -63,7 +61,7 @@ def bench_train(method, extra, buf, batch, iters):
         idx = rng.choice(len(ds), batch, replace=len(ds) < batch)
         t0 = time.perf_counter()
         raw = torch.utils.data.default_collate([ds[int(j)] for j in idx])
-        loss = model(make_batch(raw, feat, torch.device("cpu")))
+        loss = model(make_batch(raw, model.obs_encoder.inputs, feat, torch.device("cpu")))
         opt.zero_grad()
         loss.backward()
         opt.step()
@@ -113,8 +111,7 @@ def bench_act(method, extra, buf, iters, threads=1, reference=False):
     hits each alike; the compiled policy's construction time (s); the model's parameter count."""
     cfg, model = build(method, extra)
     d = cfg.diffusion
-    ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps)
-    model.normalizer.fit(ds.normalizer_data())
+    model.normalizer.fit(normalizer_data(model, policy_dataset(cfg, buf)))
     t0 = time.perf_counter()
     pols = {"compiled": Policy(model, seed=0, num_threads=threads)}
     build_s = time.perf_counter() - t0

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from tacdex.data.replay_buffer import PolicyDataset
 from tacdex.data.synthetic import synthetic_buffer
 from tacdex.policy import Policy, build_model, method_config
 from tacdex.policy import compiled as compiled_mod
+from tacdex.policy.train import normalizer_data, policy_dataset
 
 torch.set_num_threads(1)
 
@@ -26,13 +26,11 @@ def buf():
     return synthetic_buffer(1, 12, image_size=(32, 32), seed=3)
 
 
-def _model(method, buf, extra=(), derived=None):
+def _model(method, buf, extra=()):
     cfg = method_config(method, SMALL + list(extra))
     torch.manual_seed(0)
     model = build_model(cfg)
-    d = cfg.diffusion
-    data = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps).normalizer_data()
-    model.normalizer.fit({**data, **(derived or {})})  # derived: inputs training computes (net force, clock)
+    model.normalizer.fit(normalizer_data(model, policy_dataset(cfg, buf)))  # every input's values, as training's
     return model
 
 
@@ -64,10 +62,7 @@ def test_compiled_sampling_with_the_clock_and_net_force_inputs(buf):
     graph now answers in the eager module's dtype, and the actions are the eager ones."""
     extra = ["vision.pool=spatial_softmax", "clock_steps=12", "tactile.net_force_frames=2", "tactile.net_force_gain=8",
              "tactile.net_force_components=('force.z','load.z')"]
-    from tacdex.policy import clock_input, net_force_input
-
-    model = _model("ours", buf, extra, derived={"net_force": net_force_input.buffer_input(buf, 2),
-                                                clock_input.KEY: clock_input.buffer_input(buf.episode_ends, 12)})
+    model = _model("ours", buf, extra)
     compiled, eager = Policy(model, seed=5), Policy(model, seed=5, jit=False)
     a, b = _actions(compiled, buf), _actions(eager, buf)
     assert compiled.compiled.failed is None and compiled.compiled.encoder_failed is None

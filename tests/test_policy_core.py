@@ -74,7 +74,7 @@ def test_normalizer_errors():
 
 
 def test_normalizer_holds_constant_actions_and_floors_near_constant_dims():
-    from tacdex.policy.config import arm_hand_layout
+    from tacdex.policy.arm_hand import arm_hand_layout
     from tacdex.policy.normalizer import RANGE_FLOOR
 
     rng = np.random.default_rng(0)
@@ -174,11 +174,16 @@ def test_sequence_indices_padding():
 
 
 def test_dataset_items():
+    from tacdex.policy.methods import method_config
+    from tacdex.policy.train import policy_dataset
+
     eps = synthetic_episodes(2, length=12, image_size=(32, 32))
     rb = ReplayBuffer.from_episodes(eps)
-    ds = PolicyDataset(rb, horizon=8, n_obs_steps=2, n_action_steps=4)
+    cfg = method_config("ours-no-pre", ["diffusion.horizon=8", "diffusion.n_action_steps=4"])
+    ds = policy_dataset(cfg, rb)  # the windows of its inputs: the camera, the tactile encoder's, proprioception
     assert len(ds) == 2 * (12 - 8 + 3 + 1 + 1)
     it = ds[0]
+    assert set(it) == {"action", "image", "joints", "raw_force", "arm_pose", "proprio"}
     assert it["image"].shape == (2, 3, 32, 32) and it["image"].dtype == torch.uint8
     assert it["proprio"].shape == (2, 23) and it["action"].shape == (8, 23)
     assert it["raw_force"].shape == (2, 120, 3) and it["joints"].shape == (2, 16)
@@ -190,6 +195,12 @@ def test_dataset_items():
     it = ds[3]  # window starting at step 2: obs 2, 3; actions 2..9
     np.testing.assert_array_equal(it["joints"][1], eps[0]["joints"][3])
     np.testing.assert_array_equal(it["action"], eps[0]["action"][2:10])
+    # the windows carry what they are asked for, and a frame cache as it is
+    plain = PolicyDataset(rb, 8, 2, 4, keys=("joints",))
+    plain.attach_frame_cache("cache", np.zeros((24, 3), np.float16))
+    assert set(plain[0]) == {"action", "joints", "cache"} and plain[0]["cache"].dtype == torch.float16
+    with pytest.raises(KeyError, match=r"replay buffer lacks \['privileged_state'\]"):
+        PolicyDataset(rb, 8, 2, 4, keys=("privileged_state",))
 
 
 def test_config_overrides_and_validation(tmp_path):

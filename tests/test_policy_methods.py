@@ -92,7 +92,7 @@ def test_frozen_encoder_trains_its_head_on_cached_features(buf, gat_ckpt, tmp_pa
     torch.manual_seed(cfg.train.seed)  # as train() does before it builds the model
     start = build_model(cfg).obs_encoder.tactile
     r = train(cfg, buf, tmp_path, progress=False)
-    assert r["tactile_cached"]
+    assert r["cached"] == ("tactile",)
     enc = r["model"].obs_encoder.tactile
     for k, v in gat_ckpt[1].items():
         assert torch.equal(enc.gat.state_dict()[k], v), k
@@ -229,7 +229,7 @@ def test_frozen_hato_caches_its_normalised_forces_and_trains_its_whole_mlp(buf, 
     start = build_model(cfg).obs_encoder.tactile
     r = train(cfg, buf, tmp_path, progress=False)
     enc = r["model"].obs_encoder.tactile
-    assert r["tactile_cached"] and enc.frozen_dim == enc.mean.numel()
+    assert r["cached"] == ("tactile",) and enc.frozen_dim == enc.mean.numel()
     assert all(p.requires_grad for p in enc.parameters())
     assert not torch.equal(enc.mlp[0].weight, start.mlp[0].weight)
     f = TactileFeaturizer(("flat_force",))(buf["joints"][:3], buf["raw_force"][:3])

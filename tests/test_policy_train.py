@@ -38,7 +38,8 @@ def test_train_writes_artifacts(tmp_path, tiny_buffer):
         assert (tmp_path / f).is_file(), f
     assert set(json.loads((tmp_path / "normalizer.json").read_text())) == {"action", "proprio"}
     assert (tmp_path / "loss_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    assert json.loads((tmp_path / "config.json").read_text()) == cfg.to_dict()
+    # the config as it trained: its inputs listed (the ones its settings turn on)
+    assert json.loads((tmp_path / "config.json").read_text()) == cfg.replace(inputs=("image", "proprio")).to_dict()
     m = json.loads((tmp_path / "metrics.json").read_text())
     assert m["step"] == 4 and m["final"] is True
     assert not list(tmp_path.glob(".*tmp*"))  # no temporary files left behind
@@ -73,7 +74,7 @@ def test_a_run_saved_with_retired_options_loads_or_names_them(tmp_path, tiny_buf
     old["train"].update(keyframe_boost=0.0, proprio_noise=0.0, feature_dropout=0.0)
     old["tactile"]["frame"] = "hand"
     saved.write_text(json.dumps(old))
-    assert Policy.load(tmp_path / "policy").cfg == cfg
+    assert Policy.load(tmp_path / "policy").cfg == cfg.replace(inputs=("image", "proprio"))
     old["tactile"]["frame"] = "world"
     saved.write_text(json.dumps(old))
     with pytest.raises(RetiredOptionError, match=r"config.json: tactile.frame='world': this option was retired in session 20 "

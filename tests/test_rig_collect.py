@@ -162,7 +162,7 @@ def test_terminal_keys_on_a_pty():
 
 
 def test_action_names_are_the_sims_and_the_policys():
-    from tacdex.policy.config import ARM_POSE_NAMES
+    from tacdex.policy.arm_hand import ARM_POSE_NAMES
     from tacdex.sim.tasks.base import WRIST_ACTION_NAMES
 
     assert list(ACTION_NAMES_WRIST) == WRIST_ACTION_NAMES == list(ARM_POSE_NAMES)

@@ -232,27 +232,30 @@ def split_episodes(n_episodes: int, val_ratio: float, seed: int = 0) -> tuple[np
 
 
 class PolicyDataset(torch.utils.data.Dataset):
-    """Windows of `horizon` steps: the first `n_obs_steps` observations and all actions.
+    """Windows of `horizon` steps: the first `n_obs_steps` rows of each per-frame array and
+    all `horizon` actions.
 
-    Items: image (To,3,H,W) uint8, joints (To,J), raw_force (To,T,3), proprio (To,7+J) =
-    [arm_pose | joints], action (horizon,7+J), and (To, ...) of each of `frame_arrays`: inputs
-    derived from the buffer, one row per buffer step (the net-force input)."""
+    The arrays are the buffer's `keys` (what the policy's inputs read from it) and
+    `frame_arrays` (inputs computed from the buffer, one row per buffer step: proprioception,
+    the net force, the clock; `tacdex.policy.train.policy_dataset` gives both for a config).
+    Items: action (horizon, 7+J) and (To, ...) of each array, as float32 but for an image,
+    (To, 3, H, W) uint8, and a frame cache (`attach_frame_cache`), as it is."""
 
     def __init__(self, buffer: ReplayBuffer, horizon: int, n_obs_steps: int, n_action_steps: int,
-                 episode_mask: Optional[np.ndarray] = None, use_image: bool = True, use_privileged: bool = False,
+                 episode_mask: Optional[np.ndarray] = None, keys: Iterable[str] = (),
                  frame_arrays: Optional[Mapping[str, np.ndarray]] = None):
         self.horizon, self.n_obs = horizon, n_obs_steps
-        wanted = [k for k in POLICY_KEYS if use_image or k != "image"] + ([PRIVILEGED_KEY] if use_privileged else [])
+        wanted = list(dict.fromkeys(["action", *keys]))
         missing = [k for k in wanted if k not in buffer.keys()]
         if missing:
             raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
-        keys = wanted
-        self.arrays = {k: buffer[k][:] for k in keys}  # numpy in memory
+        self.arrays = {k: buffer[k][:] for k in wanted}  # numpy in memory
         for k, arr in (frame_arrays or {}).items():
             if k in self.arrays or len(arr) != buffer.n_steps:
                 raise ValueError(f"derived input {k!r}: needs a new name and {buffer.n_steps} rows, got {len(arr)}")
             self.arrays[k] = np.asarray(arr, dtype=np.float32)
-        self.derived = tuple(frame_arrays or ())
+        self.frame_arrays = {k: self.arrays[k] for k in frame_arrays or {}}
+        self._as_is: set = set()
         self.episode_ends = np.asarray(buffer.episode_ends)
         self.indices = sequence_indices(self.episode_ends, horizon, n_obs_steps - 1, n_action_steps - 1, episode_mask)
         if len(self.indices) == 0:
@@ -264,6 +267,7 @@ class PolicyDataset(torch.utils.data.Dataset):
         if key in self.arrays or len(arr) != len(self.arrays["action"]):
             raise ValueError(f"frame cache {key!r}: needs a new name and {len(self.arrays['action'])} rows, got {len(arr)}")
         self.arrays[key] = arr
+        self._as_is.add(key)
 
     def __len__(self) -> int:
         return len(self.indices)
@@ -272,24 +276,13 @@ class PolicyDataset(torch.utils.data.Dataset):
         row = self.indices[i]
         act_idx = window_index(row, self.horizon)
         obs_idx = act_idx[: self.n_obs]
-        out = {k: torch.from_numpy(np.ascontiguousarray(arr[act_idx if k == "action" else obs_idx]))
-               for k, arr in self.arrays.items()}
-        if "image" in out:
-            out["image"] = out["image"].permute(0, 3, 1, 2).contiguous()
-        out["action"] = out["action"].float()
-        out["joints"] = out["joints"].float()
-        out["raw_force"] = out["raw_force"].float()
-        out["proprio"] = torch.cat([out.pop("arm_pose").float(), out["joints"]], dim=-1)
-        if PRIVILEGED_KEY in out:
-            out[PRIVILEGED_KEY] = out[PRIVILEGED_KEY].float()
+        out = {}
+        for k, arr in self.arrays.items():
+            t = torch.from_numpy(np.ascontiguousarray(arr[act_idx if k == "action" else obs_idx]))
+            out[k] = t.permute(0, 3, 1, 2).contiguous() if k == "image" else t if k in self._as_is else t.float()
         return out
 
-    def normalizer_data(self) -> dict[str, np.ndarray]:
-        a = self.arrays
-        data = {"action": a["action"].astype(np.float32),
-                "proprio": np.concatenate([a["arm_pose"], a["joints"]], axis=-1).astype(np.float32)}
-        if PRIVILEGED_KEY in a:
-            data[PRIVILEGED_KEY] = a[PRIVILEGED_KEY].astype(np.float32)
-        for k in self.derived:
-            data[k] = a[k]
-        return data
+    def normalizer_data(self, keys: Iterable[str]) -> dict[str, np.ndarray]:
+        """What the policy's normaliser is fitted on: the actions and each of `keys` (the
+        normalised inputs' arrays), every frame as float32."""
+        return {k: self.arrays[k].astype(np.float32, copy=False) for k in ("action", *keys)}

@@ -26,9 +26,9 @@ def main() -> None:
     p.add_argument("--steps", default="44,46,50,56")
     a = p.parse_args()
 
-    from tacdex.data.replay_buffer import PolicyDataset, ReplayBuffer
+    from tacdex.data.replay_buffer import ReplayBuffer
     from tacdex.policy import Policy
-    from tacdex.policy.train import derived_frame_arrays, make_batch
+    from tacdex.policy.train import make_batch, policy_dataset
 
     torch.set_num_threads(1)
     pol = Policy.load(a.policy, jit=False)
@@ -36,9 +36,7 @@ def main() -> None:
     d = cfg.diffusion
     buf = ReplayBuffer.open(a.data, verify=False)
     k = cfg.tactile.net_force_frames
-    derived = derived_frame_arrays(cfg, buf)
-    ds = PolicyDataset(buf, d.horizon, d.n_obs_steps, d.n_action_steps, use_image=cfg.vision.backbone != "none",
-                       use_privileged=True, frame_arrays=derived)
+    ds = policy_dataset(cfg, buf, keys=("privileged",))  # the heavy flag, a label here
     starts = np.r_[0, ds.episode_ends[:-1]]
     current = np.array([r[0] - r[2] + d.n_obs_steps - 1 for r in ds.indices])  # buffer index of each window's current frame
     n_ep = min(a.episodes, len(starts))
@@ -50,7 +48,7 @@ def main() -> None:
     for step in (int(s) for s in a.steps.split(",")):
         raw = torch.utils.data.default_collate([ds[np.where(current == starts[e] + step)[0][0]] for e in range(n_ep)])
         heavy = raw.pop("privileged")[:, -1, 0].numpy() > 0.5
-        obs = make_batch(raw, pol.featurizer, torch.device("cpu"))["obs"]
+        obs = make_batch(raw, pol.inputs, pol.featurizer, torch.device("cpu"))["obs"]
         side = np.where(heavy, 1, -1)
         y = predict(obs)
         line = f"step {step}: right side {np.mean(np.sign(y) == side):.2f} (towards its zone {np.mean(side * y):+.3f} m)"

@@ -30,13 +30,14 @@ def main() -> None:
 
     import torch
 
-    from tacdex.data.replay_buffer import PolicyDataset, ReplayBuffer
+    from tacdex.data.replay_buffer import ReplayBuffer
     from tacdex.policy.policy import Policy
+    from tacdex.policy.train import policy_dataset
 
     torch.set_num_threads(1)
     model = Policy.load(a.policy).model.eval()
     d = model.cfg.diffusion
-    ds = PolicyDataset(ReplayBuffer.open(a.data), d.horizon, d.n_obs_steps, d.n_action_steps, use_image=False, use_privileged=True)
+    ds = policy_dataset(model.cfg, ReplayBuffer.open(a.data))
     starts = np.concatenate([[0], ds.episode_ends[:-1]])
     current = ds.indices[:, 0] - ds.indices[:, 2] + d.n_obs_steps - 1  # buffer index of each window's current frame
     for step in (int(s) for s in a.steps.split(",")):

@@ -62,6 +62,7 @@ class ClockInput(ObservationInput):
     `clock_steps` > 0 (-1 is resolved from the data before a model is built)."""
 
     name, label = KEY, "clock"
+    setting = "clock_steps"
     missing = "this policy reads the episode clock (clock_steps > 0): the observation needs 'clock'"
 
     @classmethod

@@ -18,32 +18,13 @@ from dataclasses import dataclass, field
 from typing import ClassVar, Iterable, Literal, Optional, get_args
 
 from .. import config_overrides
+from .arm_hand import arm_hand_dim
 from .net_force_input import DEFAULT_COMPONENTS as NET_FORCE_DEFAULT, NAMES as NET_FORCE_NAMES
 
 #: The hand a policy is for unless its config names another (a shipped name or a path).
 DEFAULT_HAND = "leap_paxini"
-ARM_POSE_NAMES = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
 #: Encoders sized by the hand (taxel count, feature columns): they are built for `PolicyConfig.hand`.
 HAND_SIZED_ENCODERS = ("ours", "gnn", "no_cr", "hato", "moments")
-
-
-def arm_hand_dim(hand) -> int:
-    """Width of the [arm position 3 | quaternion 4 | hand joints] vectors (proprioception and
-    actions) for `hand` (a Hand, a shipped name or a description path)."""
-    from ..tactile import as_hand
-
-    return len(ARM_POSE_NAMES) + int(as_hand(hand).num_joints)
-
-
-def arm_hand_layout(dim: int) -> tuple[list, list]:
-    """(names, quantity kinds) of the [arm position 3 | quaternion 4 | hand joints] vectors that
-    proprioception and actions share; kinds pick the normaliser's range floors."""
-    n_joints = dim - len(ARM_POSE_NAMES)
-    if n_joints < 0:
-        raise ValueError(f"an arm + hand vector needs at least {len(ARM_POSE_NAMES)} dims, got {dim}")
-    names = list(ARM_POSE_NAMES) + [f"joint[{i}]" for i in range(n_joints)]
-    kinds = ["m"] * 3 + ["quat"] * 4 + ["rad"] * n_joints
-    return names, kinds
 
 
 # the string choices of the config: PolicyConfig.validate refuses any other value
@@ -223,6 +204,14 @@ class PolicyConfig:
     # the episode started, clipped here; 0: off, -1: at the longest demonstration (resolved when
     # training starts). Pauses in the demonstrations (sort's weighing) need it
     clock_steps: int = 0
+    # the observation inputs the policy reads, by name, in the order of their features
+    # (policy/inputs.py: image, tactile, proprio, privileged, net_force, clock, and any input
+    # registered there). None: those the settings above turn on (vision.backbone,
+    # tactile.encoder, proprio always, privileged_dim, tactile.net_force_frames, clock_steps),
+    # as in configs saved before it; training writes that list into config.json. A built-in
+    # input is listed exactly where its setting turns it on; a registered one with no setting
+    # of its own is read where it is listed
+    inputs: Optional[tuple] = None
     # the control rate (Hz) of the demonstrations it was trained on (their logs' control_hz, else
     # their timeline's spacing), filled when training starts; 0: unknown (data without stamps, or
     # a policy trained before it was recorded). `tacdex deploy` refuses another --hz
@@ -339,6 +328,9 @@ class PolicyConfig:
         if (v.backbone == "none" and self.tactile.encoder is None and not self.use_proprio and not self.privileged_dim
                 and not self.tactile.net_force_frames):
             raise ValueError("the policy has no observation at all (no vision, tactile or proprioception)")
+        from .inputs import input_names
+
+        input_names(self)  # a listed input is registered and agrees with the settings
 
 
 class PolicyPatch(config_overrides.Patch):

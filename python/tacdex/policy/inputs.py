@@ -1,13 +1,19 @@
-"""The policy's inputs, in the order of their features: the camera, the tactile encoder,
-proprioception, the privileged state, then the hand-computed ones (the net force,
-`net_force_input.py`; the episode clock, `clock_input.py`), each an `ObservationInput`
-(`observation.py` says what one declares).
+"""The policy's inputs: the camera, the tactile encoder, proprioception, the privileged
+state, then the hand-computed ones (the net force, `net_force_input.py`; the episode clock,
+`clock_input.py`), each an `ObservationInput` (`observation.py` says what one declares).
 
-    policy_inputs(cfg)        # the inputs a PolicyConfig has, in feature order
-    register(MyInput)         # a new input: after the others, for every config that enables it
+    input_names(cfg)          # the names a PolicyConfig lists (`PolicyConfig.inputs`), checked
+    policy_inputs(cfg)        # those inputs, in the order of their features
+    register(MyInput)         # a new input: read by the configs that list it
 
-A new input is a subclass of `observation.ObservationInput` in a file of its own, registered
-here (`INPUTS`) or by `register` from the file that defines it (tests/test_policy_inputs.py).
+`PolicyConfig.inputs` lists a policy's inputs by name, in the order of their features. Left
+unset (None, as in every config saved before it), it is those the settings turn on, in the
+order of `INPUTS`; training writes that list into the run's config.json. A listed built-in
+input must be one its setting turns on, and one its setting turns on must be listed, so a
+list never disagrees with the settings it sits beside. A new input is a subclass of
+`observation.ObservationInput` in a file of its own, registered here (`INPUTS`) or by
+`register` from the file that defines it, and read by the configs that list it
+(tests/test_policy_inputs.py).
 """
 from __future__ import annotations
 
@@ -18,7 +24,8 @@ import numpy as np
 import torch
 
 from .clock_input import ClockInput
-from .config import arm_hand_layout
+from .arm_hand import arm_hand_layout
+from .frozen_cache import frozen_head_inputs
 from .net_force_input import NetForceInput
 from .observation import FrameObservation, InputReader, NormalizerSpec, ObservationInput
 from .obs_encoder import freeze_pose
@@ -28,6 +35,7 @@ class CameraInput(ObservationInput):
     """The camera image through the vision backbone (`vision.py`): (3, H, W) uint8 per frame."""
 
     name, label = "image", "camera"
+    setting = "vision.backbone"
     observation_keys = buffer_keys = ("image",)
     missing = "this policy has a vision backbone: the observation needs an 'image'"
 
@@ -64,6 +72,7 @@ class TactileInput(ObservationInput):
     averaged over the last frames (`ObsEncoder.tactile_block` says what a value may be)."""
 
     name, label = "tactile", "tactile encoder"
+    setting = "tactile.encoder"
     observation_keys = ("joints", "raw_force")
     buffer_keys = ("joints", "raw_force")
     missing = "this policy has a tactile encoder: the observation needs tactile input"
@@ -80,6 +89,22 @@ class TactileInput(ObservationInput):
 
     def features(self, encoder, value):
         return encoder.tactile_block(value)
+
+    def frozen_array(self, obs_encoder, featurizer, arrays, episode_ends, device, fit, seed):
+        """With `tactile.freeze`: what the tactile head reads at every frame (`frozen_cache.py`)."""
+        if not self.cfg.tactile.freeze:
+            return None
+        return frozen_head_inputs(obs_encoder, featurizer, arrays, episode_ends, device, fit=fit, seed=seed)
+
+    def batch_value(self, window, featurizer):
+        """The cached head input (`frozen_array`), or the featurised joints and raw forces."""
+        if self.name in window:
+            return window[self.name].float()
+        B, To = window["joints"].shape[:2]
+        raw = window["raw_force"]
+        feats = featurizer(window["joints"].reshape(B * To, -1).numpy(), raw.reshape(B * To, *raw.shape[2:]).numpy())
+        return {k: torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:])
+                for k, v in feats.items() if k in featurizer.keys}
 
     def reader(self, policy) -> InputReader:
         return _TactileReader(policy)
@@ -131,8 +156,12 @@ class ProprioInput(ObservationInput):
     a feature unless `use_proprio` is off."""
 
     name, label = "proprio", "proprio"
-    observation_keys = ("joints", "arm_pose")
+    observation_keys = buffer_keys = ("joints", "arm_pose")
     monitored = True
+
+    @classmethod
+    def enabled(cls, cfg) -> bool:
+        return True  # always read (use_proprio=false leaves it out of the features alone)
 
     def width(self, encoder) -> int:
         return int(self.cfg.proprio_dim) if self.cfg.use_proprio else 0
@@ -140,6 +169,9 @@ class ProprioInput(ObservationInput):
     def normalizer_spec(self) -> Optional[NormalizerSpec]:
         names, kinds = arm_hand_layout(self.cfg.proprio_dim)
         return NormalizerSpec(kinds, names)
+
+    def frame_array(self, buffer, hand) -> np.ndarray:
+        return np.concatenate([buffer["arm_pose"][:], buffer["joints"][:]], axis=-1).astype(np.float32)
 
     def reader(self, policy) -> InputReader:
         return _ProprioReader()
@@ -155,6 +187,7 @@ class PrivilegedInput(ObservationInput):
     baseline's input, `privileged_dim` wide."""
 
     name, label = "privileged", "privileged"
+    setting = "privileged_dim"
     observation_keys = buffer_keys = ("privileged",)
     monitored = True
     missing = "this policy reads privileged state: the observation needs 'privileged'"
@@ -182,12 +215,13 @@ class _PrivilegedReader(InputReader):
         return np.asarray(frame["privileged"], dtype=np.float32).reshape(self.dim)
 
 
-#: every input, in the order of the features
+#: every input; the order of the features where a config does not list its inputs
 INPUTS: list[type[ObservationInput]] = [CameraInput, TactileInput, ProprioInput, PrivilegedInput, NetForceInput, ClockInput]
 
 
 def register(cls: type[ObservationInput]) -> type[ObservationInput]:
-    """Add an input after the others (usable as a class decorator). Its name must be new."""
+    """Add an input after the others (usable as a class decorator): the configs that list it
+    read it. Its name must be new."""
     if any(c.name == cls.name for c in INPUTS if c is not cls):
         raise ValueError(f"an observation input named {cls.name!r} is registered already")
     if cls not in INPUTS:
@@ -199,6 +233,32 @@ def unregister(cls: type[ObservationInput]) -> None:
     INPUTS.remove(cls)
 
 
+def input_names(cfg) -> tuple[str, ...]:
+    """The names of `cfg`'s inputs, in the order of their features: `cfg.inputs`, or where it
+    is None, those its settings turn on. A ValueError names a listed input that is not
+    registered, or one on which the list and the settings disagree."""
+    if cfg.inputs is None:
+        return tuple(cls.name for cls in INPUTS if cls.enabled(cfg))
+    names = tuple(cfg.inputs)
+    known = {cls.name: cls for cls in INPUTS}
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise ValueError(f"inputs: no observation input is named {unknown[0]!r}; the inputs are {', '.join(known)} "
+                         "(a new one is registered by tacdex.policy.inputs.register)")
+    if len(set(names)) != len(names) or not names:
+        raise ValueError(f"inputs must name distinct inputs, at least one, got {names}")
+    for name, cls in known.items():
+        on, listed = cls.enabled(cfg), name in names
+        if on and not listed:
+            why = f"{cls.setting} turns it on" if cls.setting else "it is always read"
+            raise ValueError(f"inputs={names} leaves out {name!r}, but {why}: list it, or set inputs=none "
+                             "for the inputs the settings turn on")
+        if listed and not on:
+            raise ValueError(f"inputs={names} lists {name!r}, but {cls.setting} leaves it off")
+    return names
+
+
 def policy_inputs(cfg) -> list[ObservationInput]:
-    """The inputs `cfg` enables, in feature order, each holding `cfg`."""
-    return [cls(cfg) for cls in INPUTS if cls.enabled(cfg)]
+    """The inputs of `cfg` (`input_names`), in feature order, each holding `cfg`."""
+    known = {cls.name: cls for cls in INPUTS}
+    return [known[name](cfg) for name in input_names(cfg)]

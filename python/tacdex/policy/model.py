@@ -9,7 +9,8 @@ from torch import nn
 import torch.nn.functional as F
 from diffusers import DDIMScheduler, DDPMScheduler
 
-from .config import PolicyConfig, arm_hand_layout
+from .arm_hand import arm_hand_layout
+from .config import PolicyConfig
 from .inputs import policy_inputs
 from .normalizer import Normalizer
 from .observation import NormalizerSpec

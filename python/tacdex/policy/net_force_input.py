@@ -149,6 +149,7 @@ class NetForceInput(ObservationInput):
     of the normalised values, times `tactile.net_force_gain`, are its features."""
 
     name, label = "net_force", "net force"
+    setting = "tactile.net_force_frames"
     observation_keys = buffer_keys = ("joints", "raw_force", "arm_pose")
     monitored = True
     missing = "this policy reads the net-force input (tactile.net_force_frames > 0): the observation needs 'net_force'"

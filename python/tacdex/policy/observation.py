@@ -7,19 +7,27 @@ An input says:
 
 - `name`: the key of its values in a frame, a training batch, the normaliser and
   `DiffusionPolicyModel.frame_features`; `label`, its block in `ObsEncoder.feature_blocks`;
-- `enabled(cfg)`: whether a `PolicyConfig` has it; its settings are read from that config;
+- `enabled(cfg)`: whether a `PolicyConfig`'s settings turn it on (`setting` names the
+  setting; an input with none is on where `PolicyConfig.inputs` lists it); its settings are
+  read from that config;
 - `width(encoder)`: its features per frame (0: read and watched, not a feature);
 - `normalizer_spec()`: the policy's range normaliser's spec for its values (None: not normalised);
 - `buffer_keys`: the replay-buffer keys the training windows must carry for it, and
   `frame_array(buffer, hand)`: for an input computed from the buffer rather than stored in it
-  (the net force, the clock), its value at every buffer step (n_steps, ...);
+  (proprioception, the net force, the clock), its value at every buffer step (n_steps, ...);
+- `frozen_array(...)`: its value at every training frame where the model computes it with
+  fixed weights (the frozen tactile encoder's output), cached once when training starts;
+- `batch_value(window, featurizer)`: its value in a training batch (B, To, ...) from the
+  windows: by default the array of its name (a buffer key, its `frame_array` or its
+  `frozen_array`);
 - `features(encoder, value)`: its (normalised) values (N, ...) -> features (N, width);
 - `reader(policy)`: its value for one observation at `act` time (`InputReader`), with the
   history it keeps across an episode's steps (a window of frames, a step count).
 
-The inputs of a policy are `inputs.policy_inputs(cfg)`, in the order of `inputs.INPUTS`,
-which is the order of the features; a new input is a subclass in a file of its own and
-`inputs.register(TheInput)`, which puts it after the others.
+The inputs of a policy are `inputs.policy_inputs(cfg)`: those `PolicyConfig.inputs` lists,
+in its order, which is the order of the features (unset: those the settings turn on, in the
+order of `inputs.INPUTS`); a new input is a subclass in a file of its own,
+`inputs.register(TheInput)`, and its name in the configs that read it.
 """
 from __future__ import annotations
 
@@ -59,6 +67,9 @@ class InputReader:
 class ObservationInput:
     name: ClassVar[str] = ""
     label: ClassVar[str] = ""
+    #: the setting that turns it on (for the error where `PolicyConfig.inputs` disagrees);
+    #: "" where its name in `PolicyConfig.inputs` does
+    setting: ClassVar[str] = ""
     #: the observation keys `act` reads for it (`Policy.observation_keys`)
     observation_keys: ClassVar[tuple] = ()
     #: the replay-buffer keys the training windows carry for it (`PolicyDataset`)
@@ -73,7 +84,8 @@ class ObservationInput:
 
     @classmethod
     def enabled(cls, cfg) -> bool:
-        return True
+        """Whether `cfg`'s settings turn it on: by default, where `cfg.inputs` lists it."""
+        return cls.name in (cfg.inputs or ())
 
     def built(self, encoder) -> bool:
         """Whether the observation encoder `encoder` has what this input needs (a camera or
@@ -88,6 +100,18 @@ class ObservationInput:
 
     def frame_array(self, buffer, hand) -> Optional[np.ndarray]:
         return None
+
+    def frozen_array(self, obs_encoder, featurizer, arrays: Mapping[str, np.ndarray], episode_ends, device, fit: bool,
+                     seed: int) -> Optional[np.ndarray]:
+        """Its value at every frame of a training set's `arrays`, computed by the model with
+        weights that training does not change, or None (computed at every step). `fit`: a new
+        run, whose statistics of those values are still to be fitted."""
+        return None
+
+    def batch_value(self, window: Mapping[str, "torch.Tensor"], featurizer):
+        """Its value in a training batch from the dataset's windows {key: (B, To, ...)};
+        `featurizer` featurises the policy's hand for its tactile encoder (None: it has none)."""
+        return window.get(self.name)
 
     def features(self, encoder, value):
         return value

@@ -58,7 +58,8 @@ import torch
 from .. import runstate
 from ..config_overrides import RetiredOptionError
 from ..errors import InputError, MissingInputError
-from .config import ARM_POSE_NAMES, PolicyConfig
+from .arm_hand import ARM_POSE_NAMES
+from .config import PolicyConfig
 from .compiled import CompiledSampling
 from .normalizer import RangeMonitor
 from .obs_encoder import TactileFeaturizer

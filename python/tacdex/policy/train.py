@@ -21,7 +21,7 @@ import json
 import os
 import time
 from pathlib import Path
-from typing import Callable, Mapping, Optional
+from typing import Callable, Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -33,8 +33,7 @@ from ..errors import InputError
 from ..runstate import atomic_save, atomic_write_text
 from . import clock_input
 from .config import PolicyConfig
-from .inputs import policy_inputs
-from .frozen_cache import frozen_head_inputs
+from .inputs import input_names, policy_inputs
 from .methods import build_model
 from .obs_encoder import TactileFeaturizer
 from ..data.logs import open_data
@@ -43,8 +42,6 @@ from ..data.replay_buffer import PRIVILEGED_KEY, PolicyDataset, ReplayBuffer, sp
 CHECKPOINT_FORMAT = "tacdex.policy.checkpoint/1"
 POLICY_FORMAT = "tacdex.policy/1"  # the policy directory's model.safetensors (and policy.pt of earlier runs)
 POLICY_DIR = "policy"  # OUT/policy: the policy directory a run writes
-# what a frozen tactile encoder's head reads, one row per frame (frozen_cache.frozen_head_inputs)
-TACTILE_CACHE_KEY = "tactile_cache"
 # settings a resumed run may change (see `tacdex.runstate`): how it runs and reports, not what
 # it computes (validation saves and restores the RNG, so its frequency leaves training alone)
 # control_hz: a record of the data (which `inputs` identify), absent from earlier runs' configs;
@@ -66,23 +63,16 @@ def epoch_batches(n: int, batch_size: int, epoch: int, seed: int, rank: int, wor
 
 
 # -- batches -------------------------------------------------------------------------------
-#: the keys of a training window that are no input's value: what the tactile input is made from, the target
-WINDOW_ONLY_KEYS = ("joints", "raw_force", "action", TACTILE_CACHE_KEY)
-
-
-def make_batch(raw: Mapping[str, torch.Tensor], featurizer: Optional[Callable], device: torch.device) -> dict:
-    """DataLoader output -> the model's batch {obs: {input name: (B, To, ...)}, action}: each
-    key of the window as it is (proprio, image, privileged, every derived input), and the
-    tactile input from the cached frozen features or featurised from joints and raw forces."""
+def make_batch(raw: Mapping[str, torch.Tensor], inputs: Sequence, featurizer: Optional[Callable], device: torch.device) -> dict:
+    """DataLoader output -> the model's batch {obs: {input name: (B, To, ...)}, action}: each of
+    `inputs`' value from the windows (`ObservationInput.batch_value`: the array of its name, the
+    tactile input's cached frozen features or its featurised joints and raw forces)."""
     put = lambda t: runtime.to_device(t, device)
-    obs: dict = {k: put(v) for k, v in raw.items() if k not in WINDOW_ONLY_KEYS}
-    if TACTILE_CACHE_KEY in raw:
-        obs["tactile"] = put(raw[TACTILE_CACHE_KEY].float())
-    elif featurizer is not None:
-        B, To = raw["joints"].shape[:2]
-        feats = featurizer(raw["joints"].reshape(B * To, -1).numpy(), raw["raw_force"].reshape(B * To, *raw["raw_force"].shape[2:]).numpy())
-        obs["tactile"] = {k: put(torch.from_numpy(np.ascontiguousarray(v)).float().reshape(B, To, *v.shape[1:]))
-                          for k, v in feats.items() if k in featurizer.keys}
+    obs: dict = {}
+    for i in inputs:
+        value = i.batch_value(raw, featurizer)
+        if value is not None:
+            obs[i.name] = {k: put(v) for k, v in value.items()} if isinstance(value, Mapping) else put(value)
     return {"obs": obs, "action": put(raw["action"])}
 
 
@@ -161,6 +151,12 @@ def resolve_clock_steps(cfg: PolicyConfig, buffer: ReplayBuffer) -> PolicyConfig
     return cfg.replace(clock_steps=clock_input.longest_episode(buffer.episode_ends))
 
 
+def resolve_inputs(cfg: PolicyConfig) -> PolicyConfig:
+    """`inputs` None becomes the list of the inputs the settings turn on, so that the run's
+    config.json lists them (the same inputs: a config saved without the list reads as before)."""
+    return cfg if cfg.inputs is not None else cfg.replace(inputs=input_names(cfg))
+
+
 # -- the training run ------------------------------------------------------------------------
 def derived_frame_arrays(cfg: PolicyConfig, buffer, hand=None) -> dict:
     """The per-frame inputs computed from the buffer rather than stored in it (each input's
@@ -170,9 +166,28 @@ def derived_frame_arrays(cfg: PolicyConfig, buffer, hand=None) -> dict:
     return {k: v for k, v in arrays.items() if v is not None}
 
 
-def buffer_keys(cfg: PolicyConfig) -> set:
+def buffer_keys(cfg: PolicyConfig) -> tuple:
     """The replay-buffer keys the inputs of `cfg` read."""
-    return {k for i in policy_inputs(cfg) for k in i.buffer_keys}
+    return tuple(dict.fromkeys(k for i in policy_inputs(cfg) for k in i.buffer_keys))
+
+
+def policy_dataset(cfg: PolicyConfig, buffer, episode_mask=None, hand=None, derived: Optional[Mapping] = None,
+                   keys=()) -> PolicyDataset:
+    """The training windows of `cfg`'s inputs: the buffer keys they read (and `keys`) and the
+    arrays they compute from it (`derived`, default `derived_frame_arrays`), every input's
+    value under its name."""
+    wanted = tuple(dict.fromkeys((*buffer_keys(cfg), *keys)))
+    missing = [k for k in wanted if k not in buffer.keys()]
+    if missing:  # before any input computes its arrays from the buffer
+        raise KeyError(f"replay buffer lacks {missing} (has {buffer.keys()})")
+    d = cfg.diffusion
+    derived = derived_frame_arrays(cfg, buffer, hand) if derived is None else derived
+    return PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, episode_mask, keys=wanted, frame_arrays=derived)
+
+
+def normalizer_data(model, dataset: PolicyDataset) -> dict:
+    """What `model`'s normaliser is fitted on: the actions and each normalised input's values."""
+    return dataset.normalizer_data([k for k in model.normalizer.norms if k != "action"])
 
 
 def train(
@@ -215,25 +230,19 @@ def train(
     buffer = data if isinstance(data, ReplayBuffer) else open_data(data, progress=progress and is_main, hand=hand)
     cfg = resolve_control_hz(resolve_image_size(resolve_clock_steps(resolve_privileged_dim(cfg, buffer), buffer), buffer),
                              buffer)
+    cfg = resolve_inputs(cfg)
     inputs = {"episodes": buffer.n_episodes, "steps": buffer.n_steps, "val_ratio": val_ratio, "world_size": world}
-    if ckpt is not None:
-        runstate.check_settings(ckpt, latest, PolicyConfig.from_dict(ckpt["config"]).to_dict(), cfg.to_dict(),
+    if ckpt is not None:  # a checkpoint from before `inputs` was recorded has the inputs its settings turn on
+        runstate.check_settings(ckpt, latest, resolve_inputs(PolicyConfig.from_dict(ckpt["config"])).to_dict(), cfg.to_dict(),
                                 RESUME_IGNORED, inputs)
 
     torch.manual_seed(tc.seed + rank)
     np.random.seed(tc.seed + rank)
 
     train_mask, val_mask = split_episodes(buffer.n_episodes, val_ratio, tc.seed)
-    d = cfg.diffusion
-    keys = buffer_keys(cfg)
-    use_image, use_priv = "image" in keys, PRIVILEGED_KEY in keys
-    derived = derived_frame_arrays(cfg, buffer, hand)
-    ds = PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, train_mask, use_image=use_image, use_privileged=use_priv,
-                       frame_arrays=derived)
-    val_ds = (PolicyDataset(buffer, d.horizon, d.n_obs_steps, d.n_action_steps, val_mask, use_image=use_image, use_privileged=use_priv,
-                            frame_arrays=derived)
-              if val_mask.any() else None)
-    if use_priv and ds.arrays["privileged"].shape[-1] != cfg.privileged_dim:
+    ds = policy_dataset(cfg, buffer, train_mask, hand)
+    val_ds = policy_dataset(cfg, buffer, val_mask, derived=ds.frame_arrays) if val_mask.any() else None
+    if PRIVILEGED_KEY in ds.arrays and ds.arrays["privileged"].shape[-1] != cfg.privileged_dim:
         raise ValueError(f"privileged_dim={cfg.privileged_dim} but the data's privileged state has "
                          f"{ds.arrays['privileged'].shape[-1]} dims")
 
@@ -241,7 +250,7 @@ def train(
     featurizer = (TactileFeaturizer(model.obs_encoder.tactile_keys, hand)
                   if model.obs_encoder.tactile is not None else None)
     if ckpt is None:
-        model.normalizer.fit(ds.normalizer_data())
+        model.normalizer.fit(normalizer_data(model, ds))
         if is_main:
             report = model.normalizer.report()
             atomic_write_text(json.dumps(report, indent=2), out / "normalizer.json")
@@ -273,19 +282,19 @@ def train(
         running, n_running = ckpt.get("loss_since_log", (0.0, 0))
         if is_main:
             runstate.announce_resume(ckpt, tc.num_steps)
-    if featurizer is not None and cfg.tactile.freeze:  # after a resume too: from the restored weights
+    inputs_ = model.obs_encoder.inputs  # (`inputs` holds the data's size)
+    cached = []
+    for i in inputs_:  # after a resume too: from the restored weights
         t0 = time.perf_counter()
-        obs_encoder = model.obs_encoder
-        cache = frozen_head_inputs(obs_encoder, featurizer, ds.arrays, ds.episode_ends, device, fit=ckpt is None, seed=tc.seed)
+        cache = i.frozen_array(model.obs_encoder, featurizer, ds.arrays, ds.episode_ends, device, fit=ckpt is None, seed=tc.seed)
+        if cache is None:
+            continue
         for d_ in (ds, val_ds):
             if d_ is not None:
-                d_.attach_frame_cache(TACTILE_CACHE_KEY, cache)
-        featurizer = None  # the batches carry the cached features instead of the forces
+                d_.attach_frame_cache(i.name, cache)  # the batches carry it instead of what it is computed from
+        cached.append(i.name)
         if progress and is_main:
-            window = (f", each {'beside' if obs_encoder.frame_and_mean else 'as'} its mean over {cfg.tactile.window} frames"
-                      if cfg.tactile.window > 1 else "")
-            whitened = f", whitened to {obs_encoder.whiten_dim}" if obs_encoder.whiten_dim else ""
-            print(f"[tactile] frozen encoder: features of {len(cache)} frames cached{window}{whitened} "
+            print(f"[{i.name}] {cache.shape[1]} frozen features per frame cached for {len(cache)} frames "
                   f"({cache.nbytes / 2**30:.2f} GiB, {time.perf_counter() - t0:.0f} s)")
     if is_main:
         atomic_write_text(cfg.to_json(), out / "config.json")
@@ -342,7 +351,7 @@ def train(
         for i in range(0, min(len(val_ds), 8 * tc.batch_size), tc.batch_size):
             items = [val_ds[j] for j in range(i, min(i + tc.batch_size, len(val_ds)))]
             raw = torch.utils.data.default_collate(items)
-            losses.append(float(m.compute_loss(make_batch(raw, featurizer, device))))
+            losses.append(float(m.compute_loss(make_batch(raw, inputs_, featurizer, device))))
         torch.set_rng_state(g)
         m.train()
         return float(np.mean(losses))
@@ -356,7 +365,7 @@ def train(
         loader = torch.utils.data.DataLoader(ds, batch_sampler=batches, num_workers=tc.num_workers)  # make_batch pins
         for raw in loader:
             t0 = time.perf_counter()
-            batch = make_batch(raw, featurizer, device)
+            batch = make_batch(raw, inputs_, featurizer, device)
             loss = ddp_model(batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -387,4 +396,4 @@ def train(
     if world > 1:
         dist.barrier()
     return {"step": step, "history": history, "val_history": val_history, "out": str(out), "train_time_s": elapsed,
-            "model": ema.model if ema is not None else model, "tactile_cached": TACTILE_CACHE_KEY in ds.arrays}
+            "model": ema.model if ema is not None else model, "cached": tuple(cached)}

@@ -20,7 +20,7 @@ from .rig import Rig
 from .states import ArmCommand, HandCommand, RigObservation
 
 #: The wrist part of an action, as `tacdex.sim.tasks.base.WRIST_ACTION_NAMES` and the
-#: policy's `ARM_POSE_NAMES` name it (a test keeps the three equal; importing either here
+#: policy's `arm_hand.ARM_POSE_NAMES` name it (a test keeps the three equal; importing either here
 #: would import MuJoCo or torch).
 ACTION_NAMES_WRIST = ("wrist_x", "wrist_y", "wrist_z", "wrist_qw", "wrist_qx", "wrist_qy", "wrist_qz")
 
