@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 
 import pytest
 
@@ -124,14 +125,32 @@ def test_bad_settings_name_the_problem(tmp_path, capsys, args, message):
     assert not (tmp_path / "x").exists()
 
 
-def test_a_misspelt_key_inside_a_scale_is_refused(monkeypatch):
+def test_make_config_refuses_a_misspelt_key_in_a_scale_a_preset_or_an_override(monkeypatch):
+    # make_config runs no stage: what it refuses is refused before any (the CLI's cases above
+    # check that no output directory is made)
     from tacdex.bench import config
+    from tacdex.policy.config import PRESETS, PolicyPatch
 
     for scale in config.SCALES:  # every shipped scale's policy settings read as PolicyConfig keys
         make_config(scale)
     monkeypatch.setitem(config.SCALES, "small", dataclasses.replace(config.SCALES["small"], task_overrides={"sort": ("clok_steps=-1",)}))
     with pytest.raises(ValueError, match=r"task_overrides\['sort'\]: unknown config key 'clok_steps'"):
         make_config("small")
+    # a preset is a typed patch (a scale's policy_overrides is one: CPU_POLICY), refused where it is written
+    with pytest.raises(ValueError, match="unknown config key 'vision.widhts'; valid keys in vision:"):
+        PolicyPatch(*PRESETS["cpu"], ("vision.widhts", (16, 32)))
+    # overrides, as fields or as --set texts, anywhere in the settings, an input's name included
+    for overrides, sets, message in [
+        ({"policy_overrides": ("vision.widhts=(8,16)",)}, [], "policy_overrides: unknown config key 'vision.widhts'"),
+        ({}, ["policy_overrides=('vision.widhts=(8,16)',)"], "policy_overrides: unknown config key 'vision.widhts'"),
+        ({}, ["tactile_overrides=('tactile.net_force_fames=8',)"], "tactile_overrides: unknown config key 'tactile.net_force_fames'"),
+        ({}, ["task_overrides={'flip': ('clok_steps=-1',)}"], "task_overrides['flip']: unknown config key 'clok_steps'"),
+        ({}, ["tactile_overrides=('inputs=image,tactile,proprio,net_force,wrist_lfit',)"],
+         "the policy settings of flip/ours: inputs: no observation input is named 'wrist_lfit'"),
+        ({"trian_steps": 3}, [], "unknown config key 'trian_steps'"),
+    ]:
+        with pytest.raises(ValueError, match=re.escape(message)):
+            make_config("tiny", overrides, sets)
 
 
 def test_a_scales_settings_for_a_task_the_run_does_not_have_are_kept_and_a_misspelt_task_is_refused():
