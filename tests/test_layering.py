@@ -106,7 +106,7 @@ def violations_of(path: Path, module: str, layers: list[set[str]] = LAYERS) -> l
     found = []
     for line, target in imported_modules(path, module):
         target = resolved(target, modules)
-        if target == "tacdex" or unit(target, layers) == unit(module, layers):
+        if unit(target, layers) == unit(module, layers):
             continue
         if layer_of(target, layers) >= layer_of(module, layers):
             found.append(f"{path.name}:{line}: tacdex.{module} (layer {layer_of(module, layers)}) "
@@ -127,7 +127,7 @@ def package_graph(package: Path = PACKAGE, layers: list[set[str]] = LAYERS) -> d
     paths = {module_name(p, package): p for p in sorted(package.rglob("*.py"))}
     names = frozenset(paths)
     return {m: {resolved(t, names) for _, t in imported_modules(p, m)
-                if t != "tacdex" and unit(resolved(t, names), layers) == unit(m, layers)} - {m}
+                if unit(resolved(t, names), layers) == unit(m, layers)} - {m}
             for m, p in paths.items()}
 
 
