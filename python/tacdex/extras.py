@@ -16,6 +16,7 @@ MODULE_EXTRA: dict[str, tuple[str, str]] = {
     "pyarrow": ("pyarrow", "lerobot"), "av": ("av", "lerobot"), "transformers": ("transformers", "dinov2"),
     "rerun": ("rerun-sdk", "view"), "rerun_cli": ("rerun-sdk", "view"), "dynamixel_sdk": ("dynamixel-sdk", "rig"), "serial": ("pyserial", "rig"),
     "dex_retargeting": ("dex-retargeting", "teleop"),
+    "ray": ("ray", "cluster"), "submitit": ("submitit", "cluster"),
 }
 
 

@@ -3,6 +3,8 @@
     tacdex bench --scale small --out out/bench_small          # two tasks, Table I + baselines (104 min, 2 cores)
     tacdex bench --scale paper --out runs/paper                # all four tasks, GPU-sized settings
     tacdex bench --scale small --tasks flip --methods ours,dp --set train_steps=1000 --out runs/x
+    tacdex bench --scale paper --out /shared/paper --executor ray --set executor.ray_address=auto --set workers=64
+    tacdex bench --scale paper --out /shared/paper --executor slurm --set executor.slurm_partition=gpu --set executor.gpus=1
 """
 from __future__ import annotations
 
@@ -11,7 +13,7 @@ import json
 
 
 def add_commands(subparsers) -> None:
-    from .config import SCALES
+    from .config import EXECUTORS, SCALES
 
     p = subparsers.add_parser("bench", help="play data, pretraining, demos, every method trained and evaluated; the paper's tables",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -23,6 +25,9 @@ def add_commands(subparsers) -> None:
     p.add_argument("--seeds", help="held-out evaluation seeds 'A:B' (half-open range)")
     p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
                    help="any key of the bench config, e.g. --set train_steps=800 (repeatable; keys as --print-config shows them)")
+    p.add_argument("--executor", choices=list(EXECUTORS),
+                   help="where the jobs run: local (this machine's processes, the default), ray (a Ray cluster), slurm (a SLURM "
+                        "queue through submitit); their settings are executor.* (--print-config), --out must be shared storage")
     p.add_argument("--stop-after", choices=["pretrain", "demos", "train"], help="end after this stage (a later run resumes)")
     p.add_argument("--export", metavar="DIR", help="also copy the tables, pictures, GIFs and configuration here (e.g. results/small)")
     p.add_argument("--print-config", action="store_true", help="print the resolved config as JSON and exit")
@@ -31,6 +36,7 @@ def add_commands(subparsers) -> None:
 
 
 def resolve(args: argparse.Namespace):
+    from ..config_overrides import apply_flags
     from .config import SCALES, make_config
 
     over: dict = {}
@@ -49,7 +55,8 @@ def resolve(args: argparse.Namespace):
         over["generalisation_tasks"] = tuple(t for t in SCALES[args.scale].generalisation_tasks if t in over["tasks"])
     if "methods" in over and not any(s.startswith("generalisation_methods=") for s in args.sets):
         over["generalisation_methods"] = tuple(m for m in SCALES[args.scale].generalisation_methods if m in over["methods"])
-    return make_config(args.scale, over, args.sets)
+    # (--executor's choices are the valid names)
+    return apply_flags(make_config(args.scale, over, args.sets), args, [("executor", "executor.name")], args.sets)
 
 
 def run(args: argparse.Namespace) -> int:

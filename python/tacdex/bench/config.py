@@ -9,7 +9,7 @@ is written to `<out>/bench_config.json` with the results.
 """
 from __future__ import annotations
 
-import dataclasses
+import copy
 import json
 from dataclasses import dataclass, field
 from typing import Any, Literal, Optional, get_args
@@ -17,6 +17,7 @@ from typing import Any, Literal, Optional, get_args
 from ..config_overrides import apply_overrides, set_key, to_plain, typed_value
 from ..policy.config import CPU_POLICY, PolicyPatch  # the CPU scales' policy settings
 from ..policy.methods import EVAL_ABLATIONS, METHODS, Pretraining, method_names
+from .schedule import Resources
 
 #: Table I as published and Table II, the methods a run trains unless told otherwise
 MAIN_METHODS = method_names("policy", optional=False)
@@ -29,6 +30,50 @@ TABLE_I_TACTILE = PolicyPatch(("tactile.freeze", True), ("tactile.feature_norm",
 #: where the pretrainings' frames come from (BenchConfig.pretrain_data)
 PretrainData = Literal["play", "demos"]
 PRETRAIN_DATA = get_args(PretrainData)
+
+#: where the jobs run (bench/schedule.py, bench/cluster.py)
+ExecutorName = Literal["local", "ray", "slurm"]
+EXECUTORS = get_args(ExecutorName)
+#: the kinds of job, each with its resources (`BenchConfig.job_resources`) and its line of the
+#: time measured (`timings.json`'s `by_kind`): play data, demonstrations; pretrainings; policy
+#: trainings; evaluations (the scripted experts' included)
+JobKind = Literal["demos", "pretrain", "train", "eval"]
+JOB_KINDS = get_args(JobKind)
+#: the GPUs a kind takes where `ExecutorConfig.gpus` asks for them: the learning kinds
+GPU_KINDS = ("pretrain", "train")
+
+
+@dataclass
+class ExecutorConfig:
+    """How the jobs run: `local` (this machine, `workers` processes), `ray` (a task each on a Ray
+    cluster) or `slurm` (a job each in a SLURM queue, through submitit). On every executor the
+    driver, this process, keeps `workers` jobs in flight and waits for their dependencies;
+    outputs go under `--out`, which a cluster's nodes must share."""
+
+    name: ExecutorName = "local"
+    retries: int = 1  # times a job that failed, or whose worker or node died, runs again
+    gpus: int = 0  # GPUs for each pretraining and training job on ray or slurm (0: CPU only)
+    # memory a job of each kind is given (GB): what Ray reserves and SLURM's --mem; declared, not measured
+    memory_gb: dict = field(default_factory=lambda: {"demos": 4.0, "pretrain": 8.0, "train": 8.0, "eval": 4.0})
+    # None: Ray started on this machine with workers x threads CPUs (a test, a workstation);
+    # "auto": the cluster that `ray start` joined this machine to; "ray://HEAD:10001": a remote one
+    ray_address: Optional[str] = None
+    # submitit's cluster: "slurm" (sbatch), or "local" (each job a process here, no queue: tests)
+    slurm_cluster: Literal["slurm", "local"] = "slurm"
+    slurm_partition: Optional[str] = None
+    slurm_time_min: int = 24 * 60  # a job's time limit
+    slurm_setup: tuple = ()  # shell lines each job runs first, e.g. "source .venv/bin/activate"
+
+    def validate(self) -> None:
+        if self.name not in EXECUTORS:
+            raise ValueError(f"executor.name must be one of {', '.join(EXECUTORS)}, got {self.name!r}")
+        if self.retries < 0 or self.gpus < 0 or self.slurm_time_min < 1:
+            raise ValueError(f"executor: retries and gpus must be >= 0 and slurm_time_min >= 1, got {self.retries}, {self.gpus}, "
+                             f"{self.slurm_time_min}")
+        if sorted(self.memory_gb) != sorted(JOB_KINDS) or not all(float(v) > 0 for v in self.memory_gb.values()):
+            raise ValueError(f"executor.memory_gb needs a size > 0 for each job kind ({', '.join(JOB_KINDS)}), got {self.memory_gb}")
+        if self.slurm_cluster not in ("slurm", "local"):  # (submitit's "debug" one opens pdb on a failure)
+            raise ValueError(f"executor.slurm_cluster must be slurm or local, got {self.slurm_cluster!r}")
 
 
 @dataclass
@@ -91,9 +136,11 @@ class BenchConfig:
     generalisation_episodes: int = 4
     gif_episodes: int = 1  # rollouts saved as GIFs per (task, method)
     # jobs run at once, each in its own process (bench/schedule.py), with `threads` torch
-    # threads each: at batch 32 a second thread adds little, a second job nearly doubles the work
+    # threads each: at batch 32 a second thread adds little, a second job nearly doubles the work.
+    # On ray or slurm (`executor`), the jobs in flight at once: the cluster's size, not a core count
     workers: int = 2
     threads: int = 1
+    executor: ExecutorConfig = field(default_factory=ExecutorConfig)
 
     def to_dict(self) -> dict:
         return to_plain(self)
@@ -140,6 +187,7 @@ class BenchConfig:
                 raise ValueError(f"demos_by_task: {t!r}: {n} (needs a task name and at least 1 demonstration)")
         if self.eval_seed < self.seed + 10 * max([self.demos, *self.demos_by_task.values()]):
             raise ValueError(f"eval_seed {self.eval_seed} may overlap the demonstration seeds (from {self.seed}); held-out seeds must be disjoint")
+        self.executor.validate()
         self._check_policy_settings()
 
     def _check_policy_settings(self) -> None:
@@ -157,6 +205,18 @@ class BenchConfig:
                     method_config(method, self.policy_settings(task, method, self.train_seeds[0]))
                 except ValueError as err:
                     raise ValueError(f"the policy settings of {task}/{method}: {err}") from err
+
+    def job_resources(self) -> dict[str, Resources]:
+        """What a job of each kind is given on a cluster: `threads` CPUs for the learning kinds
+        (one for a simulation: demonstrations and evaluations), `executor.gpus` GPUs for them
+        where asked, and the kind's `executor.memory_gb`."""
+        learn = {k: k in GPU_KINDS for k in JOB_KINDS}
+        return {k: Resources(cpus=self.threads if learn[k] else 1, gpus=self.executor.gpus if learn[k] else 0,
+                             memory_gb=float(self.executor.memory_gb[k])) for k in JOB_KINDS}
+
+    def in_process(self) -> bool:
+        """Whether the jobs run in this process (one local worker): their output stays on the terminal."""
+        return self.executor.name == "local" and self.workers <= 1
 
     def policy_settings(self, task: str, method: str, train_seed: int) -> PolicyPatch:
         """The settings of the policy that `method` trains on `task`, in the order they apply:
@@ -207,7 +267,8 @@ SCALES: dict[str, BenchConfig] = {
         policy_overrides=PolicyPatch(("vision.widths", (8, 16, 16, 32)), ("unet.down_dims", (16, 32, 64)), ("train.lr_warmup_steps", 1),
                                      ("train.checkpoint_every", 3), ("diffusion.num_inference_steps", 2)),
         eval_episodes=2, eval_step_limit=12, generalisation_tasks=("flip",), generalisation_episodes=1, threads=1,
-        tactile_overrides=PolicyPatch(("tactile.net_force_frames", 2))),
+        tactile_overrides=PolicyPatch(("tactile.net_force_frames", 2)),
+        executor=ExecutorConfig(memory_gb={k: 0.5 for k in JOB_KINDS})),  # small reservations: a Ray started here fits two
     # make demo: the perception task, vision DP beside the three baseline rows; no tactile
     # method, so no play data or pretraining (the tiny bench in the tests covers those)
     "demo": BenchConfig(
@@ -248,7 +309,7 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     grammar of every command: `tacdex.config_overrides`) applied."""
     if scale not in SCALES:
         raise ValueError(f"unknown scale {scale!r}; choose from {', '.join(SCALES)}")
-    cfg = dataclasses.replace(SCALES[scale])
+    cfg = copy.deepcopy(SCALES[scale])
     for key, value in (overrides or {}).items():
         set_key(cfg, key, value)
     cfg = apply_overrides(cfg, sets or [])
@@ -256,4 +317,4 @@ def make_config(scale: str, overrides: dict[str, Any] | None = None, sets: list[
     return cfg
 
 
-__all__ = ["ABLATION_METHODS", "BenchConfig", "EVAL_ABLATIONS", "MAIN_METHODS", "SCALES", "make_config"]
+__all__ = ["ABLATION_METHODS", "BenchConfig", "EVAL_ABLATIONS", "ExecutorConfig", "JOB_KINDS", "MAIN_METHODS", "SCALES", "make_config"]

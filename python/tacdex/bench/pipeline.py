@@ -16,8 +16,11 @@ Stages, in order, each under `<out>/`:
 The stages are jobs of one dependency graph (`schedule.py`), run `workers` at a time in
 separate processes with `threads` torch threads each: while the sort demonstrations are made,
 the other task's policies train, and an evaluation starts as soon as its policy is saved.
-Each job's output goes to `<out>/logs/<job>.log`; this process prints a line as each job
-starts and ends, and every minute the jobs still running.
+The same graph runs on a Ray cluster or a SLURM queue (`executor`, `cluster.py`), each job
+given its kind's resources (`BenchConfig.job_resources`); a job that fails is retried
+`executor.retries` times. Each job's output goes to `<out>/logs/<job>.log`; this process
+prints a line as each job starts and ends, and every minute the jobs still running.
+`timings.json` holds each job's seconds and their sums by kind (`by_kind`).
 
 A finished stage leaves its marker and is skipped when the command is run again, so a run
 that was killed resumes where it stopped (a policy's training resumes from `latest.pt`).
@@ -34,7 +37,7 @@ from typing import Callable, Optional
 from ..config_overrides import typed_value
 from ..runstate import atomic_write_json
 from ..policy.methods import METHODS, Pretraining, evaluation_row
-from .config import BenchConfig
+from .config import BenchConfig, JobKind
 from .rollout import REPLAY_PREFIX, EvalJob, run_job_in_worker
 from .schedule import Job, JobResult, run_graph
 
@@ -42,9 +45,11 @@ DONE = "bench_done.json"
 #: settings a later run into the same directory may change: how it executes, and which cells
 #: it adds (another method, Table III's ablations, more training seeds after the same first
 #: one); every setting that changes how a cell is computed must match
-ADDABLE = ("workers", "threads", "gif_episodes", "tasks", "methods", "baselines", "eval_ablations", "seeded_methods", "train_seeds",
-           "generalisation_tasks", "generalisation_methods")
+ADDABLE = ("workers", "threads", "executor", "gif_episodes", "tasks", "methods", "baselines", "eval_ablations", "seeded_methods",
+           "train_seeds", "generalisation_tasks", "generalisation_methods")
 STAGES = ("pretrain", "demos", "train", "evaluate")
+#: the keys of timings.json that are not a job's seconds
+TIMING_SUMS = ("total_s", "wall_s", "by_kind")
 
 
 def _done(d: Path) -> Optional[dict]:
@@ -85,7 +90,8 @@ class Bench:
     def __init__(self, cfg: BenchConfig, out: str | os.PathLike, progress: bool = True, log: Callable[[str], None] = print):
         cfg.validate()
         self.cfg = cfg
-        self.out = Path(out)
+        # a cluster's worker does not start in this process's directory
+        self.out = Path(out) if cfg.executor.name == "local" else Path(out).absolute()
         self.progress = progress
         self.log = log
         path = self.out / "timings.json"
@@ -109,11 +115,17 @@ class Bench:
         atomic_write_json(info, d / DONE)
         return info
 
-    def _record_time(self, name: str, seconds: float) -> None:
+    def _record_time(self, name: str, kind: str, seconds: float) -> None:
         """A job's seconds go to timings.json as it ends (in the parent, so no two processes
         write it), and a killed run keeps them. `total_s` sums the jobs' own times (core
-        time, as jobs overlap)."""
-        self._update_timings(lambda t: t.__setitem__(name, seconds))
+        time, as jobs overlap), `by_kind` the jobs and their seconds of each kind."""
+        def change(t: dict) -> None:
+            k = t.setdefault("by_kind", {}).setdefault(kind, {"jobs": 0, "seconds": 0.0})
+            k["jobs"] += name not in t
+            k["seconds"] = round(k["seconds"] + seconds - t.get(name, 0.0), 1)  # a job run again replaces its time
+            t[name] = seconds
+
+        self._update_timings(change)
 
     def _record_wall(self, seconds: float) -> None:
         """`wall_s`: the wall-clock time of the runs that made the results, summed."""
@@ -123,7 +135,7 @@ class Bench:
         path = self.out / "timings.json"
         timings = json.loads(path.read_text()) if path.exists() else {}
         change(timings)
-        timings["total_s"] = round(sum(v for k, v in timings.items() if k not in ("total_s", "wall_s")), 1)
+        timings["total_s"] = round(sum(v for k, v in timings.items() if k not in TIMING_SUMS), 1)
         atomic_write_json(timings, path)
         self.timings = timings
 
@@ -330,13 +342,13 @@ class Bench:
         jobs: list[Job] = []
         logs = self.out / "logs"
 
-        def add(name: str, done: bool, fn: Callable, args: tuple, deps: tuple, cost: float) -> None:
+        def add(name: str, kind: JobKind, done: bool, fn: Callable, args: tuple, deps: tuple, cost: float) -> None:
             if done:
                 self.log(f"[bench] {name}: done before, skipped")
                 return
             planned = {j.name for j in jobs}
-            log = str(logs / _job_log_name(name)) if c.workers > 1 else None
-            jobs.append(Job(name, run_logged, (log, fn, *args), tuple(d for d in deps if d in planned), cost))
+            log = None if c.in_process() else str(logs / _job_log_name(name))
+            jobs.append(Job(name, run_logged, (log, fn, *args), tuple(d for d in deps if d in planned), cost, kind))
 
         needs = c.pretrainings()
         on_play = c.pretrain_data == "play"
@@ -345,16 +357,17 @@ class Bench:
             for task in tasks:
                 for p in needs:
                     steps, batch = (c.byol_steps, c.byol_batch) if p.objective == "byol" else (c.pretrain_steps, c.pretrain_batch)
-                    add(self.pretrain_job(p.name, task), _done(self.pretrain_dir(p.name, task)) is not None, self.pretrain, (p, task),
-                        ("play data",) if on_play else (f"demos {task}",), steps * batch * 0.004)
+                    add(self.pretrain_job(p.name, task), "pretrain", _done(self.pretrain_dir(p.name, task)) is not None, self.pretrain,
+                        (p, task), ("play data",) if on_play else (f"demos {task}",), steps * batch * 0.004)
 
         if needs and on_play:
-            add("play data", _done(self.out / "play") is not None, self.play, (), (), c.play_episodes * c.play_steps * 0.01)
+            add("play data", "demos", _done(self.out / "play") is not None, self.play, (), (), c.play_episodes * c.play_steps * 0.01)
             add_pretrainings(c.tasks[:1])  # one per encoder, whatever the task
         if stop_after == "pretrain" and on_play:
             return jobs
         for task in c.tasks:
-            add(f"demos {task}", _done(self.out / "demos" / task) is not None, self.demos, (task,), (), c.demos_of(task) * 1.2)
+            add(f"demos {task}", "demos", _done(self.out / "demos" / task) is not None, self.demos, (task,), (),
+                c.demos_of(task) * 1.2)
         if needs and not on_play:
             add_pretrainings(c.tasks)
         if stop_after in ("pretrain", "demos"):
@@ -367,8 +380,8 @@ class Bench:
                 pre = (self.pretrain_job(p.name, task),) if p is not None else ()
                 for ts in c.seeds_of(method):
                     name = f"train {task}/{self.policy_name(method, ts)}"
-                    add(name, _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts), (f"demos {task}",) + pre,
-                        self.train_cost(method))
+                    add(name, "train", _done(self.policy_dir(task, method, ts)) is not None, self.train, (task, method, ts),
+                        (f"demos {task}",) + pre, self.train_cost(method))
                     policies[(task, method, ts)] = self.policy_dir(task, method, ts)
                     trains[policies[(task, method, ts)]] = name
         if stop_after == "train":
@@ -378,10 +391,11 @@ class Bench:
             dep = trains.get(Path(ej.policy), f"demos {ej.task}")
             label = ej.label + (f"-s{ej.train_seed}" if ej.train_seed not in (None, c.train_seeds[0]) else "")
             name = f"eval {ej.task}/{label}" + (f" ({ej.variant})" if ej.variant else "")
-            add(name, False, run_job_in_worker, (ej,), (dep,), len(ej.seeds) * 3.0)  # eval_jobs left out the done ones
+            add(name, "eval", False, run_job_in_worker, (ej,), (dep,), len(ej.seeds) * 3.0)  # eval_jobs left out the done ones
         experts = self.out / "eval" / "experts.json"
         known = json.loads(experts.read_text()) if experts.exists() else {}
-        add("experts on the evaluation seeds", all(t in known for t in c.tasks), self.experts, (), (), 2.0 * c.eval_episodes * len(c.tasks))
+        add("experts on the evaluation seeds", "eval", all(t in known for t in c.tasks), self.experts, (), (),
+            2.0 * c.eval_episodes * len(c.tasks))
         return jobs
 
     def run(self, stop_after: Optional[str] = None) -> Optional[dict]:
@@ -394,18 +408,22 @@ class Bench:
         t0 = time.perf_counter()
         covered = self._check_config()
         jobs = self.plan(stop_after)
-        if jobs:
-            self.log(f"[bench] {len(jobs)} jobs on {self.cfg.workers} worker(s) of {self.cfg.threads} thread(s)"
-                     + (f"; each job's output in {self.out / 'logs'}" if self.cfg.workers > 1 else ""))
+        c = self.cfg
 
         def on_done(r: JobResult) -> None:
-            self._record_time(r.name, round(r.seconds, 1))
+            self._record_time(r.name, r.kind, round(r.seconds, 1))
 
-        try:
-            run_graph(jobs, self.cfg.workers, on_done=on_done, log=self.log)
-        finally:
-            if jobs:
+        if jobs:
+            from .cluster import make_executor
+
+            self.log(f"[bench] {len(jobs)} jobs on {c.workers} {c.executor.name} worker(s) of {c.threads} thread(s)"
+                     + ("" if c.in_process() else f"; each job's output in {self.out / 'logs'}"))
+            executor = make_executor(c.executor, c.job_resources(), c.workers, c.threads, self.out / "slurm", log=self.log)
+            try:
+                run_graph(jobs, c.workers, on_done=on_done, log=self.log, executor=executor, retries=c.executor.retries)
+            finally:
                 self._record_wall(time.perf_counter() - t0)
+            self.log(f"[bench] job time by kind: {kind_line(self.timings)}")
         if stop_after is not None:
             return None
         summary = write_report(self.out, covered, self.experts(covered.tasks), self.timings)
@@ -413,6 +431,13 @@ class Bench:
                  f"({self.timings.get('wall_s', 0) / 60:.1f} min of wall-clock time in all, {self.timings.get('total_s', 0) / 60:.1f} min "
                  f"of job time); tables in {self.out / 'results.md'}")
         return summary
+
+
+def kind_line(timings: dict) -> str:
+    """timings.json's `by_kind` as one line: jobs, minutes and minutes a job of each kind."""
+    kinds = timings.get("by_kind", {})
+    return ", ".join(f"{kind} {k['jobs']} job(s) {k['seconds'] / 60:.1f} min ({k['seconds'] / max(k['jobs'], 1) / 60:.2f} a job)"
+                     for kind, k in kinds.items()) or "none"
 
 
 def run_bench(cfg: BenchConfig, out: str | os.PathLike, progress: bool = True, stop_after: Optional[str] = None) -> Optional[dict]:

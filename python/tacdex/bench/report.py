@@ -199,6 +199,23 @@ def generalisation_table(gen: dict, main: dict) -> tuple[str, list[dict]]:
     return "\n".join(lines), records
 
 
+def kind_table(timings: dict, cfg: BenchConfig) -> str:
+    """The jobs' time by kind (timings.json's `by_kind`, over every run into the directory) beside
+    what a job of that kind is given on a cluster (`BenchConfig.job_resources`)."""
+    res = cfg.job_resources()
+    lines = ["## Job time by kind", "",
+             f"The jobs' own time, measured by the runs into this directory (this one on the {cfg.executor.name} executor); "
+             "on a cluster each job is given its kind's CPUs, GPUs and memory.", "",
+             "| kind | jobs | minutes | minutes a job | CPUs | GPUs | memory (GB) |", "|---|---|---|---|---|---|---|"]
+    kinds = timings.get("by_kind", {})
+    for kind, r in res.items():  # every kind of job the bench plans, in the table's order
+        if kind in kinds:
+            k = kinds[kind]
+            lines.append(f"| {kind} | {k['jobs']} | {k['seconds'] / 60:.1f} | {k['seconds'] / max(k['jobs'], 1) / 60:.2f} | "
+                         f"{r.cpus} | {r.gpus} | {r.memory_gb:g} |")
+    return "\n".join(lines)
+
+
 def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> dict:
     out = Path(out)
     main, gen = load_results(out)
@@ -244,6 +261,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     ]
     if tg:
         md += ["## Generalisation: unseen objects (colour, shape details, mass, friction, hinge)", "", tg, ""]
+    md += [kind_table(timings, cfg), ""]
     md += ["## Failure causes", ""]
     for (task, label), r in sorted(main.items()):
         md.append(f"- {task} / {label}: " + ", ".join(f"{k} {v}" for k, v in sorted(r["causes"].items())))

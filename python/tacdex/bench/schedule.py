@@ -1,4 +1,4 @@
-"""Run a bench's stages as a dependency graph on worker processes.
+"""Run a bench's stages as a dependency graph, on this machine's processes or on a cluster.
 
 On a small machine the stages of a bench are many single-threaded jobs (a policy training at
 batch 32 barely uses a second thread), so two one-thread jobs at once get about twice the
@@ -6,16 +6,20 @@ work of one two-thread job. The graph is what makes that safe: a training waits 
 demonstrations and its pretraining, an evaluation for its policy, and while the long sort
 demonstrations are being made the other task's policies already train.
 
-Ready jobs start longest path first (a job's own cost plus the most expensive chain of jobs
-waiting on it), so that the critical path is never left waiting behind cheap work. Workers
-are spawned processes (MuJoCo's GL contexts and torch's thread pools do not survive fork);
-with one worker the jobs run in this process, in the same order.
+`run_graph` is the one driver of every executor: it keeps `workers` jobs in flight, starts the
+ready ones longest path first (a job's own cost plus the most expensive chain of jobs waiting
+on it, so that the critical path is never left waiting behind cheap work), awaits each job's
+dependencies itself and retries a job that failed, or whose worker died, `retries` times. An
+executor only starts a job and says when it is done: `InlineExecutor` runs it in this process
+(one worker, in the same order), `PoolExecutor` in spawned processes here (MuJoCo's GL contexts
+and torch's thread pools do not survive fork), and `cluster.py` has Ray's and SLURM's. Wherever
+a job runs it calls `call_job(fn, args)`; its outputs are files under paths its arguments name.
 """
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any, Callable, Optional, Protocol
 
 
 @dataclass
@@ -25,6 +29,7 @@ class Job:
     args: tuple = ()
     deps: tuple = ()  # names of the jobs that must finish first
     cost: float = 1.0  # estimated seconds: orders the ready jobs, and the progress line's estimate
+    kind: str = "job"  # what it needs to run (a key of the executor's resource table) and whose time it adds to
 
 
 @dataclass
@@ -33,10 +38,114 @@ class JobResult:
     value: Any
     seconds: float
     started: float = field(default=0.0)  # seconds since the graph started
+    kind: str = "job"
+    attempts: int = 1  # 2: it failed once and its retry finished
+
+
+@dataclass(frozen=True)
+class Resources:
+    """What one job of a kind is given on a cluster (the local executors run every job alike)."""
+    cpus: int
+    gpus: int
+    memory_gb: float
 
 
 class JobFailed(RuntimeError):
     """A job raised: the jobs that depend on it never ran; the others that were running finished."""
+
+
+class Pending(Protocol):
+    """A submitted job: a `concurrent.futures.Future` is one."""
+
+    def done(self) -> bool: ...
+
+    def result(self) -> tuple[Any, float]: ...  # `call_job`'s (value, seconds); raises what the job raised
+
+
+class Executor(Protocol):
+    def submit(self, job: Job) -> Pending: ...
+
+    def cancel(self, pending: Pending) -> None: ...  # a job still in flight when the driver gives up
+
+    def close(self) -> None: ...
+
+
+def call_job(fn: Callable[..., Any], args: tuple) -> tuple[Any, float]:
+    """What runs where the job runs: its value and its own seconds."""
+    t0 = time.perf_counter()
+    value = fn(*args)
+    return value, time.perf_counter() - t0
+
+
+class _Ran:
+    """A job already run in this process."""
+
+    def __init__(self, job: Job):
+        self._error: Optional[Exception] = None
+        try:
+            self._value = call_job(job.fn, job.args)
+        except Exception as e:
+            self._error = e
+
+    def done(self) -> bool:
+        return True
+
+    def result(self) -> tuple[Any, float]:
+        if self._error is not None:
+            raise self._error
+        return self._value
+
+
+class InlineExecutor:
+    """Each job in this process as it is submitted (one worker)."""
+
+    def submit(self, job: Job) -> Pending:
+        return _Ran(job)
+
+    def cancel(self, pending: Pending) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+class PoolExecutor:
+    """`workers` spawned processes on this machine. A worker that dies breaks the whole pool
+    (every job in it fails, and is retried): the next job starts a new pool."""
+
+    def __init__(self, workers: int):
+        self.workers = workers
+        self._pool = None
+
+    def _new_pool(self):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = ProcessPoolExecutor(max_workers=self.workers, mp_context=mp.get_context("spawn"))
+
+    def submit(self, job: Job) -> Pending:
+        from concurrent.futures.process import BrokenProcessPool
+
+        if self._pool is None:
+            self._new_pool()
+        try:
+            return self._pool.submit(call_job, job.fn, job.args)
+        except BrokenProcessPool:
+            self._new_pool()
+            return self._pool.submit(call_job, job.fn, job.args)
+
+    def cancel(self, pending: Pending) -> None:
+        pending.cancel()  # type: ignore[attr-defined]  # a Future: one already running finishes
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+
+
+def local_executor(workers: int) -> Executor:
+    return InlineExecutor() if workers <= 1 else PoolExecutor(workers)
 
 
 def critical_path(jobs: list[Job]) -> dict[str, float]:
@@ -60,93 +169,89 @@ def critical_path(jobs: list[Job]) -> dict[str, float]:
     return {j.name: path(j.name) for j in jobs}
 
 
-def _call(fn: Callable[..., Any], args: tuple) -> tuple[Any, float]:
-    t0 = time.perf_counter()
-    value = fn(*args)
-    return value, time.perf_counter() - t0
-
-
 def run_graph(jobs: list[Job], workers: int, on_done: Optional[Callable[[JobResult], None]] = None,
-              log: Callable[[str], None] = print, poll_s: float = 0.2, heartbeat_s: float = 60.0) -> dict[str, JobResult]:
-    """Run every job after its dependencies, `workers` at a time; `on_done` is called in this
-    process as each one finishes (where a caller records times and markers without races).
-    Raises `JobFailed` naming the first job that raised, after the running ones finish."""
+              log: Callable[[str], None] = print, poll_s: float = 0.2, heartbeat_s: float = 60.0,
+              executor: Optional[Executor] = None, retries: int = 0) -> dict[str, JobResult]:
+    """Run every job after its dependencies, `workers` at a time, on `executor` (default: this
+    machine's, `local_executor`; run_graph closes it); `on_done` is called in this process as
+    each one finishes (where a caller records times and markers without races). A job that
+    raises, or whose worker dies, runs again up to `retries` times. Raises `JobFailed` naming
+    the first job that failed for good, after the running ones finish."""
     if len({j.name for j in jobs}) != len(jobs):
         raise ValueError("job names must be unique")
+    if retries < 0:
+        raise ValueError(f"retries must be >= 0, got {retries}")
     priority = critical_path(jobs)
+    executor = executor if executor is not None else local_executor(workers)
     pending = {j.name: j for j in jobs}
     done: dict[str, JobResult] = {}
+    attempts = {j.name: 0 for j in jobs}
     total_cost = sum(j.cost for j in jobs) or 1.0
     t_start = time.perf_counter()
+    running: dict[int, tuple[Pending, Job, float]] = {}  # by id: a Pending need not be hashable
+    failure: Optional[tuple[str, BaseException]] = None
 
     def ready() -> list[Job]:
         r = [j for j in pending.values() if all(d in done for d in j.deps)]
         return sorted(r, key=lambda j: -priority[j.name])
 
     def finished(job: Job, value: Any, seconds: float, started: float) -> None:
-        res = JobResult(job.name, value, seconds, started)
+        res = JobResult(job.name, value, seconds, started, job.kind, attempts[job.name])
         done[job.name] = res
         if on_done is not None:
             on_done(res)
-        left = sum(j.cost for j in pending.values()) + sum(j.cost for j in running_jobs())
+        left = sum(j.cost for j in pending.values()) + sum(j.cost for _, j, _ in running.values())
         elapsed = time.perf_counter() - t_start
         log(f"[bench] {job.name}: {seconds:.0f} s ({len(done)}/{len(jobs)} jobs, {elapsed / 60:.1f} min, "
             f"about {100 * (1 - left / total_cost):.0f} % of the estimated work done)")
 
-    running: dict[Any, tuple[Job, float]] = {}
+    def failed(job: Job, e: BaseException) -> None:
+        nonlocal failure
+        why = f"{type(e).__name__}: {(str(e).splitlines() or [''])[0]}"  # a cluster's error holds the job's whole log
+        if attempts[job.name] <= retries and failure is None:
+            log(f"[bench] {job.name}: FAILED ({why}); retry {attempts[job.name]} of {retries}")
+            pending[job.name] = job
+            return
+        if failure is None:  # keep the others running; start nothing new
+            failure = (job.name, e)
+        log(f"[bench] {job.name}: FAILED ({why})")
 
-    def running_jobs() -> list[Job]:
-        return [j for j, _ in running.values()]
-
-    if workers <= 1:
-        while pending:
-            nxt = ready()
-            if not nxt:
-                raise ValueError(f"jobs {sorted(pending)} wait on jobs that never finish")
-            job = pending.pop(nxt[0].name)
-            log(f"[bench] {job.name} ...")
-            started = time.perf_counter() - t_start
-            try:
-                value, seconds = _call(job.fn, job.args)
-            except Exception as e:
-                raise JobFailed(f"bench job {job.name!r} failed: {type(e).__name__}: {e}") from e
-            finished(job, value, seconds, started)
-        return done
-
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-
-    failure: Optional[tuple[str, BaseException]] = None
     last_beat = time.perf_counter()
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    try:
         while pending or running:
             while failure is None and len(running) < workers:
                 nxt = ready()
                 if not nxt:
                     break
                 job = pending.pop(nxt[0].name)
+                attempts[job.name] += 1
                 log(f"[bench] {job.name} ...")
-                running[pool.submit(_call, job.fn, job.args)] = (job, time.perf_counter() - t_start)
+                p = executor.submit(job)
+                running[id(p)] = (p, job, time.perf_counter() - t_start)
             if not running:
                 if pending and failure is None:
                     raise ValueError(f"jobs {sorted(pending)} wait on jobs that never finish")
                 break
-            finished_futures, _ = wait(list(running), timeout=poll_s, return_when=FIRST_COMPLETED)
+            ended = [key for key, (p, _, _) in running.items() if p.done()]
+            if not ended:
+                time.sleep(poll_s)
             now = time.perf_counter()
             if now - last_beat >= heartbeat_s:
                 last_beat = now
-                log(f"[bench] running: " + ", ".join(f"{j.name} ({(now - t_start - s) / 60:.1f} min)" for j, s in running.values())
+                log("[bench] running: " + ", ".join(f"{j.name} ({(now - t_start - s) / 60:.1f} min)" for _, j, s in running.values())
                     + f"; {len(done)}/{len(jobs)} jobs done, {(now - t_start) / 60:.1f} min")
-            for fut in finished_futures:
-                job, started = running.pop(fut)
+            for key in ended:
+                p, job, started = running.pop(key)
                 try:
-                    value, seconds = fut.result()
-                except Exception as e:  # keep the others running; start nothing new
-                    if failure is None:
-                        failure = (job.name, e)
-                    log(f"[bench] {job.name}: FAILED ({type(e).__name__}: {e})")
+                    value, seconds = p.result()
+                except Exception as e:
+                    failed(job, e)
                     continue
                 finished(job, value, seconds, started)
+    finally:
+        for p, _, _ in running.values():  # left only when this process gives up (an interrupt)
+            executor.cancel(p)
+        executor.close()
     if failure is not None:
         name, e = failure
         raise JobFailed(f"bench job {name!r} failed: {type(e).__name__}: {e} (jobs that needed it did not run; "
