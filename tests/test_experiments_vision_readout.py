@@ -72,3 +72,29 @@ def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_withou
     _autoencoder_steps(model, images, tr, steps=120, batch=16, lr=3e-3, rng=rng, progress=False, decoder_width=8)
     after = r2()
     assert after > 0.9 and after > before + 0.1, (before, after)
+
+
+def test_whitening_the_keypoint_projection_gives_uncorrelated_features_no_larger_than_unit_variance():
+    import torch
+
+    from tacdex.experiments.vision_readout import WHITEN_SHRINK, Readout, _features, whiten_keypoint_projection
+    from tacdex.policy.config import VisionConfig
+
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 255, (300, 24, 24, 3)).astype(np.uint8)
+    cfg = VisionConfig(image_size=(24, 24), crop_size=(20, 20), widths=(8, 16), pool="spatial_softmax", keypoints=4,
+                       feature_dim=12)
+    torch.manual_seed(0)
+    model = Readout(cfg, 1).train()
+    rows = np.arange(300)
+    whiten_keypoint_projection(model.vision, images, rows)
+    assert model.vision.training  # the mode is put back
+    model.eval()
+    f = _features(model.vision, images, rows)
+    cov = np.cov(f.T)
+    assert np.allclose(f[:, 8:], 0.0)  # 8 keypoint coordinates, 12 outputs: the rest are zero
+    var = np.diag(cov)[:8]
+    # component i has variance l_i / (l_i + shrink * mean l): below 1, and the strongest (l >= mean l) near it
+    assert np.all(var < 1.0) and var.max() > 1.0 / (1.0 + WHITEN_SHRINK) - 1e-6
+    off = cov[:8, :8] - np.diag(var)
+    assert np.abs(off).max() < 1e-6

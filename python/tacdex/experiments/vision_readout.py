@@ -14,7 +14,8 @@ demonstrations. The encoder is trained on one of three targets (`--target`):
 - `autoencoder`: a keypoint autoencoder, no labels at all: the encoder's spatial-softmax
   keypoints, drawn as blobs, must rebuild the crop at a quarter of its area. Whatever moves
   in the frames must then be followed by a keypoint, so an angle shown by where a mark is
-  (the bottle's label, the arrow's head) becomes linear in the features.
+  (the bottle's label, the arrow's head) becomes linear in the features. The projection
+  to the features is then set to the keypoints' whitening, for a policy that reads it frozen.
 
 Beside the R^2 of every privileged column it reports what the task's decision needs, where
 the task has one:
@@ -237,6 +238,33 @@ def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, s
         sched.step()
 
 
+#: whitening adds this fraction of the mean keypoint variance to every component's, so that
+#: directions which barely move in the demonstrations are not blown up to unit variance
+WHITEN_SHRINK = 0.05
+
+
+def whiten_keypoint_projection(vision: nn.Module, images: np.ndarray, rows: np.ndarray) -> None:
+    """Set the resnet's projection (keypoints -> features) to the keypoints' shrunk PCA
+    whitening on the frames `rows` (eval mode: centre crop), its other outputs zero. An encoder
+    trained without a head (autoencoder) leaves its projection random, and a policy reading it
+    frozen would see a keypoint that moves a pixel as a change of a few thousandths."""
+    crop, net = vision[0], vision[-1]
+    was_training = vision.training
+    vision.eval()
+    with torch.no_grad():
+        kp = torch.cat([_keypoints(net, crop(_images(images, rows[i:i + 256]))).flatten(1)
+                        for i in range(0, len(rows), 256)]).double()
+        mu = kp.mean(0)
+        var, vec = torch.linalg.eigh(torch.cov((kp - mu).T))
+        w = vec.T / torch.sqrt(var.clamp_min(0) + WHITEN_SHRINK * var.mean())[:, None]  # (2K, 2K)
+        k = min(len(w), net.proj.out_features)
+        net.proj.weight.zero_()
+        net.proj.bias.zero_()
+        net.proj.weight[:k] = w[-k:].float()  # eigh sorts ascending: the strongest k
+        net.proj.bias[:k] = -(w[-k:] @ mu).float()
+    vision.train(was_training)
+
+
 def _ridge_fit_predict(x_tr: np.ndarray, y_tr: np.ndarray, x_te: np.ndarray, l2: float = 1e-2) -> np.ndarray:
     mu, sd = x_tr.mean(0), x_tr.std(0) + 1e-6
     a, b = (x_tr - mu) / sd, (x_te - mu) / sd
@@ -293,6 +321,8 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     if progress:
         print()
     model.eval()
+    if target == "autoencoder":
+        whiten_keypoint_projection(model.vision, images, rng.choice(tr, min(probe_frames, len(tr)), replace=False))
     if save_encoder:
         torch.save(model.vision[-1].state_dict(), save_encoder)
     fit_rows = rng.choice(tr, min(probe_frames, len(tr)), replace=False)
