@@ -15,7 +15,9 @@ T0 = 1_700_000_000_000_000_000
 MS = 1_000_000
 
 
-def write_episode(path, n=20, tactile_offset_ms=3.0, drop_sensor_at=None):
+def write_episode(path, n=20, tactile_offset_ms=-3.0, drop_sensor_at=None):
+    """Joints at 50 Hz, each step's touch `tactile_offset_ms` from its joints (read 3 ms
+    before them by default, as the rig reads touch first)."""
     with tacdex_core.Recorder(str(path), sensor_names=SENSORS, metadata={"task": "pick", "seed": "7"}) as r:
         for i in range(n):
             t = T0 + i * 20 * MS  # joints at 50 Hz
@@ -123,7 +125,7 @@ def _write_frames(r, start, n):
     for i in range(start, start + n):
         t = T0 + i * 20 * MS
         r.write_joints([f"j{k}" for k in range(16)], [float(i)] * 16, t_ns=t)
-        r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=t + MS)
+        r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=t - MS)  # touch read first, as on the rig
 
 
 def test_killed_recorder_file_reads_to_its_last_chunk_with_a_warning(tmp_path):
@@ -218,3 +220,51 @@ def test_a_zeroed_chunk_index_entry_falls_back_to_a_linear_read(tmp_path):
     # read_messages cannot take back what it yielded: it ends with the counts and the fix.
     with pytest.raises(ValueError, match=r"of the \d+ messages its statistics count.*tacdex-log recover"):
         list(io.read_messages(bad))
+
+
+def _touch_between_steps(path, block_offsets_ms, n=6):
+    """Joints at 10 Hz; each sensor's blocks at `block_offsets_ms` from every step's joints
+    (z = the block's offset + 100, x = the step), as pads faster than the loop send them."""
+    with tacdex_core.Recorder(str(path), sensor_names=SENSORS) as r:
+        for i in range(n):
+            t = T0 + (i + 1) * 100 * MS
+            for off in block_offsets_ms:
+                block = np.zeros((120, 3), np.int16)
+                block[:, 0], block[:, 2] = i, off + 100
+                r.write_tactile(None, block, t_ns=t + off * MS)
+            r.write_joints([f"j{k}" for k in range(16)], [float(i)] * 16, t_ns=t)
+    return path
+
+
+def test_touch_is_the_newest_block_at_or_before_the_step_not_the_nearest(tmp_path):
+    """Issue 33, touch at full rate: blocks 30 ms and 8 ms before each step's joints and
+    5 ms after. The nearest is the one after, which the policy did not have when it read
+    its touch; the step gets the one 8 ms before."""
+    p = _touch_between_steps(tmp_path / "ep.mcap", (-30, -8, 5))
+    ep = io.read_episode(p)
+    assert ep.force_valid.all()
+    assert (ep.forces[:, :, 2] == 92).all()  # the block at -8 ms, not the nearest (+5 ms: z 105)
+    np.testing.assert_array_equal(ep.forces[:, 0, 0], np.arange(6))  # each its own step's
+    with pytest.warns(UserWarning, match="stamped after"):
+        assert (io.read_episode(p, tolerance_ms=7).forces == 0).all()  # no block within 7 ms before
+
+
+def test_touch_stamped_after_the_joints_reads_missing_and_says_why(tmp_path):
+    """A writer that stamps each step's touch after its joints (3 ms): no block at or before
+    the step within the tolerance, so missing, with a warning that names the fix; a wider
+    tolerance takes the step before's."""
+    p = _touch_between_steps(tmp_path / "ep.mcap", (3,))
+    with pytest.warns(UserWarning, match=r"stamped after the instant's tactile read.*tolerance_ms="):
+        ep = io.read_episode(p)
+    assert not ep.force_valid.any()
+    wide = io.read_episode(p, tolerance_ms=100)
+    assert not wide.force_valid[0].any() and wide.force_valid[1:].all()
+    np.testing.assert_array_equal(wide.forces[1:, 0, 0], np.arange(5))
+
+
+def test_one_block_a_step_at_the_steps_stamp_reads_as_before(tmp_path):
+    """The simulator's logs (one block a step, stamped as the joints): every step its own."""
+    p = _touch_between_steps(tmp_path / "ep.mcap", (0,))
+    ep = io.read_episode(p)
+    assert ep.force_valid.all()
+    np.testing.assert_array_equal(ep.forces[:, 0, 0], np.arange(6))

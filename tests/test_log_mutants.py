@@ -45,7 +45,7 @@ def _record(path: Path) -> Path:
                 t = T0 + i * 20 * MS
                 r.write_joints([f"j{j}" for j in range(16)], [i + j / 100 for j in range(16)], t_ns=t)
                 r.write_action([float(i), -float(i)], t_ns=t)
-                r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=t + MS)
+                r.write_tactile(None, np.full((120, 3), i % 100, np.int16), t_ns=t - MS)  # touch read first
                 if i % 2 == 0:
                     r.write_image("wrist", np.full((6, 8, 3), i % 256, np.uint8), t_ns=t)
             r.flush()  # closes the chunk

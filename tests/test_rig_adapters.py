@@ -427,6 +427,8 @@ def test_every_pad_block_reaches_the_log_with_its_own_stamp(monkeypatch, tmp_pat
         log.finish(True)
     msgs = [(t, m) for _, _, t, m in read_messages(tmp_path / "touch.mcap", ["/tactile/thumb_pulp"])]
     assert len(msgs) == 6  # 3 a step, not 1
+    reads = [t for _, _, t, _ in read_messages(tmp_path / "touch.mcap", ["/tactile_read"])]
+    assert len(reads) == 2 and reads[1] >= max(t for t, _ in msgs)  # each step's read: after its blocks
     times = [t for t, _ in msgs]
     assert times == sorted(times) and len(set(times)) == 6
     tactile.close()
@@ -461,6 +463,55 @@ def test_a_log_of_every_block_loads_one_frame_a_step_for_training(tmp_path):
     ep = read_episode(tmp_path / "b.mcap")
     assert len(ep) == 4 and ep.force_valid.all()
     assert [int(ep.forces[i].min()) for i in range(4)] == [2, 12, 22, 32]  # the newest of each step
+
+
+def test_each_step_loads_the_touch_its_policy_read_not_a_block_that_came_after(tmp_path):
+    """Issue 33, touch at full rate, aligned exactly: eight pads at 30 Hz, each on its own
+    phase, and a 10 Hz loop that reads touch 4 ms before the joints (the rig's order). A
+    block that arrives between the two reads is the nearest to the step's joints (and at or
+    before them) but not in the frame the policy had; with the log's /tactile_read, every
+    step loads exactly the frame the policy read."""
+    from tacdex.io import read_episode, read_messages
+    from tacdex.rig import SimRig
+    from tacdex.rig.commands import RigAction, send_action
+    from tacdex.rig.configs import SimRigConfig
+    from tacdex.rig.recording import EpisodeLog
+    from tacdex.rig.states import RigObservation, TactileBlock, TactileFrame
+
+    ms, period = 1_000_000, 33_000_000
+    sizes = [int(k) for k in HAND.taxels_per_sensor]
+    with SimRig(SimRigConfig(image=False), camera=False, tactile=False) as rig:
+        rig.clock.sleep_until(rig.clock.now_ns() + 500 * ms)
+        start = rig.clock.now_ns()
+        pad_blocks = [TactileBlock(s, start - 300 * ms + 4 * ms * s + m * period,
+                                   np.full((n, 3), m, np.int16) + np.int16(100 * s))
+                      for m in range(40) for s, n in enumerate(sizes)]
+        log = EpisodeLog(tmp_path / "t.mcap", rig, {"source": "test"})
+        frames, late, previous = [], 0, -1
+        for _ in range(8):
+            hand = rig.hand.read()
+            read = hand.t_ns - 4 * ms
+            blocks = tuple(sorted((b for b in pad_blocks if previous < b.t_ns <= read), key=lambda b: b.t_ns))
+            newest = [max((b for b in pad_blocks if b.sensor == s and b.t_ns <= read), key=lambda b: b.t_ns)
+                      for s in range(len(sizes))]
+            late += sum(read < b.t_ns <= hand.t_ns for b in pad_blocks)
+            frame = TactileFrame(min(b.t_ns for b in newest), np.concatenate([b.counts for b in newest]),
+                                 np.array([b.t_ns for b in newest], np.int64), blocks, read_ns=read)
+            frames.append(frame)
+            obs = RigObservation(hand=hand, arm=rig.arm.read(), tactile=frame)
+            a = RigAction(obs.arm.position, obs.arm.quaternion, obs.hand.position)
+            log.write_step(obs, send_action(rig, a), a)
+            previous = read
+            rig.clock.sleep_until(hand.t_ns + 100 * ms)
+        log.finish(True)
+    assert late >= 4  # blocks that came in between the touch and the joints' reads
+    reads = list(read_messages(tmp_path / "t.mcap", ["/tactile_read"]))
+    assert len(reads) == 8 and reads[0][3]["names"] == list(HAND.sensor_names)
+    assert 0 <= min(reads[0][3]["values"]) and max(reads[0][3]["values"]) < 33  # each pad's age at the read, ms
+    ep = read_episode(tmp_path / "t.mcap")
+    assert len(ep) == 8 and ep.force_valid.all()
+    for i, frame in enumerate(frames):
+        np.testing.assert_array_equal(ep.forces[i], frame.counts, err_msg=f"step {i}")
 
 
 def test_a_tare_takes_each_pads_rest_off_every_reading_and_the_log_says_so(monkeypatch, tmp_path):

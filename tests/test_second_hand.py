@@ -70,7 +70,7 @@ def test_featurize_follows_the_hands_sizes_and_layout(hand):
 
 def record_episode(path, hand, joints, raw, per_sensor_from=None, demo=None):
     """An episode as the Rust recorder writes it for this hand: joints at 50 Hz, the
-    hand's forces 2 ms later (from frame `per_sensor_from` on, one message per sensor);
+    hand's forces read 2 ms before them (from frame `per_sensor_from` on, one message per sensor);
     `demo` (a synthetic demonstration's arrays) adds its camera, wrist pose and actions."""
     with tacdex_core.Recorder(str(path), sensor_names=hand.sensor_names, sensor_taxels=hand.taxels_per_sensor,
                               metadata={"task": "tiny"}) as r:
@@ -80,9 +80,9 @@ def record_episode(path, hand, joints, raw, per_sensor_from=None, demo=None):
             counts = np.asarray(raw[i], dtype=np.int16)
             if per_sensor_from is not None and i >= per_sensor_from:
                 for name, (first, k) in zip(hand.sensor_names, hand.sensor_taxels):
-                    r.write_tactile(name, counts[first:first + k], t_ns=t + 2 * MS)
+                    r.write_tactile(name, counts[first:first + k], t_ns=t - 2 * MS)
             else:
-                r.write_tactile(None, counts, t_ns=t + 2 * MS)
+                r.write_tactile(None, counts, t_ns=t - 2 * MS)
             if demo is not None:
                 r.write_image("wrist", demo["image"][i], t_ns=t)
                 r.write_action([float(v) for v in demo["arm_pose"][i]], t_ns=t, topic=io.WRIST_POSE_TOPIC)

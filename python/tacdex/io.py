@@ -12,6 +12,15 @@ time, if it lies within ``tolerance_ms``** (default: half the timeline's median 
 least 1 ms); otherwise the value is missing: NaN for joints and actions, zero counts with
 ``force_valid[i, s] = False`` for forces, ``None`` for images and depth images. Nothing is
 interpolated, so raw counts stay the integers that were logged.
+
+Touch is the exception: each sensor contributes its **newest block stamped at or before
+the instant's tactile read, if it is at most ``tolerance_ms`` old**, so that a step gets
+the touch its policy had when it acted, never a block that arrived later (a rig's PaXini
+pads send about three blocks a 10 Hz step, and the nearest one is often newer than the
+read). The instant's tactile read is the log's ``/tactile_read`` message nearest to it
+(within the tolerance; the rig's episode logs write one a step, `tacdex.rig.recording`),
+else, on a tactile timeline or in a log without them, the instant itself. A log with one
+block a step at the step's own stamp (the simulator's) reads the same by either rule.
 """
 from __future__ import annotations
 
@@ -28,6 +37,7 @@ from .errors import InputError
 
 WRIST_POSE_TOPIC = "/wrist_pose"  # tacdex.Action schema: measured wrist position + wxyz quaternion
 PRIVILEGED_TOPIC = "/privileged"  # tacdex.Action schema: simulator state (sim demonstrations)
+TACTILE_READ_TOPIC = "/tactile_read"  # tacdex.Action schema: a rig step's tactile read, at its time (rig logs)
 
 
 @dataclass
@@ -162,6 +172,16 @@ def _nearest(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
     best = np.where(dhi < dlo, hi, lo)
     d = np.minimum(dlo, dhi)
     return np.where(d <= tol, best, -1)
+
+
+def _at_or_before(src_t: np.ndarray, t: np.ndarray, tol: int) -> np.ndarray:
+    """Index into src_t (sorted) of the newest sample at or before each t, at most tol older
+    (the last of equal stamps: the newest to arrive), or -1."""
+    if src_t.size == 0:
+        return np.full(t.shape, -1, dtype=np.int64)
+    j = np.searchsorted(src_t, t, side="right") - 1
+    jj = np.maximum(j, 0)
+    return np.where((j >= 0) & (t - src_t[jj] <= tol), jj, -1)
 
 
 RECOVER_HINT = "`tacdex-log recover IN OUT` rebuilds a readable copy of a damaged log"
@@ -359,7 +379,8 @@ def read_episode(path, hand=None, timeline: Optional[str] = None, tolerance_ms: 
     a port that was not recorded, sized by the hand the recording names: a shipped one, else
     the shipped default with a warning), else the shipped hand's order.
     timeline: "joints", "tactile", or a topic; default joints if present, else tactile.
-    tolerance_ms: nearest-sample tolerance (see the module docstring).
+    tolerance_ms: nearest-sample tolerance, and the oldest a tactile block may be (see the
+    module docstring).
     """
     path = Path(path)
     if not path.exists():
@@ -384,6 +405,7 @@ class Streams:
         self.joint_names: Optional[list[str]] = None
         self.act_t: list = []
         self.act_v: list = []
+        self.tactile_read_t: list = []  # /tactile_read: each step's tactile read
         self.vectors: dict[str, tuple[list, list]] = {WRIST_POSE_TOPIC: ([], []), PRIVILEGED_TOPIC: ([], [])}
         self.imgs: dict[str, list] = {}
         self.fmts: dict[str, str] = {}
@@ -412,6 +434,8 @@ class Streams:
         elif topic == "/action":
             self.act_t.append(t)
             self.act_v.append(list(msg["values"]))
+        elif topic == TACTILE_READ_TOPIC:
+            self.tactile_read_t.append(t)
         elif topic in self.vectors:
             self.vectors[topic][0].append(t)
             self.vectors[topic][1].append(list(msg["values"]))
@@ -439,6 +463,7 @@ class Streams:
                 imgs[cam] = [x for x in lst if x[0] >= t_ns]
         for topic, ts in self.other.items():
             self.other[topic] = [t for t in ts if t >= t_ns]
+        self.tactile_read_t[:] = [t for t in self.tactile_read_t if t >= t_ns]
 
     def timeline_times(self, timeline: Optional[str], sensors: list[str]) -> tuple[str, np.ndarray]:
         """(timeline, its instants, sorted) by the module docstring's rule."""
@@ -465,6 +490,15 @@ class Streams:
                 raise InputError(f"{self.name}: timeline topic {timeline!r} has no messages")
             t_line = np.asarray(src, dtype=np.int64)
         return timeline, np.sort(t_line, kind="stable")
+
+    def tactile_read_times(self, timeline: str, t_line: np.ndarray, tol: int) -> np.ndarray:
+        """Each instant's tactile read: the /tactile_read stamp nearest to it (within `tol`),
+        else, and on a tactile timeline, the instant itself (the module docstring)."""
+        if not self.tactile_read_t or timeline == "tactile" or timeline.startswith("/tactile/"):
+            return t_line
+        reads = np.sort(np.asarray(self.tactile_read_t, dtype=np.int64), kind="stable")
+        j = _nearest(reads, t_line, tol)
+        return np.where(j >= 0, reads[np.maximum(j, 0)], t_line)
 
     def align(self, meta: dict, hand=None, timeline: Optional[str] = None, tolerance_ns: Optional[int] = None,
               after_ns: Optional[int] = None, until_ns: Optional[int] = None) -> Episode:
@@ -499,16 +533,28 @@ class Streams:
         firsts = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
         forces = np.zeros((n, int(firsts[-1]), 3), dtype=np.int16)
         valid = np.zeros((n, s_count), dtype=bool)
+        read_t = self.tactile_read_times(timeline, t_line, tol)
+        later = []  # sensors whose only block within the tolerance is, at most instants, a later one
         for si, name in enumerate(sensors):
             blocks = tactile.get(name, [])
             if not blocks:
                 continue
             bt = np.asarray([t for t, _ in blocks], dtype=np.int64)
             bc = np.stack([c for _, c in blocks])
-            idx = _nearest(bt, t_line, tol)
+            idx = _at_or_before(bt, read_t, tol)
             ok = idx >= 0
             forces[ok, firsts[si]:firsts[si + 1]] = bc[idx[ok]]
             valid[:, si] = ok
+            if n > 1 and 2 * int(((~ok) & (_nearest(bt, read_t, tol) >= 0)).sum()) > n:
+                later.append(name)
+        if later:
+            import warnings
+
+            warnings.warn(f"{path}: tactile sensors {later}: at most instants the only block within the "
+                          f"tolerance ({tol / 1e6:g} ms) is stamped after the instant's tactile read, so they read as "
+                          f"missing (a step gets the newest block at or before its read: tacdex.io's alignment rule); "
+                          f"a writer that stamps touch after the {timeline}? tolerance_ms= takes older blocks",
+                          stacklevel=3)
 
         def aligned(ts, vals):
             width = max((len(v) for v in vals), default=0)

@@ -138,8 +138,12 @@ class TactileDevice(Device):
         self.tared: Optional[TactileTare] = None
 
     def read(self) -> TactileFrame:
-        """The newest counts of every sensor (less the tare's offset, after a tare)."""
+        """The newest counts of every sensor (less the tare's offset, after a tare), with the
+        read's time (`TactileFrame.read_ns`)."""
+        began_ns = self.clock.now_ns()
         frame = self._read()
+        if not frame.read_ns:
+            frame = replace(frame, read_ns=max(int(began_ns), int(frame.sensor_t_ns.max(initial=0))))
         return frame if self.tared is None else self._subtract(frame, self.tared)
 
     @abstractmethod

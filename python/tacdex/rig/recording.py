@@ -6,6 +6,7 @@
 |---|---|---|
 | /joint_states | measured joints (driver order), velocity, current (mA) as effort | the hand's reading |
 | /tactile/<sensor> | raw counts (less the tare's offset, `tactile_tare` in the metadata): every block the adapter received (PaXini: about 30 Hz a pad), else the newest | the block's own stamp |
+| /tactile_read | an adapter that keeps every block: the step's tactile read (tacdex.Action), each sensor's newest block's age at it, ms (-1: none yet) | the read (`TactileFrame.read_ns`) |
 | /wrist_pose | measured wrist position + wxyz quaternion (tacdex.Action) | the arm's reading |
 | /camera/<name> | RGB frame, PNG (encoded on the recorder's thread) | the frame's arrival |
 | /depth/<name> | the camera's depth, aligned to its colour: 16-bit grey PNG of `scale_m` units (the camera's own, e.g. the RealSense's Z16 scale), 0 = no reading | the frame's arrival |
@@ -32,7 +33,7 @@ from typing import Optional
 
 import numpy as np
 
-from tacdex.io import WRIST_POSE_TOPIC
+from tacdex.io import TACTILE_READ_TOPIC, WRIST_POSE_TOPIC
 from tacdex.runstate import publish, temp_path
 
 from .commands import ACTION_NAMES_WRIST, RigAction, SentAction
@@ -121,6 +122,8 @@ class EpisodeLog:
                 if b.t_ns > 0 and b.t_ns > self._sensor_last[b.sensor]:  # a sensor with no new block adds nothing
                     rec.write_tactile(self.sensor_names[b.sensor], b.counts, t_ns=self._t(b.t_ns))
                     self._sensor_last[b.sensor] = b.t_ns
+            if obs.tactile.blocks:
+                self._write_tactile_read(obs.tactile, blocks)
         if obs.arm is not None:
             rec.write_action(obs.arm.pose7.tolist(), t_ns=self._t(obs.arm.t_ns), names=list(ACTION_NAMES_WRIST),
                              topic=WRIST_POSE_TOPIC)
@@ -130,6 +133,19 @@ class EpisodeLog:
                 rec.write_depth(self.camera, obs.camera.depth, t_ns=self._t(obs.camera.t_ns), scale_m=self.depth_scale_m)
         rec.write_action(sent.vector(requested).tolist(), t_ns=self._t(sent.t_ns), names=self.action_names)
         self.steps += 1
+
+    def _write_tactile_read(self, frame, blocks) -> None:
+        """When this step read its touch (/tactile_read), where the adapter keeps every block
+        (the simulator's one block a step is stamped as its joints: nothing to tell apart):
+        `read_episode` gives the step each sensor's newest block at or before it, the frame
+        the policy had, not a block that came in after the read (while the joints were
+        read). A frame without its read time (built by hand) is read at its newest block."""
+        stamps = np.asarray(frame.sensor_t_ns, dtype=np.int64)
+        read_ns = int(frame.read_ns) or max(int(stamps.max(initial=0)), max((int(b.t_ns) for b in blocks), default=0))
+        if read_ns <= 0:
+            return
+        age_ms = np.where(stamps > 0, (read_ns - stamps) / 1e6, -1.0)
+        self._rec.write_action(age_ms.tolist(), t_ns=self._t(read_ns), names=self.sensor_names, topic=TACTILE_READ_TOPIC)
 
     def write_action(self, topic: str, t_ns: int, values: np.ndarray) -> None:
         """Another action-shaped stream (tacdex.Action, the action's names) on `topic`."""

@@ -91,6 +91,11 @@ class TactileFrame:
     # about 30 a second, a 10 Hz loop reads a third of them: the log keeps them all); () where
     # the adapter has only the newest (the simulator)
     blocks: tuple[TactileBlock, ...] = ()
+    # when the read took its blocks (the rig's clock as it began, or the newest block's stamp
+    # where later; `TactileDevice.read` sets it): the frame holds each sensor's newest block
+    # stamped at or before it, which is how the episode log's reader finds what the policy
+    # had (/tactile_read); 0 where unknown
+    read_ns: int = 0
 
 
 @dataclass(frozen=True)
