@@ -122,9 +122,12 @@ def camera_frames(camera: str, fps: float = 30.0, loop: bool = False):
 
 class Tracker:
     """MediaPipe Hands (the solutions API, whose models are in the wheel: nothing is
-    downloaded). `hand`: "right", "left" or "" (the first found), as MediaPipe 0.10.21
-    labels a camera's (unmirrored) image: the rendered right hand of
-    `tacdex.rig.teleop.rendered_hand` is "Right" (older notes say the labels assume a mirror).
+    downloaded). `hand`: "right", "left" or "" (the first found), of a camera's (unmirrored)
+    image. MediaPipe labels the hands of a mirrored (selfie) image, as its Hands docstring
+    says, so each frame is mirrored before it and its landmarks mirrored back (x -> -x):
+    the labels are then the hands' own, and the landmarks those of the hand in the frame.
+    (Unmirrored, MediaPipe 0.10.21 calls the rendered right hand of
+    `tacdex.rig.teleop.rendered_hand` "Left" in every frame once it has a palm's cues.)
     A mirrored (selfie) image: pass the other hand."""
 
     def __init__(self, static: bool, hand: str, min_confidence: float):
@@ -137,13 +140,13 @@ class Tracker:
 
     def __call__(self, rgb: np.ndarray):
         """(21, 3) world landmarks of the hand in `rgb`, or None."""
-        r = self.hands.process(rgb)
+        r = self.hands.process(np.ascontiguousarray(rgb[:, ::-1]))  # mirrored, as MediaPipe labels hands
         if not r.multi_hand_world_landmarks:
             return None
         for world, label in zip(r.multi_hand_world_landmarks, r.multi_handedness):
             seen = label.classification[0].label.lower()
             if not self.hand or seen == self.hand:
-                return np.array([[p.x, p.y, p.z] for p in world.landmark], dtype=np.float64)
+                return np.array([[-p.x, p.y, p.z] for p in world.landmark], dtype=np.float64)  # mirrored back
         return None
 
     def close(self) -> None:

@@ -76,6 +76,9 @@ def add_commands(subparsers) -> None:
     t.add_argument("--tracking", action="store_true", help="track between frames (default: detect in each)")
     t.add_argument("--min-confidence", type=float, default=0.5)
     t.add_argument("--frames-between", type=int, default=3, help="with --render: frames from one key pose to the next")
+    t.add_argument("--seed", type=int, default=None,
+                   help="with --render: random key poses and a camera moved a little, from this seed (default: the "
+                        "fixed video)")
     t.add_argument("--hand-length", type=float, default=0.189,
                    help="for the round trip: the hand's length, wrist crease to middle fingertip, m")
     t.set_defaults(func=_track)

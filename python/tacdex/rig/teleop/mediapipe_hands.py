@@ -14,6 +14,7 @@ from __future__ import annotations
 import json
 import os
 import subprocess
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Optional
@@ -90,12 +91,20 @@ def track_video(video: str | os.PathLike, out: str | os.PathLike, *, hand: str =
 
 @dataclass(frozen=True)
 class RoundTrip:
-    """A tracked video against its ground truth, frame by frame (the tracked frames)."""
+    """A tracked video against its ground truth, frame by frame (the tracked frames), in two
+    parts: what the tracker gets wrong (its keypoints against the true ones, and the LEAP
+    targets they give against those the true keypoints give) and what retargeting alone
+    cannot do (the LEAP pose retargeted from the true keypoints, whose wrist-to-keypoint
+    vectors, the 12 the retargeter matches, still differ from the human hand's), beside the
+    two together (the pose retargeted from the tracked keypoints, the same vectors against
+    the true hand's)."""
 
     frames: int
     tracked: int
     keypoint_mm: np.ndarray  # (tracked, 21) tracked vs true keypoint, wrist frame, mm
     joint_rad: np.ndarray  # (tracked, 16) LEAP targets from the tracked vs from the true keypoints
+    retarget_truth_mm: np.ndarray  # (tracked, 12) the LEAP pose from the true keypoints vs them (the floor)
+    retarget_tracked_mm: np.ndarray  # (tracked, 12) the LEAP pose from the tracked keypoints vs the true ones
 
     def summary(self) -> dict:
         j = np.abs(self.joint_rad)
@@ -104,32 +113,55 @@ class RoundTrip:
                                 "tips_mean": round(float(self.keypoint_mm[:, 4::4].mean()), 1),
                                 "max": round(float(self.keypoint_mm.max()), 1)},
                 "joint_rad": {"mean": round(float(j.mean()), 3), "p95": round(float(np.percentile(j, 95)), 3),
-                              "max": round(float(j.max()), 3)}}
+                              "max": round(float(j.max()), 3)},
+                "retarget_mm": {which: {"mean": round(float(e.mean()), 1), "max": round(float(e.max()), 1)}
+                                for which, e in (("truth", self.retarget_truth_mm),
+                                                 ("tracked", self.retarget_tracked_mm))}}
+
+    def describe(self) -> str:
+        """The round trip in words: the retargeting's floor, then what the tracker adds."""
+        s = self.summary()
+        r = s["retarget_mm"]
+        return (f"round trip over the {self.tracked} of {self.frames} frames the tracker found: the LEAP pose "
+                f"retargeted from the true keypoints is {r['truth']['mean']} mm from the human hand on average (the "
+                f"retargeter's 12 wrist-to-keypoint vectors, at the human hand's size: what retargeting alone "
+                f"leaves), from the tracked keypoints {r['tracked']['mean']} mm; the tracker's keypoints are "
+                f"{s['keypoint_mm']['mean']} mm from the true ones ({s['keypoint_mm']['tips_mean']} at the "
+                f"fingertips) and move the LEAP targets {s['joint_rad']['mean']} rad on average "
+                f"(p95 {s['joint_rad']['p95']}) from those of the true keypoints")
 
 
 def round_trip(truth: np.ndarray, keypoint_file: str | os.PathLike, hand=None, hand_length_m: float = 0.189) -> RoundTrip:
     """Retarget the tracked keypoints and the true ones (`truth`, (N, 21, 3), any frame)
-    to LEAP joint targets and compare: the error the tracker adds to teleoperation."""
+    to LEAP joint targets and compare (`RoundTrip`): the error the tracker adds to
+    teleoperation, beside the one retargeting leaves on the true keypoints."""
     from .keypoints import keypoints_from_tracker
-    from .retarget import LeapRetargeter, RetargetConfig
+    from .leap_landmarks import driver_to_urdf, landmark_positions
+    from .retarget import VECTOR_TASK_KEYPOINTS, LeapRetargeter, RetargetConfig
 
     z = np.load(keypoint_file, allow_pickle=False)
     index, tracked = z["frame_index"], z["keypoints"]
     retarget = LeapRetargeter(hand, RetargetConfig(human_hand_length_m=hand_length_m))
+    true_kp = [keypoints_from_tracker(truth[i], 0) for i in index]
+
+    def leap_vectors(q: np.ndarray) -> np.ndarray:
+        """The retargeter's vectors on the LEAP at `q`, at the human hand's size (palm_lower frame)."""
+        p = landmark_positions(retarget.hand.robot, driver_to_urdf(retarget.hand, q))
+        return np.array([p[k] - p[0] for k in VECTOR_TASK_KEYPOINTS]) / retarget.scaling
+
     try:
-        kp_err, q_err = [], []
-        for which, points in (("truth", truth[index]), ("tracked", tracked)):
+        q_of, vec_err = {}, {}
+        for which, points in (("truth", true_kp), ("tracked", [keypoints_from_tracker(p, 0) for p in tracked])):
             retarget.reset()
-            q = []
-            for p in points:
-                q.append(retarget.retarget(keypoints_from_tracker(p, 0)))
-            q_err.append(np.stack(q))
-        for i, p in zip(index, tracked):
-            a, b = keypoints_from_tracker(p, 0).points, keypoints_from_tracker(truth[i], 0).points
-            kp_err.append(1e3 * np.linalg.norm(a - b, axis=1))
+            q_of[which] = np.stack([retarget.retarget(kp) for kp in points])
+            vec_err[which] = np.stack([1e3 * np.linalg.norm(leap_vectors(q) - retarget.reference_vectors(kp), axis=1)
+                                       for q, kp in zip(q_of[which], true_kp)])
+        kp_err = [1e3 * np.linalg.norm(keypoints_from_tracker(p, 0).points - kp.points, axis=1)
+                  for p, kp in zip(tracked, true_kp)]
     finally:
         retarget.close()
-    return RoundTrip(len(truth), len(index), np.stack(kp_err), q_err[1] - q_err[0])
+    return RoundTrip(len(truth), len(index), np.stack(kp_err), q_of["tracked"] - q_of["truth"],
+                     vec_err["truth"], vec_err["tracked"])
 
 
 def main_track(args) -> int:
@@ -139,7 +171,7 @@ def main_track(args) -> int:
     if args.render:
         from .rendered_hand import render_hand_video
 
-        rendered = render_hand_video(frames_between=args.frames_between)
+        rendered = render_hand_video(frames_between=args.frames_between, seed=args.seed)
         video = rendered.save(out.with_name(out.stem + "_video.npz"))
         truth = rendered.truth
     elif video is None:
@@ -150,6 +182,8 @@ def main_track(args) -> int:
     result = track_video(video, out, hand=args.hand, static=not args.tracking, min_confidence=args.min_confidence)
     report = {"video": str(video), **result}
     if truth is not None and result["tracked"]:
-        report["round_trip"] = round_trip(truth, out, hand_length_m=args.hand_length).summary()
+        trip = round_trip(truth, out, hand_length_m=args.hand_length)
+        report["round_trip"] = trip.summary()
+        print(f"tacdex track: {trip.describe()}", file=sys.stderr)
     print(json.dumps(report))
     return 0
