@@ -14,8 +14,9 @@ demonstrations. The encoder is trained on one of three targets (`--target`):
 - `autoencoder`: a keypoint autoencoder, no labels at all: the encoder's spatial-softmax
   keypoints, drawn as blobs, must rebuild the crop at a quarter of its area. Whatever moves
   in the frames must then be followed by a keypoint, so an angle shown by where a mark is
-  (the bottle's label, the arrow's head) becomes linear in the features. The projection
-  to the features is then set to the keypoints' whitening, for a policy that reads it frozen.
+  (the bottle's label, the arrow's head) becomes linear in the features. Its projection to
+  the features stays random unless `--whiten-projection` sets it to the keypoints' whitening
+  (on reorient the random one did as well in closed loop: results/reorient, session 28).
 
 Beside the R^2 of every privileged column it reports what the task's decision needs, where
 the task has one:
@@ -279,7 +280,8 @@ def _features(vision: nn.Module, images: np.ndarray, rows: np.ndarray) -> np.nda
 
 def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: float = 1e-3, held_out: float = 0.2,
         vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
-        save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000) -> dict:
+        save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000,
+        whiten_projection: bool = False) -> dict:
     """Train the encoder on `target` ('privileged': the task's state and decision, from the
     simulator; 'future-motion': the demonstrations' own coming wrist motion; 'byol': the frames
     alone), then read the
@@ -321,7 +323,7 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     if progress:
         print()
     model.eval()
-    if target == "autoencoder":
+    if whiten_projection:
         whiten_keypoint_projection(model.vision, images, rng.choice(tr, min(probe_frames, len(tr)), replace=False))
     if save_encoder:
         torch.save(model.vision[-1].state_dict(), save_encoder)
@@ -372,6 +374,8 @@ def main(argv=None) -> None:
                     help="what the encoder is trained on: the simulator's state (privileged), the demonstrations' "
                          "coming wrist motion (future-motion) or nothing but the frames (byol, autoencoder); the state is read out "
                          "linearly in every case")
+    ap.add_argument("--whiten-projection", action="store_true",
+                    help="before saving, set the projection (keypoints -> features) to the keypoints' shrunk whitening")
     ap.add_argument("--out", help="write the result as JSON here too")
     ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
     args = ap.parse_args(argv)
@@ -380,7 +384,7 @@ def main(argv=None) -> None:
     except ValueError as err:
         raise SystemExit(f"--set: {err}") from None
     res = run(args.data, args.task, args.steps, args.batch, args.lr, args.held_out_fraction, cfg, args.seed, args.threads,
-              save_encoder=args.save_encoder, target=args.target)
+              save_encoder=args.save_encoder, target=args.target, whiten_projection=args.whiten_projection)
     text = json.dumps(res, indent=1)
     print(text)
     if args.out:
