@@ -50,7 +50,7 @@ from tacdex import config_overrides
 from tacdex.data.logs import open_data
 from tacdex.data.replay_buffer import split_episodes
 from tacdex.policy.config import CPU_POLICY, VisionConfig
-from tacdex.policy.vision import build_vision
+from tacdex.policy.vision import build_vision, pixel_grid
 from tacdex.sim.tasks import task_class
 from tacdex.sim.tasks.base import yaw_of
 
@@ -203,8 +203,7 @@ class KeypointDecoder(nn.Module):
 
     def __init__(self, keypoints: int, h: int, w: int, width: int = 32):
         super().__init__()
-        ys, xs = torch.linspace(-1.0, 1.0, h), torch.linspace(-1.0, 1.0, w)
-        self.register_buffer("grid", torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1))  # (h, w, 2) as (x, y)
+        self.register_buffer("grid", pixel_grid(h, w))
         self.net = nn.Sequential(nn.Conv2d(keypoints, width, 3, padding=1), nn.ReLU(),
                                  nn.Conv2d(width, width, 3, padding=1), nn.ReLU(), nn.Conv2d(width, 3, 3, padding=1))
         self.background = nn.Parameter(torch.full((1, 3, h, w), 0.5))
@@ -214,11 +213,15 @@ class KeypointDecoder(nn.Module):
         return self.background + self.net(torch.exp(-d2 / (2 * AE_BLOB_SIGMA ** 2)))
 
 
+def _spatial_softmax(net: nn.Module) -> nn.Module:
+    if getattr(net, "pool", None) is None:
+        raise ValueError("the autoencoder target and --whiten-projection need vision.pool='spatial_softmax' (they read the keypoints)")
+    return net.pool
+
+
 def _keypoints(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
     """The resnet's spatial-softmax keypoints (B, K, 2) of crops in [0, 255], before its projection."""
-    if getattr(net, "pool", None) is None:
-        raise ValueError("the autoencoder target needs vision.pool='spatial_softmax' (it decodes the keypoints)")
-    z = net.pool(net.stages(net.stem((x / 255.0 - net.mean) / net.std)))
+    z = _spatial_softmax(net)(net.stages(net.stem((x / 255.0 - net.mean) / net.std)))
     return z.view(len(z), -1, 2)
 
 
@@ -228,7 +231,7 @@ def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, s
     at 1/AE_DOWNSAMPLE of its size, per-pixel MSE on images in [0, 1]."""
     crop, net = model.vision[0].train(), model.vision[-1]
     h, w = crop.h // AE_DOWNSAMPLE, crop.w // AE_DOWNSAMPLE
-    decoder = KeypointDecoder(net.pool.conv.out_channels if getattr(net, "pool", None) is not None else 1, h, w, decoder_width)
+    decoder = KeypointDecoder(_spatial_softmax(net).conv.out_channels, h, w, decoder_width)
     opt = torch.optim.Adam(list(net.parameters()) + list(decoder.parameters()), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     t0 = time.time()

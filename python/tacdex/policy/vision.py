@@ -34,6 +34,13 @@ class BasicBlock(nn.Module):
         return F.relu(h + (x if self.down is None else self.down(x)))
 
 
+def pixel_grid(h: int, w: int, device=None, dtype=None) -> torch.Tensor:
+    """(h, w, 2): each pixel's (x, y) in [-1, 1], the coordinates spatial-softmax keypoints are in."""
+    ys = torch.linspace(-1.0, 1.0, h, device=device, dtype=dtype)
+    xs = torch.linspace(-1.0, 1.0, w, device=device, dtype=dtype)
+    return torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1)
+
+
 class SpatialSoftmax(nn.Module):
     """Feature map (B, C, H, W) -> keypoints (B, 2K): a 1x1 convolution to K maps, a softmax
     over each map's pixels, and the expected (x, y) in [-1, 1] under it. The output is where
@@ -49,9 +56,7 @@ class SpatialSoftmax(nn.Module):
         B, _, H, W = x.shape
         logits = self.conv(x).flatten(2)  # (B, K, H*W)
         attn = torch.softmax(logits, dim=-1)
-        ys = torch.linspace(-1.0, 1.0, H, device=x.device, dtype=attn.dtype)
-        xs = torch.linspace(-1.0, 1.0, W, device=x.device, dtype=attn.dtype)
-        grid = torch.stack(torch.meshgrid(xs, ys, indexing="xy"), dim=-1).reshape(H * W, 2)  # (x, y) per pixel
+        grid = pixel_grid(H, W, x.device, attn.dtype).reshape(H * W, 2)
         return (attn @ grid).flatten(1)  # (B, K*2)
 
 
