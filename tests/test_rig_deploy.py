@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import re
 import signal
 import threading
 import time
@@ -354,17 +355,25 @@ def test_the_cli_collects_and_deploys(trained_policy, tmp_path, capsys):
 
 
 @pytest.mark.filterwarnings("ignore:normalised observation far outside")
-def test_the_docs_deploy_command_runs_to_the_end_or_refuses_at_start(trained_policy, tmp_path, capsys):
+def test_the_docs_deploy_command_ends_at_its_limit_refuses_at_start_or_stops_on_a_deadline(trained_policy, tmp_path,
+                                                                                            capsys):
     """docs/rig.md's command, default deadlines: on a machine that keeps 10 Hz it runs to its
-    end (the step limit, or success); on one that cannot it refuses before anything moves."""
+    end (the step limit, or success); on one that cannot it refuses before anything moves; on a
+    shared machine whose load spikes mid-run (CI) a phase can overrun its deadline, and then the
+    watchdog stops it with every step it took in a finished log."""
     from tacdex import cli
 
+    log = tmp_path / "a0.mcap"
     code = cli.main(["deploy", "--policy", str(trained_policy), "--rig", "sim", "--task", TASK, "--no-keys",
-                     "--out", str(tmp_path / "a0.mcap")])
+                     "--out", str(log)])
     out = capsys.readouterr()
-    assert code in (0, 4), out.out + out.err
+    assert code in (0, 1, 4), out.out + out.err
     if code == 4:
         assert "cannot keep the rate" in out.out and "deploy: 0 steps" in out.out
+    elif code == 1:
+        stopped = re.search(r"deploy: (\d+) steps, watchdog: \w+ missed its \d+ ms deadline", out.out)
+        assert stopped, out.out  # a safety stop for any other reason is a failure
+        assert len(read_episode(log)) == int(stopped.group(1))
     else:
         assert "step limit" in out.out or "success" in out.out
 
