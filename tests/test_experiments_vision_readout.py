@@ -1,5 +1,6 @@
 """The camera read-out probe's targets: the coming wrist motion and the reorient turn."""
 import numpy as np
+import pytest
 
 from tacdex.experiments.vision_readout import future_motion, reorient_turn, wrist_yaw
 
@@ -42,9 +43,11 @@ def test_reorient_turn_is_target_minus_bottle_yaw_wrapped():
     assert np.allclose(turn, [2 * np.pi - 6.0, 6.0 - 2 * np.pi, -0.5], atol=1e-9)
 
 
-def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_without_labels():
+@pytest.mark.parametrize("downsample", [1, 2])
+def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_without_labels(downsample):
     """A red dot at a random place on a fixed random texture: after label-free reconstruction
-    the features read the dot's position linearly on held-out images, better than before."""
+    (at full size or half) the features read the dot's position linearly on held-out images,
+    better than before."""
     import torch
 
     from tacdex.experiments.vision_readout import Readout, _autoencoder_steps, _features, _ridge_fit_predict
@@ -69,9 +72,20 @@ def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_withou
 
     before = r2()
     model.train()
-    _autoencoder_steps(model, images, tr, steps=120, batch=16, lr=3e-3, rng=rng, progress=False, decoder_width=8)
+    _autoencoder_steps(model, images, tr, steps=120, batch=16, lr=3e-3, rng=rng, progress=False, decoder_width=8,
+                       downsample=downsample)
     after = r2()
     assert after > 0.9 and after > before + 0.1, (before, after)
+
+
+def test_the_autoencoder_refuses_a_downsampling_below_one():
+    from tacdex.experiments.vision_readout import Readout, _autoencoder_steps
+    from tacdex.policy.config import VisionConfig
+
+    cfg = VisionConfig(image_size=(24, 24), crop_size=(20, 20), widths=(8,), pool="spatial_softmax", keypoints=4)
+    with pytest.raises(ValueError, match="downsampling must be a whole factor of at least 1, got 0"):
+        _autoencoder_steps(Readout(cfg, 1), np.zeros((4, 24, 24, 3), np.uint8), np.arange(4), steps=1, batch=2, lr=1e-3,
+                           rng=np.random.default_rng(0), progress=False, downsample=0)
 
 
 def test_whitening_the_keypoint_projection_gives_uncorrelated_features_no_larger_than_unit_variance():

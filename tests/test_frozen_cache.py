@@ -101,3 +101,28 @@ def test_the_statistics_come_from_the_sampled_episodes_alone(setting):
     mean, std = column_mean_std(rows)
     torch.testing.assert_close(oe.frozen_mean, torch.from_numpy(mean), rtol=1e-4, atol=1e-5)
     torch.testing.assert_close(oe.frozen_std, torch.from_numpy(std), rtol=1e-4, atol=1e-5)
+
+
+def test_shrunk_whitening_keeps_the_subspace_and_damps_the_quiet_components():
+    """whiten_shrink s: component i comes out with variance v_i / (v_i + s * mean(v)), so the
+    loud ones stay near 1 and the near-constant ones are not blown up to 1."""
+    rng = np.random.default_rng(0)
+    scales = np.array([10.0, 5.0, 1.0, 0.1, 0.01])
+    rows = (rng.standard_normal((4000, 5)) * scales) @ np.linalg.qr(rng.standard_normal((5, 5)))[0]
+    mean, std = rows.mean(0), np.ones(5)
+    full, shrunk = whitening_basis(rows, mean, std, 5), whitening_basis(rows, mean, std, 5, shrink=0.1)
+    z = torch.from_numpy(rows - mean).float()
+    torch.testing.assert_close(torch.cov((z @ full).T), torch.eye(5), atol=0.05, rtol=0.0)
+    var = torch.diagonal(torch.cov((z @ shrunk).T))
+    v = torch.tensor(scales ** 2).float()
+    torch.testing.assert_close(var, v / (v + 0.1 * v.mean()), atol=0.02, rtol=0.05)
+    assert var[0] > 0.95 and var[-1] < 1e-3
+    cosines = torch.linalg.svdvals(torch.linalg.qr(full)[0].T @ torch.linalg.qr(shrunk)[0])
+    torch.testing.assert_close(cosines, torch.ones(5), rtol=0.0, atol=1e-4)
+
+
+def test_a_negative_shrink_is_refused():
+    from tacdex.policy.config import PolicyConfig, TactileConfig
+
+    with pytest.raises(ValueError, match="tactile.whiten_shrink must be >= 0"):
+        PolicyConfig(tactile=TactileConfig(whiten_shrink=-0.1)).validate()

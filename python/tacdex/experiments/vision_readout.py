@@ -189,7 +189,8 @@ def _byol_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: i
         byol.update_target()
 
 
-#: the autoencoder reconstructs the crop downsampled by this factor on each side
+#: the autoencoder reconstructs the crop downsampled by this factor on each side (1: full size,
+#: where the bottle's label and the lid's stripe cover 4x the pixels they do at 2)
 AE_DOWNSAMPLE = 2
 #: the width of the blob each keypoint is drawn as, in the keypoints' [-1, 1] coordinates
 AE_BLOB_SIGMA = 0.08
@@ -226,11 +227,14 @@ def _keypoints(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
 
 
 def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: int, batch: int, lr: float,
-                       rng: np.random.Generator, progress: bool, decoder_width: int = 32) -> None:
+                       rng: np.random.Generator, progress: bool, decoder_width: int = 32,
+                       downsample: int = AE_DOWNSAMPLE) -> None:
     """Label-free: the resnet's keypoints decoded (KeypointDecoder) into the same random crop
-    at 1/AE_DOWNSAMPLE of its size, per-pixel MSE on images in [0, 1]."""
+    at 1/downsample of its size, per-pixel MSE on images in [0, 1]."""
+    if downsample < 1:
+        raise ValueError(f"the autoencoder's downsampling must be a whole factor of at least 1, got {downsample}")
     crop, net = model.vision[0].train(), model.vision[-1]
-    h, w = crop.h // AE_DOWNSAMPLE, crop.w // AE_DOWNSAMPLE
+    h, w = crop.h // downsample, crop.w // downsample
     decoder = KeypointDecoder(_spatial_softmax(net).conv.out_channels, h, w, decoder_width)
     opt = torch.optim.Adam(list(net.parameters()) + list(decoder.parameters()), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
@@ -284,7 +288,7 @@ def _features(vision: nn.Module, images: np.ndarray, rows: np.ndarray) -> np.nda
 def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: float = 1e-3, held_out: float = 0.2,
         vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
         save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000,
-        whiten_projection: bool = False) -> dict:
+        whiten_projection: bool = False, ae_downsample: int = AE_DOWNSAMPLE) -> dict:
     """Train the encoder on `target` ('privileged': the task's state and decision, from the
     simulator; 'future-motion': the demonstrations' own coming wrist motion; 'byol': the frames
     alone), then read the
@@ -316,7 +320,7 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     if target == "byol":
         _byol_steps(model, images, tr, train_steps, batch, lr, rng, progress)
     elif target == "autoencoder":
-        _autoencoder_steps(model, images, tr, train_steps, batch, lr, rng, progress)
+        _autoencoder_steps(model, images, tr, train_steps, batch, lr, rng, progress, downsample=ae_downsample)
     label_free = target in ("byol", "autoencoder")
     for step in range(0 if label_free else train_steps):
         b = rng.choice(tr, batch)
@@ -339,6 +343,7 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     r2 = 1 - ((pred - truth) ** 2).mean(0) / (truth.var(0) + 1e-12)
     out = {"data": data, "task": task, "target": target, "train_episodes": len(train_eps), "test_episodes": len(test_eps),
            "train_steps": train_steps, "seconds": round(time.time() - t0, 1),
+           **({"ae_downsample": ae_downsample} if target == "autoencoder" else {}),
            "r2": {n: round(float(v), 3) for n, v in zip(names, r2[:priv.shape[1]])}}
     if target == "future-motion":
         with torch.no_grad():
@@ -379,6 +384,8 @@ def main(argv=None) -> None:
                          "linearly in every case")
     ap.add_argument("--whiten-projection", action="store_true",
                     help="before saving, set the projection (keypoints -> features) to the keypoints' shrunk whitening")
+    ap.add_argument("--ae-downsample", type=int, default=AE_DOWNSAMPLE,
+                    help="the autoencoder rebuilds the crop at 1/N of its size on each side (1: full size)")
     ap.add_argument("--out", help="write the result as JSON here too")
     ap.add_argument("--save-encoder", metavar="PATH", help="save the trained resnet's state dict here (for vision.resnet_weights)")
     args = ap.parse_args(argv)
@@ -387,7 +394,8 @@ def main(argv=None) -> None:
     except ValueError as err:
         raise SystemExit(f"--set: {err}") from None
     res = run(args.data, args.task, args.steps, args.batch, args.lr, args.held_out_fraction, cfg, args.seed, args.threads,
-              save_encoder=args.save_encoder, target=args.target, whiten_projection=args.whiten_projection)
+              save_encoder=args.save_encoder, target=args.target, whiten_projection=args.whiten_projection,
+              ae_downsample=args.ae_downsample)
     text = json.dumps(res, indent=1)
     print(text)
     if args.out:

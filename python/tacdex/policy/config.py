@@ -116,6 +116,11 @@ class TactileConfig:
     # "none": the published policy
     feature_norm: FeatureNorm = "none"
     whiten_dim: int = 256
+    # s > 0 (with "whiten"): each component is divided by sqrt(var + s * the kept components' mean
+    # var) instead of its own sd, so directions that barely move in the demonstrations are not
+    # blown up to unit variance (on ridge, 512 components traded wrong zones for dropped blocks,
+    # which is what amplified near-constant directions would do: results/ridge session 27)
+    whiten_shrink: float = 0.0
     # K > 1 (with `freeze`): the rest of the encoder reads the frozen part's output averaged over
     # the frame and the K - 1 before it in the episode (fewer at its start), the same for every
     # tactile method. A single frame reads sort's weight ambiguously: a ridge read-out of ours'
@@ -309,6 +314,8 @@ class PolicyConfig:
             raise ValueError(f"tactile.feature_norm={self.tactile.feature_norm!r} normalises the frozen part's output: it needs tactile.freeze=true")
         if self.tactile.whiten_dim < 1:
             raise ValueError(f"tactile.whiten_dim must be at least 1, got {self.tactile.whiten_dim}")
+        if not self.tactile.whiten_shrink >= 0:
+            raise ValueError(f"tactile.whiten_shrink must be >= 0 (0: unit variance), got {self.tactile.whiten_shrink}")
         if self.tactile.window < 1:
             raise ValueError(f"tactile.window must be >= 1 frame (1: the frame alone), got {self.tactile.window}")
         if self.tactile.window > 1 and not self.tactile.freeze:

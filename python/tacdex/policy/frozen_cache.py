@@ -89,10 +89,10 @@ def column_mean_std(x: np.ndarray, chunk: int = 8192, floor: float = 0.1) -> tup
     return mean.astype(np.float32), std.astype(np.float32)
 
 
-def whitening_basis(sample: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int) -> torch.Tensor:
+def whitening_basis(sample: np.ndarray, mean: np.ndarray, std: np.ndarray, k: int, shrink: float = 0.0) -> torch.Tensor:
     """(F, k): the top-k principal directions of (sample - mean) / std, each divided by its
-    standard deviation: what `tactile.feature_norm='whiten'` multiplies the standardised
-    frozen features by."""
+    standard deviation (shrink > 0: by sqrt(var + shrink * the k variances' mean)): what
+    `tactile.feature_norm='whiten'` multiplies the standardised frozen features by."""
     if k > min(sample.shape):
         raise ValueError(f"tactile.whiten_dim={k} needs at least {k} training frames and features, got {len(sample)} frames of "
                          f"{sample.shape[1]} features")
@@ -100,6 +100,8 @@ def whitening_basis(sample: np.ndarray, mean: np.ndarray, std: np.ndarray, k: in
     z = z - z.mean(0)
     _, s, v = torch.svd_lowrank(z, q=min(k + 10, *z.shape), niter=4)
     sd = s[:k] / max(len(z) - 1, 1) ** 0.5
+    if shrink > 0:
+        sd = (sd ** 2 + shrink * float((sd ** 2).mean())).sqrt()
     return (v[:, :k] / sd.clamp_min(1e-4 * float(sd[0]))).float()
 
 
@@ -131,7 +133,7 @@ def fit_frozen_statistics(obs_encoder, featurizer, arrays: Mapping[str, np.ndarr
     obs_encoder.frozen_mean.copy_(torch.from_numpy(mean))
     obs_encoder.frozen_std.copy_(torch.from_numpy(std))
     if obs_encoder.whiten_dim:
-        obs_encoder.whiten_basis.copy_(whitening_basis(sample, mean, std, obs_encoder.whiten_dim))
+        obs_encoder.whiten_basis.copy_(whitening_basis(sample, mean, std, obs_encoder.whiten_dim, obs_encoder.whiten_shrink))
 
 
 @torch.no_grad()

@@ -121,6 +121,7 @@ class ObsEncoder(nn.Module):
             self.register_buffer("frozen_mean", torch.zeros(width))
             self.register_buffer("frozen_std", torch.ones(width))
         self.whiten_dim = min(int(cfg.tactile.whiten_dim), width) if norm == "whiten" else 0
+        self.whiten_shrink = float(cfg.tactile.whiten_shrink)
         if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
             self.register_buffer("whiten_basis", torch.zeros(width, self.whiten_dim))
             self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
