@@ -316,8 +316,9 @@ def test_broadcast_ping_and_a_crc_error_reply(bus, monkeypatch):
     bad = bytearray(p.build_packet(3, p.READ, bytes([126, 0, 2, 0])))
     bad[-1] ^= 0xFF
     port.writePort(list(bad))
+    bus.wait_for("crc_error_replies", 1)  # servo 3 answered with the CRC error (CI once looked too soon)
     bus.settle()
-    assert bus.snapshot()["crc_error_replies"] == 1  # servo 3 answered with the CRC error
+    assert bus.snapshot()["crc_error_replies"] == 1
     port.closePort()
 
 

@@ -149,16 +149,34 @@ class DynamixelBusEmulator:
             if bits & s.get(X.SHUTDOWN):
                 s.set(X.TORQUE_ENABLE, 0)
 
-    def settle(self, timeout: float = 2.0) -> None:
+    def settle(self, timeout: float = 2.0, quiet_s: float = 0.02) -> None:
         """Wait until every byte sent so far has been handled. Sync writes get no reply, so a
-        test that checks their effect waits here first."""
+        test that checks their effect waits here first. The line must stay quiet for `quiet_s`:
+        the kernel hands bytes written on the pty's far end over to this end later, on a loaded
+        machine after this end already looked empty once."""
         deadline = time.monotonic() + timeout
+        quiet_since = None
         while time.monotonic() < deadline:
             pending, _, _ = select.select([self._master], [], [], 0)
-            if not pending and not self._busy.is_set():
+            now = time.monotonic()
+            if pending or self._busy.is_set():
+                quiet_since = None
+            elif quiet_since is None:
+                quiet_since = now
+            elif now - quiet_since >= quiet_s:
                 return
             time.sleep(0.001)
         raise TimeoutError("the Dynamixel emulator is still busy")
+
+    def wait_for(self, stat: str, value: int, timeout: float = 2.0) -> None:
+        """Wait until the counter `stat` reaches `value` (a test's check of an effect that
+        comes back with no reply to wait on)."""
+        deadline = time.monotonic() + timeout
+        while self.snapshot().get(stat, 0) < value:
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"the Dynamixel emulator's {stat} is {self.snapshot().get(stat, 0)}, not {value}, "
+                                   f"after {timeout:g} s")
+            time.sleep(0.001)
 
     def snapshot(self) -> dict[str, int]:
         with self._lock:
