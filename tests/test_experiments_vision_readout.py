@@ -78,6 +78,37 @@ def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_withou
     assert after > 0.9 and after > before + 0.1, (before, after)
 
 
+def test_the_autoencoder_beside_a_motion_target_trains_the_head_through_the_projection():
+    """autoencoder+motion: the same keypoints feed the decoder and, through the resnet's
+    projection, the head regressing a per-frame target (here the dot's position standing for
+    the coming motion): the head's prediction follows it on held-out images."""
+    import torch
+
+    from tacdex.experiments.vision_readout import Readout, _autoencoder_steps, _images
+    from tacdex.policy.config import VisionConfig
+
+    rng = np.random.default_rng(0)
+    n, size = 400, 24
+    xy = rng.uniform(5, size - 5, (n, 2))
+    yy, xx = np.mgrid[:size, :size]
+    images = np.repeat(np.random.default_rng(1).integers(40, 200, (1, size, size, 3)).astype(np.uint8), n, 0)
+    images[((xx[None] - xy[:, 0, None, None]) ** 2 + (yy[None] - xy[:, 1, None, None]) ** 2) < 5] = (230, 20, 20)
+    cfg = VisionConfig(image_size=(size, size), crop_size=(size, size), widths=(8, 16), pool="spatial_softmax", keypoints=4,
+                       feature_dim=8)
+    torch.manual_seed(0)
+    model = Readout(cfg, 2)
+    motion = ((xy - xy.mean(0)) / xy.std(0)).astype(np.float32)
+    proj_before = model.vision[-1].proj.weight.detach().clone()
+    _autoencoder_steps(model, images, np.arange(300), steps=150, batch=16, lr=3e-3, rng=rng, progress=False, decoder_width=8,
+                       motion=motion, motion_weight=1.0)
+    model.eval()
+    with torch.no_grad():
+        pred = model(_images(images, np.arange(300, n))).numpy()
+    r2 = 1 - ((pred - motion[300:]) ** 2).mean(0) / motion[300:].var(0)
+    assert r2.min() > 0.8, r2
+    assert not torch.allclose(model.vision[-1].proj.weight, proj_before)
+
+
 def test_the_autoencoder_refuses_a_downsampling_below_one():
     from tacdex.experiments.vision_readout import Readout, _autoencoder_steps
     from tacdex.policy.config import VisionConfig

@@ -3,7 +3,7 @@
 Trains the policy's own vision encoder (the CPU preset's, or any `vision.*` override) from
 scratch with a linear head on the training demonstrations' frames, then reads the task's
 privileged vector from the encoder's features by a ridge regression and scores it on held-out
-demonstrations. The encoder is trained on one of three targets (`--target`):
+demonstrations. The encoder is trained on one of these targets (`--target`):
 
 - `privileged`: the simulator's state itself (a diagnostic: what the image can carry);
 - `future-motion`: the demonstrations' own coming wrist motion (displacement and turn 5, 15
@@ -16,7 +16,10 @@ demonstrations. The encoder is trained on one of three targets (`--target`):
   in the frames must then be followed by a keypoint, so an angle shown by where a mark is
   (the bottle's label, the arrow's head) becomes linear in the features. Its projection to
   the features stays random unless `--whiten-projection` sets it to the keypoints' whitening
-  (on reorient the random one did as well in closed loop: results/reorient, session 28).
+  (on reorient the random one did as well in closed loop: results/reorient, session 28);
+- `autoencoder+motion`: both of the label-free signals a demonstration set holds at once, the
+  reconstruction and the coming wrist motion regressed from the same keypoints through the
+  projection (so the projection is trained too).
 
 Beside the R^2 of every privileged column it reports what the task's decision needs, where
 the task has one:
@@ -143,7 +146,11 @@ def future_motion(arm_pose: np.ndarray, ends: np.ndarray, horizons=HORIZONS) -> 
     return np.concatenate(out).astype(np.float32)
 
 
-TARGETS = ("privileged", "future-motion", "byol", "autoencoder")
+TARGETS = ("privileged", "future-motion", "byol", "autoencoder", "autoencoder+motion")
+#: autoencoder+motion: the weight of the coming-motion regression (standardised targets, MSE
+#: about 0.5 early on) beside the reconstruction (MSE on [0, 1] pixels, about 0.02), so that
+#: neither term drowns the other's gradient at the keypoints
+MOTION_WEIGHT = 0.03
 
 
 class _ImageKey(nn.Module):
@@ -228,9 +235,13 @@ def _keypoints(net: nn.Module, x: torch.Tensor) -> torch.Tensor:
 
 def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, steps: int, batch: int, lr: float,
                        rng: np.random.Generator, progress: bool, decoder_width: int = 32,
-                       downsample: int = AE_DOWNSAMPLE) -> None:
+                       downsample: int = AE_DOWNSAMPLE, motion: Optional[np.ndarray] = None,
+                       motion_weight: float = MOTION_WEIGHT) -> None:
     """Label-free: the resnet's keypoints decoded (KeypointDecoder) into the same random crop
-    at 1/downsample of its size, per-pixel MSE on images in [0, 1]."""
+    at 1/downsample of its size, per-pixel MSE on images in [0, 1]. With `motion` (N, D), the
+    demonstrations' own coming wrist motion standardised, the model's head regresses it from
+    the same keypoints through the resnet's projection as well, so the keypoints follow what
+    moves in the image and what the motion depends on."""
     if downsample < 1:
         raise ValueError(f"the autoencoder's downsampling must be a whole factor of at least 1, got {downsample}")
     crop, net = model.vision[0].train(), model.vision[-1]
@@ -239,10 +250,17 @@ def _autoencoder_steps(model: "Readout", images: np.ndarray, rows: np.ndarray, s
     opt = torch.optim.Adam(list(net.parameters()) + list(decoder.parameters()), lr=lr)
     sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, steps)
     t0 = time.time()
+    if motion is not None:
+        opt.add_param_group({"params": list(model.head.parameters())})
     for step in range(steps):
-        x = crop(_images(images, rng.choice(rows, batch)))
+        b = rng.choice(rows, batch)
+        x = crop(_images(images, b))
         goal = nn.functional.interpolate(x / 255.0, size=(h, w), mode="area")
-        _step_done(opt, ((decoder(_keypoints(net, x)) - goal) ** 2).mean(), "autoencoder", step, steps, t0, progress)
+        kp = _keypoints(net, x)
+        loss = ((decoder(kp) - goal) ** 2).mean()
+        if motion is not None:
+            loss = loss + motion_weight * ((model.head(net.proj(kp.flatten(1))) - torch.from_numpy(motion[b])) ** 2).mean()
+        _step_done(opt, loss, "autoencoder", step, steps, t0, progress)
         sched.step()
 
 
@@ -304,7 +322,8 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     priv = np.asarray(buf["privileged"], dtype=np.float64)
     decision = DECISIONS.get(task)
     y_state = targets(priv, decision)
-    y = future_motion(np.asarray(buf["arm_pose"], dtype=np.float64), ends) if target == "future-motion" else y_state
+    with_motion = target in ("future-motion", "autoencoder+motion")
+    y = future_motion(np.asarray(buf["arm_pose"], dtype=np.float64), ends) if with_motion else y_state
     train_mask, test_mask = split_episodes(len(ends), held_out, seed=seed)
     train_eps, test_eps = np.flatnonzero(train_mask), np.flatnonzero(test_mask)
     tr, _ = _rows(ends, train_eps)
@@ -319,10 +338,11 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     model.train()
     if target == "byol":
         _byol_steps(model, images, tr, train_steps, batch, lr, rng, progress)
-    elif target == "autoencoder":
-        _autoencoder_steps(model, images, tr, train_steps, batch, lr, rng, progress, downsample=ae_downsample)
-    label_free = target in ("byol", "autoencoder")
-    for step in range(0 if label_free else train_steps):
+    elif target.startswith("autoencoder"):
+        _autoencoder_steps(model, images, tr, train_steps, batch, lr, rng, progress, downsample=ae_downsample,
+                           motion=yn if with_motion else None)
+    trained_above = target in ("byol", "autoencoder", "autoencoder+motion")
+    for step in range(0 if trained_above else train_steps):
         b = rng.choice(tr, batch)
         _step_done(opt, ((model(_images(images, b)) - torch.from_numpy(yn[b])) ** 2).mean(), target, step, train_steps, t0,
                    progress)
@@ -343,9 +363,9 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
     r2 = 1 - ((pred - truth) ** 2).mean(0) / (truth.var(0) + 1e-12)
     out = {"data": data, "task": task, "target": target, "train_episodes": len(train_eps), "test_episodes": len(test_eps),
            "train_steps": train_steps, "seconds": round(time.time() - t0, 1),
-           **({"ae_downsample": ae_downsample} if target == "autoencoder" else {}),
+           **({"ae_downsample": ae_downsample} if target.startswith("autoencoder") else {}),
            "r2": {n: round(float(v), 3) for n, v in zip(names, r2[:priv.shape[1]])}}
-    if target == "future-motion":
+    if with_motion:
         with torch.no_grad():
             own = np.concatenate([model(_images(images, te[i:i + 256])).numpy() for i in range(0, len(te), 256)]) * sd + mu
         out["target_r2"] = round(float(np.mean(1 - ((own - y[te]) ** 2).mean(0) / (y[te].var(0) + 1e-12))), 3)
@@ -380,7 +400,8 @@ def main(argv=None) -> None:
                     help="override the CPU preset's camera encoder, e.g. vision.keypoints=64")
     ap.add_argument("--target", choices=TARGETS, default="privileged",
                     help="what the encoder is trained on: the simulator's state (privileged), the demonstrations' "
-                         "coming wrist motion (future-motion) or nothing but the frames (byol, autoencoder); the state is read out "
+                         "coming wrist motion (future-motion), nothing but the frames (byol, autoencoder) or the "
+                         "autoencoder beside the coming motion (autoencoder+motion); the state is read out "
                          "linearly in every case")
     ap.add_argument("--whiten-projection", action="store_true",
                     help="before saving, set the projection (keypoints -> features) to the keypoints' shrunk whitening")
