@@ -43,6 +43,15 @@ def test_reorient_turn_is_target_minus_bottle_yaw_wrapped():
     assert np.allclose(turn, [2 * np.pi - 6.0, 6.0 - 2 * np.pi, -0.5], atol=1e-9)
 
 
+def _red_dot_images(rng: np.random.Generator, n: int, size: int) -> tuple[np.ndarray, np.ndarray]:
+    """A red dot at a random place (its (n, 2) centres) on one fixed random texture."""
+    xy = rng.uniform(5, size - 5, (n, 2))
+    yy, xx = np.mgrid[:size, :size]
+    images = np.repeat(np.random.default_rng(1).integers(40, 200, (1, size, size, 3)).astype(np.uint8), n, 0)
+    images[((xx[None] - xy[:, 0, None, None]) ** 2 + (yy[None] - xy[:, 1, None, None]) ** 2) < 5] = (230, 20, 20)
+    return xy, images
+
+
 @pytest.mark.parametrize("downsample", [1, 2])
 def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_without_labels(downsample):
     """A red dot at a random place on a fixed random texture: after label-free reconstruction
@@ -55,10 +64,7 @@ def test_the_keypoint_autoencoder_makes_the_features_follow_a_moving_mark_withou
 
     rng = np.random.default_rng(0)
     n, size = 400, 24
-    xy = rng.uniform(5, size - 5, (n, 2))
-    yy, xx = np.mgrid[:size, :size]
-    images = np.repeat(np.random.default_rng(1).integers(40, 200, (1, size, size, 3)).astype(np.uint8), n, 0)
-    images[((xx[None] - xy[:, 0, None, None]) ** 2 + (yy[None] - xy[:, 1, None, None]) ** 2) < 5] = (230, 20, 20)
+    xy, images = _red_dot_images(rng, n, size)
     cfg = VisionConfig(image_size=(size, size), crop_size=(20, 20), widths=(8, 16), pool="spatial_softmax", keypoints=4,
                        feature_dim=8)
     torch.manual_seed(0)
@@ -89,10 +95,7 @@ def test_the_autoencoder_beside_a_motion_target_trains_the_head_through_the_proj
 
     rng = np.random.default_rng(0)
     n, size = 400, 24
-    xy = rng.uniform(5, size - 5, (n, 2))
-    yy, xx = np.mgrid[:size, :size]
-    images = np.repeat(np.random.default_rng(1).integers(40, 200, (1, size, size, 3)).astype(np.uint8), n, 0)
-    images[((xx[None] - xy[:, 0, None, None]) ** 2 + (yy[None] - xy[:, 1, None, None]) ** 2) < 5] = (230, 20, 20)
+    xy, images = _red_dot_images(rng, n, size)
     cfg = VisionConfig(image_size=(size, size), crop_size=(size, size), widths=(8, 16), pool="spatial_softmax", keypoints=4,
                        feature_dim=8)
     torch.manual_seed(0)
