@@ -307,10 +307,8 @@ def run(data: str, task: str, train_steps: int = 2000, batch: int = 64, lr: floa
         vision_cfg: VisionConfig = CPU_VISION, seed: int = 0, threads: int = 1, progress: bool = True,
         save_encoder: Optional[str] = None, target: str = "privileged", probe_frames: int = 20000,
         whiten_projection: bool = False, ae_downsample: int = AE_DOWNSAMPLE) -> dict:
-    """Train the encoder on `target` ('privileged': the task's state and decision, from the
-    simulator; 'future-motion': the demonstrations' own coming wrist motion; 'byol': the frames
-    alone), then read the
-    task's state and decision from its frozen features by a ridge regression fitted on the
+    """Train the encoder on `target` (one of TARGETS, described in the module docstring), then
+    read the task's state and decision from its frozen features by a ridge regression fitted on the
     training episodes' frames and scored on the held-out episodes'."""
     if target not in TARGETS:
         raise ValueError(f"target must be one of {TARGETS}, got {target!r}")
