@@ -15,6 +15,7 @@ torch.set_num_threads(1)
 
 from test_policy_train import TINY as _TINY  # noqa: E402
 
+CPU = torch.device("cpu")
 TINY = _TINY + ["train.batch_size=4", "train.lr_warmup_steps=1", "diffusion.num_inference_steps=2"]
 
 
@@ -210,6 +211,45 @@ def test_tactile_window_averages_the_frozen_features_alike_in_training_and_rollo
         method_config("ours", TINY + ["tactile.window=4", "tactile.freeze=true", "tactile.window_input=frame+mean"])
     with pytest.raises(ValueError, match="pass them as a tensor"):
         obs_enc.tactile_block({k: torch.zeros(1) for k in obs_enc.tactile_keys})
+
+
+@pytest.mark.parametrize("ablation", ["force", "spatial"])
+def test_a_trained_ablation_removes_the_same_information_in_training_and_rollouts(ablation, buf, gat_ckpt, tmp_path):
+    """tactile.ablation (Table III trained without forces, or without the sensors' motion):
+    the training cache is the frozen encoder's output on the ablated frames (forces zeroed; the
+    pose-dependent features at the episode's first joints), and a policy acting frame by frame
+    computes the same rows, not those of the frames as they were."""
+    from tacdex.policy.frozen_cache import column_mean_std, frozen_tactile_features
+    from tacdex.policy.obs_encoder import ablated_arrays
+
+    cfg = method_config("ours", TINY + ["train.num_steps=2", "tactile.freeze=true", "train.ema=false",
+                                        "tactile.feature_norm=data", f"tactile.ablation={ablation}"], pretrained=str(gat_ckpt[0]))
+    r = train(cfg, buf, tmp_path, progress=False)
+    obs_enc = r["model"].obs_encoder
+    assert obs_enc.ablation == ablation
+    fz = TactileFeaturizer(obs_enc.tactile.input_keys)
+    arrays = {"joints": buf["joints"][:], "raw_force": buf["raw_force"][:]}
+    ablated = frozen_tactile_features(obs_enc.tactile, fz, ablated_arrays(arrays, buf.episode_ends, ablation), CPU, dtype=np.float32)
+    intact = frozen_tactile_features(obs_enc.tactile, fz, arrays, CPU, dtype=np.float32)
+    mean, _ = column_mean_std(ablated)
+    torch.testing.assert_close(obs_enc.frozen_mean, torch.from_numpy(mean), rtol=1e-3, atol=1e-3)
+    policy = Policy.load(tmp_path / "policy", jit=False)
+    first = int(buf.episode_ends[0])  # episode 1, read from its start
+    ep = buf.get_episode(1)
+    moved = 0
+    for t in range(len(ep["joints"])):
+        policy.act({k: ep[k][t] for k in policy.observation_keys})
+        with torch.no_grad():  # the frame's tactile arrays as the policy read them, through the frozen part
+            live = obs_enc.tactile.frozen_features({k: v[None] for k, v in policy.history[-1]["tactile"].items()})[0].numpy()
+        np.testing.assert_allclose(live, ablated[first + t], rtol=1e-3, atol=1e-3)
+        moved += not np.allclose(live, intact[first + t], rtol=1e-3, atol=1e-3)
+    assert moved >= len(ep["joints"]) // 2  # the ablation changed what was read
+    with pytest.raises(ValueError, match="needs a tactile encoder and tactile.freeze=true"):
+        method_config("ours", TINY + [f"tactile.ablation={ablation}"])
+    with pytest.raises(ValueError, match="tactile.ablation must be one of force, spatial"):
+        method_config("ours", TINY + ["tactile.freeze=true", "tactile.ablation=poses"])
+    with pytest.raises(ValueError, match="set tactile.net_force_frames=0"):
+        method_config("ours", TINY + ["tactile.freeze=true", f"tactile.ablation={ablation}", "tactile.net_force_frames=2"])
 
 
 def test_hato_normaliser_fitted_on_training_forces(buf, tmp_path):

@@ -53,6 +53,7 @@ from tacdex import config_overrides
 from tacdex.data.logs import open_data
 from tacdex.data.replay_buffer import split_episodes
 from tacdex.policy.config import CPU_POLICY, VisionConfig
+from tacdex.policy.frozen_cache import whitening_basis
 from tacdex.policy.vision import build_vision, pixel_grid
 from tacdex.sim.tasks import task_class
 from tacdex.sim.tasks.base import yaw_of
@@ -279,15 +280,14 @@ def whiten_keypoint_projection(vision: nn.Module, images: np.ndarray, rows: np.n
     vision.eval()
     with torch.no_grad():
         kp = torch.cat([_keypoints(net, crop(_images(images, rows[i:i + 256]))).flatten(1)
-                        for i in range(0, len(rows), 256)]).double()
+                        for i in range(0, len(rows), 256)]).numpy()
         mu = kp.mean(0)
-        var, vec = torch.linalg.eigh(torch.cov((kp - mu).T))
-        w = vec.T / torch.sqrt(var.clamp_min(0) + WHITEN_SHRINK * var.mean())[:, None]  # (2K, 2K)
-        k = min(len(w), net.proj.out_features)
+        k = min(kp.shape[1], net.proj.out_features)  # the tactile features' whitening, here on unit-std keypoints
+        w = whitening_basis(kp, mu, np.ones_like(mu), k, WHITEN_SHRINK).T  # (k, 2K), the strongest first
         net.proj.weight.zero_()
         net.proj.bias.zero_()
-        net.proj.weight[:k] = w[-k:].float()  # eigh sorts ascending: the strongest k
-        net.proj.bias[:k] = -(w[-k:] @ mu).float()
+        net.proj.weight[:k] = w
+        net.proj.bias[:k] = -(w @ torch.from_numpy(mu))
     vision.train(was_training)
 
 

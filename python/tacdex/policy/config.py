@@ -33,6 +33,7 @@ Backbone = Literal["resnet", "dinov2", "none"]
 Pool = Literal["avg", "spatial_softmax"]
 FeatureNorm = Literal["none", "layer", "data", "whiten"]
 WindowInput = Literal["mean", "frame+mean"]
+TactileAblation = Literal["force", "spatial"]  # Table III trained without one kind of touch information
 LRSchedule = Literal["cosine", "constant"]  # runtime.LR_SCHEDULES, which torch's import keeps out of here
 PretrainingObjective = Literal["lf+nf", "lf", "nf", "byol"]
 Preset = Literal["paper", "cpu"]  # the names of PRESETS
@@ -92,6 +93,7 @@ class VisionConfig:
 
 TACTILE_FEATURE_NORMS = get_args(FeatureNorm)
 TACTILE_WINDOW_INPUTS = get_args(WindowInput)
+TACTILE_ABLATIONS = get_args(TactileAblation)
 
 
 @dataclass
@@ -133,6 +135,13 @@ class TactileConfig:
     # beside it, with `feature_norm=whiten`): the mean lags a change by up to K frames, the
     # frame does not, so the grasp can still be timed by the contact's onset
     window_input: WindowInput = "mean"
+    # Table III trained, not only evaluated, without one kind of touch information: "force"
+    # (every raw force zeroed) or "spatial" (the sensors held at each episode's first frame's
+    # joints, `obs_encoder.freeze_pose`), in the training frames and in every rollout alike. The
+    # bench's evaluation-time ablations change the inputs of a policy trained on both and take
+    # them out of its training range: on ridge and open_box the hand then never lifts
+    # (results/ridge session 25), which measures the breakage, not the information.
+    ablation: Optional[TactileAblation] = None
     # K > 0: each frame also carries the hand's net force and torque averaged over the last K
     # frames (policy/net_force_input.py); 0: the encoder alone (the published policy)
     net_force_frames: int = 0
@@ -326,6 +335,15 @@ class PolicyConfig:
         if self.tactile.window_input == "frame+mean" and (self.tactile.window < 2 or self.tactile.feature_norm != "whiten"):
             raise ValueError("tactile.window_input='frame+mean' puts the frame beside its window's mean: it needs "
                              "tactile.window >= 2 and tactile.feature_norm=whiten")
+        if self.tactile.ablation is not None:
+            if self.tactile.ablation not in TACTILE_ABLATIONS:
+                raise ValueError(f"tactile.ablation must be one of {', '.join(TACTILE_ABLATIONS)} (or none), got {self.tactile.ablation!r}")
+            if self.tactile.encoder is None or not self.tactile.freeze:
+                raise ValueError(f"tactile.ablation={self.tactile.ablation!r} is applied where the frozen encoder's features are "
+                                 "computed: it needs a tactile encoder and tactile.freeze=true")
+            if self.tactile.net_force_frames:
+                raise ValueError(f"tactile.ablation={self.tactile.ablation!r} ablates the encoder's input, not the net-force input "
+                                 "beside it: set tactile.net_force_frames=0")
         if self.tactile.net_force_frames < 0:
             raise ValueError(f"tactile.net_force_frames must be >= 0 (0: off), got {self.tactile.net_force_frames}")
         if self.clock_steps < -1:

@@ -21,19 +21,24 @@ import numpy as np
 import torch
 
 from . import net_force_input
+from .obs_encoder import ablated_arrays, freeze_pose
 
 
 @torch.no_grad()
 def frozen_tactile_features(encoder, featurizer, arrays: Mapping[str, np.ndarray], device: torch.device,
                             chunk: int = 256, dtype=np.float16) -> np.ndarray:
-    """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force), (N, F).
+    """`encoder.frozen_features` of every frame of `arrays` (joints, raw_force, and optionally
+    `sensor_joints`, where the pose-dependent features are computed instead), (N, F).
     float16 by default: it rounds the features by about 1e-3 of their size."""
     was_training = encoder.training
     encoder.eval()
     n = len(arrays["joints"])
     out = None
     for s in range(0, n, chunk):
-        feats = featurizer(arrays["joints"][s : s + chunk], arrays["raw_force"][s : s + chunk])
+        raw = arrays["raw_force"][s : s + chunk]
+        feats = featurizer(arrays["joints"][s : s + chunk], raw)
+        if "sensor_joints" in arrays:  # the spatial ablation: the poses at other joints
+            feats = freeze_pose(feats, featurizer(arrays["sensor_joints"][s : s + chunk], raw), featurizer.layout)
         tac = {k: torch.from_numpy(np.ascontiguousarray(v)).float().to(device) for k, v in feats.items() if k in featurizer.keys}
         z = encoder.frozen_features(tac).cpu().numpy()
         if out is None:
@@ -62,13 +67,13 @@ def frozen_rows(obs_encoder, featurizer, arrays: Mapping[str, np.ndarray], episo
                 max_frames: int = 2048) -> Iterator[tuple[int, np.ndarray]]:
     """(first frame, rows (n, W) float32) over the data in whole episodes: what the frozen part
     hands on per frame before it is standardised, its output or its window's mean, or both
-    side by side (W = 2F)."""
+    side by side (W = 2F); with the encoder's `tactile.ablation` applied to each chunk."""
     window = obs_encoder.window
     for a, b in episode_chunks(episode_ends, max_frames):
-        z = frozen_tactile_features(obs_encoder.tactile, featurizer, {k: arrays[k][a:b] for k in ("joints", "raw_force")},
-                                    device, dtype=np.float32)
+        local_ends = [int(e) - a for e in episode_ends if a < int(e) <= b]
+        chunk = ablated_arrays({k: arrays[k][a:b] for k in ("joints", "raw_force")}, local_ends, obs_encoder.ablation)
+        z = frozen_tactile_features(obs_encoder.tactile, featurizer, chunk, device, dtype=np.float32)
         if window > 1:
-            local_ends = [int(e) - a for e in episode_ends if a < int(e) <= b]
             mean = net_force_input.episode_windowed_mean(z, local_ends, window)
             z = np.concatenate([z, mean], axis=1) if obs_encoder.frame_and_mean else mean
         yield a, z

@@ -122,13 +122,20 @@ class _TactileReader(InputReader):
 
     def reset(self) -> None:
         self._frozen: collections.deque = collections.deque(maxlen=self.window)
-        self._ref = self._ref_joints = None
+        self._ref = self._ref_joints = self._first_joints = None
 
     def read(self, frame: FrameObservation):
         joints, raw = frame.joints(), frame.raw_force()
+        ablation = self.policy.model.obs_encoder.ablation  # trained without it: read without it (train.py)
+        if ablation == "force":
+            raw = np.zeros_like(raw)
+        if self._first_joints is None:
+            self._first_joints = np.array(joints, copy=True)
         feats = self.featurizer(joints[None], raw)
-        if "sensor_joints" in frame:  # the sensor poses of other joints (only the poses: the forces are this frame's)
-            at = frame.sensor_joints()
+        # the sensor poses of other joints (only the poses: the forces are this frame's): an
+        # evaluation-time ablation's, or the spatial ablation's episode start
+        at = frame.sensor_joints() if "sensor_joints" in frame else self._first_joints if ablation == "spatial" else None
+        if at is not None:
             if self._ref is None or not np.array_equal(self._ref_joints, at):
                 self._ref = ({k: np.array(v, copy=True) for k, v in feats.items()} if np.array_equal(at, joints)
                              else self.featurizer(at[None], raw))

@@ -47,6 +47,26 @@ def freeze_pose(feats: Mapping[str, np.ndarray], ref: Mapping[str, np.ndarray],
     return out
 
 
+def ablated_arrays(arrays: Mapping[str, np.ndarray], episode_ends: Sequence[int], ablation: Optional[str]) -> dict:
+    """`tactile.ablation` on training frames {joints, raw_force} of whole episodes ending at
+    `episode_ends` (local to the arrays): "force" zeroes the forces; "spatial" adds
+    `sensor_joints`, each frame's episode's first joints, at which the pose-dependent features
+    are computed (as a rollout holds them: `inputs._TactileReader`)."""
+    out = {k: arrays[k] for k in ("joints", "raw_force")}
+    if ablation == "force":
+        out["raw_force"] = np.zeros_like(out["raw_force"])
+    elif ablation == "spatial":
+        ends = np.asarray(episode_ends, dtype=np.int64)
+        if len(ends) == 0 or ends[-1] != len(out["joints"]):
+            raise ValueError(f"the spatial ablation needs whole episodes: episode ends {ends[-1:] if len(ends) else ends} "
+                             f"against {len(out['joints'])} frames")
+        starts = np.concatenate([[0], ends[:-1]])
+        out["sensor_joints"] = np.asarray(out["joints"])[np.repeat(starts, np.diff(ends, prepend=0))]
+    elif ablation is not None:
+        raise ValueError(f"unknown tactile.ablation {ablation!r}")
+    return out
+
+
 def default_hand():
     """The shipped hand (`tacdex.load_hand()`)."""
     return as_hand(None)
@@ -122,6 +142,7 @@ class ObsEncoder(nn.Module):
             self.register_buffer("frozen_std", torch.ones(width))
         self.whiten_dim = min(int(cfg.tactile.whiten_dim), width) if norm == "whiten" else 0
         self.whiten_shrink = float(cfg.tactile.whiten_shrink)
+        self.ablation = cfg.tactile.ablation if tactile_encoder is not None else None
         if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
             self.register_buffer("whiten_basis", torch.zeros(width, self.whiten_dim))
             self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
