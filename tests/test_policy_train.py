@@ -200,3 +200,29 @@ def test_cli_train_and_resume(tmp_path, tiny_buffer, capsys):
                                                           str(tmp_path / "x"), "--set", "train.nope=1")
     assert "pretrained" in error_of("train", "--data", str(data), "--method", "ours", "--out", str(tmp_path / "y"),
                                     "--no-progress", *as_sets(TINY))
+
+
+def test_camera_precision_bf16_trains_the_camera_in_bf16_and_acts_in_float32(tmp_path, tiny_buffer):
+    """train.camera_precision=bf16: in training the camera encoder runs under bf16 autocast
+    (its output rounded to bf16's 8 bits, the rest of the model float32); in eval mode, as a
+    rollout runs it, float32 to the bit; 'auto' follows the CPU's native bfloat16."""
+    from tacdex import runtime
+    from tacdex.policy.obs_encoder import camera_autocast
+
+    cfg = method_config("dp", TINY + ["train.num_steps=2", "train.camera_precision=bf16"])
+    r = train(cfg, tiny_buffer, tmp_path, progress=False)
+    oe = r["model"].obs_encoder
+    img = torch.from_numpy(np.ascontiguousarray(tiny_buffer["image"][:4])).permute(0, 3, 1, 2)
+    oe.eval()
+    torch.manual_seed(0)
+    exact = oe.vision(img)
+    assert torch.equal(oe.camera_features(img), exact)
+    oe.vision.eval()  # the same crop (centre), with autocast as training runs it
+    oe.training = True
+    mixed = oe.camera_features(img)
+    assert mixed.dtype == torch.float32 and not torch.equal(mixed, exact)
+    torch.testing.assert_close(mixed, exact, rtol=0.05, atol=0.05 * float(exact.abs().max()))
+    assert camera_autocast("auto", torch.device("cpu")) == runtime.cpu_bf16_native()
+    assert not camera_autocast("fp32", torch.device("cpu"))
+    with pytest.raises(ValueError, match="train.camera_precision must be one of fp32, bf16, auto"):
+        method_config("dp", TINY + ["train.camera_precision=fp16"])

@@ -34,6 +34,7 @@ Pool = Literal["avg", "spatial_softmax"]
 FeatureNorm = Literal["none", "layer", "data", "whiten"]
 WindowInput = Literal["mean", "frame+mean"]
 TactileAblation = Literal["force", "spatial"]  # Table III trained without one kind of touch information
+CameraPrecision = Literal["fp32", "bf16", "auto"]  # the camera encoder's arithmetic in training
 LRSchedule = Literal["cosine", "constant"]  # runtime.LR_SCHEDULES, which torch's import keeps out of here
 PretrainingObjective = Literal["lf+nf", "lf", "nf", "byol"]
 Preset = Literal["paper", "cpu"]  # the names of PRESETS
@@ -183,6 +184,12 @@ class TrainConfig:
     log_every: int = 10
     threads: int = 2
     device: str = "auto"  # "auto" (this process's CUDA device where torch sees one), "cpu", "cuda", "cuda:N"
+    # the camera encoder's forward and backward under bfloat16 autocast while training ("auto":
+    # where the device computes bf16 natively: AVX512-BF16 or AMX, a CUDA device with bf16).
+    # Only the camera: it is ~70 % of DP's CPU step and runs 1.9x faster in bf16 on an
+    # AVX512-BF16 EPYC, where autocast over the whole model gained 1.13x (the U-Net's small
+    # 1-D convolutions lose what the camera gains). Rollouts compute in float32 either way.
+    camera_precision: CameraPrecision = "fp32"
 
 
 @dataclass
@@ -312,6 +319,9 @@ class PolicyConfig:
         if bad or not self.tactile.net_force_components or len(set(self.tactile.net_force_components)) != len(self.tactile.net_force_components):
             raise ValueError(f"tactile.net_force_components must be distinct names among {NET_FORCE_NAMES}, got "
                              f"{tuple(self.tactile.net_force_components)}")
+        if self.train.camera_precision not in get_args(CameraPrecision):
+            raise ValueError(f"train.camera_precision must be one of {', '.join(get_args(CameraPrecision))}, "
+                             f"got {self.train.camera_precision!r}")
         if self.train.action_regression < 0:
             raise ValueError(f"train.action_regression must be >= 0 (0: off), got {self.train.action_regression}")
         if self.tactile.pretraining_variant not in (None, *get_args(PretrainingObjective)):

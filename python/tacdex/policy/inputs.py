@@ -50,7 +50,7 @@ class CameraInput(ObservationInput):
         return int(encoder.vision.out_dim)
 
     def features(self, encoder, value):
-        return encoder.vision(value)
+        return encoder.camera_features(value)
 
     def reader(self, policy) -> InputReader:
         return _ImageReader()

@@ -23,6 +23,7 @@ from torch import nn
 
 import tacdex_core
 
+from .. import runtime
 from ..tactile import HandLike, as_hand, hand_source
 from .vision import build_vision
 
@@ -65,6 +66,15 @@ def ablated_arrays(arrays: Mapping[str, np.ndarray], episode_ends: Sequence[int]
     elif ablation is not None:
         raise ValueError(f"unknown tactile.ablation {ablation!r}")
     return out
+
+
+def camera_autocast(precision: str, device: torch.device) -> bool:
+    """Whether `train.camera_precision` runs the camera encoder in bf16 on `device`."""
+    if precision == "auto":
+        if device.type == "cuda":
+            return torch.cuda.is_bf16_supported()
+        return device.type == "cpu" and runtime.cpu_bf16_native()
+    return precision == "bf16"
 
 
 def default_hand():
@@ -143,12 +153,21 @@ class ObsEncoder(nn.Module):
         self.whiten_dim = min(int(cfg.tactile.whiten_dim), width) if norm == "whiten" else 0
         self.whiten_shrink = float(cfg.tactile.whiten_shrink)
         self.ablation = cfg.tactile.ablation if tactile_encoder is not None else None
+        self.camera_precision = cfg.train.camera_precision
         if self.whiten_dim:  # the basis from the training data (train.py); the head replaces the encoder's
             self.register_buffer("whiten_basis", torch.zeros(width, self.whiten_dim))
             self.whiten_head = nn.Linear(self.whiten_dim, int(tactile_encoder.out_dim))
         self.inputs = tuple(i for i in inputs if i.built(self))
         self.widths = {i.name: int(i.width(self)) for i in self.inputs}
         self.feature_dim = sum(self.widths.values())
+
+    def camera_features(self, image: torch.Tensor) -> torch.Tensor:
+        """The camera encoder's features, float32; in training under bf16 autocast where
+        `train.camera_precision` asks for it (`camera_autocast`)."""
+        if self.training and camera_autocast(self.camera_precision, image.device):
+            with torch.autocast(image.device.type, dtype=torch.bfloat16):
+                return self.vision(image).float()
+        return self.vision(image)
 
     def feature_blocks(self) -> list[tuple[str, slice]]:
         """Where each input's features lie in a frame's feature vector, in `forward`'s order
