@@ -48,16 +48,18 @@ def build(method, extra):
     return cfg, model
 
 
-def bench_train(method, extra, buf, batch, iters):
+def trainer(method, extra, buf, batch, seed=0):
+    """One training step of `method` (a closure timing itself, seconds) and its parameter count."""
+    torch.manual_seed(seed)
     cfg, model = build(method, extra + [f"train.batch_size={batch}"])
     ds = policy_dataset(cfg, buf)
     model.normalizer.fit(normalizer_data(model, ds))
     feat = TactileFeaturizer(model.obs_encoder.tactile_keys) if model.obs_encoder.tactile is not None else None
     opt = torch.optim.AdamW(param_groups(model, cfg), lr=1e-4, fused=True)
     model.train()
-    rng = np.random.default_rng(0)
-    times = []
-    for i in range(iters + 1):
+    rng = np.random.default_rng(seed)
+
+    def step() -> float:
         idx = rng.choice(len(ds), batch, replace=len(ds) < batch)
         t0 = time.perf_counter()
         raw = torch.utils.data.default_collate([ds[int(j)] for j in idx])
@@ -65,9 +67,28 @@ def bench_train(method, extra, buf, batch, iters):
         opt.zero_grad()
         loss.backward()
         opt.step()
-        if i:  # the first step warms up
-            times.append(time.perf_counter() - t0)
-    return times, sum(p.numel() for p in model.parameters())
+        return time.perf_counter() - t0
+    return step, sum(p.numel() for p in model.parameters())
+
+
+def bench_train(method, extra, buf, batch, iters):
+    step, nparam = trainer(method, extra, buf, batch)
+    step()  # the first step warms up
+    return [step() for _ in range(iters)], nparam
+
+
+def bench_train_precision(method, extra, buf, batch, iters):
+    """The training step in float32 and with `train.camera_precision=bf16`, the same weights
+    and batches, alternated step by step so that the machine's load hits both alike:
+    (fp32 times, bf16 times)."""
+    steps = [trainer(method, extra + [f"train.camera_precision={p}"], buf, batch)[0] for p in ("fp32", "bf16")]
+    for st in steps:
+        st()
+    times = ([], [])
+    for _ in range(iters):
+        for st, out in zip(steps, times):
+            out.append(st())
+    return times
 
 
 class ReferencePolicy(Policy):
@@ -153,9 +174,13 @@ def main():
     ap.add_argument("--reference", action="store_true",
                     help="also time the reference act path (diffusers step, plain forward, torch threads), interleaved")
     ap.add_argument("--no-train", action="store_true", help="act latency only")
+    ap.add_argument("--train-precision", action="store_true",
+                    help="only the training step per method, float32 against the camera in bf16 (train.camera_precision), interleaved")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     methods = args.methods.split(",")
+    if args.train_precision:
+        return train_precision_table(methods, args)
     print(f"torch {torch.__version__}, {args.threads} threads, {os.cpu_count()} CPUs; load average before: {os.getloadavg()}")
     buf = synthetic_buffer(4, 40, image_size=(96, 96))
     print(f"defaults: U-Net down_dims {method_config('dp').unet.down_dims}, image 96x96 crop 84, horizon 16, "
@@ -186,6 +211,20 @@ def main():
     print("core on a shared machine; eager/compiled: the ratio of the two sampling p50s of the row pair; build s:")
     print("the compiled policy's construction (the one-off export); load 1 min: the load average after the row.")
     print(f"load average after: {os.getloadavg()}")
+
+def train_precision_table(methods, args):
+    from tacdex.runtime import cpu_bf16_native
+    buf = synthetic_buffer(4, 40, image_size=(96, 96))
+    preset = list(CPU_POLICY) if args.preset == "cpu" else []
+    print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch}, preset {args.preset}, "
+          f"{args.train_iters} steps a row alternated; CPU native bf16: {cpu_bf16_native()}; load before: {os.getloadavg()}")
+    print(f"{'method':14s} {'fp32 ms':>8s} {'bf16 camera ms':>15s} {'speed-up':>9s} {'load 1 min':>11s}")
+    for m in methods:
+        fp32, bf16 = bench_train_precision(m, preset, buf, args.batch, args.train_iters)
+        print(f"{m:14s} {np.median(fp32) * 1e3:8.0f} {np.median(bf16) * 1e3:15.0f} {np.median(fp32) / np.median(bf16):8.2f}x "
+              f"{os.getloadavg()[0]:11.2f}", flush=True)
+    print("medians; the camera encoder's forward and backward under bf16 autocast, the rest float32")
+
 
 if __name__ == "__main__":
     main()
