@@ -85,6 +85,9 @@ def test_every_record_configures_its_policy():
         assert m.step_s > 0
     for name in method_names("evaluation"):
         assert name == f"ours+{METHODS[name].ablation}"  # the bench's file and row names
+    for name in method_names("withheld"):  # Table III trained without what its evaluation twin removes at evaluation
+        cfg = method_config(name, ["tactile.require_pretrained=false"])
+        assert cfg.tactile.freeze and f"ours+{cfg.tactile.ablation}" in method_names("evaluation")
     with pytest.raises(ValueError, match="kind must be one of"):
         Method("x", "table", "X", "x")
     with pytest.raises(ValueError, match="needs a tactile encoder"):
@@ -107,7 +110,7 @@ def test_every_row_of_the_report_is_labelled_by_its_record(tmp_path):
     md = (tmp_path / "results.md").read_text()
     by_label = {m.label: n for n, m in METHODS.items()}
     assert len(by_label) == len(METHODS)  # no two rows share a label
-    tables = {"## Table I": ("policy", "baseline"), "## Table II": ("ablation",), "## Table III": ("evaluation",)}
+    tables = {"## Table I": ("policy", "baseline"), "## Table II": ("ablation",), "## Table III": ("evaluation", "withheld")}
     seen = set()
     for heading, kinds in tables.items():
         rows = [by_label[label] for label in _table_rows(md, heading)]  # a KeyError: a label from elsewhere

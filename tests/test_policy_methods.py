@@ -7,7 +7,7 @@ import torch
 import tacdex
 from tacdex import models
 from tacdex.data.synthetic import synthetic_buffer
-from tacdex.policy import METHODS, Policy, method_config, method_names, train
+from tacdex.policy import METHODS, Policy, build_model, method_config, method_names, train
 from tacdex.policy.obs_encoder import TactileFeaturizer
 from tacdex.policy.train import param_groups
 
@@ -51,9 +51,9 @@ def test_every_method_builds_and_trains(method, buf, gat_ckpt, tmp_path):
     ep = buf.get_episode(0)
     a = p.act({k: ep[k][0] for k in ("image", "joints", "raw_force", "arm_pose", "privileged")})
     assert a.shape == (23,) and np.isfinite(a).all()
-    if needs:
-        from tacdex.policy import build_model
-
+    if needs and cfg.tactile.freeze:  # a frozen encoder (Table III trained without one kind of touch) trains nothing of its own
+        assert "tactile" not in {g["name"] for g in param_groups(build_model(cfg), cfg)}
+    elif needs:
         fresh = build_model(cfg)
         groups = {g["name"]: g for g in param_groups(fresh, cfg)}
         assert groups["tactile"]["lr"] == 1e-5 and groups["policy"]["lr"] == cfg.train.lr

@@ -154,7 +154,7 @@ def table_titles(scale: str, eval_episodes: int) -> dict[str, str]:
     return {
         "table_I": f"Table I: success on held-out seeds (scale {scale}, {eval_episodes} episodes per cell)",
         "table_II": "Table II: ablations of the representation and the pretraining",
-        "table_III": "Table III: evaluation-time ablations of ours",
+        "table_III": "Table III: ours without spatial or force information (at evaluation; trained without)",
     }
 
 
@@ -224,7 +224,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
     # training seeds) adds its rows to the first one's tables
     t1, r1 = table(list(method_names("policy") + method_names("baseline")), tasks, main, PAPER_TABLE_I)
     t2, r2 = table(["ours", *method_names("ablation")], tasks, main)
-    t3, r3 = table(["ours", *method_names("evaluation")], tasks, main)
+    t3, r3 = table(["ours", *method_names("evaluation"), *method_names("withheld")], tasks, main)
     tg, rg = generalisation_table(gen, main)
     plot_tables(out, {"scale": cfg.scale, "tasks": tasks, "table_I": r1, "table_II": r2, "table_III": r3}, cfg.eval_episodes)
     exp_line = ", ".join(f"{t} {round(e['success_rate'] * e['episodes'])}/{e['episodes']}" for t, e in experts.items())
@@ -254,7 +254,7 @@ def write_report(out: Path, cfg: BenchConfig, experts: dict, timings: dict) -> d
         "",
         t2,
         "",
-        "## Table III: evaluation-time ablations of ours",
+        "## Table III: ours without spatial or force information (evaluation-time ablations; trained without)",
         "",
         t3,
         "",

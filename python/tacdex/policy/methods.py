@@ -14,7 +14,10 @@ replay of one demonstration, proprioception alone, the privileged simulator stat
 hand-summed touch input in place of an encoder; `evaluation` rows are Table III, ours
 evaluated with spatial or force information removed (observation transforms of the bench's
 evaluation, `tacdex.bench.ablations`),
-trained as nothing of their own. `optional` rows run only when asked for.
+trained as nothing of their own; `withheld` rows are Table III trained, not only evaluated,
+without that information (`tactile.ablation`, with the frozen encoder): what the information
+is worth, where an evaluation row measures what its sudden absence breaks. `optional` rows run
+only when asked for.
 
 Methods whose encoder is defined by a force pretraining need `--pretrained ENC.pt` (a
 checkpoint of `tacdex pretrain` with the matching node features and losses);
@@ -31,7 +34,7 @@ from .config import PRESETS, PolicyConfig, PolicyPatch, PretrainingObjective, Ta
 if TYPE_CHECKING:  # torch is imported where a model is built, not by `tacdex --help` (which reads METHODS)
     from torch import nn
 
-Kind = Literal["policy", "ablation", "baseline", "evaluation"]
+Kind = Literal["policy", "ablation", "baseline", "evaluation", "withheld"]
 #: a force pretraining's node features (`tacdex pretrain --set model.feature=...`)
 NodeFeature = Literal["canonical", "raw9", "no_cr"]
 
@@ -111,6 +114,12 @@ def _summed_touch(*components: str) -> PolicyPatch:
     return PolicyPatch(("tactile.net_force_frames", 8), ("tactile.net_force_gain", 8.0), ("tactile.net_force_components", components))
 
 
+def _withheld(ablation: str) -> PolicyPatch:
+    """Table III trained without one kind of touch information: applied where the frozen
+    encoder's features are computed, so the encoder is frozen."""
+    return PolicyPatch(("tactile.freeze", True), ("tactile.ablation", ablation))
+
+
 _LOAD_Z = _summed_touch("load.z")  # the world-frame vertical load of the pads in contact (results/sort-load)
 _FORCE = Pretraining("lf+nf", "canonical")
 
@@ -156,6 +165,12 @@ METHODS: dict[str, Method] = {m.name: m for m in (
            "ours evaluated with the sensor poses of the episode's first frame", trained=False, ablation="spatial"),
     Method("ours+force", "evaluation", "w/o force information (forces zeroed)", "ours evaluated with every force zeroed",
            trained=False, ablation="force"),
+    Method("ours-no-spatial", "withheld", "trained w/o spatial information (sensor poses held at the first frame)",
+           "ours trained and run with the sensors at each episode's first joints (frozen encoder)",
+           encoder="ours", pretraining=_FORCE, settings=_withheld("spatial"), step_s=_GAT_S, optional=True),
+    Method("ours-no-force", "withheld", "trained w/o force information (forces zeroed)",
+           "ours trained and run with every force zeroed (frozen encoder)",
+           encoder="ours", pretraining=_FORCE, settings=_withheld("force"), step_s=_GAT_S, optional=True),
 )}
 
 
