@@ -213,11 +213,12 @@ def main():
     print(f"load average after: {os.getloadavg()}")
 
 def train_precision_table(methods, args):
-    from tacdex.runtime import cpu_bf16_native
+    from featurize import cpu_features  # benches/: the model, L3 and SIMD extensions
     buf = synthetic_buffer(4, 40, image_size=(96, 96))
     preset = list(CPU_POLICY) if args.preset == "cpu" else []
     print(f"torch {torch.__version__}, {args.threads} threads, batch {args.batch}, preset {args.preset}, "
-          f"{args.train_iters} steps a row alternated; CPU native bf16: {cpu_bf16_native()}; load before: {os.getloadavg()}")
+          f"{args.train_iters} steps a row alternated; load before: {os.getloadavg()}")
+    print(f"machine: {cpu_features()}")
     print(f"{'method':14s} {'fp32 ms':>8s} {'bf16 camera ms':>15s} {'speed-up':>9s} {'load 1 min':>11s}")
     for m in methods:
         fp32, bf16 = bench_train_precision(m, preset, buf, args.batch, args.train_iters)
